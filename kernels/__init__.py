@@ -1,0 +1,18 @@
+"""Warp device code of warpdem, one module per pipeline stage.
+
+Installed and imported as ``warpdem.kernels`` (a setuptools package-dir mapping from the
+repository's top-level ``kernels/`` folder); never import it as a top-level ``kernels``.
+
+Stages of one time step, in order (see ``warpdem.simulation``):
+
+1. ``wall_motion``     - poses of the kinematically driven walls at the force-evaluation time.
+2. ``gear5`` / ``verlet`` / ``euler`` ``*_predict`` - the state at which forces are evaluated.
+3. hash-grid build     - ``wp.HashGrid.build`` on the predicted positions (host call, no sync).
+4. ``contact_forces``  - neighbour search, persistent tangential history, contact forces/torques.
+5. ``*_correct``       - integrator update of the dynamic state.
+6. ``clock``           - simulated time and step counter, kept on the device.
+
+Every kernel lists its arguments in a fixed order: model arrays, inputs (``_in``), scalars,
+outputs (``_out``). Every kernel returns at once when the device-side status says the run
+halted (see ``status``), so a frame of substeps can run as one CUDA graph and be checked once.
+"""

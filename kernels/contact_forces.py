@@ -1,0 +1,313 @@
+"""Contact detection, persistent tangential history and contact forces: one thread per particle.
+
+Each particle walks its own neighbours (a full neighbour list, no atomics): the pair force on i
+from j and on j from i are computed by the two threads from bitwise-negated geometry, so they
+are equal and opposite, the result does not depend on thread scheduling, and CPU and CUDA sum
+every particle's forces in the same order (the hash grid's stable sort fixes the order).
+
+History. Particle i owns a table of contact slots ``[capacity, N]`` (slot-major, so that the
+threads of a warp read neighbouring addresses). A slot holds the partner's *key* and the
+contact's tangential displacement xi. Keys are stable across neighbour-grid rebuilds and
+reorderings:
+
+    key >= 0                      the partner particle's stable id (``Model.particle_id``)
+    key = -(1 + w)                analytic wall w (plane or cylinder)
+    key = -(1 + wall_count + s)   wall sphere s (global index over all sphere walls)
+
+The step reads the slots written by the previous step (``*_in``) and writes a fresh table
+(``*_out``): a contact that persists carries its xi, a new one starts from 0, and one that broke
+is simply not written (its spring is reset). If a particle has more contacts than slots, the
+step records the number it needed and halts the run (``status``); the host grows the table and
+redoes the step, so no contact is ever dropped.
+"""
+
+import warp as wp
+
+from .contact_law import PairParameters, spring_dashpot_contact
+from .geometry import (
+    WALL_CYLINDER,
+    WALL_PLANE,
+    WALL_SPHERES,
+    cylinder_contact,
+    lever_arm,
+    plane_contact,
+    rigid_point_velocity,
+    wall_to_world,
+    world_to_wall,
+)
+from .status import HALT_CONTACT_OVERFLOW, STATUS_HALT, STATUS_PARTICLE, STATUS_REQUIRED_CAPACITY, run_halted
+
+
+@wp.func
+def history_slot(i: int, key: int, count_in: int, contact_partner_in: wp.array2d(dtype=wp.int32)):
+    """Slot of the contact with ``key`` in i's table of the previous step, or -1 (a new contact)."""
+    for slot in range(count_in):
+        if contact_partner_in[slot, i] == key:
+            return slot
+    return -1
+
+
+@wp.func
+def store_contact(
+    i: int,
+    slot: int,
+    key: int,
+    displacement: wp.vec3,
+    contact_partner_out: wp.array2d(dtype=wp.int32),
+    contact_displacement_out: wp.array2d(dtype=wp.vec3),
+):
+    if slot < contact_partner_out.shape[0]:
+        contact_partner_out[slot, i] = key
+        contact_displacement_out[slot, i] = displacement
+
+
+@wp.func
+def resolve_contact(
+    params: PairParameters,
+    normal: wp.vec3,
+    overlap: float,
+    radius_i: float,
+    effective_radius: float,
+    effective_mass: float,
+    relative_velocity: wp.vec3,
+    i: int,
+    key: int,
+    count_in: int,
+    contact_partner_in: wp.array2d(dtype=wp.int32),
+    contact_displacement_in: wp.array2d(dtype=wp.vec3),
+    history_dt: float,
+    transition_weight: float,
+):
+    """Force (N) and torque (N m) on i from one partner, its new xi (m), spring energy (J), and
+    whether it is a contact to keep (1) or not (0).
+
+    Event correction (``transition_weight`` W >= 0). The dashpot makes the force jump at the
+    instant of touching (0 -> -gamma_n m_eff v_n) and of separating (tensile -> 0). A fixed-step
+    integrator treats a jump seen between two force samples as if it happened at a fixed point of
+    the step (W = 1/2 for gear5 and verlet, W = 0 for euler, which samples at the step's start),
+    an error of order gamma_n dt in the restitution whatever the step count. The fraction phi of
+    the step during which the contact really existed follows from the overlap and the normal
+    speed (phi = h / (-v_n dt) after touching, 1 - |h| / (v_n dt) after separating), and one
+    extra force sample ``F_touch (phi - W)`` (resp. ``(phi - (1 - W))``) puts the right impulse
+    back (both schemes integrate a single-sample pulse exactly). F_touch is the contact force at
+    zero overlap. A new contact's spring starts at v_t phi dt instead of v_t dt. W < 0 disables
+    all this (measurements and start-up evaluations).
+    """
+    d_i = lever_arm(normal, radius_i, overlap)
+    normal_speed = wp.dot(relative_velocity, normal)
+    zero = wp.vec3(0.0)
+    if overlap <= 0.0:
+        # A contact that broke during this step: correct its switch-off, keep nothing.
+        if transition_weight < 0.0 or normal_speed <= 0.0 or -overlap >= normal_speed * history_dt:
+            return zero, zero, zero, 0.0, 0
+        previous = history_slot(i, key, count_in, contact_partner_in)
+        if previous < 0:
+            return zero, zero, zero, 0.0, 0
+        phi = 1.0 + overlap / (normal_speed * history_dt)
+        f_n, f_t, xi, e = spring_dashpot_contact(
+            params, normal, 0.0, effective_radius, effective_mass, relative_velocity,
+            contact_displacement_in[previous, i], 0.0)
+        weight = phi - (1.0 - transition_weight)
+        return weight * (f_n + f_t), weight * wp.cross(-radius_i * normal, f_t), zero, 0.0, 0
+
+    previous = history_slot(i, key, count_in, contact_partner_in)
+    xi_in = zero
+    if previous >= 0:
+        xi_in = contact_displacement_in[previous, i]
+    phi = float(1.0)
+    if transition_weight >= 0.0 and previous < 0 and normal_speed < 0.0:
+        phi = wp.min(overlap / (-normal_speed * history_dt), 1.0)
+    f_n, f_t, xi, e = spring_dashpot_contact(
+        params, normal, overlap, effective_radius, effective_mass, relative_velocity, xi_in, history_dt * phi)
+    force = f_n + f_t
+    torque = wp.cross(d_i, f_t)
+    if transition_weight >= 0.0 and previous < 0:
+        t_n, t_t, t_xi, t_e = spring_dashpot_contact(
+            params, normal, 0.0, effective_radius, effective_mass, relative_velocity, zero, 0.0)
+        weight = phi - transition_weight
+        force = force + weight * (t_n + t_t)
+        torque = torque + weight * wp.cross(-radius_i * normal, t_t)
+    return force, torque, xi, e, 1
+
+
+@wp.kernel
+def particle_contact_forces(
+    # model
+    particle_radius: wp.array(dtype=float),
+    particle_mass: wp.array(dtype=float),
+    particle_material: wp.array(dtype=wp.int32),
+    particle_id: wp.array(dtype=wp.int32),
+    material_count: int,
+    pair_parameters: wp.array(dtype=PairParameters),
+    wall_kind: wp.array(dtype=wp.int32),
+    wall_material: wp.array(dtype=wp.int32),
+    wall_point: wp.array(dtype=wp.vec3),
+    wall_direction: wp.array(dtype=wp.vec3),
+    wall_radius: wp.array(dtype=float),
+    wall_side: wp.array(dtype=float),
+    wall_center_initial: wp.array(dtype=wp.vec3),
+    wall_velocity: wp.array(dtype=wp.vec3),
+    wall_angular_velocity: wp.array(dtype=wp.vec3),
+    wall_sphere_grid: wp.array(dtype=wp.uint64),
+    wall_sphere_first: wp.array(dtype=wp.int32),
+    wall_sphere_max_radius: wp.array(dtype=float),
+    wall_sphere_position: wp.array(dtype=wp.vec3),
+    wall_sphere_radius: wp.array(dtype=float),
+    # inputs
+    particle_grid: wp.uint64,
+    position_in: wp.array(dtype=wp.vec3),
+    velocity_in: wp.array(dtype=wp.vec3),
+    angular_velocity_in: wp.array(dtype=wp.vec3),
+    wall_center_in: wp.array(dtype=wp.vec3),
+    wall_rotation_in: wp.array(dtype=wp.quat),
+    contact_count_in: wp.array(dtype=wp.int32),
+    contact_partner_in: wp.array2d(dtype=wp.int32),
+    contact_displacement_in: wp.array2d(dtype=wp.vec3),
+    # scalars
+    max_particle_radius: float,
+    event_reach: float,
+    history_dt: float,
+    transition_weight: float,
+    compute_energy: int,
+    # outputs
+    contact_count_out: wp.array(dtype=wp.int32),
+    contact_partner_out: wp.array2d(dtype=wp.int32),
+    contact_displacement_out: wp.array2d(dtype=wp.vec3),
+    force_out: wp.array(dtype=wp.vec3),
+    torque_out: wp.array(dtype=wp.vec3),
+    elastic_energy_out: wp.array(dtype=float),
+    status_out: wp.array(dtype=wp.int32),
+):
+    """Contact force (N) and torque (N m) on each particle at the given (predicted) state.
+
+    ``history_dt`` (s) advances the tangential springs (0 for a measurement that must not);
+    ``transition_weight`` is the integrator's W of the event correction (< 0: none, see
+    ``resolve_contact``); ``event_reach`` (m) is how far apart partners are still examined for a
+    contact that broke during the step (one that separated faster than event_reach / dt in the
+    step it broke misses only its switch-off correction).
+    When ``compute_energy`` is 1, ``elastic_energy_out[i]`` gets the elastic energy (J) of i's
+    wall contacts plus half of its particle contacts.
+    """
+    i = wp.tid()
+    if run_halted(status_out):
+        return
+
+    x_i = position_in[i]
+    v_i = velocity_in[i]
+    w_i = angular_velocity_in[i]
+    radius_i = particle_radius[i]
+    mass_i = particle_mass[i]
+    material_i = particle_material[i]
+    count_in = contact_count_in[i]
+    # Partners this far apart may have separated within the step (event correction).
+    reach = float(0.0)
+    if transition_weight >= 0.0:
+        reach = event_reach
+
+    force = wp.vec3(0.0)
+    torque = wp.vec3(0.0)
+    energy = float(0.0)
+    slot = int(0)
+
+    # --- particle-particle contacts -------------------------------------------------------
+    query = wp.hash_grid_query(particle_grid, x_i, radius_i + max_particle_radius + reach)
+    j = int(0)
+    while wp.hash_grid_query_next(query, j):
+        if j == i:
+            continue
+        separation = x_i - position_in[j]
+        distance = wp.length(separation)
+        radius_j = particle_radius[j]
+        overlap = radius_i + radius_j - distance
+        if overlap <= -reach or distance <= 0.0:
+            continue
+        normal = separation / distance
+        d_i = lever_arm(normal, radius_i, overlap)
+        d_j = lever_arm(-normal, radius_j, overlap)
+        relative_velocity = (v_i + wp.cross(w_i, d_i)) - (velocity_in[j] + wp.cross(angular_velocity_in[j], d_j))
+        mass_j = particle_mass[j]
+        key = particle_id[j]
+        f, t, xi, e, keep = resolve_contact(
+            pair_parameters[material_i * material_count + particle_material[j]], normal, overlap, radius_i,
+            radius_i * radius_j / (radius_i + radius_j), mass_i * mass_j / (mass_i + mass_j), relative_velocity,
+            i, key, count_in, contact_partner_in, contact_displacement_in, history_dt, transition_weight)
+        force = force + f
+        torque = torque + t
+        if keep == 1:
+            energy = energy + 0.5 * e
+            store_contact(i, slot, key, xi, contact_partner_out, contact_displacement_out)
+            slot = slot + 1
+
+    # --- walls -----------------------------------------------------------------------------
+    wall_count = wall_kind.shape[0]
+    for w in range(wall_count):
+        kind = wall_kind[w]
+        center0 = wall_center_initial[w]
+        center = wall_center_in[w]
+        rotation = wall_rotation_in[w]
+        wall_v = wall_velocity[w]
+        wall_omega = wall_angular_velocity[w]
+        params = pair_parameters[material_i * material_count + wall_material[w]]
+        if kind == WALL_SPHERES:
+            # Search the wall's own grid, built once on its spheres at t = 0, with i carried into
+            # the wall's t = 0 frame: the grid moves with the wall and is never rebuilt.
+            x_body = world_to_wall(center0, center, rotation, x_i)
+            first = wall_sphere_first[w]
+            sphere_query = wp.hash_grid_query(wall_sphere_grid[w], x_body, radius_i + wall_sphere_max_radius[w] + reach)
+            k = int(0)
+            while wp.hash_grid_query_next(sphere_query, k):
+                s = first + k
+                sphere_radius = wall_sphere_radius[s]
+                separation = x_i - wall_to_world(center0, center, rotation, wall_sphere_position[s])
+                distance = wp.length(separation)
+                overlap = radius_i + sphere_radius - distance
+                if overlap <= -reach or distance <= 0.0:
+                    continue
+                normal = separation / distance
+                d_i = lever_arm(normal, radius_i, overlap)
+                relative_velocity = (v_i + wp.cross(w_i, d_i)) - rigid_point_velocity(wall_v, wall_omega, center, x_i + d_i)
+                key = -(1 + wall_count + s)
+                f, t, xi, e, keep = resolve_contact(
+                    params, normal, overlap, radius_i, radius_i * sphere_radius / (radius_i + sphere_radius), mass_i,
+                    relative_velocity, i, key, count_in, contact_partner_in, contact_displacement_in, history_dt,
+                    transition_weight)
+                force = force + f
+                torque = torque + t
+                if keep == 1:
+                    energy = energy + e
+                    store_contact(i, slot, key, xi, contact_partner_out, contact_displacement_out)
+                    slot = slot + 1
+        else:
+            point = wall_to_world(center0, center, rotation, wall_point[w])
+            direction = wp.quat_rotate(rotation, wall_direction[w])
+            overlap = float(-1.0e30)
+            normal = wp.vec3(0.0)
+            if kind == WALL_PLANE:
+                overlap, normal = plane_contact(point, direction, x_i, radius_i)
+            elif kind == WALL_CYLINDER:
+                overlap, normal = cylinder_contact(point, direction, wall_radius[w], wall_side[w], x_i, radius_i)
+            if overlap > -reach:
+                d_i = lever_arm(normal, radius_i, overlap)
+                relative_velocity = (v_i + wp.cross(w_i, d_i)) - rigid_point_velocity(wall_v, wall_omega, center, x_i + d_i)
+                key = -(1 + w)
+                f, t, xi, e, keep = resolve_contact(
+                    params, normal, overlap, radius_i, radius_i, mass_i, relative_velocity, i, key, count_in,
+                    contact_partner_in, contact_displacement_in, history_dt, transition_weight)
+                force = force + f
+                torque = torque + t
+                if keep == 1:
+                    energy = energy + e
+                    store_contact(i, slot, key, xi, contact_partner_out, contact_displacement_out)
+                    slot = slot + 1
+
+    capacity = contact_partner_out.shape[0]
+    if slot > capacity:
+        wp.atomic_max(status_out, STATUS_REQUIRED_CAPACITY, slot)
+        wp.atomic_max(status_out, STATUS_PARTICLE, i)
+        wp.atomic_max(status_out, STATUS_HALT, HALT_CONTACT_OVERFLOW)
+        slot = capacity
+    contact_count_out[i] = slot
+    force_out[i] = force
+    torque_out[i] = torque
+    if compute_energy != 0:
+        elastic_energy_out[i] = energy

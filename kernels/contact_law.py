@@ -1,0 +1,121 @@
+"""Linear spring-dashpot contact with a persistent tangential spring and a Coulomb cap.
+
+One function serves particle-particle, particle-wall-sphere and particle-analytic-wall contacts;
+only the geometry, the effective mass and the partner's velocity differ between them.
+
+Conventions (the seed's notation): the normal ``n`` is a unit vector from the partner into
+particle i (``n_ij = (x_i - x_j)/|x_i - x_j|`` for two spheres); the overlap ``h > 0`` (m); the
+relative velocity ``v = v_ci - v_cj`` (m/s) is the velocity of i's material at the contact point
+minus the partner's there, both including ``omega x d`` (see ``contact_forces``).
+
+Normal force on i (N), not clipped by default so that the restitution maps exactly to damping:
+
+    F_n = (k_n h - gamma_n m_eff (v . n)) n
+
+Tangential force on i (N), with the tangential displacement xi (m) of the contact carried from
+step to step (keyed by the partner, see ``contact_forces``):
+
+    xi   <- xi rotated onto the current tangent plane (projected, its length kept)
+    xi   <- xi + v_t dt                     v_t = v - (v . n) n
+    F_t  =  -k_t xi - gamma_t m_eff v_t
+    if |F_t| > mu |F_n|:  F_t <- mu |F_n| F_t / |F_t|,   xi <- -(F_t + gamma_t m_eff v_t) / k_t
+
+(the cap acts on spring plus dashpot, and xi is rescaled so that the spring matches the capped
+force, as LAMMPS ``gran/hooke/history`` does). xi is dropped when the contact breaks.
+
+Per-pair parameters come from the material-pair table (``PairParameters``); stiffness and
+damping are affine in the contact's effective radius and mass, so that both the "direct" inputs
+(a stiffness in N/m, a damping rate in 1/s) and the derived ones (a Young's modulus, a
+restitution coefficient) are one formula with no branch:
+
+    k_n     = normal_stiffness + normal_stiffness_per_radius * R_eff          (N/m)
+    k_t     = tangential_stiffness + tangential_stiffness_ratio * k_n         (N/m)
+    gamma_n = normal_damping + 2 normal_damping_ratio sqrt(k_n / m_eff)       (1/s)
+    gamma_t = tangential_damping                                              (1/s)
+
+with ``normal_damping_ratio = -ln e / sqrt(pi^2 + ln^2 e)`` for a restitution e, which gives that
+restitution exactly for every pair whatever its m_eff.
+"""
+
+import warp as wp
+
+
+@wp.struct
+class PairParameters:
+    """One entry of the material-pair table (``Model.pair_parameters``), symmetric in the pair."""
+
+    normal_stiffness: float
+    """Constant part of k_n, N/m."""
+    normal_stiffness_per_radius: float
+    """Part of k_n proportional to the effective radius R_eff, N/m^2 (2 E* for a Young's modulus)."""
+    tangential_stiffness: float
+    """Constant part of k_t, N/m."""
+    tangential_stiffness_ratio: float
+    """Part of k_t proportional to k_n, dimensionless."""
+    normal_damping: float
+    """Constant part of gamma_n, 1/s."""
+    normal_damping_ratio: float
+    """Damping ratio zeta_n, dimensionless: gamma_n += 2 zeta_n sqrt(k_n / m_eff)."""
+    tangential_damping: float
+    """gamma_t, 1/s."""
+    friction: float
+    """Coulomb friction coefficient mu, dimensionless."""
+    clip_normal_force: int
+    """1: the normal force is never attractive (F_n . n >= 0); 0 (default): not clipped."""
+
+
+@wp.func
+def spring_dashpot_contact(
+    params: PairParameters,
+    normal: wp.vec3,
+    overlap: float,
+    effective_radius: float,
+    effective_mass: float,
+    relative_velocity: wp.vec3,
+    displacement_in: wp.vec3,
+    history_dt: float,
+):
+    """Contact force on particle i.
+
+    Returns ``(normal_force, tangential_force, displacement_out, elastic_energy)``:
+    forces in N, the updated tangential displacement xi in m, and the elastic energy stored in
+    the contact's springs, ``k_n h^2 / 2 + k_t |xi|^2 / 2`` in J.
+    ``history_dt`` (s) is the time over which xi integrates v_t: the step's dt, or 0 for an
+    evaluation that must leave the history as it is.
+    """
+    k_n = params.normal_stiffness + params.normal_stiffness_per_radius * effective_radius
+    k_t = params.tangential_stiffness + params.tangential_stiffness_ratio * k_n
+    gamma_n = params.normal_damping + 2.0 * params.normal_damping_ratio * wp.sqrt(k_n / effective_mass)
+    gamma_t = params.tangential_damping
+
+    normal_speed = wp.dot(relative_velocity, normal)
+    tangential_velocity = relative_velocity - normal_speed * normal
+
+    normal_magnitude = k_n * overlap - gamma_n * effective_mass * normal_speed
+    if params.clip_normal_force != 0:
+        normal_magnitude = wp.max(normal_magnitude, 0.0)
+    normal_force = normal_magnitude * normal
+
+    # Carry the spring onto the current tangent plane: project out the normal part and restore
+    # the length, so that a rotating contact neither loses nor gains stored tangential energy.
+    old_length = wp.length(displacement_in)
+    xi = displacement_in - wp.dot(displacement_in, normal) * normal
+    projected_length = wp.length(xi)
+    if projected_length > 0.0:
+        xi = xi * (old_length / projected_length)
+    xi = xi + tangential_velocity * history_dt
+
+    damping_force = -gamma_t * effective_mass * tangential_velocity
+    tangential_force = -k_t * xi + damping_force
+    tangential_magnitude = wp.length(tangential_force)
+    limit = params.friction * wp.abs(normal_magnitude)
+    if tangential_magnitude > limit:
+        # Gross sliding: cap at the Coulomb limit and shorten the spring to match it.
+        tangential_force = tangential_force * (limit / tangential_magnitude)
+        if k_t > 0.0:
+            xi = (damping_force - tangential_force) / k_t
+        else:
+            xi = wp.vec3(0.0)
+
+    energy = 0.5 * k_n * overlap * overlap + 0.5 * k_t * wp.dot(xi, xi)
+    return normal_force, tangential_force, xi, energy

@@ -1,0 +1,70 @@
+"""Semi-implicit (symplectic) Euler, kept for comparison (same interface).
+
+Forces are evaluated at the current state (x, v, omega) at time t, then
+
+    v <- v + a dt,   x <- x + v_new dt,   omega <- omega + alpha dt.
+"""
+
+import warp as wp
+
+from .orientation import rotate_orientation
+from .status import HALT_NON_FINITE, STATUS_HALT, STATUS_PARTICLE, run_halted, vec3_is_finite
+
+
+@wp.kernel
+def euler_predict(
+    # inputs
+    position_in: wp.array(dtype=wp.vec3),
+    velocity_in: wp.array(dtype=wp.vec3),
+    translational_derivatives_in: wp.array2d(dtype=wp.vec3),
+    angular_velocity_in: wp.array(dtype=wp.vec3),
+    rotational_derivatives_in: wp.array2d(dtype=wp.vec3),
+    status_in: wp.array(dtype=wp.int32),
+    # scalars
+    dt: float,
+    # outputs
+    position_out: wp.array(dtype=wp.vec3),
+    velocity_out: wp.array(dtype=wp.vec3),
+    angular_velocity_out: wp.array(dtype=wp.vec3),
+):
+    i = wp.tid()
+    if run_halted(status_in):
+        return
+    position_out[i] = position_in[i]
+    velocity_out[i] = velocity_in[i]
+    angular_velocity_out[i] = angular_velocity_in[i]
+
+
+@wp.kernel
+def euler_correct(
+    # model
+    particle_mass: wp.array(dtype=float),
+    particle_inertia: wp.array(dtype=float),
+    # inputs
+    force_in: wp.array(dtype=wp.vec3),
+    torque_in: wp.array(dtype=wp.vec3),
+    # scalars
+    gravity: wp.vec3,
+    dt: float,
+    # outputs (read and written in place)
+    position: wp.array(dtype=wp.vec3),
+    velocity: wp.array(dtype=wp.vec3),
+    translational_derivatives: wp.array2d(dtype=wp.vec3),
+    angular_velocity: wp.array(dtype=wp.vec3),
+    rotational_derivatives: wp.array2d(dtype=wp.vec3),
+    orientation: wp.array(dtype=wp.quat),
+    status: wp.array(dtype=wp.int32),
+):
+    i = wp.tid()
+    if run_halted(status):
+        return
+    v_new = velocity[i] + dt * (force_in[i] / particle_mass[i] + gravity)
+    x_new = position[i] + dt * v_new
+    w_new = angular_velocity[i] + dt * (torque_in[i] / particle_inertia[i])
+    velocity[i] = v_new
+    position[i] = x_new
+    angular_velocity[i] = w_new
+    orientation[i] = rotate_orientation(orientation[i], w_new, dt)
+    if not (vec3_is_finite(x_new) and vec3_is_finite(v_new) and vec3_is_finite(w_new)):
+        wp.atomic_max(status, STATUS_PARTICLE, i)
+        wp.atomic_max(status, STATUS_HALT, HALT_NON_FINITE)

@@ -1,0 +1,239 @@
+"""Gear predictor-corrector with 6 values (5th order) for translation and rotation.
+
+Allen & Tildesley, *Computer Simulation of Liquids* (1987), Appendix E; Gear (1971); the seed's
+Table 7.1. The state keeps the derivatives unscaled (SI units) so that it does not depend on
+dt: position x, velocity v, and ``translational_derivatives`` = (a, da/dt, d2a/dt2, d3a/dt3);
+angular velocity omega (the first derivative of the angular coordinate) and
+``rotational_derivatives`` = (alpha, dalpha/dt, d2alpha/dt2, d3alpha/dt3).
+
+In the scaled (Nordsieck) form y_k = dt^k/k! d^k r/dt^k the scheme reads
+
+    predict:  y_k^p = sum_{j>=k} C(j, k) y_j                  (Taylor series)
+    evaluate: forces at the predicted state (x^p, v^p, omega^p)
+    correct:  D = dt^2/2 (a(x^p, v^p) - a^p);   y_k = y_k^p + c_k D
+              c = (3/16, 251/360, 1, 11/18, 1/6, 1/60)        (velocity-dependent forces)
+
+Unscaled, the correction of the k-th derivative is ``c_k k! / (2 dt^(k-2)) (a - a^p)``. Rotation
+uses the same coefficients with omega as y_1 (the angular coordinate y_0 itself is never needed
+for spheres, whose inertia is isotropic). The orientation quaternion turns by the mean of the
+old and new omega over dt and is renormalised.
+
+The predictor writes only the evaluation arrays; the corrector recomputes the prediction from the
+unchanged state, so a step that halts before ``gear5_correct`` leaves the state untouched.
+"""
+
+import warp as wp
+
+from .orientation import rotate_orientation
+from .status import HALT_NON_FINITE, STATUS_HALT, STATUS_PARTICLE, run_halted, vec3_is_finite
+
+GEAR_C0 = wp.constant(3.0 / 16.0)
+GEAR_C1 = wp.constant(251.0 / 360.0)
+GEAR_C2 = wp.constant(1.0)
+GEAR_C3 = wp.constant(11.0 / 18.0)
+GEAR_C4 = wp.constant(1.0 / 6.0)
+GEAR_C5 = wp.constant(1.0 / 60.0)
+
+
+@wp.func
+def taylor5(x: wp.vec3, d1: wp.vec3, d2: wp.vec3, d3: wp.vec3, d4: wp.vec3, d5: wp.vec3, dt: float):
+    """x(t+dt) from x and its first five derivatives."""
+    return x + dt * (d1 + dt * (d2 / 2.0 + dt * (d3 / 6.0 + dt * (d4 / 24.0 + dt * d5 / 120.0))))
+
+
+@wp.func
+def taylor4(x: wp.vec3, d1: wp.vec3, d2: wp.vec3, d3: wp.vec3, d4: wp.vec3, dt: float):
+    return x + dt * (d1 + dt * (d2 / 2.0 + dt * (d3 / 6.0 + dt * d4 / 24.0)))
+
+
+@wp.func
+def taylor3(x: wp.vec3, d1: wp.vec3, d2: wp.vec3, d3: wp.vec3, dt: float):
+    return x + dt * (d1 + dt * (d2 / 2.0 + dt * d3 / 6.0))
+
+
+@wp.func
+def taylor2(x: wp.vec3, d1: wp.vec3, d2: wp.vec3, dt: float):
+    return x + dt * (d1 + dt * d2 / 2.0)
+
+
+@wp.kernel
+def gear5_predict(
+    # inputs
+    position_in: wp.array(dtype=wp.vec3),
+    velocity_in: wp.array(dtype=wp.vec3),
+    translational_derivatives_in: wp.array2d(dtype=wp.vec3),
+    angular_velocity_in: wp.array(dtype=wp.vec3),
+    rotational_derivatives_in: wp.array2d(dtype=wp.vec3),
+    status_in: wp.array(dtype=wp.int32),
+    # scalars
+    dt: float,
+    # outputs
+    position_out: wp.array(dtype=wp.vec3),
+    velocity_out: wp.array(dtype=wp.vec3),
+    angular_velocity_out: wp.array(dtype=wp.vec3),
+):
+    """Predicted x (m), v (m/s) and omega (rad/s) at t + dt, where forces are evaluated."""
+    i = wp.tid()
+    if run_halted(status_in):
+        return
+    a = translational_derivatives_in[0, i]
+    a1 = translational_derivatives_in[1, i]
+    a2 = translational_derivatives_in[2, i]
+    a3 = translational_derivatives_in[3, i]
+    position_out[i] = taylor5(position_in[i], velocity_in[i], a, a1, a2, a3, dt)
+    velocity_out[i] = taylor4(velocity_in[i], a, a1, a2, a3, dt)
+    b = rotational_derivatives_in[0, i]
+    b1 = rotational_derivatives_in[1, i]
+    b2 = rotational_derivatives_in[2, i]
+    b3 = rotational_derivatives_in[3, i]
+    angular_velocity_out[i] = taylor4(angular_velocity_in[i], b, b1, b2, b3, dt)
+
+
+@wp.kernel
+def gear5_correct(
+    # model
+    particle_mass: wp.array(dtype=float),
+    particle_inertia: wp.array(dtype=float),
+    # inputs
+    force_in: wp.array(dtype=wp.vec3),
+    torque_in: wp.array(dtype=wp.vec3),
+    # scalars
+    gravity: wp.vec3,
+    dt: float,
+    # outputs (read and written in place)
+    position: wp.array(dtype=wp.vec3),
+    velocity: wp.array(dtype=wp.vec3),
+    translational_derivatives: wp.array2d(dtype=wp.vec3),
+    angular_velocity: wp.array(dtype=wp.vec3),
+    rotational_derivatives: wp.array2d(dtype=wp.vec3),
+    orientation: wp.array(dtype=wp.quat),
+    status: wp.array(dtype=wp.int32),
+):
+    """Corrected state at t + dt from the force (N) and torque (N m) at the predicted state."""
+    i = wp.tid()
+    if run_halted(status):
+        return
+    x = position[i]
+    v = velocity[i]
+    a = translational_derivatives[0, i]
+    a1 = translational_derivatives[1, i]
+    a2 = translational_derivatives[2, i]
+    a3 = translational_derivatives[3, i]
+    x_p = taylor5(x, v, a, a1, a2, a3, dt)
+    v_p = taylor4(v, a, a1, a2, a3, dt)
+    a_p = taylor3(a, a1, a2, a3, dt)
+    a1_p = taylor2(a1, a2, a3, dt)
+    a2_p = a2 + dt * a3
+    a3_p = a3
+    delta = force_in[i] / particle_mass[i] + gravity - a_p
+    x_new = x_p + (GEAR_C0 * 0.5 * dt * dt) * delta
+    v_new = v_p + (GEAR_C1 * 0.5 * dt) * delta
+    position[i] = x_new
+    velocity[i] = v_new
+    translational_derivatives[0, i] = a_p + GEAR_C2 * delta
+    translational_derivatives[1, i] = a1_p + (GEAR_C3 * 3.0 / dt) * delta
+    translational_derivatives[2, i] = a2_p + (GEAR_C4 * 12.0 / (dt * dt)) * delta
+    translational_derivatives[3, i] = a3_p + (GEAR_C5 * 60.0 / (dt * dt * dt)) * delta
+
+    w = angular_velocity[i]
+    b = rotational_derivatives[0, i]
+    b1 = rotational_derivatives[1, i]
+    b2 = rotational_derivatives[2, i]
+    b3 = rotational_derivatives[3, i]
+    w_p = taylor4(w, b, b1, b2, b3, dt)
+    b_p = taylor3(b, b1, b2, b3, dt)
+    b1_p = taylor2(b1, b2, b3, dt)
+    b2_p = b2 + dt * b3
+    angular_delta = torque_in[i] / particle_inertia[i] - b_p
+    w_new = w_p + (GEAR_C1 * 0.5 * dt) * angular_delta
+    angular_velocity[i] = w_new
+    rotational_derivatives[0, i] = b_p + GEAR_C2 * angular_delta
+    rotational_derivatives[1, i] = b1_p + (GEAR_C3 * 3.0 / dt) * angular_delta
+    rotational_derivatives[2, i] = b2_p + (GEAR_C4 * 12.0 / (dt * dt)) * angular_delta
+    rotational_derivatives[3, i] = b3 + (GEAR_C5 * 60.0 / (dt * dt * dt)) * angular_delta
+    orientation[i] = rotate_orientation(orientation[i], 0.5 * (w + w_new), dt)
+
+    if not (vec3_is_finite(x_new) and vec3_is_finite(v_new) and vec3_is_finite(w_new)):
+        wp.atomic_max(status, STATUS_PARTICLE, i)
+        wp.atomic_max(status, STATUS_HALT, HALT_NON_FINITE)
+
+
+@wp.kernel
+def taylor_start_state(
+    # inputs
+    position_in: wp.array(dtype=wp.vec3),
+    velocity_in: wp.array(dtype=wp.vec3),
+    angular_velocity_in: wp.array(dtype=wp.vec3),
+    acceleration_in: wp.array(dtype=wp.vec3),
+    angular_acceleration_in: wp.array(dtype=wp.vec3),
+    # scalars
+    h: float,
+    # outputs
+    position_out: wp.array(dtype=wp.vec3),
+    velocity_out: wp.array(dtype=wp.vec3),
+    angular_velocity_out: wp.array(dtype=wp.vec3),
+):
+    """State at t0 + h from the second-order Taylor series, for the Gear start-up."""
+    i = wp.tid()
+    a = acceleration_in[i]
+    position_out[i] = position_in[i] + h * velocity_in[i] + (0.5 * h * h) * a
+    velocity_out[i] = velocity_in[i] + h * a
+    angular_velocity_out[i] = angular_velocity_in[i] + h * angular_acceleration_in[i]
+
+
+@wp.kernel
+def accelerations(
+    # model
+    particle_mass: wp.array(dtype=float),
+    particle_inertia: wp.array(dtype=float),
+    # inputs
+    force_in: wp.array(dtype=wp.vec3),
+    torque_in: wp.array(dtype=wp.vec3),
+    # scalars
+    gravity: wp.vec3,
+    # outputs
+    acceleration_out: wp.array(dtype=wp.vec3),
+    angular_acceleration_out: wp.array(dtype=wp.vec3),
+):
+    """a = F/m + g (m/s^2) and alpha = T/I (rad/s^2)."""
+    i = wp.tid()
+    acceleration_out[i] = force_in[i] / particle_mass[i] + gravity
+    angular_acceleration_out[i] = torque_in[i] / particle_inertia[i]
+
+
+@wp.kernel
+def gear5_start_derivatives(
+    # inputs: accelerations at t0 - h, t0, t0 + h along the Taylor trajectory
+    acceleration_before_in: wp.array(dtype=wp.vec3),
+    acceleration_in: wp.array(dtype=wp.vec3),
+    acceleration_after_in: wp.array(dtype=wp.vec3),
+    angular_acceleration_before_in: wp.array(dtype=wp.vec3),
+    angular_acceleration_in: wp.array(dtype=wp.vec3),
+    angular_acceleration_after_in: wp.array(dtype=wp.vec3),
+    # scalars
+    h: float,
+    # outputs
+    translational_derivatives_out: wp.array2d(dtype=wp.vec3),
+    rotational_derivatives_out: wp.array2d(dtype=wp.vec3),
+):
+    """Start-up rows from central differences of the acceleration with step h = dt.
+
+    Rows left at zero would cost the scheme its order (an O(dt^3) error in the third
+    derivative's row persists); central differences give da/dt to O(dt^2) and d2a/dt2 to O(dt),
+    which keeps every scaled row correct to O(dt^5). The fifth derivative starts at zero.
+    """
+    i = wp.tid()
+    a_minus = acceleration_before_in[i]
+    a0 = acceleration_in[i]
+    a_plus = acceleration_after_in[i]
+    translational_derivatives_out[0, i] = a0
+    translational_derivatives_out[1, i] = (a_plus - a_minus) / (2.0 * h)
+    translational_derivatives_out[2, i] = (a_plus - 2.0 * a0 + a_minus) / (h * h)
+    translational_derivatives_out[3, i] = wp.vec3(0.0)
+    b_minus = angular_acceleration_before_in[i]
+    b0 = angular_acceleration_in[i]
+    b_plus = angular_acceleration_after_in[i]
+    rotational_derivatives_out[0, i] = b0
+    rotational_derivatives_out[1, i] = (b_plus - b_minus) / (2.0 * h)
+    rotational_derivatives_out[2, i] = (b_plus - 2.0 * b0 + b_minus) / (h * h)
+    rotational_derivatives_out[3, i] = wp.vec3(0.0)

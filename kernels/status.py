@@ -1,0 +1,33 @@
+"""Device-side run status: one small int32 array, written by kernels, read by the host between frames.
+
+Kernels never raise; they record why a run must halt and every later kernel of the frame
+returns at once, so the last *completed* step stays a consistent state (the integrators write
+the dynamic state only in their ``correct`` kernel, after all contacts of the step were found).
+"""
+
+import warp as wp
+
+# Index of each entry in the status array.
+STATUS_HALT = wp.constant(0)
+"""Halt code (0: running). Set with atomic_max so the most severe reason wins."""
+STATUS_REQUIRED_CAPACITY = wp.constant(1)
+"""Largest number of contact slots any particle needed (atomic_max)."""
+STATUS_PARTICLE = wp.constant(2)
+"""Index of a particle involved in the halt (atomic_max), for the error message."""
+STATUS_SIZE = 4
+
+HALT_NONE = wp.constant(0)
+HALT_CONTACT_OVERFLOW = wp.constant(1)
+"""A particle had more contacts than the contact table's capacity: grow it and redo the step."""
+HALT_NON_FINITE = wp.constant(2)
+"""A position or velocity became NaN or infinite: the run cannot go on."""
+
+
+@wp.func
+def run_halted(status: wp.array(dtype=wp.int32)):
+    return status[STATUS_HALT] != HALT_NONE
+
+
+@wp.func
+def vec3_is_finite(v: wp.vec3):
+    return wp.isfinite(v[0]) and wp.isfinite(v[1]) and wp.isfinite(v[2])

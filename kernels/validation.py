@@ -1,0 +1,43 @@
+"""Checks of a scene before it runs (initial overlaps)."""
+
+import warp as wp
+
+
+@wp.kernel
+def largest_initial_overlap(
+    # model
+    grid: wp.uint64,
+    other_position: wp.array(dtype=wp.vec3d),
+    other_radius: wp.array(dtype=wp.float64),
+    # inputs
+    position_in: wp.array(dtype=wp.vec3),
+    position_exact_in: wp.array(dtype=wp.vec3d),
+    radius_in: wp.array(dtype=wp.float64),
+    # scalars
+    search_radius: float,
+    same_set: int,
+    # outputs
+    partner_out: wp.array(dtype=wp.int32),
+    overlap_out: wp.array(dtype=wp.float64),
+):
+    """For each sphere, the partner (index into ``other_*``) it overlaps most, or -1; overlap in m.
+
+    Candidates come from the float32 grid searched with a radius widened by the caller; the
+    overlap itself is computed in float64 from the positions as given.
+    """
+    i = wp.tid()
+    best = int(-1)
+    best_overlap = wp.float64(0.0)
+    x = position_exact_in[i]
+    r = radius_in[i]
+    query = wp.hash_grid_query(grid, position_in[i], search_radius)
+    j = int(0)
+    while wp.hash_grid_query_next(query, j):
+        if same_set != 0 and j == i:
+            continue
+        overlap = r + other_radius[j] - wp.length(x - other_position[j])
+        if overlap > best_overlap:
+            best_overlap = overlap
+            best = j
+    partner_out[i] = best
+    overlap_out[i] = best_overlap

@@ -1,0 +1,247 @@
+"""Python builder API: describe a scene on the host, then ``finalize`` it onto a device.
+
+    builder = SceneBuilder(gravity=(0, 0, -9.81))
+    builder.add_material("glass", density=2500, normal_stiffness=1e5, restitution=0.9, friction=0.5)
+    builder.add_particle("glass", radius=0.005, position=(0, 0, 0.1))
+    builder.add_plane(point=(0, 0, 0), normal=(0, 0, 1), material="glass")
+    model = builder.finalize("cpu")
+
+Scene files (``warpdem.scene_file``) and the tests both build through this class. Every method
+checks its arguments and raises :class:`~warpdem.errors.SceneError` naming the argument.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import schema
+from .errors import SceneError
+from .materials import Material, make_material, validate_pair_overrides
+
+WALL_TYPES = ("plane", "cylinder", "spheres")
+CYLINDER_SIDES = ("inside", "outside")
+
+
+@dataclass
+class RigidMotion:
+    """Prescribed rigid motion of a wall: x(t) = c0 + v t + R(omega t) (x0 - c0)."""
+
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """Translation velocity v, m/s."""
+    angular_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """Angular velocity omega, rad/s (direction: axis, right-handed)."""
+    rotation_center: np.ndarray | None = None
+    """A point c0 on the rotation axis at t = 0, m (default: the wall's own reference point)."""
+
+
+@dataclass
+class WallSpec:
+    """One wall as described on the host (``Model`` holds the device copy)."""
+
+    kind: str
+    material: str
+    point: np.ndarray
+    """Plane: a point on it; cylinder: a point on the axis; spheres: their centroid (m)."""
+    direction: np.ndarray
+    """Plane: unit normal towards the particles; cylinder: unit axis; spheres: unused."""
+    motion: RigidMotion
+    radius: float = 0.0
+    """Cylinder radius, m."""
+    side: str = "inside"
+    sphere_positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    """Wall-sphere centres at t = 0, m, shape (M, 3)."""
+    sphere_radii: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """Wall-sphere radii, m, shape (M,)."""
+    label: str = ""
+
+    @property
+    def rotation_center(self) -> np.ndarray:
+        c = self.motion.rotation_center
+        return self.point if c is None else c
+
+
+@dataclass
+class ParticleBlock:
+    """Particles added by one call (a scene-file entry), kept for error messages."""
+
+    label: str
+    first: int
+    count: int
+
+
+class SceneBuilder:
+    """Collects materials, material-pair overrides, particles, walls and gravity."""
+
+    def __init__(self, gravity=(0.0, 0.0, -9.81)):
+        self.materials: dict[str, Material] = {}
+        self.pair_overrides: dict[frozenset, dict] = {}
+        self.walls: list[WallSpec] = []
+        self.blocks: list[ParticleBlock] = []
+        self.gravity = schema.vec3(gravity, "gravity", "m/s^2")
+        self._radius: list[np.ndarray] = []
+        self._material: list[np.ndarray] = []
+        self._position: list[np.ndarray] = []
+        self._velocity: list[np.ndarray] = []
+        self._angular_velocity: list[np.ndarray] = []
+        self._count = 0
+
+    # --- materials ---------------------------------------------------------------------------
+    def add_material(self, name: str, **properties) -> Material:
+        """Define a material; keys and units in :mod:`warpdem.materials`."""
+        if name in self.materials:
+            raise SceneError(f"material '{name}' is defined twice", key=f"materials.{name}")
+        try:
+            material = make_material(name, **properties)
+        except SceneError as error:
+            raise error.located(key=f"materials.{name}") from None
+        self.materials[name] = material
+        return material
+
+    def set_material_pair(self, material_a: str, material_b: str, **properties) -> None:
+        """Override pair properties of (a, b) (see :data:`warpdem.materials.PAIR_KEYS`)."""
+        for name in (material_a, material_b):
+            self._check_material(name, "materials")
+        key = frozenset((material_a, material_b))
+        if key in self.pair_overrides:
+            raise SceneError(f"the pair ('{material_a}', '{material_b}') is given twice", key="materials")
+        self.pair_overrides[key] = validate_pair_overrides(properties)
+
+    def _check_material(self, name, key: str = "material") -> str:
+        if not isinstance(name, str):
+            raise SceneError(f"must be a material name (string), got {name!r}", key=key)
+        if name not in self.materials:
+            known = ", ".join(self.materials) or "none defined yet"
+            raise SceneError(f"unknown material '{name}'{schema.suggestion(name, self.materials)}; defined: {known}", key=key)
+        return name
+
+    # --- particles ---------------------------------------------------------------------------
+    @property
+    def particle_count(self) -> int:
+        return self._count
+
+    def add_particle(self, material: str, radius: float, position, velocity=(0.0, 0.0, 0.0),
+                     angular_velocity=(0.0, 0.0, 0.0), label: str | None = None) -> int:
+        """Add one sphere; returns its stable id."""
+        first = self.add_particles(material, radius, [schema.vec3(position, "position", "m")],
+                                   velocities=[schema.vec3(velocity, "velocity", "m/s")],
+                                   angular_velocities=[schema.vec3(angular_velocity, "angular_velocity", "rad/s")],
+                                   label=label)
+        return int(first[0])
+
+    def add_particles(self, material: str, radius, positions, velocities=None, angular_velocities=None,
+                      label: str | None = None) -> np.ndarray:
+        """Add spheres of one material; ``radius`` is one value or one per sphere. Returns their ids."""
+        self._check_material(material)
+        position = schema.points(positions, "position")
+        count = position.shape[0]
+        if np.ndim(radius) == 0:
+            radii = np.full(count, schema.positive(radius, "radius", "m"))
+        else:
+            radii = np.asarray(radius, dtype=np.float64)
+            if radii.shape != (count,):
+                raise SceneError(f"must be one radius or one per particle ({count}), got shape {radii.shape}", key="radius")
+            bad = np.flatnonzero(~(np.isfinite(radii) & (radii > 0)))
+            if bad.size:
+                raise SceneError(f"{radii[bad[0]]!r} is not allowed: must be a number > 0 m", key="radius")
+        velocity = self._per_particle(velocities, count, "velocity")
+        angular_velocity = self._per_particle(angular_velocities, count, "angular_velocity")
+        material_index = list(self.materials).index(material)
+        self._radius.append(radii)
+        self._material.append(np.full(count, material_index, dtype=np.int32))
+        self._position.append(position)
+        self._velocity.append(velocity)
+        self._angular_velocity.append(angular_velocity)
+        ids = np.arange(self._count, self._count + count)
+        self.blocks.append(ParticleBlock(label or f"particles added as block {len(self.blocks)}", self._count, count))
+        self._count += count
+        return ids
+
+    @staticmethod
+    def _per_particle(values, count: int, key: str) -> np.ndarray:
+        if values is None:
+            return np.zeros((count, 3))
+        array = schema.points(values, key, "SI")
+        if array.shape[0] == 1 and count != 1:
+            array = np.repeat(array, count, axis=0)
+        if array.shape[0] != count:
+            raise SceneError(f"must be one vector or one per particle ({count}), got {array.shape[0]}", key=key)
+        return array
+
+    def particle_label(self, index: int) -> str:
+        """Which scene entry particle ``index`` came from (for error messages)."""
+        for block in self.blocks:
+            if block.first <= index < block.first + block.count:
+                if block.count == 1:
+                    return block.label
+                return f"{block.label}, particle {index - block.first}"
+        return f"particle {index}"
+
+    def particle_arrays(self) -> dict[str, np.ndarray]:
+        """Host arrays of all particles so far (float64, SI units)."""
+        def cat(parts, shape, dtype):
+            return np.concatenate(parts).astype(dtype) if parts else np.zeros(shape, dtype=dtype)
+        return dict(
+            radius=cat(self._radius, (0,), np.float64),
+            material=cat(self._material, (0,), np.int32),
+            position=cat(self._position, (0, 3), np.float64),
+            velocity=cat(self._velocity, (0, 3), np.float64),
+            angular_velocity=cat(self._angular_velocity, (0, 3), np.float64),
+        )
+
+    # --- walls -------------------------------------------------------------------------------
+    def _motion(self, velocity, angular_velocity, rotation_center) -> RigidMotion:
+        return RigidMotion(
+            velocity=schema.vec3(velocity, "velocity", "m/s"),
+            angular_velocity=schema.vec3(angular_velocity, "angular_velocity", "rad/s"),
+            rotation_center=None if rotation_center is None else schema.vec3(rotation_center, "rotation_center", "m"),
+        )
+
+    def add_plane(self, point, normal, material: str, velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0),
+                  rotation_center=None, label: str | None = None) -> int:
+        """Infinite plane; ``normal`` points to the particles' side (behind it is solid)."""
+        wall = WallSpec("plane", self._check_material(material), schema.vec3(point, "point", "m"),
+                        schema.unit_vector(normal, "normal"), self._motion(velocity, angular_velocity, rotation_center),
+                        label=label or f"wall {len(self.walls)} (plane)")
+        self.walls.append(wall)
+        return len(self.walls) - 1
+
+    def add_cylinder(self, axis_point, axis, radius: float, material: str, side: str = "inside",
+                     velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0), rotation_center=None,
+                     label: str | None = None) -> int:
+        """Infinite circular cylinder; ``side="inside"``: particles inside (a drum)."""
+        wall = WallSpec("cylinder", self._check_material(material), schema.vec3(axis_point, "axis_point", "m"),
+                        schema.unit_vector(axis, "axis"), self._motion(velocity, angular_velocity, rotation_center),
+                        radius=schema.positive(radius, "radius", "m"), side=schema.string(side, "side", CYLINDER_SIDES),
+                        label=label or f"wall {len(self.walls)} (cylinder)")
+        self.walls.append(wall)
+        return len(self.walls) - 1
+
+    def add_wall_spheres(self, positions, radius, material: str, velocity=(0.0, 0.0, 0.0),
+                         angular_velocity=(0.0, 0.0, 0.0), rotation_center=None, label: str | None = None) -> int:
+        """A rigid set of kinematic wall spheres (infinite mass) moving together."""
+        centers = schema.points(positions, "positions")
+        if centers.shape[0] == 0:
+            raise SceneError("must hold at least one wall sphere", key="positions")
+        if np.ndim(radius) == 0:
+            radii = np.full(centers.shape[0], schema.positive(radius, "radius", "m"))
+        else:
+            radii = np.asarray(radius, dtype=np.float64)
+            if radii.shape != (centers.shape[0],) or not np.all(np.isfinite(radii) & (radii > 0)):
+                raise SceneError("must be one radius > 0 or one per wall sphere", key="radius")
+        wall = WallSpec("spheres", self._check_material(material), centers.mean(axis=0), np.array([0.0, 0.0, 1.0]),
+                        self._motion(velocity, angular_velocity, rotation_center),
+                        sphere_positions=centers, sphere_radii=radii,
+                        label=label or f"wall {len(self.walls)} (spheres)")
+        self.walls.append(wall)
+        return len(self.walls) - 1
+
+    # --- finalize ----------------------------------------------------------------------------
+    def finalize(self, device=None, check_overlaps: bool = True):
+        """Copy the scene onto ``device`` as a static :class:`~warpdem.model.Model`."""
+        from .model import Model
+
+        if self._count == 0:
+            raise SceneError("the scene has no particles", key="particles")
+        return Model.from_builder(self, device, check_overlaps=check_overlaps)

@@ -1,0 +1,45 @@
+"""Choosing the Warp device: "auto" (first CUDA device, else the CPU), "cpu", "cuda", "cuda:N"."""
+
+from __future__ import annotations
+
+import re
+
+import warp as wp
+
+from .errors import SceneError
+
+DEVICE_CHOICES = ('"auto"', '"cpu"', '"cuda"', '"cuda:N"')
+
+
+def quiet_warp() -> None:
+    """Silence Warp's start-up banner and per-module load lines (Warp < 1.19: quiet; >= 1.19: log_level)."""
+    wp.config.quiet = True
+    if hasattr(wp, "LOG_WARNING"):
+        wp.config.log_level = wp.LOG_WARNING
+
+
+def resolve_device(device=None):
+    """A Warp device from a user choice; None means "auto"."""
+    if device is None or device == "auto":
+        return wp.get_device("cuda:0") if wp.get_cuda_device_count() > 0 else wp.get_device("cpu")
+    if hasattr(device, "is_cuda") and hasattr(device, "alias"):  # already a warp Device
+        return device
+    if not isinstance(device, str) or not re.fullmatch(r"cpu|cuda(:\d+)?", device):
+        raise SceneError(f"{device!r} is not allowed; allowed: {', '.join(DEVICE_CHOICES)}", key="simulation.device")
+    if device.startswith("cuda"):
+        count = wp.get_cuda_device_count()
+        wanted = int(device.split(":")[1]) if ":" in device else 0
+        if wanted >= count:
+            have = f"{count} CUDA device(s)" if count else "no CUDA device (no GPU or no driver)"
+            raise SceneError(f"{device!r} was asked for but this machine has {have}; use \"cpu\" or \"auto\"",
+                             key="simulation.device")
+        device = f"cuda:{wanted}"
+    return wp.get_device(device)
+
+
+def describe_device(device) -> str:
+    """E.g. 'cuda:0 (NVIDIA H100 80GB HBM3)' or 'cpu'."""
+    device = wp.get_device(device)
+    if device.is_cuda:
+        return f"{device.alias} ({device.name})"
+    return "cpu"

@@ -1,0 +1,82 @@
+"""Force stage on the host side: wall poses, neighbour grid and the contact-force kernel.
+
+It meets the integrators only through arrays: it reads an evaluation state (position, velocity,
+angular velocity) and a contact table and writes force, torque and the next contact table.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from .contacts import Contacts
+from .kernels.contact_forces import particle_contact_forces
+from .kernels.wall_motion import update_wall_poses
+from .model import Model, hash_grid_dims
+
+
+class ContactForces:
+    """Evaluates contact forces of all particles; launches only, never waits for the device."""
+
+    force: wp.array
+    """Contact force on each particle, N, vec3 (N,)."""
+    torque: wp.array
+    """Contact torque on each particle about its centre, N m, vec3 (N,)."""
+    elastic_energy: wp.array
+    """Elastic energy share of each particle (written on request), J, float32 (N,)."""
+    wall_center: wp.array
+    """Current rotation centre c(t) of each wall, m, vec3 (W,)."""
+    wall_rotation: wp.array
+    """Current rotation q(t) of each wall, quat (W,)."""
+
+    def __init__(self, model: Model):
+        self.model = model
+        n = model.particle_count
+        with wp.ScopedDevice(model.device):
+            dims = hash_grid_dims(n)
+            self.grid = wp.HashGrid(dims, dims, dims)
+            self.grid.reserve(n)
+            self.force = wp.zeros(n, dtype=wp.vec3)
+            self.torque = wp.zeros(n, dtype=wp.vec3)
+            self.elastic_energy = wp.zeros(n, dtype=float)
+            self.wall_center = wp.zeros(model.wall_count, dtype=wp.vec3)
+            self.wall_rotation = wp.zeros(model.wall_count, dtype=wp.quat)
+        # Cells as wide as the largest query distance: a query spans at most 3 cells per axis.
+        self.cell_width = 2.0 * model.max_particle_radius + model.event_reach
+
+    def update_walls(self, time: wp.array, time_offset: float) -> None:
+        """Wall poses at ``time[0] + time_offset`` (s)."""
+        m = self.model
+        if m.wall_count:
+            wp.launch(update_wall_poses, m.wall_count,
+                      inputs=[m.wall_center_initial, m.wall_velocity, m.wall_angular_velocity, time,
+                              wp.float64(time_offset)],
+                      outputs=[self.wall_center, self.wall_rotation], device=m.device)
+
+    def evaluate(self, position: wp.array, velocity: wp.array, angular_velocity: wp.array, time: wp.array,
+                 time_offset: float, contacts_in: Contacts, contacts_out: Contacts, history_dt: float,
+                 status: wp.array, transition_weight: float = -1.0, compute_energy: bool = False) -> None:
+        """Forces at the given state, with walls posed at ``time[0] + time_offset``.
+
+        ``transition_weight`` is the integrator's weight of the contact-event correction (< 0 for
+        none: measurements, start-up evaluations); ``history_dt`` (s) advances the springs.
+        Reads the history of ``contacts_in`` and writes the new table into ``contacts_out``.
+        """
+        m = self.model
+        self.update_walls(time, time_offset)
+        self.grid.build(position, self.cell_width)
+        wp.launch(
+            particle_contact_forces,
+            m.particle_count,
+            inputs=[
+                m.particle_radius, m.particle_mass, m.particle_material, m.particle_id, m.material_count,
+                m.pair_parameters, m.wall_kind, m.wall_material, m.wall_point, m.wall_direction, m.wall_radius,
+                m.wall_side, m.wall_center_initial, m.wall_velocity, m.wall_angular_velocity, m.wall_sphere_grid,
+                m.wall_sphere_first, m.wall_sphere_max_radius, m.wall_sphere_position, m.wall_sphere_radius,
+                self.grid.id, position, velocity, angular_velocity, self.wall_center, self.wall_rotation,
+                contacts_in.count, contacts_in.partner, contacts_in.tangential_displacement,
+                m.max_particle_radius, m.event_reach, history_dt, transition_weight, 1 if compute_energy else 0,
+            ],
+            outputs=[contacts_out.count, contacts_out.partner, contacts_out.tangential_displacement,
+                     self.force, self.torque, self.elastic_energy, status],
+            device=m.device,
+        )

@@ -1,0 +1,137 @@
+"""Integrators with one interface: ``start``, ``predict``, ``correct``.
+
+A step is: ``predict`` writes the evaluation state (where forces are evaluated, at time
+t + ``evaluation_time_offset`` dt), the force stage reads it, ``correct`` advances the state.
+Only ``correct`` writes the state, so a step that halts before it leaves the state as it was.
+
+* ``gear5`` (default): 6-value Gear predictor-corrector, 5th order (``kernels/gear5.py``).
+* ``verlet``: velocity Verlet (``kernels/verlet.py``).
+* ``euler``: semi-implicit Euler (``kernels/euler.py``).
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from .kernels import euler, gear5, verlet
+
+
+class EvaluationState:
+    """Where the forces of a step are evaluated (written by ``predict``)."""
+
+    position: wp.array
+    """Predicted position, m, vec3 (N,)."""
+    velocity: wp.array
+    """Predicted velocity, m/s, vec3 (N,)."""
+    angular_velocity: wp.array
+    """Predicted angular velocity, rad/s, vec3 (N,)."""
+
+    def __init__(self, particle_count: int, device):
+        with wp.ScopedDevice(device):
+            self.position = wp.zeros(particle_count, dtype=wp.vec3)
+            self.velocity = wp.zeros(particle_count, dtype=wp.vec3)
+            self.angular_velocity = wp.zeros(particle_count, dtype=wp.vec3)
+
+
+class Integrator:
+    name: str
+    derivative_rows: int
+    """Rows of ``State.translational_derivatives`` / ``rotational_derivatives`` it needs."""
+    evaluation_time_offset: float
+    """Forces of a step are evaluated at t + evaluation_time_offset * dt."""
+    transition_weight: float
+    """Where in a step the scheme puts a force jump seen between two force samples, as a
+    fraction of the step (the contact-event correction of ``kernels/contact_forces.py``)."""
+    predict_kernel: wp.Kernel
+    correct_kernel: wp.Kernel
+    modules = ()
+
+    def predict(self, state, evaluation: EvaluationState, dt: float, status: wp.array) -> None:
+        wp.launch(self.predict_kernel, state.particle_count,
+                  inputs=[state.position, state.velocity, state.translational_derivatives, state.angular_velocity,
+                          state.rotational_derivatives, status, dt],
+                  outputs=[evaluation.position, evaluation.velocity, evaluation.angular_velocity],
+                  device=state.position.device)
+
+    def correct(self, model, state, force: wp.array, torque: wp.array, dt: float, status: wp.array) -> None:
+        wp.launch(self.correct_kernel, state.particle_count,
+                  inputs=[model.particle_mass, model.particle_inertia, force, torque, wp.vec3(*model.gravity), dt],
+                  outputs=[state.position, state.velocity, state.translational_derivatives, state.angular_velocity,
+                           state.rotational_derivatives, state.orientation, status],
+                  device=state.position.device)
+
+    def start(self, simulation) -> None:
+        """Fill the derivative rows at t0 from the initial state (nothing to do by default)."""
+
+
+def _accelerations(simulation, acceleration: wp.array, angular_acceleration: wp.array) -> None:
+    model = simulation.model
+    wp.launch(gear5.accelerations, model.particle_count,
+              inputs=[model.particle_mass, model.particle_inertia, simulation.forces.force, simulation.forces.torque,
+                      wp.vec3(*model.gravity)],
+              outputs=[acceleration, angular_acceleration], device=model.device)
+
+
+class Gear5Integrator(Integrator):
+    name = "gear5"
+    derivative_rows = 4
+    evaluation_time_offset = 1.0
+    transition_weight = 0.5
+    predict_kernel = gear5.gear5_predict
+    correct_kernel = gear5.gear5_correct
+    modules = (gear5,)
+
+    def start(self, simulation) -> None:
+        """Rows from forces at t0 - dt, t0, t0 + dt along the Taylor trajectory (see ``gear5``)."""
+        model, state, dt = simulation.model, simulation.state, simulation.dt
+        n = model.particle_count
+        with wp.ScopedDevice(model.device):
+            acc = [wp.zeros(n, dtype=wp.vec3) for _ in range(3)]
+            ang = [wp.zeros(n, dtype=wp.vec3) for _ in range(3)]
+        simulation.evaluate_now(state.position, state.velocity, state.angular_velocity, 0.0, 0.0)
+        _accelerations(simulation, acc[1], ang[1])
+        evaluation = simulation.evaluation
+        for index, h in ((0, -dt), (2, dt)):
+            wp.launch(gear5.taylor_start_state, n,
+                      inputs=[state.position, state.velocity, state.angular_velocity, acc[1], ang[1], h],
+                      outputs=[evaluation.position, evaluation.velocity, evaluation.angular_velocity],
+                      device=model.device)
+            simulation.evaluate_now(evaluation.position, evaluation.velocity, evaluation.angular_velocity, h, h)
+            _accelerations(simulation, acc[index], ang[index])
+        wp.launch(gear5.gear5_start_derivatives, n, inputs=[*acc, *ang, dt],
+                  outputs=[state.translational_derivatives, state.rotational_derivatives], device=model.device)
+
+
+class VelocityVerletIntegrator(Integrator):
+    name = "verlet"
+    derivative_rows = 1
+    evaluation_time_offset = 1.0
+    transition_weight = 0.5
+    predict_kernel = verlet.verlet_predict
+    correct_kernel = verlet.verlet_correct
+    modules = (verlet,)
+
+    def start(self, simulation) -> None:
+        """The acceleration row from the forces at t0."""
+        state = simulation.state
+        simulation.evaluate_now(state.position, state.velocity, state.angular_velocity, 0.0, 0.0)
+        _accelerations(simulation, state.translational_derivatives.flatten(), state.rotational_derivatives.flatten())
+
+
+class SemiImplicitEulerIntegrator(Integrator):
+    name = "euler"
+    derivative_rows = 0
+    evaluation_time_offset = 0.0
+    transition_weight = 0.0
+    predict_kernel = euler.euler_predict
+    correct_kernel = euler.euler_correct
+    modules = (euler,)
+
+
+INTEGRATORS = {cls.name: cls for cls in (Gear5Integrator, VelocityVerletIntegrator, SemiImplicitEulerIntegrator)}
+
+
+def make_integrator(name: str) -> Integrator:
+    from . import schema
+
+    return INTEGRATORS[schema.string(name, "simulation.integrator", INTEGRATORS)]()

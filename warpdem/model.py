@@ -1,0 +1,262 @@
+"""The static part of a simulation on the device: particles' constants, pair table, walls."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+from .device import resolve_device
+from .errors import SceneError
+from .kernels.contact_law import PairParameters
+from .kernels.geometry import WALL_CYLINDER, WALL_PLANE, WALL_SPHERES
+from .kernels.validation import largest_initial_overlap
+from .materials import PairProperties, pair_table
+
+INITIAL_OVERLAP_TOLERANCE = 1e-9
+"""Initial overlaps up to this fraction of the smaller radius are taken as touching (float64 rounding)."""
+EVENT_REACH_FRACTION = 0.05
+"""Event reach as a fraction of the smallest radius (see ``Model.event_reach``)."""
+
+_WALL_KIND_CODES = {"plane": WALL_PLANE, "cylinder": WALL_CYLINDER, "spheres": WALL_SPHERES}
+
+
+def hash_grid_dims(point_count: int) -> int:
+    """Cells per axis of a hash grid for this many points (about one cell per point, 4 to 256)."""
+    return int(min(256, max(4, math.ceil(point_count ** (1.0 / 3.0)))))
+
+
+class Model:
+    """Static device arrays of a scene; made by :meth:`warpdem.builder.SceneBuilder.finalize`.
+
+    Particle arrays have shape (N,), N = ``particle_count``; wall arrays shape (W,), W =
+    ``wall_count``; wall-sphere arrays shape (S,), S = ``wall_sphere_count``.
+    """
+
+    device: "wp.Device"
+    particle_count: int
+    particle_radius: wp.array
+    """Radius R, m, float32 (N,)."""
+    particle_mass: wp.array
+    """Mass m = density 4/3 pi R^3, kg, float32 (N,)."""
+    particle_inertia: wp.array
+    """Moment of inertia of a solid sphere 2/5 m R^2, kg m^2, float32 (N,)."""
+    particle_material: wp.array
+    """Material index into ``material_names``, int32 (N,)."""
+    particle_id: wp.array
+    """Stable id (key of the contact history), int32 (N,)."""
+    max_particle_radius: float
+    """Largest particle radius, m."""
+    min_particle_radius: float
+    """Smallest particle radius, m."""
+    event_reach: float
+    """How far beyond touching (m) the force stage still looks at a partner, to correct the
+    impulse of a contact that broke during the step: EVENT_REACH_FRACTION of the smallest radius,
+    far more than a contact separates in one step at >= 10 steps per contact."""
+    material_names: list[str]
+    pair_parameters: wp.array
+    """Material-pair table, ``PairParameters`` (M*M,), entry a*M + b."""
+    pair_table: list[PairProperties]
+    """Host copy of the pair table."""
+    wall_count: int
+    wall_kind: wp.array
+    """WALL_PLANE, WALL_CYLINDER or WALL_SPHERES, int32 (W,)."""
+    wall_material: wp.array
+    """Material index, int32 (W,)."""
+    wall_point: wp.array
+    """Plane point / cylinder axis point at t = 0, m, vec3 (W,)."""
+    wall_direction: wp.array
+    """Plane unit normal (towards the particles) / cylinder unit axis at t = 0, vec3 (W,)."""
+    wall_radius: wp.array
+    """Cylinder radius, m, float32 (W,)."""
+    wall_side: wp.array
+    """+1: particles inside the cylinder, -1: outside, float32 (W,)."""
+    wall_center_initial: wp.array
+    """Rotation centre c0 at t = 0, m, vec3 (W,)."""
+    wall_velocity: wp.array
+    """Translation velocity, m/s, vec3 (W,)."""
+    wall_angular_velocity: wp.array
+    """Angular velocity about the axis through c(t), rad/s, vec3 (W,)."""
+    wall_sphere_grid: wp.array
+    """Hash-grid id of each sphere wall's spheres in the wall's t = 0 frame (0 for others), uint64 (W,)."""
+    wall_sphere_first: wp.array
+    """Index of each sphere wall's first sphere in the wall-sphere arrays, int32 (W,)."""
+    wall_sphere_max_radius: wp.array
+    """Largest sphere radius of each sphere wall, m, float32 (W,)."""
+    wall_sphere_count: int
+    wall_sphere_position: wp.array
+    """Wall-sphere centres at t = 0, m, vec3 (S,)."""
+    wall_sphere_radius: wp.array
+    """Wall-sphere radii, m, float32 (S,)."""
+    wall_sphere_wall: wp.array
+    """Wall index of each wall sphere, int32 (S,)."""
+    gravity: np.ndarray
+    """Gravitational acceleration, m/s^2, (3,) float64 on the host."""
+
+    @classmethod
+    def from_builder(cls, builder, device=None, check_overlaps: bool = True) -> "Model":
+        self = cls()
+        self.device = resolve_device(device)
+        self.builder = builder
+        self.material_names = list(builder.materials)
+        materials = list(builder.materials.values())
+        self.pair_table = pair_table(materials, builder.pair_overrides)
+        self.gravity = np.asarray(builder.gravity, dtype=np.float64)
+        host = builder.particle_arrays()
+        self.initial = host
+        n = host["radius"].shape[0]
+        self.particle_count = n
+        density = np.array([materials[k].density for k in host["material"]], dtype=np.float64)
+        mass = density * (4.0 / 3.0) * math.pi * host["radius"] ** 3
+        self.particle_mass_host = mass
+        self.particle_inertia_host = 0.4 * mass * host["radius"] ** 2
+        self.max_particle_radius = float(host["radius"].max())
+        self.min_particle_radius = float(host["radius"].min())
+        self.event_reach = EVENT_REACH_FRACTION * self.min_particle_radius
+        with wp.ScopedDevice(self.device):
+            self.particle_radius = wp.array(host["radius"], dtype=float)
+            self.particle_mass = wp.array(mass, dtype=float)
+            self.particle_inertia = wp.array(self.particle_inertia_host, dtype=float)
+            self.particle_material = wp.array(host["material"], dtype=wp.int32)
+            self.particle_id = wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32)
+            self.pair_parameters = wp.array([_device_pair(p) for p in self.pair_table], dtype=PairParameters)
+            self._build_walls(builder.walls)
+        if check_overlaps:
+            self.check_initial_overlaps()
+        return self
+
+    @property
+    def material_count(self) -> int:
+        return len(self.material_names)
+
+    def pair(self, material_a: str, material_b: str) -> PairProperties:
+        """The pair-table entry of two materials, by name."""
+        a, b = self.material_names.index(material_a), self.material_names.index(material_b)
+        return self.pair_table[a * self.material_count + b]
+
+    def _build_walls(self, walls) -> None:
+        self.walls = walls
+        self.wall_count = len(walls)
+        index = {name: k for k, name in enumerate(self.material_names)}
+        sphere_first, sphere_max, sphere_positions, sphere_radii, sphere_wall = [], [], [], [], []
+        first = 0
+        for w, wall in enumerate(walls):
+            sphere_first.append(first)
+            count = wall.sphere_positions.shape[0]
+            sphere_max.append(float(wall.sphere_radii.max()) if count else 0.0)
+            sphere_positions.append(wall.sphere_positions)
+            sphere_radii.append(wall.sphere_radii)
+            sphere_wall.append(np.full(count, w, dtype=np.int32))
+            first += count
+        self.wall_sphere_count = first
+        vec = lambda rows: wp.array(np.asarray(rows, dtype=np.float64).reshape(-1, 3), dtype=wp.vec3)  # noqa: E731
+        self.wall_kind = wp.array([_WALL_KIND_CODES[w.kind] for w in walls], dtype=wp.int32)
+        self.wall_material = wp.array([index[w.material] for w in walls], dtype=wp.int32)
+        self.wall_point = vec([w.point for w in walls])
+        self.wall_direction = vec([w.direction for w in walls])
+        self.wall_radius = wp.array([w.radius for w in walls], dtype=float)
+        self.wall_side = wp.array([1.0 if w.side == "inside" else -1.0 for w in walls], dtype=float)
+        self.wall_center_initial = vec([w.rotation_center for w in walls])
+        self.wall_velocity = vec([w.motion.velocity for w in walls])
+        self.wall_angular_velocity = vec([w.motion.angular_velocity for w in walls])
+        self.wall_sphere_first = wp.array(sphere_first, dtype=wp.int32)
+        self.wall_sphere_max_radius = wp.array(sphere_max, dtype=float)
+        cat = lambda parts, shape: np.concatenate(parts) if parts else np.zeros(shape)  # noqa: E731
+        self.wall_sphere_position_host = cat(sphere_positions, (0, 3))
+        self.wall_sphere_radius_host = cat(sphere_radii, (0,))
+        self.wall_sphere_position = vec(self.wall_sphere_position_host)
+        self.wall_sphere_radius = wp.array(self.wall_sphere_radius_host, dtype=float)
+        self.wall_sphere_wall = wp.array(cat(sphere_wall, (0,)).astype(np.int32), dtype=wp.int32)
+        # Each sphere wall gets a grid over its spheres in its own t = 0 frame, built once.
+        self._wall_sphere_grids = {}
+        grid_ids = []
+        for w, wall in enumerate(walls):
+            count = wall.sphere_positions.shape[0]
+            if count == 0:
+                grid_ids.append(0)
+                continue
+            dims = hash_grid_dims(count)
+            grid = wp.HashGrid(dims, dims, dims)
+            points = wp.array(wall.sphere_positions, dtype=wp.vec3)
+            grid.build(points, self.max_particle_radius + sphere_max[w] + self.event_reach)
+            self._wall_sphere_grids[w] = (grid, points)  # the grid keeps no reference to its points
+            grid_ids.append(grid.id)
+        self.wall_sphere_grid = wp.array(np.array(grid_ids, dtype=np.uint64), dtype=wp.uint64)
+
+    # --- checks ------------------------------------------------------------------------------
+    def check_initial_overlaps(self) -> None:
+        """Refuse initial positions where spheres overlap each other, a wall or a wall sphere."""
+        host = self.initial
+        position, radius = host["position"], host["radius"]
+        n = self.particle_count
+        label = self.builder.particle_label
+        with wp.ScopedDevice(self.device):
+            exact = wp.array(position, dtype=wp.vec3d)
+            exact_radius = wp.array(radius, dtype=wp.float64)
+            rounded = wp.array(position, dtype=wp.vec3)
+            dims = hash_grid_dims(n)
+            grid = wp.HashGrid(dims, dims, dims)
+            search = 2.0 * self.max_particle_radius * (1.0 + 1e-5)
+            grid.build(rounded, search)
+            partner = wp.zeros(n, dtype=wp.int32)
+            overlap = wp.zeros(n, dtype=wp.float64)
+            wp.launch(largest_initial_overlap, n, inputs=[grid.id, exact, exact_radius, rounded, exact, exact_radius,
+                                                          search, 1], outputs=[partner, overlap])
+            self._refuse_overlap(partner.numpy(), overlap.numpy(), radius, radius, lambda j: label(j))
+            for w, wall in enumerate(self.walls):
+                if wall.kind == "spheres":
+                    wall_grid, _ = self._wall_sphere_grids[w]
+                    reach = (self.max_particle_radius + float(wall.sphere_radii.max())) * (1.0 + 1e-5)
+                    wp.launch(largest_initial_overlap, n,
+                              inputs=[wall_grid.id, wp.array(wall.sphere_positions, dtype=wp.vec3d),
+                                      wp.array(wall.sphere_radii, dtype=wp.float64), rounded, exact, exact_radius,
+                                      reach, 0],
+                              outputs=[partner, overlap])
+                    self._refuse_overlap(partner.numpy(), overlap.numpy(), radius, wall.sphere_radii,
+                                         lambda j, wall=wall: f"{wall.label}, sphere {j}")
+                else:
+                    depth = _analytic_wall_overlap(wall, position, radius)
+                    worst = int(np.argmax(depth))
+                    if depth[worst] > INITIAL_OVERLAP_TOLERANCE * radius[worst]:
+                        raise SceneError(
+                            f"{label(worst)} (radius {radius[worst]:g} m at {position[worst].tolist()}) overlaps "
+                            f"{wall.label} by {depth[worst]:.3g} m: initial positions must not overlap", key="particles")
+
+    def _refuse_overlap(self, partner, overlap, radius, other_radius, other_label) -> None:
+        if partner.size == 0:
+            return
+        allowed = INITIAL_OVERLAP_TOLERANCE * np.minimum(radius, other_radius[np.maximum(partner, 0)])
+        bad = np.flatnonzero((partner >= 0) & (overlap > allowed))
+        if bad.size:
+            i = int(bad[np.argmax(overlap[bad])])
+            j = int(partner[i])
+            raise SceneError(
+                f"{self.builder.particle_label(i)} overlaps {other_label(j)} by {overlap[i]:.3g} m "
+                f"(radii {radius[i]:g} and {other_radius[j]:g} m): initial positions must not overlap "
+                f"({bad.size} particles overlap)", key="particles")
+
+
+def _analytic_wall_overlap(wall, position: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """Overlap (m) of each sphere with a plane or cylinder at t = 0, float64."""
+    if wall.kind == "plane":
+        return radius - (position - wall.point) @ wall.direction
+    offset = position - wall.point
+    radial = offset - np.outer(offset @ wall.direction, wall.direction)
+    rho = np.linalg.norm(radial, axis=1)
+    side = 1.0 if wall.side == "inside" else -1.0
+    return radius - side * (wall.radius - rho)
+
+
+def _device_pair(p: PairProperties) -> PairParameters:
+    d = PairParameters()
+    d.normal_stiffness = p.normal_stiffness
+    d.normal_stiffness_per_radius = p.normal_stiffness_per_radius
+    d.tangential_stiffness = p.tangential_stiffness
+    d.tangential_stiffness_ratio = p.tangential_stiffness_ratio
+    d.normal_damping = p.normal_damping
+    d.normal_damping_ratio = p.normal_damping_ratio
+    d.tangential_damping = p.tangential_damping
+    d.friction = p.friction
+    d.clip_normal_force = 1 if p.clip_normal_force else 0
+    return d

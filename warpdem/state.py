@@ -1,0 +1,56 @@
+"""The dynamic part of a simulation on the device."""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+
+class State:
+    """Dynamic device arrays; particle arrays have shape (N,), derivative rows shape (K, N).
+
+    K = ``derivative_rows`` is the integrator's: 4 for ``gear5`` (the 2nd to 5th derivative of
+    the position, and the 1st to 4th of the angular velocity), 1 for ``verlet`` (acceleration and
+    angular acceleration), 0 for ``euler``.
+    """
+
+    position: wp.array
+    """Centre position, m, vec3 (N,)."""
+    velocity: wp.array
+    """Velocity, m/s, vec3 (N,)."""
+    angular_velocity: wp.array
+    """Angular velocity, rad/s, vec3 (N,)."""
+    orientation: wp.array
+    """Orientation quaternion (x, y, z, w), body to world, quat (N,)."""
+    translational_derivatives: wp.array
+    """Row k: d^(k+2) x / dt^(k+2), m/s^(k+2), vec3 (K, N)."""
+    rotational_derivatives: wp.array
+    """Row k: d^(k+1) omega / dt^(k+1), rad/s^(k+2), vec3 (K, N)."""
+    time: wp.array
+    """Simulated time, s, float64 (1,)."""
+    step: wp.array
+    """Completed time steps, int64 (1,)."""
+
+    def __init__(self, model, derivative_rows: int):
+        n = model.particle_count
+        init = model.initial
+        self.particle_count = n
+        self.derivative_rows = derivative_rows
+        with wp.ScopedDevice(model.device):
+            self.position = wp.array(init["position"], dtype=wp.vec3)
+            self.velocity = wp.array(init["velocity"], dtype=wp.vec3)
+            self.angular_velocity = wp.array(init["angular_velocity"], dtype=wp.vec3)
+            self.orientation = wp.array(np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)), dtype=wp.quat)
+            self.translational_derivatives = wp.zeros((derivative_rows, n), dtype=wp.vec3)
+            self.rotational_derivatives = wp.zeros((derivative_rows, n), dtype=wp.vec3)
+            self.time = wp.zeros(1, dtype=wp.float64)
+            self.step = wp.zeros(1, dtype=wp.int64)
+
+    def arrays(self) -> dict[str, wp.array]:
+        """Every device array of the state, by name (for checkpoints and copies)."""
+        return {name: getattr(self, name) for name in (
+            "position", "velocity", "angular_velocity", "orientation", "translational_derivatives",
+            "rotational_derivatives", "time", "step")}
+
+    def nbytes(self) -> int:
+        return sum(a.capacity for a in self.arrays().values())
