@@ -98,12 +98,14 @@ def resolve_contact(
     zero = wp.vec3(0.0)
     if overlap <= 0.0:
         # A contact that broke during this step: correct its switch-off, keep nothing.
-        if transition_weight < 0.0 or normal_speed <= 0.0 or -overlap >= normal_speed * history_dt:
+        if transition_weight < 0.0 or normal_speed <= 0.0:
             return zero, zero, zero, 0.0, 0
         previous = history_slot(i, key, count_in, contact_partner_in)
         if previous < 0:
             return zero, zero, zero, 0.0, 0
-        phi = 1.0 + overlap / (normal_speed * history_dt)
+        # It touched at the previous force sample, so it broke within this step: phi in [0, 1]
+        # (the clamp matters: the predicted speed is not the step's mean speed).
+        phi = wp.clamp(1.0 + overlap / (normal_speed * history_dt), 0.0, 1.0)
         f_n, f_t, xi, e = spring_dashpot_contact(
             params, normal, 0.0, effective_radius, effective_mass, relative_velocity,
             contact_displacement_in[previous, i], 0.0)

@@ -10,7 +10,9 @@
     print(sim.measure())
 """
 
-from .device import quiet_warp as _quiet_warp
+__version__ = "0.1.0"
+
+from .device import quiet_warp as _quiet_warp  # noqa: E402
 
 _quiet_warp()
 
@@ -19,5 +21,4 @@ from .errors import SceneError, SimulationError, WarpdemError  # noqa: E402
 from .model import Model  # noqa: E402
 from .simulation import Simulation, Totals  # noqa: E402
 
-__version__ = "0.1.0"
 __all__ = ["Model", "SceneBuilder", "SceneError", "Simulation", "SimulationError", "Totals", "WarpdemError"]

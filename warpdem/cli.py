@@ -1,0 +1,67 @@
+"""Command line: ``warpdem run SCENE.toml [--out DIR] [--device D] [--set section.key=value ...]``.
+
+Bad input (scene file, --set, device) prints one line naming the file, the key and what is
+allowed, and exits with code 2; a run that cannot go on exits with code 1; no tracebacks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EXIT_BAD_INPUT = 2
+EXIT_RUN_FAILED = 1
+
+
+def _parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = argparse.ArgumentParser(prog="warpdem", description="Discrete element simulations of spheres on NVIDIA Warp.")
+    parser.add_argument("--version", action="version", version=f"warpdem {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True)
+    run = commands.add_parser("run", help="run a scene file and write energy.csv, state.npz, summary.json")
+    run.add_argument("scene", help="scene file (TOML), e.g. scenes/box_fill.toml")
+    run.add_argument("--out", help="output folder (default: runs/<scene name>)")
+    run.add_argument("--device", help='"auto", "cpu", "cuda" or "cuda:N" (overrides simulation.device)')
+    run.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                     help="override a scene value, TOML syntax, e.g. --set simulation.duration=0.5 (repeatable)")
+    run.add_argument("--quiet", action="store_true", help="no progress lines")
+    return parser
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    from .errors import SceneError, SimulationError
+
+    try:
+        if args.command == "run":
+            from .run import run_scene
+            from .scene_file import load_scene
+
+            scene = load_scene(args.scene, args.overrides)
+            if args.device is not None:
+                from .device import resolve_device
+
+                try:
+                    resolve_device(args.device)
+                except SceneError as error:
+                    raise SceneError(error.message, key="--device") from None
+            out = Path(args.out) if args.out else Path("runs") / Path(args.scene).stem
+            run_scene(scene, out, device=args.device, progress=not args.quiet)
+        return 0
+    except SceneError as error:
+        if error.file is None and args.command == "run" and error.key != "--device":
+            error = error.located(file=args.scene)
+        print(f"warpdem: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except SimulationError as error:
+        print(f"warpdem: run stopped: {error}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    except KeyboardInterrupt:
+        print("warpdem: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

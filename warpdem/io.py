@@ -1,0 +1,76 @@
+"""Output files, each written atomically (a temporary file in the same folder, then renamed), so a
+run killed at any moment leaves either the previous complete file or the new one, never half.
+
+    energy.csv     one row per output interval (ENERGY_COLUMNS; SI units)
+    state.npz      time and the particle arrays (STATE_ARRAYS; SI units)
+    summary.json   what ran, where and how fast
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ENERGY_COLUMNS = (
+    "time",                   # s
+    "step",                   # completed steps
+    "kinetic_translational",  # J, sum 1/2 m v^2
+    "kinetic_rotational",     # J, sum 1/2 I omega^2
+    "kinetic_total",          # J
+    "potential_gravity",      # J, -sum m g . x
+    "elastic",                # J, energy in the normal and tangential springs
+    "energy_total",           # J, kinetic + potential + elastic
+    "contacts",               # particle-particle + particle-wall contacts
+    "particle_contacts",
+    "wall_contacts",
+)
+STATE_ARRAYS = ("time", "position", "velocity", "angular_velocity", "orientation", "radius", "id", "material")
+
+
+def write_atomic(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that readers only ever see a complete file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(handle, "wb") as file:
+            file.write(data)
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+        raise
+
+
+def write_energy_csv(path, rows: list[dict]) -> None:
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=ENERGY_COLUMNS, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: (repr(float(v)) if isinstance(v, float) else v) for k, v in row.items()})
+    write_atomic(path, text.getvalue().encode())
+
+
+def read_energy_csv(path) -> dict[str, np.ndarray]:
+    """Columns of an energy.csv as float64 arrays."""
+    with open(path, newline="") as file:
+        rows = list(csv.DictReader(file))
+    return {key: np.array([float(r[key]) for r in rows]) for key in (rows[0].keys() if rows else ENERGY_COLUMNS)}
+
+
+def write_state_npz(path, arrays: dict[str, np.ndarray]) -> None:
+    buffer = io.BytesIO()
+    np.savez(buffer, **{k: arrays[k] for k in STATE_ARRAYS if k in arrays})
+    write_atomic(path, buffer.getvalue())
+
+
+def write_json(path, document: dict) -> None:
+    write_atomic(path, (json.dumps(document, indent=2, sort_keys=False) + "\n").encode())

@@ -1,0 +1,336 @@
+"""Scene files (TOML) onto the builder API.
+
+A scene file has these tables (units SI; see README "Scene-file reference"):
+
+    [simulation]        device, integrator, dt, min_steps_per_contact, gravity, duration,
+                        output_interval, seed, contact_capacity, max_contact_capacity
+    [materials.NAME]    density, normal_stiffness | youngs_modulus, tangential_stiffness |
+                        poisson_ratio, restitution | normal_damping, tangential_damping,
+                        friction, clip_normal_force
+    [[material_pairs]]  materials = ["a", "b"], then any pair property to override
+    [[particles]]       material, radius, position, velocity, angular_velocity
+    [[lattices]]        material, radius, origin, counts, spacing, velocity, random_speed
+    [[walls]]           type = "plane" | "cylinder" | "spheres", material, velocity,
+                        angular_velocity, rotation_center, label, and per type:
+                        plane: point, normal; cylinder: axis_point, axis, radius, side;
+                        spheres: radius and positions | file (CSV of x,y,z[,radius] rows)
+
+Every problem is one :class:`~warpdem.errors.SceneError` naming the file, the key (e.g.
+``particles[2].radius``) and what is allowed.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import schema
+from .builder import CYLINDER_SIDES, WALL_TYPES, SceneBuilder
+from .device import DEVICE_CHOICES
+from .errors import SceneError
+from .integrators import INTEGRATORS
+from .materials import MATERIAL_KEYS, PAIR_KEYS
+from .timestep import DEFAULT_STEPS_PER_CONTACT
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+TOP_LEVEL_KEYS = ("simulation", "materials", "material_pairs", "particles", "lattices", "walls")
+SIMULATION_KEYS = ("device", "integrator", "dt", "min_steps_per_contact", "gravity", "duration", "output_interval",
+                   "seed", "contact_capacity", "max_contact_capacity")
+PARTICLE_KEYS = ("material", "radius", "position", "velocity", "angular_velocity", "label")
+LATTICE_KEYS = ("material", "radius", "origin", "counts", "spacing", "velocity", "random_speed", "label")
+WALL_COMMON_KEYS = ("type", "material", "velocity", "angular_velocity", "rotation_center", "label")
+WALL_KEYS = {
+    "plane": WALL_COMMON_KEYS + ("point", "normal"),
+    "cylinder": WALL_COMMON_KEYS + ("axis_point", "axis", "radius", "side"),
+    "spheres": WALL_COMMON_KEYS + ("positions", "file", "radius"),
+}
+
+
+@dataclass
+class RunSettings:
+    """The ``[simulation]`` table, checked (SI units)."""
+
+    device: str = "auto"
+    integrator: str = "gear5"
+    dt: float | str = "auto"
+    min_steps_per_contact: float = DEFAULT_STEPS_PER_CONTACT
+    gravity: tuple = (0.0, 0.0, -9.81)
+    duration: float = 0.0
+    """Simulated time to run, s."""
+    output_interval: float = 0.0
+    """Simulated time between energy.csv rows, s (0: 100 rows over the duration)."""
+    seed: int = 0
+    contact_capacity: int | None = None
+    max_contact_capacity: int = 256
+
+
+@dataclass
+class Scene:
+    """A parsed scene: the builder plus the run settings and the raw tables."""
+
+    builder: SceneBuilder
+    settings: RunSettings
+    path: Path | None = None
+    table: dict = field(default_factory=dict)
+
+
+def parse_override(text: str) -> tuple[list, object]:
+    """``section.key=value`` (value in TOML syntax; bare words are strings) -> (path, value).
+
+    A path component that is an integer indexes an array of tables: ``particles.0.velocity``.
+    """
+    if "=" not in text:
+        raise SceneError(f"--set needs section.key=value, got {text!r}", key="--set")
+    path_text, value_text = text.split("=", 1)
+    path = [int(p) if p.isdigit() else p for p in path_text.strip().split(".")]
+    if len(path) < 2 or any(p == "" for p in path):
+        raise SceneError(f"--set needs section.key=value, got {text!r}", key="--set")
+    try:
+        value = tomllib.loads(f"v = {value_text.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = value_text.strip()
+    return path, value
+
+
+def apply_overrides(table: dict, overrides) -> dict:
+    for text in overrides or ():
+        path, value = parse_override(text)
+        node = table
+        for depth, part in enumerate(path[:-1]):
+            where = ".".join(str(p) for p in path[: depth + 1])
+            if isinstance(part, int):
+                if not isinstance(node, list) or part >= len(node):
+                    raise SceneError(f"--set {text}: there is no entry {part} here", key=where)
+                node = node[part]
+            else:
+                if not isinstance(node, dict):
+                    raise SceneError(f"--set {text}: '{where}' is not a table", key=where)
+                if part not in node and depth == 0 and part not in TOP_LEVEL_KEYS:
+                    raise SceneError(schema.unknown_key_message(part, TOP_LEVEL_KEYS), key=where)
+                node = node.setdefault(part, {})
+        last = path[-1]
+        if isinstance(last, int) or not isinstance(node, dict):
+            raise SceneError(f"--set {text}: can only set a key of a table", key=".".join(map(str, path)))
+        node[last] = value
+    return table
+
+
+def load_scene(path, overrides=()) -> Scene:
+    """Read a scene file (plus ``--set`` overrides) into a :class:`Scene`."""
+    path = Path(path)
+    file = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SceneError("no such scene file", file=file) from None
+    except OSError as error:
+        raise SceneError(f"cannot read the scene file: {error.strerror}", file=file) from None
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise SceneError(f"not valid TOML: {error}", file=file) from None
+    try:
+        apply_overrides(table, overrides)
+        return scene_from_table(table, base_dir=path.parent, path=path)
+    except SceneError as error:
+        raise error.located(file=file) from None
+
+
+def scene_from_table(table: dict, base_dir: Path | None = None, path: Path | None = None) -> Scene:
+    """Build a :class:`Scene` from a parsed TOML document (a dict)."""
+    base_dir = Path(base_dir or ".")
+    schema.check_keys(table, TOP_LEVEL_KEYS, required=("materials",))
+    settings = _settings(table.get("simulation", {}))
+    builder = SceneBuilder(gravity=settings.gravity)
+    materials = table["materials"]
+    if not isinstance(materials, dict) or not materials:
+        raise SceneError("must hold at least one [materials.NAME] table", key="materials")
+    for name, props in materials.items():
+        schema.check_keys(props, MATERIAL_KEYS, where=f"materials.{name}")
+        builder.add_material(name, **props)
+    for index, pair in enumerate(_array_of_tables(table, "material_pairs")):
+        where = f"material_pairs[{index}]"
+        schema.check_keys(pair, ("materials",) + PAIR_KEYS, required=("materials",), where=where)
+        names = pair["materials"]
+        if not (isinstance(names, list) and len(names) == 2 and all(isinstance(n, str) for n in names)):
+            raise SceneError(f"must be two material names, e.g. [\"glass\", \"steel\"], got {names!r}",
+                             key=f"{where}.materials")
+        for name in names:
+            builder._check_material(name, key=f"{where}.materials")
+        props = {k: v for k, v in pair.items() if k != "materials"}
+        try:
+            builder.set_material_pair(names[0], names[1], **props)
+        except SceneError as error:
+            raise error.located(key=where) from None
+    rng = np.random.default_rng(settings.seed)
+    for index, entry in enumerate(_array_of_tables(table, "particles")):
+        _add_particle(builder, entry, f"particles[{index}]")
+    for index, entry in enumerate(_array_of_tables(table, "lattices")):
+        _add_lattice(builder, entry, f"lattices[{index}]", rng)
+    for index, entry in enumerate(_array_of_tables(table, "walls")):
+        _add_wall(builder, entry, f"walls[{index}]", base_dir)
+    if builder.particle_count == 0:
+        raise SceneError("the scene has no particles: add [[particles]] or [[lattices]]", key="particles")
+    return Scene(builder=builder, settings=settings, path=path, table=table)
+
+
+def _array_of_tables(table: dict, key: str) -> list:
+    entries = table.get(key, [])
+    if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+        raise SceneError(f"must be an array of tables ([[{key}]])", key=key)
+    return entries
+
+
+def _settings(sim: dict) -> RunSettings:
+    schema.check_keys(sim, SIMULATION_KEYS, where="simulation")
+    s = RunSettings()
+    key = "simulation."
+    if "device" in sim:
+        s.device = schema.string(sim["device"], key + "device")
+        if not re.fullmatch(r"auto|cpu|cuda(:\d+)?", s.device):
+            raise SceneError(f"'{s.device}' is not allowed; allowed: {', '.join(DEVICE_CHOICES)}", key=key + "device")
+    if "integrator" in sim:
+        s.integrator = schema.string(sim["integrator"], key + "integrator", INTEGRATORS)
+    if "dt" in sim:
+        dt = sim["dt"]
+        s.dt = "auto" if dt == "auto" else schema.number(dt, key + "dt", low=0.0, low_open=True,
+                                                         allowed='"auto" or a time step > 0 s')
+    if "min_steps_per_contact" in sim:
+        s.min_steps_per_contact = schema.number(sim["min_steps_per_contact"], key + "min_steps_per_contact", low=10.0,
+                                                allowed="a number >= 10 (steps that resolve the shortest contact)")
+    if "gravity" in sim:
+        s.gravity = tuple(schema.vec3(sim["gravity"], key + "gravity", "m/s^2"))
+    if "duration" not in sim:
+        raise SceneError("missing (required): simulated time to run, s", key=key + "duration")
+    s.duration = schema.positive(sim["duration"], key + "duration", "s")
+    s.output_interval = s.duration / 100.0
+    if "output_interval" in sim:
+        s.output_interval = schema.positive(sim["output_interval"], key + "output_interval", "s")
+    if "seed" in sim:
+        s.seed = schema.integer(sim["seed"], key + "seed", low=0, allowed="an integer >= 0")
+    if "contact_capacity" in sim:
+        s.contact_capacity = schema.integer(sim["contact_capacity"], key + "contact_capacity", low=1,
+                                            allowed="an integer >= 1 (contact slots per particle)")
+    if "max_contact_capacity" in sim:
+        s.max_contact_capacity = schema.integer(sim["max_contact_capacity"], key + "max_contact_capacity", low=1,
+                                                allowed="an integer >= 1")
+    return s
+
+
+def _located(where: str, call):
+    try:
+        return call()
+    except SceneError as error:
+        raise error.located(key=where) from None
+
+
+def _add_particle(builder: SceneBuilder, entry: dict, where: str) -> None:
+    schema.check_keys(entry, PARTICLE_KEYS, required=("material", "radius", "position"), where=where)
+    _located(where, lambda: builder.add_particle(
+        entry["material"], entry["radius"], entry["position"], velocity=entry.get("velocity", (0.0, 0.0, 0.0)),
+        angular_velocity=entry.get("angular_velocity", (0.0, 0.0, 0.0)), label=entry.get("label", where)))
+
+
+def _add_lattice(builder: SceneBuilder, entry: dict, where: str, rng: np.random.Generator) -> None:
+    """A box of spheres on a simple cubic lattice, with an optional random velocity of fixed speed."""
+    schema.check_keys(entry, LATTICE_KEYS, required=("material", "radius", "origin", "counts"), where=where)
+    radius = schema.positive(entry["radius"], f"{where}.radius", "m")
+    origin = schema.vec3(entry["origin"], f"{where}.origin", "m")
+    counts = entry["counts"]
+    if not (isinstance(counts, list) and len(counts) == 3 and all(isinstance(c, int) and not isinstance(c, bool)
+                                                                  and c >= 1 for c in counts)):
+        raise SceneError(f"must be three integers >= 1 [nx, ny, nz], got {counts!r}", key=f"{where}.counts")
+    spacing = schema.number(entry.get("spacing", 2.0 * radius * 1.05), f"{where}.spacing", low=2.0 * radius,
+                            allowed=f"a number >= 2 radius = {2 * radius:g} m (no overlaps)")
+    axes = [origin[a] + spacing * np.arange(counts[a]) for a in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    velocity = np.repeat(schema.vec3(entry.get("velocity", (0.0, 0.0, 0.0)), f"{where}.velocity", "m/s")[None],
+                         grid.shape[0], axis=0)
+    speed = schema.non_negative(entry.get("random_speed", 0.0), f"{where}.random_speed", "m/s")
+    if speed > 0.0:
+        directions = rng.normal(size=grid.shape)
+        directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+        velocity = velocity + speed * directions
+    _located(where, lambda: builder.add_particles(entry["material"], radius, grid, velocities=velocity,
+                                                  label=entry.get("label", where)))
+
+
+def _read_sphere_csv(file: Path, where: str) -> tuple[np.ndarray, np.ndarray | None]:
+    """Rows ``x,y,z`` or ``x,y,z,radius`` (m); lines starting with '#' and a header row are skipped."""
+    try:
+        lines = file.read_text(encoding="utf-8").splitlines()
+    except OSError as error:
+        raise SceneError(f"cannot read wall-sphere file {str(file)!r}: {error.strerror}", key=f"{where}.file") from None
+    rows = []
+    for number, line in enumerate(lines, start=1):
+        text = line.strip()
+        if not text or text.startswith("#"):
+            continue
+        cells = [c.strip() for c in text.split(",")]
+        try:
+            values = [float(c) for c in cells]
+        except ValueError:
+            if not rows and number == 1:
+                continue  # a header row
+            raise SceneError(f"{file.name} line {number}: expected numbers x,y,z[,radius], got {text!r}",
+                             key=f"{where}.file") from None
+        if len(values) not in (3, 4) or (rows and len(values) != len(rows[0])):
+            raise SceneError(f"{file.name} line {number}: expected 3 (x,y,z) or 4 (x,y,z,radius) columns in every row",
+                             key=f"{where}.file")
+        rows.append(values)
+    if not rows:
+        raise SceneError(f"{file.name} holds no wall spheres", key=f"{where}.file")
+    data = np.asarray(rows, dtype=np.float64)
+    if not np.all(np.isfinite(data)):
+        raise SceneError(f"{file.name}: every value must be finite", key=f"{where}.file")
+    return data[:, :3], (data[:, 3] if data.shape[1] == 4 else None)
+
+
+def _add_wall(builder: SceneBuilder, entry: dict, where: str, base_dir: Path) -> None:
+    if not isinstance(entry, dict) or "type" not in entry:
+        raise SceneError(f"missing (required): one of {', '.join(WALL_TYPES)}", key=f"{where}.type")
+    kind = schema.string(entry["type"], f"{where}.type", WALL_TYPES)
+    required = {"plane": ("material", "point", "normal"), "cylinder": ("material", "axis_point", "axis", "radius"),
+                "spheres": ("material",)}[kind]
+    schema.check_keys(entry, WALL_KEYS[kind], required=required, where=where)
+    motion = dict(velocity=entry.get("velocity", (0.0, 0.0, 0.0)),
+                  angular_velocity=entry.get("angular_velocity", (0.0, 0.0, 0.0)),
+                  rotation_center=entry.get("rotation_center"), label=entry.get("label"))
+    if kind == "plane":
+        _located(where, lambda: builder.add_plane(entry["point"], entry["normal"], entry["material"], **motion))
+    elif kind == "cylinder":
+        _located(where, lambda: builder.add_cylinder(entry["axis_point"], entry["axis"], entry["radius"],
+                                                     entry["material"], side=entry.get("side", "inside"), **motion))
+    else:
+        if ("positions" in entry) == ("file" in entry):
+            raise SceneError("give either positions = [[x, y, z], ...] or file = \"spheres.csv\"",
+                             key=f"{where}.positions | file")
+        radius = entry.get("radius")
+        if "file" in entry:
+            name = schema.string(entry["file"], f"{where}.file")
+            positions, radii = _read_sphere_csv(base_dir / name, where)
+            if radii is None and radius is None:
+                raise SceneError("missing: the CSV has no radius column, so give radius", key=f"{where}.radius")
+            radius = radii if radii is not None and radius is None else radius
+        else:
+            positions = entry["positions"]
+            if radius is None:
+                raise SceneError("missing (required): wall-sphere radius, m", key=f"{where}.radius")
+        _located(where, lambda: builder.add_wall_spheres(positions, radius, entry["material"], **motion))
+
+
+def describe_keys() -> dict:
+    """The allowed keys of each table (for documentation and error messages)."""
+    return dict(top=TOP_LEVEL_KEYS, simulation=SIMULATION_KEYS, materials=MATERIAL_KEYS, material_pairs=PAIR_KEYS,
+                particles=PARTICLE_KEYS, lattices=LATTICE_KEYS, walls=WALL_KEYS, cylinder_sides=CYLINDER_SIDES)
+
+
+__all__ = ["Scene", "RunSettings", "load_scene", "scene_from_table", "apply_overrides", "parse_override"]
