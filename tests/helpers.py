@@ -39,7 +39,7 @@ def run_until(sim: Simulation, seconds: float) -> None:
 
 
 def free_cloud(count_per_axis=4, radius=0.005, spacing_factor=1.02, speed=0.3, restitution=1.0, friction=0.0, seed=3,
-               device="cpu", k=1e5):
+               device="cpu", k=1e5, check_overlaps=True):
     """A box of spheres on a lattice with random velocities, no gravity, no walls."""
     rng = np.random.default_rng(seed)
     b = SceneBuilder(gravity=(0.0, 0.0, 0.0))
@@ -52,4 +52,4 @@ def free_cloud(count_per_axis=4, radius=0.005, spacing_factor=1.02, speed=0.3, r
     v -= v.mean(axis=0)  # zero total momentum, so drift is visible
     w = rng.normal(size=grid.shape) * speed / radius
     b.add_particles("m", radius, grid, velocities=v, angular_velocities=w)
-    return b.finalize(device)
+    return b.finalize(device, check_overlaps=check_overlaps)

@@ -1,0 +1,56 @@
+"""Every shipped scene runs through the command line and writes the promised outputs; the
+impact scenes reproduce their analytic results."""
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from helpers import linear_contact, sphere_mass
+from warpdem.cli import main
+from warpdem.io import ENERGY_COLUMNS
+
+SCENES = sorted((Path(__file__).resolve().parents[1] / "scenes").glob("*.toml"))
+# Shortened where the full scene takes longer than a CI test should (it still runs every stage).
+SHORTER = {"box_fill": ["--set", "simulation.duration=0.05"]}
+
+
+@pytest.mark.parametrize("scene", SCENES, ids=[s.stem for s in SCENES])
+def test_scene_runs_and_writes_outputs(scene, tmp_path):
+    out = tmp_path / scene.stem
+    assert main(["run", str(scene), "--out", str(out), "--device", "cpu", "--quiet",
+                 *SHORTER.get(scene.stem, [])]) == 0
+    with open(out / "energy.csv") as file:
+        rows = list(csv.DictReader(file))
+    assert tuple(rows[0]) == ENERGY_COLUMNS and len(rows) >= 2
+    assert all(math.isfinite(float(r["kinetic_total"])) for r in rows)
+    state = np.load(out / "state.npz")
+    n = state["radius"].shape[0]
+    for key, shape in (("position", (n, 3)), ("velocity", (n, 3)), ("angular_velocity", (n, 3)),
+                       ("orientation", (n, 4)), ("id", (n,))):
+        assert state[key].shape == shape, key
+    assert float(state["time"]) == pytest.approx(float(rows[-1]["time"]))
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("particles", "steps", "dt", "device", "wall_seconds", "particle_steps_per_second"):
+        assert key in summary
+    assert summary["particles"] == n and summary["device"] == "cpu"
+
+
+def test_pair_impact_scene_rebounds_with_its_restitution(tmp_path):
+    # Tolerance 1%: the accuracy at 20 steps per contact (test_impacts).
+    assert main(["run", str(SCENES[0].parent / "pair_impact.toml"), "--out", str(tmp_path), "--quiet"]) == 0
+    v = np.load(tmp_path / "state.npz")["velocity"]
+    assert (v[1, 2] - v[0, 2]) / 1.0 == pytest.approx(0.5, rel=0.01)
+
+
+def test_wall_impact_scene_uses_the_mixed_pair_properties(tmp_path):
+    # steel on glass: e = sqrt(0.9 * 0.8) (geometric mean), m_eff = m_steel, k = 2e5 N/m
+    assert main(["run", str(SCENES[0].parent / "wall_impact.toml"), "--out", str(tmp_path), "--quiet"]) == 0
+    v = np.load(tmp_path / "state.npz")["velocity"]
+    assert v[0, 2] == pytest.approx(math.sqrt(0.72), rel=0.01)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    _, contact_time = linear_contact(2e5, sphere_mass(7800.0, 0.004), math.sqrt(0.72))
+    assert summary["contact_time"] <= contact_time * (1 + 1e-9)  # the shortest over all pairs
