@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from helpers import head_on, linear_contact, sphere_mass
-from warpdem import Simulation
+from warpdem import SceneBuilder, Simulation
 
 K, R, RHO, V, GAP = 1e5, 0.005, 2500.0, 0.5, 0.001
 PHASES = np.linspace(0.0, 0.875, 8)
@@ -82,3 +82,37 @@ def test_auto_time_step_is_contact_time_over_min_steps():
     sim = Simulation(model, dt="auto", min_steps_per_contact=25)
     assert sim.dt == pytest.approx(contact_time / 25, rel=1e-9)  # float64 arithmetic of the same formula
     assert sim.time_step.limited_by == "contact time"
+
+
+@pytest.mark.parametrize("target", ["cylinder", "wall_sphere"])
+def test_impact_on_cylinder_and_wall_sphere(target, device):
+    # The same law against a drum wall (particle inside a cylinder) and a kinematic wall sphere:
+    # m_eff = m (infinite wall mass), so T_c and e as for the plane. Tolerance 1% (as above).
+    e, m = 0.7, sphere_mass(RHO, R)
+    _, contact_time = linear_contact(K, m, e)
+    b = SceneBuilder(gravity=(0.0, 0.0, 0.0))
+    b.add_material("m", density=RHO, normal_stiffness=K, restitution=e, friction=0.3)
+    if target == "cylinder":
+        drum = 0.05
+        b.add_cylinder((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), drum, "m")
+        b.add_particle("m", R, (0.0, 0.0, -(drum - R - GAP)), velocity=(0.0, 0.0, -V))
+    else:
+        b.add_wall_spheres([(0.0, 0.0, 0.0)], 0.003, "m")
+        b.add_particle("m", R, (0.0, 0.0, 0.003 + R + GAP), velocity=(0.0, 0.0, -V))
+    for phase in PHASES[::3]:
+        sim = Simulation(b.finalize(device), dt=contact_time / (20.0 + phase))
+        sim.step(int((GAP / V + 1.6 * contact_time) / sim.dt))
+        rebound = abs(float(sim.state.velocity.numpy()[0, 2])) / V
+        assert rebound == pytest.approx(e, rel=0.01)
+
+
+def test_strongly_damped_impact_with_auto_step():
+    # e = 0.1: gear5 is unstable at 20 steps per contact with this much damping (gamma dt = 0.23),
+    # so dt = "auto" takes the largest stable step instead (about 29 steps per contact here);
+    # the restitution is then within 1% as for the others.
+    model = head_on(0.1, wall=False, k=K, radius=R, density=RHO, speed=V, gap=GAP)
+    sim = Simulation(model)
+    assert sim.steps_per_contact > 20.0 and "stability" in sim.time_step.limited_by
+    sim.step(int((GAP / (2 * V) + 1.6 * sim.contact_time.seconds) / sim.dt))
+    v = sim.state.velocity.numpy()
+    assert (v[1, 2] - v[0, 2]) / (2 * V) == pytest.approx(0.1, rel=0.01)

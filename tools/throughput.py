@@ -1,0 +1,53 @@
+"""Steps per second of the box scene over particle counts on one device (a first look; the
+scaling study of issue 5 supersedes it).
+
+    python tools/throughput.py --device cuda:0 --particles 10000 100000 1000000 --steps 500
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import warp as wp
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from compare_devices import box_scene  # noqa: E402
+from warpdem import Simulation  # noqa: E402
+from warpdem.device import describe_device  # noqa: E402
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--particles", type=int, nargs="+", default=[1000, 10000])
+    parser.add_argument("--steps", type=int, default=500)
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args(argv)
+    rows = []
+    for n in args.particles:
+        sim = Simulation(box_scene(n).finalize(None if args.device == "auto" else args.device))
+        sim.step(args.steps)  # warm-up: compile, capture, the bed starts falling
+        wp.synchronize_device(sim.device)
+        start = time.perf_counter()
+        sim.step(args.steps)
+        wp.synchronize_device(sim.device)
+        seconds = time.perf_counter() - start
+        row = dict(device=describe_device(sim.device), particles=sim.model.particle_count, steps=args.steps,
+                   seconds_per_step=seconds / args.steps,
+                   particle_steps_per_second=sim.model.particle_count * args.steps / seconds,
+                   contact_capacity=sim.contact_capacity, contacts=sim.measure().contacts)
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    if args.out:
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        (Path(args.out) / "throughput.json").write_text(json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
