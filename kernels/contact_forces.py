@@ -90,7 +90,8 @@ def resolve_contact(
     speed (phi = h / (-v_n dt) after touching, 1 - |h| / (v_n dt) after separating), and one
     extra force sample ``F_touch (phi - W)`` (resp. ``(phi - (1 - W))``) puts the right impulse
     back (both schemes integrate a single-sample pulse exactly). F_touch is the contact force at
-    zero overlap. A new contact's spring starts at v_t phi dt instead of v_t dt. W < 0 disables
+    zero overlap (with the step's spring, so that a sliding contact gets its friction share). A
+    new contact's spring starts at v_t phi dt instead of v_t dt. W < 0 disables
     all this (measurements and start-up evaluations).
     """
     d_i = lever_arm(normal, radius_i, overlap)
@@ -124,8 +125,10 @@ def resolve_contact(
     force = f_n + f_t
     torque = wp.cross(d_i, f_t)
     if transition_weight >= 0.0 and previous < 0:
+        # At the touching instant with the spring this step ends with: in gross sliding that is
+        # the Coulomb force mu |F_n| of the missing normal impulse, as the seed's impacts need.
         t_n, t_t, t_xi, t_e = spring_dashpot_contact(
-            params, normal, 0.0, effective_radius, effective_mass, relative_velocity, zero, 0.0)
+            params, normal, 0.0, effective_radius, effective_mass, relative_velocity, xi, 0.0)
         weight = phi - transition_weight
         force = force + weight * (t_n + t_t)
         torque = torque + weight * wp.cross(-radius_i * normal, t_t)

@@ -25,7 +25,7 @@ unchanged state, so a step that halts before ``gear5_correct`` leaves the state 
 import warp as wp
 
 from .orientation import rotate_orientation
-from .status import HALT_NON_FINITE, STATUS_HALT, STATUS_PARTICLE, run_halted, vec3_is_finite
+from .status import flag_non_finite, run_halted
 
 GEAR_C0 = wp.constant(3.0 / 16.0)
 GEAR_C1 = wp.constant(251.0 / 360.0)
@@ -153,9 +153,7 @@ def gear5_correct(
     rotational_derivatives[3, i] = b3 + (GEAR_C5 * 60.0 / (dt * dt * dt)) * angular_delta
     orientation[i] = rotate_orientation(orientation[i], 0.5 * (w + w_new), dt)
 
-    if not (vec3_is_finite(x_new) and vec3_is_finite(v_new) and vec3_is_finite(w_new)):
-        wp.atomic_max(status, STATUS_PARTICLE, i)
-        wp.atomic_max(status, STATUS_HALT, HALT_NON_FINITE)
+    flag_non_finite(i, x_new, v_new, w_new, status)
 
 
 @wp.kernel

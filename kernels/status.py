@@ -31,3 +31,11 @@ def run_halted(status: wp.array(dtype=wp.int32)):
 @wp.func
 def vec3_is_finite(v: wp.vec3):
     return wp.isfinite(v[0]) and wp.isfinite(v[1]) and wp.isfinite(v[2])
+
+
+@wp.func
+def flag_non_finite(i: int, x: wp.vec3, v: wp.vec3, w: wp.vec3, status: wp.array(dtype=wp.int32)):
+    """Halt the run (HALT_NON_FINITE, naming particle i) if its new state is NaN or infinite."""
+    if not (vec3_is_finite(x) and vec3_is_finite(v) and vec3_is_finite(w)):
+        wp.atomic_max(status, STATUS_PARTICLE, i)
+        wp.atomic_max(status, STATUS_HALT, HALT_NON_FINITE)

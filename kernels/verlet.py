@@ -14,7 +14,7 @@ instead), then
 import warp as wp
 
 from .orientation import rotate_orientation
-from .status import HALT_NON_FINITE, STATUS_HALT, STATUS_PARTICLE, run_halted, vec3_is_finite
+from .status import flag_non_finite, run_halted
 
 
 @wp.kernel
@@ -80,6 +80,4 @@ def verlet_correct(
     angular_velocity[i] = w_new
     rotational_derivatives[0, i] = b_new
     orientation[i] = rotate_orientation(orientation[i], 0.5 * (w + w_new), dt)
-    if not (vec3_is_finite(x_new) and vec3_is_finite(v_new) and vec3_is_finite(w_new)):
-        wp.atomic_max(status, STATUS_PARTICLE, i)
-        wp.atomic_max(status, STATUS_HALT, HALT_NON_FINITE)
+    flag_non_finite(i, x_new, v_new, w_new, status)

@@ -85,8 +85,9 @@ def test_oblique_impact_in_gross_sliding_spins_at_5_mu_1_plus_e_vn_over_2R(devic
     # mu times the normal impulse m (1+e) v_n, so omega = 5 mu (1+e) v_n / (2 R). With
     # clip_normal_force the normal force never turns tensile (tensile force would add |F_n| to the
     # friction impulse but subtract from the normal impulse), and e is the measured rebound ratio.
-    # Tolerance 1%: the first step of the contact, when the spring has not yet reached the cap,
-    # changes the tangential impulse by < 0.1% (measured).
+    # Tolerance 1%: the torque's lever is R - h/2 (the contact point sits mid-overlap), not R,
+    # which lowers the spin by about h/(2R) = 0.5% here (measured 0.52%); the tangential
+    # velocity, free of that lever, matches to 1e-6.
     radius, vn, vt, mu = 0.01, 0.5, 2.0, 0.2
     b = SceneBuilder(gravity=(0.0, 0.0, 0.0))
     b.add_material("m", density=1200.0, normal_stiffness=5e4, tangential_stiffness=4e4, restitution=0.7,
@@ -100,7 +101,7 @@ def test_oblique_impact_in_gross_sliding_spins_at_5_mu_1_plus_e_vn_over_2R(devic
     e = v[2] / vn
     assert 0.6 < e < 0.8
     assert w[1] == pytest.approx(5.0 * mu * (1.0 + e) * vn / (2.0 * radius), rel=0.01)
-    assert v[0] == pytest.approx(vt - mu * (1.0 + e) * vn, rel=0.01)
+    assert v[0] == pytest.approx(vt - mu * (1.0 + e) * vn, rel=1e-5)
     assert v[0] - w[1] * radius > 0.0, "still sliding at the end"
 
 
