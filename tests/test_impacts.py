@@ -45,7 +45,7 @@ def measure_impact(e, wall, steps_per_contact, integrator="gear5", device="cpu")
 @pytest.mark.parametrize("e", [0.9, 0.5])
 def test_gear5_restitution_and_duration_within_1_percent_at_20_steps(e, wall, device):
     # Tolerance 1% (the requirement at 20 steps per contact). Measured worst cases over
-    # these phases: 0.3% (restitution), 0.2% (duration); without the contact-event correction
+    # these phases: 0.3% (restitution), 0.15% (duration); without the contact-event correction
     # the restitution error reaches 5.2% at e = 0.5 (see kernels/contact_forces.py).
     worst_e = worst_t = 0.0
     for phase in PHASES:
@@ -116,3 +116,15 @@ def test_strongly_damped_impact_with_auto_step():
     sim.step(int((GAP / (2 * V) + 1.6 * sim.contact_time.seconds) / sim.dt))
     v = sim.state.velocity.numpy()
     assert (v[1, 2] - v[0, 2]) / (2 * V) == pytest.approx(0.1, rel=0.01)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("wall", [False, True], ids=["pair", "wall"])
+def test_gear5_restitution_over_a_fine_phase_scan(wall):
+    # 16 phases x 4 restitutions: the worst case of the event correction, not a lucky phase.
+    # Tolerance 1% (the requirement); measured worst 0.39% (restitution), 0.15% (duration).
+    for e in (0.95, 0.8, 0.6, 0.5):
+        for phase in np.linspace(0.0, 15.0 / 16.0, 16):
+            rebound, duration, contact_time = measure_impact(e, wall, 20.0 + phase)
+            assert abs(rebound - e) / e < 0.01, (e, phase, rebound)
+            assert abs(duration - contact_time) / contact_time < 0.01, (e, phase, duration)
