@@ -151,8 +151,6 @@ def particle_contact_forces(
     wall_radius: wp.array(dtype=float),
     wall_side: wp.array(dtype=float),
     wall_center_initial: wp.array(dtype=wp.vec3),
-    wall_velocity: wp.array(dtype=wp.vec3),
-    wall_angular_velocity: wp.array(dtype=wp.vec3),
     wall_sphere_grid: wp.array(dtype=wp.uint64),
     wall_sphere_first: wp.array(dtype=wp.int32),
     wall_sphere_max_radius: wp.array(dtype=float),
@@ -165,6 +163,8 @@ def particle_contact_forces(
     angular_velocity_in: wp.array(dtype=wp.vec3),
     wall_center_in: wp.array(dtype=wp.vec3),
     wall_rotation_in: wp.array(dtype=wp.quat),
+    wall_velocity_in: wp.array(dtype=wp.vec3),
+    wall_angular_velocity_in: wp.array(dtype=wp.vec3),
     contact_count_in: wp.array(dtype=wp.int32),
     contact_partner_in: wp.array2d(dtype=wp.int32),
     contact_displacement_in: wp.array2d(dtype=wp.vec3),
@@ -250,8 +250,8 @@ def particle_contact_forces(
         center0 = wall_center_initial[w]
         center = wall_center_in[w]
         rotation = wall_rotation_in[w]
-        wall_v = wall_velocity[w]
-        wall_omega = wall_angular_velocity[w]
+        wall_v = wall_velocity_in[w]
+        wall_omega = wall_angular_velocity_in[w]
         params = pair_parameters[material_i * material_count + wall_material[w]]
         if kind == WALL_SPHERES:
             # Search the wall's own grid, built once on its spheres at t = 0, with i carried into

@@ -1,8 +1,10 @@
 """Poses of the kinematically driven walls, from the simulated time kept on the device.
 
-The rotation angle omega t and the translation v t are computed in float64 from the float64
-clock, so that a drum keeps its exact angle over millions of steps; only the resulting pose is
-rounded to float32.
+A wall's motion is a sequence of segments (a drum at rest while the bed settles, then turning):
+each holds a velocity v and angular velocity omega from a start time t_s and start pose
+(c_s, q_s), kept in float64 in the ``State``. The rotation angle omega (t - t_s) and the
+translation v (t - t_s) are computed in float64 from the float64 clock, so that a drum keeps its
+exact angle over millions of steps; only the resulting pose is rounded to float32.
 """
 
 import warp as wp
@@ -10,13 +12,62 @@ import warp as wp
 from .geometry import wall_to_world
 
 
+@wp.func
+def rotation_about(omega: wp.vec3d, elapsed: wp.float64):
+    """Unit quaternion (x, y, z, w) in float64 of the rotation by |omega| elapsed about omega."""
+    rate = wp.sqrt(wp.dot(omega, omega))
+    if rate == wp.float64(0.0):
+        return wp.vec4d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(1.0))
+    two_pi = wp.float64(6.283185307179586)
+    angle = rate * elapsed
+    angle = angle - two_pi * wp.floor(angle / two_pi)
+    half = wp.float64(0.5) * angle
+    s = wp.sin(half) / rate
+    return wp.vec4d(omega[0] * s, omega[1] * s, omega[2] * s, wp.cos(half))
+
+
+@wp.func
+def quat_product(a: wp.vec4d, b: wp.vec4d):
+    """Hamilton product a b of float64 quaternions stored as (x, y, z, w)."""
+    return wp.vec4d(
+        a[3] * b[0] + a[0] * b[3] + a[1] * b[2] - a[2] * b[1],
+        a[3] * b[1] - a[0] * b[2] + a[1] * b[3] + a[2] * b[0],
+        a[3] * b[2] + a[0] * b[1] - a[1] * b[0] + a[2] * b[3],
+        a[3] * b[3] - a[0] * b[0] - a[1] * b[1] - a[2] * b[2],
+    )
+
+
+@wp.func
+def wall_pose(
+    velocity: wp.vec3,
+    angular_velocity: wp.vec3,
+    start_time: wp.float64,
+    start_center: wp.vec3d,
+    start_rotation: wp.vec4d,
+    t: wp.float64,
+):
+    """Centre (m) and rotation of a wall at time t (s), in float64:
+
+        c(t) = c_s + v (t - t_s),     q(t) = R(omega (t - t_s)) q_s
+
+    for the motion (v, omega) that began at t_s with pose (c_s, q_s).
+    """
+    elapsed = t - start_time
+    v = wp.vec3d(wp.float64(velocity[0]), wp.float64(velocity[1]), wp.float64(velocity[2]))
+    omega = wp.vec3d(wp.float64(angular_velocity[0]), wp.float64(angular_velocity[1]), wp.float64(angular_velocity[2]))
+    center = start_center + v * elapsed
+    rotation = quat_product(rotation_about(omega, elapsed), start_rotation)
+    return center, rotation / wp.length(rotation)
+
+
 @wp.kernel
 def update_wall_poses(
-    # model
-    wall_center_initial: wp.array(dtype=wp.vec3),
-    wall_velocity: wp.array(dtype=wp.vec3),
-    wall_angular_velocity: wp.array(dtype=wp.vec3),
     # inputs
+    wall_velocity_in: wp.array(dtype=wp.vec3),
+    wall_angular_velocity_in: wp.array(dtype=wp.vec3),
+    wall_start_time_in: wp.array(dtype=wp.float64),
+    wall_start_center_in: wp.array(dtype=wp.vec3d),
+    wall_start_rotation_in: wp.array(dtype=wp.vec4d),
     time_in: wp.array(dtype=wp.float64),
     # scalars
     time_offset: wp.float64,
@@ -26,30 +77,38 @@ def update_wall_poses(
 ):
     """Pose of wall w at time ``time_in[0] + time_offset`` (s): centre c(t) (m), rotation q(t)."""
     w = wp.tid()
-    t = time_in[0] + time_offset
-    c0 = wall_center_initial[w]
-    v = wall_velocity[w]
-    omega = wall_angular_velocity[w]
-    cx = wp.float64(c0[0]) + wp.float64(v[0]) * t
-    cy = wp.float64(c0[1]) + wp.float64(v[1]) * t
-    cz = wp.float64(c0[2]) + wp.float64(v[2]) * t
-    wall_center_out[w] = wp.vec3(wp.float32(cx), wp.float32(cy), wp.float32(cz))
+    center, rotation = wall_pose(wall_velocity_in[w], wall_angular_velocity_in[w], wall_start_time_in[w],
+                                 wall_start_center_in[w], wall_start_rotation_in[w], time_in[0] + time_offset)
+    wall_center_out[w] = wp.vec3(wp.float32(center[0]), wp.float32(center[1]), wp.float32(center[2]))
+    wall_rotation_out[w] = wp.quat(wp.float32(rotation[0]), wp.float32(rotation[1]), wp.float32(rotation[2]),
+                                   wp.float32(rotation[3]))
 
-    rate = wp.sqrt(wp.float64(omega[0]) * wp.float64(omega[0]) + wp.float64(omega[1]) * wp.float64(omega[1]) + wp.float64(omega[2]) * wp.float64(omega[2]))
-    rotation = wp.quat_identity()
-    if rate > wp.float64(0.0):
-        two_pi = wp.float64(6.283185307179586)
-        angle = rate * t
-        angle = angle - two_pi * wp.floor(angle / two_pi)
-        half = wp.float64(0.5) * angle
-        s = wp.sin(half) / rate
-        rotation = wp.quat(
-            wp.float32(wp.float64(omega[0]) * s),
-            wp.float32(wp.float64(omega[1]) * s),
-            wp.float32(wp.float64(omega[2]) * s),
-            wp.float32(wp.cos(half)),
-        )
-    wall_rotation_out[w] = rotation
+
+@wp.kernel
+def change_wall_motion(
+    # inputs
+    time_in: wp.array(dtype=wp.float64),
+    # scalars
+    wall: int,
+    velocity: wp.vec3,
+    angular_velocity: wp.vec3,
+    # outputs (read and written)
+    wall_velocity: wp.array(dtype=wp.vec3),
+    wall_angular_velocity: wp.array(dtype=wp.vec3),
+    wall_start_time: wp.array(dtype=wp.float64),
+    wall_start_center: wp.array(dtype=wp.vec3d),
+    wall_start_rotation: wp.array(dtype=wp.vec4d),
+):
+    """From now on (t = time_in[0]) wall ``wall`` moves with (velocity, angular_velocity), starting
+    from the pose its old motion has reached, so that its path is continuous."""
+    t = time_in[0]
+    center, rotation = wall_pose(wall_velocity[wall], wall_angular_velocity[wall], wall_start_time[wall],
+                                 wall_start_center[wall], wall_start_rotation[wall], t)
+    wall_start_time[wall] = t
+    wall_start_center[wall] = center
+    wall_start_rotation[wall] = rotation
+    wall_velocity[wall] = velocity
+    wall_angular_velocity[wall] = angular_velocity
 
 
 @wp.kernel

@@ -43,26 +43,26 @@ class ContactForces:
         # Cells as wide as the largest query distance: a query spans at most 3 cells per axis.
         self.cell_width = 2.0 * model.max_particle_radius + model.event_reach
 
-    def update_walls(self, time: wp.array, time_offset: float) -> None:
-        """Wall poses at ``time[0] + time_offset`` (s)."""
+    def update_walls(self, state, time_offset: float) -> None:
+        """Wall poses at ``state.time[0] + time_offset`` (s) from the walls' motion in ``state``."""
         m = self.model
         if m.wall_count:
             wp.launch(update_wall_poses, m.wall_count,
-                      inputs=[m.wall_center_initial, m.wall_velocity, m.wall_angular_velocity, time,
-                              wp.float64(time_offset)],
+                      inputs=[state.wall_velocity, state.wall_angular_velocity, state.wall_start_time,
+                              state.wall_start_center, state.wall_start_rotation, state.time, wp.float64(time_offset)],
                       outputs=[self.wall_center, self.wall_rotation], device=m.device)
 
-    def evaluate(self, position: wp.array, velocity: wp.array, angular_velocity: wp.array, time: wp.array,
+    def evaluate(self, position: wp.array, velocity: wp.array, angular_velocity: wp.array, state,
                  time_offset: float, contacts_in: Contacts, contacts_out: Contacts, history_dt: float,
                  status: wp.array, transition_weight: float = -1.0, compute_energy: bool = False) -> None:
-        """Forces at the given state, with walls posed at ``time[0] + time_offset``.
+        """Forces at the given positions and velocities, with walls posed at ``state.time[0] + time_offset``.
 
         ``transition_weight`` is the integrator's weight of the contact-event correction (< 0 for
         none: measurements, start-up evaluations); ``history_dt`` (s) advances the springs.
         Reads the history of ``contacts_in`` and writes the new table into ``contacts_out``.
         """
         m = self.model
-        self.update_walls(time, time_offset)
+        self.update_walls(state, time_offset)
         self.grid.build(position, self.cell_width)
         wp.launch(
             particle_contact_forces,
@@ -70,9 +70,10 @@ class ContactForces:
             inputs=[
                 m.particle_radius, m.particle_mass, m.particle_material, m.particle_id, m.material_count,
                 m.pair_parameters, m.wall_kind, m.wall_material, m.wall_point, m.wall_direction, m.wall_radius,
-                m.wall_side, m.wall_center_initial, m.wall_velocity, m.wall_angular_velocity, m.wall_sphere_grid,
+                m.wall_side, m.wall_center_initial, m.wall_sphere_grid,
                 m.wall_sphere_first, m.wall_sphere_max_radius, m.wall_sphere_position, m.wall_sphere_radius,
                 self.grid.id, position, velocity, angular_velocity, self.wall_center, self.wall_rotation,
+                state.wall_velocity, state.wall_angular_velocity,
                 contacts_in.count, contacts_in.partner, contacts_in.tangential_displacement,
                 m.max_particle_radius, m.event_reach, history_dt, transition_weight, 1 if compute_energy else 0,
             ],

@@ -75,9 +75,10 @@ class Model:
     wall_center_initial: wp.array
     """Rotation centre c0 at t = 0, m, vec3 (W,)."""
     wall_velocity: wp.array
-    """Translation velocity, m/s, vec3 (W,)."""
+    """Translation velocity the scene gives (the initial motion; the current one is in
+    ``State.wall_velocity``), m/s, vec3 (W,)."""
     wall_angular_velocity: wp.array
-    """Angular velocity about the axis through c(t), rad/s, vec3 (W,)."""
+    """Angular velocity about the axis through c(t) the scene gives (initial motion), rad/s, vec3 (W,)."""
     wall_sphere_grid: wp.array
     """Hash-grid id of each sphere wall's spheres in the wall's t = 0 frame (0 for others), uint64 (W,)."""
     wall_sphere_first: wp.array

@@ -142,7 +142,7 @@ class Simulation:
         """Launch one step reading contact table ``current`` and writing the other. No sync."""
         state, evaluation, dt = self.state, self.evaluation, self.dt
         self.integrator.predict(state, evaluation, dt, self.status)
-        self.forces.evaluate(evaluation.position, evaluation.velocity, evaluation.angular_velocity, state.time,
+        self.forces.evaluate(evaluation.position, evaluation.velocity, evaluation.angular_velocity, state,
                              self.integrator.evaluation_time_offset * dt, self.contacts[current],
                              self.contacts[1 - current], dt, self.status,
                              transition_weight=self.transition_weight)
@@ -229,6 +229,24 @@ class Simulation:
         self._graphs.clear()
         self.capacity_growths.append((self.step_count, old, capacity))
 
+    # --- wall motion -----------------------------------------------------------------------------
+    def set_wall_motion(self, wall: int, velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0)) -> None:
+        """From the current time on, wall ``wall`` moves with this velocity (m/s) and angular
+        velocity (rad/s, about its centre), continuing from the pose it has reached."""
+        if not 0 <= wall < self.model.wall_count:
+            raise SimulationError(f"no wall {wall}: the scene has {self.model.wall_count}")
+        s = self.state
+        wp.launch(wall_motion.change_wall_motion, 1,
+                  inputs=[s.time, int(wall), wp.vec3(*map(float, velocity)), wp.vec3(*map(float, angular_velocity))],
+                  outputs=[s.wall_velocity, s.wall_angular_velocity, s.wall_start_time, s.wall_start_center,
+                           s.wall_start_rotation], device=self.device)
+
+    def wall_angle(self, wall: int) -> float:
+        """Total rotation angle of a wall since t = 0 (rad, from its quaternion; in [0, 2 pi))."""
+        self.forces.update_walls(self.state, 0.0)
+        x, y, z, w = self.forces.wall_rotation.numpy()[wall].astype(np.float64)
+        return float(2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), w)) % (2.0 * math.pi)
+
     # --- evaluations outside the step loop -------------------------------------------------------
     def evaluate_now(self, position, velocity, angular_velocity, time_offset: float, history_dt: float,
                      compute_energy: bool = False) -> Contacts:
@@ -238,7 +256,7 @@ class Simulation:
         """
         while True:
             spare = self.contacts[1 - self.current]
-            self.forces.evaluate(position, velocity, angular_velocity, self.state.time, time_offset,
+            self.forces.evaluate(position, velocity, angular_velocity, self.state, time_offset,
                                  self.contacts[self.current], spare, history_dt, self.status,
                                  compute_energy=compute_energy)
             status = self.status.numpy()
@@ -275,7 +293,7 @@ class Simulation:
         m = self.model
         out = wp.zeros(m.wall_sphere_count, dtype=wp.vec3, device=self.device)
         if m.wall_sphere_count:
-            self.forces.update_walls(self.state.time, 0.0)
+            self.forces.update_walls(self.state, 0.0)
             wp.launch(wall_motion.wall_sphere_world_positions, m.wall_sphere_count,
                       inputs=[m.wall_sphere_position, m.wall_sphere_wall, m.wall_center_initial, self.forces.wall_center,
                               self.forces.wall_rotation], outputs=[out], device=self.device)

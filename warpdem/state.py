@@ -30,6 +30,16 @@ class State:
     """Simulated time, s, float64 (1,)."""
     step: wp.array
     """Completed time steps, int64 (1,)."""
+    wall_velocity: wp.array
+    """Translation velocity of each wall's current motion, m/s, vec3 (W,)."""
+    wall_angular_velocity: wp.array
+    """Angular velocity of each wall's current motion (about its centre), rad/s, vec3 (W,)."""
+    wall_start_time: wp.array
+    """Time t_s at which each wall's current motion began, s, float64 (W,)."""
+    wall_start_center: wp.array
+    """Wall centre at t_s, m, vec3d (W,)."""
+    wall_start_rotation: wp.array
+    """Wall rotation at t_s (from its t = 0 frame), quaternion (x, y, z, w), vec4d (W,)."""
 
     def __init__(self, model, derivative_rows: int):
         n = model.particle_count
@@ -45,12 +55,21 @@ class State:
             self.rotational_derivatives = wp.zeros((derivative_rows, n), dtype=wp.vec3)
             self.time = wp.zeros(1, dtype=wp.float64)
             self.step = wp.zeros(1, dtype=wp.int64)
+            walls = model.walls
+            w = len(walls)
+            self.wall_velocity = wp.array(np.array([x.motion.velocity for x in walls]).reshape(w, 3), dtype=wp.vec3)
+            self.wall_angular_velocity = wp.array(
+                np.array([x.motion.angular_velocity for x in walls]).reshape(w, 3), dtype=wp.vec3)
+            self.wall_start_time = wp.zeros(w, dtype=wp.float64)
+            self.wall_start_center = wp.array(np.array([x.rotation_center for x in walls]).reshape(w, 3), dtype=wp.vec3d)
+            self.wall_start_rotation = wp.array(np.tile([0.0, 0.0, 0.0, 1.0], (w, 1)), dtype=wp.vec4d)
 
     def arrays(self) -> dict[str, wp.array]:
         """Every device array of the state, by name (for checkpoints and copies)."""
         return {name: getattr(self, name) for name in (
             "position", "velocity", "angular_velocity", "orientation", "translational_derivatives",
-            "rotational_derivatives", "time", "step")}
+            "rotational_derivatives", "time", "step", "wall_velocity", "wall_angular_velocity", "wall_start_time",
+            "wall_start_center", "wall_start_rotation")}
 
     def nbytes(self) -> int:
         return sum(a.capacity for a in self.arrays().values())
