@@ -39,6 +39,17 @@ from .status import HALT_CONTACT_OVERFLOW, STATUS_HALT, STATUS_PARTICLE, STATUS_
 
 
 @wp.func
+def periodic_image_shift(image: int, along: float, query_radius: float, axis: wp.vec3, length: float):
+    """Shift (m) from x_i to the image it searches from: image 0 none; 1: +L axis when i is
+    within the query radius of the lower end; 2: -L axis near the upper end; else zero (skip)."""
+    if image == 1 and along < query_radius:
+        return length * axis
+    if image == 2 and along > length - query_radius:
+        return -length * axis
+    return wp.vec3(0.0)
+
+
+@wp.func
 def history_slot(i: int, key: int, count_in: int, contact_partner_in: wp.array2d(dtype=wp.int32)):
     """Slot of the contact with ``key`` in i's table of the previous step, or -1 (a new contact)."""
     for slot in range(count_in):
@@ -170,6 +181,9 @@ def particle_contact_forces(
     contact_displacement_in: wp.array2d(dtype=wp.vec3),
     # scalars
     max_particle_radius: float,
+    periodic_origin: wp.vec3,
+    periodic_axis: wp.vec3,
+    periodic_length: float,
     event_reach: float,
     history_dt: float,
     transition_weight: float,
@@ -214,34 +228,48 @@ def particle_contact_forces(
     energy = float(0.0)
     slot = int(0)
 
+    # Periodic boundary: a particle within reach of one end also searches from its image one
+    # period away (image 1: shifted +L, image 2: -L); separations are (x_i - x_j) + shift, so the
+    # two threads of a pair still see exactly negated geometry.
+    images = int(1)
+    along = float(0.0)
+    if periodic_length > 0.0:
+        images = 3
+        along = wp.dot(x_i - periodic_origin, periodic_axis)
+
     # --- particle-particle contacts -------------------------------------------------------
-    query = wp.hash_grid_query(particle_grid, x_i, radius_i + max_particle_radius + reach)
-    j = int(0)
-    while wp.hash_grid_query_next(query, j):
-        if j == i:
+    particle_query_radius = radius_i + max_particle_radius + reach
+    for image in range(images):
+        shift = periodic_image_shift(image, along, particle_query_radius, periodic_axis, periodic_length)
+        if image > 0 and wp.length(shift) == 0.0:
             continue
-        separation = x_i - position_in[j]
-        distance = wp.length(separation)
-        radius_j = particle_radius[j]
-        overlap = radius_i + radius_j - distance
-        if overlap <= -reach or distance <= 0.0:
-            continue
-        normal = separation / distance
-        d_i = lever_arm(normal, radius_i, overlap)
-        d_j = lever_arm(-normal, radius_j, overlap)
-        relative_velocity = (v_i + wp.cross(w_i, d_i)) - (velocity_in[j] + wp.cross(angular_velocity_in[j], d_j))
-        mass_j = particle_mass[j]
-        key = particle_id[j]
-        f, t, xi, e, keep = resolve_contact(
-            pair_parameters[material_i * material_count + particle_material[j]], normal, overlap, radius_i,
-            radius_i * radius_j / (radius_i + radius_j), mass_i * mass_j / (mass_i + mass_j), relative_velocity,
-            i, key, count_in, contact_partner_in, contact_displacement_in, history_dt, transition_weight)
-        force = force + f
-        torque = torque + t
-        if keep == 1:
-            energy = energy + 0.5 * e
-            store_contact(i, slot, key, xi, contact_partner_out, contact_displacement_out)
-            slot = slot + 1
+        query = wp.hash_grid_query(particle_grid, x_i + shift, particle_query_radius)
+        j = int(0)
+        while wp.hash_grid_query_next(query, j):
+            if j == i:
+                continue
+            separation = (x_i - position_in[j]) + shift
+            distance = wp.length(separation)
+            radius_j = particle_radius[j]
+            overlap = radius_i + radius_j - distance
+            if overlap <= -reach or distance <= 0.0:
+                continue
+            normal = separation / distance
+            d_i = lever_arm(normal, radius_i, overlap)
+            d_j = lever_arm(-normal, radius_j, overlap)
+            relative_velocity = (v_i + wp.cross(w_i, d_i)) - (velocity_in[j] + wp.cross(angular_velocity_in[j], d_j))
+            mass_j = particle_mass[j]
+            key = particle_id[j]
+            f, t, xi, e, keep = resolve_contact(
+                pair_parameters[material_i * material_count + particle_material[j]], normal, overlap, radius_i,
+                radius_i * radius_j / (radius_i + radius_j), mass_i * mass_j / (mass_i + mass_j), relative_velocity,
+                i, key, count_in, contact_partner_in, contact_displacement_in, history_dt, transition_weight)
+            force = force + f
+            torque = torque + t
+            if keep == 1:
+                energy = energy + 0.5 * e
+                store_contact(i, slot, key, xi, contact_partner_out, contact_displacement_out)
+                slot = slot + 1
 
     # --- walls -----------------------------------------------------------------------------
     wall_count = wall_kind.shape[0]
@@ -255,33 +283,41 @@ def particle_contact_forces(
         params = pair_parameters[material_i * material_count + wall_material[w]]
         if kind == WALL_SPHERES:
             # Search the wall's own grid, built once on its spheres at t = 0, with i carried into
-            # the wall's t = 0 frame: the grid moves with the wall and is never rebuilt.
-            x_body = world_to_wall(center0, center, rotation, x_i)
+            # the wall's t = 0 frame: the grid moves with the wall and is never rebuilt. (A wall
+            # of spheres in a periodic drum repeats with the period, as the particles do.)
             first = wall_sphere_first[w]
-            sphere_query = wp.hash_grid_query(wall_sphere_grid[w], x_body, radius_i + wall_sphere_max_radius[w] + reach)
-            k = int(0)
-            while wp.hash_grid_query_next(sphere_query, k):
-                s = first + k
-                sphere_radius = wall_sphere_radius[s]
-                separation = x_i - wall_to_world(center0, center, rotation, wall_sphere_position[s])
-                distance = wp.length(separation)
-                overlap = radius_i + sphere_radius - distance
-                if overlap <= -reach or distance <= 0.0:
+            sphere_query_radius = radius_i + wall_sphere_max_radius[w] + reach
+            for image in range(images):
+                shift = periodic_image_shift(image, along, sphere_query_radius, periodic_axis, periodic_length)
+                if image > 0 and wp.length(shift) == 0.0:
                     continue
-                normal = separation / distance
-                d_i = lever_arm(normal, radius_i, overlap)
-                relative_velocity = (v_i + wp.cross(w_i, d_i)) - rigid_point_velocity(wall_v, wall_omega, center, x_i + d_i)
-                key = -(1 + wall_count + s)
-                f, t, xi, e, keep = resolve_contact(
-                    params, normal, overlap, radius_i, radius_i * sphere_radius / (radius_i + sphere_radius), mass_i,
-                    relative_velocity, i, key, count_in, contact_partner_in, contact_displacement_in, history_dt,
-                    transition_weight)
-                force = force + f
-                torque = torque + t
-                if keep == 1:
-                    energy = energy + e
-                    store_contact(i, slot, key, xi, contact_partner_out, contact_displacement_out)
-                    slot = slot + 1
+                x_q = x_i + shift
+                x_body = world_to_wall(center0, center, rotation, x_q)
+                sphere_query = wp.hash_grid_query(wall_sphere_grid[w], x_body, sphere_query_radius)
+                k = int(0)
+                while wp.hash_grid_query_next(sphere_query, k):
+                    s = first + k
+                    sphere_radius = wall_sphere_radius[s]
+                    separation = x_q - wall_to_world(center0, center, rotation, wall_sphere_position[s])
+                    distance = wp.length(separation)
+                    overlap = radius_i + sphere_radius - distance
+                    if overlap <= -reach or distance <= 0.0:
+                        continue
+                    normal = separation / distance
+                    d_i = lever_arm(normal, radius_i, overlap)
+                    relative_velocity = (v_i + wp.cross(w_i, d_i)) - rigid_point_velocity(
+                        wall_v, wall_omega, center, x_q + d_i)
+                    key = -(1 + wall_count + s)
+                    f, t, xi, e, keep = resolve_contact(
+                        params, normal, overlap, radius_i, radius_i * sphere_radius / (radius_i + sphere_radius),
+                        mass_i, relative_velocity, i, key, count_in, contact_partner_in, contact_displacement_in,
+                        history_dt, transition_weight)
+                    force = force + f
+                    torque = torque + t
+                    if keep == 1:
+                        energy = energy + e
+                        store_contact(i, slot, key, xi, contact_partner_out, contact_displacement_out)
+                        slot = slot + 1
         else:
             point = wall_to_world(center0, center, rotation, wall_point[w])
             direction = wp.quat_rotate(rotation, wall_direction[w])

@@ -63,6 +63,18 @@ class WallSpec:
 
 
 @dataclass
+class PeriodicSpec:
+    """A periodic boundary along one direction: space repeats every ``length`` along ``axis``."""
+
+    axis: np.ndarray
+    """Unit direction of the period."""
+    length: float
+    """Period L, m."""
+    origin: np.ndarray
+    """Where the periodic cell begins: positions are kept with 0 <= (x - origin) . axis < L (m)."""
+
+
+@dataclass
 class ParticleBlock:
     """Particles added by one call (a scene-file entry), kept for error messages."""
 
@@ -80,6 +92,7 @@ class SceneBuilder:
         self.walls: list[WallSpec] = []
         self.blocks: list[ParticleBlock] = []
         self.gravity = schema.vec3(gravity, "gravity", "m/s^2")
+        self.periodic: PeriodicSpec | None = None
         self._radius: list[np.ndarray] = []
         self._material: list[np.ndarray] = []
         self._position: list[np.ndarray] = []
@@ -236,6 +249,15 @@ class SceneBuilder:
                         label=label or f"wall {len(self.walls)} (spheres)")
         self.walls.append(wall)
         return len(self.walls) - 1
+
+    def set_periodic(self, axis, length: float, origin=(0.0, 0.0, 0.0)) -> None:
+        """Make space periodic along ``axis`` with period ``length`` (m), the cell starting at
+        ``origin``: neighbour search, contacts and their springs act across the boundary and
+        particles that leave through one end come back through the other. Walls must not cut the
+        axis (a drum's cylinder or wall-sphere rings along it are fine)."""
+        self.periodic = PeriodicSpec(axis=schema.unit_vector(axis, "periodic.axis"),
+                                     length=schema.positive(length, "periodic.length", "m"),
+                                     origin=schema.vec3(origin, "periodic.origin", "m"))
 
     # --- finalize ----------------------------------------------------------------------------
     def finalize(self, device=None, check_overlaps: bool = True):

@@ -94,6 +94,12 @@ class Model:
     """Wall index of each wall sphere, int32 (S,)."""
     gravity: np.ndarray
     """Gravitational acceleration, m/s^2, (3,) float64 on the host."""
+    periodic_length: float
+    """Period L along ``periodic_axis``, m; 0: no periodic boundary."""
+    periodic_axis: np.ndarray
+    """Unit direction of the period, (3,) on the host (passed to kernels as a scalar)."""
+    periodic_origin: np.ndarray
+    """Start of the periodic cell, m, (3,) on the host."""
 
     @classmethod
     def from_builder(cls, builder, device=None, check_overlaps: bool = True) -> "Model":
@@ -105,9 +111,10 @@ class Model:
         self.pair_table = pair_table(materials, builder.pair_overrides)
         self.gravity = np.asarray(builder.gravity, dtype=np.float64)
         host = builder.particle_arrays()
-        self.initial = host
         n = host["radius"].shape[0]
         self.particle_count = n
+        self._set_periodic(builder.periodic, host)
+        self.initial = host
         density = np.array([materials[k].density for k in host["material"]], dtype=np.float64)
         mass = density * (4.0 / 3.0) * math.pi * host["radius"] ** 3
         self.particle_mass_host = mass
@@ -126,6 +133,39 @@ class Model:
         if check_overlaps:
             self.check_initial_overlaps()
         return self
+
+    def _set_periodic(self, periodic, host) -> None:
+        self.periodic_length = 0.0
+        self.periodic_axis = np.array([1.0, 0.0, 0.0])
+        self.periodic_origin = np.zeros(3)
+        if periodic is None:
+            return
+        radius = host["radius"]
+        walls = self.builder.walls
+        sphere_max = max([float(w.sphere_radii.max()) for w in walls if w.kind == "spheres"], default=0.0)
+        # A particle must never reach a partner and that partner's image: L > 2 x the longest query.
+        reach = EVENT_REACH_FRACTION * float(radius.min())
+        longest = float(radius.max()) + max(float(radius.max()), sphere_max) + reach
+        if periodic.length <= 2.0 * longest:
+            raise SceneError(f"{periodic.length:g} m is too short: must exceed {2 * longest:.4g} m (twice the largest "
+                             "contact distance), so that no sphere touches another and its image", key="periodic.length")
+        for wall in walls:
+            if wall.kind == "plane" and abs(float(wall.direction @ periodic.axis)) > 1e-9:
+                raise SceneError(f"{wall.label} cuts the periodic axis: a periodic boundary needs walls parallel "
+                                 "to it (use ends = \"walls\" instead)", key="walls")
+            if wall.kind == "cylinder" and abs(abs(float(wall.direction @ periodic.axis)) - 1.0) > 1e-9:
+                raise SceneError(f"{wall.label}'s axis is not the periodic axis", key="walls")
+        self.periodic_length = float(periodic.length)
+        self.periodic_axis = periodic.axis
+        self.periodic_origin = periodic.origin
+        # Particles start inside the periodic cell (the wrap keeps them there).
+        along = (host["position"] - periodic.origin) @ periodic.axis
+        host["position"] = host["position"] - np.outer(np.floor(along / periodic.length) * periodic.length,
+                                                       periodic.axis)
+
+    @property
+    def is_periodic(self) -> bool:
+        return self.periodic_length > 0.0
 
     @property
     def material_count(self) -> int:
@@ -205,6 +245,24 @@ class Model:
             wp.launch(largest_initial_overlap, n, inputs=[grid.id, exact, exact_radius, rounded, exact, exact_radius,
                                                           search, 1], outputs=[partner, overlap])
             self._refuse_overlap(partner.numpy(), overlap.numpy(), radius, radius, lambda j: label(j))
+            if self.is_periodic:
+                # Across the boundary: the particles near the upper end, moved down one period,
+                # against all particles (each pair across the boundary is seen once this way).
+                along = (position - self.periodic_origin) @ self.periodic_axis
+                near = np.flatnonzero(along > self.periodic_length - search)
+                if near.size:
+                    shifted = position[near] - self.periodic_length * self.periodic_axis
+                    near_partner = wp.zeros(near.size, dtype=wp.int32)
+                    near_overlap = wp.zeros(near.size, dtype=wp.float64)
+                    wp.launch(largest_initial_overlap, near.size,
+                              inputs=[grid.id, exact, exact_radius, wp.array(shifted, dtype=wp.vec3),
+                                      wp.array(shifted, dtype=wp.vec3d), wp.array(radius[near], dtype=wp.float64),
+                                      search, 0], outputs=[near_partner, near_overlap])
+                    full_partner = -np.ones(n, dtype=np.int32)
+                    full_overlap = np.zeros(n)
+                    full_partner[near], full_overlap[near] = near_partner.numpy(), near_overlap.numpy()
+                    self._refuse_overlap(full_partner, full_overlap, radius, radius,
+                                         lambda j: f"{label(j)} across the periodic boundary")
             for w, wall in enumerate(self.walls):
                 if wall.kind == "spheres":
                     wall_grid, _ = self._wall_sphere_grids[w]

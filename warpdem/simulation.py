@@ -25,7 +25,7 @@ from .contacts import Contacts
 from .errors import SimulationError
 from .forces import ContactForces
 from .integrators import EvaluationState, make_integrator
-from .kernels import clock, contact_forces, diagnostics, wall_motion
+from .kernels import clock, contact_forces, diagnostics, periodic, wall_motion
 from .kernels.status import HALT_CONTACT_OVERFLOW, HALT_NON_FINITE, STATUS_HALT, STATUS_PARTICLE, \
     STATUS_REQUIRED_CAPACITY, STATUS_SIZE
 from .model import Model
@@ -147,6 +147,11 @@ class Simulation:
                              self.contacts[1 - current], dt, self.status,
                              transition_weight=self.transition_weight)
         self.integrator.correct(self.model, state, self.forces.force, self.forces.torque, dt, self.status)
+        if self.model.is_periodic:
+            m = self.model
+            wp.launch(periodic.wrap_positions, m.particle_count,
+                      inputs=[wp.vec3(*m.periodic_origin), wp.vec3(*m.periodic_axis), m.periodic_length],
+                      outputs=[state.position], device=self.device)
         wp.launch(clock.advance_clock, 1, inputs=[wp.float64(dt)], outputs=[state.time, state.step, self.status],
                   device=self.device)
 
@@ -173,7 +178,7 @@ class Simulation:
             count -= chunk
 
     def _load_modules(self) -> None:
-        for module in (*self.integrator.modules, contact_forces, wall_motion, clock):
+        for module in (*self.integrator.modules, contact_forces, wall_motion, clock, periodic):
             wp.load_module(module, device=self.device)
 
     def step(self, steps: int = 1) -> None:
