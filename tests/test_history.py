@@ -32,7 +32,7 @@ def sticking_pair(device="cpu"):
     b.add_particle("m", R, np.array([0.0, 0.0, R - 1e-5]) + (2 * R - 2e-5) * direction, velocity=(-0.003, 0.001, 0.0),
                    angular_velocity=(0.5, 0.0, 0.0))
     b.add_plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), "m")
-    return Simulation(b.finalize(device, check_overlaps=False))
+    return Simulation(b.finalize(device, check_overlaps=False), dt=1.2e-5)  # ~22 steps per contact
 
 
 def test_spring_carries_the_rolling_friction_force_across_steps_and_grid_rebuilds(device):
@@ -43,7 +43,9 @@ def test_spring_carries_the_rolling_friction_force_across_steps_and_grid_rebuild
     theta = math.radians(20.0)
     normal = np.array([math.sin(theta), 0.0, math.cos(theta)])
     b = SceneBuilder(gravity=(0.0, 0.0, -9.81))
-    b.add_material("m", density=1000.0, normal_stiffness=2e4, tangential_stiffness=1e4, restitution=0.2, friction=0.3)
+    # tangential_damping damps the spring's own ringing; it adds nothing once the contact point rests
+    b.add_material("m", density=1000.0, normal_stiffness=2e4, tangential_stiffness=1e4, restitution=0.2, friction=0.3,
+                   tangential_damping=300.0)
     b.add_particle("m", 0.01, normal * 0.01)
     b.add_plane((0.0, 0.0, 0.0), normal, "m")
     sim = Simulation(b.finalize(device))

@@ -1,4 +1,5 @@
-"""Command line: ``warpdem run SCENE.toml [--out DIR] [--device D] [--set section.key=value ...]``.
+"""Command line: ``warpdem run SCENE.toml [--out DIR] [--device D] [--set section.key=value ...]`` and
+``warpdem resume CHECKPOINT [--out DIR] [--device D] [--set ...]``.
 
 Bad input (scene file, --set, device) prints one line naming the file, the key and what is
 allowed, and exits with code 2; a run that cannot go on exits with code 1; no tracebacks.
@@ -27,7 +28,24 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                      help="override a scene value, TOML syntax, e.g. --set simulation.duration=0.5 (repeatable)")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
+    resume = commands.add_parser("resume", help="continue a staged run from a checkpoint")
+    resume.add_argument("checkpoint", help="e.g. runs/rotating_drum/checkpoints/latest.ckpt.npz")
+    resume.add_argument("--out", help="output folder (default: the original run's)")
+    resume.add_argument("--device", help='"auto", "cpu", "cuda" or "cuda:N"')
+    resume.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help="change a stage setting, e.g. --set stages.0.max_duration=3 (the scene must stay the same)")
+    resume.add_argument("--quiet", action="store_true", help="no progress lines")
     return parser
+
+
+def _check_device(device: str) -> None:
+    from .device import resolve_device
+    from .errors import SceneError
+
+    try:
+        resolve_device(device)
+    except SceneError as error:
+        raise SceneError(error.message, key="--device") from None
 
 
 def main(argv=None) -> int:
@@ -41,17 +59,24 @@ def main(argv=None) -> int:
 
             scene = load_scene(args.scene, args.overrides)
             if args.device is not None:
-                from .device import resolve_device
-
-                try:
-                    resolve_device(args.device)
-                except SceneError as error:
-                    raise SceneError(error.message, key="--device") from None
+                _check_device(args.device)
             out = Path(args.out) if args.out else Path("runs") / Path(args.scene).stem
-            run_scene(scene, out, device=args.device, progress=not args.quiet)
+            if scene.stages:
+                from .staged import run_staged
+
+                run_staged(scene, out, device=args.device, progress=not args.quiet)
+            else:
+                run_scene(scene, out, device=args.device, progress=not args.quiet)
+        elif args.command == "resume":
+            from .staged import resume_run
+
+            if args.device is not None:
+                _check_device(args.device)
+            resume_run(args.checkpoint, out_dir=args.out, device=args.device, overrides=args.overrides,
+                       progress=not args.quiet)
         return 0
     except SceneError as error:
-        if error.file is None and args.command == "run" and error.key != "--device":
+        if error.file is None and args.command == "run" and error.key not in ("--device", "--set"):
             error = error.located(file=args.scene)
         print(f"warpdem: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT

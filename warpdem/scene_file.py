@@ -41,9 +41,17 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-TOP_LEVEL_KEYS = ("simulation", "materials", "material_pairs", "particles", "lattices", "walls")
+TOP_LEVEL_KEYS = ("simulation", "materials", "material_pairs", "particles", "lattices", "walls", "drum", "stages")
 SIMULATION_KEYS = ("device", "integrator", "dt", "min_steps_per_contact", "gravity", "duration", "output_interval",
-                   "seed", "contact_capacity", "max_contact_capacity")
+                   "seed", "contact_capacity", "max_contact_capacity", "fps", "checkpoint_interval", "usd")
+DRUM_KEYS = ("radius", "length", "center", "axis", "rpm", "froude", "material", "wall", "wall_sphere_radius", "ends",
+             "end_caps_rotate", "fill_fraction", "packing_fraction", "fraction_basis", "initial_speed", "species")
+SPECIES_KEYS = ("name", "diameter", "fraction", "material", "color")
+STAGE_KEYS = {
+    "settle": ("type", "name", "kinetic_energy_below", "relative_kinetic_energy_below", "max_duration",
+               "min_duration"),
+    "rotate": ("type", "name", "revolutions", "duration"),
+}
 PARTICLE_KEYS = ("material", "radius", "position", "velocity", "angular_velocity", "label")
 LATTICE_KEYS = ("material", "radius", "origin", "counts", "spacing", "velocity", "random_speed", "label")
 WALL_COMMON_KEYS = ("type", "material", "velocity", "angular_velocity", "rotation_center", "label")
@@ -70,6 +78,32 @@ class RunSettings:
     seed: int = 0
     contact_capacity: int | None = None
     max_contact_capacity: int = 256
+    fps: float = 0.0
+    """Trajectory frames per simulated second (0: one per output_interval)."""
+    checkpoint_interval: float = 600.0
+    """Wall-clock seconds between checkpoints during a stage (stage ends always write one)."""
+    usd: bool = True
+    """Write trajectory.usdc for staged (drum) runs."""
+
+
+@dataclass
+class Stage:
+    """One stage of a staged run (``[[stages]]``)."""
+
+    kind: str
+    """"settle" or "rotate"."""
+    name: str
+    kinetic_energy_below: float | None = None
+    """settle: absolute kinetic-energy threshold, J."""
+    relative_kinetic_energy_below: float | None = None
+    """settle: threshold as a fraction of the stage's peak kinetic energy."""
+    max_duration: float = 0.0
+    """settle: simulated-time limit, s; reaching it ends the run with a message."""
+    min_duration: float = 0.0
+    """settle: do not stop before this, s (the bed must first fall)."""
+    revolutions: float | None = None
+    duration: float | None = None
+    """rotate: simulated time, s (or from revolutions)."""
 
 
 @dataclass
@@ -80,6 +114,12 @@ class Scene:
     settings: RunSettings
     path: Path | None = None
     table: dict = field(default_factory=dict)
+    drum: object = None
+    """``warpdem.drum.DrumLayout`` when the scene has a [drum]."""
+    stages: list = field(default_factory=list)
+    text: str = ""
+    """The scene file's text (kept in checkpoints so that a resume rebuilds the same scene)."""
+    overrides: tuple = ()
 
 
 def parse_override(text: str) -> tuple[list, object]:
@@ -139,16 +179,19 @@ def load_scene(path, overrides=()) -> Scene:
         raise SceneError(f"not valid TOML: {error}", file=file) from None
     try:
         apply_overrides(table, overrides)
-        return scene_from_table(table, base_dir=path.parent, path=path)
+        scene = scene_from_table(table, base_dir=path.parent.resolve(), path=path)
     except SceneError as error:
         raise error.located(file=file) from None
+    scene.text, scene.overrides = text, tuple(overrides or ())
+    return scene
 
 
 def scene_from_table(table: dict, base_dir: Path | None = None, path: Path | None = None) -> Scene:
     """Build a :class:`Scene` from a parsed TOML document (a dict)."""
     base_dir = Path(base_dir or ".")
     schema.check_keys(table, TOP_LEVEL_KEYS, required=("materials",))
-    settings = _settings(table.get("simulation", {}))
+    staged = "stages" in table or "drum" in table
+    settings = _settings(table.get("simulation", {}), staged)
     builder = SceneBuilder(gravity=settings.gravity)
     materials = table["materials"]
     if not isinstance(materials, dict) or not materials:
@@ -177,9 +220,102 @@ def scene_from_table(table: dict, base_dir: Path | None = None, path: Path | Non
         _add_lattice(builder, entry, f"lattices[{index}]", rng)
     for index, entry in enumerate(_array_of_tables(table, "walls")):
         _add_wall(builder, entry, f"walls[{index}]", base_dir)
+    drum = _add_drum(builder, table["drum"], settings) if "drum" in table else None
+    stages = [_stage(entry, f"stages[{k}]", drum) for k, entry in enumerate(_array_of_tables(table, "stages"))]
+    if "drum" in table and not stages:
+        raise SceneError("a [drum] scene needs [[stages]] (e.g. a settle stage, then a rotate stage)", key="stages")
     if builder.particle_count == 0:
-        raise SceneError("the scene has no particles: add [[particles]] or [[lattices]]", key="particles")
-    return Scene(builder=builder, settings=settings, path=path, table=table)
+        raise SceneError("the scene has no particles: add [[particles]], [[lattices]] or a [drum]", key="particles")
+    return Scene(builder=builder, settings=settings, path=path, table=table, drum=drum, stages=stages)
+
+
+def _add_drum(builder: SceneBuilder, table: dict, settings: RunSettings):
+    from .drum import END_KINDS, FRACTION_BASES, WALL_KINDS, DEFAULT_COLORS, DrumSpec, Species, angular_speed, \
+        build_drum, parse_color
+
+    where = "drum"
+    schema.check_keys(table, DRUM_KEYS, required=("radius", "length", "material", "fill_fraction", "species"),
+                      where=where)
+    if ("rpm" in table) == ("froude" in table):
+        raise SceneError("give the rotation as either rpm or froude (= omega^2 R / g)", key="drum.rpm | froude")
+    radius = schema.positive(table["radius"], "drum.radius", "m")
+    rpm = schema.number(table["rpm"], "drum.rpm", allowed="a number (rev/min; sign = sense about the axis)") \
+        if "rpm" in table else None
+    froude = schema.number(table["froude"], "drum.froude", low=0.0, allowed="a number >= 0") \
+        if "froude" in table else None
+    species_tables = table["species"]
+    if not isinstance(species_tables, list) or not species_tables:
+        raise SceneError("must hold at least one [[drum.species]] table", key="drum.species")
+    species = []
+    for k, entry in enumerate(species_tables):
+        at = f"drum.species[{k}]"
+        schema.check_keys(entry, SPECIES_KEYS, required=("diameter", "material"), where=at)
+        material = builder._check_material(entry["material"], key=f"{at}.material")
+        species.append(Species(
+            name=schema.string(entry.get("name", f"species {k}"), f"{at}.name"),
+            diameter=schema.positive(entry["diameter"], f"{at}.diameter", "m"),
+            fraction=schema.number(entry.get("fraction", 1.0), f"{at}.fraction", low=0.0, low_open=True,
+                                   allowed="a number > 0"),
+            material=material,
+            color=parse_color(entry.get("color", DEFAULT_COLORS[k % len(DEFAULT_COLORS)]), f"{at}.color")))
+    spec = DrumSpec(
+        radius=radius,
+        length=schema.positive(table["length"], "drum.length", "m"),
+        species=species,
+        material=builder._check_material(table["material"], key="drum.material"),
+        fill_fraction=schema.number(table["fill_fraction"], "drum.fill_fraction", low=0.0, high=1.0, low_open=True,
+                                    high_open=True, allowed="a number in (0, 1)"),
+        center=schema.vec3(table.get("center", (0.0, 0.0, 0.0)), "drum.center", "m"),
+        axis=schema.unit_vector(table.get("axis", (0.0, 1.0, 0.0)), "drum.axis"),
+        angular_speed=angular_speed(rpm, froude, radius, np.asarray(builder.gravity)),
+        wall=schema.string(table.get("wall", "spheres"), "drum.wall", WALL_KINDS),
+        wall_sphere_radius=schema.positive(table["wall_sphere_radius"], "drum.wall_sphere_radius", "m")
+        if "wall_sphere_radius" in table else None,
+        ends=schema.string(table.get("ends", "periodic"), "drum.ends", END_KINDS),
+        end_caps_rotate=schema.boolean(table.get("end_caps_rotate", False), "drum.end_caps_rotate"),
+        packing_fraction=schema.number(table.get("packing_fraction", 0.6), "drum.packing_fraction", low=0.0,
+                                       high=0.74, low_open=True, allowed="a number in (0, 0.74]"),
+        fraction_basis=schema.string(table.get("fraction_basis", "number"), "drum.fraction_basis", FRACTION_BASES),
+        initial_speed=schema.non_negative(table.get("initial_speed", 0.05), "drum.initial_speed", "m/s"),
+        seed=settings.seed,
+    )
+    return build_drum(builder, spec)
+
+
+def _stage(entry: dict, where: str, drum) -> Stage:
+    if not isinstance(entry, dict) or "type" not in entry:
+        raise SceneError(f"missing (required): one of {', '.join(STAGE_KEYS)}", key=f"{where}.type")
+    kind = schema.string(entry["type"], f"{where}.type", STAGE_KEYS)
+    schema.check_keys(entry, STAGE_KEYS[kind], where=where)
+    stage = Stage(kind=kind, name=schema.string(entry.get("name", kind), f"{where}.name"))
+    if kind == "settle":
+        given = [k for k in ("kinetic_energy_below", "relative_kinetic_energy_below") if k in entry]
+        if len(given) != 1:
+            raise SceneError("give one threshold: kinetic_energy_below (J) or relative_kinetic_energy_below "
+                             "(fraction of the stage's peak)", key=f"{where}.kinetic_energy_below")
+        if "kinetic_energy_below" in entry:
+            stage.kinetic_energy_below = schema.positive(entry["kinetic_energy_below"], f"{where}.kinetic_energy_below",
+                                                         "J")
+        else:
+            stage.relative_kinetic_energy_below = schema.number(
+                entry["relative_kinetic_energy_below"], f"{where}.relative_kinetic_energy_below", low=0.0, high=1.0,
+                low_open=True, high_open=True, allowed="a fraction in (0, 1)")
+        if "max_duration" not in entry:
+            raise SceneError("missing (required): the simulated-time limit of settling, s", key=f"{where}.max_duration")
+        stage.max_duration = schema.positive(entry["max_duration"], f"{where}.max_duration", "s")
+        stage.min_duration = schema.non_negative(entry.get("min_duration", 0.0), f"{where}.min_duration", "s")
+    else:
+        if ("revolutions" in entry) == ("duration" in entry):
+            raise SceneError("give either revolutions or duration (s)", key=f"{where}.revolutions | duration")
+        if "revolutions" in entry:
+            if drum is None or drum.spec.angular_speed == 0.0:
+                raise SceneError("revolutions need a turning [drum] (rpm or froude != 0); give duration instead",
+                                 key=f"{where}.revolutions")
+            stage.revolutions = schema.positive(entry["revolutions"], f"{where}.revolutions")
+            stage.duration = stage.revolutions * 2.0 * np.pi / abs(drum.spec.angular_speed)
+        else:
+            stage.duration = schema.positive(entry["duration"], f"{where}.duration", "s")
+    return stage
 
 
 def _array_of_tables(table: dict, key: str) -> list:
@@ -189,7 +325,7 @@ def _array_of_tables(table: dict, key: str) -> list:
     return entries
 
 
-def _settings(sim: dict) -> RunSettings:
+def _settings(sim: dict, staged: bool = False) -> RunSettings:
     schema.check_keys(sim, SIMULATION_KEYS, where="simulation")
     s = RunSettings()
     key = "simulation."
@@ -208,10 +344,18 @@ def _settings(sim: dict) -> RunSettings:
                                                 allowed="a number >= 10 (steps that resolve the shortest contact)")
     if "gravity" in sim:
         s.gravity = tuple(schema.vec3(sim["gravity"], key + "gravity", "m/s^2"))
-    if "duration" not in sim:
+    if staged:
+        if "duration" in sim:
+            raise SceneError("a staged scene takes its durations from [[stages]]; remove simulation.duration",
+                             key=key + "duration")
+        if "output_interval" not in sim:
+            raise SceneError("missing (required for staged scenes): simulated time between energy rows, s",
+                             key=key + "output_interval")
+    elif "duration" not in sim:
         raise SceneError("missing (required): simulated time to run, s", key=key + "duration")
-    s.duration = schema.positive(sim["duration"], key + "duration", "s")
-    s.output_interval = s.duration / 100.0
+    else:
+        s.duration = schema.positive(sim["duration"], key + "duration", "s")
+        s.output_interval = s.duration / 100.0
     if "output_interval" in sim:
         s.output_interval = schema.positive(sim["output_interval"], key + "output_interval", "s")
     if "seed" in sim:
@@ -219,6 +363,13 @@ def _settings(sim: dict) -> RunSettings:
     if "contact_capacity" in sim:
         s.contact_capacity = schema.integer(sim["contact_capacity"], key + "contact_capacity", low=1,
                                             allowed="an integer >= 1 (contact slots per particle)")
+    if "fps" in sim:
+        s.fps = schema.positive(sim["fps"], key + "fps", "frames per simulated second")
+    if "checkpoint_interval" in sim:
+        s.checkpoint_interval = schema.positive(sim["checkpoint_interval"], key + "checkpoint_interval",
+                                                "s of wall time")
+    if "usd" in sim:
+        s.usd = schema.boolean(sim["usd"], key + "usd")
     if "max_contact_capacity" in sim:
         s.max_contact_capacity = schema.integer(sim["max_contact_capacity"], key + "max_contact_capacity", low=1,
                                                 allowed="an integer >= 1")
@@ -333,4 +484,4 @@ def describe_keys() -> dict:
                 particles=PARTICLE_KEYS, lattices=LATTICE_KEYS, walls=WALL_KEYS, cylinder_sides=CYLINDER_SIDES)
 
 
-__all__ = ["Scene", "RunSettings", "load_scene", "scene_from_table", "apply_overrides", "parse_override"]
+__all__ = ["Scene", "RunSettings", "Stage", "load_scene", "scene_from_table", "apply_overrides", "parse_override"]

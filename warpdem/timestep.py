@@ -134,7 +134,7 @@ class TimeStep:
 
 def choose_time_step(dt, min_steps_per_contact, kinds: list[ContactTime], integrator: str = "gear5") -> TimeStep:
     """The time step from the scene's ``dt`` ("auto" or seconds) and ``min_steps_per_contact``."""
-    from .stability import STABILITY_MARGIN, is_stable, largest_stable_dt
+    from .stability import STABILITY_MARGIN, is_stable, largest_stable_dt, packing_modes
 
     contact = min(kinds, key=lambda c: c.seconds)
     if isinstance(min_steps_per_contact, bool) or not isinstance(min_steps_per_contact, (int, float)) \
@@ -146,10 +146,17 @@ def choose_time_step(dt, min_steps_per_contact, kinds: list[ContactTime], integr
         chosen = contact.seconds / float(min_steps_per_contact)
         reason = "contact time"
         for kind in kinds:
-            for omega, gamma in kind.modes():
-                stable = STABILITY_MARGIN * largest_stable_dt(integrator, omega, gamma, chosen / STABILITY_MARGIN)
-                if stable < chosen:
-                    chosen, reason = stable, f"{integrator} stability with the damping of {kind.description}"
+            for mode, (single_omega, single_gamma) in enumerate(kind.modes()):
+                # Collective modes of the normal springs and dashpots only: tangential springs in a
+                # packing are capped by friction, whose slips dissipate (gear5 beds with e = 0.9 at
+                # 20 steps per contact settle to 1e-7 of their peak energy).
+                candidates = packing_modes(single_omega, single_gamma) if mode == 0 else [(single_omega, single_gamma)]
+                for collective, (omega, gamma) in enumerate(candidates):
+                    stable = STABILITY_MARGIN * largest_stable_dt(integrator, omega, gamma, chosen / STABILITY_MARGIN,
+                                                                  collective=bool(collective))
+                    if stable < chosen:
+                        what = "the packing modes of" if collective else "the damping of"
+                        chosen, reason = stable, f"{integrator} stability with {what} {kind.description}"
         return TimeStep(chosen, contact, reason)
     if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) or dt <= 0:
         raise SceneError(f"{dt!r} is not allowed: must be \"auto\" or a time step > 0 s (at most {limit:.4g} s here)",
