@@ -15,7 +15,10 @@ from warpdem.io import ENERGY_COLUMNS
 
 SCENES = sorted((Path(__file__).resolve().parents[1] / "scenes").glob("*.toml"))
 # Shortened where the full scene takes longer than a CI test should (it still runs every stage).
-SHORTER = {"box_fill": ["--set", "simulation.duration=0.05"]}
+QUICK_STAGES = ["--set", "stages.0.relative_kinetic_energy_below=0.5", "--set", "stages.0.min_duration=0.02",
+                "--set", "stages.1.revolutions=0.02"]
+SHORTER = {"box_fill": ["--set", "simulation.duration=0.05"], "rotating_drum": QUICK_STAGES,
+           "bidisperse_drum": QUICK_STAGES}
 
 
 @pytest.mark.parametrize("scene", SCENES, ids=[s.stem for s in SCENES])
@@ -25,7 +28,7 @@ def test_scene_runs_and_writes_outputs(scene, tmp_path):
                  *SHORTER.get(scene.stem, [])]) == 0
     with open(out / "energy.csv") as file:
         rows = list(csv.DictReader(file))
-    assert tuple(rows[0]) == ENERGY_COLUMNS and len(rows) >= 2
+    assert tuple(rows[0])[: len(ENERGY_COLUMNS)] == ENERGY_COLUMNS and len(rows) >= 2
     assert all(math.isfinite(float(r["kinetic_total"])) for r in rows)
     state = np.load(out / "state.npz")
     n = state["radius"].shape[0]

@@ -30,6 +30,7 @@ ENERGY_COLUMNS = (
     "particle_contacts",
     "wall_contacts",
 )
+"""Columns of energy.csv; staged runs add ``stage`` (the stage's name) last."""
 STATE_ARRAYS = ("time", "position", "velocity", "angular_velocity", "orientation", "radius", "id", "material")
 
 
@@ -52,7 +53,8 @@ def write_atomic(path, data: bytes) -> None:
 
 def write_energy_csv(path, rows: list[dict]) -> None:
     text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=ENERGY_COLUMNS, extrasaction="ignore", lineterminator="\n")
+    columns = ENERGY_COLUMNS + (("stage",) if rows and "stage" in rows[0] else ())
+    writer = csv.DictWriter(text, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
     writer.writeheader()
     for row in rows:
         writer.writerow({k: (repr(float(v)) if isinstance(v, float) else v) for k, v in row.items()})
@@ -63,7 +65,9 @@ def read_energy_csv(path) -> dict[str, np.ndarray]:
     """Columns of an energy.csv as float64 arrays."""
     with open(path, newline="") as file:
         rows = list(csv.DictReader(file))
-    return {key: np.array([float(r[key]) for r in rows]) for key in (rows[0].keys() if rows else ENERGY_COLUMNS)}
+    columns = rows[0].keys() if rows else ENERGY_COLUMNS
+    return {key: (np.array([r[key] for r in rows]) if key == "stage" else np.array([float(r[key]) for r in rows]))
+            for key in columns}
 
 
 def write_state_npz(path, arrays: dict[str, np.ndarray]) -> None:

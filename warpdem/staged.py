@@ -260,6 +260,8 @@ class StagedRun:
                     if interrupt_after_step is not None and sim.step_count >= interrupt_after_step:
                         self.checkpoint(self.latest)
                         raise RunInterrupted(self.latest)
+            if self.frames["time"] and self.frames["time"][-1] != sim.time:
+                self.record_frame(sim.state.position.numpy())  # every stage's end state is a frame
             self.stage_log.append(dict(name=stage.name, type=stage.kind, start_time=self.stage_start_time,
                                        end_time=sim.time, steps=sim.step_count - self.stage_start_step,
                                        final_kinetic_total=self.rows[-1]["kinetic_total"],

@@ -1,7 +1,8 @@
 """Trajectories as USD (usd-core), for off-screen rendering and any USD viewer.
 
-Layout of ``trajectory.usdc`` (SI units: metersPerUnit = 1; time codes are frames, at
-``timeCodesPerSecond`` = fps, frame k at simulated time ``k / fps`` from the first frame):
+Layout of ``trajectory.usdc`` (SI units: metersPerUnit = 1; time codes are frame numbers at
+``timeCodesPerSecond`` = fps: frames are 1/fps of simulated time apart, and the end of every
+stage is a frame too; ``warpdem:frameTimes`` gives each frame's exact simulated time):
 
     /World                       Xform, default prim; customData: the scene's parameters
     /World/Grains                PointInstancer of the grains
