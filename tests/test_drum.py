@@ -240,3 +240,13 @@ def test_grain_at_rest_is_carried_up_by_the_turning_wall(wall, tmp_path):
     # omega = +y turns the bottom towards -x: the grain is carried up on the -x side, here by
     # more than 3 degrees from the bottom (without friction through the wall velocity: 0)
     assert math.degrees(math.atan2(-x[0], -x[2])) > 3.0
+
+
+def test_closed_drum_with_turning_end_caps_and_smooth_wall(tiny, tmp_path):
+    # ends = "walls" (plane caps turning with the drum) and a smooth cylinder: the run completes
+    # and every grain stays between the caps and inside the wall (the runner checks each row).
+    scene = load_scene(tiny, ['drum.ends="walls"', "drum.end_caps_rotate=true", 'drum.wall="cylinder"'])
+    assert len(scene.drum.rotating_walls) == 3
+    result = run_staged(scene, tmp_path / "closed", progress=False, log=lambda s: None)
+    x = result.simulation.state.position.numpy()
+    assert np.all(np.abs(x[:, 1]) <= 0.006) and np.all(np.hypot(x[:, 0], x[:, 2]) <= 0.02)

@@ -250,6 +250,13 @@ class SceneBuilder:
         self.walls.append(wall)
         return len(self.walls) - 1
 
+    def add_drum(self, spec):
+        """A rotating drum with its bed (``warpdem.drum.DrumSpec``): walls, grains, periodic axis or
+        end caps. Returns the ``DrumLayout`` (which walls turn, each grain's species)."""
+        from .drum import build_drum
+
+        return build_drum(self, spec)
+
     def set_periodic(self, axis, length: float, origin=(0.0, 0.0, 0.0)) -> None:
         """Make space periodic along ``axis`` with period ``length`` (m), the cell starting at
         ``origin``: neighbour search, contacts and their springs act across the boundary and
