@@ -169,6 +169,13 @@ def test_staged_run_writes_energy_plots_usd_and_checkpoints(tiny, tmp_path):
     assert float(frames["times"][-1]) == pytest.approx(float(state["time"]), abs=1e-12)
     assert np.array_equal(frames["positions"][-1], state["position"])
     assert stage.GetRootLayer().customLayerData["warpdem"]["drum.radius"] == 0.02
+    # ... and the frame at the end of settling is the state its checkpoint holds
+    from warpdem.checkpoint import load_checkpoint
+
+    _, saved = load_checkpoint(out / "checkpoints" / "stage-1-settle.ckpt.npz")
+    settled = float(saved["state.time"][0])
+    k = int(np.flatnonzero(np.isclose(frames["times"], settled, rtol=0, atol=1e-12))[0])
+    assert np.array_equal(frames["positions"][k], saved["state.position"])
     grains = UsdGeom.PointInstancer(stage.GetPrimAtPath("/World/Grains"))
     colors = [UsdGeom.Sphere(stage.GetPrimAtPath(p)).GetDisplayColorAttr().Get()[0]
               for p in grains.GetPrototypesRel().GetTargets()]

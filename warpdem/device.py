@@ -43,3 +43,10 @@ def describe_device(device) -> str:
     if device.is_cuda:
         return f"{device.alias} ({device.name})"
     return "cpu"
+
+
+def device_choice_note(chosen, device) -> str:
+    """" (auto: ...)" saying what "auto" found, or "" for an explicit choice."""
+    if chosen not in (None, "auto"):
+        return ""
+    return " (auto: first CUDA device)" if wp.get_device(device).is_cuda else " (auto: no CUDA device found)"

@@ -16,7 +16,7 @@ from pathlib import Path
 import warp as wp
 
 from . import __version__
-from .device import describe_device, resolve_device
+from .device import describe_device, device_choice_note, resolve_device
 from .io import write_energy_csv, write_json, write_state_npz
 from .scene_file import Scene
 from .simulation import Simulation
@@ -69,9 +69,7 @@ def run_scene(scene: Scene, out_dir, device: str | None = None, progress: bool =
     out_dir.mkdir(parents=True, exist_ok=True)
     chosen = device or settings.device
     warp_device = resolve_device(chosen)
-    how = " (auto: no CUDA device found)" if chosen == "auto" and not warp_device.is_cuda else (
-        " (auto: first CUDA device)" if chosen == "auto" else "")
-    log(f"warpdem {__version__}: device {describe_device(warp_device)}{how}")
+    log(f"warpdem {__version__}: device {describe_device(warp_device)}{device_choice_note(chosen, warp_device)}")
     model = scene.builder.finalize(warp_device)
     sim = Simulation(model, integrator=settings.integrator, dt=settings.dt,
                      min_steps_per_contact=settings.min_steps_per_contact, contact_capacity=settings.contact_capacity,

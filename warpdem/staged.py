@@ -31,7 +31,7 @@ import warp as wp
 
 from . import __version__
 from .checkpoint import load_checkpoint, restore, save_checkpoint
-from .device import describe_device, resolve_device
+from .device import describe_device, device_choice_note, resolve_device
 from .errors import SceneError, SimulationError
 from .io import write_energy_csv, write_json, write_state_npz
 from .plots import bed_snapshot, energy_plot
@@ -194,7 +194,8 @@ class StagedRun:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.wall_start = time.perf_counter()
         if not self.rows:
-            self.log(f"warpdem {__version__}: device {describe_device(self.warp_device)}; {sim.model.particle_count} "
+            note = device_choice_note(self.device_request or scene.settings.device, self.warp_device)
+            self.log(f"warpdem {__version__}: device {describe_device(self.warp_device)}{note}; {sim.model.particle_count} "
                      f"particles, {sim.model.wall_sphere_count} wall spheres; {scene.settings.integrator}, dt = "
                      f"{sim.dt:.4g} s ({sim.steps_per_contact:.1f} steps per contact); stages: "
                      + ", ".join(s.name for s in stages))
