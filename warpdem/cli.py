@@ -1,5 +1,6 @@
 """Command line: ``warpdem run SCENE.toml [--out DIR] [--device D] [--set section.key=value ...]`` and
-``warpdem resume CHECKPOINT [--out DIR] [--device D] [--set ...]``.
+``warpdem resume CHECKPOINT [--out DIR] [--device D] [--set ...]`` and
+``warpdem render TRAJECTORY.usd [--out DIR] [--frames a:b:step] [--camera ...] [--gif FILE] ...``.
 
 Bad input (scene file, --set, device) prints one line naming the file, the key and what is
 allowed, and exits with code 2; a run that cannot go on exits with code 1; no tracebacks.
@@ -35,6 +36,18 @@ def _parser() -> argparse.ArgumentParser:
     resume.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                         help="change a stage setting, e.g. --set stages.0.max_duration=3 (the scene must stay the same)")
     resume.add_argument("--quiet", action="store_true", help="no progress lines")
+    render = commands.add_parser("render", help="ray-cast PNG frames (and a GIF) of a USD trajectory")
+    render.add_argument("trajectory", help="e.g. runs/rotating_drum/trajectory.usdc")
+    render.add_argument("--out", help="folder for frame_NNNNN.png (default: frames/ beside the trajectory)")
+    render.add_argument("--frames", help="a:b:step (Python slice of the frame numbers) or one frame")
+    render.add_argument("--width", type=int, default=1280)
+    render.add_argument("--height", type=int, default=720)
+    render.add_argument("--camera", default="axis", help="axis (default: down the drum axis), side, iso, or x,y,z")
+    render.add_argument("--color-by", default="species", help="species (default), speed or id")
+    render.add_argument("--gif", help="also write an animated GIF here")
+    render.add_argument("--device", help='"auto", "cpu", "cuda" or "cuda:N" (default: auto)')
+    render.add_argument("--no-shadows", action="store_true")
+    render.add_argument("--quiet", action="store_true")
     return parser
 
 
@@ -67,6 +80,20 @@ def main(argv=None) -> int:
                 run_staged(scene, out, device=args.device, progress=not args.quiet)
             else:
                 run_scene(scene, out, device=args.device, progress=not args.quiet)
+        elif args.command == "render":
+            from .render import render_trajectory
+
+            if args.device is not None:
+                _check_device(args.device)
+            out = Path(args.out) if args.out else Path(args.trajectory).parent / "frames"
+
+            def show(done, total, path):
+                if not args.quiet:
+                    print(f"rendered {done}/{total}: {path}", file=sys.stderr)
+
+            render_trajectory(args.trajectory, out, frames=args.frames, width=args.width, height=args.height,
+                              camera=args.camera, color_by=args.color_by, gif=args.gif, device=args.device,
+                              shadows=not args.no_shadows, progress=show)
         elif args.command == "resume":
             from .staged import resume_run
 

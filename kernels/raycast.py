@@ -1,0 +1,104 @@
+"""Ray casting of spheres for off-screen pictures (``warpdem.render``): one thread per pixel.
+
+A BVH over the spheres' bounding boxes (``wp.Bvh``) gives each ray only the spheres whose boxes
+it crosses; the nearest exact ray-sphere hit is shaded with Lambert's law from a light near the
+camera, plus ambient light, and darkened when a shadow ray towards the light hits another sphere.
+"""
+
+import warp as wp
+
+
+@wp.func
+def ray_sphere(origin: wp.vec3, direction: wp.vec3, center: wp.vec3, radius: float):
+    """Distance along the unit ``direction`` to the first hit of the sphere, or -1 (a miss)."""
+    oc = origin - center
+    b = wp.dot(oc, direction)
+    c = wp.dot(oc, oc) - radius * radius
+    disc = b * b - c
+    if disc < 0.0:
+        return float(-1.0)
+    root = wp.sqrt(disc)
+    t = -b - root
+    if t > 0.0:
+        return t
+    t = -b + root
+    if t > 0.0:
+        return t
+    return float(-1.0)
+
+
+@wp.func
+def nearest_hit(bvh: wp.uint64, origin: wp.vec3, direction: wp.vec3, center: wp.array(dtype=wp.vec3),
+                radius: wp.array(dtype=float), skip: int):
+    """(sphere index or -1, distance) of the nearest sphere the ray hits."""
+    query = wp.bvh_query_ray(bvh, origin, direction)
+    k = int(0)
+    best = int(-1)
+    best_t = float(1.0e30)
+    while wp.bvh_query_next(query, k):
+        if k == skip:
+            continue
+        t = ray_sphere(origin, direction, center[k], radius[k])
+        if t > 0.0 and t < best_t:
+            best_t = t
+            best = k
+    return best, best_t
+
+
+@wp.kernel
+def render_spheres(
+    # scene
+    bvh: wp.uint64,
+    center: wp.array(dtype=wp.vec3),
+    radius: wp.array(dtype=float),
+    color: wp.array(dtype=wp.vec3),
+    # scalars
+    eye: wp.vec3,
+    forward: wp.vec3,
+    right: wp.vec3,
+    up: wp.vec3,
+    half_width: float,
+    half_height: float,
+    orthographic: int,
+    light: wp.vec3,
+    background: wp.vec3,
+    ambient: float,
+    shadows: int,
+    width: int,
+    height: int,
+    # outputs
+    image_out: wp.array(dtype=wp.vec3),
+    sphere_out: wp.array(dtype=wp.int32),
+):
+    """Pixel (row 0 at the top) colour in 0..1, and which sphere it shows (-1: background).
+
+    Perspective: rays from ``eye`` through the image plane at distance 1 spanning
+    [-half_width, half_width] x [-half_height, half_height]; orthographic: parallel rays along
+    ``forward`` from that plane (half sizes in m). ``light`` is the unit direction to the light.
+    """
+    p = wp.tid()
+    row = p / width
+    column = p - row * width
+    u = (2.0 * (float(column) + 0.5) / float(width) - 1.0) * half_width
+    v = (1.0 - 2.0 * (float(row) + 0.5) / float(height)) * half_height
+    origin = eye
+    direction = forward
+    if orthographic != 0:
+        origin = eye + u * right + v * up
+    else:
+        direction = wp.normalize(forward + u * right + v * up)
+    hit, t = nearest_hit(bvh, origin, direction, center, radius, -1)
+    if hit < 0:
+        image_out[p] = background
+        sphere_out[p] = -1
+        return
+    point = origin + t * direction
+    normal = wp.normalize(point - center[hit])
+    lambert = wp.max(wp.dot(normal, light), 0.0)
+    if shadows != 0 and lambert > 0.0:
+        blocker, blocker_t = nearest_hit(bvh, point + (1.0e-4 * radius[hit]) * normal, light, center, radius, hit)
+        if blocker >= 0:
+            lambert = 0.25 * lambert
+    shade = ambient + (1.0 - ambient) * lambert
+    image_out[p] = shade * color[hit]
+    sphere_out[p] = hit
