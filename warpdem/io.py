@@ -34,6 +34,10 @@ ENERGY_COLUMNS = (
 STATE_ARRAYS = ("time", "position", "velocity", "angular_velocity", "orientation", "radius", "id", "material")
 
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
 def write_atomic(path, data: bytes) -> None:
     """Write ``data`` to ``path`` so that readers only ever see a complete file."""
     path = Path(path)
@@ -44,6 +48,7 @@ def write_atomic(path, data: bytes) -> None:
             file.write(data)
             file.flush()
             os.fsync(file.fileno())
+        os.chmod(temporary, 0o666 & ~_UMASK)  # mkstemp makes 0600; outputs get the usual mode
         os.replace(temporary, path)
     except BaseException:
         if os.path.exists(temporary):

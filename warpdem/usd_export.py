@@ -146,6 +146,7 @@ def write_trajectory(path, *, frame_times, positions, orientations, radii, ids, 
                 np.repeat(np.asarray(wall_sphere_radii, np.float32)[:, None], 3, axis=1)))
         layer.Save()
         del stage
+        os.chmod(temporary, 0o644)
         os.replace(temporary, path)
     finally:
         if os.path.exists(temporary):
