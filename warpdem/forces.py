@@ -33,6 +33,8 @@ class ContactForces:
         n = model.particle_count
         with wp.ScopedDevice(model.device):
             dims = hash_grid_dims(n)
+            self.grid_dims = dims
+            """Cells of the hash table per axis."""
             self.grid = wp.HashGrid(dims, dims, dims)
             self.grid.reserve(n)
             self.force = wp.zeros(n, dtype=wp.vec3)

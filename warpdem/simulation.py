@@ -285,6 +285,29 @@ class Simulation:
                       kinetic_translational=float(t[0]), kinetic_rotational=float(t[1]), potential_gravity=float(t[2]),
                       elastic=float(t[3]), particle_contacts=int(round(t[4] / 2)), wall_contacts=int(round(t[5])))
 
+    # --- memory ----------------------------------------------------------------------------------
+    def memory_report(self) -> dict:
+        """Bytes of the device arrays by component, and per particle.
+
+        ``hash_grid`` is estimated from its layout (a cell-start and a cell-end int32 per cell of
+        its dims^3 table, and per point an int32 id and cell key plus the radix sort's double
+        buffers: 16 bytes); everything else is the arrays' own sizes.
+        """
+        def size(objects) -> int:
+            return int(sum(getattr(o, "capacity", 0) for o in objects if isinstance(o, wp.array)))
+
+        m, n = self.model, self.model.particle_count
+        model = size(vars(m).values())
+        state = self.state.nbytes()
+        contacts = sum(c.nbytes() for c in self.contacts)
+        forces = size(vars(self.forces).values())
+        evaluation = size(vars(self.evaluation).values())
+        grid = 8 * self.forces.grid_dims ** 3 + 16 * n
+        parts = dict(model=model, state=state, contacts=contacts, forces=forces, evaluation_state=evaluation,
+                     hash_grid=grid)
+        total = sum(parts.values())
+        return dict(parts, total=total, bytes_per_particle=total / max(n, 1), contact_capacity=self.contact_capacity)
+
     # --- host copies ---------------------------------------------------------------------------
     def particle_state(self) -> dict[str, np.ndarray]:
         """Host copies (SI units) of the particles' state, in stable-id order."""

@@ -1,0 +1,145 @@
+"""Scaling study: run a scene at several sizes (or any --set overrides) and measure speed and memory.
+
+    python tools/scaling.py scenes/rotating_drum.toml --vary drum.length=0.02,0.04,0.08 \\
+        [--set simulation.device="cuda"] [--warmup 200] [--steps 500] [--settle] --out runs/scaling
+
+For each point: build the scene with that override, step ``--warmup`` steps (compilation, CUDA
+graph capture, the bed's first motion) untimed, synchronise the device, then time ``--steps``
+steps and synchronise again. With ``--settle`` a staged scene first runs its settle stage and the
+drum turns during the timed steps (representative contacts; slower to set up). Records per point:
+particles, contacts per particle, steps, seconds per step, particle-steps per second, the device
+arrays' bytes (total and per particle, ``Simulation.memory_report``) and, on CUDA, the memory
+pool's peak. Writes scaling.csv, scaling.json and scaling.png (time per step against N with the
+fitted exponent, and throughput against N; log-log). Progress goes to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from warpdem.device import describe_device  # noqa: E402
+from warpdem.errors import WarpdemError  # noqa: E402
+from warpdem.io import write_atomic, write_json  # noqa: E402
+from warpdem.scene_file import load_scene  # noqa: E402
+from warpdem.simulation import Simulation  # noqa: E402
+
+COLUMNS = ("label", "device", "particles", "contacts_per_particle", "steps", "seconds_per_step",
+           "particle_steps_per_second", "bytes_total", "bytes_per_particle", "peak_pool_bytes")
+
+
+def measure(scene_path, overrides, warmup: int, steps: int, settle: bool, device: str | None) -> dict:
+    scene = load_scene(scene_path, overrides)
+    s = scene.settings
+    model = scene.builder.finalize(device or s.device)
+    sim = Simulation(model, integrator=s.integrator, dt=s.dt, min_steps_per_contact=s.min_steps_per_contact,
+                     contact_capacity=s.contact_capacity, max_contact_capacity=s.max_contact_capacity)
+    if settle and scene.stages and scene.stages[0].kind == "settle":
+        stage = scene.stages[0]
+        while sim.time < stage.max_duration:
+            sim.step(max(1, int(s.output_interval / sim.dt)))
+            if sim.time > stage.min_duration and stage.kinetic_energy_below is not None and \
+                    sim.measure().kinetic_total < stage.kinetic_energy_below:
+                break
+    if scene.drum is not None:
+        for wall in scene.drum.rotating_walls:
+            sim.set_wall_motion(wall, (0.0, 0.0, 0.0), scene.drum.spec.axis * scene.drum.spec.angular_speed)
+    sim.step(warmup)
+    wp.synchronize_device(sim.device)
+    start = time.perf_counter()
+    sim.step(steps)
+    wp.synchronize_device(sim.device)
+    seconds = time.perf_counter() - start
+    totals = sim.measure()
+    memory = sim.memory_report()
+    peak = wp.get_mempool_used_mem_high(sim.device) if sim.device.is_cuda and wp.is_mempool_enabled(sim.device) else 0
+    n = model.particle_count
+    return dict(device=describe_device(sim.device), particles=n, contacts_per_particle=2.0 * totals.contacts / n,
+                steps=steps, seconds_per_step=seconds / steps, particle_steps_per_second=n * steps / seconds,
+                bytes_total=memory["total"], bytes_per_particle=memory["bytes_per_particle"], peak_pool_bytes=peak,
+                memory=memory)
+
+
+def plot(path, rows) -> float:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = np.array([r["particles"] for r in rows], dtype=float)
+    t = np.array([r["seconds_per_step"] for r in rows])
+    exponent = float(np.polyfit(np.log(n), np.log(t), 1)[0]) if len(rows) > 1 else float("nan")
+    figure, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
+    left.loglog(n, t, "o-", label=f"measured (fit: t ~ N^{exponent:.2f})")
+    left.set_xlabel("particles N")
+    left.set_ylabel("seconds per step")
+    left.grid(True, which="both", alpha=0.3)
+    left.legend()
+    right.loglog(n, [r["particle_steps_per_second"] for r in rows], "s-")
+    right.set_xlabel("particles N")
+    right.set_ylabel("particle-steps per second")
+    right.grid(True, which="both", alpha=0.3)
+    figure.suptitle(f"{rows[0]['device']}")
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=110)
+    plt.close(figure)
+    write_atomic(path, buffer.getvalue())
+    return exponent
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("scene")
+    parser.add_argument("--vary", required=True, metavar="KEY=V1,V2,...", help="the override that sets each point")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], help="fixed overrides")
+    parser.add_argument("--device")
+    parser.add_argument("--warmup", type=int, default=200)
+    parser.add_argument("--steps", type=int, default=500)
+    parser.add_argument("--settle", action="store_true")
+    parser.add_argument("--out", default="runs/scaling")
+    args = parser.parse_args(argv)
+    key, _, values = args.vary.partition("=")
+    if not key or not values:
+        print("scaling: --vary needs KEY=V1,V2,...", file=sys.stderr)
+        return 2
+    rows = []
+    out = Path(args.out)
+    for k, value in enumerate(values.split(",")):
+        label = f"{key}={value}"
+        print(f"[{k + 1}/{len(values.split(','))}] {label} ...", file=sys.stderr, flush=True)
+        try:
+            row = measure(args.scene, [*args.overrides, label], args.warmup, args.steps, args.settle, args.device)
+        except WarpdemError as error:
+            print(f"scaling: {label}: {error}", file=sys.stderr)
+            return 2
+        row["label"] = label
+        rows.append(row)
+        print(f"    {row['particles']} particles: {row['seconds_per_step'] * 1e3:.3f} ms/step, "
+              f"{row['particle_steps_per_second']:.3g} particle-steps/s, {row['bytes_per_particle']:.0f} B/particle",
+              file=sys.stderr, flush=True)
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=COLUMNS, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    out.mkdir(parents=True, exist_ok=True)
+    write_atomic(out / "scaling.csv", text.getvalue().encode())
+    exponent = plot(out / "scaling.png", rows)
+    write_json(out / "scaling.json", dict(scene=args.scene, vary=args.vary, overrides=args.overrides, warmup=args.warmup,
+                                          steps=args.steps, fitted_exponent=exponent, points=rows))
+    print(f"fitted exponent of time per step: {exponent:.3f}; outputs in {out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
