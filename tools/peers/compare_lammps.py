@@ -1,0 +1,129 @@
+"""warpdem against LAMMPS (gran/hooke/history, serial, one core) on the same rotating drum.
+
+    python tools/peers/compare_lammps.py [--length 0.04] [--warmup 200] [--steps 1000] [--out DIR]
+
+Builds scenes/rotating_drum.toml with a smooth cylinder wall (LAMMPS's wall/gran/region cylinder),
+writes its initial grains (grid placement and random velocities) as a LAMMPS data file, and runs
+both from that state with the same time step, stiffnesses, damping, friction and gravity, the
+drum turning from the start: warpdem (gear5 and verlet, Warp's single-threaded CPU backend) and
+``lmp`` (Debian's lammps, serial, nve/sphere, skin 10% of a diameter, neighbour check every step).
+Times only the last ``--steps`` steps of each. Reports particle-steps per second and the ratios,
+and writes compare_lammps.json into --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from warpdem.scene_file import load_scene  # noqa: E402
+from warpdem.simulation import Simulation  # noqa: E402
+
+
+def scene(length: float):
+    return load_scene(ROOT / "scenes" / "rotating_drum.toml",
+                      [f"drum.length={length}", 'drum.wall="cylinder"', 'simulation.device="cpu"'])
+
+
+def warpdem_rate(length, integrator, warmup, steps) -> tuple[dict, Simulation]:
+    sc = scene(length)
+    sim = Simulation(sc.builder.finalize("cpu"), integrator=integrator, dt=reference_dt(length))
+    for wall in sc.drum.rotating_walls:
+        sim.set_wall_motion(wall, (0, 0, 0), sc.drum.spec.axis * sc.drum.spec.angular_speed)
+    sim.step(warmup)
+    start = time.perf_counter()
+    sim.step(steps)
+    wp.synchronize_device(sim.device)
+    seconds = time.perf_counter() - start
+    n = sim.model.particle_count
+    return dict(code=f"warpdem {integrator}", particles=n, steps=steps, seconds=seconds,
+                particle_steps_per_second=n * steps / seconds, contacts=sim.measure().contacts), sim
+
+
+_DT = {}
+
+
+def reference_dt(length):
+    """The gear5 auto time step of the scene (both codes use it)."""
+    if length not in _DT:
+        _DT[length] = Simulation(scene(length).builder.finalize("cpu")).dt
+    return _DT[length]
+
+
+def lammps_rate(length, warmup, steps, workdir: Path) -> dict:
+    sc = scene(length)
+    model = sc.builder.finalize("cpu")
+    spec = sc.drum.spec
+    x = model.initial["position"]
+    v = model.initial["velocity"]
+    r = model.initial["radius"]
+    n = len(r)
+    density = sc.builder.materials["glass"].density
+    pair = model.pair("glass", "glass")
+    wall_pair = model.pair("glass", spec.material)
+    mass = density * 4.0 / 3.0 * np.pi * r[0] ** 3
+    gamma_pair = pair.normal_damping_at(r[0] / 2, mass / 2)
+    gamma_wall = wall_pair.normal_damping_at(r[0], mass)
+    lo = -spec.radius * 1.05
+    lines = [f"warpdem drum, {n} grains", "", f"{n} atoms", "1 atom types", "",
+             f"{lo} {-lo} xlo xhi", f"{-spec.length / 2} {spec.length / 2} ylo yhi", f"{lo} {-lo} zlo zhi", "",
+             "Atoms # sphere", ""]
+    lines += [f"{i + 1} 1 {2 * r[i]} {density} {x[i, 0]} {x[i, 1]} {x[i, 2]}" for i in range(n)]
+    lines += ["", "Velocities", ""]
+    lines += [f"{i + 1} {v[i, 0]} {v[i, 1]} {v[i, 2]} 0 0 0" for i in range(n)]
+    data = workdir / "drum.data"
+    data.write_text("\n".join(lines) + "\n")
+    variables = dict(datafile=str(data), kn=pair.normal_stiffness, kt=pair.tangential_stiffness_at(r[0] / 2),
+                     gamman=gamma_pair, gamman_wall=gamma_wall, gammat=0.0, xmu=pair.friction, skin=0.2 * r[0],
+                     dt=reference_dt(length), omega=spec.angular_speed, R=spec.radius, warmup=warmup, steps=steps)
+    command = ["lmp", "-in", str(Path(__file__).with_name("drum.in")), "-log", str(workdir / "log.lammps")]
+    for key, value in variables.items():
+        command += ["-var", key, str(value)]
+    result = subprocess.run(command, capture_output=True, text=True, cwd=workdir)
+    if result.returncode != 0:
+        raise RuntimeError(f"lmp failed:\n{result.stdout[-2000:]}\n{result.stderr[-2000:]}")
+    loops = re.findall(r"Loop time of ([0-9.eE+-]+) on 1 procs for (\d+) steps with (\d+) atoms", result.stdout)
+    seconds, counted, atoms = float(loops[-1][0]), int(loops[-1][1]), int(loops[-1][2])
+    return dict(code="LAMMPS gran/hooke/history (serial)", particles=atoms, steps=counted, seconds=seconds,
+                particle_steps_per_second=atoms * counted / seconds, version=result.stdout.splitlines()[0])
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--length", type=float, default=0.04)
+    parser.add_argument("--warmup", type=int, default=200)
+    parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--out", default=".")
+    args = parser.parse_args(argv)
+    if shutil.which("lmp") is None:
+        print("compare_lammps: no lmp on PATH (Debian: apt-get install lammps)", file=sys.stderr)
+        return 1
+    with tempfile.TemporaryDirectory() as work:
+        rows = [lammps_rate(args.length, args.warmup, args.steps, Path(work))]
+    for integrator in ("gear5", "verlet"):
+        rows.append(warpdem_rate(args.length, integrator, args.warmup, args.steps)[0])
+    base = rows[0]["particle_steps_per_second"]
+    for row in rows:
+        row["ratio_to_lammps"] = row["particle_steps_per_second"] / base
+        print(json.dumps(row), flush=True)
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    (Path(args.out) / "compare_lammps.json").write_text(json.dumps(dict(length=args.length, dt=reference_dt(args.length),
+                                                                         rows=rows), indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
