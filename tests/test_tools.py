@@ -1,0 +1,34 @@
+"""The study tools run (quick mode, CPU): outputs only, never timings (those are measured, not tested)."""
+
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tools"))
+
+
+def test_scaling_tool_quick_mode_writes_csv_json_and_plot(tmp_path):
+    import scaling
+
+    code = scaling.main([str(ROOT / "scenes" / "rotating_drum.toml"), "--vary", "drum.length=0.02,0.03",
+                         "--set", 'simulation.device="cpu"', "--warmup", "5", "--steps", "10", "--out", str(tmp_path)])
+    assert code == 0
+    report = json.loads((tmp_path / "scaling.json").read_text())
+    assert [p["particles"] for p in report["points"]][0] < report["points"][1]["particles"]
+    assert all(p["bytes_per_particle"] > 0 for p in report["points"])
+    assert (tmp_path / "scaling.csv").read_text().startswith("label,device,particles")
+    assert (tmp_path / "scaling.png").stat().st_size > 0
+
+
+def test_memory_report_adds_up():
+    from helpers import free_cloud
+    from warpdem import Simulation
+
+    sim = Simulation(free_cloud())
+    report = sim.memory_report()
+    parts = ("model", "state", "contacts", "forces", "evaluation_state", "hash_grid")
+    assert report["total"] == sum(report[p] for p in parts)
+    # two tables of C slots, each an int32 key and a vec3 spring, plus a count per particle
+    n, c = sim.model.particle_count, sim.contact_capacity
+    assert report["contacts"] == 2 * (n * c * (4 + 12) + 4 * n)
