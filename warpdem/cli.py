@@ -16,6 +16,14 @@ EXIT_BAD_INPUT = 2
 EXIT_RUN_FAILED = 1
 
 
+def _run_options(command, out_help: str, set_help: str) -> None:
+    command.add_argument("--out", help=out_help)
+    command.add_argument("--device", help='"auto", "cpu", "cuda" or "cuda:N" (overrides simulation.device)')
+    command.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                         help=set_help)
+    command.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
 def _parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -23,19 +31,13 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"warpdem {__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
     run = commands.add_parser("run", help="run a scene file and write energy.csv, state.npz, summary.json")
-    run.add_argument("scene", help="scene file (TOML), e.g. scenes/box_fill.toml")
-    run.add_argument("--out", help="output folder (default: runs/<scene name>)")
-    run.add_argument("--device", help='"auto", "cpu", "cuda" or "cuda:N" (overrides simulation.device)')
-    run.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                     help="override a scene value, TOML syntax, e.g. --set simulation.duration=0.5 (repeatable)")
-    run.add_argument("--quiet", action="store_true", help="no progress lines")
+    run.add_argument("scene", help="scene file (TOML), e.g. scenes/rotating_drum.toml")
+    _run_options(run, "output folder (default: runs/<scene name>)",
+                 "override a scene value, TOML syntax, e.g. --set simulation.duration=0.5 (repeatable)")
     resume = commands.add_parser("resume", help="continue a staged run from a checkpoint")
     resume.add_argument("checkpoint", help="e.g. runs/rotating_drum/checkpoints/latest.ckpt.npz")
-    resume.add_argument("--out", help="output folder (default: the original run's)")
-    resume.add_argument("--device", help='"auto", "cpu", "cuda" or "cuda:N"')
-    resume.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                        help="change a stage setting, e.g. --set stages.0.max_duration=3 (the scene must stay the same)")
-    resume.add_argument("--quiet", action="store_true", help="no progress lines")
+    _run_options(resume, "output folder (default: the original run's)",
+                 "change a stage setting, e.g. --set stages.0.max_duration=3 (the scene must stay the same)")
     render = commands.add_parser("render", help="ray-cast PNG frames (and a GIF) of a USD trajectory")
     render.add_argument("trajectory", help="e.g. runs/rotating_drum/trajectory.usdc")
     render.add_argument("--out", help="folder for frame_NNNNN.png (default: frames/ beside the trajectory)")
