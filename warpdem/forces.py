@@ -11,7 +11,9 @@ import warp as wp
 from .contacts import Contacts
 from .kernels.contact_forces import particle_contact_forces
 from .kernels.wall_motion import update_wall_poses
-from .model import Model, hash_grid_dims
+import numpy as np
+
+from .model import Model, hash_grid_shape
 
 
 class ContactForces:
@@ -31,19 +33,20 @@ class ContactForces:
     def __init__(self, model: Model):
         self.model = model
         n = model.particle_count
+        # Cells as wide as the largest query distance: a query spans at most 3 cells per axis.
+        self.cell_width = 2.0 * model.max_particle_radius + model.event_reach
+        # The table spans where the particles and wall spheres start (a drum, a box).
+        extent = np.concatenate([model.initial["position"], model.wall_sphere_position.numpy().reshape(-1, 3)])
+        self.grid_dims = hash_grid_shape(extent, self.cell_width)
+        """Cells of the hash table per axis."""
         with wp.ScopedDevice(model.device):
-            dims = hash_grid_dims(n)
-            self.grid_dims = dims
-            """Cells of the hash table per axis."""
-            self.grid = wp.HashGrid(dims, dims, dims)
+            self.grid = wp.HashGrid(*self.grid_dims)
             self.grid.reserve(n)
             self.force = wp.zeros(n, dtype=wp.vec3)
             self.torque = wp.zeros(n, dtype=wp.vec3)
             self.elastic_energy = wp.zeros(n, dtype=float)
             self.wall_center = wp.zeros(model.wall_count, dtype=wp.vec3)
             self.wall_rotation = wp.zeros(model.wall_count, dtype=wp.quat)
-        # Cells as wide as the largest query distance: a query spans at most 3 cells per axis.
-        self.cell_width = 2.0 * model.max_particle_radius + model.event_reach
 
     def update_walls(self, state, time_offset: float) -> None:
         """Wall poses at ``state.time[0] + time_offset`` (s) from the walls' motion in ``state``."""

@@ -22,9 +22,26 @@ EVENT_REACH_FRACTION = 0.05
 _WALL_KIND_CODES = {"plane": WALL_PLANE, "cylinder": WALL_CYLINDER, "spheres": WALL_SPHERES}
 
 
-def hash_grid_dims(point_count: int) -> int:
-    """Cells per axis of a hash grid for this many points (about one cell per point, 4 to 256)."""
-    return int(min(256, max(4, math.ceil(point_count ** (1.0 / 3.0)))))
+MAX_GRID_CELLS_PER_POINT = 4
+"""Cap on hash-table cells per point (each cell costs 8 bytes: its start and end)."""
+
+
+def hash_grid_shape(points: np.ndarray, cell: float) -> tuple[int, int, int]:
+    """Cells per axis of a hash grid (``wp.HashGrid`` maps cell (i, j, k) to (i mod dx, j mod dy,
+    k mod dz)): as many as the points' box spans, plus a margin, so that cells far apart do not
+    share a bucket (a long drum with a cubic table would put ~3 cells in each bucket and every
+    query would visit 3x the candidates); at most MAX_GRID_CELLS_PER_POINT cells per point."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    count = max(1, points.shape[0])
+    if points.shape[0] == 0:
+        return 4, 4, 4
+    extent = points.max(axis=0) - points.min(axis=0)
+    dims = np.ceil(1.25 * extent / cell) + 2.0
+    limit = max(64.0, MAX_GRID_CELLS_PER_POINT * count)
+    total = float(np.prod(dims))
+    if total > limit:
+        dims = np.maximum(1.0, np.floor(dims * (limit / total) ** (1.0 / 3.0)))
+    return tuple(int(min(4096, d)) for d in dims)
 
 
 class Model:
@@ -217,10 +234,10 @@ class Model:
             if count == 0:
                 grid_ids.append(0)
                 continue
-            dims = hash_grid_dims(count)
-            grid = wp.HashGrid(dims, dims, dims)
+            width = self.max_particle_radius + sphere_max[w] + self.event_reach
+            grid = wp.HashGrid(*hash_grid_shape(wall.sphere_positions, width))
             points = wp.array(wall.sphere_positions, dtype=wp.vec3)
-            grid.build(points, self.max_particle_radius + sphere_max[w] + self.event_reach)
+            grid.build(points, width)
             self._wall_sphere_grids[w] = (grid, points)  # the grid keeps no reference to its points
             grid_ids.append(grid.id)
         self.wall_sphere_grid = wp.array(np.array(grid_ids, dtype=np.uint64), dtype=wp.uint64)
@@ -236,9 +253,8 @@ class Model:
             exact = wp.array(position, dtype=wp.vec3d)
             exact_radius = wp.array(radius, dtype=wp.float64)
             rounded = wp.array(position, dtype=wp.vec3)
-            dims = hash_grid_dims(n)
-            grid = wp.HashGrid(dims, dims, dims)
             search = 2.0 * self.max_particle_radius * (1.0 + 1e-5)
+            grid = wp.HashGrid(*hash_grid_shape(position, search))
             grid.build(rounded, search)
             partner = wp.zeros(n, dtype=wp.int32)
             overlap = wp.zeros(n, dtype=wp.float64)

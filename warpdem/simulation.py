@@ -290,7 +290,7 @@ class Simulation:
         """Bytes of the device arrays by component, and per particle.
 
         ``hash_grid`` is estimated from its layout (a cell-start and a cell-end int32 per cell of
-        its dims^3 table, and per point an int32 id and cell key plus the radix sort's double
+        its table, and per point an int32 id and cell key plus the radix sort's double
         buffers: 16 bytes); everything else is the arrays' own sizes.
         """
         def size(objects) -> int:
@@ -302,7 +302,7 @@ class Simulation:
         contacts = sum(c.nbytes() for c in self.contacts)
         forces = size(vars(self.forces).values())
         evaluation = size(vars(self.evaluation).values())
-        grid = 8 * self.forces.grid_dims ** 3 + 16 * n
+        grid = 8 * int(np.prod(self.forces.grid_dims)) + 16 * n
         parts = dict(model=model, state=state, contacts=contacts, forces=forces, evaluation_state=evaluation,
                      hash_grid=grid)
         total = sum(parts.values())
