@@ -89,8 +89,8 @@ def resolve_contact(
     history_dt: float,
     transition_weight: float,
 ):
-    """Force (N) and torque (N m) on i from one partner, its new xi (m), spring energy (J), and
-    whether it is a contact to keep (1) or not (0).
+    """Force (N) and torque (N m) on i from a touching partner (overlap > 0), its new xi (m),
+    spring energy (J), and 1 (a contact to keep).
 
     Event correction (``transition_weight`` W >= 0). The dashpot makes the force jump at the
     instant of touching (0 -> -gamma_n m_eff v_n) and of separating (tensile -> 0). A fixed-step
@@ -103,27 +103,12 @@ def resolve_contact(
     back (both schemes integrate a single-sample pulse exactly). F_touch is the contact force at
     zero overlap (with the step's spring, so that a sliding contact gets its friction share). A
     new contact's spring starts at v_t phi dt instead of v_t dt. W < 0 disables
-    all this (measurements and start-up evaluations).
+    all this (measurements and start-up evaluations). Contacts that broke are corrected by
+    ``exit_correction`` from the previous step's table.
     """
     d_i = lever_arm(normal, radius_i, overlap)
     normal_speed = wp.dot(relative_velocity, normal)
     zero = wp.vec3(0.0)
-    if overlap <= 0.0:
-        # A contact that broke during this step: correct its switch-off, keep nothing.
-        if transition_weight < 0.0 or normal_speed <= 0.0:
-            return zero, zero, zero, 0.0, 0
-        previous = history_slot(i, key, count_in, contact_partner_in)
-        if previous < 0:
-            return zero, zero, zero, 0.0, 0
-        # It touched at the previous force sample, so it broke within this step: phi in [0, 1]
-        # (the clamp matters: the predicted speed is not the step's mean speed).
-        phi = wp.clamp(1.0 + overlap / (normal_speed * history_dt), 0.0, 1.0)
-        f_n, f_t, xi, e = spring_dashpot_contact(
-            params, normal, 0.0, effective_radius, effective_mass, relative_velocity,
-            contact_displacement_in[previous, i], 0.0)
-        weight = phi - (1.0 - transition_weight)
-        return weight * (f_n + f_t), weight * wp.cross(-radius_i * normal, f_t), zero, 0.0, 0
-
     previous = history_slot(i, key, count_in, contact_partner_in)
     xi_in = zero
     if previous >= 0:
@@ -144,6 +129,43 @@ def resolve_contact(
         force = force + weight * (t_n + t_t)
         torque = torque + weight * wp.cross(-radius_i * normal, t_t)
     return force, torque, xi, e, 1
+
+
+@wp.func
+def exit_correction(
+    params: PairParameters,
+    normal: wp.vec3,
+    overlap: float,
+    radius_i: float,
+    effective_radius: float,
+    effective_mass: float,
+    relative_velocity: wp.vec3,
+    previous_displacement: wp.vec3,
+    history_dt: float,
+    transition_weight: float,
+):
+    """Force (N) and torque (N m) that correct the switch-off of a contact that touched at the
+    previous force sample and is open now (overlap <= 0): ``F_touch (phi - (1 - W))`` with phi
+    the fraction of the step it still existed (see ``resolve_contact``)."""
+    zero = wp.vec3(0.0)
+    normal_speed = wp.dot(relative_velocity, normal)
+    if transition_weight < 0.0 or normal_speed <= 0.0:
+        return zero, zero
+    # It touched at the previous force sample, so it broke within this step: phi in [0, 1]
+    # (the clamp matters: the predicted speed is not the step's mean speed).
+    phi = wp.clamp(1.0 + overlap / (normal_speed * history_dt), 0.0, 1.0)
+    f_n, f_t, xi, e = spring_dashpot_contact(params, normal, 0.0, effective_radius, effective_mass,
+                                             relative_velocity, previous_displacement, 0.0)
+    weight = phi - (1.0 - transition_weight)
+    return weight * (f_n + f_t), weight * wp.cross(-radius_i * normal, f_t)
+
+
+@wp.func
+def key_in_table(i: int, key: int, count: int, contact_partner: wp.array2d(dtype=wp.int32)):
+    for slot in range(count):
+        if contact_partner[slot, i] == key:
+            return 1
+    return 0
 
 
 @wp.kernel
@@ -167,6 +189,7 @@ def particle_contact_forces(
     wall_sphere_max_radius: wp.array(dtype=float),
     wall_sphere_position: wp.array(dtype=wp.vec3),
     wall_sphere_radius: wp.array(dtype=float),
+    wall_sphere_wall: wp.array(dtype=wp.int32),
     # inputs
     particle_grid: wp.uint64,
     position_in: wp.array(dtype=wp.vec3),
@@ -184,7 +207,6 @@ def particle_contact_forces(
     periodic_origin: wp.vec3,
     periodic_axis: wp.vec3,
     periodic_length: float,
-    event_reach: float,
     history_dt: float,
     transition_weight: float,
     compute_energy: int,
@@ -201,9 +223,8 @@ def particle_contact_forces(
 
     ``history_dt`` (s) advances the tangential springs (0 for a measurement that must not);
     ``transition_weight`` is the integrator's W of the event correction (< 0: none, see
-    ``resolve_contact``); ``event_reach`` (m) is how far apart partners are still examined for a
-    contact that broke during the step (one that separated faster than event_reach / dt in the
-    step it broke misses only its switch-off correction).
+    ``resolve_contact``; contacts that broke in the step are found in the previous table, not
+    by the search, which only looks for touching partners).
     When ``compute_energy`` is 1, ``elastic_energy_out[i]`` gets the elastic energy (J) of i's
     wall contacts plus half of its particle contacts.
     """
@@ -218,17 +239,13 @@ def particle_contact_forces(
     mass_i = particle_mass[i]
     material_i = particle_material[i]
     count_in = contact_count_in[i]
-    # Partners this far apart may have separated within the step (event correction).
-    reach = float(0.0)
-    if transition_weight >= 0.0:
-        reach = event_reach
 
     force = wp.vec3(0.0)
     torque = wp.vec3(0.0)
     energy = float(0.0)
     slot = int(0)
 
-    # Periodic boundary: a particle within reach of one end also searches from its image one
+    # Periodic boundary: a particle within a query radius of one end also searches from its image one
     # period away (image 1: shifted +L, image 2: -L); separations are (x_i - x_j) + shift, so the
     # two threads of a pair still see exactly negated geometry.
     images = int(1)
@@ -238,7 +255,7 @@ def particle_contact_forces(
         along = wp.dot(x_i - periodic_origin, periodic_axis)
 
     # --- particle-particle contacts -------------------------------------------------------
-    particle_query_radius = radius_i + max_particle_radius + reach
+    particle_query_radius = radius_i + max_particle_radius
     for image in range(images):
         shift = periodic_image_shift(image, along, particle_query_radius, periodic_axis, periodic_length)
         if image > 0 and wp.length(shift) == 0.0:
@@ -252,7 +269,7 @@ def particle_contact_forces(
             distance = wp.length(separation)
             radius_j = particle_radius[j]
             overlap = radius_i + radius_j - distance
-            if overlap <= -reach or distance <= 0.0:
+            if overlap <= 0.0 or distance <= 0.0:
                 continue
             normal = separation / distance
             d_i = lever_arm(normal, radius_i, overlap)
@@ -286,7 +303,7 @@ def particle_contact_forces(
             # the wall's t = 0 frame: the grid moves with the wall and is never rebuilt. (A wall
             # of spheres in a periodic drum repeats with the period, as the particles do.)
             first = wall_sphere_first[w]
-            sphere_query_radius = radius_i + wall_sphere_max_radius[w] + reach
+            sphere_query_radius = radius_i + wall_sphere_max_radius[w]
             for image in range(images):
                 shift = periodic_image_shift(image, along, sphere_query_radius, periodic_axis, periodic_length)
                 if image > 0 and wp.length(shift) == 0.0:
@@ -301,7 +318,7 @@ def particle_contact_forces(
                     separation = x_q - wall_to_world(center0, center, rotation, wall_sphere_position[s])
                     distance = wp.length(separation)
                     overlap = radius_i + sphere_radius - distance
-                    if overlap <= -reach or distance <= 0.0:
+                    if overlap <= 0.0 or distance <= 0.0:
                         continue
                     normal = separation / distance
                     d_i = lever_arm(normal, radius_i, overlap)
@@ -327,7 +344,7 @@ def particle_contact_forces(
                 overlap, normal = plane_contact(point, direction, x_i, radius_i)
             elif kind == WALL_CYLINDER:
                 overlap, normal = cylinder_contact(point, direction, wall_radius[w], wall_side[w], x_i, radius_i)
-            if overlap > -reach:
+            if overlap > 0.0:
                 d_i = lever_arm(normal, radius_i, overlap)
                 relative_velocity = (v_i + wp.cross(w_i, d_i)) - rigid_point_velocity(wall_v, wall_omega, center, x_i + d_i)
                 key = -(1 + w)
@@ -341,7 +358,80 @@ def particle_contact_forces(
                     store_contact(i, slot, key, xi, contact_partner_out, contact_displacement_out)
                     slot = slot + 1
 
+    # --- contacts that broke during this step ------------------------------------------------
+    # Those of the previous table that the search did not find touching: correct their switch-off.
     capacity = contact_partner_out.shape[0]
+    if transition_weight >= 0.0:
+        stored = wp.min(slot, capacity)
+        for previous in range(count_in):
+            key = contact_partner_in[previous, i]
+            if key_in_table(i, key, stored, contact_partner_out) == 1:
+                continue
+            xi_previous = contact_displacement_in[previous, i]
+            f = wp.vec3(0.0)
+            t = wp.vec3(0.0)
+            if key >= 0:
+                j = key  # stable ids are the particles' indices (Model.particle_id)
+                separation = x_i - position_in[j]
+                if periodic_length > 0.0:
+                    periods = wp.round(wp.dot(separation, periodic_axis) / periodic_length)
+                    separation = separation - (periods * periodic_length) * periodic_axis
+                distance = wp.length(separation)
+                radius_j = particle_radius[j]
+                overlap = radius_i + radius_j - distance
+                if overlap <= 0.0 and distance > 0.0:
+                    normal = separation / distance
+                    d_i = lever_arm(normal, radius_i, overlap)
+                    d_j = lever_arm(-normal, radius_j, overlap)
+                    relative_velocity = (v_i + wp.cross(w_i, d_i)) - (
+                        velocity_in[j] + wp.cross(angular_velocity_in[j], d_j))
+                    mass_j = particle_mass[j]
+                    f, t = exit_correction(
+                        pair_parameters[material_i * material_count + particle_material[j]], normal, overlap, radius_i,
+                        radius_i * radius_j / (radius_i + radius_j), mass_i * mass_j / (mass_i + mass_j),
+                        relative_velocity, xi_previous, history_dt, transition_weight)
+            else:
+                w = -key - 1
+                s = int(-1)
+                if w >= wall_count:
+                    s = w - wall_count
+                    w = wall_sphere_wall[s]
+                center0 = wall_center_initial[w]
+                center = wall_center_in[w]
+                rotation = wall_rotation_in[w]
+                params = pair_parameters[material_i * material_count + wall_material[w]]
+                overlap = float(1.0)
+                normal = wp.vec3(0.0)
+                effective_radius = radius_i
+                if s >= 0:
+                    sphere_radius = wall_sphere_radius[s]
+                    separation = x_i - wall_to_world(center0, center, rotation, wall_sphere_position[s])
+                    if periodic_length > 0.0:
+                        periods = wp.round(wp.dot(separation, periodic_axis) / periodic_length)
+                        separation = separation - (periods * periodic_length) * periodic_axis
+                    distance = wp.length(separation)
+                    if distance > 0.0:
+                        overlap = radius_i + sphere_radius - distance
+                        normal = separation / distance
+                        effective_radius = radius_i * sphere_radius / (radius_i + sphere_radius)
+                else:
+                    point = wall_to_world(center0, center, rotation, wall_point[w])
+                    direction = wp.quat_rotate(rotation, wall_direction[w])
+                    if wall_kind[w] == WALL_PLANE:
+                        overlap, normal = plane_contact(point, direction, x_i, radius_i)
+                    elif wall_kind[w] == WALL_CYLINDER:
+                        overlap, normal = cylinder_contact(point, direction, wall_radius[w], wall_side[w], x_i,
+                                                           radius_i)
+                if overlap <= 0.0:
+                    d_i = lever_arm(normal, radius_i, overlap)
+                    # (a periodic image shift is along the axis a drum turns about: same wall velocity)
+                    relative_velocity = (v_i + wp.cross(w_i, d_i)) - rigid_point_velocity(
+                        wall_velocity_in[w], wall_angular_velocity_in[w], center, x_i + d_i)
+                    f, t = exit_correction(params, normal, overlap, radius_i, effective_radius, mass_i,
+                                           relative_velocity, xi_previous, history_dt, transition_weight)
+            force = force + f
+            torque = torque + t
+
     if slot > capacity:
         wp.atomic_max(status_out, STATUS_REQUIRED_CAPACITY, slot)
         wp.atomic_max(status_out, STATUS_PARTICLE, i)

@@ -34,7 +34,7 @@ class ContactForces:
         self.model = model
         n = model.particle_count
         # Cells as wide as the largest query distance: a query spans at most 3 cells per axis.
-        self.cell_width = 2.0 * model.max_particle_radius + model.event_reach
+        self.cell_width = 2.0 * model.max_particle_radius
         # The table spans where the particles and wall spheres start (a drum, a box).
         extent = np.concatenate([model.initial["position"], model.wall_sphere_position.numpy().reshape(-1, 3)])
         self.grid_dims = hash_grid_shape(extent, self.cell_width)
@@ -77,11 +77,12 @@ class ContactForces:
                 m.pair_parameters, m.wall_kind, m.wall_material, m.wall_point, m.wall_direction, m.wall_radius,
                 m.wall_side, m.wall_center_initial, m.wall_sphere_grid,
                 m.wall_sphere_first, m.wall_sphere_max_radius, m.wall_sphere_position, m.wall_sphere_radius,
+                m.wall_sphere_wall,
                 self.grid.id, position, velocity, angular_velocity, self.wall_center, self.wall_rotation,
                 state.wall_velocity, state.wall_angular_velocity,
                 contacts_in.count, contacts_in.partner, contacts_in.tangential_displacement,
                 m.max_particle_radius, wp.vec3(*m.periodic_origin), wp.vec3(*m.periodic_axis),
-                m.periodic_length, m.event_reach, history_dt, transition_weight, 1 if compute_energy else 0,
+                m.periodic_length, history_dt, transition_weight, 1 if compute_energy else 0,
             ],
             outputs=[contacts_out.count, contacts_out.partner, contacts_out.tangential_displacement,
                      self.force, self.torque, self.elastic_energy, status],

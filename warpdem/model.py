@@ -16,8 +16,6 @@ from .materials import PairProperties, pair_table
 
 INITIAL_OVERLAP_TOLERANCE = 1e-9
 """Initial overlaps up to this fraction of the smaller radius are taken as touching (float64 rounding)."""
-EVENT_REACH_FRACTION = 0.05
-"""Event reach as a fraction of the smallest radius (see ``Model.event_reach``)."""
 
 _WALL_KIND_CODES = {"plane": WALL_PLANE, "cylinder": WALL_CYLINDER, "spheres": WALL_SPHERES}
 
@@ -67,10 +65,6 @@ class Model:
     """Largest particle radius, m."""
     min_particle_radius: float
     """Smallest particle radius, m."""
-    event_reach: float
-    """How far beyond touching (m) the force stage still looks at a partner, to correct the
-    impulse of a contact that broke during the step: EVENT_REACH_FRACTION of the smallest radius,
-    far more than a contact separates in one step at >= 10 steps per contact."""
     material_names: list[str]
     pair_parameters: wp.array
     """Material-pair table, ``PairParameters`` (M*M,), entry a*M + b."""
@@ -138,7 +132,6 @@ class Model:
         self.particle_inertia_host = 0.4 * mass * host["radius"] ** 2
         self.max_particle_radius = float(host["radius"].max())
         self.min_particle_radius = float(host["radius"].min())
-        self.event_reach = EVENT_REACH_FRACTION * self.min_particle_radius
         with wp.ScopedDevice(self.device):
             self.particle_radius = wp.array(host["radius"], dtype=float)
             self.particle_mass = wp.array(mass, dtype=float)
@@ -161,8 +154,7 @@ class Model:
         walls = self.builder.walls
         sphere_max = max([float(w.sphere_radii.max()) for w in walls if w.kind == "spheres"], default=0.0)
         # A particle must never reach a partner and that partner's image: L > 2 x the longest query.
-        reach = EVENT_REACH_FRACTION * float(radius.min())
-        longest = float(radius.max()) + max(float(radius.max()), sphere_max) + reach
+        longest = float(radius.max()) + max(float(radius.max()), sphere_max)
         if periodic.length <= 2.0 * longest:
             raise SceneError(f"{periodic.length:g} m is too short: must exceed {2 * longest:.4g} m (twice the largest "
                              "contact distance), so that no sphere touches another and its image", key="periodic.length")
@@ -234,7 +226,7 @@ class Model:
             if count == 0:
                 grid_ids.append(0)
                 continue
-            width = self.max_particle_radius + sphere_max[w] + self.event_reach
+            width = self.max_particle_radius + sphere_max[w]
             grid = wp.HashGrid(*hash_grid_shape(wall.sphere_positions, width))
             points = wp.array(wall.sphere_positions, dtype=wp.vec3)
             grid.build(points, width)
