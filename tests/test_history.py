@@ -116,12 +116,21 @@ def test_spring_resets_when_the_contact_breaks(device):
     assert 1 not in history(sim, 0) and 0 not in history(sim, 1)
 
 
+def antisymmetric(a, b, device) -> bool:
+    """a == -b: bitwise on the CPU; on CUDA the compiler fuses multiply-adds differently in the two
+    threads' (negated) arithmetic (measured on an H100: a 6e-11 m component of a 7.5e-7 m spring
+    differed by 3e-15 m, 4e-9 of the spring), so there within 1e-4 of the vector's size."""
+    if device == "cpu":
+        return np.array_equal(a, -b)
+    return np.linalg.norm(np.asarray(a, np.float64) + b) <= 1e-4 * np.linalg.norm(a)
+
+
 def test_pair_forces_and_springs_are_equal_and_opposite(device):
     # Both threads evaluate the pair from exactly negated geometry, so F_01 = -F_10 and
-    # xi_01 = -xi_10 bitwise (IEEE subtraction is antisymmetric); the plane acts on 0 only.
+    # xi_01 = -xi_10 bitwise on the CPU (IEEE subtraction is antisymmetric); the plane acts on 0 only.
     sim = sticking_pair(device)
     sim.step(5)
-    assert np.array_equal(history(sim, 0)[1], -history(sim, 1)[0])
+    assert antisymmetric(history(sim, 0)[1], history(sim, 1)[0], device)
     b = sim.model.builder
     # The pair force alone: evaluate without the plane's share by differencing a plane-free copy.
     b2 = SceneBuilder(gravity=(0.0, 0.0, 0.0))
@@ -141,4 +150,4 @@ def test_pair_forces_and_springs_are_equal_and_opposite(device):
                            pair_only.dt)
     force = pair_only.forces.force.numpy()
     assert np.linalg.norm(force[0]) > 0.0
-    assert np.array_equal(force[0], -force[1])
+    assert antisymmetric(force[0], force[1], device)
