@@ -74,6 +74,10 @@ def resume_run(checkpoint, out_dir=None, device: str | None = None, overrides=()
     from .scene_file import apply_overrides, scene_from_table, tomllib
 
     meta, arrays = load_checkpoint(checkpoint)
+    if not meta.get("scene_text"):
+        raise SceneError("this checkpoint comes from a scene built in Python, not read from a scene file, so "
+                         "`warpdem resume` cannot rebuild it: rebuild the same scene in Python and call "
+                         "warpdem.checkpoint.restore(simulation, *load_checkpoint(path))", file=str(checkpoint))
     table = tomllib.loads(meta["scene_text"])
     all_overrides = list(meta.get("overrides", [])) + list(overrides or [])
     try:
