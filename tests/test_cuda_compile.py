@@ -24,7 +24,10 @@ def test_kernel_module_compiles_for_cuda(name, tmp_path):
 
 
 def _nvrtc_available() -> bool:
+    """Whether this Warp build can compile CUDA code here (NVRTC), with or without a GPU."""
     try:
-        return bool(wp._src.context.runtime.core.wp_is_cuda_compiled_build())
-    except AttributeError:
-        return True
+        from warp._src import context
+    except ImportError:  # Warp < 1.15 keeps it at the top level
+        from warp import context
+    runtime = context.runtime
+    return bool(getattr(runtime, "is_cuda_enabled", False) and getattr(runtime, "nvrtc_supported_archs", None))
