@@ -50,8 +50,44 @@ def periodic_image_shift(image: int, along: float, query_radius: float, axis: wp
 
 
 @wp.func
+def minimum_image(separation: wp.vec3, axis: wp.vec3, length: float):
+    """The separation (m) moved by whole periods along ``axis`` to its shortest image (length > 0)."""
+    periods = wp.round(wp.dot(separation, axis) / length)
+    return separation - (periods * length) * axis
+
+
+@wp.func
+def pair_contact(separation: wp.vec3, distance: float, overlap: float, radius_i: float, radius_j: float,
+                 v_i: wp.vec3, w_i: wp.vec3, v_j: wp.vec3, w_j: wp.vec3):
+    """Normal n_ij and contact-point relative velocity v_ci - v_cj (m/s) of two spheres."""
+    normal = separation / distance
+    d_i = lever_arm(normal, radius_i, overlap)
+    d_j = lever_arm(-normal, radius_j, overlap)
+    return normal, (v_i + wp.cross(w_i, d_i)) - (v_j + wp.cross(w_j, d_j))
+
+
+@wp.func
+def wall_contact_velocity(normal: wp.vec3, overlap: float, radius_i: float, x_i: wp.vec3, v_i: wp.vec3,
+                          w_i: wp.vec3, wall_v: wp.vec3, wall_omega: wp.vec3, wall_center: wp.vec3):
+    """Contact-point velocity of particle i relative to the wall material there (m/s)."""
+    d_i = lever_arm(normal, radius_i, overlap)
+    return (v_i + wp.cross(w_i, d_i)) - rigid_point_velocity(wall_v, wall_omega, wall_center, x_i + d_i)
+
+
+@wp.func
+def analytic_wall_contact(kind: int, point: wp.vec3, direction: wp.vec3, cylinder_radius: float, side: float,
+                          x: wp.vec3, radius: float):
+    """Overlap (m) and normal of a sphere against a plane or cylinder wall posed at (point, direction)."""
+    if kind == WALL_PLANE:
+        return plane_contact(point, direction, x, radius)
+    if kind == WALL_CYLINDER:
+        return cylinder_contact(point, direction, cylinder_radius, side, x, radius)
+    return float(-1.0e30), wp.vec3(0.0)
+
+
+@wp.func
 def history_slot(i: int, key: int, count_in: int, contact_partner_in: wp.array2d(dtype=wp.int32)):
-    """Slot of the contact with ``key`` in i's table of the previous step, or -1 (a new contact)."""
+    """Slot of the contact with ``key`` among the first ``count_in`` of i's table, or -1."""
     for slot in range(count_in):
         if contact_partner_in[slot, i] == key:
             return slot
@@ -160,14 +196,6 @@ def exit_correction(
     return weight * (f_n + f_t), weight * wp.cross(-radius_i * normal, f_t)
 
 
-@wp.func
-def key_in_table(i: int, key: int, count: int, contact_partner: wp.array2d(dtype=wp.int32)):
-    for slot in range(count):
-        if contact_partner[slot, i] == key:
-            return 1
-    return 0
-
-
 @wp.kernel
 def particle_contact_forces(
     # model
@@ -271,10 +299,8 @@ def particle_contact_forces(
             overlap = radius_i + radius_j - distance
             if overlap <= 0.0 or distance <= 0.0:
                 continue
-            normal = separation / distance
-            d_i = lever_arm(normal, radius_i, overlap)
-            d_j = lever_arm(-normal, radius_j, overlap)
-            relative_velocity = (v_i + wp.cross(w_i, d_i)) - (velocity_in[j] + wp.cross(angular_velocity_in[j], d_j))
+            normal, relative_velocity = pair_contact(separation, distance, overlap, radius_i, radius_j, v_i, w_i,
+                                                     velocity_in[j], angular_velocity_in[j])
             mass_j = particle_mass[j]
             key = particle_id[j]
             f, t, xi, e, keep = resolve_contact(
@@ -321,9 +347,8 @@ def particle_contact_forces(
                     if overlap <= 0.0 or distance <= 0.0:
                         continue
                     normal = separation / distance
-                    d_i = lever_arm(normal, radius_i, overlap)
-                    relative_velocity = (v_i + wp.cross(w_i, d_i)) - rigid_point_velocity(
-                        wall_v, wall_omega, center, x_q + d_i)
+                    relative_velocity = wall_contact_velocity(normal, overlap, radius_i, x_q, v_i, w_i, wall_v,
+                                                              wall_omega, center)
                     key = -(1 + wall_count + s)
                     f, t, xi, e, keep = resolve_contact(
                         params, normal, overlap, radius_i, radius_i * sphere_radius / (radius_i + sphere_radius),
@@ -336,17 +361,12 @@ def particle_contact_forces(
                         store_contact(i, slot, key, xi, contact_partner_out, contact_displacement_out)
                         slot = slot + 1
         else:
-            point = wall_to_world(center0, center, rotation, wall_point[w])
-            direction = wp.quat_rotate(rotation, wall_direction[w])
-            overlap = float(-1.0e30)
-            normal = wp.vec3(0.0)
-            if kind == WALL_PLANE:
-                overlap, normal = plane_contact(point, direction, x_i, radius_i)
-            elif kind == WALL_CYLINDER:
-                overlap, normal = cylinder_contact(point, direction, wall_radius[w], wall_side[w], x_i, radius_i)
+            overlap, normal = analytic_wall_contact(
+                kind, wall_to_world(center0, center, rotation, wall_point[w]),
+                wp.quat_rotate(rotation, wall_direction[w]), wall_radius[w], wall_side[w], x_i, radius_i)
             if overlap > 0.0:
-                d_i = lever_arm(normal, radius_i, overlap)
-                relative_velocity = (v_i + wp.cross(w_i, d_i)) - rigid_point_velocity(wall_v, wall_omega, center, x_i + d_i)
+                relative_velocity = wall_contact_velocity(normal, overlap, radius_i, x_i, v_i, w_i, wall_v,
+                                                          wall_omega, center)
                 key = -(1 + w)
                 f, t, xi, e, keep = resolve_contact(
                     params, normal, overlap, radius_i, radius_i, mass_i, relative_velocity, i, key, count_in,
@@ -365,8 +385,8 @@ def particle_contact_forces(
         stored = wp.min(slot, capacity)
         for previous in range(count_in):
             key = contact_partner_in[previous, i]
-            if key_in_table(i, key, stored, contact_partner_out) == 1:
-                continue
+            if history_slot(i, key, stored, contact_partner_out) >= 0:
+                continue  # still touching: handled by the search
             xi_previous = contact_displacement_in[previous, i]
             f = wp.vec3(0.0)
             t = wp.vec3(0.0)
@@ -374,17 +394,13 @@ def particle_contact_forces(
                 j = key  # stable ids are the particles' indices (Model.particle_id)
                 separation = x_i - position_in[j]
                 if periodic_length > 0.0:
-                    periods = wp.round(wp.dot(separation, periodic_axis) / periodic_length)
-                    separation = separation - (periods * periodic_length) * periodic_axis
+                    separation = minimum_image(separation, periodic_axis, periodic_length)
                 distance = wp.length(separation)
                 radius_j = particle_radius[j]
                 overlap = radius_i + radius_j - distance
                 if overlap <= 0.0 and distance > 0.0:
-                    normal = separation / distance
-                    d_i = lever_arm(normal, radius_i, overlap)
-                    d_j = lever_arm(-normal, radius_j, overlap)
-                    relative_velocity = (v_i + wp.cross(w_i, d_i)) - (
-                        velocity_in[j] + wp.cross(angular_velocity_in[j], d_j))
+                    normal, relative_velocity = pair_contact(separation, distance, overlap, radius_i, radius_j, v_i,
+                                                             w_i, velocity_in[j], angular_velocity_in[j])
                     mass_j = particle_mass[j]
                     f, t = exit_correction(
                         pair_parameters[material_i * material_count + particle_material[j]], normal, overlap, radius_i,
@@ -407,26 +423,20 @@ def particle_contact_forces(
                     sphere_radius = wall_sphere_radius[s]
                     separation = x_i - wall_to_world(center0, center, rotation, wall_sphere_position[s])
                     if periodic_length > 0.0:
-                        periods = wp.round(wp.dot(separation, periodic_axis) / periodic_length)
-                        separation = separation - (periods * periodic_length) * periodic_axis
+                        separation = minimum_image(separation, periodic_axis, periodic_length)
                     distance = wp.length(separation)
                     if distance > 0.0:
                         overlap = radius_i + sphere_radius - distance
                         normal = separation / distance
                         effective_radius = radius_i * sphere_radius / (radius_i + sphere_radius)
                 else:
-                    point = wall_to_world(center0, center, rotation, wall_point[w])
-                    direction = wp.quat_rotate(rotation, wall_direction[w])
-                    if wall_kind[w] == WALL_PLANE:
-                        overlap, normal = plane_contact(point, direction, x_i, radius_i)
-                    elif wall_kind[w] == WALL_CYLINDER:
-                        overlap, normal = cylinder_contact(point, direction, wall_radius[w], wall_side[w], x_i,
-                                                           radius_i)
+                    overlap, normal = analytic_wall_contact(
+                        wall_kind[w], wall_to_world(center0, center, rotation, wall_point[w]),
+                        wp.quat_rotate(rotation, wall_direction[w]), wall_radius[w], wall_side[w], x_i, radius_i)
                 if overlap <= 0.0:
-                    d_i = lever_arm(normal, radius_i, overlap)
                     # (a periodic image shift is along the axis a drum turns about: same wall velocity)
-                    relative_velocity = (v_i + wp.cross(w_i, d_i)) - rigid_point_velocity(
-                        wall_velocity_in[w], wall_angular_velocity_in[w], center, x_i + d_i)
+                    relative_velocity = wall_contact_velocity(normal, overlap, radius_i, x_i, v_i, w_i,
+                                                              wall_velocity_in[w], wall_angular_velocity_in[w], center)
                     f, t = exit_correction(params, normal, overlap, radius_i, effective_radius, mass_i,
                                            relative_velocity, xi_previous, history_dt, transition_weight)
             force = force + f
