@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from helpers import free_cloud, head_on
-from warpdem import SceneBuilder, SceneError, Simulation, SimulationError
+from warpdem import SceneError, Simulation, SimulationError
 
 
 def dense_pile(device="cpu"):

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from helpers import sphere_mass
-from test_walls_and_rest import incline_run  # noqa: F401  (same scene family)
 from warpdem import SceneBuilder, Simulation
 
 R = 0.005

@@ -224,8 +224,6 @@ def build_drum(builder, spec: DrumSpec) -> DrumLayout:
     r_min = min(s.diameter for s in spec.species) / 2.0
     if spec.wall_sphere_radius is None:
         spec.wall_sphere_radius = r_min
-    rotation = axis * spec.angular_speed
-    first_wall = len(builder.walls)
     rotating = []
     pitch, gap = (0.0, 0.0), 0.0
     if spec.wall == "spheres":
@@ -250,7 +248,6 @@ def build_drum(builder, spec: DrumSpec) -> DrumLayout:
                                     label=f"drum end cap ({'front' if sign < 0 else 'back'})")
             if spec.end_caps_rotate:
                 rotating.append(cap)
-    del first_wall
     densities = [builder.materials[s.material].density for s in spec.species]
     counts = particle_counts(spec, densities)
     cells = grid_cells(spec, gravity)

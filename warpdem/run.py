@@ -61,6 +61,30 @@ class Progress:
             self.stream.flush()
 
 
+def simulation_for(scene: Scene, model) -> Simulation:
+    """The scene's ``[simulation]`` settings applied to a finalized model."""
+    settings = scene.settings
+    return Simulation(model, integrator=settings.integrator, dt=settings.dt,
+                      min_steps_per_contact=settings.min_steps_per_contact, contact_capacity=settings.contact_capacity,
+                      max_contact_capacity=settings.max_contact_capacity)
+
+
+def run_summary(scene: Scene, sim: Simulation, warp_device, wall_seconds: float) -> dict:
+    """What summary.json says of every run: versions, sizes, the time step and why, device, speed."""
+    model = sim.model
+    return dict(
+        warpdem_version=__version__, warp_version=wp.config.version, python=platform.python_version(),
+        scene=str(scene.path) if scene.path else None, particles=model.particle_count, walls=model.wall_count,
+        wall_spheres=model.wall_sphere_count, integrator=scene.settings.integrator, steps=sim.step_count, dt=sim.dt,
+        steps_per_contact=sim.steps_per_contact, contact_time=sim.contact_time.seconds,
+        contact_time_pair=sim.contact_time.description, time_step_limited_by=sim.time_step.limited_by,
+        simulated_time=sim.time, device=describe_device(warp_device), wall_seconds=wall_seconds,
+        particle_steps_per_second=model.particle_count * sim.step_count / max(wall_seconds, 1e-12),
+        contact_capacity=sim.contact_capacity,
+        contact_capacity_growths=[dict(step=s, old=o, new=n) for s, o, n in sim.capacity_growths],
+    )
+
+
 def run_scene(scene: Scene, out_dir, device: str | None = None, progress: bool = True, log=None) -> RunResult:
     """Run ``scene`` for its duration and write the outputs into ``out_dir``."""
     log = log or (lambda text: print(text, file=sys.stderr))
@@ -71,9 +95,7 @@ def run_scene(scene: Scene, out_dir, device: str | None = None, progress: bool =
     warp_device = resolve_device(chosen)
     log(f"warpdem {__version__}: device {describe_device(warp_device)}{device_choice_note(chosen, warp_device)}")
     model = scene.builder.finalize(warp_device)
-    sim = Simulation(model, integrator=settings.integrator, dt=settings.dt,
-                     min_steps_per_contact=settings.min_steps_per_contact, contact_capacity=settings.contact_capacity,
-                     max_contact_capacity=settings.max_contact_capacity)
+    sim = simulation_for(scene, model)
     dt = sim.dt
     total_steps = max(1, math.ceil(settings.duration / dt - 1e-9))
     frame_steps = max(1, int(round(settings.output_interval / dt)))
@@ -106,18 +128,8 @@ def run_scene(scene: Scene, out_dir, device: str | None = None, progress: bool =
     bar.done()
     write_energy_csv(energy_path, rows)
     write_state_npz(out_dir / "state.npz", sim.particle_state())
-    summary = dict(
-        warpdem_version=__version__, warp_version=wp.config.version, python=platform.python_version(),
-        scene=str(scene.path) if scene.path else None, particles=model.particle_count, walls=model.wall_count,
-        wall_spheres=model.wall_sphere_count, integrator=settings.integrator, steps=sim.step_count, dt=dt,
-        steps_per_contact=sim.steps_per_contact, contact_time=sim.contact_time.seconds,
-        contact_time_pair=sim.contact_time.description, time_step_limited_by=sim.time_step.limited_by,
-        simulated_time=sim.time, device=describe_device(warp_device), wall_seconds=wall_seconds,
-        particle_steps_per_second=model.particle_count * sim.step_count / max(wall_seconds, 1e-12),
-        contact_capacity=sim.contact_capacity,
-        contact_capacity_growths=[dict(step=s, old=o, new=n) for s, o, n in sim.capacity_growths],
-        final_kinetic_total=rows[-1]["kinetic_total"], final_contacts=rows[-1]["contacts"],
-    )
+    summary = dict(run_summary(scene, sim, warp_device, wall_seconds),
+                   final_kinetic_total=rows[-1]["kinetic_total"], final_contacts=rows[-1]["contacts"])
     write_json(out_dir / "summary.json", summary)
     log(f"done: {sim.step_count} steps in {wall_seconds:.2f} s "
         f"({summary['particle_steps_per_second']:.3g} particle-steps/s); outputs in {out_dir}")

@@ -35,7 +35,7 @@ from .device import describe_device, device_choice_note, resolve_device
 from .errors import SceneError, SimulationError
 from .io import write_energy_csv, write_json, write_state_npz
 from .plots import bed_snapshot, energy_plot
-from .run import Progress, RunResult
+from .run import Progress, RunResult, run_summary, simulation_for
 from .simulation import Simulation
 
 ESCAPE_TOLERANCE = 1e-6
@@ -51,13 +51,8 @@ class RunInterrupted(Exception):
 
 
 def _build(scene, device):
-    settings = scene.settings
-    warp_device = resolve_device(device or settings.device)
-    model = scene.builder.finalize(warp_device)
-    sim = Simulation(model, integrator=settings.integrator, dt=settings.dt,
-                     min_steps_per_contact=settings.min_steps_per_contact, contact_capacity=settings.contact_capacity,
-                     max_contact_capacity=settings.max_contact_capacity)
-    return warp_device, sim
+    warp_device = resolve_device(device or scene.settings.device)
+    return warp_device, simulation_for(scene, scene.builder.finalize(warp_device))
 
 
 def run_staged(scene, out_dir, device: str | None = None, progress: bool = True, log=None,
@@ -286,7 +281,8 @@ class StagedRun:
         wp.synchronize_device(self.warp_device)
         wall_seconds = self.wall_seconds_before + time.perf_counter() - self.wall_start
         write_energy_csv(out / "energy.csv", self.rows)
-        write_state_npz(out / "state.npz", sim.particle_state())
+        state = sim.particle_state()  # one host copy for state.npz, the snapshot and the USD
+        write_state_npz(out / "state.npz", state)
         title = Path(scene.path).stem if scene.path else "run"
         energy_plot(out / "energy.png", self.rows, title=f"{title}: total kinetic energy")
         drum = scene.drum
@@ -295,24 +291,16 @@ class StagedRun:
             from .drum import drum_frame
 
             up, _ = drum_frame(spec.axis, np.asarray(scene.builder.gravity))
-            state = sim.particle_state()
             bed_snapshot(out / "snapshot.png", state["position"], state["radius"], drum.species_index, drum.colors,
                          [s.name for s in spec.species], spec.center, spec.axis, up, spec.radius,
                          sim.wall_sphere_positions() if sim.model.wall_sphere_count else None,
                          spec.wall_sphere_radius if spec.wall == "spheres" else 0.0,
                          title=f"{title} at t = {sim.time:.3g} s")
             if scene.settings.usd:
-                self.write_usd(out / "trajectory.usdc")
-        summary = dict(
-            warpdem_version=__version__, warp_version=wp.config.version, scene=str(scene.path),
-            particles=sim.model.particle_count, wall_spheres=sim.model.wall_sphere_count,
-            integrator=scene.settings.integrator, steps=sim.step_count, dt=sim.dt,
-            steps_per_contact=sim.steps_per_contact, contact_time=sim.contact_time.seconds,
-            time_step_limited_by=sim.time_step.limited_by, simulated_time=sim.time,
-            device=describe_device(self.warp_device), wall_seconds=wall_seconds,
-            particle_steps_per_second=sim.model.particle_count * sim.step_count / max(wall_seconds, 1e-12),
-            contact_capacity=sim.contact_capacity, stages=self.stage_log, complete=not partial,
-            frames=len(self.frames["time"]), fps=self.fps, drum_angle=self.drum_angle())
+                self.write_usd(out / "trajectory.usdc", state)
+        summary = dict(run_summary(scene, sim, self.warp_device, wall_seconds), stages=self.stage_log,
+                       complete=not partial, frames=len(self.frames["time"]), fps=self.fps,
+                       drum_angle=self.drum_angle())
         if drum is not None:
             summary["drum"] = drum_summary(drum)
         write_json(out / "summary.json", summary)
@@ -321,12 +309,11 @@ class StagedRun:
                      f"({summary['particle_steps_per_second']:.3g} particle-steps/s); outputs in {out}")
         return summary
 
-    def write_usd(self, path: Path) -> None:
+    def write_usd(self, path: Path, state: dict) -> None:
         from .usd_export import write_trajectory
 
         sim, scene, drum = self.sim, self.scene, self.scene.drum
         frames = self.frames_arrays()
-        state = sim.particle_state()
         model = sim.model
         wall_positions = wall_radii = None
         if model.wall_sphere_count:

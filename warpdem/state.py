@@ -57,9 +57,9 @@ class State:
             self.step = wp.zeros(1, dtype=wp.int64)
             walls = model.walls
             w = len(walls)
-            self.wall_velocity = wp.array(np.array([x.motion.velocity for x in walls]).reshape(w, 3), dtype=wp.vec3)
-            self.wall_angular_velocity = wp.array(
-                np.array([x.motion.angular_velocity for x in walls]).reshape(w, 3), dtype=wp.vec3)
+            # The current motion starts as the scene's (the model keeps that one unchanged).
+            self.wall_velocity = wp.clone(model.wall_velocity)
+            self.wall_angular_velocity = wp.clone(model.wall_angular_velocity)
             self.wall_start_time = wp.zeros(w, dtype=wp.float64)
             self.wall_start_center = wp.array(np.array([x.rotation_center for x in walls]).reshape(w, 3), dtype=wp.vec3d)
             self.wall_start_rotation = wp.array(np.tile([0.0, 0.0, 0.0, 1.0], (w, 1)), dtype=wp.vec4d)
