@@ -18,21 +18,21 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import warp as wp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from warpdem.device import describe_device  # noqa: E402
 from warpdem.errors import WarpdemError  # noqa: E402
 from warpdem.io import write_atomic, write_json  # noqa: E402
 from warpdem.scene_file import load_scene  # noqa: E402
-from warpdem.simulation import Simulation  # noqa: E402
+from warpdem.run import simulation_for  # noqa: E402
+from timing import timed_steps  # noqa: E402
 
 COLUMNS = ("label", "device", "particles", "contacts_per_particle", "steps", "seconds_per_step",
            "particle_steps_per_second", "bytes_total", "bytes_per_particle", "peak_pool_bytes")
@@ -42,8 +42,7 @@ def measure(scene_path, overrides, warmup: int, steps: int, settle: bool, device
     scene = load_scene(scene_path, overrides)
     s = scene.settings
     model = scene.builder.finalize(device or s.device)
-    sim = Simulation(model, integrator=s.integrator, dt=s.dt, min_steps_per_contact=s.min_steps_per_contact,
-                     contact_capacity=s.contact_capacity, max_contact_capacity=s.max_contact_capacity)
+    sim = simulation_for(scene, model)
     if settle and scene.stages and scene.stages[0].kind == "settle":
         stage = scene.stages[0]
         while sim.time < stage.max_duration:
@@ -54,12 +53,7 @@ def measure(scene_path, overrides, warmup: int, steps: int, settle: bool, device
     if scene.drum is not None:
         for wall in scene.drum.rotating_walls:
             sim.set_wall_motion(wall, (0.0, 0.0, 0.0), scene.drum.spec.axis * scene.drum.spec.angular_speed)
-    sim.step(warmup)
-    wp.synchronize_device(sim.device)
-    start = time.perf_counter()
-    sim.step(steps)
-    wp.synchronize_device(sim.device)
-    seconds = time.perf_counter() - start
+    seconds = timed_steps(sim, warmup, steps)
     totals = sim.measure()
     memory = sim.memory_report()
     peak = wp.get_mempool_used_mem_high(sim.device) if sim.device.is_cuda and wp.is_mempool_enabled(sim.device) else 0

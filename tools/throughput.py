@@ -9,14 +9,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
-import warp as wp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from compare_devices import box_scene  # noqa: E402
+from timing import timed_steps  # noqa: E402
 from warpdem import Simulation  # noqa: E402
 from warpdem.device import describe_device  # noqa: E402
 
@@ -31,12 +30,7 @@ def main(argv=None) -> int:
     rows = []
     for n in args.particles:
         sim = Simulation(box_scene(n).finalize(None if args.device == "auto" else args.device))
-        sim.step(args.steps)  # warm-up: compile, capture, the bed starts falling
-        wp.synchronize_device(sim.device)
-        start = time.perf_counter()
-        sim.step(args.steps)
-        wp.synchronize_device(sim.device)
-        seconds = time.perf_counter() - start
+        seconds = timed_steps(sim, args.steps, args.steps)  # warm-up as long: the bed starts falling
         row = dict(device=describe_device(sim.device), particles=sim.model.particle_count, steps=args.steps,
                    seconds_per_step=seconds / args.steps,
                    particle_steps_per_second=sim.model.particle_count * args.steps / seconds,

@@ -20,16 +20,16 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
-import warp as wp
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))
 
 from warpdem.scene_file import load_scene  # noqa: E402
+from timing import timed_steps  # noqa: E402
 from warpdem.simulation import Simulation  # noqa: E402
 
 
@@ -43,11 +43,7 @@ def warpdem_rate(length, integrator, warmup, steps) -> tuple[dict, Simulation]:
     sim = Simulation(sc.builder.finalize("cpu"), integrator=integrator, dt=reference_dt(length))
     for wall in sc.drum.rotating_walls:
         sim.set_wall_motion(wall, (0, 0, 0), sc.drum.spec.axis * sc.drum.spec.angular_speed)
-    sim.step(warmup)
-    start = time.perf_counter()
-    sim.step(steps)
-    wp.synchronize_device(sim.device)
-    seconds = time.perf_counter() - start
+    seconds = timed_steps(sim, warmup, steps)
     n = sim.model.particle_count
     return dict(code=f"warpdem {integrator}", particles=n, steps=steps, seconds=seconds,
                 particle_steps_per_second=n * steps / seconds, contacts=sim.measure().contacts), sim

@@ -80,15 +80,11 @@ def example_rate(device: str, frames: int) -> dict:
 
 def warpdem_rate(device: str, particles: int, steps: int, integrator: str) -> dict:
     from compare_devices import box_scene
+    from timing import timed_steps
     from warpdem import Simulation
 
     sim = Simulation(box_scene(particles).finalize(device), integrator=integrator)
-    sim.step(20)
-    wp.synchronize_device(sim.device)
-    start = time.perf_counter()
-    sim.step(steps)
-    wp.synchronize_device(sim.device)
-    seconds = time.perf_counter() - start
+    seconds = timed_steps(sim, 20, steps)
     n = sim.model.particle_count
     return dict(code=f"warpdem {integrator}", particles=n, steps=steps, seconds=seconds,
                 particle_steps_per_second=n * steps / seconds)
