@@ -1,9 +1,10 @@
 """Contact detection, persistent tangential history and contact forces: one thread per particle.
 
-Each particle walks its own neighbours (a full neighbour list, no atomics): the pair force on i
-from j and on j from i are computed by the two threads from bitwise-negated geometry, so they
-are equal and opposite, the result does not depend on thread scheduling, and CPU and CUDA sum
-every particle's forces in the same order (the hash grid's stable sort fixes the order).
+Each particle walks its own neighbours (a full Verlet list, ``kernels/neighbor_list.py``; no
+atomics): the pair force on i from j and on j from i are computed by the two threads from
+bitwise-negated geometry, so they are equal and opposite, the result does not depend on thread
+scheduling, and CPU and CUDA sum every particle's forces in the same order (ascending partner
+index: the lists are sorted). Wall spheres are found through their own grid every step.
 
 History. Particle i owns a table of contact slots ``[capacity, N]`` (slot-major, so that the
 threads of a warp read neighbouring addresses). A slot holds the partner's *key* and the
@@ -33,7 +34,6 @@ from .geometry import (
     plane_contact,
     rigid_point_velocity,
     wall_to_world,
-    world_to_wall,
 )
 from .status import HALT_CONTACT_OVERFLOW, STATUS_HALT, STATUS_PARTICLE, STATUS_REQUIRED_CAPACITY, run_halted
 
@@ -86,12 +86,31 @@ def analytic_wall_contact(kind: int, point: wp.vec3, direction: wp.vec3, cylinde
 
 
 @wp.func
-def history_slot(i: int, key: int, count_in: int, contact_partner_in: wp.array2d(dtype=wp.int32)):
-    """Slot of the contact with ``key`` among the first ``count_in`` of i's table, or -1."""
-    for slot in range(count_in):
-        if contact_partner_in[slot, i] == key:
-            return slot
-    return -1
+def history_slot(i: int, key: int, start: int, count: int, contact_partner: wp.array2d(dtype=wp.int32)):
+    """Slot of the contact with ``key`` among entries ``start`` .. ``count`` - 1 of i's table (or
+    -1), and where the next search starts. Tables ascend by key and each step meets its contacts
+    in ascending key order, so one forward walk over the table serves all of a particle's lookups."""
+    slot = start
+    while slot < count:
+        if contact_partner[slot, i] >= key:
+            break
+        slot = slot + 1
+    if slot < count:
+        if contact_partner[slot, i] == key:
+            return slot, slot + 1
+    return -1, slot
+
+
+@wp.func
+def previous_spring(i: int, key: int, start: int, count_in: int, contact_partner_in: wp.array2d(dtype=wp.int32),
+                    contact_displacement_in: wp.array2d(dtype=wp.vec3)):
+    """The previous step's slot of ``key`` (-1: a new contact), its spring xi (m; 0 if new) and
+    where the next lookup starts (see ``history_slot``)."""
+    slot, next_start = history_slot(i, key, start, count_in, contact_partner_in)
+    xi = wp.vec3(0.0)
+    if slot >= 0:
+        xi = contact_displacement_in[slot, i]
+    return slot, xi, next_start
 
 
 @wp.func
@@ -117,16 +136,14 @@ def resolve_contact(
     effective_radius: float,
     effective_mass: float,
     relative_velocity: wp.vec3,
-    i: int,
-    key: int,
-    count_in: int,
-    contact_partner_in: wp.array2d(dtype=wp.int32),
-    contact_displacement_in: wp.array2d(dtype=wp.vec3),
+    previous: int,
+    xi_in: wp.vec3,
     history_dt: float,
     transition_weight: float,
 ):
     """Force (N) and torque (N m) on i from a touching partner (overlap > 0), its new xi (m),
-    spring energy (J), and 1 (a contact to keep).
+    and spring energy (J). ``previous`` is the contact's slot in the
+    previous table (-1: it is new) and ``xi_in`` its spring there.
 
     Event correction (``transition_weight`` W >= 0). The dashpot makes the force jump at the
     instant of touching (0 -> -gamma_n m_eff v_n) and of separating (tensile -> 0). A fixed-step
@@ -144,11 +161,6 @@ def resolve_contact(
     """
     d_i = lever_arm(normal, radius_i, overlap)
     normal_speed = wp.dot(relative_velocity, normal)
-    zero = wp.vec3(0.0)
-    previous = history_slot(i, key, count_in, contact_partner_in)
-    xi_in = zero
-    if previous >= 0:
-        xi_in = contact_displacement_in[previous, i]
     phi = float(1.0)
     if transition_weight >= 0.0 and previous < 0 and normal_speed < 0.0:
         phi = wp.min(overlap / (-normal_speed * history_dt), 1.0)
@@ -164,7 +176,7 @@ def resolve_contact(
         weight = phi - transition_weight
         force = force + weight * (t_n + t_t)
         torque = torque + weight * wp.cross(-radius_i * normal, t_t)
-    return force, torque, xi, e, 1
+    return force, torque, xi, e
 
 
 @wp.func
@@ -212,14 +224,12 @@ def particle_contact_forces(
     wall_radius: wp.array(dtype=float),
     wall_side: wp.array(dtype=float),
     wall_center_initial: wp.array(dtype=wp.vec3),
-    wall_sphere_grid: wp.array(dtype=wp.uint64),
-    wall_sphere_first: wp.array(dtype=wp.int32),
-    wall_sphere_max_radius: wp.array(dtype=float),
     wall_sphere_position: wp.array(dtype=wp.vec3),
     wall_sphere_radius: wp.array(dtype=float),
     wall_sphere_wall: wp.array(dtype=wp.int32),
     # inputs
-    particle_grid: wp.uint64,
+    neighbor_count_in: wp.array(dtype=wp.int32),
+    neighbor_in: wp.array2d(dtype=wp.int32),
     position_in: wp.array(dtype=wp.vec3),
     velocity_in: wp.array(dtype=wp.vec3),
     angular_velocity_in: wp.array(dtype=wp.vec3),
@@ -231,8 +241,6 @@ def particle_contact_forces(
     contact_partner_in: wp.array2d(dtype=wp.int32),
     contact_displacement_in: wp.array2d(dtype=wp.vec3),
     # scalars
-    max_particle_radius: float,
-    periodic_origin: wp.vec3,
     periodic_axis: wp.vec3,
     periodic_length: float,
     history_dt: float,
@@ -273,119 +281,111 @@ def particle_contact_forces(
     energy = float(0.0)
     slot = int(0)
 
-    # Periodic boundary: a particle within a query radius of one end also searches from its image one
-    # period away (image 1: shifted +L, image 2: -L); separations are (x_i - x_j) + shift, so the
-    # two threads of a pair still see exactly negated geometry.
-    images = int(1)
-    along = float(0.0)
-    if periodic_length > 0.0:
-        images = 3
-        along = wp.dot(x_i - periodic_origin, periodic_axis)
-
-    # --- particle-particle contacts -------------------------------------------------------
-    particle_query_radius = radius_i + max_particle_radius
-    for image in range(images):
-        shift = periodic_image_shift(image, along, particle_query_radius, periodic_axis, periodic_length)
-        if image > 0 and wp.length(shift) == 0.0:
-            continue
-        query = wp.hash_grid_query(particle_grid, x_i + shift, particle_query_radius)
-        j = int(0)
-        while wp.hash_grid_query_next(query, j):
-            if j == i:
-                continue
-            separation = (x_i - position_in[j]) + shift
-            distance = wp.length(separation)
-            radius_j = particle_radius[j]
-            overlap = radius_i + radius_j - distance
-            if overlap <= 0.0 or distance <= 0.0:
-                continue
-            normal, relative_velocity = pair_contact(separation, distance, overlap, radius_i, radius_j, v_i, w_i,
-                                                     velocity_in[j], angular_velocity_in[j])
-            mass_j = particle_mass[j]
-            key = particle_id[j]
-            f, t, xi, e, keep = resolve_contact(
-                pair_parameters[material_i * material_count + particle_material[j]], normal, overlap, radius_i,
-                radius_i * radius_j / (radius_i + radius_j), mass_i * mass_j / (mass_i + mass_j), relative_velocity,
-                i, key, count_in, contact_partner_in, contact_displacement_in, history_dt, transition_weight)
-            force = force + f
-            torque = torque + t
-            if keep == 1:
-                energy = energy + 0.5 * e
-                store_contact(i, slot, key, xi, contact_partner_out, contact_displacement_out)
-                slot = slot + 1
-
-    # --- walls -----------------------------------------------------------------------------
     wall_count = wall_kind.shape[0]
-    for w in range(wall_count):
+    neighbor_count = neighbor_count_in[i]
+    lookup = int(0)  # where the next history lookup starts in the previous table
+
+    # Contacts are met in ascending key order, the order of the tables: wall spheres (the list's
+    # negative keys, sorted), analytic walls (keys -W .. -1), then particles (the list's keys >= 0).
+
+    # --- wall spheres: the negative keys of i's neighbour list -----------------------------------
+    first_particle = neighbor_count
+    for neighbor in range(neighbor_count):
+        key = neighbor_in[neighbor, i]
+        if key >= 0:
+            first_particle = neighbor
+            break
+        # Wall sphere s of wall w, where the wall's pose puts it now.
+        s = -key - 1 - wall_count
+        w = wall_sphere_wall[s]
+        center = wall_center_in[w]
+        sphere_radius = wall_sphere_radius[s]
+        x_s = wall_to_world(wall_center_initial[w], center, wall_rotation_in[w], wall_sphere_position[s])
+        separation = x_i - x_s
+        if periodic_length > 0.0:
+            separation = minimum_image(separation, periodic_axis, periodic_length)
+        distance = wp.length(separation)
+        overlap = radius_i + sphere_radius - distance
+        if overlap <= 0.0 or distance <= 0.0:
+            continue
+        normal = separation / distance
+        # (at i's image beside the sphere: a wall of spheres repeats with the period)
+        relative_velocity = wall_contact_velocity(normal, overlap, radius_i, x_s + separation, v_i, w_i,
+                                                  wall_velocity_in[w], wall_angular_velocity_in[w], center)
+        previous, xi_in, lookup = previous_spring(i, key, lookup, count_in, contact_partner_in,
+                                                  contact_displacement_in)
+        f, t, xi, e = resolve_contact(
+            pair_parameters[material_i * material_count + wall_material[w]], normal, overlap, radius_i,
+            radius_i * sphere_radius / (radius_i + sphere_radius), mass_i, relative_velocity, previous, xi_in,
+            history_dt, transition_weight)
+        force = force + f
+        torque = torque + t
+        energy = energy + e
+        store_contact(i, slot, key, xi, contact_partner_out, contact_displacement_out)
+        slot = slot + 1
+
+    # --- analytic walls (planes, cylinders), keys -W .. -1 ----------------------------------------
+    for descending in range(wall_count):
+        w = wall_count - 1 - descending
         kind = wall_kind[w]
-        center0 = wall_center_initial[w]
+        if kind == WALL_SPHERES:
+            continue
         center = wall_center_in[w]
         rotation = wall_rotation_in[w]
-        wall_v = wall_velocity_in[w]
-        wall_omega = wall_angular_velocity_in[w]
-        params = pair_parameters[material_i * material_count + wall_material[w]]
-        if kind == WALL_SPHERES:
-            # Search the wall's own grid, built once on its spheres at t = 0, with i carried into
-            # the wall's t = 0 frame: the grid moves with the wall and is never rebuilt. (A wall
-            # of spheres in a periodic drum repeats with the period, as the particles do.)
-            first = wall_sphere_first[w]
-            sphere_query_radius = radius_i + wall_sphere_max_radius[w]
-            for image in range(images):
-                shift = periodic_image_shift(image, along, sphere_query_radius, periodic_axis, periodic_length)
-                if image > 0 and wp.length(shift) == 0.0:
-                    continue
-                x_q = x_i + shift
-                x_body = world_to_wall(center0, center, rotation, x_q)
-                sphere_query = wp.hash_grid_query(wall_sphere_grid[w], x_body, sphere_query_radius)
-                k = int(0)
-                while wp.hash_grid_query_next(sphere_query, k):
-                    s = first + k
-                    sphere_radius = wall_sphere_radius[s]
-                    separation = x_q - wall_to_world(center0, center, rotation, wall_sphere_position[s])
-                    distance = wp.length(separation)
-                    overlap = radius_i + sphere_radius - distance
-                    if overlap <= 0.0 or distance <= 0.0:
-                        continue
-                    normal = separation / distance
-                    relative_velocity = wall_contact_velocity(normal, overlap, radius_i, x_q, v_i, w_i, wall_v,
-                                                              wall_omega, center)
-                    key = -(1 + wall_count + s)
-                    f, t, xi, e, keep = resolve_contact(
-                        params, normal, overlap, radius_i, radius_i * sphere_radius / (radius_i + sphere_radius),
-                        mass_i, relative_velocity, i, key, count_in, contact_partner_in, contact_displacement_in,
-                        history_dt, transition_weight)
-                    force = force + f
-                    torque = torque + t
-                    if keep == 1:
-                        energy = energy + e
-                        store_contact(i, slot, key, xi, contact_partner_out, contact_displacement_out)
-                        slot = slot + 1
-        else:
-            overlap, normal = analytic_wall_contact(
-                kind, wall_to_world(center0, center, rotation, wall_point[w]),
-                wp.quat_rotate(rotation, wall_direction[w]), wall_radius[w], wall_side[w], x_i, radius_i)
-            if overlap > 0.0:
-                relative_velocity = wall_contact_velocity(normal, overlap, radius_i, x_i, v_i, w_i, wall_v,
-                                                          wall_omega, center)
-                key = -(1 + w)
-                f, t, xi, e, keep = resolve_contact(
-                    params, normal, overlap, radius_i, radius_i, mass_i, relative_velocity, i, key, count_in,
-                    contact_partner_in, contact_displacement_in, history_dt, transition_weight)
-                force = force + f
-                torque = torque + t
-                if keep == 1:
-                    energy = energy + e
-                    store_contact(i, slot, key, xi, contact_partner_out, contact_displacement_out)
-                    slot = slot + 1
+        overlap, normal = analytic_wall_contact(
+            kind, wall_to_world(wall_center_initial[w], center, rotation, wall_point[w]),
+            wp.quat_rotate(rotation, wall_direction[w]), wall_radius[w], wall_side[w], x_i, radius_i)
+        if overlap > 0.0:
+            relative_velocity = wall_contact_velocity(normal, overlap, radius_i, x_i, v_i, w_i, wall_velocity_in[w],
+                                                      wall_angular_velocity_in[w], center)
+            key = -(1 + w)
+            previous, xi_in, lookup = previous_spring(i, key, lookup, count_in, contact_partner_in,
+                                                      contact_displacement_in)
+            f, t, xi, e = resolve_contact(
+                pair_parameters[material_i * material_count + wall_material[w]], normal, overlap, radius_i,
+                radius_i, mass_i, relative_velocity, previous, xi_in, history_dt, transition_weight)
+            force = force + f
+            torque = torque + t
+            energy = energy + e
+            store_contact(i, slot, key, xi, contact_partner_out, contact_displacement_out)
+            slot = slot + 1
+
+    # --- particles: the keys >= 0 of i's neighbour list --------------------------------------------
+    for neighbor in range(first_particle, neighbor_count):
+        j = neighbor_in[neighbor, i]  # stable ids are the particles' indices (Model.particle_id)
+        separation = x_i - position_in[j]
+        if periodic_length > 0.0:
+            # (bitwise the negation of j's view: the pair forces stay exactly opposite)
+            separation = minimum_image(separation, periodic_axis, periodic_length)
+        distance = wp.length(separation)
+        radius_j = particle_radius[j]
+        overlap = radius_i + radius_j - distance
+        if overlap <= 0.0 or distance <= 0.0:
+            continue
+        normal, relative_velocity = pair_contact(separation, distance, overlap, radius_i, radius_j, v_i, w_i,
+                                                 velocity_in[j], angular_velocity_in[j])
+        mass_j = particle_mass[j]
+        previous, xi_in, lookup = previous_spring(i, j, lookup, count_in, contact_partner_in, contact_displacement_in)
+        f, t, xi, e = resolve_contact(
+            pair_parameters[material_i * material_count + particle_material[j]], normal, overlap, radius_i,
+            radius_i * radius_j / (radius_i + radius_j), mass_i * mass_j / (mass_i + mass_j), relative_velocity,
+            previous, xi_in, history_dt, transition_weight)
+        force = force + f
+        torque = torque + t
+        energy = energy + 0.5 * e
+        store_contact(i, slot, j, xi, contact_partner_out, contact_displacement_out)
+        slot = slot + 1
 
     # --- contacts that broke during this step ------------------------------------------------
     # Those of the previous table that the search did not find touching: correct their switch-off.
     capacity = contact_partner_out.shape[0]
     if transition_weight >= 0.0:
         stored = wp.min(slot, capacity)
+        still = int(0)  # forward walk over the new table (both ascend by key)
         for previous in range(count_in):
             key = contact_partner_in[previous, i]
-            if history_slot(i, key, stored, contact_partner_out) >= 0:
+            found, still = history_slot(i, key, still, stored, contact_partner_out)
+            if found >= 0:
                 continue  # still touching: handled by the search
             xi_previous = contact_displacement_in[previous, i]
             f = wp.vec3(0.0)

@@ -33,27 +33,32 @@ GEAR_C2 = wp.constant(1.0)
 GEAR_C3 = wp.constant(11.0 / 18.0)
 GEAR_C4 = wp.constant(1.0 / 6.0)
 GEAR_C5 = wp.constant(1.0 / 60.0)
+# Taylor factors 1/k! as products: a vector division is three scalar divisions, the costliest
+# operations of the predictor and corrector.
+INV_6 = wp.constant(1.0 / 6.0)
+INV_24 = wp.constant(1.0 / 24.0)
+INV_120 = wp.constant(1.0 / 120.0)
 
 
 @wp.func
 def taylor5(x: wp.vec3, d1: wp.vec3, d2: wp.vec3, d3: wp.vec3, d4: wp.vec3, d5: wp.vec3, dt: float):
     """x(t+dt) from x and its first five derivatives."""
-    return x + dt * (d1 + dt * (d2 / 2.0 + dt * (d3 / 6.0 + dt * (d4 / 24.0 + dt * d5 / 120.0))))
+    return x + dt * (d1 + dt * (d2 * 0.5 + dt * (d3 * INV_6 + dt * (d4 * INV_24 + dt * d5 * INV_120))))
 
 
 @wp.func
 def taylor4(x: wp.vec3, d1: wp.vec3, d2: wp.vec3, d3: wp.vec3, d4: wp.vec3, dt: float):
-    return x + dt * (d1 + dt * (d2 / 2.0 + dt * (d3 / 6.0 + dt * d4 / 24.0)))
+    return x + dt * (d1 + dt * (d2 * 0.5 + dt * (d3 * INV_6 + dt * d4 * INV_24)))
 
 
 @wp.func
 def taylor3(x: wp.vec3, d1: wp.vec3, d2: wp.vec3, d3: wp.vec3, dt: float):
-    return x + dt * (d1 + dt * (d2 / 2.0 + dt * d3 / 6.0))
+    return x + dt * (d1 + dt * (d2 * 0.5 + dt * d3 * INV_6))
 
 
 @wp.func
 def taylor2(x: wp.vec3, d1: wp.vec3, d2: wp.vec3, dt: float):
-    return x + dt * (d1 + dt * d2 / 2.0)
+    return x + dt * (d1 + dt * d2 * 0.5)
 
 
 @wp.kernel
@@ -125,15 +130,20 @@ def gear5_correct(
     a1_p = taylor2(a1, a2, a3, dt)
     a2_p = a2 + dt * a3
     a3_p = a3
+    # One division for the 1/dt^k factors of the higher rows (divisions dominate this kernel's cost).
+    inv_dt = 1.0 / dt
+    c3 = GEAR_C3 * 3.0 * inv_dt
+    c4 = GEAR_C4 * 12.0 * inv_dt * inv_dt
+    c5 = GEAR_C5 * 60.0 * inv_dt * inv_dt * inv_dt
     delta = force_in[i] / particle_mass[i] + gravity - a_p
     x_new = x_p + (GEAR_C0 * 0.5 * dt * dt) * delta
     v_new = v_p + (GEAR_C1 * 0.5 * dt) * delta
     position[i] = x_new
     velocity[i] = v_new
     translational_derivatives[0, i] = a_p + GEAR_C2 * delta
-    translational_derivatives[1, i] = a1_p + (GEAR_C3 * 3.0 / dt) * delta
-    translational_derivatives[2, i] = a2_p + (GEAR_C4 * 12.0 / (dt * dt)) * delta
-    translational_derivatives[3, i] = a3_p + (GEAR_C5 * 60.0 / (dt * dt * dt)) * delta
+    translational_derivatives[1, i] = a1_p + c3 * delta
+    translational_derivatives[2, i] = a2_p + c4 * delta
+    translational_derivatives[3, i] = a3_p + c5 * delta
 
     w = angular_velocity[i]
     b = rotational_derivatives[0, i]
@@ -148,9 +158,9 @@ def gear5_correct(
     w_new = w_p + (GEAR_C1 * 0.5 * dt) * angular_delta
     angular_velocity[i] = w_new
     rotational_derivatives[0, i] = b_p + GEAR_C2 * angular_delta
-    rotational_derivatives[1, i] = b1_p + (GEAR_C3 * 3.0 / dt) * angular_delta
-    rotational_derivatives[2, i] = b2_p + (GEAR_C4 * 12.0 / (dt * dt)) * angular_delta
-    rotational_derivatives[3, i] = b3 + (GEAR_C5 * 60.0 / (dt * dt * dt)) * angular_delta
+    rotational_derivatives[1, i] = b1_p + c3 * angular_delta
+    rotational_derivatives[2, i] = b2_p + c4 * angular_delta
+    rotational_derivatives[3, i] = b3 + c5 * angular_delta
     orientation[i] = rotate_orientation(orientation[i], 0.5 * (w + w_new), dt)
 
     flag_non_finite(i, x_new, v_new, w_new, status)

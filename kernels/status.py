@@ -14,12 +14,16 @@ STATUS_REQUIRED_CAPACITY = wp.constant(1)
 """Largest number of contact slots any particle needed (atomic_max)."""
 STATUS_PARTICLE = wp.constant(2)
 """Index of a particle involved in the halt (atomic_max), for the error message."""
+STATUS_REQUIRED_NEIGHBORS = wp.constant(3)
+"""Largest number of neighbour-list slots any particle needed (atomic_max)."""
 STATUS_SIZE = 4
 
 HALT_NONE = wp.constant(0)
 HALT_CONTACT_OVERFLOW = wp.constant(1)
 """A particle had more contacts than the contact table's capacity: grow it and redo the step."""
-HALT_NON_FINITE = wp.constant(2)
+HALT_NEIGHBOR_OVERFLOW = wp.constant(2)
+"""A particle had more neighbours than the neighbour list's capacity: grow it and redo the step."""
+HALT_NON_FINITE = wp.constant(3)
 """A position or velocity became NaN or infinite: the run cannot go on."""
 
 

@@ -59,19 +59,26 @@ def test_spring_carries_the_rolling_friction_force_across_steps_and_grid_rebuild
 
 
 def test_history_is_found_by_key_not_by_slot(device):
-    # The same previous table with its slots permuted must give bitwise the same forces and the
-    # same springs: the lookup goes by the partner's stable id (or wall key), not by position.
+    # Tables ascend by key (wall spheres, analytic walls, particles) and the lookup walks them by
+    # the partner's stable id (or wall key), not by position: a previous table with a key that
+    # is not touching now in between (here particle 0 itself, an impossible partner, with a junk
+    # spring) must give bitwise the same forces and springs, its other entries one slot later.
     sim = sticking_pair(device)
     sim.step(4)
     before = history(sim, 0)
-    assert sorted(before) == [-1, 1], before
     table = sim.current_contacts
-    partner, xi = table.partner.numpy(), table.tangential_displacement.numpy()
+    count, partner, xi = table.count.numpy(), table.partner.numpy(), table.tangential_displacement.numpy()
+    assert list(partner[: count[0], 0]) == [-1, 1], partner[:, 0]  # ascending: the plane, then particle 1
+    assert sorted(before) == [-1, 1], before
     sim.evaluate_now(sim.state.position, sim.state.velocity, sim.state.angular_velocity, 0.0, sim.dt)
     force, spring = sim.forces.force.numpy().copy(), history_table(sim)
-    partner[[0, 1], 0], xi[[0, 1], 0] = partner[[1, 0], 0], xi[[1, 0], 0]
+    plane, particle = xi[0, 0].copy(), xi[1, 0].copy()
+    partner[:3, 0] = [-1, 0, 1]
+    xi[:3, 0] = [plane, [1.0, 2.0, 3.0], particle]
+    count[0] = 3
     table.partner.assign(partner)
     table.tangential_displacement.assign(xi)
+    table.count.assign(count)
     sim.evaluate_now(sim.state.position, sim.state.velocity, sim.state.angular_velocity, 0.0, sim.dt)
     assert np.array_equal(sim.forces.force.numpy(), force)
     assert history_table(sim) == spring

@@ -61,6 +61,7 @@ def run(builder: SceneBuilder, device: str, checkpoints: list[int]) -> dict:
     wp.synchronize_device(sim.device)
     out, done, seconds = {}, 5, 0.0
     for target in checkpoints:
+        sim.prepare(target - done)  # capture this leg's CUDA graph before the clock
         start = time.perf_counter()
         sim.step(target - done)
         wp.synchronize_device(sim.device)

@@ -3,6 +3,11 @@
     python tools/scaling.py scenes/rotating_drum.toml --vary drum.length=0.02,0.04,0.08 \\
         [--set simulation.device="cuda"] [--warmup 200] [--steps 500] [--settle] --out runs/scaling
 
+With ``--tile L0`` (a periodic drum; its length, set or varied, a multiple of L0) a slice of length L0 is built
+and settled once, and every point is that settled bed repeated along the axis (its length rounded
+to a whole number of slices): a dense, representative bed at any size without settling each.
+Springs start from zero in the copies; the drum then turns during the warm-up and timed steps.
+
 For each point: build the scene with that override, step ``--warmup`` steps (compilation, CUDA
 graph capture, the bed's first motion) untimed, synchronise the device, then time ``--steps``
 steps and synchronise again. With ``--settle`` a staged scene first runs its settle stage and the
@@ -35,33 +40,88 @@ from warpdem.run import simulation_for  # noqa: E402
 from timing import timed_steps  # noqa: E402
 
 COLUMNS = ("label", "device", "particles", "contacts_per_particle", "steps", "seconds_per_step",
-           "particle_steps_per_second", "bytes_total", "bytes_per_particle", "peak_pool_bytes")
+           "particle_steps_per_second", "bytes_total", "bytes_per_particle", "peak_pool_bytes", "neighbor_skin",
+           "steps_per_list_build", "max_speed", "mean_speed")
 
 
-def measure(scene_path, overrides, warmup: int, steps: int, settle: bool, device: str | None) -> dict:
+def settle(scene, sim) -> None:
+    """Run a staged scene's first stage if it is a settle stage (the drum at rest)."""
+    if not (scene.stages and scene.stages[0].kind == "settle"):
+        return
+    stage = scene.stages[0]
+    while sim.time < stage.max_duration:
+        sim.step(max(1, int(scene.settings.output_interval / sim.dt)))
+        if sim.time > stage.min_duration and stage.kinetic_energy_below is not None and \
+                sim.measure().kinetic_total < stage.kinetic_energy_below:
+            break
+
+
+def settled_tile(scene_path, overrides, length: float, device: str | None) -> dict:
+    """Build and settle a periodic drum slice of ``length`` (m); its particles' host state."""
+    scene = load_scene(scene_path, [*overrides, f"drum.length={length!r}"])
+    if scene.drum is None or scene.drum.spec.ends != "periodic":
+        raise WarpdemError("--tile needs a [drum] with ends = \"periodic\"")
+    sim = simulation_for(scene, scene.builder.finalize(device or scene.settings.device))
+    settle(scene, sim)
+    tile = sim.particle_state()
+    tile["length"] = length
+    wall = scene.builder.walls[scene.drum.drum_wall]
+    tile["wall_sphere_positions"], tile["wall_sphere_radii"] = wall.sphere_positions, wall.sphere_radii
+    return tile
+
+
+def tile_particles(scene, tile: dict) -> None:
+    """Replace the scene's grains by copies of ``tile`` along its periodic drum axis."""
+    spec = scene.drum.spec
+    copies = max(1, round(spec.length / tile["length"]))
+    if abs(copies * tile["length"] - spec.length) > 1e-9 * spec.length:
+        raise WarpdemError(f"drum.length = {spec.length:g} m is not a whole number of {tile['length']:g} m tiles")
+    builder = scene.builder
+    materials = list(builder.materials)
+    builder.clear_particles()
+    axis = spec.axis
+    offsets = [(k - 0.5 * (copies - 1)) * tile["length"] * axis for k in range(copies)]
+    # The wall too: the drum's own rings, spaced to fit the longer length, would not sit where
+    # the slice's grains settled against them.
+    wall = builder.walls[scene.drum.drum_wall]
+    if wall.kind == "spheres":
+        wall.sphere_positions = np.concatenate([tile["wall_sphere_positions"] + offset for offset in offsets])
+        wall.sphere_radii = np.tile(tile["wall_sphere_radii"], copies)
+    for k, offset in enumerate(offsets):
+        for index in np.unique(tile["material"]):
+            members = tile["material"] == index
+            builder.add_particles(materials[index], tile["radius"][members], tile["position"][members] + offset,
+                                  velocities=tile["velocity"][members],
+                                  angular_velocities=tile["angular_velocity"][members], label=f"tile {k}")
+
+
+def measure(scene_path, overrides, warmup: int, steps: int, settle_first: bool, device: str | None,
+            tile: dict | None = None) -> dict:
     scene = load_scene(scene_path, overrides)
-    s = scene.settings
-    model = scene.builder.finalize(device or s.device)
+    if tile is not None:
+        tile_particles(scene, tile)
+    # A settled bed overlaps by its contacts' deflections; the slice passed the check when built.
+    model = scene.builder.finalize(device or scene.settings.device, check_overlaps=tile is None)
     sim = simulation_for(scene, model)
-    if settle and scene.stages and scene.stages[0].kind == "settle":
-        stage = scene.stages[0]
-        while sim.time < stage.max_duration:
-            sim.step(max(1, int(s.output_interval / sim.dt)))
-            if sim.time > stage.min_duration and stage.kinetic_energy_below is not None and \
-                    sim.measure().kinetic_total < stage.kinetic_energy_below:
-                break
+    if settle_first and tile is None:
+        settle(scene, sim)
     if scene.drum is not None:
         for wall in scene.drum.rotating_walls:
             sim.set_wall_motion(wall, (0.0, 0.0, 0.0), scene.drum.spec.axis * scene.drum.spec.angular_speed)
-    seconds = timed_steps(sim, warmup, steps)
+    sim.step(warmup)
+    builds = int(sim.neighbors.builds.numpy()[0])
+    seconds = timed_steps(sim, 0, steps)
+    builds = int(sim.neighbors.builds.numpy()[0]) - builds
+    speed = np.linalg.norm(sim.state.velocity.numpy(), axis=1)
     totals = sim.measure()
     memory = sim.memory_report()
     peak = wp.get_mempool_used_mem_high(sim.device) if sim.device.is_cuda and wp.is_mempool_enabled(sim.device) else 0
     n = model.particle_count
-    return dict(device=describe_device(sim.device), particles=n, contacts_per_particle=2.0 * totals.contacts / n,
+    return dict(device=describe_device(sim.device), particles=n, contacts_per_particle=(2.0 * totals.particle_contacts + totals.wall_contacts) / n,
                 steps=steps, seconds_per_step=seconds / steps, particle_steps_per_second=n * steps / seconds,
                 bytes_total=memory["total"], bytes_per_particle=memory["bytes_per_particle"], peak_pool_bytes=peak,
-                memory=memory)
+                neighbor_skin=sim.neighbors.skin, steps_per_list_build=steps / max(builds, 1),
+                max_speed=float(speed.max()), mean_speed=float(speed.mean()), memory=memory)
 
 
 def plot(path, rows) -> float:
@@ -101,6 +161,8 @@ def main(argv=None) -> int:
     parser.add_argument("--warmup", type=int, default=200)
     parser.add_argument("--steps", type=int, default=500)
     parser.add_argument("--settle", action="store_true")
+    parser.add_argument("--tile", type=float, default=None, metavar="L0",
+                        help="settle one periodic drum slice of length L0 (m) and repeat it to each drum.length")
     parser.add_argument("--out", default="runs/scaling")
     args = parser.parse_args(argv)
     key, _, values = args.vary.partition("=")
@@ -109,18 +171,28 @@ def main(argv=None) -> int:
         return 2
     rows = []
     out = Path(args.out)
+    tile = None
+    if args.tile is not None:
+        print(f"settling a {args.tile:g} m slice to repeat ...", file=sys.stderr, flush=True)
+        try:
+            tile = settled_tile(args.scene, args.overrides, args.tile, args.device)
+        except WarpdemError as error:
+            print(f"scaling: {error}", file=sys.stderr)
+            return 2
+        print(f"    {tile['position'].shape[0]} grains per slice", file=sys.stderr, flush=True)
     for k, value in enumerate(values.split(",")):
         label = f"{key}={value}"
         print(f"[{k + 1}/{len(values.split(','))}] {label} ...", file=sys.stderr, flush=True)
         try:
-            row = measure(args.scene, [*args.overrides, label], args.warmup, args.steps, args.settle, args.device)
+            row = measure(args.scene, [*args.overrides, label], args.warmup, args.steps, args.settle, args.device, tile)
         except WarpdemError as error:
             print(f"scaling: {label}: {error}", file=sys.stderr)
             return 2
         row["label"] = label
         rows.append(row)
         print(f"    {row['particles']} particles: {row['seconds_per_step'] * 1e3:.3f} ms/step, "
-              f"{row['particle_steps_per_second']:.3g} particle-steps/s, {row['bytes_per_particle']:.0f} B/particle",
+              f"{row['particle_steps_per_second']:.3g} particle-steps/s, {row['bytes_per_particle']:.0f} B/particle, "
+              f"{row['steps_per_list_build']:.1f} steps per list build, fastest grain {row['max_speed']:.3g} m/s",
               file=sys.stderr, flush=True)
     text = io.StringIO()
     writer = csv.DictWriter(text, fieldnames=COLUMNS, extrasaction="ignore", lineterminator="\n")
@@ -130,7 +202,7 @@ def main(argv=None) -> int:
     write_atomic(out / "scaling.csv", text.getvalue().encode())
     exponent = plot(out / "scaling.png", rows)
     write_json(out / "scaling.json", dict(scene=args.scene, vary=args.vary, overrides=args.overrides, warmup=args.warmup,
-                                          steps=args.steps, fitted_exponent=exponent, points=rows))
+                                          steps=args.steps, tile=args.tile, fitted_exponent=exponent, points=rows))
     print(f"fitted exponent of time per step: {exponent:.3f}; outputs in {out}", file=sys.stderr)
     return 0
 

@@ -12,6 +12,7 @@ def timed_steps(sim, warmup: int, steps: int) -> float:
     capture, start-up transients), with the device synchronised before and after the clock."""
     if warmup:
         sim.step(warmup)
+    sim.prepare(steps)  # a CUDA graph of another length than the warm-up's is captured here, untimed
     wp.synchronize_device(sim.device)
     start = time.perf_counter()
     sim.step(steps)

@@ -171,6 +171,13 @@ class SceneBuilder:
         self._count += count
         return ids
 
+    def clear_particles(self) -> None:
+        """Remove all particles added so far (walls, materials and periodicity stay)."""
+        for parts in (self._radius, self._material, self._position, self._velocity, self._angular_velocity):
+            parts.clear()
+        self.blocks.clear()
+        self._count = 0
+
     @staticmethod
     def _per_particle(values, count: int, key: str) -> np.ndarray:
         if values is None:

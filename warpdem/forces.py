@@ -1,4 +1,4 @@
-"""Force stage on the host side: wall poses, neighbour grid and the contact-force kernel.
+"""Force stage on the host side: wall poses, neighbour lists and the contact-force kernel.
 
 It meets the integrators only through arrays: it reads an evaluation state (position, velocity,
 angular velocity) and a contact table and writes force, torque and the next contact table.
@@ -11,9 +11,8 @@ import warp as wp
 from .contacts import Contacts
 from .kernels.contact_forces import particle_contact_forces
 from .kernels.wall_motion import update_wall_poses
-import numpy as np
-
-from .model import Model, hash_grid_shape
+from .model import Model
+from .neighbors import NeighborList
 
 
 class ContactForces:
@@ -30,18 +29,12 @@ class ContactForces:
     wall_rotation: wp.array
     """Current rotation q(t) of each wall, quat (W,)."""
 
-    def __init__(self, model: Model):
+    def __init__(self, model: Model, neighbor_skin: float, neighbor_capacity: int | None = None):
         self.model = model
         n = model.particle_count
-        # Cells as wide as the largest query distance: a query spans at most 3 cells per axis.
-        self.cell_width = 2.0 * model.max_particle_radius
-        # The table spans where the particles and wall spheres start (a drum, a box).
-        extent = np.concatenate([model.initial["position"], model.wall_sphere_position.numpy().reshape(-1, 3)])
-        self.grid_dims = hash_grid_shape(extent, self.cell_width)
-        """Cells of the hash table per axis."""
+        self.neighbors = NeighborList(model, neighbor_skin, neighbor_capacity)
+        """Verlet lists of the particle-particle candidates."""
         with wp.ScopedDevice(model.device):
-            self.grid = wp.HashGrid(*self.grid_dims)
-            self.grid.reserve(n)
             self.force = wp.zeros(n, dtype=wp.vec3)
             self.torque = wp.zeros(n, dtype=wp.vec3)
             self.elastic_energy = wp.zeros(n, dtype=float)
@@ -68,20 +61,20 @@ class ContactForces:
         """
         m = self.model
         self.update_walls(state, time_offset)
-        self.grid.build(position, self.cell_width)
+        self.neighbors.update(position, self.wall_center, self.wall_rotation, status)
+        neighbors = self.neighbors
         wp.launch(
             particle_contact_forces,
             m.particle_count,
             inputs=[
                 m.particle_radius, m.particle_mass, m.particle_material, m.particle_id, m.material_count,
                 m.pair_parameters, m.wall_kind, m.wall_material, m.wall_point, m.wall_direction, m.wall_radius,
-                m.wall_side, m.wall_center_initial, m.wall_sphere_grid,
-                m.wall_sphere_first, m.wall_sphere_max_radius, m.wall_sphere_position, m.wall_sphere_radius,
+                m.wall_side, m.wall_center_initial, m.wall_sphere_position, m.wall_sphere_radius,
                 m.wall_sphere_wall,
-                self.grid.id, position, velocity, angular_velocity, self.wall_center, self.wall_rotation,
+                neighbors.count, neighbors.neighbor, position, velocity, angular_velocity, self.wall_center, self.wall_rotation,
                 state.wall_velocity, state.wall_angular_velocity,
                 contacts_in.count, contacts_in.partner, contacts_in.tangential_displacement,
-                m.max_particle_radius, wp.vec3(*m.periodic_origin), wp.vec3(*m.periodic_axis),
+                wp.vec3(*m.periodic_axis),
                 m.periodic_length, history_dt, transition_weight, 1 if compute_energy else 0,
             ],
             outputs=[contacts_out.count, contacts_out.partner, contacts_out.tangential_displacement,

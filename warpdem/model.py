@@ -20,8 +20,12 @@ INITIAL_OVERLAP_TOLERANCE = 1e-9
 _WALL_KIND_CODES = {"plane": WALL_PLANE, "cylinder": WALL_CYLINDER, "spheres": WALL_SPHERES}
 
 
-MAX_GRID_CELLS_PER_POINT = 4
-"""Cap on hash-table cells per point (each cell costs 8 bytes: its start and end)."""
+MAX_GRID_CELLS_PER_POINT = 6
+"""Cap on hash-table cells per point (each cell costs 8 bytes: its start and end). A drum's box is
+about 3.7 cells per grain (the bed fills a third of the cross-section); below that cells share
+buckets and queries slow down."""
+MAX_GRID_CELLS = 2**31 - 1
+"""Warp's hash grid indexes its table with a 32-bit integer."""
 
 
 def hash_grid_shape(points: np.ndarray, cell: float) -> tuple[int, int, int]:
@@ -35,11 +39,11 @@ def hash_grid_shape(points: np.ndarray, cell: float) -> tuple[int, int, int]:
         return 4, 4, 4
     extent = points.max(axis=0) - points.min(axis=0)
     dims = np.ceil(1.25 * extent / cell) + 2.0
-    limit = max(64.0, MAX_GRID_CELLS_PER_POINT * count)
+    limit = min(MAX_GRID_CELLS, max(64.0, MAX_GRID_CELLS_PER_POINT * count))
     total = float(np.prod(dims))
     if total > limit:
         dims = np.maximum(1.0, np.floor(dims * (limit / total) ** (1.0 / 3.0)))
-    return tuple(int(min(4096, d)) for d in dims)
+    return tuple(int(d) for d in dims)
 
 
 class Model:

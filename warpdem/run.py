@@ -66,7 +66,7 @@ def simulation_for(scene: Scene, model) -> Simulation:
     settings = scene.settings
     return Simulation(model, integrator=settings.integrator, dt=settings.dt,
                       min_steps_per_contact=settings.min_steps_per_contact, contact_capacity=settings.contact_capacity,
-                      max_contact_capacity=settings.max_contact_capacity)
+                      max_contact_capacity=settings.max_contact_capacity, neighbor_skin=settings.neighbor_skin)
 
 
 def run_summary(scene: Scene, sim: Simulation, warp_device, wall_seconds: float) -> dict:
@@ -82,6 +82,8 @@ def run_summary(scene: Scene, sim: Simulation, warp_device, wall_seconds: float)
         particle_steps_per_second=model.particle_count * sim.step_count / max(wall_seconds, 1e-12),
         contact_capacity=sim.contact_capacity,
         contact_capacity_growths=[dict(step=s, old=o, new=n) for s, o, n in sim.capacity_growths],
+        neighbor_skin=sim.neighbors.skin, neighbor_capacity=sim.neighbors.capacity,
+        neighbor_list_builds=int(sim.neighbors.builds.numpy()[0]),
     )
 
 

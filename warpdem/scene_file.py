@@ -3,7 +3,8 @@
 A scene file has these tables (units SI; see README "Scene-file reference"):
 
     [simulation]        device, integrator, dt, min_steps_per_contact, gravity, duration,
-                        output_interval, seed, contact_capacity, max_contact_capacity
+                        output_interval, seed, contact_capacity, max_contact_capacity,
+                        neighbor_skin
     [materials.NAME]    density, normal_stiffness | youngs_modulus, tangential_stiffness |
                         poisson_ratio, restitution | normal_damping, tangential_damping,
                         friction, clip_normal_force
@@ -43,7 +44,7 @@ else:  # pragma: no cover - Python 3.10
 
 TOP_LEVEL_KEYS = ("simulation", "materials", "material_pairs", "particles", "lattices", "walls", "drum", "stages")
 SIMULATION_KEYS = ("device", "integrator", "dt", "min_steps_per_contact", "gravity", "duration", "output_interval",
-                   "seed", "contact_capacity", "max_contact_capacity", "fps", "checkpoint_interval", "usd")
+                   "seed", "contact_capacity", "max_contact_capacity", "neighbor_skin", "fps", "checkpoint_interval", "usd")
 DRUM_KEYS = ("radius", "length", "center", "axis", "rpm", "froude", "material", "wall", "wall_sphere_radius", "ends",
              "end_caps_rotate", "fill_fraction", "packing_fraction", "fraction_basis", "initial_speed", "species")
 SPECIES_KEYS = ("name", "diameter", "fraction", "material", "color")
@@ -78,6 +79,8 @@ class RunSettings:
     seed: int = 0
     contact_capacity: int | None = None
     max_contact_capacity: int = 256
+    neighbor_skin: float | str = "auto"
+    """Verlet-list skin, m, or "auto" (0.2 x the smallest radius)."""
     fps: float = 0.0
     """Trajectory frames per simulated second (0: one per output_interval)."""
     checkpoint_interval: float = 600.0
@@ -373,6 +376,9 @@ def _settings(sim: dict, staged: bool = False) -> RunSettings:
     if "max_contact_capacity" in sim:
         s.max_contact_capacity = schema.integer(sim["max_contact_capacity"], key + "max_contact_capacity", low=1,
                                                 allowed="an integer >= 1")
+    if "neighbor_skin" in sim and sim["neighbor_skin"] != "auto":
+        s.neighbor_skin = schema.number(sim["neighbor_skin"], key + "neighbor_skin", low=0.0,
+                                        allowed='"auto" or a distance >= 0 m')
     return s
 
 

@@ -24,10 +24,11 @@ import warp as wp
 from .contacts import Contacts
 from .errors import SimulationError
 from .forces import ContactForces
+from .neighbors import DEFAULT_SKIN_FRACTION
 from .integrators import EvaluationState, make_integrator
-from .kernels import clock, contact_forces, diagnostics, periodic, wall_motion
-from .kernels.status import HALT_CONTACT_OVERFLOW, HALT_NON_FINITE, STATUS_HALT, STATUS_PARTICLE, \
-    STATUS_REQUIRED_CAPACITY, STATUS_SIZE
+from .kernels import clock, contact_forces, diagnostics, neighbor_list, periodic, wall_motion
+from .kernels.status import HALT_CONTACT_OVERFLOW, HALT_NEIGHBOR_OVERFLOW, HALT_NON_FINITE, STATUS_HALT, \
+    STATUS_PARTICLE, STATUS_REQUIRED_CAPACITY, STATUS_REQUIRED_NEIGHBORS, STATUS_SIZE
 from .model import Model
 from .state import State
 from .timestep import DEFAULT_STEPS_PER_CONTACT, choose_time_step, contact_kinds
@@ -91,7 +92,8 @@ class Simulation:
     def __init__(self, model: Model, integrator: str = "gear5", dt="auto",
                  min_steps_per_contact: float = DEFAULT_STEPS_PER_CONTACT, contact_capacity: int | None = None,
                  max_contact_capacity: int = DEFAULT_MAX_CONTACT_CAPACITY, use_cuda_graph: bool | None = None,
-                 graph_steps: int = GRAPH_STEPS, event_correction: bool = True):
+                 graph_steps: int = GRAPH_STEPS, event_correction: bool = True, neighbor_skin="auto",
+                 neighbor_capacity: int | None = None):
         self.model = model
         self.device = model.device
         self.integrator = make_integrator(integrator)
@@ -104,7 +106,11 @@ class Simulation:
         n = model.particle_count
         self.state = State(model, self.integrator.derivative_rows)
         self.evaluation = EvaluationState(n, self.device)
-        self.forces = ContactForces(model)
+        if neighbor_skin == "auto":
+            neighbor_skin = DEFAULT_SKIN_FRACTION * model.min_particle_radius
+        self.forces = ContactForces(model, neighbor_skin, neighbor_capacity)
+        self.neighbors = self.forces.neighbors
+        """The Verlet lists (skin, capacity, builds so far)."""
         capacity = default_contact_capacity(model) if contact_capacity is None else int(contact_capacity)
         if capacity < 1:
             raise SimulationError(f"contact_capacity must be >= 1, got {capacity}")
@@ -162,23 +168,40 @@ class Simulation:
                 self._launch_step(current)
                 current = 1 - current
             return
+        for current, chunk in self._graph_chunks(current, count):
+            wp.capture_launch(self._graph(current, chunk))
+
+    def _graph_chunks(self, current: int, count: int):
+        """(table parity, steps) of each graph replay of ``count`` steps starting at ``current``."""
         while count > 0:
             chunk = min(count, self.graph_steps)
-            key = (current, chunk)
-            if key not in self._graphs:
-                self._load_modules()
-                with wp.ScopedCapture(device=self.device) as capture:
-                    parity = current
-                    for _ in range(chunk):
-                        self._launch_step(parity)
-                        parity = 1 - parity
-                self._graphs[key] = capture.graph
-            wp.capture_launch(self._graphs[key])
+            yield current, chunk
             current = (current + chunk) % 2
             count -= chunk
 
+    def _graph(self, current: int, chunk: int):
+        """The captured graph of ``chunk`` steps starting from table ``current`` (captured once)."""
+        key = (current, chunk)
+        if key not in self._graphs:
+            self._load_modules()
+            with wp.ScopedCapture(device=self.device) as capture:
+                parity = current
+                for _ in range(chunk):
+                    self._launch_step(parity)
+                    parity = 1 - parity
+            self._graphs[key] = capture.graph
+        return self._graphs[key]
+
+    def prepare(self, steps: int) -> None:
+        """Compile the kernels and capture the CUDA graphs that ``step(steps)`` will replay, without
+        stepping (benchmarks call it so that their clock sees replays only)."""
+        self._load_modules()
+        if self.use_cuda_graph:
+            for current, chunk in self._graph_chunks(self.current, int(steps)):
+                self._graph(current, chunk)
+
     def _load_modules(self) -> None:
-        for module in (*self.integrator.modules, contact_forces, wall_motion, clock, periodic):
+        for module in (*self.integrator.modules, contact_forces, neighbor_list, wall_motion, clock, periodic):
             wp.load_module(module, device=self.device)
 
     def step(self, steps: int = 1) -> None:
@@ -210,6 +233,17 @@ class Simulation:
                 f"{label} got a non-finite position or velocity at step {self.step_count + 1} "
                 f"(t = {self.time:.6g} s): the time step ({self.dt:.3g} s, {self.steps_per_contact:.1f} steps per "
                 f"contact) is too large for the contact stiffness, or particles started far inside each other or a wall")
+        if code == HALT_NEIGHBOR_OVERFLOW:
+            required = int(status[STATUS_REQUIRED_NEIGHBORS])
+            if required > self.max_contact_capacity * 4:
+                raise SimulationError(
+                    f"{label} has {required} neighbours within the skin ({self.neighbors.skin:.3g} m) at step "
+                    f"{self.step_count + 1}: spheres are packed far closer than contacts allow (time step too large, "
+                    f"stiffness too low) or the skin is far larger than the particles")
+            self.neighbors.grow(max(required, math.ceil(1.25 * self.neighbors.capacity)))
+            self._graphs.clear()
+            self.status.zero_()
+            return
         if code != HALT_CONTACT_OVERFLOW:
             raise SimulationError(f"the device reported an unknown halt code {code}")
         required = int(status[STATUS_REQUIRED_CAPACITY])
@@ -289,9 +323,8 @@ class Simulation:
     def memory_report(self) -> dict:
         """Bytes of the device arrays by component, and per particle.
 
-        ``hash_grid`` is estimated from its layout (a cell-start and a cell-end int32 per cell of
-        its table, and per point an int32 id and cell key plus the radix sort's double
-        buffers: 16 bytes); everything else is the arrays' own sizes.
+        ``neighbor_lists`` includes the hash grid, estimated from its layout (see
+        ``NeighborList.nbytes``); everything else is the arrays' own sizes.
         """
         def size(objects) -> int:
             return int(sum(getattr(o, "capacity", 0) for o in objects if isinstance(o, wp.array)))
@@ -302,11 +335,11 @@ class Simulation:
         contacts = sum(c.nbytes() for c in self.contacts)
         forces = size(vars(self.forces).values())
         evaluation = size(vars(self.evaluation).values())
-        grid = 8 * int(np.prod(self.forces.grid_dims)) + 16 * n
         parts = dict(model=model, state=state, contacts=contacts, forces=forces, evaluation_state=evaluation,
-                     hash_grid=grid)
+                     neighbor_lists=self.neighbors.nbytes())
         total = sum(parts.values())
-        return dict(parts, total=total, bytes_per_particle=total / max(n, 1), contact_capacity=self.contact_capacity)
+        return dict(parts, total=total, bytes_per_particle=total / max(n, 1), contact_capacity=self.contact_capacity,
+                    neighbor_capacity=self.neighbors.capacity)
 
     # --- host copies ---------------------------------------------------------------------------
     def particle_state(self) -> dict[str, np.ndarray]:

@@ -1,0 +1,107 @@
+"""Where a step's time goes: seconds per step of each kernel (and the hash-grid build) of a scene.
+
+    python tools/step_profile.py scenes/rotating_drum.toml [--set KEY=VALUE ...] [--device cuda:0] \\
+        [--tile L0] [--warmup 100] [--steps 50] [--out DIR]
+
+Runs the scene's first steps untimed, then ``--steps`` steps without a CUDA graph so that every
+launch is seen: on CUDA through Warp's activity timing (device times of kernels, copies and
+memsets), on the CPU by timing each launch (the CPU backend runs them synchronously). The sum is
+close to a step's time; a graph replay (tools/scaling.py) saves the launch overheads on top.
+Writes step_profile.json; prints a table, largest first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import warp as wp
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from warpdem.device import describe_device  # noqa: E402
+from warpdem.io import write_json  # noqa: E402
+from warpdem.run import simulation_for  # noqa: E402
+from warpdem.scene_file import load_scene  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from scaling import settled_tile, tile_particles  # noqa: E402
+
+
+def _timed_cpu(sim, steps: int) -> dict[str, float]:
+    """Each launch and hash-grid build timed on the host (CPU launches are synchronous)."""
+    totals: dict[str, float] = defaultdict(float)
+    launch, build = wp.launch, wp.HashGrid.build
+
+    def timed_launch(kernel, *args, **kwargs):
+        start = time.perf_counter()
+        result = launch(kernel, *args, **kwargs)
+        totals[kernel.key] += time.perf_counter() - start
+        return result
+
+    def timed_build(grid, *args, **kwargs):
+        start = time.perf_counter()
+        result = build(grid, *args, **kwargs)
+        totals["hash_grid_build"] += time.perf_counter() - start
+        return result
+
+    wp.launch, wp.HashGrid.build = timed_launch, timed_build
+    try:
+        sim.step(steps)
+    finally:
+        wp.launch, wp.HashGrid.build = launch, build
+    return totals
+
+
+def _timed_cuda(sim, steps: int) -> dict[str, float]:
+    totals: dict[str, float] = defaultdict(float)
+    wp.timing_begin(cuda_filter=wp.TIMING_ALL)
+    sim.step(steps)
+    for result in wp.timing_end():
+        totals[result.name] += result.elapsed * 1e-3
+    return totals
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("scene")
+    parser.add_argument("--set", dest="overrides", action="append", default=[])
+    parser.add_argument("--device")
+    parser.add_argument("--warmup", type=int, default=100)
+    parser.add_argument("--steps", type=int, default=50)
+    parser.add_argument("--tile", type=float, default=None, metavar="L0",
+                        help="a periodic drum made of settled slices of length L0 (m), as tools/scaling.py --tile")
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args(argv)
+    scene = load_scene(args.scene, args.overrides)
+    if args.tile is not None:
+        tile_particles(scene, settled_tile(args.scene, args.overrides, args.tile, args.device))
+    model = scene.builder.finalize(args.device or scene.settings.device, check_overlaps=args.tile is None)
+    sim = simulation_for(scene, model)
+    sim.use_cuda_graph = False
+    if scene.drum is not None:
+        for wall in scene.drum.rotating_walls:
+            sim.set_wall_motion(wall, (0.0, 0.0, 0.0), scene.drum.spec.axis * scene.drum.spec.angular_speed)
+    sim.step(args.warmup)
+    wp.synchronize_device(sim.device)
+    start = time.perf_counter()
+    totals = _timed_cuda(sim, args.steps) if sim.device.is_cuda else _timed_cpu(sim, args.steps)
+    wall = (time.perf_counter() - start) / args.steps
+    per_step = {name: seconds / args.steps for name, seconds in sorted(totals.items(), key=lambda kv: -kv[1])}
+    row = dict(device=describe_device(sim.device), scene=args.scene, overrides=args.overrides,
+               particles=model.particle_count, steps=args.steps, wall_seconds_per_step=wall,
+               measured_seconds_per_step=sum(per_step.values()), seconds_per_step=per_step)
+    print(f"{row['device']}: {model.particle_count} particles, {wall * 1e3:.3f} ms per step (wall, no graph)")
+    for name, seconds in per_step.items():
+        print(f"  {seconds * 1e3:9.4f} ms  {name}")
+    if args.out:
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        write_json(Path(args.out) / "step_profile.json", row)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
