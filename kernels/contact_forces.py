@@ -357,9 +357,13 @@ def particle_contact_forces(
         if periodic_length > 0.0:
             # (bitwise the negation of j's view: the pair forces stay exactly opposite)
             separation = minimum_image(separation, periodic_axis, periodic_length)
-        distance = wp.length(separation)
         radius_j = particle_radius[j]
-        overlap = radius_i + radius_j - distance
+        reach = radius_i + radius_j
+        distance_squared = wp.dot(separation, separation)
+        if distance_squared >= reach * reach:
+            continue  # most list entries: apart, no square root needed
+        distance = wp.sqrt(distance_squared)
+        overlap = reach - distance
         if overlap <= 0.0 or distance <= 0.0:
             continue
         normal, relative_velocity = pair_contact(separation, distance, overlap, radius_i, radius_j, v_i, w_i,

@@ -4,7 +4,10 @@ The list of particle i holds every particle j and wall sphere s whose surface li
 ``skin`` of i's at the build (distance < R_i + R_j + skin, periodic images included), as contact
 keys (``kernels/contact_forces.py``). While no particle and no wall sphere has moved more than
 skin / 2 from where it was at the build, no pair outside the list can touch, so the contact
-stage loops over the list instead of querying the hash grids every step. ``neighbors_moved``
+stage loops over the list instead of searching every step. Particles are binned into a linked
+cell list (``reset_cells``, ``bin_particles``: kernels only, no sort and no allocation, so that
+the whole rebuild can sit in a CUDA graph's conditional branch); wall spheres are found through
+each sphere wall's static hash grid. ``neighbors_moved``
 and ``wall_spheres_moved`` raise the rebuild flag; the host launches the rebuild under ``wp.capture_if`` so that a CUDA
 graph of many steps decides on the device, without a host synchronisation.
 
@@ -108,6 +111,46 @@ def insert_sorted(i: int, count: int, key: int, neighbor_out: wp.array2d(dtype=w
     return count + 1
 
 
+@wp.func
+def cell_bucket(cx: int, cy: int, cz: int, dims_x: int, dims_y: int, dims_z: int):
+    """Bucket of cell (cx, cy, cz): the cell coordinates modulo the table's dimensions (each at
+    least 3, so that the 3 x 3 x 3 cells around a point are 27 distinct buckets)."""
+    bx = ((cx % dims_x) + dims_x) % dims_x
+    by = ((cy % dims_y) + dims_y) % dims_y
+    bz = ((cz % dims_z) + dims_z) % dims_z
+    return (bx * dims_y + by) * dims_z + bz
+
+
+@wp.kernel
+def reset_cells(
+    # outputs
+    cell_head_out: wp.array(dtype=wp.int32),
+):
+    """Empty every bucket of the cell list."""
+    cell_head_out[wp.tid()] = -1
+
+
+@wp.kernel
+def bin_particles(
+    # inputs
+    position_in: wp.array(dtype=wp.vec3),
+    # scalars
+    inverse_cell_width: float,
+    dims_x: int,
+    dims_y: int,
+    dims_z: int,
+    # outputs
+    cell_head_out: wp.array(dtype=wp.int32),
+    cell_next_out: wp.array(dtype=wp.int32),
+):
+    """Link particle i into its cell's list (the order within a cell depends on the atomics, but
+    the neighbour lists are sorted, so nothing downstream sees it)."""
+    i = wp.tid()
+    x = position_in[i] * inverse_cell_width
+    bucket = cell_bucket(int(wp.floor(x[0])), int(wp.floor(x[1])), int(wp.floor(x[2])), dims_x, dims_y, dims_z)
+    cell_next_out[i] = wp.atomic_exch(cell_head_out, bucket, i)
+
+
 @wp.kernel
 def build_neighbor_list(
     # model
@@ -120,11 +163,16 @@ def build_neighbor_list(
     wall_sphere_position: wp.array(dtype=wp.vec3),
     wall_sphere_radius: wp.array(dtype=float),
     # inputs
-    particle_grid: wp.uint64,
+    cell_head_in: wp.array(dtype=wp.int32),
+    cell_next_in: wp.array(dtype=wp.int32),
     position_in: wp.array(dtype=wp.vec3),
     wall_center_in: wp.array(dtype=wp.vec3),
     wall_rotation_in: wp.array(dtype=wp.quat),
     # scalars
+    inverse_cell_width: float,
+    dims_x: int,
+    dims_y: int,
+    dims_z: int,
     max_particle_radius: float,
     skin: float,
     periodic_origin: wp.vec3,
@@ -155,15 +203,21 @@ def build_neighbor_list(
         shift = periodic_image_shift(image, along, reach, periodic_axis, periodic_length)
         if image > 0 and wp.length(shift) == 0.0:
             continue
-        query = wp.hash_grid_query(particle_grid, x_i + shift, reach)
-        j = int(0)
-        while wp.hash_grid_query_next(query, j):
-            if j == i:
-                continue
-            separation = (x_i - position_in[j]) + shift
-            limit = radius_i + particle_radius[j] + skin
-            if wp.dot(separation, separation) < limit * limit:
-                count = insert_sorted(i, count, j, neighbor_out)
+        # The cells the sphere of radius ``reach`` around x_i + shift overlaps (at most 3 per axis:
+        # cells are as wide as the largest reach).
+        low = (x_i + shift - wp.vec3(reach)) * inverse_cell_width
+        high = (x_i + shift + wp.vec3(reach)) * inverse_cell_width
+        for cx in range(int(wp.floor(low[0])), int(wp.floor(high[0])) + 1):
+            for cy in range(int(wp.floor(low[1])), int(wp.floor(high[1])) + 1):
+                for cz in range(int(wp.floor(low[2])), int(wp.floor(high[2])) + 1):
+                    j = cell_head_in[cell_bucket(cx, cy, cz, dims_x, dims_y, dims_z)]
+                    while j >= 0:
+                        if j != i:
+                            separation = (x_i - position_in[j]) + shift
+                            limit = radius_i + particle_radius[j] + skin
+                            if wp.dot(separation, separation) < limit * limit:
+                                count = insert_sorted(i, count, j, neighbor_out)
+                        j = cell_next_in[j]
     # Wall spheres, through each sphere wall's own grid in its t = 0 frame (see contact_forces).
     wall_count = wall_kind.shape[0]
     for w in range(wall_count):

@@ -1,4 +1,4 @@
-"""Verlet neighbour lists on the host side: the hash grid, the list arrays and when to rebuild.
+"""Verlet neighbour lists on the host side: the cell list, the list arrays and when to rebuild.
 
 Device code: ``warpdem.kernels.neighbor_list``. The list is rebuilt on the device (under
 ``wp.capture_if``) when some particle has moved more than half the skin since the last build,
@@ -13,8 +13,8 @@ import numpy as np
 import warp as wp
 
 from .errors import SimulationError
-from .kernels.neighbor_list import build_neighbor_list, count_build, neighbors_moved, store_wall_reference, \
-    wall_spheres_moved
+from .kernels.neighbor_list import bin_particles, build_neighbor_list, count_build, neighbors_moved, reset_cells, \
+    store_wall_reference, wall_spheres_moved
 from .model import Model, hash_grid_shape
 
 DEFAULT_SKIN_FRACTION = 0.2
@@ -73,11 +73,13 @@ class NeighborList:
         # Cells as wide as the largest query distance: a query spans at most 3 cells per axis.
         self.cell_width = 2.0 * model.max_particle_radius + self.skin
         extent = np.concatenate([model.initial["position"], model.wall_sphere_position.numpy().reshape(-1, 3)])
-        self.grid_dims = hash_grid_shape(extent, self.cell_width)
-        """Cells of the hash table per axis."""
+        self.cell_dims = tuple(max(3, d) for d in hash_grid_shape(extent, self.cell_width))
+        """Buckets of the cell list per axis (cells wrap onto them modulo these)."""
         with wp.ScopedDevice(model.device):
-            self.grid = wp.HashGrid(*self.grid_dims)
-            self.grid.reserve(n)
+            self.cell_head = wp.zeros(int(np.prod(self.cell_dims)), dtype=wp.int32)
+            """First particle of each bucket's list (-1: empty), int32 (buckets,)."""
+            self.cell_next = wp.zeros(n, dtype=wp.int32)
+            """Next particle in the same bucket (-1: last), int32 (N,)."""
             self.count = wp.zeros(n, dtype=wp.int32)
             self.neighbor = wp.zeros((self.capacity, n), dtype=wp.int32)
             self.reference_position = wp.zeros(n, dtype=wp.vec3)
@@ -109,22 +111,20 @@ class NeighborList:
                       inputs=[m.wall_center_initial, m.wall_sphere_position, m.wall_sphere_wall, wall_center,
                               wall_rotation, self.reference_wall_center, self.reference_wall_rotation, half_skin],
                       outputs=[self.rebuild], device=m.device)
-        if m.device.is_cuda:
-            # The grid's radix sort allocates scratch memory, which a CUDA graph's conditional
-            # branch may not: on CUDA the grid is rebuilt every step (cheap there), the lists only
-            # when needed.
-            self.grid.build(position, self.cell_width)
         wp.capture_if(self.rebuild, on_true=self._build, position=position, wall_center=wall_center,
                       wall_rotation=wall_rotation, status=status)
 
     def _build(self, position: wp.array, wall_center: wp.array, wall_rotation: wp.array, status: wp.array) -> None:
         m = self.model
-        if not m.device.is_cuda:
-            self.grid.build(position, self.cell_width)
+        cells = (1.0 / self.cell_width, *self.cell_dims)
+        wp.launch(reset_cells, self.cell_head.shape[0], outputs=[self.cell_head], device=m.device)
+        wp.launch(bin_particles, m.particle_count, inputs=[position, *cells], outputs=[self.cell_head, self.cell_next],
+                  device=m.device)
         wp.launch(build_neighbor_list, m.particle_count,
                   inputs=[m.particle_radius, m.wall_kind, m.wall_center_initial, m.wall_sphere_grid,
                           m.wall_sphere_first, m.wall_sphere_max_radius, m.wall_sphere_position, m.wall_sphere_radius,
-                          self.grid.id, position, wall_center, wall_rotation, m.max_particle_radius, self.skin,
+                          self.cell_head, self.cell_next, position, wall_center, wall_rotation, *cells,
+                          m.max_particle_radius, self.skin,
                           wp.vec3(*m.periodic_origin), wp.vec3(*m.periodic_axis), m.periodic_length],
                   outputs=[self.count, self.neighbor, self.reference_position, status], device=m.device)
         if m.wall_count:
@@ -135,8 +135,5 @@ class NeighborList:
 
     def nbytes(self) -> int:
         arrays = (self.count, self.neighbor, self.reference_position, self.rebuild, self.builds,
-                  self.reference_wall_center, self.reference_wall_rotation)
-        # The hash grid, from its layout: a cell-start and a cell-end int32 per cell of its table,
-        # and per point an int32 id and cell key plus the radix sort's double buffers (16 bytes).
-        grid = 8 * int(np.prod(self.grid_dims)) + 16 * self.model.particle_count
-        return int(sum(a.capacity for a in arrays)) + grid
+                  self.reference_wall_center, self.reference_wall_rotation, self.cell_head, self.cell_next)
+        return int(sum(a.capacity for a in arrays))
