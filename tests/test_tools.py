@@ -54,3 +54,15 @@ def test_memory_report_adds_up():
     # K int32 neighbours, a count and a reference position per particle, plus the hash grid
     k = sim.neighbors.capacity
     assert report["neighbor_lists"] >= n * (4 * k + 4 + 12)
+
+
+def test_step_profile_and_bandwidth_tools_run(tmp_path):
+    import bandwidth
+    import step_profile
+
+    assert step_profile.main([str(ROOT / "scenes" / "rotating_drum.toml"), "--set", "drum.length=0.01", "--set",
+                              'simulation.device="cpu"', "--warmup", "2", "--steps", "3", "--out", str(tmp_path)]) == 0
+    profile = json.loads((tmp_path / "step_profile.json").read_text())
+    assert "particle_contact_forces" in profile["seconds_per_step"]
+    assert bandwidth.main(["--device", "cpu", "--mib", "4", "--repeats", "2", "--out", str(tmp_path)]) == 0
+    assert json.loads((tmp_path / "bandwidth.json").read_text())["bytes_per_second"] > 0
