@@ -66,3 +66,43 @@ def test_step_profile_and_bandwidth_tools_run(tmp_path):
     assert "particle_contact_forces" in profile["seconds_per_step"]
     assert bandwidth.main(["--device", "cpu", "--mib", "4", "--repeats", "2", "--out", str(tmp_path)]) == 0
     assert json.loads((tmp_path / "bandwidth.json").read_text())["bytes_per_second"] > 0
+
+
+def test_integrator_study_quick_mode_and_its_reference(tmp_path):
+    import math
+
+    import integrator_study
+
+    # The oblique-impact reference: in gross sliding the spin is mu times the normal impulse
+    # m (1 + e) v_n times the lever over I, plus the tensile end of the unclipped force and the
+    # shorter lever R - h/2; both shift it by well under 2 % here (h/2R ~ 0.3 %).
+    p = integrator_study.OBLIQUE
+    rough = 5.0 * p["mu"] * (1.0 + p["e"]) * p["vn"] / (2.0 * p["radius"])
+    assert math.isclose(integrator_study.oblique_reference_spin(), rough, rel_tol=0.02)
+    assert integrator_study.main(["--quick", "--out", str(tmp_path)]) == 0
+    text = (tmp_path / "integrator_study.csv").read_text().splitlines()
+    assert text[0] == "case,integrator,steps_per_contact,error"
+    assert len(text) == 1 + 3 * 3 * 5  # 3 integrators x 3 step counts x 5 cases
+    assert "## What the data say" in (tmp_path / "integrator_study.md").read_text()
+    assert (tmp_path / "integrator_study.png").stat().st_size > 0
+
+
+def test_mixing_tool_on_a_short_bidisperse_run(tmp_path):
+    import mixing
+    from warpdem.cli import main as warpdem_main
+
+    text = (ROOT / "scenes" / "bidisperse_drum.toml").read_text()
+    # quick mode: a settle stage that ends after 5 ms whatever the energy, a few degrees of turn
+    text = text.replace("min_duration = 0.2", "min_duration = 0.005").replace("max_duration = 1.5", "max_duration = 0.01")
+    text = text.replace("relative_kinetic_energy_below = 1e-3", "kinetic_energy_below = 1.0")
+    scene = tmp_path / "bidisperse.toml"
+    scene.write_text(text.replace("revolutions = 1", "revolutions = 0.02"))
+    run = tmp_path / "run"
+    assert warpdem_main(["run", str(scene), "--out", str(run), "--device", "cpu", "--quiet"]) == 0
+    assert mixing.main([str(run), "--device", "cpu"]) == 0
+    rows = (run / "mixing.csv").read_text().splitlines()
+    assert rows[0].startswith("frame,time,time_turning,lacey_index")
+    indices = [float(line.split(",")[3]) for line in rows[1:]]
+    assert all(-0.5 < m < 1.5 for m in indices)  # grains placed at random on the grid: a mixed bed
+    assert (run / "segregation.png").stat().st_size > 0 and "Lacey" in (run / "mixing.md").read_text()
+    assert mixing.main([str(run), "--tracer", "nope"]) == 2

@@ -31,7 +31,7 @@ from .kernels.status import HALT_CONTACT_OVERFLOW, HALT_NEIGHBOR_OVERFLOW, HALT_
     STATUS_PARTICLE, STATUS_REQUIRED_CAPACITY, STATUS_REQUIRED_NEIGHBORS, STATUS_SIZE
 from .model import Model
 from .state import State
-from .timestep import DEFAULT_STEPS_PER_CONTACT, choose_time_step, contact_kinds
+from .timestep import DEFAULT_STEPS_PER_CONTACT, TimeStep, choose_time_step, contact_kinds, shortest_contact
 
 DEFAULT_MAX_CONTACT_CAPACITY = 256
 """Slots per particle beyond which a run stops instead of growing its contact table."""
@@ -93,13 +93,18 @@ class Simulation:
                  min_steps_per_contact: float = DEFAULT_STEPS_PER_CONTACT, contact_capacity: int | None = None,
                  max_contact_capacity: int = DEFAULT_MAX_CONTACT_CAPACITY, use_cuda_graph: bool | None = None,
                  graph_steps: int = GRAPH_STEPS, event_correction: bool = True, neighbor_skin="auto",
-                 neighbor_capacity: int | None = None):
+                 neighbor_capacity: int | None = None, check_time_step: bool = True):
         self.model = model
         self.device = model.device
         self.integrator = make_integrator(integrator)
         self.transition_weight = self.integrator.transition_weight if event_correction else -1.0
         """Weight of the contact-event correction passed to the force stage (< 0: off)."""
-        self.time_step = choose_time_step(dt, min_steps_per_contact, contact_kinds(model), self.integrator.name)
+        if check_time_step or dt == "auto":
+            self.time_step = choose_time_step(dt, min_steps_per_contact, contact_kinds(model), self.integrator.name)
+        else:
+            # Studies of under-resolved or unstable steps only (tools/integrator_study.py): no
+            # 10-steps-per-contact floor and no stability check.
+            self.time_step = TimeStep(float(dt), shortest_contact(model), "given (unchecked)")
         self.dt = self.time_step.dt
         self.contact_time = self.time_step.contact
         self.steps_per_contact = self.contact_time.seconds / self.dt
