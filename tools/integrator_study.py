@@ -25,7 +25,6 @@ orders) and integrator_study.md (tables and the conclusion the data support, aga
 from __future__ import annotations
 
 import argparse
-import csv
 import io
 import math
 import sys
@@ -38,7 +37,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from warpdem import SceneBuilder, Simulation  # noqa: E402
 from warpdem.device import describe_device  # noqa: E402
 from warpdem.errors import SimulationError  # noqa: E402
-from warpdem.io import write_atomic  # noqa: E402
+from warpdem.io import write_atomic, write_csv  # noqa: E402
+from warpdem.plots import pyplot, save_figure  # noqa: E402
 
 INTEGRATORS = ("gear5", "verlet", "euler")
 STEPS = (5, 7, 10, 14, 20, 28, 40, 57, 80, 113, 160, 200)
@@ -214,11 +214,7 @@ def error_at(rows, case, integrator, n) -> float:
 
 
 def plot(path, rows, device_label) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     figure, axes = plt.subplots(1, len(CASES), figsize=(4.2 * len(CASES), 4.0))
     for axis, case in zip(axes, CASES):
         for integrator, marker in zip(INTEGRATORS, "os^"):
@@ -236,10 +232,7 @@ def plot(path, rows, device_label) -> None:
     axes[0].set_ylabel("relative error")
     figure.suptitle(f"Integrator study ({device_label}; dotted: float32 floor)")
     figure.tight_layout()
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=100)
-    plt.close(figure)
-    write_atomic(path, buffer.getvalue())
+    save_figure(figure, path, dpi=100)
 
 
 def conclusion(rows, steps) -> list[str]:
@@ -297,11 +290,7 @@ def main(argv=None) -> int:
     rows = run_study(steps, args.device, log=lambda text: print(text, file=sys.stderr, flush=True))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=("case", "integrator", "steps_per_contact", "error"), lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    write_atomic(out / "integrator_study.csv", text.getvalue().encode())
+    write_csv(out / "integrator_study.csv", ("case", "integrator", "steps_per_contact", "error"), rows)
     label = describe_device(wp.get_device(args.device))
     plot(out / "integrator_study.png", rows, label)
     report(out / "integrator_study.md", rows, steps, label)

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import io
 import json
 import sys
 import tempfile
@@ -27,7 +26,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from warpdem.errors import WarpdemError  # noqa: E402
-from warpdem.io import write_atomic  # noqa: E402
+from warpdem.io import write_atomic, write_csv  # noqa: E402
+from warpdem.plots import pyplot, save_figure  # noqa: E402
 from warpdem.mixing import lacey_index, radial_profile  # noqa: E402
 from warpdem.render import Trajectory, render_trajectory  # noqa: E402
 
@@ -67,11 +67,7 @@ def analyse(run: Path, tracer: str | None, cell: float | None) -> dict:
 
 
 def plot(path, result) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     rows = result["rows"]
     figure, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
     left.plot([r["time_turning"] for r in rows], [r["lacey_index"] for r in rows], "-")
@@ -89,10 +85,7 @@ def plot(path, result) -> None:
     right.legend()
     right.grid(True, alpha=0.3)
     figure.tight_layout()
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=110)
-    plt.close(figure)
-    write_atomic(path, buffer.getvalue())
+    save_figure(figure, path, dpi=110)
 
 
 def main(argv=None) -> int:
@@ -111,11 +104,7 @@ def main(argv=None) -> int:
         print(f"mixing: {error}", file=sys.stderr)
         return 2
     out.mkdir(parents=True, exist_ok=True)
-    text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=list(result["rows"][0]), lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(result["rows"])
-    write_atomic(out / "mixing.csv", text.getvalue().encode())
+    write_csv(out / "mixing.csv", result["rows"][0], result["rows"])
     plot(out / "mixing.png", result)
     last = result["trajectory"].frame_count - 1
     with tempfile.TemporaryDirectory() as scratch:

@@ -21,8 +21,6 @@ fitted exponent, and throughput against N; log-log). Progress goes to stderr.
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import sys
 from pathlib import Path
 
@@ -34,7 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from warpdem.device import describe_device  # noqa: E402
 from warpdem.errors import WarpdemError  # noqa: E402
-from warpdem.io import write_atomic, write_json  # noqa: E402
+from warpdem.io import write_csv, write_json  # noqa: E402
+from warpdem.plots import pyplot, save_figure  # noqa: E402
 from warpdem.scene_file import load_scene  # noqa: E402
 from warpdem.run import simulation_for  # noqa: E402
 from timing import timed_steps  # noqa: E402
@@ -125,11 +124,7 @@ def measure(scene_path, overrides, warmup: int, steps: int, settle_first: bool, 
 
 
 def plot(path, rows) -> float:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     n = np.array([r["particles"] for r in rows], dtype=float)
     t = np.array([r["seconds_per_step"] for r in rows])
     exponent = float(np.polyfit(np.log(n), np.log(t), 1)[0]) if len(rows) > 1 else float("nan")
@@ -145,10 +140,7 @@ def plot(path, rows) -> float:
     right.grid(True, which="both", alpha=0.3)
     figure.suptitle(f"{rows[0]['device']}")
     figure.tight_layout()
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=110)
-    plt.close(figure)
-    write_atomic(path, buffer.getvalue())
+    save_figure(figure, path, dpi=110)
     return exponent
 
 
@@ -194,12 +186,7 @@ def main(argv=None) -> int:
               f"{row['particle_steps_per_second']:.3g} particle-steps/s, {row['bytes_per_particle']:.0f} B/particle, "
               f"{row['steps_per_list_build']:.1f} steps per list build, fastest grain {row['max_speed']:.3g} m/s",
               file=sys.stderr, flush=True)
-    text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=COLUMNS, extrasaction="ignore", lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    out.mkdir(parents=True, exist_ok=True)
-    write_atomic(out / "scaling.csv", text.getvalue().encode())
+    write_csv(out / "scaling.csv", COLUMNS, rows)
     exponent = plot(out / "scaling.png", rows)
     write_json(out / "scaling.json", dict(scene=args.scene, vary=args.vary, overrides=args.overrides, warmup=args.warmup,
                                           steps=args.steps, tile=args.tile, fitted_exponent=exponent, points=rows))

@@ -56,14 +56,21 @@ def write_atomic(path, data: bytes) -> None:
         raise
 
 
-def write_energy_csv(path, rows: list[dict]) -> None:
+def write_csv(path, columns, rows: list[dict], exact_floats: bool = False) -> None:
+    """Rows (dicts) as a CSV with the given columns (other keys ignored); with ``exact_floats``
+    every float is written with repr, so that it reads back bit for bit."""
     text = io.StringIO()
-    columns = ENERGY_COLUMNS + (("stage",) if rows and "stage" in rows[0] else ())
-    writer = csv.DictWriter(text, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
+    writer = csv.DictWriter(text, fieldnames=list(columns), extrasaction="ignore", lineterminator="\n")
     writer.writeheader()
     for row in rows:
-        writer.writerow({k: (repr(float(v)) if isinstance(v, float) else v) for k, v in row.items()})
+        writer.writerow({k: (repr(float(v)) if isinstance(v, float) else v) for k, v in row.items()}
+                        if exact_floats else row)
     write_atomic(path, text.getvalue().encode())
+
+
+def write_energy_csv(path, rows: list[dict]) -> None:
+    columns = ENERGY_COLUMNS + (("stage",) if rows and "stage" in rows[0] else ())
+    write_csv(path, columns, rows, exact_floats=True)
 
 
 def read_energy_csv(path) -> dict[str, np.ndarray]:

@@ -10,7 +10,8 @@ import numpy as np
 from .io import write_atomic
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on the off-screen Agg backend."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -19,15 +20,17 @@ def _pyplot():
     return plt
 
 
-def _save(figure, path) -> None:
+def save_figure(figure, path, dpi: int = 120) -> None:
+    """Write ``figure`` as a PNG atomically and close it."""
     buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=120)
+    figure.savefig(buffer, format="png", dpi=dpi)
+    pyplot().close(figure)
     write_atomic(path, buffer.getvalue())
 
 
 def energy_plot(path, rows: list[dict], title: str = "") -> None:
     """Total kinetic energy vs time on a log axis, one colour per stage, boundaries marked."""
-    plt = _pyplot()
+    plt = pyplot()
     figure, axes = plt.subplots(figsize=(8, 4.5))
     time = np.array([r["time"] for r in rows])
     energy = np.array([r["kinetic_total"] for r in rows])
@@ -50,8 +53,7 @@ def energy_plot(path, rows: list[dict], title: str = "") -> None:
     axes.grid(True, which="both", alpha=0.3)
     axes.legend(loc="best")
     figure.tight_layout()
-    _save(figure, path)
-    plt.close(figure)
+    save_figure(figure, path)
 
 
 def bed_snapshot(path, positions, radii, species_index, colors, names, center, axis, up, drum_radius,
@@ -60,7 +62,7 @@ def bed_snapshot(path, positions, radii, species_index, colors, names, center, a
     from matplotlib.collections import EllipseCollection
     from matplotlib.patches import Circle, Patch
 
-    plt = _pyplot()
+    plt = pyplot()
     side = np.cross(up, axis)
     offset = np.asarray(positions, np.float64) - center
     x, y = offset @ side, offset @ up
@@ -88,5 +90,4 @@ def bed_snapshot(path, positions, radii, species_index, colors, names, center, a
     axes.set_title(title or "Bed, transverse view")
     axes.legend(handles=[Patch(color=c, label=n) for c, n in zip(colors, names)], loc="upper right", fontsize=8)
     figure.tight_layout()
-    _save(figure, path)
-    plt.close(figure)
+    save_figure(figure, path)

@@ -255,11 +255,11 @@ def render_frame(frame: Frame, camera: Camera, width: int, height: int, device=N
 def save_png(path, pixels: np.ndarray, legend=None, colorbar=None, title: str = "") -> None:
     """The picture at its own pixel size, with a species legend or a speed colour bar drawn on it."""
     import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
 
+    from .plots import pyplot, save_figure
+
+    plt = pyplot()
     height, width = pixels.shape[:2]
     dpi = 100
     figure = plt.figure(figsize=(width / dpi, height / dpi), dpi=dpi)
@@ -276,10 +276,7 @@ def save_png(path, pixels: np.ndarray, legend=None, colorbar=None, title: str = 
         figure.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap="viridis"), cax=bar, label="speed (m/s)")
     if title:
         axes.text(0.01, 0.99, title, transform=axes.transAxes, va="top", ha="left", fontsize=9 * scale, color="0.2")
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=dpi)
-    plt.close(figure)
-    write_atomic(path, buffer.getvalue())
+    save_figure(figure, path, dpi=dpi)
 
 
 def parse_frames(text: str | None, count: int) -> list[int]:
