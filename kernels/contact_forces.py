@@ -4,7 +4,7 @@ Each particle walks its own neighbours (a full Verlet list, ``kernels/neighbor_l
 atomics): the pair force on i from j and on j from i are computed by the two threads from
 bitwise-negated geometry, so they are equal and opposite, the result does not depend on thread
 scheduling, and CPU and CUDA sum every particle's forces in the same order (ascending partner
-index: the lists are sorted). Wall spheres are found through their own grid every step.
+index: the lists are sorted). Wall spheres are list entries too (``kernels/neighbor_list.py``).
 
 History. Particle i owns a table of contact slots ``[capacity, N]`` (slot-major, so that the
 threads of a warp read neighbouring addresses). A slot holds the partner's *key* and the
@@ -51,7 +51,10 @@ def periodic_image_shift(image: int, along: float, query_radius: float, axis: wp
 
 @wp.func
 def minimum_image(separation: wp.vec3, axis: wp.vec3, length: float):
-    """The separation (m) moved by whole periods along ``axis`` to its shortest image (length > 0)."""
+    """The separation (m) moved by whole periods along ``axis`` to its shortest image; unchanged
+    where space is not periodic (length 0)."""
+    if length <= 0.0:
+        return separation
     periods = wp.round(wp.dot(separation, axis) / length)
     return separation - (periods * length) * axis
 
@@ -302,8 +305,7 @@ def particle_contact_forces(
         sphere_radius = wall_sphere_radius[s]
         x_s = wall_to_world(wall_center_initial[w], center, wall_rotation_in[w], wall_sphere_position[s])
         separation = x_i - x_s
-        if periodic_length > 0.0:
-            separation = minimum_image(separation, periodic_axis, periodic_length)
+        separation = minimum_image(separation, periodic_axis, periodic_length)
         distance = wp.length(separation)
         overlap = radius_i + sphere_radius - distance
         if overlap <= 0.0 or distance <= 0.0:
@@ -354,9 +356,8 @@ def particle_contact_forces(
     for neighbor in range(first_particle, neighbor_count):
         j = neighbor_in[neighbor, i]  # stable ids are the particles' indices (Model.particle_id)
         separation = x_i - position_in[j]
-        if periodic_length > 0.0:
-            # (bitwise the negation of j's view: the pair forces stay exactly opposite)
-            separation = minimum_image(separation, periodic_axis, periodic_length)
+        # (bitwise the negation of j's view: the pair forces stay exactly opposite)
+        separation = minimum_image(separation, periodic_axis, periodic_length)
         radius_j = particle_radius[j]
         reach = radius_i + radius_j
         distance_squared = wp.dot(separation, separation)
@@ -397,8 +398,7 @@ def particle_contact_forces(
             if key >= 0:
                 j = key  # stable ids are the particles' indices (Model.particle_id)
                 separation = x_i - position_in[j]
-                if periodic_length > 0.0:
-                    separation = minimum_image(separation, periodic_axis, periodic_length)
+                separation = minimum_image(separation, periodic_axis, periodic_length)
                 distance = wp.length(separation)
                 radius_j = particle_radius[j]
                 overlap = radius_i + radius_j - distance
@@ -426,8 +426,7 @@ def particle_contact_forces(
                 if s >= 0:
                     sphere_radius = wall_sphere_radius[s]
                     separation = x_i - wall_to_world(center0, center, rotation, wall_sphere_position[s])
-                    if periodic_length > 0.0:
-                        separation = minimum_image(separation, periodic_axis, periodic_length)
+                    separation = minimum_image(separation, periodic_axis, periodic_length)
                     distance = wp.length(separation)
                     if distance > 0.0:
                         overlap = radius_i + sphere_radius - distance

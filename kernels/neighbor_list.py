@@ -46,8 +46,7 @@ def neighbors_moved(
     """Raise ``rebuild_out[0]`` if a particle moved more than skin / 2 since the list was built."""
     i = wp.tid()
     moved = position_in[i] - reference_position_in[i]
-    if periodic_length > 0.0:
-        moved = minimum_image(moved, periodic_axis, periodic_length)  # a wrap is no motion
+    moved = minimum_image(moved, periodic_axis, periodic_length)  # a wrap is no motion
     if wp.dot(moved, moved) > half_skin * half_skin:
         rebuild_out[0] = 1
 

@@ -33,7 +33,7 @@ class ContactForces:
         self.model = model
         n = model.particle_count
         self.neighbors = NeighborList(model, neighbor_skin, neighbor_capacity)
-        """Verlet lists of the particle-particle candidates."""
+        """Verlet lists of each particle's candidate partners (particles and wall spheres)."""
         with wp.ScopedDevice(model.device):
             self.force = wp.zeros(n, dtype=wp.vec3)
             self.torque = wp.zeros(n, dtype=wp.vec3)

@@ -1,7 +1,7 @@
 """Verlet neighbour lists on the host side: the cell list, the list arrays and when to rebuild.
 
 Device code: ``warpdem.kernels.neighbor_list``. The list is rebuilt on the device (under
-``wp.capture_if``) when some particle has moved more than half the skin since the last build,
+``wp.capture_if``) when some particle or wall sphere has moved more than half the skin since the last build,
 so a captured frame of steps never waits for the host.
 """
 
