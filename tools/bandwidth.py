@@ -50,7 +50,6 @@ def main(argv=None) -> int:
     row = copy_bandwidth(args.device or wp.get_preferred_device(), args.mib, args.repeats)
     print(json.dumps(row))
     if args.out:
-        Path(args.out).mkdir(parents=True, exist_ok=True)
         write_json(Path(args.out) / "bandwidth.json", row)
     return 0
 

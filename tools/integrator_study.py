@@ -289,7 +289,6 @@ def main(argv=None) -> int:
     steps = QUICK_STEPS if args.quick else STEPS
     rows = run_study(steps, args.device, log=lambda text: print(text, file=sys.stderr, flush=True))
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "integrator_study.csv", ("case", "integrator", "steps_per_contact", "error"), rows)
     label = describe_device(wp.get_device(args.device))
     plot(out / "integrator_study.png", rows, label)

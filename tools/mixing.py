@@ -103,7 +103,6 @@ def main(argv=None) -> int:
     except (WarpdemError, ValueError) as error:
         print(f"mixing: {error}", file=sys.stderr)
         return 2
-    out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "mixing.csv", result["rows"][0], result["rows"])
     plot(out / "mixing.png", result)
     last = result["trajectory"].frame_count - 1

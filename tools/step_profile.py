@@ -98,7 +98,6 @@ def main(argv=None) -> int:
     for name, seconds in per_step.items():
         print(f"  {seconds * 1e3:9.4f} ms  {name}")
     if args.out:
-        Path(args.out).mkdir(parents=True, exist_ok=True)
         write_json(Path(args.out) / "step_profile.json", row)
     return 0
 
