@@ -1,25 +1,27 @@
-"""Contact detection, persistent tangential history and contact forces: one thread per particle.
+"""Contact forces and torques with persistent tangential history: one thread per particle.
 
-Each particle walks its own neighbours (a full Verlet list, ``kernels/neighbor_list.py``; no
-atomics): the pair force on i from j and on j from i are computed by the two threads from
-bitwise-negated geometry, so they are equal and opposite, the result does not depend on thread
-scheduling, and CPU and CUDA sum every particle's forces in the same order (ascending partner
-index: the lists are sorted). Wall spheres are list entries too (``kernels/neighbor_list.py``).
+Each particle walks its row of the half pair list (``kernels/neighbor_list.py``): each pair
+is met once, by its lower id, which adds the pair force to itself and subtracts it from the
+partner with atomics (Newton's third law; half the pair work of full lists). Wall spheres are
+list entries too; analytic walls (planes, cylinders) are tried by every particle.
 
-History. Particle i owns a table of contact slots ``[capacity, N]`` (slot-major, so that the
-threads of a warp read neighbouring addresses). A slot holds the partner's *key* and the
-contact's tangential displacement xi. Keys are stable across neighbour-grid rebuilds and
-reorderings:
+Contact keys (stable across list rebuilds; the list and this stage meet contacts in ascending
+key order):
 
     key >= 0                      the partner particle's stable id (``Model.particle_id``)
     key = -(1 + w)                analytic wall w (plane or cylinder)
     key = -(1 + wall_count + s)   wall sphere s (global index over all sphere walls)
 
-The step reads the slots written by the previous step (``*_in``) and writes a fresh table
-(``*_out``): a contact that persists carries its xi, a new one starts from 0, and one that broke
-is simply not written (its spring is reset). If a particle has more contacts than slots, the
-step records the number it needed and halts the run (``status``); the host grows the table and
-redoes the step, so no contact is ever dropped.
+History. A pair's tangential displacement xi and whether it touched at the previous force
+evaluation live in its list entry (analytic walls: in ``wall_displacement``/``wall_touching``,
+one row per analytic wall) and are updated in place: a contact that persists carries its xi,
+a new one starts from 0, one that broke is corrected for its switch-off (``exit_correction``)
+and reset. Evaluations outside the step loop (``store_history`` 0) leave the history alone.
+
+Order of sums. On the CPU (one thread after another) every particle receives its forces in
+the same order whatever the list holds beyond the touching pairs, so results do not depend on
+the skin or on when lists were rebuilt, bit for bit. On CUDA the atomics add in a varying
+order: results agree to float32 round-off, not bitwise, from run to run.
 """
 
 import warp as wp
@@ -35,7 +37,8 @@ from .geometry import (
     rigid_point_velocity,
     wall_to_world,
 )
-from .status import HALT_CONTACT_OVERFLOW, STATUS_HALT, STATUS_PARTICLE, STATUS_REQUIRED_CAPACITY, run_halted
+from .diagnostics import TOTAL_ELASTIC, TOTAL_PARTICLE_CONTACTS, TOTAL_WALL_CONTACTS
+from .status import run_halted
 
 
 @wp.func
@@ -88,47 +91,6 @@ def analytic_wall_contact(kind: int, point: wp.vec3, direction: wp.vec3, cylinde
     return float(-1.0e30), wp.vec3(0.0)
 
 
-@wp.func
-def history_slot(i: int, key: int, start: int, count: int, contact_partner: wp.array2d(dtype=wp.int32)):
-    """Slot of the contact with ``key`` among entries ``start`` .. ``count`` - 1 of i's table (or
-    -1), and where the next search starts. Tables ascend by key and each step meets its contacts
-    in ascending key order, so one forward walk over the table serves all of a particle's lookups."""
-    slot = start
-    while slot < count:
-        if contact_partner[slot, i] >= key:
-            break
-        slot = slot + 1
-    if slot < count:
-        if contact_partner[slot, i] == key:
-            return slot, slot + 1
-    return -1, slot
-
-
-@wp.func
-def previous_spring(i: int, key: int, start: int, count_in: int, contact_partner_in: wp.array2d(dtype=wp.int32),
-                    contact_displacement_in: wp.array2d(dtype=wp.vec3)):
-    """The previous step's slot of ``key`` (-1: a new contact), its spring xi (m; 0 if new) and
-    where the next lookup starts (see ``history_slot``)."""
-    slot, next_start = history_slot(i, key, start, count_in, contact_partner_in)
-    xi = wp.vec3(0.0)
-    if slot >= 0:
-        xi = contact_displacement_in[slot, i]
-    return slot, xi, next_start
-
-
-@wp.func
-def store_contact(
-    i: int,
-    slot: int,
-    key: int,
-    displacement: wp.vec3,
-    contact_partner_out: wp.array2d(dtype=wp.int32),
-    contact_displacement_out: wp.array2d(dtype=wp.vec3),
-):
-    if slot < contact_partner_out.shape[0]:
-        contact_partner_out[slot, i] = key
-        contact_displacement_out[slot, i] = displacement
-
 
 @wp.func
 def resolve_contact(
@@ -136,17 +98,18 @@ def resolve_contact(
     normal: wp.vec3,
     overlap: float,
     radius_i: float,
+    radius_j: float,
     effective_radius: float,
     effective_mass: float,
     relative_velocity: wp.vec3,
-    previous: int,
+    touched_before: int,
     xi_in: wp.vec3,
     history_dt: float,
     transition_weight: float,
 ):
-    """Force (N) and torque (N m) on i from a touching partner (overlap > 0), its new xi (m),
-    and spring energy (J). ``previous`` is the contact's slot in the
-    previous table (-1: it is new) and ``xi_in`` its spring there.
+    """Force (N) on i from a touching partner (overlap > 0), torques (N m) on i and on the
+    partner j of radius ``radius_j`` (unused for walls), the new xi (m) and the spring energy (J).
+    ``touched_before`` is 0 for a new contact; ``xi_in`` is the spring it carries.
 
     Event correction (``transition_weight`` W >= 0). The dashpot makes the force jump at the
     instant of touching (0 -> -gamma_n m_eff v_n) and of separating (tensile -> 0). A fixed-step
@@ -160,26 +123,29 @@ def resolve_contact(
     zero overlap (with the step's spring, so that a sliding contact gets its friction share). A
     new contact's spring starts at v_t phi dt instead of v_t dt. W < 0 disables
     all this (measurements and start-up evaluations). Contacts that broke are corrected by
-    ``exit_correction`` from the previous step's table.
+    ``exit_correction``.
     """
     d_i = lever_arm(normal, radius_i, overlap)
+    d_j = lever_arm(-normal, radius_j, overlap)
     normal_speed = wp.dot(relative_velocity, normal)
     phi = float(1.0)
-    if transition_weight >= 0.0 and previous < 0 and normal_speed < 0.0:
+    if transition_weight >= 0.0 and touched_before == 0 and normal_speed < 0.0:
         phi = wp.min(overlap / (-normal_speed * history_dt), 1.0)
     f_n, f_t, xi, e = spring_dashpot_contact(
         params, normal, overlap, effective_radius, effective_mass, relative_velocity, xi_in, history_dt * phi)
     force = f_n + f_t
-    torque = wp.cross(d_i, f_t)
-    if transition_weight >= 0.0 and previous < 0:
+    torque_i = wp.cross(d_i, f_t)
+    torque_j = wp.cross(d_j, -f_t)
+    if transition_weight >= 0.0 and touched_before == 0:
         # At the touching instant with the spring this step ends with: in gross sliding that is
         # the Coulomb force mu |F_n| of the missing normal impulse, as the seed's impacts need.
         t_n, t_t, t_xi, t_e = spring_dashpot_contact(
             params, normal, 0.0, effective_radius, effective_mass, relative_velocity, xi, 0.0)
         weight = phi - transition_weight
         force = force + weight * (t_n + t_t)
-        torque = torque + weight * wp.cross(-radius_i * normal, t_t)
-    return force, torque, xi, e
+        torque_i = torque_i + weight * wp.cross(-radius_i * normal, t_t)
+        torque_j = torque_j + weight * wp.cross(radius_j * normal, -t_t)
+    return force, torque_i, torque_j, xi, e
 
 
 @wp.func
@@ -188,6 +154,7 @@ def exit_correction(
     normal: wp.vec3,
     overlap: float,
     radius_i: float,
+    radius_j: float,
     effective_radius: float,
     effective_mass: float,
     relative_velocity: wp.vec3,
@@ -195,20 +162,21 @@ def exit_correction(
     history_dt: float,
     transition_weight: float,
 ):
-    """Force (N) and torque (N m) that correct the switch-off of a contact that touched at the
-    previous force sample and is open now (overlap <= 0): ``F_touch (phi - (1 - W))`` with phi
-    the fraction of the step it still existed (see ``resolve_contact``)."""
+    """Force (N) on i and torques (N m) on i and j that correct the switch-off of a contact that
+    touched at the previous force sample and is open now (overlap <= 0): ``F_touch (phi - (1 - W))``
+    with phi the fraction of the step it still existed (see ``resolve_contact``)."""
     zero = wp.vec3(0.0)
     normal_speed = wp.dot(relative_velocity, normal)
     if transition_weight < 0.0 or normal_speed <= 0.0:
-        return zero, zero
+        return zero, zero, zero
     # It touched at the previous force sample, so it broke within this step: phi in [0, 1]
     # (the clamp matters: the predicted speed is not the step's mean speed).
     phi = wp.clamp(1.0 + overlap / (normal_speed * history_dt), 0.0, 1.0)
     f_n, f_t, xi, e = spring_dashpot_contact(params, normal, 0.0, effective_radius, effective_mass,
                                              relative_velocity, previous_displacement, 0.0)
     weight = phi - (1.0 - transition_weight)
-    return weight * (f_n + f_t), weight * wp.cross(-radius_i * normal, f_t)
+    return (weight * (f_n + f_t), weight * wp.cross(-radius_i * normal, f_t),
+            weight * wp.cross(radius_j * normal, -f_t))
 
 
 @wp.kernel
@@ -217,7 +185,6 @@ def particle_contact_forces(
     particle_radius: wp.array(dtype=float),
     particle_mass: wp.array(dtype=float),
     particle_material: wp.array(dtype=wp.int32),
-    particle_id: wp.array(dtype=wp.int32),
     material_count: int,
     pair_parameters: wp.array(dtype=PairParameters),
     wall_kind: wp.array(dtype=wp.int32),
@@ -227,12 +194,14 @@ def particle_contact_forces(
     wall_radius: wp.array(dtype=float),
     wall_side: wp.array(dtype=float),
     wall_center_initial: wp.array(dtype=wp.vec3),
+    wall_history_row: wp.array(dtype=wp.int32),
     wall_sphere_position: wp.array(dtype=wp.vec3),
     wall_sphere_radius: wp.array(dtype=float),
     wall_sphere_wall: wp.array(dtype=wp.int32),
     # inputs
-    neighbor_count_in: wp.array(dtype=wp.int32),
-    neighbor_in: wp.array2d(dtype=wp.int32),
+    pair_count_in: wp.array(dtype=wp.int32),
+    pair_first_in: wp.array(dtype=wp.int32),
+    pair_key_in: wp.array(dtype=wp.int32),
     position_in: wp.array(dtype=wp.vec3),
     velocity_in: wp.array(dtype=wp.vec3),
     angular_velocity_in: wp.array(dtype=wp.vec3),
@@ -240,32 +209,30 @@ def particle_contact_forces(
     wall_rotation_in: wp.array(dtype=wp.quat),
     wall_velocity_in: wp.array(dtype=wp.vec3),
     wall_angular_velocity_in: wp.array(dtype=wp.vec3),
-    contact_count_in: wp.array(dtype=wp.int32),
-    contact_partner_in: wp.array2d(dtype=wp.int32),
-    contact_displacement_in: wp.array2d(dtype=wp.vec3),
     # scalars
     periodic_axis: wp.vec3,
     periodic_length: float,
     history_dt: float,
     transition_weight: float,
-    compute_energy: int,
-    # outputs
-    contact_count_out: wp.array(dtype=wp.int32),
-    contact_partner_out: wp.array2d(dtype=wp.int32),
-    contact_displacement_out: wp.array2d(dtype=wp.vec3),
+    store_history: int,
+    compute_totals: int,
+    # outputs (the history arrays are read and updated in place)
+    pair_displacement_out: wp.array(dtype=wp.vec3),
+    pair_touching_out: wp.array(dtype=wp.uint8),
+    wall_displacement_out: wp.array2d(dtype=wp.vec3),
+    wall_touching_out: wp.array2d(dtype=wp.uint8),
     force_out: wp.array(dtype=wp.vec3),
     torque_out: wp.array(dtype=wp.vec3),
-    elastic_energy_out: wp.array(dtype=float),
+    totals_out: wp.array(dtype=wp.float64),
     status_out: wp.array(dtype=wp.int32),
 ):
-    """Contact force (N) and torque (N m) on each particle at the given (predicted) state.
+    """Adds the contact forces (N) and torques (N m) at the given (predicted) state into
+    ``force_out`` and ``torque_out`` (zeroed before the launch).
 
-    ``history_dt`` (s) advances the tangential springs (0 for a measurement that must not);
-    ``transition_weight`` is the integrator's W of the event correction (< 0: none, see
-    ``resolve_contact``; contacts that broke in the step are found in the previous table, not
-    by the search, which only looks for touching partners).
-    When ``compute_energy`` is 1, ``elastic_energy_out[i]`` gets the elastic energy (J) of i's
-    wall contacts plus half of its particle contacts.
+    ``history_dt`` (s) advances the tangential springs; ``transition_weight`` is the integrator's W
+    of the event correction (< 0: none, see ``resolve_contact``); with ``store_history`` 0 the
+    springs and touching flags are read, not written. With ``compute_totals`` 1 the elastic energy
+    (J) and the contact counts (each pair once) are added into ``totals_out``.
     """
     i = wp.tid()
     if run_halted(status_out):
@@ -277,27 +244,29 @@ def particle_contact_forces(
     radius_i = particle_radius[i]
     mass_i = particle_mass[i]
     material_i = particle_material[i]
-    count_in = contact_count_in[i]
 
     force = wp.vec3(0.0)
     torque = wp.vec3(0.0)
     energy = float(0.0)
-    slot = int(0)
+    particle_contacts = int(0)
+    wall_contacts = int(0)
+    zero = wp.vec3(0.0)
 
     wall_count = wall_kind.shape[0]
-    neighbor_count = neighbor_count_in[i]
-    lookup = int(0)  # where the next history lookup starts in the previous table
+    first = pair_first_in[i]
+    end = first + pair_count_in[i]
 
-    # Contacts are met in ascending key order, the order of the tables: wall spheres (the list's
-    # negative keys, sorted), analytic walls (keys -W .. -1), then particles (the list's keys >= 0).
+    # Contacts are met in ascending key order: wall spheres (the row's negative keys, sorted),
+    # analytic walls (keys -W .. -1), then particles (the row's keys >= 0).
 
-    # --- wall spheres: the negative keys of i's neighbour list -----------------------------------
-    first_particle = neighbor_count
-    for neighbor in range(neighbor_count):
-        key = neighbor_in[neighbor, i]
+    # --- wall spheres: the negative keys of i's row ------------------------------------------------
+    first_particle = end
+    for entry in range(first, end):
+        key = pair_key_in[entry]
         if key >= 0:
-            first_particle = neighbor
+            first_particle = entry
             break
+        touched = int(pair_touching_out[entry])
         # Wall sphere s of wall w, where the wall's pose puts it now.
         s = -key - 1 - wall_count
         w = wall_sphere_wall[s]
@@ -306,25 +275,42 @@ def particle_contact_forces(
         x_s = wall_to_world(wall_center_initial[w], center, wall_rotation_in[w], wall_sphere_position[s])
         separation = x_i - x_s
         separation = minimum_image(separation, periodic_axis, periodic_length)
-        distance = wp.length(separation)
-        overlap = radius_i + sphere_radius - distance
-        if overlap <= 0.0 or distance <= 0.0:
+        reach = radius_i + sphere_radius
+        distance_squared = wp.dot(separation, separation)
+        if distance_squared >= reach * reach and touched == 0:
             continue
+        distance = wp.sqrt(distance_squared)
+        if distance <= 0.0:
+            continue
+        overlap = reach - distance
         normal = separation / distance
         # (at i's image beside the sphere: a wall of spheres repeats with the period)
         relative_velocity = wall_contact_velocity(normal, overlap, radius_i, x_s + separation, v_i, w_i,
                                                   wall_velocity_in[w], wall_angular_velocity_in[w], center)
-        previous, xi_in, lookup = previous_spring(i, key, lookup, count_in, contact_partner_in,
-                                                  contact_displacement_in)
-        f, t, xi, e = resolve_contact(
-            pair_parameters[material_i * material_count + wall_material[w]], normal, overlap, radius_i,
-            radius_i * sphere_radius / (radius_i + sphere_radius), mass_i, relative_velocity, previous, xi_in,
-            history_dt, transition_weight)
-        force = force + f
-        torque = torque + t
-        energy = energy + e
-        store_contact(i, slot, key, xi, contact_partner_out, contact_displacement_out)
-        slot = slot + 1
+        params = pair_parameters[material_i * material_count + wall_material[w]]
+        effective_radius = radius_i * sphere_radius / (radius_i + sphere_radius)
+        xi_in = wp.vec3(0.0)  # a new contact's spring starts from zero
+        if touched != 0:
+            xi_in = pair_displacement_out[entry]
+        if overlap > 0.0:
+            f, t, t_j, xi, e = resolve_contact(params, normal, overlap, radius_i, sphere_radius, effective_radius,
+                                               mass_i, relative_velocity, touched, xi_in, history_dt,
+                                               transition_weight)
+            force = force + f
+            torque = torque + t
+            energy = energy + e
+            wall_contacts = wall_contacts + 1
+            if store_history != 0:
+                pair_displacement_out[entry] = xi
+                pair_touching_out[entry] = wp.uint8(1)
+        elif touched != 0:  # touched at the previous evaluation, open now: it broke within the step
+            f, t, t_j = exit_correction(params, normal, overlap, radius_i, sphere_radius, effective_radius, mass_i,
+                                        relative_velocity, xi_in, history_dt, transition_weight)
+            force = force + f
+            torque = torque + t
+            if store_history != 0:
+                pair_displacement_out[entry] = zero
+                pair_touching_out[entry] = wp.uint8(0)
 
     # --- analytic walls (planes, cylinders), keys -W .. -1 ----------------------------------------
     for descending in range(wall_count):
@@ -332,126 +318,90 @@ def particle_contact_forces(
         kind = wall_kind[w]
         if kind == WALL_SPHERES:
             continue
+        row = wall_history_row[w]
+        touched = int(wall_touching_out[row, i])
         center = wall_center_in[w]
         rotation = wall_rotation_in[w]
         overlap, normal = analytic_wall_contact(
             kind, wall_to_world(wall_center_initial[w], center, rotation, wall_point[w]),
             wp.quat_rotate(rotation, wall_direction[w]), wall_radius[w], wall_side[w], x_i, radius_i)
+        if overlap <= 0.0 and touched == 0:
+            continue
+        relative_velocity = wall_contact_velocity(normal, overlap, radius_i, x_i, v_i, w_i, wall_velocity_in[w],
+                                                  wall_angular_velocity_in[w], center)
+        params = pair_parameters[material_i * material_count + wall_material[w]]
+        xi_in = wp.vec3(0.0)
+        if touched != 0:
+            xi_in = wall_displacement_out[row, i]
         if overlap > 0.0:
-            relative_velocity = wall_contact_velocity(normal, overlap, radius_i, x_i, v_i, w_i, wall_velocity_in[w],
-                                                      wall_angular_velocity_in[w], center)
-            key = -(1 + w)
-            previous, xi_in, lookup = previous_spring(i, key, lookup, count_in, contact_partner_in,
-                                                      contact_displacement_in)
-            f, t, xi, e = resolve_contact(
-                pair_parameters[material_i * material_count + wall_material[w]], normal, overlap, radius_i,
-                radius_i, mass_i, relative_velocity, previous, xi_in, history_dt, transition_weight)
+            f, t, t_j, xi, e = resolve_contact(params, normal, overlap, radius_i, 0.0, radius_i, mass_i,
+                                               relative_velocity, touched, xi_in, history_dt, transition_weight)
             force = force + f
             torque = torque + t
             energy = energy + e
-            store_contact(i, slot, key, xi, contact_partner_out, contact_displacement_out)
-            slot = slot + 1
+            wall_contacts = wall_contacts + 1
+            if store_history != 0:
+                wall_displacement_out[row, i] = xi
+                wall_touching_out[row, i] = wp.uint8(1)
+        elif touched != 0:
+            f, t, t_j = exit_correction(params, normal, overlap, radius_i, 0.0, radius_i, mass_i, relative_velocity,
+                                        xi_in, history_dt, transition_weight)
+            force = force + f
+            torque = torque + t
+            if store_history != 0:
+                wall_displacement_out[row, i] = zero
+                wall_touching_out[row, i] = wp.uint8(0)
 
-    # --- particles: the keys >= 0 of i's neighbour list --------------------------------------------
-    for neighbor in range(first_particle, neighbor_count):
-        j = neighbor_in[neighbor, i]  # stable ids are the particles' indices (Model.particle_id)
+    # --- particles: the keys >= 0 of i's row (all > i: each pair once) -----------------------------
+    for entry in range(first_particle, end):
+        j = pair_key_in[entry]  # stable ids are the particles' indices (Model.particle_id)
+        touched = int(pair_touching_out[entry])
         separation = x_i - position_in[j]
-        # (bitwise the negation of j's view: the pair forces stay exactly opposite)
         separation = minimum_image(separation, periodic_axis, periodic_length)
         radius_j = particle_radius[j]
         reach = radius_i + radius_j
         distance_squared = wp.dot(separation, separation)
-        if distance_squared >= reach * reach:
-            continue  # most list entries: apart, no square root needed
+        if distance_squared >= reach * reach and touched == 0:
+            continue  # most entries: apart now and before, no square root needed
         distance = wp.sqrt(distance_squared)
-        overlap = reach - distance
-        if overlap <= 0.0 or distance <= 0.0:
+        if distance <= 0.0:
             continue
+        overlap = reach - distance
         normal, relative_velocity = pair_contact(separation, distance, overlap, radius_i, radius_j, v_i, w_i,
                                                  velocity_in[j], angular_velocity_in[j])
+        params = pair_parameters[material_i * material_count + particle_material[j]]
         mass_j = particle_mass[j]
-        previous, xi_in, lookup = previous_spring(i, j, lookup, count_in, contact_partner_in, contact_displacement_in)
-        f, t, xi, e = resolve_contact(
-            pair_parameters[material_i * material_count + particle_material[j]], normal, overlap, radius_i,
-            radius_i * radius_j / (radius_i + radius_j), mass_i * mass_j / (mass_i + mass_j), relative_velocity,
-            previous, xi_in, history_dt, transition_weight)
+        effective_radius = radius_i * radius_j / reach
+        effective_mass = mass_i * mass_j / (mass_i + mass_j)
+        xi_in = wp.vec3(0.0)  # a new contact's spring starts from zero
+        if touched != 0:
+            xi_in = pair_displacement_out[entry]
+        f = wp.vec3(0.0)
+        t = wp.vec3(0.0)
+        t_j = wp.vec3(0.0)
+        if overlap > 0.0:
+            f, t, t_j, xi, e = resolve_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
+                                               effective_mass, relative_velocity, touched, xi_in, history_dt,
+                                               transition_weight)
+            energy = energy + e
+            particle_contacts = particle_contacts + 1
+            if store_history != 0:
+                pair_displacement_out[entry] = xi
+                pair_touching_out[entry] = wp.uint8(1)
+        elif touched != 0:
+            f, t, t_j = exit_correction(params, normal, overlap, radius_i, radius_j, effective_radius,
+                                        effective_mass, relative_velocity, xi_in, history_dt, transition_weight)
+            if store_history != 0:
+                pair_displacement_out[entry] = zero
+                pair_touching_out[entry] = wp.uint8(0)
         force = force + f
         torque = torque + t
-        energy = energy + 0.5 * e
-        store_contact(i, slot, j, xi, contact_partner_out, contact_displacement_out)
-        slot = slot + 1
+        wp.atomic_sub(force_out, j, f)  # Newton's third law: the partner gets -f
+        wp.atomic_add(torque_out, j, t_j)
 
-    # --- contacts that broke during this step ------------------------------------------------
-    # Those of the previous table that the search did not find touching: correct their switch-off.
-    capacity = contact_partner_out.shape[0]
-    if transition_weight >= 0.0:
-        stored = wp.min(slot, capacity)
-        still = int(0)  # forward walk over the new table (both ascend by key)
-        for previous in range(count_in):
-            key = contact_partner_in[previous, i]
-            found, still = history_slot(i, key, still, stored, contact_partner_out)
-            if found >= 0:
-                continue  # still touching: handled by the search
-            xi_previous = contact_displacement_in[previous, i]
-            f = wp.vec3(0.0)
-            t = wp.vec3(0.0)
-            if key >= 0:
-                j = key  # stable ids are the particles' indices (Model.particle_id)
-                separation = x_i - position_in[j]
-                separation = minimum_image(separation, periodic_axis, periodic_length)
-                distance = wp.length(separation)
-                radius_j = particle_radius[j]
-                overlap = radius_i + radius_j - distance
-                if overlap <= 0.0 and distance > 0.0:
-                    normal, relative_velocity = pair_contact(separation, distance, overlap, radius_i, radius_j, v_i,
-                                                             w_i, velocity_in[j], angular_velocity_in[j])
-                    mass_j = particle_mass[j]
-                    f, t = exit_correction(
-                        pair_parameters[material_i * material_count + particle_material[j]], normal, overlap, radius_i,
-                        radius_i * radius_j / (radius_i + radius_j), mass_i * mass_j / (mass_i + mass_j),
-                        relative_velocity, xi_previous, history_dt, transition_weight)
-            else:
-                w = -key - 1
-                s = int(-1)
-                if w >= wall_count:
-                    s = w - wall_count
-                    w = wall_sphere_wall[s]
-                center0 = wall_center_initial[w]
-                center = wall_center_in[w]
-                rotation = wall_rotation_in[w]
-                params = pair_parameters[material_i * material_count + wall_material[w]]
-                overlap = float(1.0)
-                normal = wp.vec3(0.0)
-                effective_radius = radius_i
-                if s >= 0:
-                    sphere_radius = wall_sphere_radius[s]
-                    separation = x_i - wall_to_world(center0, center, rotation, wall_sphere_position[s])
-                    separation = minimum_image(separation, periodic_axis, periodic_length)
-                    distance = wp.length(separation)
-                    if distance > 0.0:
-                        overlap = radius_i + sphere_radius - distance
-                        normal = separation / distance
-                        effective_radius = radius_i * sphere_radius / (radius_i + sphere_radius)
-                else:
-                    overlap, normal = analytic_wall_contact(
-                        wall_kind[w], wall_to_world(center0, center, rotation, wall_point[w]),
-                        wp.quat_rotate(rotation, wall_direction[w]), wall_radius[w], wall_side[w], x_i, radius_i)
-                if overlap <= 0.0:
-                    # (a periodic image shift is along the axis a drum turns about: same wall velocity)
-                    relative_velocity = wall_contact_velocity(normal, overlap, radius_i, x_i, v_i, w_i,
-                                                              wall_velocity_in[w], wall_angular_velocity_in[w], center)
-                    f, t = exit_correction(params, normal, overlap, radius_i, effective_radius, mass_i,
-                                           relative_velocity, xi_previous, history_dt, transition_weight)
-            force = force + f
-            torque = torque + t
-
-    if slot > capacity:
-        wp.atomic_max(status_out, STATUS_REQUIRED_CAPACITY, slot)
-        wp.atomic_max(status_out, STATUS_PARTICLE, i)
-        wp.atomic_max(status_out, STATUS_HALT, HALT_CONTACT_OVERFLOW)
-        slot = capacity
-    contact_count_out[i] = slot
-    force_out[i] = force
-    torque_out[i] = torque
-    if compute_energy != 0:
-        elastic_energy_out[i] = energy
+    wp.atomic_add(force_out, i, force)
+    wp.atomic_add(torque_out, i, torque)
+    if compute_totals != 0:
+        wp.atomic_add(totals_out, TOTAL_ELASTIC, wp.float64(energy))
+        wp.atomic_add(totals_out, TOTAL_PARTICLE_CONTACTS, wp.float64(particle_contacts))
+        wp.atomic_add(totals_out, TOTAL_WALL_CONTACTS, wp.float64(wall_contacts))

@@ -229,6 +229,8 @@ def gear5_start_derivatives(
     Rows left at zero would cost the scheme its order (an O(dt^3) error in the third
     derivative's row persists); central differences give da/dt to O(dt^2) and d2a/dt2 to O(dt),
     which keeps every scaled row correct to O(dt^5). The fifth derivative starts at zero.
+    The inputs may be rows 1-3 of the outputs (``Gear5Integrator.start``): each thread reads
+    its three accelerations before it writes a row.
     """
     i = wp.tid()
     a_minus = acceleration_before_in[i]

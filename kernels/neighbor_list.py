@@ -1,21 +1,30 @@
-"""Verlet neighbour lists with a skin: which particles and wall spheres may touch, rebuilt only when needed.
+"""Half Verlet lists with the contacts' history: which pairs may touch, and their springs.
 
-The list of particle i holds every particle j and wall sphere s whose surface lies within
-``skin`` of i's at the build (distance < R_i + R_j + skin, periodic images included), as contact
-keys (``kernels/contact_forces.py``). While no particle and no wall sphere has moved more than
-skin / 2 from where it was at the build, no pair outside the list can touch, so the contact
-stage loops over the list instead of searching every step. Particles are binned into a linked
-cell list (``reset_cells``, ``bin_particles``: kernels only, no sort and no allocation, so that
-the whole rebuild can sit in a CUDA graph's conditional branch); wall spheres are found through
-each sphere wall's static hash grid. ``neighbors_moved``
-and ``wall_spheres_moved`` raise the rebuild flag; the host launches the rebuild under ``wp.capture_if`` so that a CUDA
-graph of many steps decides on the device, without a host synchronisation.
+Pair list. Particle i owns an entry for every particle j > i (by stable id, the particle's
+index) and every wall sphere s whose surface lies within ``skin`` of i's at the build (distance
+< R_i + R_j + skin, periodic images included), so each pair is listed once. An entry holds the
+partner's contact key (``kernels/contact_forces.py``), the pair's tangential spring xi (seen
+from i) and whether it touched at the last force evaluation; the contact stage updates both in
+place. While no particle and no wall sphere has moved more than skin / 2 from where it was at
+the build, no pair outside the list can touch. Rows are variable-length: row i is
+``[pair_first[i], pair_first[i] + pair_count[i])`` of one array of ``capacity`` entries, its
+start handed out by an atomic counter at the build (so memory follows the real number of
+candidates, about 4 per grain in a settled bed, not the worst case), its entries sorted by key:
+the contact stage then meets a particle's contacts in the same order whatever the list holds
+beyond the touching pairs, so results do not depend on when the lists were built.
 
-Lists are full (j in i's list and i in j's), slot-major ``[capacity, N]`` like the contact
-table, and sorted by key: the contact stage then adds each particle's contact forces in
-ascending key order whatever the list holds beyond the touching pairs, so results do not
-depend on when the lists were built (a resumed run is bitwise the uninterrupted one) and CPU and
-CUDA sum in the same order.
+A rebuild, all kernels (no sort, no allocation, so it sits in a CUDA graph's conditional
+branch, ``wp.capture_if``): ``stash_contacts`` copies the touching entries (key, xi) into a
+compact stash; particles are binned into a linked cell list (``reset_cells``,
+``bin_particles``); ``count_neighbors`` counts each row and takes its place;
+``fill_neighbors`` writes the sorted keys and takes each key's spring back from the stash.
+Wall spheres are found through each sphere wall's static hash grid. ``neighbors_moved`` and
+``wall_spheres_moved`` raise the rebuild flag.
+
+Overflow. If the stash or the entries run out, the build halts the run (``status``) with the
+total it needed; the host grows the arrays and redoes the step. The live list is untouched
+until ``count_neighbors`` succeeds for every row; once rows were handed out the stash holds all
+history, and the host keeps it (``stash_kept``) for the redo.
 """
 
 import warp as wp
@@ -24,9 +33,11 @@ from .contact_forces import minimum_image, periodic_image_shift
 from .geometry import WALL_SPHERES, wall_to_world, world_to_wall
 from .status import (
     HALT_NEIGHBOR_OVERFLOW,
+    HALT_STASH_OVERFLOW,
     STATUS_HALT,
     STATUS_PARTICLE,
     STATUS_REQUIRED_NEIGHBORS,
+    STATUS_REQUIRED_STASH,
     run_halted,
 )
 
@@ -96,21 +107,6 @@ def store_wall_reference(
 
 
 @wp.func
-def insert_sorted(i: int, count: int, key: int, neighbor_out: wp.array2d(dtype=wp.int32)):
-    """Put ``key`` into i's first ``count`` entries (ascending) if there is room; the new count."""
-    if count < neighbor_out.shape[0]:
-        slot = count
-        while slot > 0:
-            before = neighbor_out[slot - 1, i]
-            if before < key:
-                break
-            neighbor_out[slot, i] = before
-            slot = slot - 1
-        neighbor_out[slot, i] = key
-    return count + 1
-
-
-@wp.func
 def cell_bucket(cx: int, cy: int, cz: int, dims_x: int, dims_y: int, dims_z: int):
     """Bucket of cell (cx, cy, cz): the cell coordinates modulo the table's dimensions (each at
     least 3, so that the 3 x 3 x 3 cells around a point are 27 distinct buckets)."""
@@ -150,9 +146,27 @@ def bin_particles(
     cell_next_out[i] = wp.atomic_exch(cell_head_out, bucket, i)
 
 
-@wp.kernel
-def build_neighbor_list(
-    # model
+@wp.func
+def insert_sorted(first: int, count: int, room: int, key: int, pair_key_out: wp.array(dtype=wp.int32)):
+    """Put ``key`` into the row's first ``count`` entries (ascending) if the row has room; the new count."""
+    if count < room:
+        slot = first + count
+        while slot > first:
+            before = pair_key_out[slot - 1]
+            if before < key:
+                break
+            pair_key_out[slot] = before
+            slot = slot - 1
+        pair_key_out[slot] = key
+    return count + 1
+
+
+@wp.func
+def list_candidates(
+    i: int,
+    fill: int,
+    first: int,
+    room: int,
     particle_radius: wp.array(dtype=float),
     wall_kind: wp.array(dtype=wp.int32),
     wall_center_initial: wp.array(dtype=wp.vec3),
@@ -161,13 +175,11 @@ def build_neighbor_list(
     wall_sphere_max_radius: wp.array(dtype=float),
     wall_sphere_position: wp.array(dtype=wp.vec3),
     wall_sphere_radius: wp.array(dtype=float),
-    # inputs
     cell_head_in: wp.array(dtype=wp.int32),
     cell_next_in: wp.array(dtype=wp.int32),
     position_in: wp.array(dtype=wp.vec3),
     wall_center_in: wp.array(dtype=wp.vec3),
     wall_rotation_in: wp.array(dtype=wp.quat),
-    # scalars
     inverse_cell_width: float,
     dims_x: int,
     dims_y: int,
@@ -177,18 +189,12 @@ def build_neighbor_list(
     periodic_origin: wp.vec3,
     periodic_axis: wp.vec3,
     periodic_length: float,
-    # outputs
-    neighbor_count_out: wp.array(dtype=wp.int32),
-    neighbor_out: wp.array2d(dtype=wp.int32),
-    reference_position_out: wp.array(dtype=wp.vec3),
-    status_out: wp.array(dtype=wp.int32),
+    pair_key_out: wp.array(dtype=wp.int32),
 ):
-    """Every particle j and wall sphere s within R_i + R_j + skin of i (through one periodic
-    image at most: the period is more than twice the reach), as contact keys (j >= 0; wall
-    sphere s: -(1 + W + s)), and the positions the list is valid around."""
-    i = wp.tid()
-    if run_halted(status_out):
-        return
+    """The number of i's candidates: particles j > i and wall spheres s within R_i + R_j + skin
+    (through one periodic image at most: the period is more than twice the reach). With ``fill``
+    it also writes their keys (j; wall sphere s: -(1 + W + s)), sorted, into the ``room`` entries
+    from ``first`` on."""
     x_i = position_in[i]
     radius_i = particle_radius[i]
     images = int(1)
@@ -211,11 +217,14 @@ def build_neighbor_list(
                 for cz in range(int(wp.floor(low[2])), int(wp.floor(high[2])) + 1):
                     j = cell_head_in[cell_bucket(cx, cy, cz, dims_x, dims_y, dims_z)]
                     while j >= 0:
-                        if j != i:
+                        if j > i:  # each pair once, on its lower id
                             separation = (x_i - position_in[j]) + shift
                             limit = radius_i + particle_radius[j] + skin
                             if wp.dot(separation, separation) < limit * limit:
-                                count = insert_sorted(i, count, j, neighbor_out)
+                                if fill != 0:
+                                    count = insert_sorted(first, count, room, j, pair_key_out)
+                                else:
+                                    count = count + 1
                         j = cell_next_in[j]
     # Wall spheres, through each sphere wall's own grid in its t = 0 frame (see contact_forces).
     wall_count = wall_kind.shape[0]
@@ -225,7 +234,7 @@ def build_neighbor_list(
         center0 = wall_center_initial[w]
         center = wall_center_in[w]
         rotation = wall_rotation_in[w]
-        first = wall_sphere_first[w]
+        sphere_first = wall_sphere_first[w]
         sphere_reach = radius_i + wall_sphere_max_radius[w] + skin
         for image in range(images):
             shift = periodic_image_shift(image, along, sphere_reach, periodic_axis, periodic_length)
@@ -235,19 +244,276 @@ def build_neighbor_list(
             query = wp.hash_grid_query(wall_sphere_grid[w], world_to_wall(center0, center, rotation, x_q), sphere_reach)
             k = int(0)
             while wp.hash_grid_query_next(query, k):
-                s = first + k
+                s = sphere_first + k
                 separation = x_q - wall_to_world(center0, center, rotation, wall_sphere_position[s])
                 limit = radius_i + wall_sphere_radius[s] + skin
                 if wp.dot(separation, separation) < limit * limit:
-                    count = insert_sorted(i, count, -(1 + wall_count + s), neighbor_out)
-    if count > neighbor_out.shape[0]:
-        wp.atomic_max(status_out, STATUS_REQUIRED_NEIGHBORS, count)
+                    if fill != 0:
+                        count = insert_sorted(first, count, room, -(1 + wall_count + s), pair_key_out)
+                    else:
+                        count = count + 1
+    return count
+
+
+@wp.func
+def surely_listed(
+    i: int,
+    key: int,
+    particle_radius: wp.array(dtype=float),
+    wall_kind: wp.array(dtype=wp.int32),
+    wall_center_initial: wp.array(dtype=wp.vec3),
+    wall_sphere_position: wp.array(dtype=wp.vec3),
+    wall_sphere_radius: wp.array(dtype=float),
+    wall_sphere_wall: wp.array(dtype=wp.int32),
+    wall_sphere_max_radius: wp.array(dtype=float),
+    position_in: wp.array(dtype=wp.vec3),
+    wall_center_in: wp.array(dtype=wp.vec3),
+    wall_rotation_in: wp.array(dtype=wp.quat),
+    max_particle_radius: float,
+    skin: float,
+    periodic_origin: wp.vec3,
+    periodic_axis: wp.vec3,
+    periodic_length: float,
+):
+    """Whether ``list_candidates`` finds partner ``key`` of i, with a margin of 1e-6 of the
+    distance limit (the same images and arithmetic; the margin leaves no round-off case where this
+    says yes and the search says no). A touching pair it does not surely find gets an entry of
+    its own, so that a contact that broke at this build still gets its switch-off corrected."""
+    x_i = position_in[i]
+    radius_i = particle_radius[i]
+    images = int(1)
+    along = float(0.0)
+    if periodic_length > 0.0:
+        images = 3
+        along = wp.dot(x_i - periodic_origin, periodic_axis)
+    wall_count = wall_kind.shape[0]
+    partner = wp.vec3(0.0)
+    reach = float(0.0)
+    limit = float(0.0)
+    if key >= 0:
+        partner = position_in[key]
+        reach = radius_i + max_particle_radius + skin
+        limit = radius_i + particle_radius[key] + skin
+    else:
+        s = -key - 1 - wall_count
+        w = wall_sphere_wall[s]
+        partner = wall_to_world(wall_center_initial[w], wall_center_in[w], wall_rotation_in[w], wall_sphere_position[s])
+        reach = radius_i + wall_sphere_max_radius[w] + skin
+        limit = radius_i + wall_sphere_radius[s] + skin
+    limit = limit * (1.0 - 1.0e-6)
+    found = bool(False)
+    for image in range(images):
+        shift = periodic_image_shift(image, along, reach, periodic_axis, periodic_length)
+        if image > 0 and wp.length(shift) == 0.0:
+            continue
+        # (as the search writes it: far from the origin, another order would round differently)
+        separation = wp.vec3(0.0)
+        if key >= 0:
+            separation = (x_i - partner) + shift
+        else:
+            separation = (x_i + shift) - partner
+        if wp.dot(separation, separation) < limit * limit:
+            found = True
+    return found
+
+
+@wp.kernel
+def stash_contacts(
+    # inputs
+    pair_count_in: wp.array(dtype=wp.int32),
+    pair_first_in: wp.array(dtype=wp.int32),
+    pair_key_in: wp.array(dtype=wp.int32),
+    pair_displacement_in: wp.array(dtype=wp.vec3),
+    pair_touching_in: wp.array(dtype=wp.uint8),
+    stash_kept_in: wp.array(dtype=wp.int32),
+    # outputs
+    cursor_out: wp.array(dtype=wp.int32),
+    stash_count_out: wp.array(dtype=wp.int32),
+    stash_first_out: wp.array(dtype=wp.int32),
+    stash_key_out: wp.array(dtype=wp.int32),
+    stash_displacement_out: wp.array(dtype=wp.vec3),
+    status_out: wp.array(dtype=wp.int32),
+):
+    """Copy row i's touching entries (key, spring), in order, into the stash (its place from
+    ``cursor_out[1]``). Skipped while ``stash_kept_in[0]`` (the stash of a build that overflowed
+    and is being redone). A full stash halts with the total it needed; the kernel still runs after
+    its own halt (HALT_STASH_OVERFLOW) so that every row adds to that total."""
+    i = wp.tid()
+    code = status_out[STATUS_HALT]
+    if (code != 0 and code != HALT_STASH_OVERFLOW) or stash_kept_in[0] != 0:
+        return
+    first = pair_first_in[i]
+    end = first + pair_count_in[i]
+    touching = int(0)
+    for e in range(first, end):
+        if pair_touching_in[e] != wp.uint8(0):
+            touching = touching + 1
+    start = wp.atomic_add(cursor_out, 1, touching)
+    stash_first_out[i] = start
+    stash_count_out[i] = touching
+    if start + touching > stash_key_out.shape[0]:
+        wp.atomic_max(status_out, STATUS_REQUIRED_STASH, start + touching)
+        wp.atomic_max(status_out, STATUS_HALT, HALT_STASH_OVERFLOW)
+        return
+    slot = start
+    for e in range(first, end):
+        if pair_touching_in[e] != wp.uint8(0):
+            stash_key_out[slot] = pair_key_in[e]
+            stash_displacement_out[slot] = pair_displacement_in[e]
+            slot = slot + 1
+
+
+@wp.kernel
+def count_neighbors(
+    # model
+    particle_radius: wp.array(dtype=float),
+    wall_kind: wp.array(dtype=wp.int32),
+    wall_center_initial: wp.array(dtype=wp.vec3),
+    wall_sphere_grid: wp.array(dtype=wp.uint64),
+    wall_sphere_first: wp.array(dtype=wp.int32),
+    wall_sphere_max_radius: wp.array(dtype=float),
+    wall_sphere_position: wp.array(dtype=wp.vec3),
+    wall_sphere_radius: wp.array(dtype=float),
+    wall_sphere_wall: wp.array(dtype=wp.int32),
+    # inputs
+    cell_head_in: wp.array(dtype=wp.int32),
+    cell_next_in: wp.array(dtype=wp.int32),
+    position_in: wp.array(dtype=wp.vec3),
+    wall_center_in: wp.array(dtype=wp.vec3),
+    wall_rotation_in: wp.array(dtype=wp.quat),
+    stash_count_in: wp.array(dtype=wp.int32),
+    stash_first_in: wp.array(dtype=wp.int32),
+    stash_key_in: wp.array(dtype=wp.int32),
+    pair_key_in: wp.array(dtype=wp.int32),
+    # scalars
+    inverse_cell_width: float,
+    dims_x: int,
+    dims_y: int,
+    dims_z: int,
+    max_particle_radius: float,
+    skin: float,
+    periodic_origin: wp.vec3,
+    periodic_axis: wp.vec3,
+    periodic_length: float,
+    # outputs
+    cursor_out: wp.array(dtype=wp.int32),
+    pair_count_out: wp.array(dtype=wp.int32),
+    pair_first_out: wp.array(dtype=wp.int32),
+    reference_position_out: wp.array(dtype=wp.vec3),
+    status_out: wp.array(dtype=wp.int32),
+):
+    """Row i's length and start (from ``cursor_out[0]``), and the positions the list is valid
+    around. Runs only on a complete stash (it overwrites the live rows); too few entries halt with
+    the total needed (every row still adds to it, as in ``stash_contacts``)."""
+    i = wp.tid()
+    code = status_out[STATUS_HALT]
+    if code != 0 and code != HALT_NEIGHBOR_OVERFLOW:
+        return
+    count = list_candidates(i, 0, 0, 0, particle_radius, wall_kind, wall_center_initial, wall_sphere_grid,
+                            wall_sphere_first, wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
+                            cell_head_in, cell_next_in, position_in, wall_center_in, wall_rotation_in,
+                            inverse_cell_width, dims_x, dims_y, dims_z, max_particle_radius, skin, periodic_origin,
+                            periodic_axis, periodic_length, pair_key_in)
+    for stashed in range(stash_first_in[i], stash_first_in[i] + stash_count_in[i]):
+        if not surely_listed(i, stash_key_in[stashed], particle_radius, wall_kind, wall_center_initial,
+                             wall_sphere_position, wall_sphere_radius, wall_sphere_wall, wall_sphere_max_radius,
+                             position_in, wall_center_in, wall_rotation_in, max_particle_radius, skin,
+                             periodic_origin, periodic_axis, periodic_length):
+            count = count + 1  # room for a touching pair the search may not find
+    first = wp.atomic_add(cursor_out, 0, count)
+    if first + count > pair_key_in.shape[0]:
+        wp.atomic_max(status_out, STATUS_REQUIRED_NEIGHBORS, first + count)
         wp.atomic_max(status_out, STATUS_PARTICLE, i)
         wp.atomic_max(status_out, STATUS_HALT, HALT_NEIGHBOR_OVERFLOW)
-        count = neighbor_out.shape[0]
-    neighbor_count_out[i] = count
-    reference_position_out[i] = x_i
+    pair_count_out[i] = count
+    pair_first_out[i] = first
+    reference_position_out[i] = position_in[i]
 
+
+@wp.kernel
+def fill_neighbors(
+    # model
+    particle_radius: wp.array(dtype=float),
+    wall_kind: wp.array(dtype=wp.int32),
+    wall_center_initial: wp.array(dtype=wp.vec3),
+    wall_sphere_grid: wp.array(dtype=wp.uint64),
+    wall_sphere_first: wp.array(dtype=wp.int32),
+    wall_sphere_max_radius: wp.array(dtype=float),
+    wall_sphere_position: wp.array(dtype=wp.vec3),
+    wall_sphere_radius: wp.array(dtype=float),
+    wall_sphere_wall: wp.array(dtype=wp.int32),
+    # inputs
+    cell_head_in: wp.array(dtype=wp.int32),
+    cell_next_in: wp.array(dtype=wp.int32),
+    position_in: wp.array(dtype=wp.vec3),
+    wall_center_in: wp.array(dtype=wp.vec3),
+    wall_rotation_in: wp.array(dtype=wp.quat),
+    pair_first_in: wp.array(dtype=wp.int32),
+    stash_count_in: wp.array(dtype=wp.int32),
+    stash_first_in: wp.array(dtype=wp.int32),
+    stash_key_in: wp.array(dtype=wp.int32),
+    stash_displacement_in: wp.array(dtype=wp.vec3),
+    # scalars
+    inverse_cell_width: float,
+    dims_x: int,
+    dims_y: int,
+    dims_z: int,
+    max_particle_radius: float,
+    skin: float,
+    periodic_origin: wp.vec3,
+    periodic_axis: wp.vec3,
+    periodic_length: float,
+    # outputs (``pair_count_out`` holds the room ``count_neighbors`` gave each row on entry)
+    pair_count_out: wp.array(dtype=wp.int32),
+    pair_key_out: wp.array(dtype=wp.int32),
+    pair_displacement_out: wp.array(dtype=wp.vec3),
+    pair_touching_out: wp.array(dtype=wp.uint8),
+    status_out: wp.array(dtype=wp.int32),
+):
+    """Row i's keys, sorted, each with its spring and touching flag from the stash (a pair not
+    in the stash did not touch: xi = 0). A touching pair is always a candidate again (it was
+    within contact distance a step ago), so no history is lost."""
+    i = wp.tid()
+    if run_halted(status_out):
+        return
+    first = pair_first_in[i]
+    room = pair_count_out[i]
+    count = list_candidates(i, 1, first, room, particle_radius, wall_kind, wall_center_initial, wall_sphere_grid,
+                            wall_sphere_first, wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
+                            cell_head_in, cell_next_in, position_in, wall_center_in, wall_rotation_in,
+                            inverse_cell_width, dims_x, dims_y, dims_z, max_particle_radius, skin, periodic_origin,
+                            periodic_axis, periodic_length, pair_key_out)
+    # Touching pairs the search did not find (they separated by more than the skin within a
+    # step, or a skin of 0): listed once more, so that their switch-off is corrected.
+    stash_start = stash_first_in[i]
+    stash_end = stash_start + stash_count_in[i]
+    for stashed in range(stash_start, stash_end):
+        key = stash_key_in[stashed]
+        listed = bool(False)
+        for e in range(first, first + wp.min(count, room)):
+            if pair_key_out[e] == key:
+                listed = True
+        if not listed:
+            count = insert_sorted(first, count, room, key, pair_key_out)
+    count = wp.min(count, room)
+    pair_count_out[i] = count
+    # Both the row and the stash ascend by key: one forward walk.
+    stashed = stash_start
+    for e in range(first, first + count):
+        key = pair_key_out[e]
+        while stashed < stash_end:
+            if stash_key_in[stashed] >= key:
+                break
+            stashed = stashed + 1
+        xi = wp.vec3(0.0)
+        touching = wp.uint8(0)
+        if stashed < stash_end:
+            if stash_key_in[stashed] == key:
+                xi = stash_displacement_in[stashed]
+                touching = wp.uint8(1)
+                stashed = stashed + 1
+        pair_displacement_out[e] = xi
+        pair_touching_out[e] = touching
 
 @wp.kernel
 def count_build(builds_out: wp.array(dtype=wp.int32)):

@@ -10,19 +10,19 @@ import warp as wp
 # Index of each entry in the status array.
 STATUS_HALT = wp.constant(0)
 """Halt code (0: running). Set with atomic_max so the most severe reason wins."""
-STATUS_REQUIRED_CAPACITY = wp.constant(1)
-"""Largest number of contact slots any particle needed (atomic_max)."""
+STATUS_REQUIRED_STASH = wp.constant(1)
+"""Entries the contact stash of a list rebuild needed in all (atomic_max)."""
 STATUS_PARTICLE = wp.constant(2)
 """Index of a particle involved in the halt (atomic_max), for the error message."""
 STATUS_REQUIRED_NEIGHBORS = wp.constant(3)
-"""Largest number of neighbour-list slots any particle needed (atomic_max)."""
+"""Entries the pair list needed in all (atomic_max)."""
 STATUS_SIZE = 4
 
 HALT_NONE = wp.constant(0)
-HALT_CONTACT_OVERFLOW = wp.constant(1)
-"""A particle had more contacts than the contact table's capacity: grow it and redo the step."""
+HALT_STASH_OVERFLOW = wp.constant(1)
+"""A list rebuild found more touching pairs than its stash holds: grow it and redo the step."""
 HALT_NEIGHBOR_OVERFLOW = wp.constant(2)
-"""A particle had more neighbours than the neighbour list's capacity: grow it and redo the step."""
+"""A list rebuild found more candidate pairs than the pair list holds: grow it and redo the step."""
 HALT_NON_FINITE = wp.constant(3)
 """A position or velocity became NaN or infinite: the run cannot go on."""
 

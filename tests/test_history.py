@@ -12,11 +12,25 @@ R = 0.005
 
 
 def history(sim, particle):
-    """{partner key: xi (m)} of one particle in the current contact table."""
-    table = sim.current_contacts.to_numpy()
-    count = table["count"][particle]
-    return {int(table["partner"][s, particle]): table["tangential_displacement"][s, particle].astype(np.float64)
-            for s in range(count)}
+    """{partner key: xi (m)} of one particle's contacts at the last step, seen from it."""
+    return sim.contacts(particle)
+
+
+def snapshot(sim):
+    """Host copies of the lists with their history (to evaluate twice from the same start)."""
+    return {name: array.numpy().copy() for name, array in sim.neighbors.arrays().items()}
+
+
+def put_back(sim, saved):
+    for name, array in sim.neighbors.arrays().items():
+        array.assign(saved[name])
+
+
+def step_forces(sim):
+    """One evaluation at the current state that advances and stores the springs (as a step does)."""
+    s = sim.state
+    sim.forces.evaluate(s.position, s.velocity, s.angular_velocity, s, 0.0, sim.dt, sim.status, store_history=True)
+    assert sim.status.numpy()[0] == 0
 
 
 def sticking_pair(device="cpu"):
@@ -58,63 +72,51 @@ def test_spring_carries_the_rolling_friction_force_across_steps_and_grid_rebuild
     assert np.allclose(xi_early, xi_late, rtol=0.01, atol=0.0)  # held steady while rolling on
 
 
-def test_history_is_found_by_key_not_by_slot(device):
-    # Tables ascend by key (wall spheres, analytic walls, particles) and the lookup walks them by
-    # the partner's stable id (or wall key), not by position: a previous table with a key that
-    # is not touching now in between (here particle 0 itself, an impossible partner, with a junk
-    # spring) must give bitwise the same forces and springs, its other entries one slot later.
+def test_a_rebuild_carries_every_spring_by_key(device):
+    # A list rebuild hands rows out anew (their places depend on the build's atomics) and takes
+    # each touching pair's spring back from the stash by key: every particle's springs must be
+    # bitwise the same after a forced rebuild, and the rows ascend by key (wall spheres, then
+    # particles; analytic walls keep their own rows).
     sim = sticking_pair(device)
     sim.step(4)
-    before = history(sim, 0)
-    table = sim.current_contacts
-    count, partner, xi = table.count.numpy(), table.partner.numpy(), table.tangential_displacement.numpy()
-    assert list(partner[: count[0], 0]) == [-1, 1], partner[:, 0]  # ascending: the plane, then particle 1
-    assert sorted(before) == [-1, 1], before
+    before = [history(sim, p) for p in range(2)]
+    assert sorted(before[0]) == [-1, 1] and sorted(before[1]) == [0], before
+    builds = int(sim.neighbors.builds.numpy()[0])
+    sim.neighbors.request_rebuild()
     sim.evaluate_now(sim.state.position, sim.state.velocity, sim.state.angular_velocity, 0.0, sim.dt)
-    force, spring = sim.forces.force.numpy().copy(), history_table(sim)
-    plane, particle = xi[0, 0].copy(), xi[1, 0].copy()
-    partner[:3, 0] = [-1, 0, 1]
-    xi[:3, 0] = [plane, [1.0, 2.0, 3.0], particle]
-    count[0] = 3
-    table.partner.assign(partner)
-    table.tangential_displacement.assign(xi)
-    table.count.assign(count)
-    sim.evaluate_now(sim.state.position, sim.state.velocity, sim.state.angular_velocity, 0.0, sim.dt)
-    assert np.array_equal(sim.forces.force.numpy(), force)
-    assert history_table(sim) == spring
-
-
-def history_table(sim):
-    """{key: xi tuple} of particle 0 in the spare table written by the last evaluate_now."""
-    table = sim.contacts[1 - sim.current].to_numpy()
-    return {int(table["partner"][s, 0]): tuple(table["tangential_displacement"][s, 0].tolist())
-            for s in range(table["count"][0])}
+    assert int(sim.neighbors.builds.numpy()[0]) == builds + 1
+    after = [history(sim, p) for p in range(2)]
+    for b, a in zip(before, after):
+        assert sorted(b) == sorted(a)
+        for key in b:
+            assert np.array_equal(b[key], a[key]), key
 
 
 def test_spring_resets_when_the_contact_breaks(device):
-    # A contact missing from the previous table (it broke) starts a fresh spring: one increment
-    # v_t dt, not the old xi. Evaluated twice at one state, with and without particle 1 in 0's
-    # previous table: carried = old (rotated) + increment, fresh = increment. Tolerance 2% of
-    # |old| for the rotation onto the current tangent plane. Then the pair is pulled apart and
-    # its key leaves the table.
+    # A contact that did not touch at the previous evaluation starts a fresh spring: one
+    # increment v_t dt, not whatever its entry holds. Evaluated twice from one state, once with
+    # the pair's history and once with its touching flag cleared (and junk left in its spring):
+    # carried = old (rotated) + increment, fresh = increment. Tolerance 2% of |old| for the
+    # rotation onto the current tangent plane. Then the pair is pulled apart and its spring
+    # leaves both particles' histories.
     sim = sticking_pair(device)
     sim.step(4)
     old = history(sim, 0)[1]
-    state = (sim.state.position, sim.state.velocity, sim.state.angular_velocity)
-    sim.evaluate_now(*state, 0.0, sim.dt)
-    carried = np.array(history_table(sim)[1])
-    table = sim.current_contacts
-    count, partner, xi = table.count.numpy(), table.partner.numpy(), table.tangential_displacement.numpy()
-    keep = [s for s in range(count[0]) if partner[s, 0] != 1]
-    partner[: len(keep), 0], xi[: len(keep), 0] = partner[keep, 0], xi[keep, 0]
-    count[0] = len(keep)
-    table.count.assign(count)
-    table.partner.assign(partner)
-    table.tangential_displacement.assign(xi)
-    sim.evaluate_now(*state, 0.0, sim.dt)
-    fresh = np.array(history_table(sim)[1])
+    saved = snapshot(sim)
+    step_forces(sim)
+    carried = history(sim, 0)[1]
+    put_back(sim, saved)
+    count, first, key = saved["pair_count"], saved["pair_first"], saved["pair_key"]
+    entry = next(e for e in range(first[0], first[0] + count[0]) if key[e] == 1)
+    touching, xi = saved["pair_touching"].copy(), saved["pair_displacement"].copy()
+    touching[entry], xi[entry] = 0, [1.0, 2.0, 3.0]
+    sim.neighbors.pair_touching.assign(touching)
+    sim.neighbors.pair_displacement.assign(xi)
+    step_forces(sim)
+    fresh = history(sim, 0)[1]
     assert np.linalg.norm(fresh - (carried - old)) < 0.02 * np.linalg.norm(old)
     assert np.linalg.norm(fresh) < 0.5 * np.linalg.norm(old)
+    put_back(sim, saved)
     position = sim.state.position.numpy()
     position[1, 2] += 0.01
     sim.state.position.assign(position)
@@ -122,38 +124,33 @@ def test_spring_resets_when_the_contact_breaks(device):
     assert 1 not in history(sim, 0) and 0 not in history(sim, 1)
 
 
-def antisymmetric(a, b, device) -> bool:
-    """a == -b: bitwise on the CPU; on CUDA the compiler fuses multiply-adds differently in the two
-    threads' (negated) arithmetic (measured on an H100: a 6e-11 m component of a 7.5e-7 m spring
-    differed by 3e-15 m, 4e-9 of the spring), so there within 1e-4 of the vector's size."""
-    if device == "cpu":
-        return np.array_equal(a, -b)
-    return np.linalg.norm(np.asarray(a, np.float64) + b) <= 1e-4 * np.linalg.norm(a)
+def unequal_pair(device, swapped: bool):
+    """A small and a large sphere pressed together, sliding and spinning (no gravity, no walls),
+    listed in either order: the pair belongs to whichever has the lower id."""
+    b = SceneBuilder(gravity=(0.0, 0.0, 0.0))
+    b.add_material("m", density=2500.0, normal_stiffness=1e5, restitution=0.5, friction=0.4, poisson_ratio=0.3)
+    direction = np.array([0.6, 0.0, 0.8])
+    grains = [(R, np.zeros(3), (0.002, 0.0, 0.0), (0.0, 0.0, 1.0)),
+              (1.5 * R, (2.5 * R - 2e-5) * direction, (-0.003, 0.001, 0.0), (0.5, 0.0, 0.0))]
+    for radius, x, v, w in (grains[::-1] if swapped else grains):
+        b.add_particle("m", radius, x, velocity=v, angular_velocity=w)
+    return Simulation(b.finalize(device, check_overlaps=False), dt=1.2e-5)
 
 
-def test_pair_forces_and_springs_are_equal_and_opposite(device):
-    # Both threads evaluate the pair from exactly negated geometry, so F_01 = -F_10 and
-    # xi_01 = -xi_10 bitwise on the CPU (IEEE subtraction is antisymmetric); the plane acts on 0 only.
-    sim = sticking_pair(device)
-    sim.step(5)
-    assert antisymmetric(history(sim, 0)[1], history(sim, 1)[0], device)
-    b = sim.model.builder
-    # The pair force alone: evaluate without the plane's share by differencing a plane-free copy.
-    b2 = SceneBuilder(gravity=(0.0, 0.0, 0.0))
-    b2.materials, b2.pair_overrides = b.materials, b.pair_overrides
-    arrays = sim.particle_state()
-    b2.add_particles("m", R, arrays["position"], velocities=arrays["velocity"],
-                     angular_velocities=arrays["angular_velocity"])
-    pair_only = Simulation(b2.finalize(device, check_overlaps=False))
-    pair_only.contacts[pair_only.current].count.assign(np.array([1, 1], dtype=np.int32))
-    partner = np.zeros_like(pair_only.current_contacts.partner.numpy())
-    partner[0] = [1, 0]
-    pair_only.current_contacts.partner.assign(partner)
-    xi = np.zeros_like(pair_only.current_contacts.tangential_displacement.numpy())
-    xi[0, 0], xi[0, 1] = history(sim, 0)[1], history(sim, 1)[0]
-    pair_only.current_contacts.tangential_displacement.assign(xi)
-    pair_only.evaluate_now(pair_only.state.position, pair_only.state.velocity, pair_only.state.angular_velocity, 0.0,
-                           pair_only.dt)
-    force = pair_only.forces.force.numpy()
-    assert np.linalg.norm(force[0]) > 0.0
-    assert antisymmetric(force[0], force[1], device)
+def test_who_owns_a_pair_does_not_matter(device):
+    # Each pair is computed once, by its lower id, which gives the partner -F and the torque
+    # from the partner's own lever arm (radius 1.5 R here, so a wrong lever would show). Listing
+    # the two spheres the other way round makes the other one compute it, from exactly negated
+    # geometry: positions, velocities and spins after the contact (40 steps, ~2 contact times of
+    # sticking then sliding) must agree. Tolerance 1e-6 relative to each quantity's scale:
+    # float32 round-off of the integrated state; a wrong sign or lever arm is off by order 1.
+    a, b = unequal_pair(device, False), unequal_pair(device, True)
+    a.step(40)
+    b.step(40)
+    assert a.measure().contacts == 0  # it broke: the whole impulse, both ways, is in the state
+    for name in ("position", "velocity", "angular_velocity"):
+        x, y = getattr(a.state, name).numpy().astype(np.float64), getattr(b.state, name).numpy()[::-1]
+        scale = np.abs(x).max()
+        assert np.abs(x - y).max() <= 1e-6 * scale, (name, x, y)
+    spin = a.state.angular_velocity.numpy()
+    assert np.linalg.norm(spin[1] - (0.5, 0.0, 0.0)) > 1e-3  # friction did act on the large one

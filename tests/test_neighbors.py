@@ -22,7 +22,7 @@ def periodic_column(device="cpu"):
 
 
 @pytest.mark.parametrize("scene", ["cloud", "periodic"])
-def test_skin_changes_nothing_bitwise(device, scene):
+def test_skin_changes_nothing(device, scene):
     # The lists are sorted by partner, so every particle adds its pair forces in the same order
     # whatever else its list holds: a list rebuilt every step (skin 0) and one rebuilt rarely
     # (skin of a radius) must give the same bits. A contact a stale list missed would differ.
@@ -39,24 +39,45 @@ def test_skin_changes_nothing_bitwise(device, scene):
     assert builds_every >= 1500  # skin 0: any motion at all triggers a rebuild
     assert builds_rare < 1500 / 5, builds_rare
     assert seen > 0
+    assert_same_state(every_step, rare, device)
+
+
+def assert_same_state(a, b, device):
+    """Bitwise on the CPU, where every particle receives its pair forces in the same order. On
+    CUDA the partner's share arrives through atomics in a varying order, so runs agree to float32
+    round-off grown by the collisions; there each quantity within 1e-4 of its largest magnitude
+    (measured on an H100 over 1500 steps: at most 3e-6 of it; a missed or doubled contact changes
+    a colliding grain's velocity by order 1)."""
     for name in ("position", "velocity", "angular_velocity"):
-        assert np.array_equal(getattr(every_step.state, name).numpy(), getattr(rare.state, name).numpy()), name
+        x, y = getattr(a.state, name).numpy(), getattr(b.state, name).numpy()
+        if device == "cpu":
+            assert np.array_equal(x, y), name
+        else:
+            difference = np.abs(x.astype(np.float64) - y).max()
+            assert difference <= 1e-4 * np.abs(x).max(), (name, difference, np.abs(x).max())
 
 
 def test_neighbor_overflow_grows_the_list_and_redoes_the_step_bitwise():
     model = free_cloud(restitution=0.5, friction=0.5, speed=0.5, spacing_factor=1.01)
-    small = Simulation(model, neighbor_capacity=1)
+    small = Simulation(model, neighbor_capacity=0.01)  # 16 entries, the floor
     roomy = Simulation(model)
     small.step(800)
     roomy.step(800)
-    assert small.neighbors.capacity > 1
+    assert small.neighbors.capacity > 16
     assert small.step_count == roomy.step_count == 800
     for name in ("position", "velocity", "angular_velocity"):
         assert np.array_equal(getattr(small.state, name).numpy(), getattr(roomy.state, name).numpy()), name
 
 
-def test_list_holds_exactly_the_pairs_within_the_skin():
-    # Independent float64 reference: all pairs with |x_i - x_j| < R_i + R_j + skin at the build.
+def rows(lists):
+    """{particle: its row's keys, in stored order} of a neighbour list (host copies)."""
+    count, first, key = lists.pair_count.numpy(), lists.pair_first.numpy(), lists.pair_key.numpy()
+    return {i: list(key[first[i]: first[i] + count[i]]) for i in range(len(count))}
+
+
+def test_list_holds_each_pair_within_the_skin_once():
+    # Independent float64 reference: all pairs i < j with |x_i - x_j| < R_i + R_j + skin at the
+    # build, in i's row only, rows sorted and not overlapping one another.
     model = free_cloud(count_per_axis=5, spacing_factor=1.05, speed=0.0)
     skin = 0.3 * float(model.min_particle_radius)
     sim = Simulation(model, neighbor_skin=skin)
@@ -65,12 +86,33 @@ def test_list_holds_exactly_the_pairs_within_the_skin():
     r = model.particle_radius.numpy().astype(np.float64)
     distance = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=-1)
     within = (distance < r[:, None] + r[None, :] + skin) & ~np.eye(len(r), dtype=bool)
-    count = sim.neighbors.count.numpy()
-    table = sim.neighbors.neighbor.numpy()
-    for i in range(len(r)):
-        listed = table[: count[i], i]
-        assert list(listed) == sorted(listed)
-        assert set(listed) == set(np.flatnonzero(within[i])), i
+    listed = rows(sim.neighbors)
+    assert sum(len(keys) for keys in listed.values()) == within.sum() // 2
+    for i, keys in listed.items():
+        assert keys == sorted(keys)
+        assert set(keys) == {j for j in np.flatnonzero(within[i]) if j > i}, i
+    first, count = sim.neighbors.pair_first.numpy(), sim.neighbors.pair_count.numpy()
+    used = np.concatenate([np.arange(f, f + c) for f, c in zip(first, count)])
+    assert len(np.unique(used)) == len(used) and used.max() < sim.neighbors.capacity
+
+
+def test_a_pair_that_separates_past_the_skin_within_a_step_keeps_its_entry_until_corrected():
+    # With no skin the list holds only touching pairs; a pair that opens is not found by the next
+    # build, yet its switch-off must be corrected: the build lists it again from the stash (and
+    # the bitwise skin tests above depend on it). Two spheres in a head-on impact, skin 0.
+    from helpers import head_on
+
+    sim = Simulation(head_on(0.9, wall=False), neighbor_skin=0.0)
+    touching_steps, kept = 0, 0
+    for _ in range(400):
+        before = sim.contacts(0)
+        sim.step(1)
+        listed = rows(sim.neighbors)[0]
+        if before and not sim.contacts(0):
+            kept += 1
+            assert listed == [1], listed  # listed at the step it broke, corrected, then dropped
+        touching_steps += bool(before)
+    assert touching_steps > 10 and kept == 1
 
 
 def test_skin_changes_nothing_bitwise_in_a_turning_drum_of_wall_spheres():

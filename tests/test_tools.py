@@ -4,6 +4,8 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
@@ -46,14 +48,16 @@ def test_memory_report_adds_up():
 
     sim = Simulation(free_cloud())
     report = sim.memory_report()
-    parts = ("model", "state", "contacts", "forces", "evaluation_state", "neighbor_lists")
+    parts = ("model", "state", "forces", "evaluation_state", "neighbor_lists")
     assert report["total"] == sum(report[p] for p in parts)
-    # two tables of C slots, each an int32 key and a vec3 spring, plus a count per particle
-    n, c = sim.model.particle_count, sim.contact_capacity
-    assert report["contacts"] == 2 * (n * c * (4 + 12) + 4 * n)
-    # K int32 neighbours, a count and a reference position per particle, plus the hash grid
-    k = sim.neighbors.capacity
-    assert report["neighbor_lists"] >= n * (4 * k + 4 + 12)
+    # E entries (int32 key, vec3 spring, uint8 flag), S stash entries (int32 key, vec3 spring),
+    # per particle a row count and start, a stash count and start, a reference position and a
+    # cell link; plus the cell heads and a few words
+    n, lists = sim.model.particle_count, sim.neighbors
+    assert report["neighbor_entries"] == lists.capacity and report["stash_entries"] == lists.stash_capacity
+    per_particle = 4 + 4 + 4 + 4 + 12 + 4
+    floor = lists.capacity * (4 + 12 + 1) + lists.stash_capacity * (4 + 12) + n * per_particle
+    assert floor <= report["neighbor_lists"] <= floor + 4 * lists.cell_head.shape[0] + 256
 
 
 def test_step_profile_and_bandwidth_tools_run(tmp_path):
@@ -106,3 +110,20 @@ def test_mixing_tool_on_a_short_bidisperse_run(tmp_path):
     assert all(-0.5 < m < 1.5 for m in indices)  # grains placed at random on the grid: a mixed bed
     assert (run / "segregation.png").stat().st_size > 0 and "Lacey" in (run / "mixing.md").read_text()
     assert mixing.main([str(run), "--tracer", "nope"]) == 2
+
+
+def test_drum_regimes_quick_mode(tmp_path):
+    # A slow and an over-critical drum from one settled bed (two Froude numbers, a few degrees):
+    # the fast one must centrifuge (most grains ride the wall at 2.5 times the critical Fr);
+    # the outputs exist; bad input is refused.
+    import drum_regimes
+
+    assert drum_regimes.main(["--quick", "--device", "cpu", "--out", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "drum_regimes.json").read_text())["rows"]
+    assert [r["froude"] for r in rows] == [0.01, 2.5]
+    assert rows[1]["regime"] == "centrifuging" and rows[1]["carried_share"] > 0.3
+    assert rows[0]["carried_share"] < 0.05 and 20.0 < rows[0]["angle"] < 45.0
+    for name in ("drum_regimes.csv", "angle_vs_froude.png", "regime_map.png", "cross_sections.png", "drum_regimes.md"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    with pytest.raises(SystemExit):
+        drum_regimes.main(["--froude", "fast", "--out", str(tmp_path)])

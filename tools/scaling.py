@@ -48,10 +48,12 @@ def settle(scene, sim) -> None:
     if not (scene.stages and scene.stages[0].kind == "settle"):
         return
     stage = scene.stages[0]
+    peak = 0.0
     while sim.time < stage.max_duration:
         sim.step(max(1, int(scene.settings.output_interval / sim.dt)))
-        if sim.time > stage.min_duration and stage.kinetic_energy_below is not None and \
-                sim.measure().kinetic_total < stage.kinetic_energy_below:
+        kinetic = sim.measure().kinetic_total
+        peak = max(peak, kinetic)
+        if sim.time > stage.min_duration and kinetic < stage.kinetic_energy_threshold(peak):
             break
 
 
@@ -86,12 +88,15 @@ def tile_particles(scene, tile: dict) -> None:
     if wall.kind == "spheres":
         wall.sphere_positions = np.concatenate([tile["wall_sphere_positions"] + offset for offset in offsets])
         wall.sphere_radii = np.tile(tile["wall_sphere_radii"], copies)
-    for k, offset in enumerate(offsets):
-        for index in np.unique(tile["material"]):
-            members = tile["material"] == index
-            builder.add_particles(materials[index], tile["radius"][members], tile["position"][members] + offset,
-                                  velocities=tile["velocity"][members],
-                                  angular_velocities=tile["angular_velocity"][members], label=f"tile {k}")
+    shifts = np.asarray(offsets)[:, None, :]  # (copies, 1, 3): all copies in one call per material
+    for index in np.unique(tile["material"]):
+        members = tile["material"] == index
+        repeat = members.sum() * copies
+        builder.add_particles(materials[index], np.tile(tile["radius"][members], copies),
+                              (tile["position"][members][None, :, :] + shifts).reshape(repeat, 3),
+                              velocities=np.tile(tile["velocity"][members], (copies, 1)),
+                              angular_velocities=np.tile(tile["angular_velocity"][members], (copies, 1)),
+                              label=f"{copies} tiles")
 
 
 def measure(scene_path, overrides, warmup: int, steps: int, settle_first: bool, device: str | None,

@@ -34,7 +34,7 @@ def main(argv=None) -> int:
         row = dict(device=describe_device(sim.device), particles=sim.model.particle_count, steps=args.steps,
                    seconds_per_step=seconds / args.steps,
                    particle_steps_per_second=sim.model.particle_count * args.steps / seconds,
-                   contact_capacity=sim.contact_capacity, contacts=sim.measure().contacts)
+                   neighbor_entries=sim.neighbors.capacity, contacts=sim.measure().contacts)
         rows.append(row)
         print(json.dumps(row), flush=True)
     if args.out:

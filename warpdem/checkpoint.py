@@ -4,12 +4,12 @@ Contents (format "warpdem-checkpoint", version CHECKPOINT_VERSION):
 
 * ``meta`` (JSON): format, version, warpdem and Warp versions, the scene file's text, path,
   folder (for files it names) and --set overrides, the device asked for, the simulation's step
-  count, contact capacity, the run's progress (stage index, stage start time and peak kinetic
+  count and list growths, the run's progress (stage index, stage start time and peak kinetic
   energy, next frame and checkpoint times), the energy rows so far, the drum angle (rad);
 * ``state.<name>``: every array of the :class:`~warpdem.state.State` (positions, velocities,
   orientations, Gear rows, float64 time and step, the walls' motion segments);
-* ``contacts.count``, ``contacts.partner``, ``contacts.tangential_displacement``: the contact
-  table with the tangential springs (keys are stable ids, so it restores onto any device);
+* ``lists.<name>``: the neighbour lists with the contacts' tangential springs and touching flags
+  (``NeighborList.arrays``; keys are stable ids, so they restore onto any device);
 * ``frames.*``: the trajectory frames recorded so far (for the USD written at the end).
 
 Written atomically (``warpdem.io.write_atomic``). A checkpoint from another version is refused
@@ -29,22 +29,18 @@ from .errors import SceneError
 from .io import write_atomic
 
 CHECKPOINT_FORMAT = "warpdem-checkpoint"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
 
 
 def save_checkpoint(path, simulation, meta: dict, frames: dict | None = None) -> None:
     from . import __version__
 
     arrays = {f"state.{name}": array.numpy() for name, array in simulation.state.arrays().items()}
-    contacts = simulation.current_contacts
-    arrays["contacts.count"] = contacts.count.numpy()
-    arrays["contacts.partner"] = contacts.partner.numpy()
-    arrays["contacts.tangential_displacement"] = contacts.tangential_displacement.numpy()
+    arrays.update({f"lists.{name}": array.numpy() for name, array in simulation.neighbors.arrays().items()})
     for key, value in (frames or {}).items():
         arrays[f"frames.{key}"] = np.asarray(value)
     header = dict(meta, format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION, warpdem_version=__version__,
                   warp_version=wp.config.version, step_count=simulation.step_count,
-                  contact_capacity=simulation.contact_capacity,
                   capacity_growths=[list(g) for g in simulation.capacity_growths])
     arrays["meta"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
     buffer = io.BytesIO()
@@ -72,19 +68,13 @@ def load_checkpoint(path) -> tuple[dict, dict]:
 
 
 def restore(simulation, meta: dict, arrays: dict) -> None:
-    """Put a checkpoint's state and contact table into a fresh simulation of the same scene."""
-    capacity = int(meta["contact_capacity"])
-    if capacity != simulation.contact_capacity:
-        simulation.grow_contacts(capacity)
+    """Put a checkpoint's state and contact history into a fresh simulation of the same scene."""
     for name, array in simulation.state.arrays().items():
         saved = arrays[f"state.{name}"]
         if saved.shape != array.numpy().shape:
             raise SceneError(f"the checkpoint's {name} has shape {saved.shape}, the scene's {array.shape}: "
                              "it belongs to another scene", key="checkpoint")
         array.assign(saved)
-    contacts = simulation.current_contacts
-    contacts.count.assign(arrays["contacts.count"])
-    contacts.partner.assign(arrays["contacts.partner"])
-    contacts.tangential_displacement.assign(arrays["contacts.tangential_displacement"])
+    simulation.neighbors.restore({name: arrays[f"lists.{name}"] for name in simulation.neighbors.arrays()})
     simulation.step_count = int(meta["step_count"])
     simulation.capacity_growths = [tuple(g) for g in meta.get("capacity_growths", [])]

@@ -55,4 +55,22 @@ def surface_angle(positions, radii, axis, gravity, center=(0.0, 0.0, 0.0), bins:
     residual = w[used] - (slope * u[used] + intercept)
     chord = (u[used].max() - u[used].min()) * np.sqrt(1.0 + slope * slope)
     return dict(angle=float(np.degrees(np.arctan(slope))), relative_residual=float(np.sqrt(np.mean(residual**2)) / chord),
-                u=u[used], w=w[used])
+                slope=float(slope), intercept=float(intercept), u=u[used], w=w[used])
+
+
+def surface_bend(positions, radii, axis, gravity, center=(0.0, 0.0, 0.0), bins: int = 24, central: float = 0.8) -> float:
+    """How much steeper (degrees) the free surface is at its upper end than at its lower end: the
+    slopes of a parabola through the surface points of the central ``central`` fraction, taken at
+    that span's two ends. About 0 for a flat (rolling) surface; a cascading bed's surface bends
+    into a kidney (steep shoulder, flat toe), tens of degrees."""
+    u, w = free_surface(positions, radii, axis, gravity, center, bins)
+    middle, half = 0.5 * (u.min() + u.max()), 0.5 * central * (u.max() - u.min())
+    used = np.abs(u - middle) <= half + 1e-12
+    if used.sum() < 4:
+        return float("nan")
+    a, b, _ = np.polyfit(u[used], w[used], 2)
+    low, high = u[used].min(), u[used].max()
+    slope_low, slope_high = 2.0 * a * low + b, 2.0 * a * high + b
+    mean_slope = a * (low + high) + b  # the chord's direction tells which end is the upper one
+    upper, lower = (slope_high, slope_low) if mean_slope >= 0.0 else (-slope_low, -slope_high)
+    return float(np.degrees(np.arctan(upper) - np.arctan(lower)))

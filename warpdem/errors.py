@@ -30,4 +30,4 @@ class SceneError(WarpdemError, ValueError):
 
 
 class SimulationError(WarpdemError, RuntimeError):
-    """A run that cannot go on (non-finite state, contact table past its limit, ...)."""
+    """A run that cannot go on (non-finite state, neighbour lists past their limit, ...)."""

@@ -1,14 +1,14 @@
 """Force stage on the host side: wall poses, neighbour lists and the contact-force kernel.
 
 It meets the integrators only through arrays: it reads an evaluation state (position, velocity,
-angular velocity) and a contact table and writes force, torque and the next contact table.
+angular velocity) and writes force and torque; the contacts' history lives in the neighbour
+lists (``warpdem.neighbors``) and is updated there.
 """
 
 from __future__ import annotations
 
 import warp as wp
 
-from .contacts import Contacts
 from .kernels.contact_forces import particle_contact_forces
 from .kernels.wall_motion import update_wall_poses
 from .model import Model
@@ -22,24 +22,22 @@ class ContactForces:
     """Contact force on each particle, N, vec3 (N,)."""
     torque: wp.array
     """Contact torque on each particle about its centre, N m, vec3 (N,)."""
-    elastic_energy: wp.array
-    """Elastic energy share of each particle (written on request), J, float32 (N,)."""
     wall_center: wp.array
     """Current rotation centre c(t) of each wall, m, vec3 (W,)."""
     wall_rotation: wp.array
     """Current rotation q(t) of each wall, quat (W,)."""
 
-    def __init__(self, model: Model, neighbor_skin: float, neighbor_capacity: int | None = None):
+    def __init__(self, model: Model, neighbor_skin: float, neighbor_capacity: float | None = None):
         self.model = model
         n = model.particle_count
         self.neighbors = NeighborList(model, neighbor_skin, neighbor_capacity)
-        """Verlet lists of each particle's candidate partners (particles and wall spheres)."""
+        """Half Verlet lists of candidate partners (particles and wall spheres) with the history."""
         with wp.ScopedDevice(model.device):
             self.force = wp.zeros(n, dtype=wp.vec3)
             self.torque = wp.zeros(n, dtype=wp.vec3)
-            self.elastic_energy = wp.zeros(n, dtype=float)
             self.wall_center = wp.zeros(model.wall_count, dtype=wp.vec3)
             self.wall_rotation = wp.zeros(model.wall_count, dtype=wp.quat)
+            self._no_totals = wp.zeros(1, dtype=wp.float64)
 
     def update_walls(self, state, time_offset: float) -> None:
         """Wall poses at ``state.time[0] + time_offset`` (s) from the walls' motion in ``state``."""
@@ -51,33 +49,36 @@ class ContactForces:
                       outputs=[self.wall_center, self.wall_rotation], device=m.device)
 
     def evaluate(self, position: wp.array, velocity: wp.array, angular_velocity: wp.array, state,
-                 time_offset: float, contacts_in: Contacts, contacts_out: Contacts, history_dt: float,
-                 status: wp.array, transition_weight: float = -1.0, compute_energy: bool = False) -> None:
+                 time_offset: float, history_dt: float, status: wp.array, transition_weight: float = -1.0,
+                 store_history: bool = True, totals: wp.array | None = None) -> None:
         """Forces at the given positions and velocities, with walls posed at ``state.time[0] + time_offset``.
 
         ``transition_weight`` is the integrator's weight of the contact-event correction (< 0 for
-        none: measurements, start-up evaluations); ``history_dt`` (s) advances the springs.
-        Reads the history of ``contacts_in`` and writes the new table into ``contacts_out``.
+        none: measurements, start-up evaluations); ``history_dt`` (s) advances the springs, which
+        are written back only with ``store_history``. With ``totals`` (float64, zeroed by the
+        caller) the elastic energy and the contact counts are added into it
+        (``warpdem.kernels.diagnostics``).
         """
         m = self.model
         self.update_walls(state, time_offset)
-        self.neighbors.update(position, self.wall_center, self.wall_rotation, status)
-        neighbors = self.neighbors
+        lists = self.neighbors
+        lists.update(position, self.wall_center, self.wall_rotation, status)
+        self.force.zero_()
+        self.torque.zero_()
         wp.launch(
             particle_contact_forces,
             m.particle_count,
             inputs=[
-                m.particle_radius, m.particle_mass, m.particle_material, m.particle_id, m.material_count,
+                m.particle_radius, m.particle_mass, m.particle_material, m.material_count,
                 m.pair_parameters, m.wall_kind, m.wall_material, m.wall_point, m.wall_direction, m.wall_radius,
-                m.wall_side, m.wall_center_initial, m.wall_sphere_position, m.wall_sphere_radius,
-                m.wall_sphere_wall,
-                neighbors.count, neighbors.neighbor, position, velocity, angular_velocity, self.wall_center, self.wall_rotation,
-                state.wall_velocity, state.wall_angular_velocity,
-                contacts_in.count, contacts_in.partner, contacts_in.tangential_displacement,
-                wp.vec3(*m.periodic_axis),
-                m.periodic_length, history_dt, transition_weight, 1 if compute_energy else 0,
+                m.wall_side, m.wall_center_initial, lists.wall_history_row, m.wall_sphere_position,
+                m.wall_sphere_radius, m.wall_sphere_wall,
+                lists.pair_count, lists.pair_first, lists.pair_key, position, velocity, angular_velocity,
+                self.wall_center, self.wall_rotation, state.wall_velocity, state.wall_angular_velocity,
+                wp.vec3(*m.periodic_axis), m.periodic_length, history_dt, transition_weight,
+                1 if store_history else 0, 0 if totals is None else 1,
             ],
-            outputs=[contacts_out.count, contacts_out.partner, contacts_out.tangential_displacement,
-                     self.force, self.torque, self.elastic_energy, status],
+            outputs=[lists.pair_displacement, lists.pair_touching, lists.wall_displacement, lists.wall_touching,
+                     self.force, self.torque, self._no_totals if totals is None else totals, status],
             device=m.device,
         )

@@ -85,9 +85,10 @@ class Gear5Integrator(Integrator):
         """Rows from forces at t0 - dt, t0, t0 + dt along the Taylor trajectory (see ``gear5``)."""
         model, state, dt = simulation.model, simulation.state, simulation.dt
         n = model.particle_count
-        with wp.ScopedDevice(model.device):
-            acc = [wp.zeros(n, dtype=wp.vec3) for _ in range(3)]
-            ang = [wp.zeros(n, dtype=wp.vec3) for _ in range(3)]
+        # The three accelerations wait in rows 1-3, which the last kernel reads before it writes
+        # the rows (no scratch: the start-up would otherwise set the run's peak memory).
+        acc = [state.translational_derivatives[k] for k in (1, 2, 3)]
+        ang = [state.rotational_derivatives[k] for k in (1, 2, 3)]
         simulation.evaluate_now(state.position, state.velocity, state.angular_velocity, 0.0, 0.0)
         _accelerations(simulation, acc[1], ang[1])
         evaluation = simulation.evaluation

@@ -28,18 +28,18 @@ MAX_GRID_CELLS = 2**31 - 1
 """Warp's hash grid indexes its table with a 32-bit integer."""
 
 
-def hash_grid_shape(points: np.ndarray, cell: float) -> tuple[int, int, int]:
+def hash_grid_shape(points: np.ndarray, cell: float, cells_per_point: float = MAX_GRID_CELLS_PER_POINT) -> tuple[int, int, int]:
     """Cells per axis of a hash grid (``wp.HashGrid`` maps cell (i, j, k) to (i mod dx, j mod dy,
     k mod dz)): as many as the points' box spans, plus a margin, so that cells far apart do not
     share a bucket (a long drum with a cubic table would put ~3 cells in each bucket and every
-    query would visit 3x the candidates); at most MAX_GRID_CELLS_PER_POINT cells per point."""
+    query would visit 3x the candidates); at most ``cells_per_point`` cells per point."""
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     count = max(1, points.shape[0])
     if points.shape[0] == 0:
         return 4, 4, 4
     extent = points.max(axis=0) - points.min(axis=0)
     dims = np.ceil(1.25 * extent / cell) + 2.0
-    limit = min(MAX_GRID_CELLS, max(64.0, MAX_GRID_CELLS_PER_POINT * count))
+    limit = min(MAX_GRID_CELLS, max(64.0, cells_per_point * count))
     total = float(np.prod(dims))
     if total > limit:
         dims = np.maximum(1.0, np.floor(dims * (limit / total) ** (1.0 / 3.0)))

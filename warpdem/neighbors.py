@@ -1,8 +1,9 @@
-"""Verlet neighbour lists on the host side: the cell list, the list arrays and when to rebuild.
+"""Half Verlet lists with the contacts' history, on the host side: arrays, sizes, when to rebuild.
 
-Device code: ``warpdem.kernels.neighbor_list``. The list is rebuilt on the device (under
-``wp.capture_if``) when some particle or wall sphere has moved more than half the skin since the last build,
-so a captured frame of steps never waits for the host.
+Device code: ``warpdem.kernels.neighbor_list`` (the build) and ``warpdem.kernels.contact_forces``
+(which updates the history in place). The list is rebuilt on the device (under
+``wp.capture_if``) when some particle or wall sphere has moved more than half the skin since the
+last build, so a captured frame of steps never waits for the host.
 """
 
 from __future__ import annotations
@@ -13,23 +14,37 @@ import numpy as np
 import warp as wp
 
 from .errors import SimulationError
-from .kernels.neighbor_list import bin_particles, build_neighbor_list, count_build, neighbors_moved, reset_cells, \
-    store_wall_reference, wall_spheres_moved
+from .kernels.neighbor_list import (bin_particles, count_build, count_neighbors, fill_neighbors, neighbors_moved,
+                                    reset_cells, stash_contacts, store_wall_reference, wall_spheres_moved)
 from .model import Model, hash_grid_shape
 
 DEFAULT_SKIN_FRACTION = 0.2
 """Default skin as a fraction of the smallest particle radius (LAMMPS' granular examples use
 0.1-0.3 r; larger skins rebuild less often but list more candidates)."""
+DENSE_PACKING_FRACTION = 0.64
+"""Random close packing: the densest bed the default capacity plans for."""
+DEFAULT_STASH_PER_PARTICLE = 2.5
+"""Touching pairs per particle the stash holds at first, each pair counted once (a settled
+frictional drum bed at rest has ~2.4 per grain, ~1.4 once it turns; a jammed frictionless
+packing 3): it grows when a rebuild needs more."""
+CELLS_PER_PARTICLE = 2.0
+"""Buckets of the cell list per particle at most (4 bytes each); more only spread the buckets
+of a sparse box, and the list is built every ~10-30 steps."""
+GROWTH = 1.1
+"""An overflowing array grows to this factor times what the failed build needed (and at least
+by this factor), so that a slowly filling bed does not regrow at every build."""
 
 
-def default_neighbor_capacity(model: Model, skin: float) -> int:
-    """Slots per particle: 12 for equal spheres touching, scaled by the volume of the shell the
-    skin adds and by the size spread (as ``simulation.default_contact_capacity``), plus room for
-    wall spheres; a list that overflows grows."""
+def default_entries_per_particle(model: Model, skin: float) -> float:
+    """Pair-list entries per particle at the start: the candidates a grain of a randomly close
+    packed bed has within 2 R + skin (phi ((2 R + skin) / R)^3 centres, half of them owned, the
+    other half listed by the partner), 20 % to spare, scaled up by the size spread, plus room for
+    wall spheres. The list grows when a build needs more."""
     r_min, r_max = model.min_particle_radius, model.max_particle_radius
-    touching = 12.0 * ((1.0 + r_max / r_min) / 2.0) ** 2
-    walls = 6 if model.wall_sphere_count else 0
-    return int(math.ceil(touching * ((2.0 * r_min + skin) / (2.0 * r_min)) ** 3)) + 2 + walls
+    owned = 0.5 * DENSE_PACKING_FRACTION * ((2.0 * r_min + skin) / r_min) ** 3
+    spread = (1.0 + r_max / r_min) / 2.0
+    walls = 0.5 if model.wall_sphere_count else 0.0
+    return 1.2 * owned * spread + walls
 
 
 def fit_skin(model: Model, skin: float) -> float:
@@ -42,16 +57,44 @@ def fit_skin(model: Model, skin: float) -> float:
 
 
 class NeighborList:
-    """Full Verlet lists of the particles, fixed capacity, rebuilt on the device when needed."""
+    """Half Verlet lists in variable-length rows, each entry with its contact's history."""
 
     skin: float
     """Extra distance beyond contact that the list covers, m."""
     capacity: int
-    """Slots per particle, K."""
-    count: wp.array
-    """Neighbours of each particle (<= K), int32 (N,)."""
-    neighbor: wp.array
-    """Index of each neighbour, int32 (K, N); only rows below ``count`` are meaningful."""
+    """Pair-list entries in all, E (rows share them)."""
+    stash_capacity: int
+    """Stash entries in all, S."""
+    pair_count: wp.array
+    """Entries of each particle's row, int32 (N,)."""
+    pair_first: wp.array
+    """Index of each row's first entry, int32 (N,)."""
+    pair_key: wp.array
+    """Partner key of each entry (a particle j > i, or a wall sphere), int32 (E,); rows ascend."""
+    pair_displacement: wp.array
+    """Tangential spring xi of each entry's contact, seen from the row's particle, m, vec3 (E,)
+    (zero unless it touches)."""
+    pair_touching: wp.array
+    """1 if the entry's pair touched at the last force evaluation, uint8 (E,)."""
+    wall_displacement: wp.array
+    """Tangential spring xi of each particle on each analytic wall, m, vec3 (A, N) (A: analytic
+    walls, row ``wall_history_row[w]``)."""
+    wall_touching: wp.array
+    """1 if the particle touched the analytic wall at the last force evaluation, uint8 (A, N)."""
+    wall_history_row: wp.array
+    """Row of each wall in ``wall_displacement`` (-1: a sphere wall, whose contacts are entries), int32 (W,)."""
+    stash_count: wp.array
+    """Stashed touching entries of each row during a rebuild, int32 (N,)."""
+    stash_first: wp.array
+    """Index of each row's first stash entry, int32 (N,)."""
+    stash_key: wp.array
+    """Key of each stashed contact, int32 (S,)."""
+    stash_displacement: wp.array
+    """Spring of each stashed contact, m, vec3 (S,)."""
+    stash_kept: wp.array
+    """1 while the stash holds the history of a build that overflowed and is redone, int32 (1,)."""
+    cursor: wp.array
+    """Entries handed out by the build so far: [pair list, stash], int32 (2,)."""
     reference_position: wp.array
     """Positions at the last build, m, vec3 (N,)."""
     rebuild: wp.array
@@ -63,36 +106,86 @@ class NeighborList:
     reference_wall_rotation: wp.array
     """Wall rotations at the last build, quat (W,)."""
 
-    def __init__(self, model: Model, skin: float, capacity: int | None = None):
+    def __init__(self, model: Model, skin: float, entries_per_particle: float | None = None):
         if not skin >= 0.0:
             raise SimulationError(f"neighbor_skin must be >= 0 m, got {skin!r}")
         self.model = model
         self.skin = fit_skin(model, float(skin))
-        self.capacity = default_neighbor_capacity(model, self.skin) if capacity is None else int(capacity)
         n = model.particle_count
+        per_particle = default_entries_per_particle(model, self.skin) if entries_per_particle is None \
+            else float(entries_per_particle)
+        if not per_particle > 0.0:
+            raise SimulationError(f"neighbor_capacity must be > 0 entries per particle, got {entries_per_particle!r}")
+        self.capacity = max(16, math.ceil(per_particle * n))
+        self.stash_capacity = max(16, math.ceil(DEFAULT_STASH_PER_PARTICLE * n))
         # Cells as wide as the largest query distance: a query spans at most 3 cells per axis.
         self.cell_width = 2.0 * model.max_particle_radius + self.skin
         extent = np.concatenate([model.initial["position"], model.wall_sphere_position.numpy().reshape(-1, 3)])
-        self.cell_dims = tuple(max(3, d) for d in hash_grid_shape(extent, self.cell_width))
+        cells_per_point = CELLS_PER_PARTICLE * max(1, n) / max(1, len(extent))  # (the box spans the wall spheres too)
+        self.cell_dims = tuple(max(3, d) for d in hash_grid_shape(extent, self.cell_width, cells_per_point))
         """Buckets of the cell list per axis (cells wrap onto them modulo these)."""
+        rows = np.full(model.wall_count, -1, dtype=np.int32)
+        analytic = [w for w, wall in enumerate(model.walls) if wall.kind != "spheres"]
+        rows[analytic] = np.arange(len(analytic), dtype=np.int32)
         with wp.ScopedDevice(model.device):
             self.cell_head = wp.zeros(int(np.prod(self.cell_dims)), dtype=wp.int32)
             """First particle of each bucket's list (-1: empty), int32 (buckets,)."""
             self.cell_next = wp.zeros(n, dtype=wp.int32)
             """Next particle in the same bucket (-1: last), int32 (N,)."""
-            self.count = wp.zeros(n, dtype=wp.int32)
-            self.neighbor = wp.zeros((self.capacity, n), dtype=wp.int32)
+            self.pair_count = wp.zeros(n, dtype=wp.int32)
+            self.pair_first = wp.zeros(n, dtype=wp.int32)
+            self._allocate_entries(self.capacity)
+            self.wall_history_row = wp.array(rows, dtype=wp.int32)
+            self.wall_displacement = wp.zeros((len(analytic), n), dtype=wp.vec3)
+            self.wall_touching = wp.zeros((len(analytic), n), dtype=wp.uint8)
+            self.stash_count = wp.zeros(n, dtype=wp.int32)
+            self.stash_first = wp.zeros(n, dtype=wp.int32)
+            self._allocate_stash(self.stash_capacity)
+            self.stash_kept = wp.zeros(1, dtype=wp.int32)
+            self.cursor = wp.zeros(2, dtype=wp.int32)
             self.reference_position = wp.zeros(n, dtype=wp.vec3)
             self.rebuild = wp.ones(1, dtype=wp.int32)
             self.builds = wp.zeros(1, dtype=wp.int32)
             self.reference_wall_center = wp.zeros(model.wall_count, dtype=wp.vec3)
             self.reference_wall_rotation = wp.zeros(model.wall_count, dtype=wp.quat)
 
-    def grow(self, capacity: int) -> None:
-        """Reallocate with ``capacity`` slots; the next update rebuilds."""
-        m = self.model
+    def _allocate_entries(self, capacity: int) -> None:
         self.capacity = int(capacity)
-        self.neighbor = wp.zeros((self.capacity, m.particle_count), dtype=wp.int32, device=m.device)
+        with wp.ScopedDevice(self.model.device):
+            self.pair_key = wp.zeros(self.capacity, dtype=wp.int32)
+            self.pair_displacement = wp.zeros(self.capacity, dtype=wp.vec3)
+            self.pair_touching = wp.zeros(self.capacity, dtype=wp.uint8)
+
+    def _allocate_stash(self, capacity: int) -> None:
+        self.stash_capacity = int(capacity)
+        with wp.ScopedDevice(self.model.device):
+            self.stash_key = wp.zeros(self.stash_capacity, dtype=wp.int32)
+            self.stash_displacement = wp.zeros(self.stash_capacity, dtype=wp.vec3)
+
+    @property
+    def entries_per_particle(self) -> float:
+        return self.capacity / max(1, self.model.particle_count)
+
+    def grow_entries(self, required: int) -> None:
+        """After a build that ran out of entries: more entries; the stash (which holds all the
+        history) is kept for the redone build."""
+        self._allocate_entries(math.ceil(GROWTH * max(int(required), self.capacity)))
+        self.stash_kept.fill_(1)
+        self.request_rebuild()
+
+    def grow_stash(self, required: int) -> None:
+        """After a build whose stash ran out (the live list is intact): a larger stash."""
+        self._allocate_stash(math.ceil(GROWTH * max(int(required), self.stash_capacity)))
+        self.request_rebuild()
+
+    def reserve(self, entries: int | None = None, stash: int | None = None) -> None:
+        """Reallocate the entries and/or the stash at exactly these sizes (history dropped; for
+        a fresh simulation, e.g. tests of the growth path). The next update rebuilds."""
+        if entries is not None:
+            self._allocate_entries(max(1, int(entries)))
+            self.pair_count.zero_()
+        if stash is not None:
+            self._allocate_stash(max(1, int(stash)))
         self.request_rebuild()
 
     def request_rebuild(self) -> None:
@@ -115,25 +208,102 @@ class NeighborList:
                       wall_rotation=wall_rotation, status=status)
 
     def _build(self, position: wp.array, wall_center: wp.array, wall_rotation: wp.array, status: wp.array) -> None:
-        m = self.model
+        m, n = self.model, self.model.particle_count
         cells = (1.0 / self.cell_width, *self.cell_dims)
+        geometry = [m.particle_radius, m.wall_kind, m.wall_center_initial, m.wall_sphere_grid, m.wall_sphere_first,
+                    m.wall_sphere_max_radius, m.wall_sphere_position, m.wall_sphere_radius, m.wall_sphere_wall]
+        search = [*cells, m.max_particle_radius, self.skin, wp.vec3(*m.periodic_origin), wp.vec3(*m.periodic_axis),
+                  m.periodic_length]
+        self.cursor.zero_()
+        wp.launch(stash_contacts, n,
+                  inputs=[self.pair_count, self.pair_first, self.pair_key, self.pair_displacement, self.pair_touching,
+                          self.stash_kept],
+                  outputs=[self.cursor, self.stash_count, self.stash_first, self.stash_key, self.stash_displacement,
+                           status], device=m.device)
         wp.launch(reset_cells, self.cell_head.shape[0], outputs=[self.cell_head], device=m.device)
-        wp.launch(bin_particles, m.particle_count, inputs=[position, *cells], outputs=[self.cell_head, self.cell_next],
+        wp.launch(bin_particles, n, inputs=[position, *cells], outputs=[self.cell_head, self.cell_next],
                   device=m.device)
-        wp.launch(build_neighbor_list, m.particle_count,
-                  inputs=[m.particle_radius, m.wall_kind, m.wall_center_initial, m.wall_sphere_grid,
-                          m.wall_sphere_first, m.wall_sphere_max_radius, m.wall_sphere_position, m.wall_sphere_radius,
-                          self.cell_head, self.cell_next, position, wall_center, wall_rotation, *cells,
-                          m.max_particle_radius, self.skin,
-                          wp.vec3(*m.periodic_origin), wp.vec3(*m.periodic_axis), m.periodic_length],
-                  outputs=[self.count, self.neighbor, self.reference_position, status], device=m.device)
+        cells_and_poses = [self.cell_head, self.cell_next, position, wall_center, wall_rotation]
+        stash = [self.stash_count, self.stash_first, self.stash_key]
+        wp.launch(count_neighbors, n, inputs=[*geometry, *cells_and_poses, *stash, self.pair_key, *search],
+                  outputs=[self.cursor, self.pair_count, self.pair_first, self.reference_position, status],
+                  device=m.device)
+        wp.launch(fill_neighbors, n,
+                  inputs=[*geometry, *cells_and_poses, self.pair_first, *stash, self.stash_displacement, *search],
+                  outputs=[self.pair_count, self.pair_key, self.pair_displacement, self.pair_touching, status],
+                  device=m.device)
         if m.wall_count:
             wp.launch(store_wall_reference, m.wall_count, inputs=[wall_center, wall_rotation],
                       outputs=[self.reference_wall_center, self.reference_wall_rotation], device=m.device)
+        # (a build that halted is redone from the start: the host raises ``rebuild`` again)
         self.rebuild.zero_()
+        self.stash_kept.zero_()
         wp.launch(count_build, 1, outputs=[self.builds], device=m.device)
 
+    # --- host views ------------------------------------------------------------------------------
+    def contacts(self, particle: int) -> dict[int, np.ndarray]:
+        """{partner key: xi (m, float64)} of the contacts ``particle`` touched at the last force
+        evaluation, seen from it (a pair listed by its partner gives -xi, the partner's key i)."""
+        count, first = self.pair_count.numpy(), self.pair_first.numpy()
+        key, xi, touching = self.pair_key.numpy(), self.pair_displacement.numpy(), self.pair_touching.numpy()
+        found: dict[int, np.ndarray] = {}
+        for owner in range(self.model.particle_count):
+            for e in range(first[owner], first[owner] + count[owner]):
+                if not touching[e]:
+                    continue
+                if owner == particle:
+                    found[int(key[e])] = xi[e].astype(np.float64)
+                elif key[e] == particle:
+                    found[owner] = -xi[e].astype(np.float64)
+        rows = self.wall_history_row.numpy()
+        wall_xi, wall_touching = self.wall_displacement.numpy(), self.wall_touching.numpy()
+        for w, row in enumerate(rows):
+            if row >= 0 and wall_touching[row, particle]:
+                found[-(1 + w)] = wall_xi[row, particle].astype(np.float64)
+        return dict(sorted(found.items()))
+
+    def contact_counts(self) -> np.ndarray:
+        """Contacts (particles and walls) each particle touched at the last force evaluation, (N,)."""
+        n = self.model.particle_count
+        count, first = self.pair_count.numpy(), self.pair_first.numpy()
+        key, touching = self.pair_key.numpy(), self.pair_touching.numpy().astype(bool)
+        owner = np.repeat(np.arange(n), count)
+        row_start = np.repeat(np.cumsum(count) - count, count)  # where each row begins in the concatenation
+        entries = np.repeat(first, count) + (np.arange(owner.size) - row_start)
+        touched = entries[touching[entries]]
+        owners = owner[touching[entries]]
+        counts = np.bincount(owners, minlength=n)
+        partners = key[touched]
+        counts += np.bincount(partners[partners >= 0], minlength=n)
+        counts += self.wall_touching.numpy().astype(np.int64).sum(axis=0) if self.wall_touching.shape[0] else 0
+        return counts
+
+    def arrays(self) -> dict[str, wp.array]:
+        """The arrays a checkpoint saves (the list with its history); the cell list and the stash
+        are scratch of the build."""
+        return dict(pair_count=self.pair_count, pair_first=self.pair_first, pair_key=self.pair_key,
+                    pair_displacement=self.pair_displacement, pair_touching=self.pair_touching,
+                    wall_displacement=self.wall_displacement, wall_touching=self.wall_touching)
+
+    def restore(self, saved: dict[str, np.ndarray]) -> None:
+        """Put a checkpoint's list and history back; the next update rebuilds around the restored
+        positions and takes the history over."""
+        entries = len(saved["pair_key"])
+        if entries > self.capacity:
+            self._allocate_entries(entries)
+        for name, array in self.arrays().items():
+            value = np.asarray(saved[name])
+            if name in ("pair_key", "pair_displacement", "pair_touching"):
+                padded = np.zeros((self.capacity, *value.shape[1:]), dtype=value.dtype)
+                padded[:entries] = value
+                value = padded
+            array.assign(value)
+        self.request_rebuild()
+
     def nbytes(self) -> int:
-        arrays = (self.count, self.neighbor, self.reference_position, self.rebuild, self.builds,
-                  self.reference_wall_center, self.reference_wall_rotation, self.cell_head, self.cell_next)
+        arrays = (self.pair_count, self.pair_first, self.pair_key, self.pair_displacement, self.pair_touching,
+                  self.wall_displacement, self.wall_touching, self.wall_history_row, self.stash_count,
+                  self.stash_first, self.stash_key, self.stash_displacement, self.stash_kept, self.cursor,
+                  self.reference_position, self.rebuild, self.builds, self.reference_wall_center,
+                  self.reference_wall_rotation, self.cell_head, self.cell_next)
         return int(sum(a.capacity for a in arrays))

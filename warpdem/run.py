@@ -65,8 +65,8 @@ def simulation_for(scene: Scene, model) -> Simulation:
     """The scene's ``[simulation]`` settings applied to a finalized model."""
     settings = scene.settings
     return Simulation(model, integrator=settings.integrator, dt=settings.dt,
-                      min_steps_per_contact=settings.min_steps_per_contact, contact_capacity=settings.contact_capacity,
-                      max_contact_capacity=settings.max_contact_capacity, neighbor_skin=settings.neighbor_skin)
+                      min_steps_per_contact=settings.min_steps_per_contact, neighbor_skin=settings.neighbor_skin,
+                      neighbor_capacity=settings.neighbor_capacity, max_neighbors=settings.max_neighbors)
 
 
 def run_summary(scene: Scene, sim: Simulation, warp_device, wall_seconds: float) -> dict:
@@ -80,9 +80,9 @@ def run_summary(scene: Scene, sim: Simulation, warp_device, wall_seconds: float)
         contact_time_pair=sim.contact_time.description, time_step_limited_by=sim.time_step.limited_by,
         simulated_time=sim.time, device=describe_device(warp_device), wall_seconds=wall_seconds,
         particle_steps_per_second=model.particle_count * sim.step_count / max(wall_seconds, 1e-12),
-        contact_capacity=sim.contact_capacity,
-        contact_capacity_growths=[dict(step=s, old=o, new=n) for s, o, n in sim.capacity_growths],
-        neighbor_skin=sim.neighbors.skin, neighbor_capacity=sim.neighbors.capacity,
+        neighbor_skin=sim.neighbors.skin, neighbor_entries=sim.neighbors.capacity,
+        stash_entries=sim.neighbors.stash_capacity,
+        list_growths=[dict(step=s, array=a, old=o, new=n) for s, a, o, n in sim.capacity_growths],
         neighbor_list_builds=int(sim.neighbors.builds.numpy()[0]),
     )
 

@@ -3,8 +3,8 @@
 A scene file has these tables (units SI; see README "Scene-file reference"):
 
     [simulation]        device, integrator, dt, min_steps_per_contact, gravity, duration,
-                        output_interval, seed, contact_capacity, max_contact_capacity,
-                        neighbor_skin
+                        output_interval, seed, neighbor_skin, neighbor_capacity,
+                        max_neighbors
     [materials.NAME]    density, normal_stiffness | youngs_modulus, tangential_stiffness |
                         poisson_ratio, restitution | normal_damping, tangential_damping,
                         friction, clip_normal_force
@@ -44,7 +44,7 @@ else:  # pragma: no cover - Python 3.10
 
 TOP_LEVEL_KEYS = ("simulation", "materials", "material_pairs", "particles", "lattices", "walls", "drum", "stages")
 SIMULATION_KEYS = ("device", "integrator", "dt", "min_steps_per_contact", "gravity", "duration", "output_interval",
-                   "seed", "contact_capacity", "max_contact_capacity", "neighbor_skin", "fps", "checkpoint_interval", "usd")
+                   "seed", "neighbor_capacity", "max_neighbors", "neighbor_skin", "fps", "checkpoint_interval", "usd")
 DRUM_KEYS = ("radius", "length", "center", "axis", "rpm", "froude", "material", "wall", "wall_sphere_radius", "ends",
              "end_caps_rotate", "fill_fraction", "packing_fraction", "fraction_basis", "initial_speed", "species")
 SPECIES_KEYS = ("name", "diameter", "fraction", "material", "color")
@@ -77,8 +77,10 @@ class RunSettings:
     output_interval: float = 0.0
     """Simulated time between energy.csv rows, s (0: 100 rows over the duration)."""
     seed: int = 0
-    contact_capacity: int | None = None
-    max_contact_capacity: int = 256
+    neighbor_capacity: float | None = None
+    """Neighbour-list entries per particle at the start (None: from the packing; grows when needed)."""
+    max_neighbors: float = 256.0
+    """Entries per particle past which the run stops instead of growing its lists."""
     neighbor_skin: float | str = "auto"
     """Verlet-list skin, m, or "auto" (0.2 x the smallest radius)."""
     fps: float = 0.0
@@ -107,6 +109,13 @@ class Stage:
     revolutions: float | None = None
     duration: float | None = None
     """rotate: simulated time, s (or from revolutions)."""
+
+    def kinetic_energy_threshold(self, peak: float) -> float:
+        """settle: the kinetic energy (J) below which the bed counts as settled, given the
+        stage's peak so far (J)."""
+        if self.kinetic_energy_below is not None:
+            return self.kinetic_energy_below
+        return self.relative_kinetic_energy_below * peak
 
 
 @dataclass
@@ -363,9 +372,9 @@ def _settings(sim: dict, staged: bool = False) -> RunSettings:
         s.output_interval = schema.positive(sim["output_interval"], key + "output_interval", "s")
     if "seed" in sim:
         s.seed = schema.integer(sim["seed"], key + "seed", low=0, allowed="an integer >= 0")
-    if "contact_capacity" in sim:
-        s.contact_capacity = schema.integer(sim["contact_capacity"], key + "contact_capacity", low=1,
-                                            allowed="an integer >= 1 (contact slots per particle)")
+    if "neighbor_capacity" in sim and sim["neighbor_capacity"] != "auto":
+        s.neighbor_capacity = schema.positive(sim["neighbor_capacity"], key + "neighbor_capacity",
+                                              "list entries per particle")
     if "fps" in sim:
         s.fps = schema.positive(sim["fps"], key + "fps", "frames per simulated second")
     if "checkpoint_interval" in sim:
@@ -373,9 +382,8 @@ def _settings(sim: dict, staged: bool = False) -> RunSettings:
                                                 "s of wall time")
     if "usd" in sim:
         s.usd = schema.boolean(sim["usd"], key + "usd")
-    if "max_contact_capacity" in sim:
-        s.max_contact_capacity = schema.integer(sim["max_contact_capacity"], key + "max_contact_capacity", low=1,
-                                                allowed="an integer >= 1")
+    if "max_neighbors" in sim:
+        s.max_neighbors = schema.positive(sim["max_neighbors"], key + "max_neighbors", "list entries per particle")
     if "neighbor_skin" in sim and sim["neighbor_skin"] != "auto":
         s.neighbor_skin = schema.number(sim["neighbor_skin"], key + "neighbor_skin", low=0.0,
                                         allowed='"auto" or a distance >= 0 m')

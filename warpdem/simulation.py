@@ -1,16 +1,16 @@
-"""A simulation: model + state + contact tables + integrator, stepped on the device.
+"""A simulation: model + state + neighbour lists with contact history + integrator, on the device.
 
     model = builder.finalize("cuda")
     sim = Simulation(model, integrator="gear5", dt="auto")
     sim.step(1000)                 # no host synchronisation inside; one check at the end
     totals = sim.measure()         # energies and contact counts
 
-A step launches, in order: wall poses, ``predict``, the hash-grid build, contact forces,
-``correct``, and the clock. None of them waits for the device, so on CUDA a run of steps is
-captured once as a graph and replayed. Kernels record problems in a device-side status array
-and every later kernel returns at once; ``step`` reads it once at the end. A contact-table
-overflow then grows the table and redoes the halted step (its state was left untouched); a
-non-finite state stops the run with a clear message.
+A step launches, in order: wall poses, ``predict``, the neighbour-list check (and rebuild,
+decided on the device), contact forces, ``correct``, and the clock. None of them waits for the
+device, so on CUDA a run of steps is captured once as a graph and replayed. Kernels record
+problems in a device-side status array and every later kernel returns at once; ``step`` reads
+it once at the end. A list rebuild that ran out of entries then grows the list and redoes the
+halted step (its state was left untouched); a non-finite state stops the run with a clear message.
 """
 
 from __future__ import annotations
@@ -21,35 +21,21 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .contacts import Contacts
 from .errors import SimulationError
 from .forces import ContactForces
 from .neighbors import DEFAULT_SKIN_FRACTION
 from .integrators import EvaluationState, make_integrator
 from .kernels import clock, contact_forces, diagnostics, neighbor_list, periodic, wall_motion
-from .kernels.status import HALT_CONTACT_OVERFLOW, HALT_NEIGHBOR_OVERFLOW, HALT_NON_FINITE, STATUS_HALT, \
-    STATUS_PARTICLE, STATUS_REQUIRED_CAPACITY, STATUS_REQUIRED_NEIGHBORS, STATUS_SIZE
+from .kernels.status import HALT_NEIGHBOR_OVERFLOW, HALT_NON_FINITE, HALT_STASH_OVERFLOW, STATUS_HALT, \
+    STATUS_PARTICLE, STATUS_REQUIRED_NEIGHBORS, STATUS_REQUIRED_STASH, STATUS_SIZE
 from .model import Model
 from .state import State
 from .timestep import DEFAULT_STEPS_PER_CONTACT, TimeStep, choose_time_step, contact_kinds, shortest_contact
 
-DEFAULT_MAX_CONTACT_CAPACITY = 256
-"""Slots per particle beyond which a run stops instead of growing its contact table."""
+DEFAULT_MAX_NEIGHBORS = 256
+"""Mean pair-list entries per particle beyond which a run stops instead of growing its lists."""
 GRAPH_STEPS = 500
 """Steps per captured CUDA graph; longer runs replay it."""
-
-
-def default_contact_capacity(model: Model) -> int:
-    """Slots per particle: 12 for equal spheres (their kissing number), more for a size spread.
-
-    A sphere of radius R can touch about 12 ((R + r) / 2r)^2 spheres of radius r; walls add up
-    to three analytic contacts (a corner) and a few wall spheres.
-    """
-    ratio = model.max_particle_radius / model.min_particle_radius
-    slots = math.ceil(12.0 * ((1.0 + ratio) / 2.0) ** 2)
-    analytic = sum(1 for w in model.walls if w.kind != "spheres")
-    slots += min(3, analytic) + (4 if model.wall_sphere_count else 0)
-    return int(min(DEFAULT_MAX_CONTACT_CAPACITY, slots))
 
 
 @dataclass(frozen=True)
@@ -90,10 +76,10 @@ class Simulation:
     """Steps a :class:`~warpdem.model.Model` with one integrator and a fixed time step."""
 
     def __init__(self, model: Model, integrator: str = "gear5", dt="auto",
-                 min_steps_per_contact: float = DEFAULT_STEPS_PER_CONTACT, contact_capacity: int | None = None,
-                 max_contact_capacity: int = DEFAULT_MAX_CONTACT_CAPACITY, use_cuda_graph: bool | None = None,
+                 min_steps_per_contact: float = DEFAULT_STEPS_PER_CONTACT, use_cuda_graph: bool | None = None,
                  graph_steps: int = GRAPH_STEPS, event_correction: bool = True, neighbor_skin="auto",
-                 neighbor_capacity: int | None = None, check_time_step: bool = True):
+                 neighbor_capacity: float | None = None, max_neighbors: float = DEFAULT_MAX_NEIGHBORS,
+                 check_time_step: bool = True):
         self.model = model
         self.device = model.device
         self.integrator = make_integrator(integrator)
@@ -116,21 +102,16 @@ class Simulation:
         self.forces = ContactForces(model, neighbor_skin, neighbor_capacity)
         self.neighbors = self.forces.neighbors
         """The Verlet lists (skin, capacity, builds so far)."""
-        capacity = default_contact_capacity(model) if contact_capacity is None else int(contact_capacity)
-        if capacity < 1:
-            raise SimulationError(f"contact_capacity must be >= 1, got {capacity}")
-        self.max_contact_capacity = max(int(max_contact_capacity), capacity)
-        self.contacts = [Contacts(n, capacity, self.device), Contacts(n, capacity, self.device)]
-        self.current = 0
-        """Index into ``contacts`` of the table that holds the history of the last step."""
+        self.max_neighbors = float(max_neighbors)
+        """Mean list entries per particle past which a growing list stops the run instead."""
         self.status = wp.zeros(STATUS_SIZE, dtype=wp.int32, device=self.device)
         self.step_count = 0
         """Completed steps (host copy of ``state.step``)."""
-        self.capacity_growths: list[tuple[int, int, int]] = []
-        """(step, old capacity, new capacity) of each growth of the contact table."""
+        self.capacity_growths: list[tuple[int, str, int, int]] = []
+        """(step, "entries" or "stash", old capacity, new capacity) of each growth of the lists."""
         self.use_cuda_graph = self.device.is_cuda if use_cuda_graph is None else bool(use_cuda_graph and self.device.is_cuda)
         self.graph_steps = max(1, int(graph_steps))
-        self._graphs: dict[tuple[int, int], object] = {}
+        self._graphs: dict[int, object] = {}
         self._totals = wp.zeros(diagnostics.TOTAL_COUNT, dtype=wp.float64, device=self.device)
         self.integrator.start(self)
 
@@ -140,22 +121,22 @@ class Simulation:
         """Simulated time, s (reads the device)."""
         return float(self.state.time.numpy()[0])
 
-    @property
-    def contact_capacity(self) -> int:
-        return self.contacts[0].capacity
+    def contacts(self, particle: int) -> dict[int, np.ndarray]:
+        """{partner key: tangential spring xi (m)} of the contacts ``particle`` touched at the
+        last step, seen from it (keys: ``warpdem.kernels.contact_forces``)."""
+        return self.neighbors.contacts(particle)
 
-    @property
-    def current_contacts(self) -> Contacts:
-        return self.contacts[self.current]
+    def contact_counts(self) -> np.ndarray:
+        """Contacts (with particles and walls) of each particle at the last step, int (N,)."""
+        return self.neighbors.contact_counts()
 
     # --- one step ------------------------------------------------------------------------------
-    def _launch_step(self, current: int) -> None:
-        """Launch one step reading contact table ``current`` and writing the other. No sync."""
+    def _launch_step(self) -> None:
+        """Launch one step. No sync."""
         state, evaluation, dt = self.state, self.evaluation, self.dt
         self.integrator.predict(state, evaluation, dt, self.status)
         self.forces.evaluate(evaluation.position, evaluation.velocity, evaluation.angular_velocity, state,
-                             self.integrator.evaluation_time_offset * dt, self.contacts[current],
-                             self.contacts[1 - current], dt, self.status,
+                             self.integrator.evaluation_time_offset * dt, dt, self.status,
                              transition_weight=self.transition_weight)
         self.integrator.correct(self.model, state, self.forces.force, self.forces.torque, dt, self.status)
         if self.model.is_periodic:
@@ -167,43 +148,37 @@ class Simulation:
                   device=self.device)
 
     def _launch_steps(self, count: int) -> None:
-        current = self.current
         if not self.use_cuda_graph:
             for _ in range(count):
-                self._launch_step(current)
-                current = 1 - current
+                self._launch_step()
             return
-        for current, chunk in self._graph_chunks(current, count):
-            wp.capture_launch(self._graph(current, chunk))
+        for chunk in self._graph_chunks(count):
+            wp.capture_launch(self._graph(chunk))
 
-    def _graph_chunks(self, current: int, count: int):
-        """(table parity, steps) of each graph replay of ``count`` steps starting at ``current``."""
+    def _graph_chunks(self, count: int):
+        """Steps of each graph replay of ``count`` steps."""
         while count > 0:
             chunk = min(count, self.graph_steps)
-            yield current, chunk
-            current = (current + chunk) % 2
+            yield chunk
             count -= chunk
 
-    def _graph(self, current: int, chunk: int):
-        """The captured graph of ``chunk`` steps starting from table ``current`` (captured once)."""
-        key = (current, chunk)
-        if key not in self._graphs:
+    def _graph(self, chunk: int):
+        """The captured graph of ``chunk`` steps (captured once)."""
+        if chunk not in self._graphs:
             self._load_modules()
             with wp.ScopedCapture(device=self.device) as capture:
-                parity = current
                 for _ in range(chunk):
-                    self._launch_step(parity)
-                    parity = 1 - parity
-            self._graphs[key] = capture.graph
-        return self._graphs[key]
+                    self._launch_step()
+            self._graphs[chunk] = capture.graph
+        return self._graphs[chunk]
 
     def prepare(self, steps: int) -> None:
         """Compile the kernels and capture the CUDA graphs that ``step(steps)`` will replay, without
         stepping (benchmarks call it so that their clock sees replays only)."""
         self._load_modules()
         if self.use_cuda_graph:
-            for current, chunk in self._graph_chunks(self.current, int(steps)):
-                self._graph(current, chunk)
+            for chunk in self._graph_chunks(int(steps)):
+                self._graph(chunk)
 
     def _load_modules(self) -> None:
         for module in (*self.integrator.modules, contact_forces, neighbor_list, wall_motion, clock, periodic):
@@ -226,10 +201,9 @@ class Simulation:
 
     def _completed(self, steps: int) -> None:
         self.step_count += steps
-        self.current = (self.current + steps) % 2
 
     def _recover(self, status: np.ndarray) -> None:
-        """Grow the contact table after an overflow (the step is then redone), or stop."""
+        """Grow the neighbour lists or their stash after an overflow (the step is then redone), or stop."""
         code = int(status[STATUS_HALT])
         particle = int(status[STATUS_PARTICLE])
         label = self.model.builder.particle_label(particle)
@@ -238,40 +212,27 @@ class Simulation:
                 f"{label} got a non-finite position or velocity at step {self.step_count + 1} "
                 f"(t = {self.time:.6g} s): the time step ({self.dt:.3g} s, {self.steps_per_contact:.1f} steps per "
                 f"contact) is too large for the contact stiffness, or particles started far inside each other or a wall")
+        lists = self.neighbors
         if code == HALT_NEIGHBOR_OVERFLOW:
             required = int(status[STATUS_REQUIRED_NEIGHBORS])
-            if required > self.max_contact_capacity * 4:
+            if required > self.max_neighbors * self.model.particle_count:
                 raise SimulationError(
-                    f"{label} has {required} neighbours within the skin ({self.neighbors.skin:.3g} m) at step "
-                    f"{self.step_count + 1}: spheres are packed far closer than contacts allow (time step too large, "
-                    f"stiffness too low) or the skin is far larger than the particles")
-            self.neighbors.grow(max(required, math.ceil(1.25 * self.neighbors.capacity)))
-            self._graphs.clear()
-            self.status.zero_()
-            return
-        if code != HALT_CONTACT_OVERFLOW:
+                    f"the neighbour lists need {required} entries ({required / self.model.particle_count:.1f} per "
+                    f"particle, {label} among them) at step {self.step_count + 1}, more than max_neighbors = "
+                    f"{self.max_neighbors:g} per particle: spheres are packed far closer than contacts allow (time "
+                    f"step too large, stiffness too low) or the skin ({lists.skin:.3g} m) is far larger than the "
+                    f"particles")
+            old = lists.capacity
+            lists.grow_entries(required)
+            self.capacity_growths.append((self.step_count, "entries", old, lists.capacity))
+        elif code == HALT_STASH_OVERFLOW:
+            old = lists.stash_capacity
+            lists.grow_stash(int(status[STATUS_REQUIRED_STASH]))
+            self.capacity_growths.append((self.step_count, "stash", old, lists.stash_capacity))
+        else:
             raise SimulationError(f"the device reported an unknown halt code {code}")
-        required = int(status[STATUS_REQUIRED_CAPACITY])
-        old = self.contact_capacity
-        new = max(required, math.ceil(1.5 * old))
-        if required > self.max_contact_capacity:
-            raise SimulationError(
-                f"{label} has {required} simultaneous contacts at step {self.step_count + 1}, more than "
-                f"max_contact_capacity = {self.max_contact_capacity}: spheres overlap far more than contacts should "
-                f"(time step too large, stiffness too low, or a huge size ratio); raise simulation.max_contact_capacity "
-                f"if this is intended")
-        self.grow_contacts(min(new, self.max_contact_capacity))
-        self.status.zero_()
-
-    def grow_contacts(self, capacity: int) -> None:
-        """Reallocate both contact tables with ``capacity`` slots, keeping the current history."""
-        old = self.contact_capacity
-        n = self.model.particle_count
-        fresh = [Contacts(n, capacity, self.device), Contacts(n, capacity, self.device)]
-        fresh[self.current].copy_from(self.contacts[self.current])
-        self.contacts = fresh
         self._graphs.clear()
-        self.capacity_growths.append((self.step_count, old, capacity))
+        self.status.zero_()
 
     # --- wall motion -----------------------------------------------------------------------------
     def set_wall_motion(self, wall: int, velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0)) -> None:
@@ -293,43 +254,40 @@ class Simulation:
 
     # --- evaluations outside the step loop -------------------------------------------------------
     def evaluate_now(self, position, velocity, angular_velocity, time_offset: float, history_dt: float,
-                     compute_energy: bool = False) -> Contacts:
-        """Forces at a given state into ``forces``, the history written to the spare table.
+                     totals: wp.array | None = None) -> None:
+        """Forces at a given state into ``forces``; the contacts' history is read, not changed.
 
-        The current history is left as it is; a contact overflow grows the tables and retries.
+        ``totals``: see ``ContactForces.evaluate``. A list overflow grows the lists and retries.
         """
         while True:
-            spare = self.contacts[1 - self.current]
-            self.forces.evaluate(position, velocity, angular_velocity, self.state, time_offset,
-                                 self.contacts[self.current], spare, history_dt, self.status,
-                                 compute_energy=compute_energy)
+            self.forces.evaluate(position, velocity, angular_velocity, self.state, time_offset, history_dt,
+                                 self.status, store_history=False, totals=totals)
             status = self.status.numpy()
             if status[STATUS_HALT] == 0:
-                return spare
+                return
             self._recover(status)
 
     def measure(self) -> Totals:
         """Energies and contact counts of the current state."""
         state = self.state
-        contacts = self.evaluate_now(state.position, state.velocity, state.angular_velocity, 0.0, 0.0,
-                                     compute_energy=True)
-        self._totals.zero_()
         m = self.model
+        self._totals.zero_()
+        self.evaluate_now(state.position, state.velocity, state.angular_velocity, 0.0, 0.0, totals=self._totals)
         wp.launch(diagnostics.accumulate_totals, m.particle_count,
                   inputs=[m.particle_mass, m.particle_inertia, state.position, state.velocity, state.angular_velocity,
-                          self.forces.elastic_energy, contacts.count, contacts.partner, wp.vec3(*m.gravity)],
+                          wp.vec3(*m.gravity)],
                   outputs=[self._totals], device=self.device)
         t = self._totals.numpy()
         return Totals(time=self.time, step=self.step_count,
                       kinetic_translational=float(t[0]), kinetic_rotational=float(t[1]), potential_gravity=float(t[2]),
-                      elastic=float(t[3]), particle_contacts=int(round(t[4] / 2)), wall_contacts=int(round(t[5])))
+                      elastic=float(t[3]), particle_contacts=int(round(t[4])), wall_contacts=int(round(t[5])))
 
     # --- memory ----------------------------------------------------------------------------------
     def memory_report(self) -> dict:
         """Bytes of the device arrays by component, and per particle.
 
-        ``neighbor_lists`` includes the hash grid, estimated from its layout (see
-        ``NeighborList.nbytes``); everything else is the arrays' own sizes.
+        ``neighbor_lists`` holds the lists with the contacts' history, the stash and the cell list
+        (``NeighborList.nbytes``); every part is the arrays' own sizes.
         """
         def size(objects) -> int:
             return int(sum(getattr(o, "capacity", 0) for o in objects if isinstance(o, wp.array)))
@@ -337,14 +295,13 @@ class Simulation:
         m, n = self.model, self.model.particle_count
         model = size(vars(m).values())
         state = self.state.nbytes()
-        contacts = sum(c.nbytes() for c in self.contacts)
         forces = size(vars(self.forces).values())
         evaluation = size(vars(self.evaluation).values())
-        parts = dict(model=model, state=state, contacts=contacts, forces=forces, evaluation_state=evaluation,
+        parts = dict(model=model, state=state, forces=forces, evaluation_state=evaluation,
                      neighbor_lists=self.neighbors.nbytes())
         total = sum(parts.values())
-        return dict(parts, total=total, bytes_per_particle=total / max(n, 1), contact_capacity=self.contact_capacity,
-                    neighbor_capacity=self.neighbors.capacity)
+        return dict(parts, total=total, bytes_per_particle=total / max(n, 1),
+                    neighbor_entries=self.neighbors.capacity, stash_entries=self.neighbors.stash_capacity)
 
     # --- host copies ---------------------------------------------------------------------------
     def particle_state(self) -> dict[str, np.ndarray]:

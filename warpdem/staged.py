@@ -235,8 +235,7 @@ class StagedRun:
                     if stage.kind == "rotate":
                         done = sim.step_count >= end_step
                     else:
-                        threshold = stage.kinetic_energy_below if stage.kinetic_energy_below is not None \
-                            else stage.relative_kinetic_energy_below * self.stage_peak
+                        threshold = stage.kinetic_energy_threshold(self.stage_peak)
                         if elapsed >= stage.min_duration and ke < threshold:
                             done = True
                         elif elapsed >= stage.max_duration:
