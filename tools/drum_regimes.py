@@ -52,6 +52,15 @@ COLORS = dict(slumping="tab:purple", rolling="tab:blue", cascading="tab:green", 
               centrifuging="tab:red", slipping="tab:gray")
 
 
+def _shown(path) -> str:
+    """A scene path as the report shows it: relative to the project when inside it."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        return str(Path(path).resolve().relative_to(root))
+    except ValueError:
+        return str(path)
+
+
 def run_point(scene_path, overrides, tile, froude: float, args, log) -> tuple[dict, dict]:
     scene = load_scene(scene_path, overrides)
     tile_particles(scene, tile)
@@ -87,19 +96,27 @@ def run_point(scene_path, overrides, tile, froude: float, args, log) -> tuple[di
         f"flying {row['free_flight_share']:.3f}  thrown {row['thrown_share']:.3f}  carried {row['carried_share']:.3f}  {row['wall_seconds']:.0f} s")
     picture = dict(position=last["position"], speed=np.linalg.norm(last["velocity"], axis=1), radius=radii,
                    omega=omega, regime=regime)
+    row["series"] = {key: [s[key] for s in snapshots] for key in ("angle", "surface_speed", "thickness",
+                                                                  "free_flight_share", "thrown_share", "carried_share")}
     return row, picture
 
 
-def _mellmann_strip(ax, y, height) -> None:
-    for name, (low, high) in MELLMANN_FROUDE_RANGES.items():
-        ax.barh(y, min(high, 1e3) - max(low, 1e-6), left=max(low, 1e-6), height=height, color=COLORS[name], alpha=0.35)
-        ax.text(math.sqrt(max(low, 1e-6) * min(high, 10.0)), y, name, ha="center", va="center", fontsize=7)
+def _mellmann_rows(ax) -> list[str]:
+    """Mellmann's ranges, one row each (they overlap); returns the row labels, bottom up."""
+    names = list(MELLMANN_FROUDE_RANGES)
+    for y, name in enumerate(names):
+        low, high = MELLMANN_FROUDE_RANGES[name]
+        low, high = max(low, 1e-7), min(high, 1e3)
+        ax.barh(y, high - low, left=low, height=0.7, color=COLORS[name], alpha=0.45)
+    return names
 
 
 def plot_angle(path, rows, label) -> None:
     plt = pyplot()
     figure, ax = plt.subplots(figsize=(7, 4.2))
     for row in rows:
+        if row["regime"] == "centrifuging":
+            continue  # no bed, no surface
         ax.errorbar(row["froude"], row["angle"], yerr=row["angle_std"], fmt="o", color=COLORS[row["regime"]],
                     capsize=3)
     for name in REGIMES:
@@ -115,7 +132,7 @@ def plot_angle(path, rows, label) -> None:
 
 def plot_map(path, rows, label) -> None:
     plt = pyplot()
-    figure, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6), sharex=True, gridspec_kw=dict(height_ratios=(3, 1)))
+    figure, (top, bottom) = plt.subplots(2, 1, figsize=(7, 7), sharex=True, gridspec_kw=dict(height_ratios=(3, 1.6)))
     froude = np.array([r["froude"] for r in rows])
     for key, style in (("free_flight_share", "o-"), ("thrown_share", "v-"), ("carried_share", "s-"),
                        ("flowing_fraction", "^-")):
@@ -128,11 +145,12 @@ def plot_map(path, rows, label) -> None:
     top.legend(fontsize=7, loc="upper left")
     twin.legend(fontsize=7, loc="center left")
     top.set_title(f"Drum regimes against Froude number ({label})", fontsize=9)
-    for row in rows:
-        bottom.scatter(row["froude"], 1.0, color=COLORS[row["regime"]], s=60, zorder=3)
-    _mellmann_strip(bottom, 0.0, 0.8)
-    bottom.set_yticks([0.0, 1.0], ["Mellmann 2001", "measured"])
-    bottom.set_ylim(-0.6, 1.6)
+    names = _mellmann_rows(bottom)
+    for row in rows:  # each run in the row of the regime it was classified as
+        bottom.scatter(row["froude"], names.index(row["regime"]), color="k", s=25, zorder=3)
+    bottom.set_yticks(range(len(names)), names, fontsize=7)
+    bottom.set_ylim(-0.6, len(names) - 0.4)
+    bottom.set_title("bars: Mellmann (2001) ranges; dots: the regime measured at each Froude number", fontsize=8)
     bottom.set_xlabel("Froude number  omega^2 R / g")
     bottom.set_xlim(froude.min() / 2, froude.max() * 2)
     save_figure(figure, path)
@@ -171,8 +189,11 @@ def report(path, rows, meta) -> None:
     out.write("| Fr | rpm | regime | Mellmann 2001 | angle (deg) | bend (deg) | active layer (d) | surface flowing "
               "| free flight | thrown | carried |\n| ---: | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n")
     for r in rows:
-        out.write(f"| {r['froude']:g} | {r['rpm']:.2f} | {r['regime']} | {r['mellmann']} | {r['angle']:.1f} +- "
-                  f"{r['angle_std']:.1f} | {r['bend']:.1f} | {r['thickness_diameters']:.1f} | "
+        bed = r["regime"] != "centrifuging"  # a centrifuged ring has no free surface to measure
+        angle = f"{r['angle']:.1f} +- {r['angle_std']:.1f}" if bed else "-"
+        bend = f"{r['bend']:.1f}" if bed else "-"
+        out.write(f"| {r['froude']:g} | {r['rpm']:.2f} | {r['regime']} | {r['mellmann']} | {angle} | {bend} | "
+                  f"{r['thickness_diameters']:.1f} | "
                   f"{r['flowing_fraction']:.2f} | {r['free_flight_share']:.3f} | {r['thrown_share']:.3f} | "
                   f"{r['carried_share']:.3f} |\n")
     agree = sum(r["agrees"] for r in rows)
@@ -182,6 +203,34 @@ def report(path, rows, meta) -> None:
         f"Here centrifuging is first classified at Fr = {min(centrifuging):g}." if centrifuging else
         "No run centrifuged.") + "\n")
     write_atomic(path, out.getvalue().encode())
+
+
+def merge_reports(folders, out: Path, argv) -> int:
+    """Rows of earlier runs of the same scene (their own cross-section pictures stay with them)."""
+    import json
+
+    documents = []
+    for folder in folders:
+        try:
+            documents.append(json.loads((folder / "drum_regimes.json").read_text()))
+        except (OSError, ValueError) as error:
+            print(f"error: {folder / 'drum_regimes.json'}: {error}", file=sys.stderr)
+            return 2
+    rows = sorted((row for d in documents for row in d["rows"]), key=lambda r: r["froude"])
+    for row in rows:
+        row["regime"] = classify_regime(row)
+        row["agrees"] = row["regime"] in mellmann_regimes(row["froude"])
+    meta = dict(documents[0], command="python tools/drum_regimes.py " + " ".join(argv or sys.argv[1:]),
+                merged=[str(f) for f in folders])
+    meta.pop("rows", None)
+    meta["device"] = " + ".join(sorted({d["device"] for d in documents}))
+    write_csv(out / "drum_regimes.csv", COLUMNS, rows)
+    write_json(out / "drum_regimes.json", dict(meta, rules=REGIME_RULES, rows=rows))
+    plot_angle(out / "angle_vs_froude.png", rows, meta["device"])
+    plot_map(out / "regime_map.png", rows, meta["device"])
+    report(out / "drum_regimes.md", rows, meta)
+    print(f"outputs in {out}", file=sys.stderr)
+    return 0
 
 
 def main(argv=None) -> int:
@@ -196,7 +245,12 @@ def main(argv=None) -> int:
     parser.add_argument("--device", default=None)
     parser.add_argument("--out", default="runs/drum_regimes")
     parser.add_argument("--quick", action="store_true", help="two Froude numbers, short windows (CI)")
+    parser.add_argument("--report-from", nargs="+", metavar="DIR", default=None,
+                        help="no runs: merge the drum_regimes.json of earlier runs (e.g. two device calls), "
+                             "classify them again with the current rules and write the tables and plots")
     args = parser.parse_args(argv)
+    if args.report_from:
+        return merge_reports([Path(d) for d in args.report_from], Path(args.out), argv)
     if args.quick:
         args.spin_up, args.window, args.samples = 20.0, 30.0, 4
     froude = QUICK_FROUDE if args.quick else FROUDE
@@ -229,7 +283,7 @@ def main(argv=None) -> int:
     device = resolve_device(args.device or scene.settings.device)
     material = scene.builder.materials[spec.species[0].material]
     meta = dict(device=describe_device(device), command="python tools/drum_regimes.py " + " ".join(argv or sys.argv[1:]),
-                scene=args.scene, overrides=overrides, radius=spec.radius, particles=len(tile["radius"]),
+                scene=_shown(args.scene), overrides=overrides, radius=spec.radius, particles=len(tile["radius"]),
                 diameter=2.0 * float(np.mean(tile["radius"])), fill=spec.fill_fraction,
                 friction=material.friction, wall=spec.wall, window=args.window)
     write_csv(out / "drum_regimes.csv", COLUMNS, rows)
