@@ -244,17 +244,14 @@ class NeighborList:
     def contacts(self, particle: int) -> dict[int, np.ndarray]:
         """{partner key: xi (m, float64)} of the contacts ``particle`` touched at the last force
         evaluation, seen from it (a pair listed by its partner gives -xi, the partner's key i)."""
-        count, first = self.pair_count.numpy(), self.pair_first.numpy()
-        key, xi, touching = self.pair_key.numpy(), self.pair_displacement.numpy(), self.pair_touching.numpy()
+        owner, entries = self._entries()
+        key, xi = self.pair_key.numpy()[entries], self.pair_displacement.numpy()[entries].astype(np.float64)
+        touching = self.pair_touching.numpy()[entries].astype(bool)
         found: dict[int, np.ndarray] = {}
-        for owner in range(self.model.particle_count):
-            for e in range(first[owner], first[owner] + count[owner]):
-                if not touching[e]:
-                    continue
-                if owner == particle:
-                    found[int(key[e])] = xi[e].astype(np.float64)
-                elif key[e] == particle:
-                    found[owner] = -xi[e].astype(np.float64)
+        for e in np.flatnonzero(touching & (owner == particle)):
+            found[int(key[e])] = xi[e]
+        for e in np.flatnonzero(touching & (key == particle)):
+            found[int(owner[e])] = -xi[e]
         rows = self.wall_history_row.numpy()
         wall_xi, wall_touching = self.wall_displacement.numpy(), self.wall_touching.numpy()
         for w, row in enumerate(rows):
@@ -262,14 +259,18 @@ class NeighborList:
                 found[-(1 + w)] = wall_xi[row, particle].astype(np.float64)
         return dict(sorted(found.items()))
 
+    def _entries(self) -> tuple[np.ndarray, np.ndarray]:
+        """(owner particle, entry index) of every listed pair, host copies."""
+        count, first = self.pair_count.numpy(), self.pair_first.numpy()
+        owner = np.repeat(np.arange(len(count)), count)
+        row_start = np.repeat(np.cumsum(count) - count, count)  # where each row begins in the concatenation
+        return owner, np.repeat(first, count) + (np.arange(owner.size) - row_start)
+
     def contact_counts(self) -> np.ndarray:
         """Contacts (particles and walls) each particle touched at the last force evaluation, (N,)."""
         n = self.model.particle_count
-        count, first = self.pair_count.numpy(), self.pair_first.numpy()
         key, touching = self.pair_key.numpy(), self.pair_touching.numpy().astype(bool)
-        owner = np.repeat(np.arange(n), count)
-        row_start = np.repeat(np.cumsum(count) - count, count)  # where each row begins in the concatenation
-        entries = np.repeat(first, count) + (np.arange(owner.size) - row_start)
+        owner, entries = self._entries()
         touched = entries[touching[entries]]
         owners = owner[touching[entries]]
         counts = np.bincount(owners, minlength=n)
