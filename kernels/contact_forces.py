@@ -189,8 +189,6 @@ def particle_contact_forces(
     pair_parameters: wp.array(dtype=PairParameters),
     wall_kind: wp.array(dtype=wp.int32),
     wall_material: wp.array(dtype=wp.int32),
-    wall_point: wp.array(dtype=wp.vec3),
-    wall_direction: wp.array(dtype=wp.vec3),
     wall_radius: wp.array(dtype=float),
     wall_side: wp.array(dtype=float),
     wall_center_initial: wp.array(dtype=wp.vec3),
@@ -207,6 +205,8 @@ def particle_contact_forces(
     angular_velocity_in: wp.array(dtype=wp.vec3),
     wall_center_in: wp.array(dtype=wp.vec3),
     wall_rotation_in: wp.array(dtype=wp.quat),
+    wall_point_in: wp.array(dtype=wp.vec3),
+    wall_direction_in: wp.array(dtype=wp.vec3),
     wall_velocity_in: wp.array(dtype=wp.vec3),
     wall_angular_velocity_in: wp.array(dtype=wp.vec3),
     # scalars
@@ -321,10 +321,8 @@ def particle_contact_forces(
         row = wall_history_row[w]
         touched = int(wall_touching_out[row, i])
         center = wall_center_in[w]
-        rotation = wall_rotation_in[w]
-        overlap, normal = analytic_wall_contact(
-            kind, wall_to_world(wall_center_initial[w], center, rotation, wall_point[w]),
-            wp.quat_rotate(rotation, wall_direction[w]), wall_radius[w], wall_side[w], x_i, radius_i)
+        overlap, normal = analytic_wall_contact(kind, wall_point_in[w], wall_direction_in[w], wall_radius[w],
+                                                wall_side[w], x_i, radius_i)
         if overlap <= 0.0 and touched == 0:
             continue
         relative_velocity = wall_contact_velocity(normal, overlap, radius_i, x_i, v_i, w_i, wall_velocity_in[w],

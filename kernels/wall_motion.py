@@ -62,6 +62,10 @@ def wall_pose(
 
 @wp.kernel
 def update_wall_poses(
+    # model
+    wall_center_initial: wp.array(dtype=wp.vec3),
+    wall_point: wp.array(dtype=wp.vec3),
+    wall_direction: wp.array(dtype=wp.vec3),
     # inputs
     wall_velocity_in: wp.array(dtype=wp.vec3),
     wall_angular_velocity_in: wp.array(dtype=wp.vec3),
@@ -74,14 +78,21 @@ def update_wall_poses(
     # outputs
     wall_center_out: wp.array(dtype=wp.vec3),
     wall_rotation_out: wp.array(dtype=wp.quat),
+    wall_point_out: wp.array(dtype=wp.vec3),
+    wall_direction_out: wp.array(dtype=wp.vec3),
 ):
-    """Pose of wall w at time ``time_in[0] + time_offset`` (s): centre c(t) (m), rotation q(t)."""
+    """Pose of wall w at time ``time_in[0] + time_offset`` (s): centre c(t) (m), rotation q(t),
+    and where that pose puts the wall's point (m) and direction (a plane's normal, a cylinder's
+    axis), so that the contact stage does not rotate them once per particle."""
     w = wp.tid()
     center, rotation = wall_pose(wall_velocity_in[w], wall_angular_velocity_in[w], wall_start_time_in[w],
                                  wall_start_center_in[w], wall_start_rotation_in[w], time_in[0] + time_offset)
-    wall_center_out[w] = wp.vec3(wp.float32(center[0]), wp.float32(center[1]), wp.float32(center[2]))
-    wall_rotation_out[w] = wp.quat(wp.float32(rotation[0]), wp.float32(rotation[1]), wp.float32(rotation[2]),
-                                   wp.float32(rotation[3]))
+    c = wp.vec3(wp.float32(center[0]), wp.float32(center[1]), wp.float32(center[2]))
+    q = wp.quat(wp.float32(rotation[0]), wp.float32(rotation[1]), wp.float32(rotation[2]), wp.float32(rotation[3]))
+    wall_center_out[w] = c
+    wall_rotation_out[w] = q
+    wall_point_out[w] = wall_to_world(wall_center_initial[w], c, q, wall_point[w])
+    wall_direction_out[w] = wp.quat_rotate(q, wall_direction[w])
 
 
 @wp.kernel

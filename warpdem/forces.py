@@ -26,6 +26,10 @@ class ContactForces:
     """Current rotation centre c(t) of each wall, m, vec3 (W,)."""
     wall_rotation: wp.array
     """Current rotation q(t) of each wall, quat (W,)."""
+    wall_point: wp.array
+    """Current position of each wall's reference point, m, vec3 (W,)."""
+    wall_direction: wp.array
+    """Current direction of each wall (plane normal, cylinder axis), vec3 (W,)."""
 
     def __init__(self, model: Model, neighbor_skin: float, neighbor_capacity: float | None = None):
         self.model = model
@@ -37,6 +41,8 @@ class ContactForces:
             self.torque = wp.zeros(n, dtype=wp.vec3)
             self.wall_center = wp.zeros(model.wall_count, dtype=wp.vec3)
             self.wall_rotation = wp.zeros(model.wall_count, dtype=wp.quat)
+            self.wall_point = wp.zeros(model.wall_count, dtype=wp.vec3)
+            self.wall_direction = wp.zeros(model.wall_count, dtype=wp.vec3)
             self._no_totals = wp.zeros(1, dtype=wp.float64)
 
     def update_walls(self, state, time_offset: float) -> None:
@@ -44,9 +50,10 @@ class ContactForces:
         m = self.model
         if m.wall_count:
             wp.launch(update_wall_poses, m.wall_count,
-                      inputs=[state.wall_velocity, state.wall_angular_velocity, state.wall_start_time,
+                      inputs=[m.wall_center_initial, m.wall_point, m.wall_direction, state.wall_velocity, state.wall_angular_velocity, state.wall_start_time,
                               state.wall_start_center, state.wall_start_rotation, state.time, wp.float64(time_offset)],
-                      outputs=[self.wall_center, self.wall_rotation], device=m.device)
+                      outputs=[self.wall_center, self.wall_rotation, self.wall_point, self.wall_direction],
+                      device=m.device)
 
     def evaluate(self, position: wp.array, velocity: wp.array, angular_velocity: wp.array, state,
                  time_offset: float, history_dt: float, status: wp.array, transition_weight: float = -1.0,
@@ -70,11 +77,11 @@ class ContactForces:
             m.particle_count,
             inputs=[
                 m.particle_radius, m.particle_mass, m.particle_material, m.material_count,
-                m.pair_parameters, m.wall_kind, m.wall_material, m.wall_point, m.wall_direction, m.wall_radius,
-                m.wall_side, m.wall_center_initial, lists.wall_history_row, m.wall_sphere_position,
-                m.wall_sphere_radius, m.wall_sphere_wall,
+                m.pair_parameters, m.wall_kind, m.wall_material, m.wall_radius, m.wall_side, m.wall_center_initial,
+                lists.wall_history_row, m.wall_sphere_position, m.wall_sphere_radius, m.wall_sphere_wall,
                 lists.pair_count, lists.pair_first, lists.pair_key, position, velocity, angular_velocity,
-                self.wall_center, self.wall_rotation, state.wall_velocity, state.wall_angular_velocity,
+                self.wall_center, self.wall_rotation, self.wall_point, self.wall_direction, state.wall_velocity,
+                state.wall_angular_velocity,
                 wp.vec3(*m.periodic_axis), m.periodic_length, history_dt, transition_weight,
                 1 if store_history else 0, 0 if totals is None else 1,
             ],
