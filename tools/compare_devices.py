@@ -32,6 +32,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 import warpdem  # noqa: E402
 from warpdem import SceneBuilder, Simulation  # noqa: E402
 from warpdem.device import describe_device  # noqa: E402
+from warpdem.io import write_json  # noqa: E402
 
 
 def box_scene(particles: int, seed: int = 1) -> SceneBuilder:
@@ -104,8 +105,7 @@ def main(argv=None) -> int:
         report["points"].append(point)
         print(json.dumps(point))
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "compare_devices.json").write_text(json.dumps(report, indent=2) + "\n")
+    write_json(out / "compare_devices.json", report)
     return 0
 
 

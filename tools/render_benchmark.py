@@ -24,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import warpdem  # noqa: E402,F401
 from warpdem.device import describe_device, resolve_device  # noqa: E402
+from warpdem.io import write_json  # noqa: E402
 from warpdem.render import Frame, frame_camera, render_frame  # noqa: E402
 
 
@@ -66,8 +67,7 @@ def main(argv=None) -> int:
                        shadows=shadows, seconds=seconds)
             rows.append(row)
             print(json.dumps(row), flush=True)
-    Path(args.out).mkdir(parents=True, exist_ok=True)
-    (Path(args.out) / "render_benchmark.json").write_text(json.dumps(rows, indent=2) + "\n")
+    write_json(Path(args.out) / "render_benchmark.json", rows)
     return 0
 
 

@@ -18,6 +18,7 @@ from compare_devices import box_scene  # noqa: E402
 from timing import timed_steps  # noqa: E402
 from warpdem import Simulation  # noqa: E402
 from warpdem.device import describe_device  # noqa: E402
+from warpdem.io import write_json  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -38,8 +39,7 @@ def main(argv=None) -> int:
         rows.append(row)
         print(json.dumps(row), flush=True)
     if args.out:
-        Path(args.out).mkdir(parents=True, exist_ok=True)
-        (Path(args.out) / "throughput.json").write_text(json.dumps(rows, indent=2) + "\n")
+        write_json(Path(args.out) / "throughput.json", rows)
     return 0
 
 

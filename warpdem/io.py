@@ -88,5 +88,6 @@ def write_state_npz(path, arrays: dict[str, np.ndarray]) -> None:
     write_atomic(path, buffer.getvalue())
 
 
-def write_json(path, document: dict) -> None:
+def write_json(path, document) -> None:
+    """A JSON document (dict or list), written atomically (its folder made if needed)."""
     write_atomic(path, (json.dumps(document, indent=2, sort_keys=False) + "\n").encode())

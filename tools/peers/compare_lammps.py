@@ -28,6 +28,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
+from warpdem.io import write_json  # noqa: E402
 from warpdem.scene_file import load_scene  # noqa: E402
 from timing import timed_steps  # noqa: E402
 from warpdem.simulation import Simulation  # noqa: E402
@@ -115,9 +116,7 @@ def main(argv=None) -> int:
     for row in rows:
         row["ratio_to_lammps"] = row["particle_steps_per_second"] / base
         print(json.dumps(row), flush=True)
-    Path(args.out).mkdir(parents=True, exist_ok=True)
-    (Path(args.out) / "compare_lammps.json").write_text(json.dumps(dict(length=args.length, dt=reference_dt(args.length),
-                                                                         rows=rows), indent=2) + "\n")
+    write_json(Path(args.out) / "compare_lammps.json", dict(length=args.length, dt=reference_dt(args.length), rows=rows))
     return 0
 
 

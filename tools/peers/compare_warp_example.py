@@ -27,6 +27,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
+from warpdem.io import write_json  # noqa: E402
 
 def load_example():
     path = Path(wp.__file__).parent / "examples" / "core" / "example_dem.py"
@@ -104,8 +105,7 @@ def main(argv=None) -> int:
         row["device"] = args.device
         row["ratio_to_example"] = row["particle_steps_per_second"] / base["particle_steps_per_second"]
         print(json.dumps(row), flush=True)
-    Path(args.out).mkdir(parents=True, exist_ok=True)
-    (Path(args.out) / "compare_warp_example.json").write_text(json.dumps(rows, indent=2) + "\n")
+    write_json(Path(args.out) / "compare_warp_example.json", rows)
     return 0
 
 
