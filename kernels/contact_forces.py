@@ -93,6 +93,27 @@ def analytic_wall_contact(kind: int, point: wp.vec3, direction: wp.vec3, cylinde
 
 
 @wp.func
+def touch_sample(
+    params: PairParameters,
+    normal: wp.vec3,
+    radius_i: float,
+    radius_j: float,
+    effective_radius: float,
+    effective_mass: float,
+    relative_velocity: wp.vec3,
+    displacement: wp.vec3,
+    weight: float,
+):
+    """``weight`` times the contact force at zero overlap with spring ``displacement`` (the event
+    correction's extra sample, see ``resolve_contact``): force (N) on i, torques (N m) on i and
+    on j, the friction acting at the touching point R_i from i's centre and R_j from j's."""
+    f_n, f_t, xi, e = spring_dashpot_contact(params, normal, 0.0, effective_radius, effective_mass,
+                                             relative_velocity, displacement, 0.0)
+    return (weight * (f_n + f_t), weight * wp.cross(-radius_i * normal, f_t),
+            weight * wp.cross(radius_j * normal, -f_t))
+
+
+@wp.func
 def resolve_contact(
     params: PairParameters,
     normal: wp.vec3,
@@ -139,12 +160,11 @@ def resolve_contact(
     if transition_weight >= 0.0 and touched_before == 0:
         # At the touching instant with the spring this step ends with: in gross sliding that is
         # the Coulomb force mu |F_n| of the missing normal impulse, as the seed's impacts need.
-        t_n, t_t, t_xi, t_e = spring_dashpot_contact(
-            params, normal, 0.0, effective_radius, effective_mass, relative_velocity, xi, 0.0)
-        weight = phi - transition_weight
-        force = force + weight * (t_n + t_t)
-        torque_i = torque_i + weight * wp.cross(-radius_i * normal, t_t)
-        torque_j = torque_j + weight * wp.cross(radius_j * normal, -t_t)
+        t_f, t_i, t_j = touch_sample(params, normal, radius_i, radius_j, effective_radius, effective_mass,
+                                     relative_velocity, xi, phi - transition_weight)
+        force = force + t_f
+        torque_i = torque_i + t_i
+        torque_j = torque_j + t_j
     return force, torque_i, torque_j, xi, e
 
 
@@ -172,11 +192,8 @@ def exit_correction(
     # It touched at the previous force sample, so it broke within this step: phi in [0, 1]
     # (the clamp matters: the predicted speed is not the step's mean speed).
     phi = wp.clamp(1.0 + overlap / (normal_speed * history_dt), 0.0, 1.0)
-    f_n, f_t, xi, e = spring_dashpot_contact(params, normal, 0.0, effective_radius, effective_mass,
-                                             relative_velocity, previous_displacement, 0.0)
-    weight = phi - (1.0 - transition_weight)
-    return (weight * (f_n + f_t), weight * wp.cross(-radius_i * normal, f_t),
-            weight * wp.cross(radius_j * normal, -f_t))
+    return touch_sample(params, normal, radius_i, radius_j, effective_radius, effective_mass, relative_velocity,
+                        previous_displacement, phi - (1.0 - transition_weight))
 
 
 @wp.kernel

@@ -162,6 +162,15 @@ def insert_sorted(first: int, count: int, room: int, key: int, pair_key_out: wp.
 
 
 @wp.func
+def periodic_images(x: wp.vec3, periodic_origin: wp.vec3, periodic_axis: wp.vec3, periodic_length: float):
+    """How many images a search from x tries (1, or 3 where space is periodic: x itself and a
+    period either way, see ``periodic_image_shift``) and x's coordinate along the periodic axis (m)."""
+    if periodic_length > 0.0:
+        return int(3), wp.dot(x - periodic_origin, periodic_axis)
+    return int(1), float(0.0)
+
+
+@wp.func
 def list_candidates(
     i: int,
     fill: int,
@@ -197,11 +206,7 @@ def list_candidates(
     from ``first`` on."""
     x_i = position_in[i]
     radius_i = particle_radius[i]
-    images = int(1)
-    along = float(0.0)
-    if periodic_length > 0.0:
-        images = 3
-        along = wp.dot(x_i - periodic_origin, periodic_axis)
+    images, along = periodic_images(x_i, periodic_origin, periodic_axis, periodic_length)
     count = int(0)
     reach = radius_i + max_particle_radius + skin
     for image in range(images):
@@ -281,11 +286,7 @@ def surely_listed(
     its own, so that a contact that broke at this build still gets its switch-off corrected."""
     x_i = position_in[i]
     radius_i = particle_radius[i]
-    images = int(1)
-    along = float(0.0)
-    if periodic_length > 0.0:
-        images = 3
-        along = wp.dot(x_i - periodic_origin, periodic_axis)
+    images, along = periodic_images(x_i, periodic_origin, periodic_axis, periodic_length)
     wall_count = wall_kind.shape[0]
     partner = wp.vec3(0.0)
     reach = float(0.0)

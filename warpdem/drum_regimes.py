@@ -133,7 +133,7 @@ def snapshot_measures(positions, velocities, radii, contact_counts, axis, gravit
     measures are NaN when less than a fifth of the grains form it."""
     positions = np.asarray(positions, dtype=np.float64)
     n = len(positions)
-    _, height = _plane(positions - np.asarray(center, dtype=np.float64), axis, gravity)
+    u, height = _plane(positions - np.asarray(center, dtype=np.float64), axis, gravity)
     moving_with_drum = co_rotating(positions, velocities, center, axis, omega, drum_radius)
     carried = moving_with_drum & (height > 0.0)
     flying = np.asarray(contact_counts) == 0
@@ -147,10 +147,9 @@ def snapshot_measures(positions, velocities, radii, contact_counts, axis, gravit
             layer = active_layer(positions[bed], np.asarray(velocities)[bed], radii[bed], axis, gravity, center)
         except ValueError:
             return measures  # too few surface points: no bed to speak of
-        u, w = _plane(positions - np.asarray(center, dtype=np.float64), axis, gravity)
         slope, intercept = layer["slope"], layer["intercept"]
-        height = (w - (slope * u + intercept)) / math.hypot(1.0, slope)
-        thrown = flying & (height > THROWN_HEIGHT * 2.0 * radii.mean())
+        above_surface = (height - (slope * u + intercept)) / math.hypot(1.0, slope)
+        thrown = flying & (above_surface > THROWN_HEIGHT * 2.0 * radii.mean())
         measures.update(angle=layer["angle"], thickness=layer["thickness"], surface_speed=layer["surface_speed"],
                         bend=surface_bend(positions[bed], radii[bed], axis, gravity, center),
                         thrown_share=float(thrown.sum() / n))
