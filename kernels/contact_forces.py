@@ -41,6 +41,12 @@ from .diagnostics import TOTAL_ELASTIC, TOTAL_PARTICLE_CONTACTS, TOTAL_WALL_CONT
 from .status import run_halted
 
 
+NEAR_WALL_BITS = wp.constant(8)
+"""Analytic walls (by history row) whose nearness each particle records in its ``wall_near``
+byte at a list build (``neighbor_list.mark_near_walls``); walls of later rows are tried by
+every particle at every force evaluation."""
+
+
 @wp.func
 def periodic_image_shift(image: int, along: float, query_radius: float, axis: wp.vec3, length: float):
     """Shift (m) from x_i to the image it searches from: image 0 none; 1: +L axis when i is
@@ -54,19 +60,25 @@ def periodic_image_shift(image: int, along: float, query_radius: float, axis: wp
 
 @wp.func
 def minimum_image(separation: wp.vec3, axis: wp.vec3, length: float):
-    """The separation (m) moved by whole periods along ``axis`` to its shortest image; unchanged
-    where space is not periodic (length 0)."""
+    """The separation (m) moved by a period along ``axis`` to its shortest image; unchanged where
+    space is not periodic (length 0). For separations within 1.5 periods along the axis, as all
+    are here (positions are wrapped into the period): two compares instead of the division and
+    rounding of the general case, which were a tenth of the contact stage on the CPU."""
     if length <= 0.0:
         return separation
-    periods = wp.round(wp.dot(separation, axis) / length)
-    return separation - (periods * length) * axis
+    along = wp.dot(separation, axis)
+    if along >= 0.5 * length:
+        return separation - length * axis
+    if along <= -0.5 * length:
+        return separation + length * axis
+    return separation
 
 
 @wp.func
 def pair_contact(separation: wp.vec3, distance: float, overlap: float, radius_i: float, radius_j: float,
                  v_i: wp.vec3, w_i: wp.vec3, v_j: wp.vec3, w_j: wp.vec3):
     """Normal n_ij and contact-point relative velocity v_ci - v_cj (m/s) of two spheres."""
-    normal = separation / distance
+    normal = separation * (1.0 / distance)  # (one division, not three)
     d_i = lever_arm(normal, radius_i, overlap)
     d_j = lever_arm(-normal, radius_j, overlap)
     return normal, (v_i + wp.cross(w_i, d_i)) - (v_j + wp.cross(w_j, d_j))
@@ -90,6 +102,24 @@ def analytic_wall_contact(kind: int, point: wp.vec3, direction: wp.vec3, cylinde
         return cylinder_contact(point, direction, cylinder_radius, side, x, radius)
     return float(-1.0e30), wp.vec3(0.0)
 
+
+
+@wp.func
+def analytic_wall_apart(kind: int, point: wp.vec3, direction: wp.vec3, cylinder_radius: float, side: float,
+                        x: wp.vec3, radius: float):
+    """Whether a sphere is surely apart from a cylinder wall, by squared distances only (most
+    grains of a drum are far from its wall; the exact test needs a square root and divisions).
+    Planes are cheap anyway: False, the exact test decides."""
+    if kind != WALL_CYLINDER:
+        return False
+    offset = x - point
+    radial = offset - wp.dot(offset, direction) * direction
+    rho_squared = wp.dot(radial, radial)
+    if side > 0.0:  # inside: apart while rho < R - r
+        free = cylinder_radius - radius
+        return free > 0.0 and rho_squared < free * free
+    reach = cylinder_radius + radius  # outside a rod: apart while rho > R + r
+    return rho_squared > reach * reach
 
 
 @wp.func
@@ -217,6 +247,7 @@ def particle_contact_forces(
     pair_count_in: wp.array(dtype=wp.int32),
     pair_first_in: wp.array(dtype=wp.int32),
     pair_key_in: wp.array(dtype=wp.int32),
+    wall_near_in: wp.array(dtype=wp.uint8),
     position_in: wp.array(dtype=wp.vec3),
     velocity_in: wp.array(dtype=wp.vec3),
     angular_velocity_in: wp.array(dtype=wp.vec3),
@@ -300,7 +331,7 @@ def particle_contact_forces(
         if distance <= 0.0:
             continue
         overlap = reach - distance
-        normal = separation / distance
+        normal = separation * (1.0 / distance)
         # (at i's image beside the sphere: a wall of spheres repeats with the period)
         relative_velocity = wall_contact_velocity(normal, overlap, radius_i, x_s + separation, v_i, w_i,
                                                   wall_velocity_in[w], wall_angular_velocity_in[w], center)
@@ -330,13 +361,24 @@ def particle_contact_forces(
                 pair_touching_out[entry] = wp.uint8(0)
 
     # --- analytic walls (planes, cylinders), keys -W .. -1 ----------------------------------------
-    for descending in range(wall_count):
+    # Only those the list build found near i (or touching): a grain far from every wall skips
+    # the loop (a tenth of this stage on the CPU for a drum's grains otherwise).
+    near = int(wall_near_in[i])
+    walls_tried = wall_count
+    if near == 0 and wall_touching_out.shape[0] <= NEAR_WALL_BITS:
+        walls_tried = 0
+    for descending in range(walls_tried):
         w = wall_count - 1 - descending
         kind = wall_kind[w]
         if kind == WALL_SPHERES:
             continue
         row = wall_history_row[w]
+        if row < NEAR_WALL_BITS and (near >> row) & 1 == 0:
+            continue
         touched = int(wall_touching_out[row, i])
+        if touched == 0 and analytic_wall_apart(kind, wall_point_in[w], wall_direction_in[w], wall_radius[w],
+                                                wall_side[w], x_i, radius_i):
+            continue
         center = wall_center_in[w]
         overlap, normal = analytic_wall_contact(kind, wall_point_in[w], wall_direction_in[w], wall_radius[w],
                                                 wall_side[w], x_i, radius_i)

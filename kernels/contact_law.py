@@ -83,37 +83,39 @@ def spring_dashpot_contact(
     ``history_dt`` (s) is the time over which xi integrates v_t: the step's dt, or 0 for an
     evaluation that must leave the history as it is.
     """
+    # (Arranged for few divisions and square roots, the costliest operations of this stage on
+    # the CPU: gamma_n m_eff = c_n m_eff + 2 zeta_n sqrt(k_n m_eff); squared lengths compared.)
     k_n = params.normal_stiffness + params.normal_stiffness_per_radius * effective_radius
     k_t = params.tangential_stiffness + params.tangential_stiffness_ratio * k_n
-    gamma_n = params.normal_damping + 2.0 * params.normal_damping_ratio * wp.sqrt(k_n / effective_mass)
+    normal_dashpot = params.normal_damping * effective_mass + 2.0 * params.normal_damping_ratio * wp.sqrt(
+        k_n * effective_mass)  # gamma_n m_eff, kg/s
     gamma_t = params.tangential_damping
 
     normal_speed = wp.dot(relative_velocity, normal)
     tangential_velocity = relative_velocity - normal_speed * normal
 
-    normal_magnitude = k_n * overlap - gamma_n * effective_mass * normal_speed
+    normal_magnitude = k_n * overlap - normal_dashpot * normal_speed
     if params.clip_normal_force != 0:
         normal_magnitude = wp.max(normal_magnitude, 0.0)
     normal_force = normal_magnitude * normal
 
     # Carry the spring onto the current tangent plane: project out the normal part and restore
     # the length, so that a rotating contact neither loses nor gains stored tangential energy.
-    old_length = wp.length(displacement_in)
     xi = displacement_in - wp.dot(displacement_in, normal) * normal
-    projected_length = wp.length(xi)
-    if projected_length > 0.0:
-        xi = xi * (old_length / projected_length)
+    projected_squared = wp.dot(xi, xi)
+    if projected_squared > 0.0:
+        xi = xi * wp.sqrt(wp.dot(displacement_in, displacement_in) / projected_squared)
     xi = xi + tangential_velocity * history_dt
 
     damping_force = -gamma_t * effective_mass * tangential_velocity
     tangential_force = -k_t * xi + damping_force
-    tangential_magnitude = wp.length(tangential_force)
+    tangential_squared = wp.dot(tangential_force, tangential_force)
     limit = params.friction * wp.abs(normal_magnitude)
-    if tangential_magnitude > limit:
+    if tangential_squared > limit * limit:
         # Gross sliding: cap at the Coulomb limit and shorten the spring to match it.
-        tangential_force = tangential_force * (limit / tangential_magnitude)
+        tangential_force = tangential_force * (limit / wp.sqrt(tangential_squared))
         if k_t > 0.0:
-            xi = (damping_force - tangential_force) / k_t
+            xi = (damping_force - tangential_force) * (1.0 / k_t)
         else:
             xi = wp.vec3(0.0)
 

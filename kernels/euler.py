@@ -8,6 +8,7 @@ Forces are evaluated at the current state (x, v, omega) at time t, then
 import warp as wp
 
 from .orientation import rotate_orientation
+from .periodic import wrap_into_period
 from .status import flag_non_finite, run_halted
 
 
@@ -46,6 +47,9 @@ def euler_correct(
     # scalars
     gravity: wp.vec3,
     dt: float,
+    periodic_origin: wp.vec3,
+    periodic_axis: wp.vec3,
+    periodic_length: float,
     # outputs (read and written in place)
     position: wp.array(dtype=wp.vec3),
     velocity: wp.array(dtype=wp.vec3),
@@ -62,7 +66,7 @@ def euler_correct(
     x_new = position[i] + dt * v_new
     w_new = angular_velocity[i] + dt * (torque_in[i] / particle_inertia[i])
     velocity[i] = v_new
-    position[i] = x_new
+    position[i] = wrap_into_period(x_new, periodic_origin, periodic_axis, periodic_length)
     angular_velocity[i] = w_new
     orientation[i] = rotate_orientation(orientation[i], w_new, dt)
     flag_non_finite(i, x_new, v_new, w_new, status)

@@ -25,6 +25,7 @@ unchanged state, so a step that halts before ``gear5_correct`` leaves the state 
 import warp as wp
 
 from .orientation import rotate_orientation
+from .periodic import wrap_into_period
 from .status import flag_non_finite, run_halted
 
 GEAR_C0 = wp.constant(3.0 / 16.0)
@@ -102,9 +103,16 @@ def gear5_correct(
     # inputs
     force_in: wp.array(dtype=wp.vec3),
     torque_in: wp.array(dtype=wp.vec3),
+    predicted_position_in: wp.array(dtype=wp.vec3),
+    predicted_velocity_in: wp.array(dtype=wp.vec3),
+    predicted_angular_velocity_in: wp.array(dtype=wp.vec3),
     # scalars
     gravity: wp.vec3,
     dt: float,
+    reuse_prediction: int,
+    periodic_origin: wp.vec3,
+    periodic_axis: wp.vec3,
+    periodic_length: float,
     # outputs (read and written in place)
     position: wp.array(dtype=wp.vec3),
     velocity: wp.array(dtype=wp.vec3),
@@ -114,7 +122,12 @@ def gear5_correct(
     orientation: wp.array(dtype=wp.quat),
     status: wp.array(dtype=wp.int32),
 ):
-    """Corrected state at t + dt from the force (N) and torque (N m) at the predicted state."""
+    """Corrected state at t + dt from the force (N) and torque (N m) at the predicted state.
+
+    With ``reuse_prediction`` 1 the predicted x, v and omega are read from ``gear5_predict``'s
+    output (the same arithmetic, done once: the CPU's choice, where this kernel is bound by its
+    instruction count); with 0 they are recomputed from the rows this kernel reads anyway (a GPU's
+    choice, where the 36 bytes per particle of reading them cost more than the arithmetic)."""
     i = wp.tid()
     if run_halted(status):
         return
@@ -124,8 +137,14 @@ def gear5_correct(
     a1 = translational_derivatives[1, i]
     a2 = translational_derivatives[2, i]
     a3 = translational_derivatives[3, i]
-    x_p = taylor5(x, v, a, a1, a2, a3, dt)
-    v_p = taylor4(v, a, a1, a2, a3, dt)
+    x_p = wp.vec3(0.0)
+    v_p = wp.vec3(0.0)
+    if reuse_prediction != 0:
+        x_p = predicted_position_in[i]
+        v_p = predicted_velocity_in[i]
+    else:
+        x_p = taylor5(x, v, a, a1, a2, a3, dt)
+        v_p = taylor4(v, a, a1, a2, a3, dt)
     a_p = taylor3(a, a1, a2, a3, dt)
     a1_p = taylor2(a1, a2, a3, dt)
     a2_p = a2 + dt * a3
@@ -138,7 +157,7 @@ def gear5_correct(
     delta = force_in[i] / particle_mass[i] + gravity - a_p
     x_new = x_p + (GEAR_C0 * 0.5 * dt * dt) * delta
     v_new = v_p + (GEAR_C1 * 0.5 * dt) * delta
-    position[i] = x_new
+    position[i] = wrap_into_period(x_new, periodic_origin, periodic_axis, periodic_length)
     velocity[i] = v_new
     translational_derivatives[0, i] = a_p + GEAR_C2 * delta
     translational_derivatives[1, i] = a1_p + c3 * delta
@@ -150,7 +169,11 @@ def gear5_correct(
     b1 = rotational_derivatives[1, i]
     b2 = rotational_derivatives[2, i]
     b3 = rotational_derivatives[3, i]
-    w_p = taylor4(w, b, b1, b2, b3, dt)
+    w_p = wp.vec3(0.0)
+    if reuse_prediction != 0:
+        w_p = predicted_angular_velocity_in[i]
+    else:
+        w_p = taylor4(w, b, b1, b2, b3, dt)
     b_p = taylor3(b, b1, b2, b3, dt)
     b1_p = taylor2(b1, b2, b3, dt)
     b2_p = b2 + dt * b3

@@ -17,9 +17,12 @@ A rebuild, all kernels (no sort, no allocation, so it sits in a CUDA graph's con
 branch, ``wp.capture_if``): ``stash_contacts`` copies the touching entries (key, xi) into a
 compact stash; particles are binned into a linked cell list (``reset_cells``,
 ``bin_particles``); ``count_neighbors`` counts each row and takes its place;
-``fill_neighbors`` writes the sorted keys and takes each key's spring back from the stash.
-Wall spheres are found through each sphere wall's static hash grid. ``neighbors_moved`` and
-``wall_spheres_moved`` raise the rebuild flag.
+``fill_neighbors`` writes the sorted keys and takes each key's spring back from the stash. On
+the CPU one thread sorts the particles by cell (``sort_particles_serial``) and builds the rows
+in one pass (``build_neighbors_serial``).
+Wall spheres are found through each sphere wall's static hash grid. Each particle also records
+which plane and cylinder walls are within the skin (``mark_near_walls``). ``neighbors_moved``,
+``wall_spheres_moved`` and ``analytic_walls_moved`` raise the rebuild flag.
 
 Overflow. If the stash or the entries run out, the build halts the run (``status``) with the
 total it needed; the host grows the arrays and redoes the step. The live list is untouched
@@ -29,8 +32,8 @@ history, and the host keeps it (``stash_kept``) for the redo.
 
 import warp as wp
 
-from .contact_forces import minimum_image, periodic_image_shift
-from .geometry import WALL_SPHERES, wall_to_world, world_to_wall
+from .contact_forces import NEAR_WALL_BITS, analytic_wall_contact, minimum_image, periodic_image_shift
+from .geometry import WALL_CYLINDER, WALL_PLANE, WALL_SPHERES, wall_to_world, world_to_wall
 from .status import (
     HALT_NEIGHBOR_OVERFLOW,
     HALT_STASH_OVERFLOW,
@@ -92,27 +95,129 @@ def wall_spheres_moved(
 
 
 @wp.kernel
+def analytic_walls_moved(
+    # model
+    wall_kind: wp.array(dtype=wp.int32),
+    # inputs
+    wall_point_in: wp.array(dtype=wp.vec3),
+    wall_direction_in: wp.array(dtype=wp.vec3),
+    reference_wall_point_in: wp.array(dtype=wp.vec3),
+    reference_wall_direction_in: wp.array(dtype=wp.vec3),
+    wall_reach_in: wp.array(dtype=float),
+    # scalars
+    skin: float,
+    # outputs
+    rebuild_out: wp.array(dtype=wp.int32),
+):
+    """Raise ``rebuild_out[0]`` if the surface of plane or cylinder wall w may have moved more than
+    skin / 2, at any particle, since the build (``wall_near`` is valid until then). With d the
+    point's shift, delta the direction's change and D the farthest particle from the point at
+    the build (``wall_reach_in``, plus the skin it may move): a plane's gap changes by at most
+    |d . n| + D |delta|, a cylinder's by |d across the axis| + 2 D |delta|. A drum turning about
+    its own axis moves neither (round-off only)."""
+    w = wp.tid()
+    kind = wall_kind[w]
+    if kind != WALL_PLANE and kind != WALL_CYLINDER:
+        return
+    direction = wall_direction_in[w]
+    shift = wall_point_in[w] - reference_wall_point_in[w]
+    tilt = wp.length(direction - reference_wall_direction_in[w])
+    reach = wall_reach_in[w] + skin
+    bound = float(0.0)
+    if kind == WALL_PLANE:
+        bound = wp.abs(wp.dot(shift, direction)) + reach * tilt
+    else:
+        bound = wp.length(shift - wp.dot(shift, direction) * direction) + 2.0 * reach * tilt
+    if bound > 0.5 * skin:
+        rebuild_out[0] = 1
+
+
+@wp.kernel
+def mark_near_walls(
+    # model
+    particle_radius: wp.array(dtype=float),
+    wall_kind: wp.array(dtype=wp.int32),
+    wall_radius: wp.array(dtype=float),
+    wall_side: wp.array(dtype=float),
+    wall_history_row: wp.array(dtype=wp.int32),
+    # inputs
+    position_in: wp.array(dtype=wp.vec3),
+    wall_point_in: wp.array(dtype=wp.vec3),
+    wall_direction_in: wp.array(dtype=wp.vec3),
+    wall_touching_in: wp.array2d(dtype=wp.uint8),
+    # scalars
+    skin: float,
+    # outputs
+    wall_near_out: wp.array(dtype=wp.uint8),
+    wall_reach_out: wp.array(dtype=float),
+):
+    """Bit r of ``wall_near_out[i]``: particle i's surface is within ``skin`` of the analytic wall
+    of history row r (< NEAR_WALL_BITS), or it touched that wall at the last force evaluation
+    (so that a contact that broke gets its switch-off corrected). The contact stage tries only
+    those walls (and every wall of a later row); most grains of a drum are far from its wall.
+    Also the farthest particle from each wall's point (``wall_reach_out``, zeroed before)."""
+    i = wp.tid()
+    x = position_in[i]
+    radius = particle_radius[i]
+    near = int(0)
+    for w in range(wall_kind.shape[0]):
+        kind = wall_kind[w]
+        if kind != WALL_PLANE and kind != WALL_CYLINDER:
+            continue
+        point = wall_point_in[w]
+        wp.atomic_max(wall_reach_out, w, wp.length(x - point))
+        row = wall_history_row[w]
+        if row >= NEAR_WALL_BITS:
+            continue
+        overlap, normal = analytic_wall_contact(kind, point, wall_direction_in[w], wall_radius[w], wall_side[w], x,
+                                                radius)
+        if overlap > -skin or wall_touching_in[row, i] != wp.uint8(0):
+            near = near | (1 << row)
+    wall_near_out[i] = wp.uint8(near)
+
+
+@wp.kernel
 def store_wall_reference(
     # inputs
     wall_center_in: wp.array(dtype=wp.vec3),
     wall_rotation_in: wp.array(dtype=wp.quat),
+    wall_point_in: wp.array(dtype=wp.vec3),
+    wall_direction_in: wp.array(dtype=wp.vec3),
     # outputs
     reference_wall_center_out: wp.array(dtype=wp.vec3),
     reference_wall_rotation_out: wp.array(dtype=wp.quat),
+    reference_wall_point_out: wp.array(dtype=wp.vec3),
+    reference_wall_direction_out: wp.array(dtype=wp.vec3),
 ):
     """The wall poses the new lists are valid around."""
     w = wp.tid()
     reference_wall_center_out[w] = wall_center_in[w]
     reference_wall_rotation_out[w] = wall_rotation_in[w]
+    reference_wall_point_out[w] = wall_point_in[w]
+    reference_wall_direction_out[w] = wall_direction_in[w]
+
+
+@wp.func
+def wrapped(c: int, dims: int):
+    """Cell coordinate c modulo the table's dimension along its axis, in [0, dims)."""
+    return ((c % dims) + dims) % dims
+
+
+@wp.func
+def next_wrapped(b: int, dims: int):
+    """The next bucket coordinate along an axis (b + 1 modulo dims, without a division)."""
+    if b + 1 == dims:
+        return 0
+    return b + 1
 
 
 @wp.func
 def cell_bucket(cx: int, cy: int, cz: int, dims_x: int, dims_y: int, dims_z: int):
     """Bucket of cell (cx, cy, cz): the cell coordinates modulo the table's dimensions (each at
     least 3, so that the 3 x 3 x 3 cells around a point are 27 distinct buckets)."""
-    bx = ((cx % dims_x) + dims_x) % dims_x
-    by = ((cy % dims_y) + dims_y) % dims_y
-    bz = ((cz % dims_z) + dims_z) % dims_z
+    bx = wrapped(cx, dims_x)
+    by = wrapped(cy, dims_y)
+    bz = wrapped(cz, dims_z)
     return (bx * dims_y + by) * dims_z + bz
 
 
@@ -144,6 +249,49 @@ def bin_particles(
     x = position_in[i] * inverse_cell_width
     bucket = cell_bucket(int(wp.floor(x[0])), int(wp.floor(x[1])), int(wp.floor(x[2])), dims_x, dims_y, dims_z)
     cell_next_out[i] = wp.atomic_exch(cell_head_out, bucket, i)
+
+
+@wp.kernel
+def sort_particles_serial(
+    # inputs
+    position_in: wp.array(dtype=wp.vec3),
+    # scalars
+    inverse_cell_width: float,
+    dims_x: int,
+    dims_y: int,
+    dims_z: int,
+    # outputs
+    cell_end_out: wp.array(dtype=wp.int32),
+    cell_particles_out: wp.array(dtype=wp.int32),
+):
+    """The cell list as a counting sort, for a launch of ONE thread (the CPU): the particles of
+    bucket b are ``cell_particles_out[cell_end_out[b - 1] : cell_end_out[b]]`` (from 0 for
+    b = 0), in ascending id. Against the linked list of ``bin_particles`` (whose pointer chasing
+    bounds the CPU's search) a bucket is read in order, and the search stops at the first id
+    below its own (``SORTED_CELLS``)."""
+    buckets = cell_end_out.shape[0]
+    for b in range(buckets):
+        cell_end_out[b] = 0
+    for i in range(position_in.shape[0]):
+        x = position_in[i] * inverse_cell_width
+        b = cell_bucket(int(wp.floor(x[0])), int(wp.floor(x[1])), int(wp.floor(x[2])), dims_x, dims_y, dims_z)
+        cell_end_out[b] = cell_end_out[b] + 1
+    start = int(0)
+    for b in range(buckets):  # each bucket's start, advanced to its end by the scatter below
+        count = cell_end_out[b]
+        cell_end_out[b] = start
+        start = start + count
+    for i in range(position_in.shape[0]):
+        x = position_in[i] * inverse_cell_width
+        b = cell_bucket(int(wp.floor(x[0])), int(wp.floor(x[1])), int(wp.floor(x[2])), dims_x, dims_y, dims_z)
+        cell_particles_out[cell_end_out[b]] = i
+        cell_end_out[b] = cell_end_out[b] + 1
+
+
+LINKED_CELLS = wp.constant(0)
+"""Cell list layout of ``reset_cells`` + ``bin_particles``: head and next, per bucket a linked list."""
+SORTED_CELLS = wp.constant(1)
+"""Cell list layout of ``sort_particles_serial``: bucket ends and the particles sorted by bucket."""
 
 
 @wp.func
@@ -198,12 +346,14 @@ def list_candidates(
     periodic_origin: wp.vec3,
     periodic_axis: wp.vec3,
     periodic_length: float,
+    cell_layout: int,
     pair_key_out: wp.array(dtype=wp.int32),
 ):
     """The number of i's candidates: particles j > i and wall spheres s within R_i + R_j + skin
     (through one periodic image at most: the period is more than twice the reach). With ``fill``
     it also writes their keys (j; wall sphere s: -(1 + W + s)), sorted, into the ``room`` entries
-    from ``first`` on."""
+    from ``first`` on. ``cell_layout``: LINKED_CELLS (``cell_head_in``/``cell_next_in`` are head
+    and next) or SORTED_CELLS (bucket ends and sorted particles)."""
     x_i = position_in[i]
     radius_i = particle_radius[i]
     images, along = periodic_images(x_i, periodic_origin, periodic_axis, periodic_length)
@@ -211,18 +361,37 @@ def list_candidates(
     reach = radius_i + max_particle_radius + skin
     for image in range(images):
         shift = periodic_image_shift(image, along, reach, periodic_axis, periodic_length)
-        if image > 0 and wp.length(shift) == 0.0:
+        if image > 0 and wp.dot(shift, shift) == 0.0:
             continue
         # The cells the sphere of radius ``reach`` around x_i + shift overlaps (at most 3 per axis:
         # cells are as wide as the largest reach).
         low = (x_i + shift - wp.vec3(reach)) * inverse_cell_width
         high = (x_i + shift + wp.vec3(reach)) * inverse_cell_width
-        for cx in range(int(wp.floor(low[0])), int(wp.floor(high[0])) + 1):
-            for cy in range(int(wp.floor(low[1])), int(wp.floor(high[1])) + 1):
-                for cz in range(int(wp.floor(low[2])), int(wp.floor(high[2])) + 1):
-                    j = cell_head_in[cell_bucket(cx, cy, cz, dims_x, dims_y, dims_z)]
-                    while j >= 0:
-                        if j > i:  # each pair once, on its lower id
+        low_x = int(wp.floor(low[0]))
+        low_y = int(wp.floor(low[1]))
+        low_z = int(wp.floor(low[2]))
+        # Bucket coordinates stepped along with the cells: three integer divisions per search
+        # instead of six per cell (``cell_bucket``), which were most of the CPU's build time.
+        by_low = wrapped(low_y, dims_y)
+        bz_low = wrapped(low_z, dims_z)
+        bx = wrapped(low_x, dims_x)
+        for cx in range(low_x, int(wp.floor(high[0])) + 1):
+            by = by_low
+            for cy in range(low_y, int(wp.floor(high[1])) + 1):
+                bz = bz_low
+                for cz in range(low_z, int(wp.floor(high[2])) + 1):
+                    bucket = (bx * dims_y + by) * dims_z + bz
+                    bz = next_wrapped(bz, dims_z)
+                    if cell_layout == SORTED_CELLS:
+                        # Ascending ids: walk down from the bucket's end to the first j <= i.
+                        k = cell_head_in[bucket] - 1
+                        bucket_start = int(0)
+                        if bucket > 0:
+                            bucket_start = cell_head_in[bucket - 1]
+                        while k >= bucket_start:
+                            j = cell_next_in[k]
+                            if j <= i:
+                                break
                             separation = (x_i - position_in[j]) + shift
                             limit = radius_i + particle_radius[j] + skin
                             if wp.dot(separation, separation) < limit * limit:
@@ -230,7 +399,21 @@ def list_candidates(
                                     count = insert_sorted(first, count, room, j, pair_key_out)
                                 else:
                                     count = count + 1
-                        j = cell_next_in[j]
+                            k = k - 1
+                    else:
+                        j = cell_head_in[bucket]
+                        while j >= 0:
+                            if j > i:  # each pair once, on its lower id
+                                separation = (x_i - position_in[j]) + shift
+                                limit = radius_i + particle_radius[j] + skin
+                                if wp.dot(separation, separation) < limit * limit:
+                                    if fill != 0:
+                                        count = insert_sorted(first, count, room, j, pair_key_out)
+                                    else:
+                                        count = count + 1
+                            j = cell_next_in[j]
+                by = next_wrapped(by, dims_y)
+            bx = next_wrapped(bx, dims_x)
     # Wall spheres, through each sphere wall's own grid in its t = 0 frame (see contact_forces).
     wall_count = wall_kind.shape[0]
     for w in range(wall_count):
@@ -243,7 +426,7 @@ def list_candidates(
         sphere_reach = radius_i + wall_sphere_max_radius[w] + skin
         for image in range(images):
             shift = periodic_image_shift(image, along, sphere_reach, periodic_axis, periodic_length)
-            if image > 0 and wp.length(shift) == 0.0:
+            if image > 0 and wp.dot(shift, shift) == 0.0:
                 continue
             x_q = x_i + shift
             query = wp.hash_grid_query(wall_sphere_grid[w], world_to_wall(center0, center, rotation, x_q), sphere_reach)
@@ -305,7 +488,7 @@ def surely_listed(
     found = bool(False)
     for image in range(images):
         shift = periodic_image_shift(image, along, reach, periodic_axis, periodic_length)
-        if image > 0 and wp.length(shift) == 0.0:
+        if image > 0 and wp.dot(shift, shift) == 0.0:
             continue
         # (as the search writes it: far from the origin, another order would round differently)
         separation = wp.vec3(0.0)
@@ -316,6 +499,56 @@ def surely_listed(
         if wp.dot(separation, separation) < limit * limit:
             found = True
     return found
+
+
+@wp.func
+def complete_row(
+    first: int,
+    room: int,
+    count: int,
+    stash_start: int,
+    stash_count: int,
+    stash_key_in: wp.array(dtype=wp.int32),
+    stash_displacement_in: wp.array(dtype=wp.vec3),
+    pair_key_out: wp.array(dtype=wp.int32),
+    pair_displacement_out: wp.array(dtype=wp.vec3),
+    pair_touching_out: wp.array(dtype=wp.uint8),
+):
+    """Finish a row whose ``count`` searched keys are sorted in its ``room`` entries from
+    ``first``: add the stashed touching pairs the search did not find, then give every entry its
+    spring and touching flag from the stash (a pair not in the stash did not touch: xi = 0). A
+    touching pair is always a candidate again (it was within contact distance a step ago), so no
+    history is lost. Returns the row's length, which may exceed ``room`` (then only ``room``
+    entries were written)."""
+    # Touching pairs the search did not find (they separated by more than the skin within a
+    # step, or a skin of 0): listed once more, so that their switch-off is corrected.
+    stash_end = stash_start + stash_count
+    for stashed in range(stash_start, stash_end):
+        key = stash_key_in[stashed]
+        listed = bool(False)
+        for e in range(first, first + wp.min(count, room)):
+            if pair_key_out[e] == key:
+                listed = True
+        if not listed:
+            count = insert_sorted(first, count, room, key, pair_key_out)
+    # Both the row and the stash ascend by key: one forward walk.
+    stashed = stash_start
+    for e in range(first, first + wp.min(count, room)):
+        key = pair_key_out[e]
+        while stashed < stash_end:
+            if stash_key_in[stashed] >= key:
+                break
+            stashed = stashed + 1
+        xi = wp.vec3(0.0)
+        touching = wp.uint8(0)
+        if stashed < stash_end:
+            if stash_key_in[stashed] == key:
+                xi = stash_displacement_in[stashed]
+                touching = wp.uint8(1)
+                stashed = stashed + 1
+        pair_displacement_out[e] = xi
+        pair_touching_out[e] = touching
+    return count
 
 
 @wp.kernel
@@ -414,7 +647,7 @@ def count_neighbors(
                             wall_sphere_first, wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
                             cell_head_in, cell_next_in, position_in, wall_center_in, wall_rotation_in,
                             inverse_cell_width, dims_x, dims_y, dims_z, max_particle_radius, skin, periodic_origin,
-                            periodic_axis, periodic_length, pair_key_in)
+                            periodic_axis, periodic_length, LINKED_CELLS, pair_key_in)
     for stashed in range(stash_first_in[i], stash_first_in[i] + stash_count_in[i]):
         if not surely_listed(i, stash_key_in[stashed], particle_radius, wall_kind, wall_center_initial,
                              wall_sphere_position, wall_sphere_radius, wall_sphere_wall, wall_sphere_max_radius,
@@ -471,9 +704,8 @@ def fill_neighbors(
     pair_touching_out: wp.array(dtype=wp.uint8),
     status_out: wp.array(dtype=wp.int32),
 ):
-    """Row i's keys, sorted, each with its spring and touching flag from the stash (a pair not
-    in the stash did not touch: xi = 0). A touching pair is always a candidate again (it was
-    within contact distance a step ago), so no history is lost."""
+    """Row i's keys, sorted, each with its spring and touching flag from the stash
+    (``complete_row``)."""
     i = wp.tid()
     if run_halted(status_out):
         return
@@ -483,38 +715,84 @@ def fill_neighbors(
                             wall_sphere_first, wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
                             cell_head_in, cell_next_in, position_in, wall_center_in, wall_rotation_in,
                             inverse_cell_width, dims_x, dims_y, dims_z, max_particle_radius, skin, periodic_origin,
-                            periodic_axis, periodic_length, pair_key_out)
-    # Touching pairs the search did not find (they separated by more than the skin within a
-    # step, or a skin of 0): listed once more, so that their switch-off is corrected.
-    stash_start = stash_first_in[i]
-    stash_end = stash_start + stash_count_in[i]
-    for stashed in range(stash_start, stash_end):
-        key = stash_key_in[stashed]
-        listed = bool(False)
-        for e in range(first, first + wp.min(count, room)):
-            if pair_key_out[e] == key:
-                listed = True
-        if not listed:
-            count = insert_sorted(first, count, room, key, pair_key_out)
-    count = wp.min(count, room)
-    pair_count_out[i] = count
-    # Both the row and the stash ascend by key: one forward walk.
-    stashed = stash_start
-    for e in range(first, first + count):
-        key = pair_key_out[e]
-        while stashed < stash_end:
-            if stash_key_in[stashed] >= key:
-                break
-            stashed = stashed + 1
-        xi = wp.vec3(0.0)
-        touching = wp.uint8(0)
-        if stashed < stash_end:
-            if stash_key_in[stashed] == key:
-                xi = stash_displacement_in[stashed]
-                touching = wp.uint8(1)
-                stashed = stashed + 1
-        pair_displacement_out[e] = xi
-        pair_touching_out[e] = touching
+                            periodic_axis, periodic_length, LINKED_CELLS, pair_key_out)
+    count = complete_row(first, room, count, stash_first_in[i], stash_count_in[i], stash_key_in,
+                         stash_displacement_in, pair_key_out, pair_displacement_out, pair_touching_out)
+    pair_count_out[i] = wp.min(count, room)
+
+
+@wp.kernel
+def build_neighbors_serial(
+    # model
+    particle_radius: wp.array(dtype=float),
+    wall_kind: wp.array(dtype=wp.int32),
+    wall_center_initial: wp.array(dtype=wp.vec3),
+    wall_sphere_grid: wp.array(dtype=wp.uint64),
+    wall_sphere_first: wp.array(dtype=wp.int32),
+    wall_sphere_max_radius: wp.array(dtype=float),
+    wall_sphere_position: wp.array(dtype=wp.vec3),
+    wall_sphere_radius: wp.array(dtype=float),
+    wall_sphere_wall: wp.array(dtype=wp.int32),
+    # inputs
+    cell_head_in: wp.array(dtype=wp.int32),
+    cell_next_in: wp.array(dtype=wp.int32),
+    position_in: wp.array(dtype=wp.vec3),
+    wall_center_in: wp.array(dtype=wp.vec3),
+    wall_rotation_in: wp.array(dtype=wp.quat),
+    stash_count_in: wp.array(dtype=wp.int32),
+    stash_first_in: wp.array(dtype=wp.int32),
+    stash_key_in: wp.array(dtype=wp.int32),
+    stash_displacement_in: wp.array(dtype=wp.vec3),
+    # scalars
+    inverse_cell_width: float,
+    dims_x: int,
+    dims_y: int,
+    dims_z: int,
+    max_particle_radius: float,
+    skin: float,
+    periodic_origin: wp.vec3,
+    periodic_axis: wp.vec3,
+    periodic_length: float,
+    # outputs
+    cursor_out: wp.array(dtype=wp.int32),
+    pair_count_out: wp.array(dtype=wp.int32),
+    pair_first_out: wp.array(dtype=wp.int32),
+    pair_key_out: wp.array(dtype=wp.int32),
+    pair_displacement_out: wp.array(dtype=wp.vec3),
+    pair_touching_out: wp.array(dtype=wp.uint8),
+    reference_position_out: wp.array(dtype=wp.vec3),
+    status_out: wp.array(dtype=wp.int32),
+):
+    """``count_neighbors`` and ``fill_neighbors`` in one pass over the cells of
+    ``sort_particles_serial`` (``cell_head_in``: bucket ends, ``cell_next_in``: sorted
+    particles), for a launch of ONE thread that builds every row in turn (the CPU: its backend runs threads one after another anyway, so
+    one thread loses nothing, and each row can start where the previous one ended: the cell
+    search runs once instead of twice). Same rows, same order; too few entries halt with the total
+    needed, as ``count_neighbors`` does."""
+    code = status_out[STATUS_HALT]
+    if code != 0 and code != HALT_NEIGHBOR_OVERFLOW:
+        return
+    capacity = pair_key_out.shape[0]
+    first = int(0)
+    for i in range(position_in.shape[0]):
+        room = wp.max(capacity - first, 0)
+        count = list_candidates(i, 1, first, room, particle_radius, wall_kind, wall_center_initial, wall_sphere_grid,
+                                wall_sphere_first, wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
+                                cell_head_in, cell_next_in, position_in, wall_center_in, wall_rotation_in,
+                                inverse_cell_width, dims_x, dims_y, dims_z, max_particle_radius, skin,
+                                periodic_origin, periodic_axis, periodic_length, SORTED_CELLS, pair_key_out)
+        count = complete_row(first, room, count, stash_first_in[i], stash_count_in[i], stash_key_in,
+                             stash_displacement_in, pair_key_out, pair_displacement_out, pair_touching_out)
+        if count > room:
+            wp.atomic_max(status_out, STATUS_REQUIRED_NEIGHBORS, first + count)
+            wp.atomic_max(status_out, STATUS_PARTICLE, i)
+            wp.atomic_max(status_out, STATUS_HALT, HALT_NEIGHBOR_OVERFLOW)
+        pair_count_out[i] = wp.min(count, room)
+        pair_first_out[i] = first
+        reference_position_out[i] = position_in[i]
+        first = first + count
+    cursor_out[0] = first
+
 
 @wp.kernel
 def count_build(builds_out: wp.array(dtype=wp.int32)):

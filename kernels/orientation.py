@@ -18,7 +18,11 @@ def rotate_orientation(orientation: wp.quat, angular_velocity: wp.vec3, dt: floa
         cosine = 1.0 - theta2 * 0.125 + theta2 * theta2 * (1.0 / 384.0)
         step = wp.quat(rotation[0] * sine_over_theta, rotation[1] * sine_over_theta, rotation[2] * sine_over_theta,
                        cosine)
-        return wp.normalize(step * orientation)
+        turned = step * orientation
+        # Renormalised by one Newton step for 1/|q| about 1: q stays within float32 round-off
+        # of unit length every step, so the step's error (its deviation squared) is nil, and the
+        # square root and division of a full normalisation go.
+        return turned * (1.5 - 0.5 * wp.dot(turned, turned))
     rate = wp.length(angular_velocity)
     step = wp.quat_from_axis_angle(angular_velocity / rate, rate * dt)
     return wp.normalize(step * orientation)

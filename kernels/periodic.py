@@ -3,22 +3,21 @@
 import warp as wp
 
 
-@wp.kernel
-def wrap_positions(
-    # scalars
-    origin: wp.vec3,
-    axis: wp.vec3,
-    length: float,
-    # outputs (read and written in place)
-    position: wp.array(dtype=wp.vec3),
-):
-    """x <- x - floor(((x - origin) . axis) / L) L axis, so that 0 <= (x - origin) . axis < L.
+@wp.func
+def wrap_into_period(x: wp.vec3, origin: wp.vec3, axis: wp.vec3, length: float):
+    """x moved by whole periods so that 0 <= (x - origin) . axis < L; unchanged where space is
+    not periodic (L = 0). The integrators' correctors apply it to the new position (so a step
+    needs no pass of its own for it, as JAX-MD's shift functions do).
 
     Only the position moves; velocities, Gear rows and contact springs are unchanged (they are
     the same in every image), and contacts are keyed by particle id, so nothing else notices.
+    A grain moves far less than a period per step: the division is taken only by the few that
+    crossed an end.
     """
-    i = wp.tid()
-    x = position[i]
-    periods = wp.floor(wp.dot(x - origin, axis) / length)
-    if periods != 0.0:
-        position[i] = x - (periods * length) * axis
+    if length <= 0.0:
+        return x
+    along = wp.dot(x - origin, axis)
+    if along >= 0.0 and along < length:
+        return x
+    periods = wp.floor(along / length)
+    return x - (periods * length) * axis

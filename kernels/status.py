@@ -32,14 +32,23 @@ def run_halted(status: wp.array(dtype=wp.int32)):
     return status[STATUS_HALT] != HALT_NONE
 
 
+LARGEST_FINITE = wp.constant(3.0e38)
+"""Below float32's largest value (3.4e38), m, m/s or rad/s: beyond it a state counts as broken."""
+
+
 @wp.func
-def vec3_is_finite(v: wp.vec3):
-    return wp.isfinite(v[0]) and wp.isfinite(v[1]) and wp.isfinite(v[2])
+def state_is_finite(x: wp.vec3, v: wp.vec3, w: wp.vec3):
+    """Whether no component is NaN or infinite (or, summed, beyond 3e38, which no physical state
+    reaches): one sum and one compare, since NaN and inf carry through sums. Nine ``isfinite``
+    calls with their branches were a third of a Verlet corrector's time on the CPU."""
+    total = (wp.abs(x[0]) + wp.abs(x[1]) + wp.abs(x[2])) + (wp.abs(v[0]) + wp.abs(v[1]) + wp.abs(v[2])) + (
+        wp.abs(w[0]) + wp.abs(w[1]) + wp.abs(w[2]))
+    return total <= LARGEST_FINITE
 
 
 @wp.func
 def flag_non_finite(i: int, x: wp.vec3, v: wp.vec3, w: wp.vec3, status: wp.array(dtype=wp.int32)):
     """Halt the run (HALT_NON_FINITE, naming particle i) if its new state is NaN or infinite."""
-    if not (vec3_is_finite(x) and vec3_is_finite(v) and vec3_is_finite(w)):
+    if not state_is_finite(x, v, w):
         wp.atomic_max(status, STATUS_PARTICLE, i)
         wp.atomic_max(status, STATUS_HALT, HALT_NON_FINITE)

@@ -14,6 +14,7 @@ instead), then
 import warp as wp
 
 from .orientation import rotate_orientation
+from .periodic import wrap_into_period
 from .status import flag_non_finite, run_halted
 
 
@@ -53,6 +54,9 @@ def verlet_correct(
     # scalars
     gravity: wp.vec3,
     dt: float,
+    periodic_origin: wp.vec3,
+    periodic_axis: wp.vec3,
+    periodic_length: float,
     # outputs (read and written in place)
     position: wp.array(dtype=wp.vec3),
     velocity: wp.array(dtype=wp.vec3),
@@ -70,7 +74,7 @@ def verlet_correct(
     v = velocity[i]
     x_new = position[i] + dt * v + (0.5 * dt * dt) * a
     v_new = v + (0.5 * dt) * (a + a_new)
-    position[i] = x_new
+    position[i] = wrap_into_period(x_new, periodic_origin, periodic_axis, periodic_length)
     velocity[i] = v_new
     translational_derivatives[0, i] = a_new
     b = rotational_derivatives[0, i]

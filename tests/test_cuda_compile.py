@@ -7,7 +7,7 @@ import pytest
 import warp as wp
 
 # The modules with kernels (the wp.func-only ones compile into these).
-MODULES = ["contact_forces", "gear5", "verlet", "euler", "clock", "periodic", "wall_motion", "diagnostics",
+MODULES = ["contact_forces", "neighbor_list", "gear5", "verlet", "euler", "clock", "wall_motion", "diagnostics",
            "validation", "raycast"]
 
 

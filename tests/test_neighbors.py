@@ -140,3 +140,84 @@ def test_skin_changes_nothing_bitwise_in_a_turning_drum_of_wall_spheres():
     assert int(rare.neighbors.builds.numpy()[0]) < 1000 / 3
     for name in ("position", "velocity", "angular_velocity"):
         assert np.array_equal(getattr(every_step.state, name).numpy(), getattr(rare.state, name).numpy()), name
+
+
+def test_serial_and_parallel_builds_give_the_same_rows_and_results():
+    # The CPU builds its lists with one thread (cells sorted, one search per row) and CUDA with a
+    # linked cell list and two passes; forced onto the CPU, the parallel build must give the
+    # same rows (same keys, same order) and so the same bits, periodic images and a wall included.
+    model = periodic_column()
+    serial, parallel = Simulation(model), Simulation(model)
+    parallel.neighbors.serial_build = False
+    assert serial.neighbors.serial_build
+    for _ in range(6):
+        serial.step(50)
+        parallel.step(50)
+        assert rows(serial.neighbors) == rows(parallel.neighbors)
+    assert int(serial.neighbors.builds.numpy()[0]) == int(parallel.neighbors.builds.numpy()[0]) > 3
+    for name in ("position", "velocity", "angular_velocity"):
+        assert np.array_equal(getattr(serial.state, name).numpy(), getattr(parallel.state, name).numpy()), name
+
+
+def test_wall_near_marks_the_grains_within_the_skin_of_each_analytic_wall():
+    # Independent float64 reference of the gap to a plane and to a drum's cylinder at the build:
+    # bit r of wall_near is set exactly where the gap is below the skin (or the grain touched).
+    rng = np.random.default_rng(3)
+    b = SceneBuilder(gravity=(0.0, 0.0, 0.0))
+    b.add_material("m", density=2500.0, normal_stiffness=1e4, restitution=0.6, friction=0.5)
+    r, drum = 0.002, 0.03
+    axis = np.arange(-drum, drum, 2.3 * r)
+    x = np.stack(np.meshgrid(axis, [0.0], axis, indexing="ij"), -1).reshape(-1, 3)
+    x = x + rng.uniform(-0.1 * r, 0.1 * r, size=x.shape)  # gaps of every size near the walls
+    x = x[(np.hypot(x[:, 0], x[:, 2]) < drum - 1.05 * r) & (x[:, 2] > -drum + 0.01)]
+    floor = x[:, 2].min() - r - 0.5 * r  # the lowest row's gaps about the skin
+    b.add_particles("m", r, x)
+    b.add_plane((0.0, 0.0, floor), (0.0, 0.0, 1.0), "m")
+    b.add_cylinder((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), drum, "m")
+    sim = Simulation(b.finalize("cpu"), neighbor_skin=0.5 * r)
+    sim.step(1)
+    lists = sim.neighbors
+    position = lists.reference_position.numpy().astype(np.float64)
+    gap_plane = position[:, 2] - floor - r
+    gap_drum = drum - np.hypot(position[:, 0], position[:, 2]) - r
+    near = lists.wall_near.numpy()
+    rows_of = lists.wall_history_row.numpy()
+    for wall, gap in ((0, gap_plane), (1, gap_drum)):
+        bit = (near >> rows_of[wall]) & 1
+        assert np.array_equal(bit.astype(bool), gap < lists.skin), wall
+        assert 0 < bit.sum() < len(bit), wall  # some near, some far: the test can fail
+
+
+def wall_motion_scene(kind, device):
+    """A few grains at rest, no gravity, several skins from a wall that comes to them: a plane
+    moving along its normal, a plane tilting about a far pivot, or a drum moving sideways."""
+    b = SceneBuilder(gravity=(0.0, 0.0, 0.0))
+    b.add_material("m", density=2500.0, normal_stiffness=1e5, restitution=0.8, friction=0.4)
+    r = 0.005
+    if kind == "piston":
+        b.add_particles("m", r, np.array([[0.0, 0.0, r + 0.004], [0.03, 0.0, r + 0.006]]))
+        b.add_plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), "m", velocity=(0.0, 0.0, 0.4))
+    elif kind == "tilt":
+        b.add_particles("m", r, np.array([[0.0, 0.1, r + 0.004], [0.0, 0.15, r + 0.008]]))
+        b.add_plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), "m", angular_velocity=(4.0, 0.0, 0.0))
+    else:
+        b.add_particles("m", r, np.array([[0.0, 0.0, 0.0], [0.0, 0.02, 0.004]]))
+        b.add_cylinder((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), 0.012, "m", velocity=(0.5, 0.0, 0.0))
+    return b.finalize(device)
+
+
+@pytest.mark.parametrize("kind", ["piston", "tilt", "drum"])
+def test_a_wall_that_moves_to_grains_beyond_the_skin_finds_them(device, kind):
+    # The grains start farther from the wall than the skin, so the first build marks them far;
+    # the wall's motion must trigger rebuilds (analytic_walls_moved) before it reaches them. Same
+    # bits as lists rebuilt at every step (skin 0), and each grain was hit.
+    model = wall_motion_scene(kind, device)
+    every_step = Simulation(model, neighbor_skin=0.0)
+    rare = Simulation(model)
+    steps = int(0.03 / rare.dt)
+    every_step.step(steps)
+    rare.step(steps)
+    speed = np.linalg.norm(rare.state.velocity.numpy(), axis=1)
+    assert (speed > 0.1).all(), speed
+    assert int(rare.neighbors.builds.numpy()[0]) < steps / 3
+    assert_same_state(every_step, rare, device)

@@ -58,11 +58,11 @@ def box_scene(particles: int, seed: int = 1) -> SceneBuilder:
 
 def run(builder: SceneBuilder, device: str, checkpoints: list[int]) -> dict:
     sim = Simulation(builder.finalize(device))
-    sim.step(5)  # compile and warm up (graph capture on CUDA) before the clock
+    sim.step(5)  # compile and warm up (and capture a graph) before the clock
     wp.synchronize_device(sim.device)
     out, done, seconds = {}, 5, 0.0
     for target in checkpoints:
-        sim.prepare(target - done)  # capture this leg's CUDA graph before the clock
+        sim.prepare(target - done)  # capture this leg's graph before the clock
         start = time.perf_counter()
         sim.step(target - done)
         wp.synchronize_device(sim.device)

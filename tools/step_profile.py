@@ -3,7 +3,7 @@
     python tools/step_profile.py scenes/rotating_drum.toml [--set KEY=VALUE ...] [--device cuda:0] \\
         [--tile L0] [--warmup 100] [--steps 50] [--out DIR]
 
-Runs the scene's first steps untimed, then ``--steps`` steps without a CUDA graph so that every
+Runs the scene's first steps untimed, then ``--steps`` steps without a captured graph so that every
 launch is seen: on CUDA through Warp's activity timing (device times of kernels, copies and
 memsets), on the CPU by timing each launch (the CPU backend runs them synchronously). The sum is
 close to a step's time; a graph replay (tools/scaling.py) saves the launch overheads on top.
@@ -81,7 +81,7 @@ def main(argv=None) -> int:
         tile_particles(scene, settled_tile(args.scene, args.overrides, args.tile, args.device))
     model = scene.builder.finalize(args.device or scene.settings.device, check_overlaps=args.tile is None)
     sim = simulation_for(scene, model)
-    sim.use_cuda_graph = False
+    sim.use_graph = False
     if scene.drum is not None:
         for wall in scene.drum.rotating_walls:
             sim.set_wall_motion(wall, (0.0, 0.0, 0.0), scene.drum.spec.axis * scene.drum.spec.angular_speed)

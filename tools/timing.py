@@ -8,11 +8,11 @@ import warp as wp
 
 
 def timed_steps(sim, warmup: int, steps: int) -> float:
-    """Wall seconds of ``steps`` steps after ``warmup`` untimed ones (compilation, CUDA graph
+    """Wall seconds of ``steps`` steps after ``warmup`` untimed ones (compilation, graph
     capture, start-up transients), with the device synchronised before and after the clock."""
     if warmup:
         sim.step(warmup)
-    sim.prepare(steps)  # a CUDA graph of another length than the warm-up's is captured here, untimed
+    sim.prepare(steps)  # a graph of another length than the warm-up's is captured here, untimed
     wp.synchronize_device(sim.device)
     start = time.perf_counter()
     sim.step(steps)

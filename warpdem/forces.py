@@ -69,7 +69,7 @@ class ContactForces:
         m = self.model
         self.update_walls(state, time_offset)
         lists = self.neighbors
-        lists.update(position, self.wall_center, self.wall_rotation, status)
+        lists.update(position, self.wall_center, self.wall_rotation, self.wall_point, self.wall_direction, status)
         self.force.zero_()
         self.torque.zero_()
         wp.launch(
@@ -79,7 +79,8 @@ class ContactForces:
                 m.particle_radius, m.particle_mass, m.particle_material, m.material_count,
                 m.pair_parameters, m.wall_kind, m.wall_material, m.wall_radius, m.wall_side, m.wall_center_initial,
                 lists.wall_history_row, m.wall_sphere_position, m.wall_sphere_radius, m.wall_sphere_wall,
-                lists.pair_count, lists.pair_first, lists.pair_key, position, velocity, angular_velocity,
+                lists.pair_count, lists.pair_first, lists.pair_key, lists.wall_near, position, velocity,
+                angular_velocity,
                 self.wall_center, self.wall_rotation, self.wall_point, self.wall_direction, state.wall_velocity,
                 state.wall_angular_velocity,
                 wp.vec3(*m.periodic_axis), m.periodic_length, history_dt, transition_weight,

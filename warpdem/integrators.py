@@ -53,15 +53,24 @@ class Integrator:
                   outputs=[evaluation.position, evaluation.velocity, evaluation.angular_velocity],
                   device=state.position.device)
 
-    def correct(self, model, state, force: wp.array, torque: wp.array, dt: float, status: wp.array) -> None:
+    def correct(self, model, state, evaluation: EvaluationState, force: wp.array, torque: wp.array, dt: float,
+                status: wp.array) -> None:
+        """The state at t + dt from the forces at ``evaluation`` (where ``predict`` put it), the
+        new positions wrapped into a periodic cell."""
         wp.launch(self.correct_kernel, state.particle_count,
-                  inputs=[model.particle_mass, model.particle_inertia, force, torque, wp.vec3(*model.gravity), dt],
+                  inputs=[model.particle_mass, model.particle_inertia, force, torque, wp.vec3(*model.gravity), dt,
+                          *_period(model)],
                   outputs=[state.position, state.velocity, state.translational_derivatives, state.angular_velocity,
                            state.rotational_derivatives, state.orientation, status],
                   device=state.position.device)
 
     def start(self, simulation) -> None:
         """Fill the derivative rows at t0 from the initial state (nothing to do by default)."""
+
+
+def _period(model) -> tuple:
+    """The correctors' periodic-boundary scalars: origin, axis, length (0: none)."""
+    return wp.vec3(*model.periodic_origin), wp.vec3(*model.periodic_axis), float(model.periodic_length)
 
 
 def _accelerations(simulation, acceleration: wp.array, angular_acceleration: wp.array) -> None:
@@ -80,6 +89,21 @@ class Gear5Integrator(Integrator):
     predict_kernel = gear5.gear5_predict
     correct_kernel = gear5.gear5_correct
     modules = (gear5,)
+    reuse_prediction: bool | None = None
+    """Whether the corrector reads the predicted x, v, omega (True) or recomputes them (False);
+    None: the device's choice, True on the CPU, False on CUDA (see ``gear5.gear5_correct``)."""
+
+    def correct(self, model, state, evaluation: EvaluationState, force: wp.array, torque: wp.array, dt: float,
+                status: wp.array) -> None:
+        device = state.position.device
+        wp.launch(self.correct_kernel, state.particle_count,
+                  inputs=[model.particle_mass, model.particle_inertia, force, torque, evaluation.position,
+                          evaluation.velocity, evaluation.angular_velocity, wp.vec3(*model.gravity), dt,
+                          int(device.is_cpu if self.reuse_prediction is None else self.reuse_prediction),
+                          *_period(model)],
+                  outputs=[state.position, state.velocity, state.translational_derivatives, state.angular_velocity,
+                           state.rotational_derivatives, state.orientation, status],
+                  device=device)
 
     def start(self, simulation) -> None:
         """Rows from forces at t0 - dt, t0, t0 + dt along the Taylor trajectory (see ``gear5``)."""

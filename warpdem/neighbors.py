@@ -14,8 +14,9 @@ import numpy as np
 import warp as wp
 
 from .errors import SimulationError
-from .kernels.neighbor_list import (bin_particles, count_build, count_neighbors, fill_neighbors, neighbors_moved,
-                                    reset_cells, stash_contacts, store_wall_reference, wall_spheres_moved)
+from .kernels.neighbor_list import (analytic_walls_moved, bin_particles, build_neighbors_serial, count_build,
+                                    count_neighbors, fill_neighbors, mark_near_walls, neighbors_moved, reset_cells,
+                                    sort_particles_serial, stash_contacts, store_wall_reference, wall_spheres_moved)
 from .model import Model, hash_grid_shape
 
 DEFAULT_SKIN_FRACTION = 0.2
@@ -105,6 +106,16 @@ class NeighborList:
     """Wall rotation centres at the last build, m, vec3 (W,)."""
     reference_wall_rotation: wp.array
     """Wall rotations at the last build, quat (W,)."""
+    reference_wall_point: wp.array
+    """Posed wall points (plane point, cylinder axis point) at the last build, m, vec3 (W,)."""
+    reference_wall_direction: wp.array
+    """Posed wall directions (plane normal, cylinder axis) at the last build, vec3 (W,)."""
+    wall_reach: wp.array
+    """Distance of the farthest particle from each plane or cylinder wall's point at the last
+    build, m, float32 (W,) (bounds how far a tilt moves the wall's surface at any particle)."""
+    wall_near: wp.array
+    """Bit r set: the particle was within the skin of the analytic wall of history row r (r < 8)
+    at the last build, or touched it, uint8 (N,) (``kernels.neighbor_list.mark_near_walls``)."""
 
     def __init__(self, model: Model, skin: float, entries_per_particle: float | None = None):
         if not skin >= 0.0:
@@ -117,6 +128,13 @@ class NeighborList:
         if not per_particle > 0.0:
             raise SimulationError(f"neighbor_capacity must be > 0 entries per particle, got {entries_per_particle!r}")
         self.capacity = max(16, math.ceil(per_particle * n))
+        self.serial_build = model.device.is_cpu
+        """Build the lists with one thread that sorts the particles by cell and searches each row
+        once (``build_neighbors_serial``; the CPU's way), or in parallel with a linked cell list
+        and a count and a fill pass (CUDA's). Both give the same rows."""
+        self.allocations = 0
+        """How many times the entries or the stash were (re)allocated: captured graphs of steps
+        hold these arrays' addresses, so a graph recorded before the last allocation is stale."""
         self.stash_capacity = max(16, math.ceil(DEFAULT_STASH_PER_PARTICLE * n))
         # Cells as wide as the largest query distance: a query spans at most 3 cells per axis.
         self.cell_width = 2.0 * model.max_particle_radius + self.skin
@@ -129,9 +147,11 @@ class NeighborList:
         rows[analytic] = np.arange(len(analytic), dtype=np.int32)
         with wp.ScopedDevice(model.device):
             self.cell_head = wp.zeros(int(np.prod(self.cell_dims)), dtype=wp.int32)
-            """First particle of each bucket's list (-1: empty), int32 (buckets,)."""
+            """CUDA: first particle of each bucket's list (-1: empty); CPU: where each bucket's
+            particles end in ``cell_next`` (``kernels.neighbor_list.SORTED_CELLS``), int32 (buckets,)."""
             self.cell_next = wp.zeros(n, dtype=wp.int32)
-            """Next particle in the same bucket (-1: last), int32 (N,)."""
+            """CUDA: next particle in the same bucket (-1: last); CPU: the particles sorted by
+            bucket, int32 (N,)."""
             self.pair_count = wp.zeros(n, dtype=wp.int32)
             self.pair_first = wp.zeros(n, dtype=wp.int32)
             self._allocate_entries(self.capacity)
@@ -148,9 +168,14 @@ class NeighborList:
             self.builds = wp.zeros(1, dtype=wp.int32)
             self.reference_wall_center = wp.zeros(model.wall_count, dtype=wp.vec3)
             self.reference_wall_rotation = wp.zeros(model.wall_count, dtype=wp.quat)
+            self.reference_wall_point = wp.zeros(model.wall_count, dtype=wp.vec3)
+            self.reference_wall_direction = wp.zeros(model.wall_count, dtype=wp.vec3)
+            self.wall_reach = wp.zeros(model.wall_count, dtype=float)
+            self.wall_near = wp.zeros(n, dtype=wp.uint8)
 
     def _allocate_entries(self, capacity: int) -> None:
         self.capacity = int(capacity)
+        self.allocations += 1
         with wp.ScopedDevice(self.model.device):
             self.pair_key = wp.zeros(self.capacity, dtype=wp.int32)
             self.pair_displacement = wp.zeros(self.capacity, dtype=wp.vec3)
@@ -158,6 +183,7 @@ class NeighborList:
 
     def _allocate_stash(self, capacity: int) -> None:
         self.stash_capacity = int(capacity)
+        self.allocations += 1
         with wp.ScopedDevice(self.model.device):
             self.stash_key = wp.zeros(self.stash_capacity, dtype=wp.int32)
             self.stash_displacement = wp.zeros(self.stash_capacity, dtype=wp.vec3)
@@ -191,9 +217,11 @@ class NeighborList:
     def request_rebuild(self) -> None:
         self.rebuild.fill_(1)
 
-    def update(self, position: wp.array, wall_center: wp.array, wall_rotation: wp.array, status: wp.array) -> None:
-        """Rebuild the lists around ``position`` and the wall poses if a particle or a wall sphere
-        moved more than skin / 2 since the last build (decided on the device). Launches only."""
+    def update(self, position: wp.array, wall_center: wp.array, wall_rotation: wp.array, wall_point: wp.array,
+               wall_direction: wp.array, status: wp.array) -> None:
+        """Rebuild the lists around ``position`` and the wall poses (centre, rotation; posed point
+        and direction) if a particle, a wall sphere or a wall's surface moved more than skin / 2
+        since the last build (decided on the device). Launches only."""
         m = self.model
         half_skin = 0.5 * self.skin
         wp.launch(neighbors_moved, m.particle_count,
@@ -204,10 +232,17 @@ class NeighborList:
                       inputs=[m.wall_center_initial, m.wall_sphere_position, m.wall_sphere_wall, wall_center,
                               wall_rotation, self.reference_wall_center, self.reference_wall_rotation, half_skin],
                       outputs=[self.rebuild], device=m.device)
+        if self.wall_displacement.shape[0]:
+            wp.launch(analytic_walls_moved, m.wall_count,
+                      inputs=[m.wall_kind, wall_point, wall_direction, self.reference_wall_point,
+                              self.reference_wall_direction, self.wall_reach, self.skin],
+                      outputs=[self.rebuild], device=m.device)
         wp.capture_if(self.rebuild, on_true=self._build, position=position, wall_center=wall_center,
-                      wall_rotation=wall_rotation, status=status)
+                      wall_rotation=wall_rotation, wall_point=wall_point, wall_direction=wall_direction,
+                      status=status)
 
-    def _build(self, position: wp.array, wall_center: wp.array, wall_rotation: wp.array, status: wp.array) -> None:
+    def _build(self, position: wp.array, wall_center: wp.array, wall_rotation: wp.array, wall_point: wp.array,
+               wall_direction: wp.array, status: wp.array) -> None:
         m, n = self.model, self.model.particle_count
         cells = (1.0 / self.cell_width, *self.cell_dims)
         geometry = [m.particle_radius, m.wall_kind, m.wall_center_initial, m.wall_sphere_grid, m.wall_sphere_first,
@@ -220,21 +255,38 @@ class NeighborList:
                           self.stash_kept],
                   outputs=[self.cursor, self.stash_count, self.stash_first, self.stash_key, self.stash_displacement,
                            status], device=m.device)
-        wp.launch(reset_cells, self.cell_head.shape[0], outputs=[self.cell_head], device=m.device)
-        wp.launch(bin_particles, n, inputs=[position, *cells], outputs=[self.cell_head, self.cell_next],
-                  device=m.device)
         cells_and_poses = [self.cell_head, self.cell_next, position, wall_center, wall_rotation]
         stash = [self.stash_count, self.stash_first, self.stash_key]
-        wp.launch(count_neighbors, n, inputs=[*geometry, *cells_and_poses, *stash, self.pair_key, *search],
-                  outputs=[self.cursor, self.pair_count, self.pair_first, self.reference_position, status],
-                  device=m.device)
-        wp.launch(fill_neighbors, n,
-                  inputs=[*geometry, *cells_and_poses, self.pair_first, *stash, self.stash_displacement, *search],
-                  outputs=[self.pair_count, self.pair_key, self.pair_displacement, self.pair_touching, status],
-                  device=m.device)
+        if self.serial_build:
+            # The CPU backend runs threads one after another: one thread sorts the particles by
+            # cell and searches each row once (see the kernels).
+            wp.launch(sort_particles_serial, 1, inputs=[position, *cells], outputs=[self.cell_head, self.cell_next],
+                      device=m.device)
+            wp.launch(build_neighbors_serial, 1, inputs=[*geometry, *cells_and_poses, *stash, self.stash_displacement,
+                                                         *search],
+                      outputs=[self.cursor, self.pair_count, self.pair_first, self.pair_key, self.pair_displacement,
+                               self.pair_touching, self.reference_position, status], device=m.device)
+        else:
+            wp.launch(reset_cells, self.cell_head.shape[0], outputs=[self.cell_head], device=m.device)
+            wp.launch(bin_particles, n, inputs=[position, *cells], outputs=[self.cell_head, self.cell_next],
+                      device=m.device)
+            wp.launch(count_neighbors, n, inputs=[*geometry, *cells_and_poses, *stash, self.pair_key, *search],
+                      outputs=[self.cursor, self.pair_count, self.pair_first, self.reference_position, status],
+                      device=m.device)
+            wp.launch(fill_neighbors, n,
+                      inputs=[*geometry, *cells_and_poses, self.pair_first, *stash, self.stash_displacement, *search],
+                      outputs=[self.pair_count, self.pair_key, self.pair_displacement, self.pair_touching, status],
+                      device=m.device)
+        if self.wall_displacement.shape[0]:
+            self.wall_reach.zero_()
+            wp.launch(mark_near_walls, n,
+                      inputs=[m.particle_radius, m.wall_kind, m.wall_radius, m.wall_side, self.wall_history_row,
+                              position, wall_point, wall_direction, self.wall_touching, self.skin],
+                      outputs=[self.wall_near, self.wall_reach], device=m.device)
         if m.wall_count:
-            wp.launch(store_wall_reference, m.wall_count, inputs=[wall_center, wall_rotation],
-                      outputs=[self.reference_wall_center, self.reference_wall_rotation], device=m.device)
+            wp.launch(store_wall_reference, m.wall_count, inputs=[wall_center, wall_rotation, wall_point, wall_direction],
+                      outputs=[self.reference_wall_center, self.reference_wall_rotation, self.reference_wall_point,
+                               self.reference_wall_direction], device=m.device)
         # (a build that halted is redone from the start: the host raises ``rebuild`` again)
         self.rebuild.zero_()
         self.stash_kept.zero_()
@@ -306,5 +358,6 @@ class NeighborList:
                   self.wall_displacement, self.wall_touching, self.wall_history_row, self.stash_count,
                   self.stash_first, self.stash_key, self.stash_displacement, self.stash_kept, self.cursor,
                   self.reference_position, self.rebuild, self.builds, self.reference_wall_center,
-                  self.reference_wall_rotation, self.cell_head, self.cell_next)
+                  self.reference_wall_rotation, self.reference_wall_point, self.reference_wall_direction,
+                  self.wall_reach, self.wall_near, self.cell_head, self.cell_next)
         return int(sum(a.capacity for a in arrays))

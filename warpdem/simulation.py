@@ -7,7 +7,9 @@
 
 A step launches, in order: wall poses, ``predict``, the neighbour-list check (and rebuild,
 decided on the device), contact forces, ``correct``, and the clock. None of them waits for the
-device, so on CUDA a run of steps is captured once as a graph and replayed. Kernels record
+device, so a run of steps is captured once as a graph and replayed: a CUDA graph on a GPU, and
+on the CPU Warp's CPU capture, which replays the launches from C++ without Python's per-launch
+cost (9 % of a 10,080-grain drum's step). Kernels record
 problems in a device-side status array and every later kernel returns at once; ``step`` reads
 it once at the end. A list rebuild that ran out of entries then grows the list and redoes the
 halted step (its state was left untouched); a non-finite state stops the run with a clear message.
@@ -25,7 +27,7 @@ from .errors import SimulationError
 from .forces import ContactForces
 from .neighbors import DEFAULT_SKIN_FRACTION
 from .integrators import EvaluationState, make_integrator
-from .kernels import clock, contact_forces, diagnostics, neighbor_list, periodic, wall_motion
+from .kernels import clock, contact_forces, diagnostics, neighbor_list, wall_motion
 from .kernels.status import HALT_NEIGHBOR_OVERFLOW, HALT_NON_FINITE, HALT_STASH_OVERFLOW, STATUS_HALT, \
     STATUS_PARTICLE, STATUS_REQUIRED_NEIGHBORS, STATUS_REQUIRED_STASH, STATUS_SIZE
 from .model import Model
@@ -35,7 +37,7 @@ from .timestep import DEFAULT_STEPS_PER_CONTACT, TimeStep, choose_time_step, con
 DEFAULT_MAX_NEIGHBORS = 256
 """Mean pair-list entries per particle beyond which a run stops instead of growing its lists."""
 GRAPH_STEPS = 500
-"""Steps per captured CUDA graph; longer runs replay it."""
+"""Steps per captured graph; longer runs replay it."""
 
 
 @dataclass(frozen=True)
@@ -76,7 +78,7 @@ class Simulation:
     """Steps a :class:`~warpdem.model.Model` with one integrator and a fixed time step."""
 
     def __init__(self, model: Model, integrator: str = "gear5", dt="auto",
-                 min_steps_per_contact: float = DEFAULT_STEPS_PER_CONTACT, use_cuda_graph: bool | None = None,
+                 min_steps_per_contact: float = DEFAULT_STEPS_PER_CONTACT, use_graph: bool = True,
                  graph_steps: int = GRAPH_STEPS, event_correction: bool = True, neighbor_skin="auto",
                  neighbor_capacity: float | None = None, max_neighbors: float = DEFAULT_MAX_NEIGHBORS,
                  check_time_step: bool = True):
@@ -109,9 +111,11 @@ class Simulation:
         """Completed steps (host copy of ``state.step``)."""
         self.capacity_growths: list[tuple[int, str, int, int]] = []
         """(step, "entries" or "stash", old capacity, new capacity) of each growth of the lists."""
-        self.use_cuda_graph = self.device.is_cuda if use_cuda_graph is None else bool(use_cuda_graph and self.device.is_cuda)
+        self.use_graph = bool(use_graph)
+        """Replay captured graphs of steps (CUDA graphs, or Warp's CPU capture); False: launch
+        each kernel from Python (tools/step_profile.py times them one by one)."""
         self.graph_steps = max(1, int(graph_steps))
-        self._graphs: dict[int, object] = {}
+        self._graphs: dict[tuple[int, int], object] = {}
         self._totals = wp.zeros(diagnostics.TOTAL_COUNT, dtype=wp.float64, device=self.device)
         self.integrator.start(self)
 
@@ -138,17 +142,12 @@ class Simulation:
         self.forces.evaluate(evaluation.position, evaluation.velocity, evaluation.angular_velocity, state,
                              self.integrator.evaluation_time_offset * dt, dt, self.status,
                              transition_weight=self.transition_weight)
-        self.integrator.correct(self.model, state, self.forces.force, self.forces.torque, dt, self.status)
-        if self.model.is_periodic:
-            m = self.model
-            wp.launch(periodic.wrap_positions, m.particle_count,
-                      inputs=[wp.vec3(*m.periodic_origin), wp.vec3(*m.periodic_axis), m.periodic_length],
-                      outputs=[state.position], device=self.device)
+        self.integrator.correct(self.model, state, evaluation, self.forces.force, self.forces.torque, dt, self.status)
         wp.launch(clock.advance_clock, 1, inputs=[wp.float64(dt)], outputs=[state.time, state.step, self.status],
                   device=self.device)
 
     def _launch_steps(self, count: int) -> None:
-        if not self.use_cuda_graph:
+        if not self.use_graph:
             for _ in range(count):
                 self._launch_step()
             return
@@ -163,25 +162,28 @@ class Simulation:
             count -= chunk
 
     def _graph(self, chunk: int):
-        """The captured graph of ``chunk`` steps (captured once)."""
-        if chunk not in self._graphs:
+        """The captured graph of ``chunk`` steps (captured once per allocation of the lists, whose
+        arrays it holds)."""
+        key = (chunk, self.neighbors.allocations)
+        if key not in self._graphs:
+            self._graphs = {k: g for k, g in self._graphs.items() if k[1] == key[1]}
             self._load_modules()
             with wp.ScopedCapture(device=self.device) as capture:
                 for _ in range(chunk):
                     self._launch_step()
-            self._graphs[chunk] = capture.graph
-        return self._graphs[chunk]
+            self._graphs[key] = capture.graph
+        return self._graphs[key]
 
     def prepare(self, steps: int) -> None:
-        """Compile the kernels and capture the CUDA graphs that ``step(steps)`` will replay, without
+        """Compile the kernels and capture the graphs that ``step(steps)`` will replay, without
         stepping (benchmarks call it so that their clock sees replays only)."""
         self._load_modules()
-        if self.use_cuda_graph:
+        if self.use_graph:
             for chunk in self._graph_chunks(int(steps)):
                 self._graph(chunk)
 
     def _load_modules(self) -> None:
-        for module in (*self.integrator.modules, contact_forces, neighbor_list, wall_motion, clock, periodic):
+        for module in (*self.integrator.modules, contact_forces, neighbor_list, wall_motion, clock):
             wp.load_module(module, device=self.device)
 
     def step(self, steps: int = 1) -> None:
@@ -231,7 +233,6 @@ class Simulation:
             self.capacity_growths.append((self.step_count, "stash", old, lists.stash_capacity))
         else:
             raise SimulationError(f"the device reported an unknown halt code {code}")
-        self._graphs.clear()
         self.status.zero_()
 
     # --- wall motion -----------------------------------------------------------------------------
