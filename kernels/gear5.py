@@ -18,8 +18,10 @@ uses the same coefficients with omega as y_1 (the angular coordinate y_0 itself 
 for spheres, whose inertia is isotropic). The orientation quaternion turns by the mean of the
 old and new omega over dt and is renormalised.
 
-The predictor writes only the evaluation arrays; the corrector recomputes the prediction from the
-unchanged state, so a step that halts before ``gear5_correct`` leaves the state untouched.
+The predictor writes only the evaluation arrays, so a step that halts before ``gear5_correct``
+leaves the state untouched. The corrector also writes the next step's prediction (the same
+arithmetic on the values it stores), so within a run of steps the predictor runs only for the
+first (``Gear5Integrator.predict``: under ``wp.capture_if`` on the stale flag).
 """
 
 import warp as wp
@@ -103,9 +105,6 @@ def gear5_correct(
     # inputs
     force_in: wp.array(dtype=wp.vec3),
     torque_in: wp.array(dtype=wp.vec3),
-    predicted_position_in: wp.array(dtype=wp.vec3),
-    predicted_velocity_in: wp.array(dtype=wp.vec3),
-    predicted_angular_velocity_in: wp.array(dtype=wp.vec3),
     # scalars
     gravity: wp.vec3,
     dt: float,
@@ -120,14 +119,20 @@ def gear5_correct(
     angular_velocity: wp.array(dtype=wp.vec3),
     rotational_derivatives: wp.array2d(dtype=wp.vec3),
     orientation: wp.array(dtype=wp.quat),
+    predicted_position: wp.array(dtype=wp.vec3),
+    predicted_velocity: wp.array(dtype=wp.vec3),
+    predicted_angular_velocity: wp.array(dtype=wp.vec3),
+    prediction_stale: wp.array(dtype=wp.int32),
     status: wp.array(dtype=wp.int32),
 ):
-    """Corrected state at t + dt from the force (N) and torque (N m) at the predicted state.
+    """Corrected state at t + dt from the force (N) and torque (N m) at the predicted state, and
+    the prediction for the next step (``gear5_predict``'s arithmetic on the values just stored,
+    so the next step needs no predictor pass; ``prediction_stale`` cleared).
 
-    With ``reuse_prediction`` 1 the predicted x, v and omega are read from ``gear5_predict``'s
-    output (the same arithmetic, done once: the CPU's choice, where this kernel is bound by its
-    instruction count); with 0 they are recomputed from the rows this kernel reads anyway (a GPU's
-    choice, where the 36 bytes per particle of reading them cost more than the arithmetic)."""
+    With ``reuse_prediction`` 1 this step's predicted x, v and omega are read from the prediction
+    arrays (the CPU's choice, where this kernel is bound by its instruction count); with 0 they
+    are recomputed from the rows this kernel reads anyway (a GPU's choice, where the 36 bytes per
+    particle of reading them cost more than the arithmetic)."""
     i = wp.tid()
     if run_halted(status):
         return
@@ -140,8 +145,8 @@ def gear5_correct(
     x_p = wp.vec3(0.0)
     v_p = wp.vec3(0.0)
     if reuse_prediction != 0:
-        x_p = predicted_position_in[i]
-        v_p = predicted_velocity_in[i]
+        x_p = predicted_position[i]
+        v_p = predicted_velocity[i]
     else:
         x_p = taylor5(x, v, a, a1, a2, a3, dt)
         v_p = taylor4(v, a, a1, a2, a3, dt)
@@ -157,12 +162,19 @@ def gear5_correct(
     delta = force_in[i] / particle_mass[i] + gravity - a_p
     x_new = x_p + (GEAR_C0 * 0.5 * dt * dt) * delta
     v_new = v_p + (GEAR_C1 * 0.5 * dt) * delta
-    position[i] = wrap_into_period(x_new, periodic_origin, periodic_axis, periodic_length)
+    x_stored = wrap_into_period(x_new, periodic_origin, periodic_axis, periodic_length)
+    a_new = a_p + GEAR_C2 * delta
+    a1_new = a1_p + c3 * delta
+    a2_new = a2_p + c4 * delta
+    a3_new = a3_p + c5 * delta
+    position[i] = x_stored
     velocity[i] = v_new
-    translational_derivatives[0, i] = a_p + GEAR_C2 * delta
-    translational_derivatives[1, i] = a1_p + c3 * delta
-    translational_derivatives[2, i] = a2_p + c4 * delta
-    translational_derivatives[3, i] = a3_p + c5 * delta
+    translational_derivatives[0, i] = a_new
+    translational_derivatives[1, i] = a1_new
+    translational_derivatives[2, i] = a2_new
+    translational_derivatives[3, i] = a3_new
+    predicted_position[i] = taylor5(x_stored, v_new, a_new, a1_new, a2_new, a3_new, dt)
+    predicted_velocity[i] = taylor4(v_new, a_new, a1_new, a2_new, a3_new, dt)
 
     w = angular_velocity[i]
     b = rotational_derivatives[0, i]
@@ -171,7 +183,7 @@ def gear5_correct(
     b3 = rotational_derivatives[3, i]
     w_p = wp.vec3(0.0)
     if reuse_prediction != 0:
-        w_p = predicted_angular_velocity_in[i]
+        w_p = predicted_angular_velocity[i]
     else:
         w_p = taylor4(w, b, b1, b2, b3, dt)
     b_p = taylor3(b, b1, b2, b3, dt)
@@ -179,12 +191,19 @@ def gear5_correct(
     b2_p = b2 + dt * b3
     angular_delta = torque_in[i] / particle_inertia[i] - b_p
     w_new = w_p + (GEAR_C1 * 0.5 * dt) * angular_delta
+    b_new = b_p + GEAR_C2 * angular_delta
+    b1_new = b1_p + c3 * angular_delta
+    b2_new = b2_p + c4 * angular_delta
+    b3_new = b3 + c5 * angular_delta
     angular_velocity[i] = w_new
-    rotational_derivatives[0, i] = b_p + GEAR_C2 * angular_delta
-    rotational_derivatives[1, i] = b1_p + c3 * angular_delta
-    rotational_derivatives[2, i] = b2_p + c4 * angular_delta
-    rotational_derivatives[3, i] = b3 + c5 * angular_delta
+    rotational_derivatives[0, i] = b_new
+    rotational_derivatives[1, i] = b1_new
+    rotational_derivatives[2, i] = b2_new
+    rotational_derivatives[3, i] = b3_new
+    predicted_angular_velocity[i] = taylor4(w_new, b_new, b1_new, b2_new, b3_new, dt)
     orientation[i] = rotate_orientation(orientation[i], 0.5 * (w + w_new), dt)
+    if i == 0:
+        prediction_stale[0] = 0
 
     flag_non_finite(i, x_new, v_new, w_new, status)
 

@@ -25,12 +25,16 @@ class EvaluationState:
     """Predicted velocity, m/s, vec3 (N,)."""
     angular_velocity: wp.array
     """Predicted angular velocity, rad/s, vec3 (N,)."""
+    stale: wp.array
+    """1 unless the arrays hold the prediction from the current state (which a Gear-5 corrector
+    writes for the next step; ``Simulation.step`` sets it before each run of steps), int32 (1,)."""
 
     def __init__(self, particle_count: int, device):
         with wp.ScopedDevice(device):
             self.position = wp.zeros(particle_count, dtype=wp.vec3)
             self.velocity = wp.zeros(particle_count, dtype=wp.vec3)
             self.angular_velocity = wp.zeros(particle_count, dtype=wp.vec3)
+            self.stale = wp.ones(1, dtype=wp.int32)
 
 
 class Integrator:
@@ -93,16 +97,21 @@ class Gear5Integrator(Integrator):
     """Whether the corrector reads the predicted x, v, omega (True) or recomputes them (False);
     None: the device's choice, True on the CPU, False on CUDA (see ``gear5.gear5_correct``)."""
 
+    def predict(self, state, evaluation: EvaluationState, dt: float, status: wp.array) -> None:
+        """The predictor only where the last corrector's prediction is stale (the first step of a
+        run of steps): decided on the device."""
+        wp.capture_if(evaluation.stale, on_true=lambda: Integrator.predict(self, state, evaluation, dt, status))
+
     def correct(self, model, state, evaluation: EvaluationState, force: wp.array, torque: wp.array, dt: float,
                 status: wp.array) -> None:
         device = state.position.device
         wp.launch(self.correct_kernel, state.particle_count,
-                  inputs=[model.particle_mass, model.particle_inertia, force, torque, evaluation.position,
-                          evaluation.velocity, evaluation.angular_velocity, wp.vec3(*model.gravity), dt,
+                  inputs=[model.particle_mass, model.particle_inertia, force, torque, wp.vec3(*model.gravity), dt,
                           int(device.is_cpu if self.reuse_prediction is None else self.reuse_prediction),
                           *_period(model)],
                   outputs=[state.position, state.velocity, state.translational_derivatives, state.angular_velocity,
-                           state.rotational_derivatives, state.orientation, status],
+                           state.rotational_derivatives, state.orientation, evaluation.position, evaluation.velocity,
+                           evaluation.angular_velocity, evaluation.stale, status],
                   device=device)
 
     def start(self, simulation) -> None:

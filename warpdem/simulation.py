@@ -147,6 +147,9 @@ class Simulation:
                   device=self.device)
 
     def _launch_steps(self, count: int) -> None:
+        # The state may have changed since the last step (a checkpoint, the host's own writes):
+        # the first step predicts afresh.
+        self.evaluation.stale.fill_(1)
         if not self.use_graph:
             for _ in range(count):
                 self._launch_step()
