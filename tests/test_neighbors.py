@@ -221,3 +221,19 @@ def test_a_wall_that_moves_to_grains_beyond_the_skin_finds_them(device, kind):
     assert (speed > 0.1).all(), speed
     assert int(rare.neighbors.builds.numpy()[0]) < steps / 3
     assert_same_state(every_step, rare, device)
+
+
+def test_graph_replay_and_launches_one_by_one_give_the_same_bits():
+    # On the CPU (Warp 1.19) steps replay from a captured graph, list rebuilds under capture_if;
+    # launched one by one from Python they must give the same bits, rebuilds and growth included.
+    model = periodic_column()
+    replayed, launched = Simulation(model, neighbor_capacity=0.5), Simulation(model, neighbor_capacity=0.5,
+                                                                              use_graph=False)
+    assert not launched.use_graph
+    for run in (replayed, launched):
+        for chunk in (1, 7, 300):
+            run.step(chunk)
+    assert replayed.capacity_growths and len(replayed.capacity_growths) == len(launched.capacity_growths)
+    assert int(replayed.neighbors.builds.numpy()[0]) == int(launched.neighbors.builds.numpy()[0]) > 3
+    for name in ("position", "velocity", "angular_velocity", "orientation"):
+        assert np.array_equal(getattr(replayed.state, name).numpy(), getattr(launched.state, name).numpy()), name

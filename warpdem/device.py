@@ -50,3 +50,25 @@ def device_choice_note(chosen, device) -> str:
     if chosen not in (None, "auto"):
         return ""
     return " (auto: first CUDA device)" if wp.get_device(device).is_cuda else " (auto: no CUDA device found)"
+
+
+_GRAPH_SUPPORT: dict[str, bool] = {}
+
+
+def graphs_supported(device) -> bool:
+    """Whether Warp can capture launches on ``device`` as a graph and replay it, conditional
+    branches (``wp.capture_if``) included: always on CUDA; on the CPU with Warp's CPU capture
+    (Warp 1.19 has it; older ones raise), tried once per device."""
+    device = wp.get_device(device)
+    if device.is_cuda:
+        return True
+    if device.alias not in _GRAPH_SUPPORT:
+        try:
+            flag = wp.ones(1, dtype=wp.int32, device=device)
+            with wp.ScopedCapture(device=device) as capture:
+                wp.capture_if(flag, on_true=lambda: flag.zero_())
+            wp.capture_launch(capture.graph)
+            _GRAPH_SUPPORT[device.alias] = int(flag.numpy()[0]) == 0
+        except Exception:  # noqa: BLE001 - any failure means: launch one by one
+            _GRAPH_SUPPORT[device.alias] = False
+    return _GRAPH_SUPPORT[device.alias]

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from .device import graphs_supported
 from .errors import SimulationError
 from .forces import ContactForces
 from .neighbors import DEFAULT_SKIN_FRACTION
@@ -111,9 +112,9 @@ class Simulation:
         """Completed steps (host copy of ``state.step``)."""
         self.capacity_growths: list[tuple[int, str, int, int]] = []
         """(step, "entries" or "stash", old capacity, new capacity) of each growth of the lists."""
-        self.use_graph = bool(use_graph)
-        """Replay captured graphs of steps (CUDA graphs, or Warp's CPU capture); False: launch
-        each kernel from Python (tools/step_profile.py times them one by one)."""
+        self.use_graph = bool(use_graph) and graphs_supported(self.device)
+        """Replay captured graphs of steps (CUDA graphs, or Warp's CPU capture where this Warp has
+        it); False: launch each kernel from Python (tools/step_profile.py times them one by one)."""
         self.graph_steps = max(1, int(graph_steps))
         self._graphs: dict[tuple[int, int], object] = {}
         self._totals = wp.zeros(diagnostics.TOTAL_COUNT, dtype=wp.float64, device=self.device)

@@ -4,7 +4,7 @@
 
 The example: 65,536 spheres (a 32 x 64 x 32 block) on a ground plane, linear contact with a
 friction cap and cohesion, semi-implicit Euler, the hash grid rebuilt once per frame of 64
-substeps (CUDA graph on the GPU). It does far less physics than warpdem (no tangential history,
+substeps (a captured graph, on the CPU too with Warp 1.19). It does far less physics than warpdem (no tangential history,
 no rotation, no walls but a plane, no Gear rows, a grid per 64 steps). warpdem: the box scene of
 tools/compare_devices.py at the same N with gear5 and with euler. Both are timed after a warm-up
 frame, the device synchronised around the clock; reports particle-steps per second and the
@@ -27,6 +27,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
+from warpdem.device import graphs_supported  # noqa: E402
 from warpdem.io import write_json  # noqa: E402
 
 def load_example():
@@ -38,7 +39,7 @@ def load_example():
 
 
 class _NoCapture:
-    """Stand-in for wp.ScopedCapture on the CPU, which has no graphs (the example captures in __init__)."""
+    """Stand-in for wp.ScopedCapture where the CPU has no graphs (Warp < 1.19; the example captures in __init__)."""
 
     graph = None
 
@@ -52,14 +53,16 @@ class _NoCapture:
 def example_rate(device: str, frames: int) -> dict:
     module = load_example()
     with wp.ScopedDevice(device):
+        # The example captures its substeps as a graph; a Warp without CPU capture gets a stand-in.
+        capture = graphs_supported(device)
         original = module.wp.ScopedCapture
-        if not wp.get_device(device).is_cuda:
+        if not capture:
             module.wp.ScopedCapture = lambda *a, **k: _NoCapture()
         try:
             example = module.Example(stage_path=None)
         finally:
             module.wp.ScopedCapture = original
-        if not wp.get_device(device).is_cuda:
+        if not capture:
             example.use_graph_capture = False
         timer = module.wp.ScopedTimer
         module.wp.ScopedTimer = lambda *a, **k: contextlib.nullcontext()
