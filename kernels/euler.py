@@ -57,16 +57,28 @@ def euler_correct(
     angular_velocity: wp.array(dtype=wp.vec3),
     rotational_derivatives: wp.array2d(dtype=wp.vec3),
     orientation: wp.array(dtype=wp.quat),
+    predicted_position: wp.array(dtype=wp.vec3),
+    predicted_velocity: wp.array(dtype=wp.vec3),
+    predicted_angular_velocity: wp.array(dtype=wp.vec3),
+    prediction_stale: wp.array(dtype=wp.int32),
     status: wp.array(dtype=wp.int32),
 ):
+    """The state at t + dt, also written as the next step's evaluation state (forces are taken at
+    the state itself; ``prediction_stale`` cleared)."""
     i = wp.tid()
     if run_halted(status):
         return
     v_new = velocity[i] + dt * (force_in[i] / particle_mass[i] + gravity)
     x_new = position[i] + dt * v_new
     w_new = angular_velocity[i] + dt * (torque_in[i] / particle_inertia[i])
+    x_stored = wrap_into_period(x_new, periodic_origin, periodic_axis, periodic_length)
     velocity[i] = v_new
-    position[i] = wrap_into_period(x_new, periodic_origin, periodic_axis, periodic_length)
+    position[i] = x_stored
     angular_velocity[i] = w_new
     orientation[i] = rotate_orientation(orientation[i], w_new, dt)
+    predicted_position[i] = x_stored
+    predicted_velocity[i] = v_new
+    predicted_angular_velocity[i] = w_new
+    if i == 0:
+        prediction_stale[0] = 0
     flag_non_finite(i, x_new, v_new, w_new, status)

@@ -21,7 +21,7 @@ old and new omega over dt and is renormalised.
 The predictor writes only the evaluation arrays, so a step that halts before ``gear5_correct``
 leaves the state untouched. The corrector also writes the next step's prediction (the same
 arithmetic on the values it stores), so within a run of steps the predictor runs only for the
-first (``Gear5Integrator.predict``: under ``wp.capture_if`` on the stale flag).
+first (``Integrator.predict``: under ``wp.capture_if`` on the stale flag).
 """
 
 import warp as wp

@@ -18,6 +18,13 @@ from .periodic import wrap_into_period
 from .status import flag_non_finite, run_halted
 
 
+@wp.func
+def verlet_prediction(x: wp.vec3, v: wp.vec3, a: wp.vec3, w: wp.vec3, alpha: wp.vec3, dt: float):
+    """x^p, v^p, omega^p from the state (one function for the predictor and for the corrector's
+    prediction of the next step, so both give the same bits)."""
+    return x + dt * v + (0.5 * dt * dt) * a, v + dt * a, w + dt * alpha
+
+
 @wp.kernel
 def verlet_predict(
     # inputs
@@ -37,10 +44,11 @@ def verlet_predict(
     i = wp.tid()
     if run_halted(status_in):
         return
-    a = translational_derivatives_in[0, i]
-    position_out[i] = position_in[i] + dt * velocity_in[i] + (0.5 * dt * dt) * a
-    velocity_out[i] = velocity_in[i] + dt * a
-    angular_velocity_out[i] = angular_velocity_in[i] + dt * rotational_derivatives_in[0, i]
+    x_p, v_p, w_p = verlet_prediction(position_in[i], velocity_in[i], translational_derivatives_in[0, i],
+                                      angular_velocity_in[i], rotational_derivatives_in[0, i], dt)
+    position_out[i] = x_p
+    velocity_out[i] = v_p
+    angular_velocity_out[i] = w_p
 
 
 @wp.kernel
@@ -64,17 +72,23 @@ def verlet_correct(
     angular_velocity: wp.array(dtype=wp.vec3),
     rotational_derivatives: wp.array2d(dtype=wp.vec3),
     orientation: wp.array(dtype=wp.quat),
+    predicted_position: wp.array(dtype=wp.vec3),
+    predicted_velocity: wp.array(dtype=wp.vec3),
+    predicted_angular_velocity: wp.array(dtype=wp.vec3),
+    prediction_stale: wp.array(dtype=wp.int32),
     status: wp.array(dtype=wp.int32),
 ):
+    """The state at t + dt, and the next step's prediction (``prediction_stale`` cleared)."""
     i = wp.tid()
     if run_halted(status):
         return
     a = translational_derivatives[0, i]
     a_new = force_in[i] / particle_mass[i] + gravity
     v = velocity[i]
-    x_new = position[i] + dt * v + (0.5 * dt * dt) * a
+    x_new = predicted_position[i]  # x^p is the new position (the predictor's or the last corrector's)
     v_new = v + (0.5 * dt) * (a + a_new)
-    position[i] = wrap_into_period(x_new, periodic_origin, periodic_axis, periodic_length)
+    x_stored = wrap_into_period(x_new, periodic_origin, periodic_axis, periodic_length)
+    position[i] = x_stored
     velocity[i] = v_new
     translational_derivatives[0, i] = a_new
     b = rotational_derivatives[0, i]
@@ -84,4 +98,10 @@ def verlet_correct(
     angular_velocity[i] = w_new
     rotational_derivatives[0, i] = b_new
     orientation[i] = rotate_orientation(orientation[i], 0.5 * (w + w_new), dt)
+    x_p, v_p, w_p = verlet_prediction(x_stored, v_new, a_new, w_new, b_new, dt)
+    predicted_position[i] = x_p
+    predicted_velocity[i] = v_p
+    predicted_angular_velocity[i] = w_p
+    if i == 0:
+        prediction_stale[0] = 0
     flag_non_finite(i, x_new, v_new, w_new, status)

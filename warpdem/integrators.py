@@ -51,22 +51,34 @@ class Integrator:
     modules = ()
 
     def predict(self, state, evaluation: EvaluationState, dt: float, status: wp.array) -> None:
+        """``evaluation`` from the state, where the last corrector's prediction is stale (the
+        first step of a run of steps; every corrector writes the next step's): decided on the
+        device."""
+        wp.capture_if(evaluation.stale, on_true=lambda: self._launch_predict(state, evaluation, dt, status))
+
+    def _launch_predict(self, state, evaluation: EvaluationState, dt: float, status: wp.array) -> None:
         wp.launch(self.predict_kernel, state.particle_count,
                   inputs=[state.position, state.velocity, state.translational_derivatives, state.angular_velocity,
                           state.rotational_derivatives, status, dt],
                   outputs=[evaluation.position, evaluation.velocity, evaluation.angular_velocity],
                   device=state.position.device)
 
+    def correct_scalars(self, device) -> tuple:
+        """Scalars of the corrector between dt and the periodic ones (none by default)."""
+        return ()
+
     def correct(self, model, state, evaluation: EvaluationState, force: wp.array, torque: wp.array, dt: float,
                 status: wp.array) -> None:
         """The state at t + dt from the forces at ``evaluation`` (where ``predict`` put it), the
-        new positions wrapped into a periodic cell."""
+        new positions wrapped into a periodic cell, and the next step's prediction."""
+        device = state.position.device
         wp.launch(self.correct_kernel, state.particle_count,
                   inputs=[model.particle_mass, model.particle_inertia, force, torque, wp.vec3(*model.gravity), dt,
-                          *_period(model)],
+                          *self.correct_scalars(device), *_period(model)],
                   outputs=[state.position, state.velocity, state.translational_derivatives, state.angular_velocity,
-                           state.rotational_derivatives, state.orientation, status],
-                  device=state.position.device)
+                           state.rotational_derivatives, state.orientation, evaluation.position, evaluation.velocity,
+                           evaluation.angular_velocity, evaluation.stale, status],
+                  device=device)
 
     def start(self, simulation) -> None:
         """Fill the derivative rows at t0 from the initial state (nothing to do by default)."""
@@ -97,22 +109,8 @@ class Gear5Integrator(Integrator):
     """Whether the corrector reads the predicted x, v, omega (True) or recomputes them (False);
     None: the device's choice, True on the CPU, False on CUDA (see ``gear5.gear5_correct``)."""
 
-    def predict(self, state, evaluation: EvaluationState, dt: float, status: wp.array) -> None:
-        """The predictor only where the last corrector's prediction is stale (the first step of a
-        run of steps): decided on the device."""
-        wp.capture_if(evaluation.stale, on_true=lambda: Integrator.predict(self, state, evaluation, dt, status))
-
-    def correct(self, model, state, evaluation: EvaluationState, force: wp.array, torque: wp.array, dt: float,
-                status: wp.array) -> None:
-        device = state.position.device
-        wp.launch(self.correct_kernel, state.particle_count,
-                  inputs=[model.particle_mass, model.particle_inertia, force, torque, wp.vec3(*model.gravity), dt,
-                          int(device.is_cpu if self.reuse_prediction is None else self.reuse_prediction),
-                          *_period(model)],
-                  outputs=[state.position, state.velocity, state.translational_derivatives, state.angular_velocity,
-                           state.rotational_derivatives, state.orientation, evaluation.position, evaluation.velocity,
-                           evaluation.angular_velocity, evaluation.stale, status],
-                  device=device)
+    def correct_scalars(self, device) -> tuple:
+        return (int(device.is_cpu if self.reuse_prediction is None else self.reuse_prediction),)
 
     def start(self, simulation) -> None:
         """Rows from forces at t0 - dt, t0, t0 + dt along the Taylor trajectory (see ``gear5``)."""
