@@ -115,9 +115,15 @@ def gear5_correct(
     # outputs (read and written in place)
     position: wp.array(dtype=wp.vec3),
     velocity: wp.array(dtype=wp.vec3),
-    translational_derivatives: wp.array2d(dtype=wp.vec3),
+    acceleration: wp.array(dtype=wp.vec3),
+    acceleration_d1: wp.array(dtype=wp.vec3),
+    acceleration_d2: wp.array(dtype=wp.vec3),
+    acceleration_d3: wp.array(dtype=wp.vec3),
     angular_velocity: wp.array(dtype=wp.vec3),
-    rotational_derivatives: wp.array2d(dtype=wp.vec3),
+    angular_acceleration: wp.array(dtype=wp.vec3),
+    angular_acceleration_d1: wp.array(dtype=wp.vec3),
+    angular_acceleration_d2: wp.array(dtype=wp.vec3),
+    angular_acceleration_d3: wp.array(dtype=wp.vec3),
     orientation: wp.array(dtype=wp.quat),
     predicted_position: wp.array(dtype=wp.vec3),
     predicted_velocity: wp.array(dtype=wp.vec3),
@@ -132,16 +138,18 @@ def gear5_correct(
     With ``reuse_prediction`` 1 this step's predicted x, v and omega are read from the prediction
     arrays (the CPU's choice, where this kernel is bound by its instruction count); with 0 they
     are recomputed from the rows this kernel reads anyway (a GPU's choice, where the 36 bytes per
-    particle of reading them cost more than the arithmetic)."""
+    particle of reading them cost more than the arithmetic). The Gear rows come as one 1D view each
+    (rows 0-3 of ``State.translational_derivatives`` / ``rotational_derivatives``): simpler
+    addressing than the 2D arrays, 6-8 % of this kernel on the CPU."""
     i = wp.tid()
     if run_halted(status):
         return
     x = position[i]
     v = velocity[i]
-    a = translational_derivatives[0, i]
-    a1 = translational_derivatives[1, i]
-    a2 = translational_derivatives[2, i]
-    a3 = translational_derivatives[3, i]
+    a = acceleration[i]
+    a1 = acceleration_d1[i]
+    a2 = acceleration_d2[i]
+    a3 = acceleration_d3[i]
     x_p = wp.vec3(0.0)
     v_p = wp.vec3(0.0)
     if reuse_prediction != 0:
@@ -169,18 +177,18 @@ def gear5_correct(
     a3_new = a3_p + c5 * delta
     position[i] = x_stored
     velocity[i] = v_new
-    translational_derivatives[0, i] = a_new
-    translational_derivatives[1, i] = a1_new
-    translational_derivatives[2, i] = a2_new
-    translational_derivatives[3, i] = a3_new
+    acceleration[i] = a_new
+    acceleration_d1[i] = a1_new
+    acceleration_d2[i] = a2_new
+    acceleration_d3[i] = a3_new
     predicted_position[i] = taylor5(x_stored, v_new, a_new, a1_new, a2_new, a3_new, dt)
     predicted_velocity[i] = taylor4(v_new, a_new, a1_new, a2_new, a3_new, dt)
 
     w = angular_velocity[i]
-    b = rotational_derivatives[0, i]
-    b1 = rotational_derivatives[1, i]
-    b2 = rotational_derivatives[2, i]
-    b3 = rotational_derivatives[3, i]
+    b = angular_acceleration[i]
+    b1 = angular_acceleration_d1[i]
+    b2 = angular_acceleration_d2[i]
+    b3 = angular_acceleration_d3[i]
     w_p = wp.vec3(0.0)
     if reuse_prediction != 0:
         w_p = predicted_angular_velocity[i]
@@ -196,10 +204,10 @@ def gear5_correct(
     b2_new = b2_p + c4 * angular_delta
     b3_new = b3 + c5 * angular_delta
     angular_velocity[i] = w_new
-    rotational_derivatives[0, i] = b_new
-    rotational_derivatives[1, i] = b1_new
-    rotational_derivatives[2, i] = b2_new
-    rotational_derivatives[3, i] = b3_new
+    angular_acceleration[i] = b_new
+    angular_acceleration_d1[i] = b1_new
+    angular_acceleration_d2[i] = b2_new
+    angular_acceleration_d3[i] = b3_new
     predicted_angular_velocity[i] = taylor4(w_new, b_new, b1_new, b2_new, b3_new, dt)
     orientation[i] = rotate_orientation(orientation[i], 0.5 * (w + w_new), dt)
     if i == 0:

@@ -63,10 +63,6 @@ class Integrator:
                   outputs=[evaluation.position, evaluation.velocity, evaluation.angular_velocity],
                   device=state.position.device)
 
-    def correct_scalars(self, device) -> tuple:
-        """Scalars of the corrector between dt and the periodic ones (none by default)."""
-        return ()
-
     def correct(self, model, state, evaluation: EvaluationState, force: wp.array, torque: wp.array, dt: float,
                 status: wp.array) -> None:
         """The state at t + dt from the forces at ``evaluation`` (where ``predict`` put it), the
@@ -74,7 +70,7 @@ class Integrator:
         device = state.position.device
         wp.launch(self.correct_kernel, state.particle_count,
                   inputs=[model.particle_mass, model.particle_inertia, force, torque, wp.vec3(*model.gravity), dt,
-                          *self.correct_scalars(device), *_period(model)],
+                          *_period(model)],
                   outputs=[state.position, state.velocity, state.translational_derivatives, state.angular_velocity,
                            state.rotational_derivatives, state.orientation, evaluation.position, evaluation.velocity,
                            evaluation.angular_velocity, evaluation.stale, status],
@@ -87,6 +83,11 @@ class Integrator:
 def _period(model) -> tuple:
     """The correctors' periodic-boundary scalars: origin, axis, length (0: none)."""
     return wp.vec3(*model.periodic_origin), wp.vec3(*model.periodic_axis), float(model.periodic_length)
+
+
+def _rows(derivatives: wp.array) -> list[wp.array]:
+    """The rows of a (rows, N) derivative array as 1D views (no copy)."""
+    return [derivatives[k] for k in range(derivatives.shape[0])]
 
 
 def _accelerations(simulation, acceleration: wp.array, angular_acceleration: wp.array) -> None:
@@ -109,8 +110,18 @@ class Gear5Integrator(Integrator):
     """Whether the corrector reads the predicted x, v, omega (True) or recomputes them (False);
     None: the device's choice, True on the CPU, False on CUDA (see ``gear5.gear5_correct``)."""
 
-    def correct_scalars(self, device) -> tuple:
-        return (int(device.is_cpu if self.reuse_prediction is None else self.reuse_prediction),)
+    def correct(self, model, state, evaluation: EvaluationState, force: wp.array, torque: wp.array, dt: float,
+                status: wp.array) -> None:
+        device = state.position.device
+        reuse = int(device.is_cpu if self.reuse_prediction is None else self.reuse_prediction)
+        wp.launch(self.correct_kernel, state.particle_count,
+                  inputs=[model.particle_mass, model.particle_inertia, force, torque, wp.vec3(*model.gravity), dt,
+                          reuse, *_period(model)],
+                  outputs=[state.position, state.velocity, *_rows(state.translational_derivatives),
+                           state.angular_velocity, *_rows(state.rotational_derivatives), state.orientation,
+                           evaluation.position, evaluation.velocity, evaluation.angular_velocity, evaluation.stale,
+                           status],
+                  device=device)
 
     def start(self, simulation) -> None:
         """Rows from forces at t0 - dt, t0, t0 + dt along the Taylor trajectory (see ``gear5``)."""
