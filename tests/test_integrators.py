@@ -55,3 +55,24 @@ def test_gear5_error_shows_its_order_and_beats_verlet():
     verlet_fine = np.array([oscillation_error("verlet", n) for n in fine])
     verlet_order = -np.polyfit(np.log(fine), np.log(verlet_fine), 1)[0]
     assert verlet_order == pytest.approx(2.0, abs=0.15), f"verlet errors {verlet_fine}"
+
+
+def test_gear5_corrector_reading_or_recomputing_the_prediction_gives_the_same_bits():
+    # The CPU's corrector reads this step's predicted x, v, omega (written by the last corrector
+    # or the predictor); CUDA's recomputes them from the rows. Same arithmetic on the same values:
+    # the same bits, on a bed with contacts, walls and list rebuilds, over several runs of steps.
+    from helpers import free_cloud
+    from warpdem.integrators import Gear5Integrator
+
+    model = free_cloud(restitution=0.5, friction=0.5, speed=0.5)
+    runs = []
+    for reuse in (True, False):
+        sim = Simulation(model, integrator="gear5")
+        sim.integrator.reuse_prediction = reuse
+        for chunk in (1, 50, 400):
+            sim.step(chunk)
+        runs.append(sim)
+    assert Gear5Integrator.reuse_prediction is None  # the class default: the device's choice
+    assert runs[0].measure().contacts > 0
+    for name in ("position", "velocity", "angular_velocity", "orientation"):
+        assert np.array_equal(getattr(runs[0].state, name).numpy(), getattr(runs[1].state, name).numpy()), name
