@@ -6,10 +6,13 @@ repository's top-level ``kernels/`` folder); never import it as a top-level ``ke
 Stages of one time step, in order (see ``warpdem.simulation``):
 
 1. ``wall_motion``     - poses of the kinematically driven walls at the force-evaluation time.
-2. ``gear5`` / ``verlet`` / ``euler`` ``*_predict`` - the state at which forces are evaluated.
-3. hash-grid build     - ``wp.HashGrid.build`` on the predicted positions (host call, no sync).
-4. ``contact_forces``  - neighbour search, persistent tangential history, contact forces/torques.
-5. ``*_correct``       - integrator update of the dynamic state.
+2. ``gear5`` / ``verlet`` / ``euler`` ``*_predict`` - the state at which forces are evaluated
+   (only for the first step of a run of steps: every corrector writes the next prediction).
+3. ``neighbor_list``   - the displacement checks, and a rebuild of the half Verlet lists when one
+   fires (decided on the device, ``wp.capture_if``).
+4. ``contact_forces``  - contact forces and torques with persistent tangential history.
+5. ``*_correct``       - integrator update of the dynamic state (periodic wrap included) and the
+   next step's prediction.
 6. ``clock``           - simulated time and step counter, kept on the device.
 
 Every kernel lists its arguments in a fixed order: model arrays, inputs (``_in``), scalars,
