@@ -310,6 +310,33 @@ def insert_sorted(first: int, count: int, room: int, key: int, pair_key_out: wp.
 
 
 @wp.func
+def take_candidate(
+    j: int,
+    x_i: wp.vec3,
+    shift: wp.vec3,
+    radius_i: float,
+    skin: float,
+    fill: int,
+    first: int,
+    count: int,
+    room: int,
+    particle_radius: wp.array(dtype=float),
+    position_in: wp.array(dtype=wp.vec3),
+    pair_key_out: wp.array(dtype=wp.int32),
+):
+    """Count particle j (and with ``fill`` insert it into the row) if its surface is within the
+    skin of i's (at x_i moved by the periodic image's ``shift``). ``surely_listed`` repeats this
+    arithmetic in this order: (x_i - x_j) + shift."""
+    separation = (x_i - position_in[j]) + shift
+    limit = radius_i + particle_radius[j] + skin
+    if wp.dot(separation, separation) < limit * limit:
+        if fill != 0:
+            return insert_sorted(first, count, room, j, pair_key_out)
+        return count + 1
+    return count
+
+
+@wp.func
 def periodic_images(x: wp.vec3, periodic_origin: wp.vec3, periodic_axis: wp.vec3, periodic_length: float):
     """How many images a search from x tries (1, or 3 where space is periodic: x itself and a
     period either way, see ``periodic_image_shift``) and x's coordinate along the periodic axis (m)."""
@@ -392,25 +419,15 @@ def list_candidates(
                             j = cell_next_in[k]
                             if j <= i:
                                 break
-                            separation = (x_i - position_in[j]) + shift
-                            limit = radius_i + particle_radius[j] + skin
-                            if wp.dot(separation, separation) < limit * limit:
-                                if fill != 0:
-                                    count = insert_sorted(first, count, room, j, pair_key_out)
-                                else:
-                                    count = count + 1
+                            count = take_candidate(j, x_i, shift, radius_i, skin, fill, first, count, room,
+                                                   particle_radius, position_in, pair_key_out)
                             k = k - 1
                     else:
                         j = cell_head_in[bucket]
                         while j >= 0:
                             if j > i:  # each pair once, on its lower id
-                                separation = (x_i - position_in[j]) + shift
-                                limit = radius_i + particle_radius[j] + skin
-                                if wp.dot(separation, separation) < limit * limit:
-                                    if fill != 0:
-                                        count = insert_sorted(first, count, room, j, pair_key_out)
-                                    else:
-                                        count = count + 1
+                                count = take_candidate(j, x_i, shift, radius_i, skin, fill, first, count, room,
+                                                       particle_radius, position_in, pair_key_out)
                             j = cell_next_in[j]
                 by = next_wrapped(by, dims_y)
             bx = next_wrapped(bx, dims_x)
@@ -765,10 +782,10 @@ def build_neighbors_serial(
 ):
     """``count_neighbors`` and ``fill_neighbors`` in one pass over the cells of
     ``sort_particles_serial`` (``cell_head_in``: bucket ends, ``cell_next_in``: sorted
-    particles), for a launch of ONE thread that builds every row in turn (the CPU: its backend runs threads one after another anyway, so
-    one thread loses nothing, and each row can start where the previous one ended: the cell
-    search runs once instead of twice). Same rows, same order; too few entries halt with the total
-    needed, as ``count_neighbors`` does."""
+    particles), for a launch of ONE thread that builds every row in turn (the CPU: its backend
+    runs threads one after another anyway, so one thread loses nothing, and each row can start
+    where the previous one ended: the cell search runs once instead of twice). Same rows, same
+    order; too few entries halt with the total needed, as ``count_neighbors`` does."""
     code = status_out[STATUS_HALT]
     if code != 0 and code != HALT_NEIGHBOR_OVERFLOW:
         return
