@@ -127,3 +127,33 @@ def test_drum_regimes_quick_mode(tmp_path):
         assert (tmp_path / name).stat().st_size > 0, name
     with pytest.raises(SystemExit):
         drum_regimes.main(["--froude", "fast", "--out", str(tmp_path)])
+
+
+def test_tiled_scene_built_at_the_tile_length_is_the_long_drum_tiled():
+    # tools/scaling.py builds a tiled point at the tile's length and stretches it (the long
+    # drum's own grid of grains is thrown away by the tiling): the model must be the same as
+    # tiling the long drum itself, grains, wall spheres and period.
+    import numpy as np
+    import scaling
+    from warpdem.scene_file import load_scene
+
+    path, over = ROOT / "scenes" / "rotating_drum.toml", ['simulation.device="cpu"']
+    slice_ = load_scene(path, [*over, "drum.length=0.02"])
+    model = slice_.builder.finalize("cpu")
+    wall = slice_.builder.walls[slice_.drum.drum_wall]
+    tile = dict(length=0.02, position=model.initial["position"], radius=model.initial["radius"],
+                material=model.particle_material.numpy(), velocity=model.initial["velocity"],
+                angular_velocity=np.zeros_like(model.initial["velocity"]), wall_sphere_positions=wall.sphere_positions,
+                wall_sphere_radii=wall.sphere_radii)
+    long = load_scene(path, [*over, "drum.length=0.06"])
+    scaling.tile_particles(long, tile)
+    stretched = scaling.load_tiled(path, [*over, "drum.length=0.06"], tile)
+    a = long.builder.finalize("cpu", check_overlaps=False)
+    b = stretched.builder.finalize("cpu", check_overlaps=False)
+    assert a.particle_count == b.particle_count == 3 * model.particle_count
+    for key in a.initial:
+        assert np.array_equal(a.initial[key], b.initial[key]), key
+    assert np.array_equal(a.wall_sphere_position.numpy(), b.wall_sphere_position.numpy())
+    assert a.periodic_length == b.periodic_length == 0.06
+    assert np.array_equal(a.periodic_origin, b.periodic_origin)
+    assert stretched.drum.spec.length == 0.06

@@ -34,7 +34,7 @@ from warpdem.device import describe_device  # noqa: E402
 from warpdem.errors import WarpdemError  # noqa: E402
 from warpdem.io import write_csv, write_json  # noqa: E402
 from warpdem.plots import pyplot, save_figure  # noqa: E402
-from warpdem.scene_file import load_scene  # noqa: E402
+from warpdem.scene_file import apply_overrides, load_scene, tomllib  # noqa: E402  (tomllib or tomli)
 from warpdem.run import simulation_for  # noqa: E402
 from timing import timed_steps  # noqa: E402
 
@@ -99,11 +99,25 @@ def tile_particles(scene, tile: dict) -> None:
                               label=f"{copies} tiles")
 
 
+def load_tiled(scene_path, overrides, tile: dict):
+    """The scene the overrides describe, its drum filled with copies of ``tile``. The scene is
+    built at the tile's length and then stretched (the period and the drum's length): building
+    the long drum's own grid of grains, which the copies replace anyway, was over half of the host
+    time of a 1e7-grain point."""
+    table = tomllib.loads(Path(scene_path).read_text(encoding="utf-8"))
+    apply_overrides(table, overrides)
+    length = float(table.get("drum", {}).get("length", tile["length"]))
+    scene = load_scene(scene_path, [*overrides, f"drum.length={tile['length']!r}"])
+    spec = scene.drum.spec
+    spec.length = length
+    scene.builder.set_periodic(spec.axis, length, origin=spec.center - 0.5 * length * spec.axis)
+    tile_particles(scene, tile)
+    return scene
+
+
 def measure(scene_path, overrides, warmup: int, steps: int, settle_first: bool, device: str | None,
             tile: dict | None = None) -> dict:
-    scene = load_scene(scene_path, overrides)
-    if tile is not None:
-        tile_particles(scene, tile)
+    scene = load_scene(scene_path, overrides) if tile is None else load_tiled(scene_path, overrides, tile)
     # A settled bed overlaps by its contacts' deflections; the slice passed the check when built.
     model = scene.builder.finalize(device or scene.settings.device, check_overlaps=tile is None)
     sim = simulation_for(scene, model)
