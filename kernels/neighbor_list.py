@@ -221,6 +221,21 @@ def cell_bucket(cx: int, cy: int, cz: int, dims_x: int, dims_y: int, dims_z: int
     return (bx * dims_y + by) * dims_z + bz
 
 
+@wp.func
+def position_bucket(x: wp.vec3, inverse_cell_width: float, dims_x: int, dims_y: int, dims_z: int):
+    """Bucket of the cell that holds position x (m)."""
+    c = x * inverse_cell_width
+    return cell_bucket(int(wp.floor(c[0])), int(wp.floor(c[1])), int(wp.floor(c[2])), dims_x, dims_y, dims_z)
+
+
+@wp.func
+def halt_for_entries(status: wp.array(dtype=wp.int32), required: int, particle: int):
+    """Halt the run: the pair list needs ``required`` entries in all (found at ``particle``'s row)."""
+    wp.atomic_max(status, STATUS_REQUIRED_NEIGHBORS, required)
+    wp.atomic_max(status, STATUS_PARTICLE, particle)
+    wp.atomic_max(status, STATUS_HALT, HALT_NEIGHBOR_OVERFLOW)
+
+
 @wp.kernel
 def reset_cells(
     # outputs
@@ -246,8 +261,7 @@ def bin_particles(
     """Link particle i into its cell's list (the order within a cell depends on the atomics, but
     the neighbour lists are sorted, so nothing downstream sees it)."""
     i = wp.tid()
-    x = position_in[i] * inverse_cell_width
-    bucket = cell_bucket(int(wp.floor(x[0])), int(wp.floor(x[1])), int(wp.floor(x[2])), dims_x, dims_y, dims_z)
+    bucket = position_bucket(position_in[i], inverse_cell_width, dims_x, dims_y, dims_z)
     cell_next_out[i] = wp.atomic_exch(cell_head_out, bucket, i)
 
 
@@ -273,17 +287,15 @@ def sort_particles_serial(
     for b in range(buckets):
         cell_end_out[b] = 0
     for i in range(position_in.shape[0]):
-        x = position_in[i] * inverse_cell_width
-        b = cell_bucket(int(wp.floor(x[0])), int(wp.floor(x[1])), int(wp.floor(x[2])), dims_x, dims_y, dims_z)
+        b = position_bucket(position_in[i], inverse_cell_width, dims_x, dims_y, dims_z)
         cell_end_out[b] = cell_end_out[b] + 1
     start = int(0)
     for b in range(buckets):  # each bucket's start, advanced to its end by the scatter below
         count = cell_end_out[b]
         cell_end_out[b] = start
         start = start + count
-    for i in range(position_in.shape[0]):
-        x = position_in[i] * inverse_cell_width
-        b = cell_bucket(int(wp.floor(x[0])), int(wp.floor(x[1])), int(wp.floor(x[2])), dims_x, dims_y, dims_z)
+    for i in range(position_in.shape[0]):  # (the bucket found again: no scratch array for it)
+        b = position_bucket(position_in[i], inverse_cell_width, dims_x, dims_y, dims_z)
         cell_particles_out[cell_end_out[b]] = i
         cell_end_out[b] = cell_end_out[b] + 1
 
@@ -673,9 +685,7 @@ def count_neighbors(
             count = count + 1  # room for a touching pair the search may not find
     first = wp.atomic_add(cursor_out, 0, count)
     if first + count > pair_key_in.shape[0]:
-        wp.atomic_max(status_out, STATUS_REQUIRED_NEIGHBORS, first + count)
-        wp.atomic_max(status_out, STATUS_PARTICLE, i)
-        wp.atomic_max(status_out, STATUS_HALT, HALT_NEIGHBOR_OVERFLOW)
+        halt_for_entries(status_out, first + count, i)
     pair_count_out[i] = count
     pair_first_out[i] = first
     reference_position_out[i] = position_in[i]
@@ -801,9 +811,7 @@ def build_neighbors_serial(
         count = complete_row(first, room, count, stash_first_in[i], stash_count_in[i], stash_key_in,
                              stash_displacement_in, pair_key_out, pair_displacement_out, pair_touching_out)
         if count > room:
-            wp.atomic_max(status_out, STATUS_REQUIRED_NEIGHBORS, first + count)
-            wp.atomic_max(status_out, STATUS_PARTICLE, i)
-            wp.atomic_max(status_out, STATUS_HALT, HALT_NEIGHBOR_OVERFLOW)
+            halt_for_entries(status_out, first + count, i)
         pair_count_out[i] = wp.min(count, room)
         pair_first_out[i] = first
         reference_position_out[i] = position_in[i]
