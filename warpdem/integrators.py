@@ -26,7 +26,7 @@ class EvaluationState:
     angular_velocity: wp.array
     """Predicted angular velocity, rad/s, vec3 (N,)."""
     stale: wp.array
-    """1 unless the arrays hold the prediction from the current state (which a Gear-5 corrector
+    """1 unless the arrays hold the prediction from the current state (which every corrector
     writes for the next step; ``Simulation.step`` sets it before each run of steps), int32 (1,)."""
 
     def __init__(self, particle_count: int, device):
@@ -70,11 +70,20 @@ class Integrator:
         device = state.position.device
         wp.launch(self.correct_kernel, state.particle_count,
                   inputs=[model.particle_mass, model.particle_inertia, force, torque, wp.vec3(*model.gravity), dt,
-                          *_period(model)],
-                  outputs=[state.position, state.velocity, state.translational_derivatives, state.angular_velocity,
-                           state.rotational_derivatives, state.orientation, evaluation.position, evaluation.velocity,
-                           evaluation.angular_velocity, evaluation.stale, status],
+                          *self.corrector_scalars(device), *_period(model)],
+                  outputs=[state.position, state.velocity, *self.corrector_rows(state.translational_derivatives),
+                           state.angular_velocity, *self.corrector_rows(state.rotational_derivatives),
+                           state.orientation, evaluation.position, evaluation.velocity, evaluation.angular_velocity,
+                           evaluation.stale, status],
                   device=device)
+
+    def corrector_scalars(self, device) -> tuple:
+        """The corrector's scalars between dt and the periodic ones (none by default)."""
+        return ()
+
+    def corrector_rows(self, derivatives: wp.array) -> list[wp.array]:
+        """How the corrector takes a (rows, N) derivative array: whole, by default."""
+        return [derivatives]
 
     def start(self, simulation) -> None:
         """Fill the derivative rows at t0 from the initial state (nothing to do by default)."""
@@ -83,11 +92,6 @@ class Integrator:
 def _period(model) -> tuple:
     """The correctors' periodic-boundary scalars: origin, axis, length (0: none)."""
     return wp.vec3(*model.periodic_origin), wp.vec3(*model.periodic_axis), float(model.periodic_length)
-
-
-def _rows(derivatives: wp.array) -> list[wp.array]:
-    """The rows of a (rows, N) derivative array as 1D views (no copy)."""
-    return [derivatives[k] for k in range(derivatives.shape[0])]
 
 
 def _accelerations(simulation, acceleration: wp.array, angular_acceleration: wp.array) -> None:
@@ -110,18 +114,12 @@ class Gear5Integrator(Integrator):
     """Whether the corrector reads the predicted x, v, omega (True) or recomputes them (False);
     None: the device's choice, True on the CPU, False on CUDA (see ``gear5.gear5_correct``)."""
 
-    def correct(self, model, state, evaluation: EvaluationState, force: wp.array, torque: wp.array, dt: float,
-                status: wp.array) -> None:
-        device = state.position.device
-        reuse = int(device.is_cpu if self.reuse_prediction is None else self.reuse_prediction)
-        wp.launch(self.correct_kernel, state.particle_count,
-                  inputs=[model.particle_mass, model.particle_inertia, force, torque, wp.vec3(*model.gravity), dt,
-                          reuse, *_period(model)],
-                  outputs=[state.position, state.velocity, *_rows(state.translational_derivatives),
-                           state.angular_velocity, *_rows(state.rotational_derivatives), state.orientation,
-                           evaluation.position, evaluation.velocity, evaluation.angular_velocity, evaluation.stale,
-                           status],
-                  device=device)
+    def corrector_scalars(self, device) -> tuple:
+        return (int(device.is_cpu if self.reuse_prediction is None else self.reuse_prediction),)
+
+    def corrector_rows(self, derivatives: wp.array) -> list[wp.array]:
+        """One 1D view per row (no copy; see ``gear5.gear5_correct``)."""
+        return [derivatives[k] for k in range(derivatives.shape[0])]
 
     def start(self, simulation) -> None:
         """Rows from forces at t0 - dt, t0, t0 + dt along the Taylor trajectory (see ``gear5``)."""
