@@ -34,7 +34,7 @@ from warpdem.device import describe_device  # noqa: E402
 from warpdem.errors import WarpdemError  # noqa: E402
 from warpdem.io import write_csv, write_json  # noqa: E402
 from warpdem.plots import pyplot, save_figure  # noqa: E402
-from warpdem.scene_file import apply_overrides, load_scene, tomllib  # noqa: E402  (tomllib or tomli)
+from warpdem.scene_file import load_scene, read_scene_table  # noqa: E402
 from warpdem.run import simulation_for  # noqa: E402
 from timing import timed_steps  # noqa: E402
 
@@ -104,8 +104,7 @@ def load_tiled(scene_path, overrides, tile: dict):
     built at the tile's length and then stretched (the period and the drum's length): building
     the long drum's own grid of grains, which the copies replace anyway, was over half of the host
     time of a 1e7-grain point."""
-    table = tomllib.loads(Path(scene_path).read_text(encoding="utf-8"))
-    apply_overrides(table, overrides)
+    table, _ = read_scene_table(scene_path, overrides)
     length = float(table.get("drum", {}).get("length", tile["length"]))
     scene = load_scene(scene_path, [*overrides, f"drum.length={tile['length']!r}"])
     spec = scene.drum.spec

@@ -175,8 +175,9 @@ def apply_overrides(table: dict, overrides) -> dict:
     return table
 
 
-def load_scene(path, overrides=()) -> Scene:
-    """Read a scene file (plus ``--set`` overrides) into a :class:`Scene`."""
+def read_scene_table(path, overrides=()) -> tuple[dict, str]:
+    """A scene file's table with the ``--set`` overrides applied, and the file's text (nothing
+    built yet); errors name the file."""
     path = Path(path)
     file = str(path)
     try:
@@ -191,9 +192,19 @@ def load_scene(path, overrides=()) -> Scene:
         raise SceneError(f"not valid TOML: {error}", file=file) from None
     try:
         apply_overrides(table, overrides)
-        scene = scene_from_table(table, base_dir=path.parent.resolve(), path=path)
     except SceneError as error:
         raise error.located(file=file) from None
+    return table, text
+
+
+def load_scene(path, overrides=()) -> Scene:
+    """Read a scene file (plus ``--set`` overrides) into a :class:`Scene`."""
+    path = Path(path)
+    table, text = read_scene_table(path, overrides)
+    try:
+        scene = scene_from_table(table, base_dir=path.parent.resolve(), path=path)
+    except SceneError as error:
+        raise error.located(file=str(path)) from None
     scene.text, scene.overrides = text, tuple(overrides or ())
     return scene
 
