@@ -8,7 +8,7 @@ import warp as wp
 
 # The modules with kernels (the wp.func-only ones compile into these).
 MODULES = ["contact_forces", "neighbor_list", "gear5", "verlet", "euler", "clock", "wall_motion", "diagnostics",
-           "validation", "raycast"]
+           "validation", "raycast", "float_mode"]
 
 
 @pytest.mark.parametrize("name", MODULES)

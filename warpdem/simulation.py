@@ -13,6 +13,8 @@ cost (9 % of a 10,080-grain drum's step). Kernels record
 problems in a device-side status array and every later kernel returns at once; ``step`` reads
 it once at the end. A list rebuild that ran out of entries then grows the list and redoes the
 halted step (its state was left untouched); a non-finite state stops the run with a clear message.
+On the CPU the steps run with subnormal floats flushed to zero (``kernels.float_mode``), and the
+caller's float mode is put back when ``step`` returns.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from .errors import SimulationError
 from .forces import ContactForces
 from .neighbors import DEFAULT_SKIN_FRACTION
 from .integrators import EvaluationState, make_integrator
-from .kernels import clock, contact_forces, diagnostics, neighbor_list, wall_motion
+from .kernels import clock, contact_forces, diagnostics, float_mode, neighbor_list, wall_motion
 from .kernels.status import HALT_NEIGHBOR_OVERFLOW, HALT_NON_FINITE, HALT_STASH_OVERFLOW, STATUS_HALT, \
     STATUS_PARTICLE, STATUS_REQUIRED_NEIGHBORS, STATUS_REQUIRED_STASH, STATUS_SIZE
 from .model import Model
@@ -116,6 +118,11 @@ class Simulation:
         """Replay captured graphs of steps (CUDA graphs, or Warp's CPU capture where this Warp has
         it); False: launch each kernel from Python (tools/step_profile.py times them one by one)."""
         self.graph_steps = max(1, int(graph_steps))
+        self.flush_subnormals = self.device.is_cpu
+        """On the CPU, run steps with subnormal floats flushed to zero (``kernels.float_mode``:
+        a drum's Gear-5 corrector ran 25 % slower on decaying subnormal Gear rows); the
+        caller's mode is put back after each ``step``. No effect on a GPU."""
+        self._float_mode = wp.zeros(1, dtype=wp.int32, device=self.device)
         self._graphs: dict[tuple[int, int], object] = {}
         self._totals = wp.zeros(diagnostics.TOTAL_COUNT, dtype=wp.float64, device=self.device)
         self.integrator.start(self)
@@ -151,6 +158,16 @@ class Simulation:
         # The state may have changed since the last step (a checkpoint, the host's own writes):
         # the first step predicts afresh.
         self.evaluation.stale.fill_(1)
+        if not self.flush_subnormals:
+            self._launch_steps_in_mode(count)
+            return
+        wp.launch(float_mode.enter_flush_to_zero, 1, outputs=[self._float_mode], device=self.device)
+        try:
+            self._launch_steps_in_mode(count)
+        finally:
+            wp.launch(float_mode.leave_flush_to_zero, 1, inputs=[self._float_mode], device=self.device)
+
+    def _launch_steps_in_mode(self, count: int) -> None:
         if not self.use_graph:
             for _ in range(count):
                 self._launch_step()
@@ -187,7 +204,8 @@ class Simulation:
                 self._graph(chunk)
 
     def _load_modules(self) -> None:
-        for module in (*self.integrator.modules, contact_forces, neighbor_list, wall_motion, clock):
+        modules = (*self.integrator.modules, contact_forces, neighbor_list, wall_motion, clock)
+        for module in modules + ((float_mode,) if self.flush_subnormals else ()):
             wp.load_module(module, device=self.device)
 
     def step(self, steps: int = 1) -> None:
