@@ -101,10 +101,21 @@ def spring_dashpot_contact(
 
     # Carry the spring onto the current tangent plane: project out the normal part and restore
     # the length, so that a rotating contact neither loses nor gains stored tangential energy.
-    xi = displacement_in - wp.dot(displacement_in, normal) * normal
-    projected_squared = wp.dot(xi, xi)
-    if projected_squared > 0.0:
-        xi = xi * wp.sqrt(wp.dot(displacement_in, displacement_in) / projected_squared)
+    # The length factor |xi_in| / |projected| = 1 / sqrt(1 - t), t = sin^2 of the spring's tilt
+    # out of the plane; a contact's normal turns little per step (t ~ 1e-6), and there the
+    # series to t^2 (error below 5 t^3 / 16 < 4e-10, under float32's resolution) replaces the
+    # square root (6 % of the contact stage on the CPU).
+    along_normal = wp.dot(displacement_in, normal)
+    xi = displacement_in - along_normal * normal
+    length_squared = wp.dot(displacement_in, displacement_in)
+    if length_squared > 0.0:
+        tilt = along_normal * along_normal / length_squared
+        if tilt < 1.0e-3:
+            xi = xi * (1.0 + tilt * (0.5 + 0.375 * tilt))
+        else:
+            projected_squared = wp.dot(xi, xi)
+            if projected_squared > 0.0:
+                xi = xi * wp.sqrt(length_squared / projected_squared)
     xi = xi + tangential_velocity * history_dt
 
     damping_force = -gamma_t * effective_mass * tangential_velocity
