@@ -26,7 +26,7 @@ order: results agree to float32 round-off, not bitwise, from run to run.
 
 import warp as wp
 
-from .contact_law import PairParameters, spring_dashpot_contact
+from .contact_law import PairParameters, contact_spring_energy, spring_dashpot_contact
 from .geometry import (
     WALL_CYLINDER,
     WALL_PLANE,
@@ -137,7 +137,7 @@ def touch_sample(
     """``weight`` times the contact force at zero overlap with spring ``displacement`` (the event
     correction's extra sample, see ``resolve_contact``): force (N) on i, torques (N m) on i and
     on j, the friction acting at the touching point R_i from i's centre and R_j from j's."""
-    f_n, f_t, xi, e = spring_dashpot_contact(params, normal, 0.0, effective_radius, effective_mass,
+    f_n, f_t, xi = spring_dashpot_contact(params, normal, 0.0, effective_radius, effective_mass,
                                              relative_velocity, displacement, 0.0)
     return (weight * (f_n + f_t), weight * wp.cross(-radius_i * normal, f_t),
             weight * wp.cross(radius_j * normal, -f_t))
@@ -159,7 +159,7 @@ def resolve_contact(
     transition_weight: float,
 ):
     """Force (N) on i from a touching partner (overlap > 0), torques (N m) on i and on the
-    partner j of radius ``radius_j`` (unused for walls), the new xi (m) and the spring energy (J).
+    partner j of radius ``radius_j`` (unused for walls), and the new xi (m).
     ``touched_before`` is 0 for a new contact; ``xi_in`` is the spring it carries.
 
     Event correction (``transition_weight`` W >= 0). The dashpot makes the force jump at the
@@ -182,7 +182,7 @@ def resolve_contact(
     phi = float(1.0)
     if transition_weight >= 0.0 and touched_before == 0 and normal_speed < 0.0:
         phi = wp.min(overlap / (-normal_speed * history_dt), 1.0)
-    f_n, f_t, xi, e = spring_dashpot_contact(
+    f_n, f_t, xi = spring_dashpot_contact(
         params, normal, overlap, effective_radius, effective_mass, relative_velocity, xi_in, history_dt * phi)
     force = f_n + f_t
     torque_i = wp.cross(d_i, f_t)
@@ -195,7 +195,7 @@ def resolve_contact(
         force = force + t_f
         torque_i = torque_i + t_i
         torque_j = torque_j + t_j
-    return force, torque_i, torque_j, xi, e
+    return force, torque_i, torque_j, xi
 
 
 @wp.func
@@ -341,12 +341,13 @@ def particle_contact_forces(
         if touched != 0:
             xi_in = pair_displacement_out[entry]
         if overlap > 0.0:
-            f, t, t_j, xi, e = resolve_contact(params, normal, overlap, radius_i, sphere_radius, effective_radius,
+            f, t, t_j, xi = resolve_contact(params, normal, overlap, radius_i, sphere_radius, effective_radius,
                                                mass_i, relative_velocity, touched, xi_in, history_dt,
                                                transition_weight)
             force = force + f
             torque = torque + t
-            energy = energy + e
+            if compute_totals != 0:
+                energy = energy + contact_spring_energy(params, effective_radius, overlap, xi)
             wall_contacts = wall_contacts + 1
             if store_history != 0:
                 pair_displacement_out[entry] = xi
@@ -391,11 +392,12 @@ def particle_contact_forces(
         if touched != 0:
             xi_in = wall_displacement_out[row, i]
         if overlap > 0.0:
-            f, t, t_j, xi, e = resolve_contact(params, normal, overlap, radius_i, 0.0, radius_i, mass_i,
+            f, t, t_j, xi = resolve_contact(params, normal, overlap, radius_i, 0.0, radius_i, mass_i,
                                                relative_velocity, touched, xi_in, history_dt, transition_weight)
             force = force + f
             torque = torque + t
-            energy = energy + e
+            if compute_totals != 0:
+                energy = energy + contact_spring_energy(params, radius_i, overlap, xi)
             wall_contacts = wall_contacts + 1
             if store_history != 0:
                 wall_displacement_out[row, i] = xi
@@ -437,10 +439,11 @@ def particle_contact_forces(
         t = wp.vec3(0.0)
         t_j = wp.vec3(0.0)
         if overlap > 0.0:
-            f, t, t_j, xi, e = resolve_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
+            f, t, t_j, xi = resolve_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
                                                effective_mass, relative_velocity, touched, xi_in, history_dt,
                                                transition_weight)
-            energy = energy + e
+            if compute_totals != 0:
+                energy = energy + contact_spring_energy(params, effective_radius, overlap, xi)
             particle_contacts = particle_contacts + 1
             if store_history != 0:
                 pair_displacement_out[entry] = xi

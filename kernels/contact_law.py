@@ -77,9 +77,8 @@ def spring_dashpot_contact(
 ):
     """Contact force on particle i.
 
-    Returns ``(normal_force, tangential_force, displacement_out, elastic_energy)``:
-    forces in N, the updated tangential displacement xi in m, and the elastic energy stored in
-    the contact's springs, ``k_n h^2 / 2 + k_t |xi|^2 / 2`` in J.
+    Returns ``(normal_force, tangential_force, displacement_out)``: forces in N and the updated
+    tangential displacement xi in m (its stored energy: ``contact_spring_energy``).
     ``history_dt`` (s) is the time over which xi integrates v_t: the step's dt, or 0 for an
     evaluation that must leave the history as it is.
     """
@@ -130,5 +129,15 @@ def spring_dashpot_contact(
         else:
             xi = wp.vec3(0.0)
 
-    energy = 0.5 * k_n * overlap * overlap + 0.5 * k_t * wp.dot(xi, xi)
-    return normal_force, tangential_force, xi, energy
+    return normal_force, tangential_force, xi
+
+
+@wp.func
+def contact_spring_energy(params: PairParameters, effective_radius: float, overlap: float, displacement: wp.vec3):
+    """Elastic energy stored in a contact's springs, ``k_n h^2 / 2 + k_t |xi|^2 / 2`` (J).
+
+    Apart from the force so that only evaluations that report energies pay for it (3.5 % of the
+    contact stage on the CPU when it was computed for every contact)."""
+    k_n = params.normal_stiffness + params.normal_stiffness_per_radius * effective_radius
+    k_t = params.tangential_stiffness + params.tangential_stiffness_ratio * k_n
+    return 0.5 * k_n * overlap * overlap + 0.5 * k_t * wp.dot(displacement, displacement)

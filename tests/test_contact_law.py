@@ -1,4 +1,4 @@
-"""The contact law (``spring_dashpot_contact``) against an independent float64 NumPy version of
+"""The contact law (``spring_dashpot_contact``, ``contact_spring_energy``) against an independent float64 NumPy version of
 the documented formulas, over random contacts: sticking and sliding, new springs and old ones
 whose contact normal has turned by small and by large angles (the two paths of the spring's
 rotation onto the tangent plane)."""
@@ -6,7 +6,7 @@ rotation onto the tangent plane)."""
 import numpy as np
 import warp as wp
 
-from warpdem.kernels.contact_law import PairParameters, spring_dashpot_contact
+from warpdem.kernels.contact_law import PairParameters, contact_spring_energy, spring_dashpot_contact
 
 
 @wp.kernel
@@ -25,8 +25,9 @@ def evaluate_law(
     energy_out: wp.array(dtype=float),
 ):
     i = wp.tid()
-    f_n, f_t, xi, e = spring_dashpot_contact(params, normal_in[i], overlap_in[i], effective_radius_in[i],
-                                             effective_mass_in[i], velocity_in[i], displacement_in[i], history_dt)
+    f_n, f_t, xi = spring_dashpot_contact(params, normal_in[i], overlap_in[i], effective_radius_in[i],
+                                          effective_mass_in[i], velocity_in[i], displacement_in[i], history_dt)
+    e = contact_spring_energy(params, effective_radius_in[i], overlap_in[i], xi)
     normal_force_out[i] = f_n
     tangential_force_out[i] = f_t
     displacement_out[i] = xi
