@@ -226,7 +226,15 @@ def exit_correction(
                         previous_displacement, phi - (1.0 - transition_weight))
 
 
-@wp.kernel
+CONTACT_BLOCKS_PER_SM = 2
+"""CUDA blocks of 256 threads each multiprocessor must hold of ``particle_contact_forces``
+(``__launch_bounds__(256, 2)``: at most 128 registers per thread). The kernel is bound by its
+gathers of the partners' state, so it needs the threads to hide their latency: at 132 registers
+(one block per multiprocessor) the 1M-grain drum's contact stage took 0.53 ms on an H100
+against 0.34 ms at 127-128 registers (two blocks)."""
+
+
+@wp.kernel(launch_bounds=(256, CONTACT_BLOCKS_PER_SM))
 def particle_contact_forces(
     # model
     particle_radius: wp.array(dtype=float),
