@@ -143,10 +143,16 @@ class Simulation:
         return self.neighbors.contact_counts()
 
     # --- one step ------------------------------------------------------------------------------
-    def _launch_step(self) -> None:
-        """Launch one step. No sync."""
+    def _launch_step(self, first: bool) -> None:
+        """Launch one step. No sync. Only the ``first`` step of a run of launches (or of a
+        graph) asks for the predictor (under the device's stale flag): the later ones find the
+        prediction the corrector before them wrote. (With the conditional in every step, an
+        H100's graph step of the 1M-grain drum spent 0.14 ms beyond its kernels' 0.68 ms, against
+        0.07 ms before the predictor went under the flag; one conditional per graph is not yet
+        timed on a GPU. On the CPU it makes no difference.)"""
         state, evaluation, dt = self.state, self.evaluation, self.dt
-        self.integrator.predict(state, evaluation, dt, self.status)
+        if first:
+            self.integrator.predict(state, evaluation, dt, self.status)
         self.forces.evaluate(evaluation.position, evaluation.velocity, evaluation.angular_velocity, state,
                              self.integrator.evaluation_time_offset * dt, dt, self.status,
                              transition_weight=self.transition_weight)
@@ -169,8 +175,8 @@ class Simulation:
 
     def _launch_steps_in_mode(self, count: int) -> None:
         if not self.use_graph:
-            for _ in range(count):
-                self._launch_step()
+            for k in range(count):
+                self._launch_step(first=k == 0)
             return
         for chunk in self._graph_chunks(count):
             wp.capture_launch(self._graph(chunk))
@@ -190,8 +196,8 @@ class Simulation:
             self._graphs = {k: g for k, g in self._graphs.items() if k[1] == key[1]}
             self._load_modules()
             with wp.ScopedCapture(device=self.device) as capture:
-                for _ in range(chunk):
-                    self._launch_step()
+                for k in range(chunk):
+                    self._launch_step(first=k == 0)
             self._graphs[key] = capture.graph
         return self._graphs[key]
 
