@@ -31,3 +31,57 @@ def _nvrtc_available() -> bool:
         from warp import context
     runtime = context.runtime
     return bool(getattr(runtime, "is_cuda_enabled", False) and getattr(runtime, "nvrtc_supported_archs", None))
+
+
+def test_contact_kernel_keeps_two_blocks_per_multiprocessor(tmp_path):
+    # The contact kernel is bound by its gathers and needs its occupancy: at 132 registers per
+    # thread CUDA fit one 256-thread block per H100 multiprocessor instead of two and the stage
+    # ran 1.6 times slower (docs/performance.md). ``__launch_bounds__(256, 2)`` holds it to 128;
+    # this reads the register count NVRTC's cubin records (EIATTR_REGCOUNT in .nv.info).
+    if not hasattr(wp, "compile_aot_module"):
+        pytest.skip("this Warp has no ahead-of-time compilation")
+    if not wp.is_cuda_available() and not _nvrtc_available():
+        pytest.skip("no NVRTC in this Warp build")
+    from warpdem.kernels import contact_forces
+
+    wp.compile_aot_module(contact_forces, arch=90, module_dir=tmp_path, use_ptx=False)
+    (cubin,) = tmp_path.rglob("*.cubin")
+    registers = _register_counts(cubin.read_bytes())
+    forward = [count for name, count in registers.items() if name.startswith("particle_contact_forces")
+               and name.endswith("_cuda_kernel_forward")]
+    assert len(forward) == 1, registers
+    assert forward[0] <= 65536 // (256 * contact_forces.CONTACT_BLOCKS_PER_SM), registers
+
+
+def _register_counts(elf: bytes) -> dict[str, int]:
+    """{kernel symbol: registers per thread} from a CUDA cubin (ELF64)."""
+    import struct
+
+    section_offset, = struct.unpack_from("<Q", elf, 0x28)
+    entry_size, count, names_index = struct.unpack_from("<HHH", elf, 0x3A)
+    sections = [struct.unpack_from("<IIQQQQIIQQ", elf, section_offset + k * entry_size) for k in range(count)]
+
+    def c_string(offset: int) -> str:
+        return elf[offset:elf.index(b"\0", offset)].decode()
+
+    names_at = sections[names_index][4]
+    by_name = {c_string(names_at + s[0]): s for s in sections}
+    symbols_at, symbols_size = by_name[".symtab"][4], by_name[".symtab"][5]
+    strings_at = by_name[".strtab"][4]
+    symbols = [c_string(strings_at + struct.unpack_from("<I", elf, symbols_at + 24 * k)[0])
+               for k in range(symbols_size // 24)]
+    info_at, info_size = by_name[".nv.info"][4], by_name[".nv.info"][5]
+    counts, p = {}, info_at
+    while p < info_at + info_size:
+        form, attribute = elf[p], elf[p + 1]
+        if form == 0x04:  # EIFMT_SVAL: a 16-bit size, then the value
+            size, = struct.unpack_from("<H", elf, p + 2)
+            if attribute == 0x2F:  # EIATTR_REGCOUNT: (symbol index, registers)
+                symbol, registers = struct.unpack_from("<II", elf, p + 4)
+                counts[symbols[symbol]] = registers
+            p += 4 + size
+        elif form == 0x03:  # EIFMT_HVAL: a 16-bit value
+            p += 4
+        else:  # EIFMT_NVAL: no value
+            p += 2
+    return counts
