@@ -15,12 +15,14 @@ the caller runs keep IEEE subnormals.
 
 import warp as wp
 
+FLUSH_TO_ZERO_BITS = wp.constant(0x8040)
+"""The x86 MXCSR's flush-to-zero (bit 15) and denormals-are-zero (bit 6) bits."""
+
 _EXCHANGE_SNIPPET = """
 #if !defined(__CUDA_ARCH__) && (defined(__x86_64__) || defined(_M_X64) || defined(__i386__))
-    // MXCSR bit 15: flush to zero (FTZ); bit 6: denormals are zero (DAZ).
     unsigned int csr = __builtin_ia32_stmxcsr();
-    __builtin_ia32_ldmxcsr(on != 0 ? (csr | 0x8040u) : (csr & ~0x8040u));
-    return (csr & 0x8040u) == 0x8040u ? 1 : 0;
+    __builtin_ia32_ldmxcsr((csr & ~0x8040u) | ((unsigned int)bits & 0x8040u));
+    return (int)(csr & 0x8040u);
 #else
     return 0;
 #endif
@@ -28,9 +30,10 @@ _EXCHANGE_SNIPPET = """
 
 
 @wp.func_native(_EXCHANGE_SNIPPET)
-def exchange_flush_to_zero(on: int) -> int:
-    """Set (1) or clear (0) flush-to-zero and denormals-are-zero for this thread; returns the
-    previous setting (1 if both were set). Elsewhere than x86 it changes nothing."""
+def exchange_flush_to_zero(bits: int) -> int:
+    """Set this thread's flush-to-zero and denormals-are-zero bits to those of ``bits`` (0, or
+    some of ``FLUSH_TO_ZERO_BITS``); returns the two bits as they were. Elsewhere than x86 it
+    changes nothing and returns 0."""
     ...
 
 
@@ -39,9 +42,9 @@ def enter_flush_to_zero(
     # outputs
     previous_mode_out: wp.array(dtype=wp.int32),
 ):
-    """Flush subnormals to zero from now on in this thread; the mode it had goes to
+    """Flush subnormals to zero from now on in this thread; the two mode bits it had go to
     ``previous_mode_out[0]``. Launch with one thread."""
-    previous_mode_out[0] = exchange_flush_to_zero(1)
+    previous_mode_out[0] = exchange_flush_to_zero(FLUSH_TO_ZERO_BITS)
 
 
 @wp.kernel
@@ -49,6 +52,6 @@ def leave_flush_to_zero(
     # inputs
     previous_mode_in: wp.array(dtype=wp.int32),
 ):
-    """Put back the mode ``enter_flush_to_zero`` found. Launch with one thread."""
+    """Put back the mode bits ``enter_flush_to_zero`` found. Launch with one thread."""
     exchange_flush_to_zero(previous_mode_in[0])
 

@@ -6,6 +6,7 @@ free grain's higher Gear rows decay through that range (see ``warpdem.kernels.fl
 import platform
 
 import numpy as np
+import pytest
 import warp as wp
 
 from helpers import free_cloud
@@ -28,6 +29,18 @@ def product(a: float, b: float) -> float:
     return float(out.numpy()[0])
 
 
+@wp.kernel
+def exchange_mode_bits(bits: int, previous_out: wp.array(dtype=wp.int32)):
+    previous_out[0] = float_mode.exchange_flush_to_zero(bits)
+
+
+def set_mode_bits(bits: int) -> int:
+    """Set the calling thread's FTZ/DAZ bits; returns those it had."""
+    out = wp.zeros(1, dtype=wp.int32, device="cpu")
+    wp.launch(exchange_mode_bits, 1, inputs=[bits], outputs=[out], device="cpu")
+    return int(out.numpy()[0])
+
+
 def subnormal_count(sim: Simulation) -> int:
     rows = np.concatenate([sim.state.translational_derivatives.numpy().ravel(),
                            sim.state.rotational_derivatives.numpy().ravel()])
@@ -43,7 +56,7 @@ def test_flush_to_zero_is_entered_and_left():
         flushed = product(1e-20, 1e-20)
     finally:
         wp.launch(float_mode.leave_flush_to_zero, 1, inputs=[previous], device="cpu")
-    assert int(previous.numpy()[0]) == 0  # the caller's (IEEE) mode was recorded
+    assert int(previous.numpy()[0]) == 0  # the caller's (IEEE) mode: neither bit set
     if X86:
         assert flushed == 0.0
     else:  # other CPUs keep their mode: nothing changes
@@ -73,3 +86,18 @@ def test_cpu_steps_flush_subnormal_gear_rows_and_leave_the_callers_mode():
         a = getattr(runs[False].state, name).numpy()
         b = getattr(runs[True].state, name).numpy()
         assert np.array_equal(a, b), name
+
+
+def test_a_callers_own_mode_bits_come_back_as_they_were():
+    # A caller that set denormals-are-zero alone (bit 6) gets exactly that back after steps.
+    if not X86:
+        pytest.skip("the MXCSR bits are x86's")
+    model = free_cloud(count_per_axis=2)
+    sim = Simulation(model, integrator="gear5")
+    assert set_mode_bits(0x0040) == 0
+    try:
+        sim.step(20)
+        assert set_mode_bits(0x0040) == 0x0040
+    finally:
+        set_mode_bits(0)
+    assert product(1e-20, 1e-20) > 0.0
