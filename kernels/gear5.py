@@ -36,32 +36,32 @@ GEAR_C2 = wp.constant(1.0)
 GEAR_C3 = wp.constant(11.0 / 18.0)
 GEAR_C4 = wp.constant(1.0 / 6.0)
 GEAR_C5 = wp.constant(1.0 / 60.0)
-# Taylor factors 1/k! as products: a vector division is three scalar divisions, the costliest
-# operations of the predictor and corrector.
-INV_6 = wp.constant(1.0 / 6.0)
-INV_24 = wp.constant(1.0 / 24.0)
-INV_120 = wp.constant(1.0 / 120.0)
+# Taylor series in nested form with the factors dt/k (x + dt (d1 + dt/2 (d2 + dt/3 (d3 + ...)))):
+# one multiply-add per derivative and component, where the form with 1/k! inside each level
+# took two; the dt/k are uniform scalars, computed once per thread. No power of dt is formed
+# (dt^5 / 120 underflows float32 for dt below 7e-8 s).
+THIRD = wp.constant(1.0 / 3.0)
 
 
 @wp.func
 def taylor5(x: wp.vec3, d1: wp.vec3, d2: wp.vec3, d3: wp.vec3, d4: wp.vec3, d5: wp.vec3, dt: float):
     """x(t+dt) from x and its first five derivatives."""
-    return x + dt * (d1 + dt * (d2 * 0.5 + dt * (d3 * INV_6 + dt * (d4 * INV_24 + dt * d5 * INV_120))))
+    return x + dt * (d1 + (0.5 * dt) * (d2 + (THIRD * dt) * (d3 + (0.25 * dt) * (d4 + (0.2 * dt) * d5))))
 
 
 @wp.func
 def taylor4(x: wp.vec3, d1: wp.vec3, d2: wp.vec3, d3: wp.vec3, d4: wp.vec3, dt: float):
-    return x + dt * (d1 + dt * (d2 * 0.5 + dt * (d3 * INV_6 + dt * d4 * INV_24)))
+    return x + dt * (d1 + (0.5 * dt) * (d2 + (THIRD * dt) * (d3 + (0.25 * dt) * d4)))
 
 
 @wp.func
 def taylor3(x: wp.vec3, d1: wp.vec3, d2: wp.vec3, d3: wp.vec3, dt: float):
-    return x + dt * (d1 + dt * (d2 * 0.5 + dt * d3 * INV_6))
+    return x + dt * (d1 + (0.5 * dt) * (d2 + (THIRD * dt) * d3))
 
 
 @wp.func
 def taylor2(x: wp.vec3, d1: wp.vec3, d2: wp.vec3, dt: float):
-    return x + dt * (d1 + dt * d2 * 0.5)
+    return x + dt * (d1 + (0.5 * dt) * d2)
 
 
 @wp.kernel
