@@ -77,11 +77,14 @@ def minimum_image(separation: wp.vec3, axis: wp.vec3, length: float):
 @wp.func
 def pair_contact(separation: wp.vec3, distance: float, overlap: float, radius_i: float, radius_j: float,
                  v_i: wp.vec3, w_i: wp.vec3, v_j: wp.vec3, w_j: wp.vec3):
-    """Normal n_ij and contact-point relative velocity v_ci - v_cj (m/s) of two spheres."""
+    """Normal n_ij and contact-point relative velocity v_ci - v_cj (m/s) of two spheres.
+
+    Both lever arms lie along n (d_i = -a_i n, d_j = a_j n with a = R - h/2), so
+    v_ci - v_cj = v_i - v_j - (a_i w_i + a_j w_j) x n: one cross product instead of two."""
     normal = separation * (1.0 / distance)  # (one division, not three)
-    d_i = lever_arm(normal, radius_i, overlap)
-    d_j = lever_arm(-normal, radius_j, overlap)
-    return normal, (v_i + wp.cross(w_i, d_i)) - (v_j + wp.cross(w_j, d_j))
+    arm_i = radius_i - 0.5 * overlap
+    arm_j = radius_j - 0.5 * overlap
+    return normal, (v_i - v_j) - wp.cross(arm_i * w_i + arm_j * w_j, normal)
 
 
 @wp.func
@@ -138,9 +141,9 @@ def touch_sample(
     correction's extra sample, see ``resolve_contact``): force (N) on i, torques (N m) on i and
     on j, the friction acting at the touching point R_i from i's centre and R_j from j's."""
     f_n, f_t, xi = spring_dashpot_contact(params, normal, 0.0, effective_radius, effective_mass,
-                                             relative_velocity, displacement, 0.0)
-    return (weight * (f_n + f_t), weight * wp.cross(-radius_i * normal, f_t),
-            weight * wp.cross(radius_j * normal, -f_t))
+                                          relative_velocity, displacement, 0.0)
+    turn = weight * wp.cross(normal, f_t)  # both arms along n: cross(-R_i n, f_t), cross(R_j n, -f_t)
+    return weight * (f_n + f_t), -radius_i * turn, -radius_j * turn
 
 
 @wp.func
@@ -176,8 +179,6 @@ def resolve_contact(
     all this (measurements and start-up evaluations). Contacts that broke are corrected by
     ``exit_correction``.
     """
-    d_i = lever_arm(normal, radius_i, overlap)
-    d_j = lever_arm(-normal, radius_j, overlap)
     normal_speed = wp.dot(relative_velocity, normal)
     phi = float(1.0)
     if transition_weight >= 0.0 and touched_before == 0 and normal_speed < 0.0:
@@ -185,8 +186,11 @@ def resolve_contact(
     f_n, f_t, xi = spring_dashpot_contact(
         params, normal, overlap, effective_radius, effective_mass, relative_velocity, xi_in, history_dt * phi)
     force = f_n + f_t
-    torque_i = wp.cross(d_i, f_t)
-    torque_j = wp.cross(d_j, -f_t)
+    # The lever arms d_i = -(R_i - h/2) n and d_j = (R_j - h/2) n lie along n: cross(d_i, f_t)
+    # and cross(d_j, -f_t) from one cross product.
+    turn = wp.cross(normal, f_t)
+    torque_i = -(radius_i - 0.5 * overlap) * turn
+    torque_j = -(radius_j - 0.5 * overlap) * turn
     if transition_weight >= 0.0 and touched_before == 0:
         # At the touching instant with the spring this step ends with: in gross sliding that is
         # the Coulomb force mu |F_n| of the missing normal impulse, as the seed's impacts need.
