@@ -47,6 +47,7 @@ def euler_correct(
     # scalars
     gravity: wp.vec3,
     dt: float,
+    track_orientation: int,
     periodic_origin: wp.vec3,
     periodic_axis: wp.vec3,
     periodic_length: float,
@@ -75,7 +76,8 @@ def euler_correct(
     velocity[i] = v_new
     position[i] = x_stored
     angular_velocity[i] = w_new
-    orientation[i] = rotate_orientation(orientation[i], w_new, dt)
+    if track_orientation != 0:
+        orientation[i] = rotate_orientation(orientation[i], w_new, dt)
     predicted_position[i] = x_stored
     predicted_velocity[i] = v_new
     predicted_angular_velocity[i] = w_new

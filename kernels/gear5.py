@@ -108,6 +108,7 @@ def gear5_correct(
     # scalars
     gravity: wp.vec3,
     dt: float,
+    track_orientation: int,
     reuse_prediction: int,
     periodic_origin: wp.vec3,
     periodic_axis: wp.vec3,
@@ -209,7 +210,8 @@ def gear5_correct(
     angular_acceleration_d2[i] = b2_new
     angular_acceleration_d3[i] = b3_new
     predicted_angular_velocity[i] = taylor4(w_new, b_new, b1_new, b2_new, b3_new, dt)
-    orientation[i] = rotate_orientation(orientation[i], 0.5 * (w + w_new), dt)
+    if track_orientation != 0:
+        orientation[i] = rotate_orientation(orientation[i], 0.5 * (w + w_new), dt)
     if i == 0:
         prediction_stale[0] = 0
 

@@ -62,6 +62,7 @@ def verlet_correct(
     # scalars
     gravity: wp.vec3,
     dt: float,
+    track_orientation: int,
     periodic_origin: wp.vec3,
     periodic_axis: wp.vec3,
     periodic_length: float,
@@ -97,7 +98,8 @@ def verlet_correct(
     w_new = w + (0.5 * dt) * (b + b_new)
     angular_velocity[i] = w_new
     rotational_derivatives[0, i] = b_new
-    orientation[i] = rotate_orientation(orientation[i], 0.5 * (w + w_new), dt)
+    if track_orientation != 0:
+        orientation[i] = rotate_orientation(orientation[i], 0.5 * (w + w_new), dt)
     x_p, v_p, w_p = verlet_prediction(x_stored, v_new, a_new, w_new, b_new, dt)
     predicted_position[i] = x_p
     predicted_velocity[i] = v_p

@@ -65,6 +65,8 @@ CASES = {
     "both stiffness forms": (("normal_stiffness = 1.0e5", "normal_stiffness = 1.0e5\nyoungs_modulus = 1e7"),
                              "materials.glass.youngs_modulus", "not both"),
     "bad toml": (("duration = 0.001", "duration = = 0.001"), None, "not valid TOML"),
+    "orientation flag not a boolean": (("duration = 0.001", 'duration = 0.001\ntrack_orientation = "no"'),
+                                       "simulation.track_orientation", "must be true or false"),
 }
 
 
@@ -122,3 +124,14 @@ def test_wall_sphere_csv_errors_name_the_file(tmp_path, capsys):
     assert main(["run", str(scene), "--quiet", "--out", str(tmp_path / "o")]) == 2
     message = capsys.readouterr().err
     assert "walls[0].file: spheres.csv line 3" in message, message
+
+
+def test_scene_can_leave_orientations_untracked(tmp_path):
+    from warpdem.run import simulation_for
+    from warpdem.scene_file import load_scene
+
+    scene_path = tmp_path / "still.toml"
+    scene_path.write_text(GOOD.replace("duration = 0.001", "duration = 0.001\ntrack_orientation = false", 1))
+    scene = load_scene(scene_path)
+    assert scene.settings.track_orientation is False
+    assert simulation_for(scene, scene.builder.finalize("cpu")).integrator.track_orientation is False

@@ -76,3 +76,26 @@ def test_gear5_corrector_reading_or_recomputing_the_prediction_gives_the_same_bi
     assert runs[0].measure().contacts > 0
     for name in ("position", "velocity", "angular_velocity", "orientation"):
         assert np.array_equal(getattr(runs[0].state, name).numpy(), getattr(runs[1].state, name).numpy()), name
+
+
+@pytest.mark.parametrize("integrator", ["gear5", "verlet", "euler"])
+def test_untracked_orientations_change_nothing_else(integrator):
+    # A sphere's orientation feeds nothing back into its motion: with track_orientation off the
+    # quaternions stay as built and every other state array has the same bits as with it on.
+    from helpers import free_cloud
+
+    model = free_cloud(restitution=0.5, friction=0.5, speed=0.5)
+    runs = {}
+    for track in (True, False):
+        sim = Simulation(model, integrator=integrator, track_orientation=track)
+        initial_spin = sim.state.angular_velocity.numpy().copy()
+        sim.step(300)
+        runs[track] = sim
+    # frictional collisions happened (they changed the spins)
+    assert not np.allclose(runs[True].state.angular_velocity.numpy(), initial_spin)
+    q_off = runs[False].state.orientation.numpy()
+    q_on = runs[True].state.orientation.numpy()
+    assert np.array_equal(q_off, np.tile([0.0, 0.0, 0.0, 1.0], (len(q_off), 1)).astype(np.float32))
+    assert not np.array_equal(q_on, q_off)  # the tracked run did turn them
+    for name in ("position", "velocity", "angular_velocity"):
+        assert np.array_equal(getattr(runs[True].state, name).numpy(), getattr(runs[False].state, name).numpy()), name

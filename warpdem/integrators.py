@@ -49,6 +49,9 @@ class Integrator:
     predict_kernel: wp.Kernel
     correct_kernel: wp.Kernel
     modules = ()
+    track_orientation: bool = True
+    """Whether the corrector turns the orientation quaternions (``Simulation(track_orientation=)``);
+    a sphere's orientation feeds nothing back into the dynamics."""
 
     def predict(self, state, evaluation: EvaluationState, dt: float, status: wp.array) -> None:
         """``evaluation`` from the state, where the last corrector's prediction is stale (the
@@ -70,7 +73,7 @@ class Integrator:
         device = state.position.device
         wp.launch(self.correct_kernel, state.particle_count,
                   inputs=[model.particle_mass, model.particle_inertia, force, torque, wp.vec3(*model.gravity), dt,
-                          *self.corrector_scalars(device), *_period(model)],
+                          int(self.track_orientation), *self.corrector_scalars(device), *_period(model)],
                   outputs=[state.position, state.velocity, *self.corrector_rows(state.translational_derivatives),
                            state.angular_velocity, *self.corrector_rows(state.rotational_derivatives),
                            state.orientation, evaluation.position, evaluation.velocity, evaluation.angular_velocity,
@@ -78,7 +81,8 @@ class Integrator:
                   device=device)
 
     def corrector_scalars(self, device) -> tuple:
-        """The corrector's scalars between dt and the periodic ones (none by default)."""
+        """The corrector's scalars after dt and track_orientation, before the periodic ones (none by
+        default)."""
         return ()
 
     def corrector_rows(self, derivatives: wp.array) -> list[wp.array]:

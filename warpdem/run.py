@@ -66,7 +66,8 @@ def simulation_for(scene: Scene, model) -> Simulation:
     settings = scene.settings
     return Simulation(model, integrator=settings.integrator, dt=settings.dt,
                       min_steps_per_contact=settings.min_steps_per_contact, neighbor_skin=settings.neighbor_skin,
-                      neighbor_capacity=settings.neighbor_capacity, max_neighbors=settings.max_neighbors)
+                      neighbor_capacity=settings.neighbor_capacity, max_neighbors=settings.max_neighbors,
+                      track_orientation=settings.track_orientation)
 
 
 def run_summary(scene: Scene, sim: Simulation, warp_device, wall_seconds: float) -> dict:

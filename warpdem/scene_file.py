@@ -4,7 +4,7 @@ A scene file has these tables (units SI; see README "Scene-file reference"):
 
     [simulation]        device, integrator, dt, min_steps_per_contact, gravity, duration,
                         output_interval, seed, neighbor_skin, neighbor_capacity,
-                        max_neighbors
+                        max_neighbors, fps, checkpoint_interval, usd, track_orientation
     [materials.NAME]    density, normal_stiffness | youngs_modulus, tangential_stiffness |
                         poisson_ratio, restitution | normal_damping, tangential_damping,
                         friction, clip_normal_force
@@ -44,7 +44,8 @@ else:  # pragma: no cover - Python 3.10
 
 TOP_LEVEL_KEYS = ("simulation", "materials", "material_pairs", "particles", "lattices", "walls", "drum", "stages")
 SIMULATION_KEYS = ("device", "integrator", "dt", "min_steps_per_contact", "gravity", "duration", "output_interval",
-                   "seed", "neighbor_capacity", "max_neighbors", "neighbor_skin", "fps", "checkpoint_interval", "usd")
+                   "seed", "neighbor_capacity", "max_neighbors", "neighbor_skin", "fps", "checkpoint_interval", "usd",
+                   "track_orientation")
 DRUM_KEYS = ("radius", "length", "center", "axis", "rpm", "froude", "material", "wall", "wall_sphere_radius", "ends",
              "end_caps_rotate", "fill_fraction", "packing_fraction", "fraction_basis", "initial_speed", "species")
 SPECIES_KEYS = ("name", "diameter", "fraction", "material", "color")
@@ -89,6 +90,8 @@ class RunSettings:
     """Wall-clock seconds between checkpoints during a stage (stage ends always write one)."""
     usd: bool = True
     """Write trajectory.usdc for staged (drum) runs."""
+    track_orientation: bool = True
+    """Turn each sphere's orientation quaternion with its angular velocity (False: they stay as built)."""
 
 
 @dataclass
@@ -393,6 +396,8 @@ def _settings(sim: dict, staged: bool = False) -> RunSettings:
                                                 "s of wall time")
     if "usd" in sim:
         s.usd = schema.boolean(sim["usd"], key + "usd")
+    if "track_orientation" in sim:
+        s.track_orientation = schema.boolean(sim["track_orientation"], key + "track_orientation")
     if "max_neighbors" in sim:
         s.max_neighbors = schema.positive(sim["max_neighbors"], key + "max_neighbors", "list entries per particle")
     if "neighbor_skin" in sim and sim["neighbor_skin"] != "auto":

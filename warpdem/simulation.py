@@ -84,10 +84,14 @@ class Simulation:
                  min_steps_per_contact: float = DEFAULT_STEPS_PER_CONTACT, use_graph: bool = True,
                  graph_steps: int = GRAPH_STEPS, event_correction: bool = True, neighbor_skin="auto",
                  neighbor_capacity: float | None = None, max_neighbors: float = DEFAULT_MAX_NEIGHBORS,
-                 check_time_step: bool = True):
+                 check_time_step: bool = True, track_orientation: bool = True):
         self.model = model
         self.device = model.device
         self.integrator = make_integrator(integrator)
+        self.integrator.track_orientation = bool(track_orientation)
+        """False: the orientation quaternions stay as built (a sphere's orientation feeds nothing
+        back into its motion; LAMMPS's nve/sphere does not track it either). The corrector's
+        quaternion update is a third of the Gear-5 corrector on the CPU."""
         self.transition_weight = self.integrator.transition_weight if event_correction else -1.0
         """Weight of the contact-event correction passed to the force stage (< 0: off)."""
         if check_time_step or dt == "auto":

@@ -5,8 +5,9 @@
 Builds scenes/rotating_drum.toml with a smooth cylinder wall (LAMMPS's wall/gran/region cylinder),
 writes its initial grains (grid placement and random velocities) as a LAMMPS data file, and runs
 both from that state with the same time step, stiffnesses, damping, friction and gravity, the
-drum turning from the start: warpdem (gear5 and verlet, Warp's single-threaded CPU backend) and
-``lmp`` (Debian's lammps, serial, nve/sphere, skin 10% of a diameter, neighbour check every step).
+drum turning from the start: warpdem (gear5 and verlet, Warp's single-threaded CPU backend; and
+gear5 with the orientations untracked, as nve/sphere leaves them) and ``lmp`` (Debian's lammps,
+serial, nve/sphere, skin 10% of a diameter, neighbour check every step).
 Times only the last ``--steps`` steps of each. Reports particle-steps per second and the ratios,
 and writes compare_lammps.json into --out.
 """
@@ -39,14 +40,16 @@ def scene(length: float):
                       [f"drum.length={length}", 'drum.wall="cylinder"', 'simulation.device="cpu"'])
 
 
-def warpdem_rate(length, integrator, warmup, steps) -> tuple[dict, Simulation]:
+def warpdem_rate(length, integrator, warmup, steps, track_orientation=True) -> tuple[dict, Simulation]:
     sc = scene(length)
-    sim = Simulation(sc.builder.finalize("cpu"), integrator=integrator, dt=reference_dt(length))
+    sim = Simulation(sc.builder.finalize("cpu"), integrator=integrator, dt=reference_dt(length),
+                     track_orientation=track_orientation)
     for wall in sc.drum.rotating_walls:
         sim.set_wall_motion(wall, (0, 0, 0), sc.drum.spec.axis * sc.drum.spec.angular_speed)
     seconds = timed_steps(sim, warmup, steps)
     n = sim.model.particle_count
-    return dict(code=f"warpdem {integrator}", particles=n, steps=steps, seconds=seconds,
+    code = f"warpdem {integrator}" + ("" if track_orientation else " (orientations untracked, as LAMMPS)")
+    return dict(code=code, particles=n, steps=steps, seconds=seconds,
                 particle_steps_per_second=n * steps / seconds, contacts=sim.measure().contacts), sim
 
 
@@ -112,6 +115,8 @@ def main(argv=None) -> int:
         rows = [lammps_rate(args.length, args.warmup, args.steps, Path(work))]
     for integrator in ("gear5", "verlet"):
         rows.append(warpdem_rate(args.length, integrator, args.warmup, args.steps)[0])
+    # LAMMPS's nve/sphere does not track orientations; the same physics here:
+    rows.append(warpdem_rate(args.length, "gear5", args.warmup, args.steps, track_orientation=False)[0])
     base = rows[0]["particle_steps_per_second"]
     for row in rows:
         row["ratio_to_lammps"] = row["particle_steps_per_second"] / base
