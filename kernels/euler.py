@@ -65,7 +65,8 @@ def euler_correct(
     status: wp.array(dtype=wp.int32),
 ):
     """The state at t + dt, also written as the next step's evaluation state (forces are taken at
-    the state itself; ``prediction_stale`` cleared)."""
+    the state itself; ``prediction_stale`` cleared). With ``track_orientation`` 0 the
+    orientation quaternions are left as they are."""
     i = wp.tid()
     if run_halted(status):
         return

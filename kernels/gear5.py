@@ -141,7 +141,8 @@ def gear5_correct(
     are recomputed from the rows this kernel reads anyway (a GPU's choice, where the 36 bytes per
     particle of reading them cost more than the arithmetic). The Gear rows come as one 1D view each
     (rows 0-3 of ``State.translational_derivatives`` / ``rotational_derivatives``): simpler
-    addressing than the 2D arrays, 6-8 % of this kernel on the CPU."""
+    addressing than the 2D arrays, 6-8 % of this kernel on the CPU.
+    With ``track_orientation`` 0 the orientation quaternions are left as they are."""
     i = wp.tid()
     if run_halted(status):
         return

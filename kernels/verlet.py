@@ -79,7 +79,8 @@ def verlet_correct(
     prediction_stale: wp.array(dtype=wp.int32),
     status: wp.array(dtype=wp.int32),
 ):
-    """The state at t + dt, and the next step's prediction (``prediction_stale`` cleared)."""
+    """The state at t + dt, and the next step's prediction (``prediction_stale`` cleared). With
+    ``track_orientation`` 0 the orientation quaternions are left as they are."""
     i = wp.tid()
     if run_halted(status):
         return
