@@ -31,6 +31,7 @@ from .geometry import (
     WALL_CYLINDER,
     WALL_PLANE,
     WALL_SPHERES,
+    arm_length,
     cylinder_contact,
     lever_arm,
     plane_contact,
@@ -82,8 +83,8 @@ def pair_contact(separation: wp.vec3, distance: float, overlap: float, radius_i:
     Both lever arms lie along n (d_i = -a_i n, d_j = a_j n with a = R - h/2), so
     v_ci - v_cj = v_i - v_j - (a_i w_i + a_j w_j) x n: one cross product instead of two."""
     normal = separation * (1.0 / distance)  # (one division, not three)
-    arm_i = radius_i - 0.5 * overlap
-    arm_j = radius_j - 0.5 * overlap
+    arm_i = arm_length(radius_i, overlap)
+    arm_j = arm_length(radius_j, overlap)
     return normal, (v_i - v_j) - wp.cross(arm_i * w_i + arm_j * w_j, normal)
 
 
@@ -189,8 +190,8 @@ def resolve_contact(
     # The lever arms d_i = -(R_i - h/2) n and d_j = (R_j - h/2) n lie along n: cross(d_i, f_t)
     # and cross(d_j, -f_t) from one cross product.
     turn = wp.cross(normal, f_t)
-    torque_i = -(radius_i - 0.5 * overlap) * turn
-    torque_j = -(radius_j - 0.5 * overlap) * turn
+    torque_i = -arm_length(radius_i, overlap) * turn
+    torque_j = -arm_length(radius_j, overlap) * turn
     if transition_weight >= 0.0 and touched_before == 0:
         # At the touching instant with the spring this step ends with: in gross sliding that is
         # the Coulomb force mu |F_n| of the missing normal impulse, as the seed's impacts need.

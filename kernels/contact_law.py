@@ -65,6 +65,14 @@ class PairParameters:
 
 
 @wp.func
+def contact_stiffnesses(params: PairParameters, effective_radius: float):
+    """k_n and k_t (N/m) of a contact of effective radius R_eff (m), from the pair's entry."""
+    k_n = params.normal_stiffness + params.normal_stiffness_per_radius * effective_radius
+    k_t = params.tangential_stiffness + params.tangential_stiffness_ratio * k_n
+    return k_n, k_t
+
+
+@wp.func
 def spring_dashpot_contact(
     params: PairParameters,
     normal: wp.vec3,
@@ -84,8 +92,7 @@ def spring_dashpot_contact(
     """
     # (Arranged for few divisions and square roots, the costliest operations of this stage on
     # the CPU: gamma_n m_eff = c_n m_eff + 2 zeta_n sqrt(k_n m_eff); squared lengths compared.)
-    k_n = params.normal_stiffness + params.normal_stiffness_per_radius * effective_radius
-    k_t = params.tangential_stiffness + params.tangential_stiffness_ratio * k_n
+    k_n, k_t = contact_stiffnesses(params, effective_radius)
     normal_dashpot = params.normal_damping * effective_mass + 2.0 * params.normal_damping_ratio * wp.sqrt(
         k_n * effective_mass)  # gamma_n m_eff, kg/s
     gamma_t = params.tangential_damping
@@ -138,6 +145,5 @@ def contact_spring_energy(params: PairParameters, effective_radius: float, overl
 
     Apart from the force so that only evaluations that report energies pay for it (3.5 % of the
     contact stage on the CPU when it was computed for every contact)."""
-    k_n = params.normal_stiffness + params.normal_stiffness_per_radius * effective_radius
-    k_t = params.tangential_stiffness + params.tangential_stiffness_ratio * k_n
+    k_n, k_t = contact_stiffnesses(params, effective_radius)
     return 0.5 * k_n * overlap * overlap + 0.5 * k_t * wp.dot(displacement, displacement)

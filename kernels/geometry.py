@@ -21,9 +21,15 @@ WALL_SPHERES = wp.constant(2)
 
 
 @wp.func
+def arm_length(radius: float, overlap: float):
+    """|d_ci| = R_i - h/2: from the centre of particle i to the contact point (m)."""
+    return radius - 0.5 * overlap
+
+
+@wp.func
 def lever_arm(normal: wp.vec3, radius: float, overlap: float):
     """d_ci = -(R_i - h/2) n: from the centre of particle i to the contact point (m)."""
-    return -(radius - 0.5 * overlap) * normal
+    return -arm_length(radius, overlap) * normal
 
 
 @wp.func
