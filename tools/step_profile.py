@@ -1,12 +1,15 @@
 """Where a step's time goes: seconds per step of each kernel (and the hash-grid build) of a scene.
 
     python tools/step_profile.py scenes/rotating_drum.toml [--set KEY=VALUE ...] [--device cuda:0] \\
-        [--tile L0] [--warmup 100] [--steps 50] [--out DIR]
+        [--tile L0] [--warmup 100] [--steps 50] [--graph] [--out DIR]
 
 Runs the scene's first steps untimed, then ``--steps`` steps without a captured graph so that every
 launch is seen: on CUDA through Warp's activity timing (device times of kernels, copies and
 memsets), on the CPU by timing each launch (the CPU backend runs them synchronously). The sum is
 close to a step's time; a graph replay (tools/scaling.py) saves the launch overheads on top.
+With ``--graph`` (CUDA) the steps are replayed from their captured graphs, as a run does, and the
+activity timing sees the kernels inside them: the wall time per step beyond the kernels' sum is
+what the graph's nodes and conditional branches cost between them.
 Writes step_profile.json; prints a table, largest first.
 """
 
@@ -74,6 +77,8 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=50)
     parser.add_argument("--tile", type=float, default=None, metavar="L0",
                         help="a periodic drum made of settled slices of length L0 (m), as tools/scaling.py --tile")
+    parser.add_argument("--graph", action="store_true",
+                        help="replay captured graphs (CUDA: kernels inside them timed; CPU: wall time only)")
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     scene = load_scene(args.scene, args.overrides)
@@ -81,20 +86,28 @@ def main(argv=None) -> int:
         tile_particles(scene, settled_tile(args.scene, args.overrides, args.tile, args.device))
     model = scene.builder.finalize(args.device or scene.settings.device, check_overlaps=args.tile is None)
     sim = simulation_for(scene, model)
-    sim.use_graph = False
+    sim.use_graph = sim.use_graph and args.graph
     if scene.drum is not None:
         for wall in scene.drum.rotating_walls:
             sim.set_wall_motion(wall, (0.0, 0.0, 0.0), scene.drum.spec.axis * scene.drum.spec.angular_speed)
     sim.step(args.warmup)
+    sim.prepare(args.steps)
     wp.synchronize_device(sim.device)
     start = time.perf_counter()
-    totals = _timed_cuda(sim, args.steps) if sim.device.is_cuda else _timed_cpu(sim, args.steps)
+    if sim.device.is_cuda:
+        totals = _timed_cuda(sim, args.steps)
+    elif sim.use_graph:
+        sim.step(args.steps)  # a replay launches nothing from Python: only the wall time is seen
+        totals = {}
+    else:
+        totals = _timed_cpu(sim, args.steps)
     wall = (time.perf_counter() - start) / args.steps
+    mode = "graph" if sim.use_graph else "no graph"
     per_step = {name: seconds / args.steps for name, seconds in sorted(totals.items(), key=lambda kv: -kv[1])}
     row = dict(device=describe_device(sim.device), scene=args.scene, overrides=args.overrides,
-               particles=model.particle_count, steps=args.steps, wall_seconds_per_step=wall,
+               particles=model.particle_count, steps=args.steps, graph=sim.use_graph, wall_seconds_per_step=wall,
                measured_seconds_per_step=sum(per_step.values()), seconds_per_step=per_step)
-    print(f"{row['device']}: {model.particle_count} particles, {wall * 1e3:.3f} ms per step (wall, no graph)")
+    print(f"{row['device']}: {model.particle_count} particles, {wall * 1e3:.3f} ms per step (wall, {mode}); kernels and copies {sum(per_step.values()) * 1e3:.3f} ms")
     for name, seconds in per_step.items():
         print(f"  {seconds * 1e3:9.4f} ms  {name}")
     if args.out:
