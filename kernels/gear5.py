@@ -69,9 +69,15 @@ def gear5_predict(
     # inputs
     position_in: wp.array(dtype=wp.vec3),
     velocity_in: wp.array(dtype=wp.vec3),
-    translational_derivatives_in: wp.array2d(dtype=wp.vec3),
+    acceleration_in: wp.array(dtype=wp.vec3),
+    acceleration_d1_in: wp.array(dtype=wp.vec3),
+    acceleration_d2_in: wp.array(dtype=wp.vec3),
+    acceleration_d3_in: wp.array(dtype=wp.vec3),
     angular_velocity_in: wp.array(dtype=wp.vec3),
-    rotational_derivatives_in: wp.array2d(dtype=wp.vec3),
+    angular_acceleration_in: wp.array(dtype=wp.vec3),
+    angular_acceleration_d1_in: wp.array(dtype=wp.vec3),
+    angular_acceleration_d2_in: wp.array(dtype=wp.vec3),
+    angular_acceleration_d3_in: wp.array(dtype=wp.vec3),
     status_in: wp.array(dtype=wp.int32),
     # scalars
     dt: float,
@@ -80,20 +86,21 @@ def gear5_predict(
     velocity_out: wp.array(dtype=wp.vec3),
     angular_velocity_out: wp.array(dtype=wp.vec3),
 ):
-    """Predicted x (m), v (m/s) and omega (rad/s) at t + dt, where forces are evaluated."""
+    """Predicted x (m), v (m/s) and omega (rad/s) at t + dt, where forces are evaluated. The
+    rows come as 1D views, as in ``gear5_correct``."""
     i = wp.tid()
     if run_halted(status_in):
         return
-    a = translational_derivatives_in[0, i]
-    a1 = translational_derivatives_in[1, i]
-    a2 = translational_derivatives_in[2, i]
-    a3 = translational_derivatives_in[3, i]
+    a = acceleration_in[i]
+    a1 = acceleration_d1_in[i]
+    a2 = acceleration_d2_in[i]
+    a3 = acceleration_d3_in[i]
     position_out[i] = taylor5(position_in[i], velocity_in[i], a, a1, a2, a3, dt)
     velocity_out[i] = taylor4(velocity_in[i], a, a1, a2, a3, dt)
-    b = rotational_derivatives_in[0, i]
-    b1 = rotational_derivatives_in[1, i]
-    b2 = rotational_derivatives_in[2, i]
-    b3 = rotational_derivatives_in[3, i]
+    b = angular_acceleration_in[i]
+    b1 = angular_acceleration_d1_in[i]
+    b2 = angular_acceleration_d2_in[i]
+    b3 = angular_acceleration_d3_in[i]
     angular_velocity_out[i] = taylor4(angular_velocity_in[i], b, b1, b2, b3, dt)
 
 
@@ -141,7 +148,9 @@ def gear5_correct(
     are recomputed from the rows this kernel reads anyway (a GPU's choice, where the 36 bytes per
     particle of reading them cost more than the arithmetic). The Gear rows come as one 1D view each
     (rows 0-3 of ``State.translational_derivatives`` / ``rotational_derivatives``): simpler
-    addressing than the 2D arrays, 6-8 % of this kernel on the CPU.
+    addressing than the 2D arrays, 6-8 % of this kernel on the CPU; and a row view's address is
+    computed on the host in 64 bits, where a kernel's 2D indexing multiplies the row by Warp's
+    32-bit byte stride, which wraps for rows of more than 178,956,970 vec3 (a 2e8-grain drum).
     With ``track_orientation`` 0 the orientation quaternions are left as they are."""
     i = wp.tid()
     if run_halted(status):
@@ -273,9 +282,15 @@ def gear5_start_derivatives(
     angular_acceleration_after_in: wp.array(dtype=wp.vec3),
     # scalars
     h: float,
-    # outputs
-    translational_derivatives_out: wp.array2d(dtype=wp.vec3),
-    rotational_derivatives_out: wp.array2d(dtype=wp.vec3),
+    # outputs (rows 0-3 of the state's derivative arrays, 1D views as in ``gear5_correct``)
+    acceleration_out: wp.array(dtype=wp.vec3),
+    acceleration_d1_out: wp.array(dtype=wp.vec3),
+    acceleration_d2_out: wp.array(dtype=wp.vec3),
+    acceleration_d3_out: wp.array(dtype=wp.vec3),
+    angular_acceleration_out: wp.array(dtype=wp.vec3),
+    angular_acceleration_d1_out: wp.array(dtype=wp.vec3),
+    angular_acceleration_d2_out: wp.array(dtype=wp.vec3),
+    angular_acceleration_d3_out: wp.array(dtype=wp.vec3),
 ):
     """Start-up rows from central differences of the acceleration with step h = dt.
 
@@ -289,14 +304,14 @@ def gear5_start_derivatives(
     a_minus = acceleration_before_in[i]
     a0 = acceleration_in[i]
     a_plus = acceleration_after_in[i]
-    translational_derivatives_out[0, i] = a0
-    translational_derivatives_out[1, i] = (a_plus - a_minus) / (2.0 * h)
-    translational_derivatives_out[2, i] = (a_plus - 2.0 * a0 + a_minus) / (h * h)
-    translational_derivatives_out[3, i] = wp.vec3(0.0)
     b_minus = angular_acceleration_before_in[i]
     b0 = angular_acceleration_in[i]
     b_plus = angular_acceleration_after_in[i]
-    rotational_derivatives_out[0, i] = b0
-    rotational_derivatives_out[1, i] = (b_plus - b_minus) / (2.0 * h)
-    rotational_derivatives_out[2, i] = (b_plus - 2.0 * b0 + b_minus) / (h * h)
-    rotational_derivatives_out[3, i] = wp.vec3(0.0)
+    acceleration_out[i] = a0
+    acceleration_d1_out[i] = (a_plus - a_minus) / (2.0 * h)
+    acceleration_d2_out[i] = (a_plus - 2.0 * a0 + a_minus) / (h * h)
+    acceleration_d3_out[i] = wp.vec3(0.0)
+    angular_acceleration_out[i] = b0
+    angular_acceleration_d1_out[i] = (b_plus - b_minus) / (2.0 * h)
+    angular_acceleration_d2_out[i] = (b_plus - 2.0 * b0 + b_minus) / (h * h)
+    angular_acceleration_d3_out[i] = wp.vec3(0.0)

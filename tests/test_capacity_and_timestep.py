@@ -1,5 +1,7 @@
 """Neighbour-list overflow (grow and redo, or stop) and the time-step rules."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -66,3 +68,41 @@ def test_non_finite_state_stops_with_a_message_not_a_crash():
     sim.state.velocity.assign(velocity)
     with pytest.raises(SimulationError, match="non-finite"):
         sim.step(100)
+
+
+def test_sizes_beyond_32_bit_kernel_indexing_are_refused_by_name(monkeypatch):
+    # Warp's kernels index with 32-bit integers (lengths and byte strides): a 2D array's row
+    # stride wraps past 2^31 - 1 bytes and silently misaddresses every row after the first.
+    # Such scenes (~1.8e8 grains) cannot be built here, so the limit is lowered to 200 (bytes,
+    # entries): 64 grains and two planes need a history row of 768 bytes per wall.
+    import warpdem.neighbors as neighbors
+    from warpdem import SceneBuilder
+    monkeypatch.setattr(neighbors, "INDEX_LIMIT", 200)
+
+    def grains_between(planes):
+        b = SceneBuilder(gravity=(0.0, 0.0, -9.81))
+        b.add_material("m", density=2500.0, normal_stiffness=1e5, restitution=0.5, friction=0.5)
+        for k in range(64):
+            b.add_particle("m", 0.005, (0.02 * (k % 8), 0.02 * (k // 8), 0.01))
+        for z, up in ((0.0, 1.0), (1.0, -1.0))[:planes]:
+            b.add_plane((0.0, 0.0, z), (0.0, 0.0, up), "m")
+        return b.finalize()
+
+    with_one_plane = grains_between(1)
+    Simulation(with_one_plane, neighbor_capacity=1.0)  # one wall row: row 0 has no stride to wrap
+    with pytest.raises(SimulationError, match=r"64 particles with 2 plane/cylinder walls.*at most 16 particles"):
+        Simulation(grains_between(2), neighbor_capacity=1.0)
+    # The lists' entries: a growth stops at the limit, and a need beyond it is refused by name.
+    assert neighbors._grown(190, 190) == 200 and neighbors._grown(100, 100) == math.ceil(1.1 * 100)
+    with pytest.raises(SimulationError, match="201 neighbour-list entries needed, more than the 200"):
+        Simulation(with_one_plane, neighbor_capacity=201 / 64)
+
+
+def test_gear5_kernels_take_derivative_rows_as_1d_views():
+    # The reason above, for the state's (4, N) Gear rows: no Gear-5 kernel may take them as a
+    # 2D array (a 2e8-grain drum hung on a GPU when the predictor did).
+    import warp as wp
+    from warpdem.kernels import gear5
+    for kernel in (gear5.gear5_predict, gear5.gear5_correct, gear5.gear5_start_derivatives):
+        two_d = [arg.label for arg in kernel.adj.args if isinstance(arg.type, wp.array) and arg.type.ndim > 1]
+        assert two_d == [], (kernel.key, two_d)

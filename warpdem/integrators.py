@@ -61,8 +61,8 @@ class Integrator:
 
     def _launch_predict(self, state, evaluation: EvaluationState, dt: float, status: wp.array) -> None:
         wp.launch(self.predict_kernel, state.particle_count,
-                  inputs=[state.position, state.velocity, state.translational_derivatives, state.angular_velocity,
-                          state.rotational_derivatives, status, dt],
+                  inputs=[state.position, state.velocity, *self.derivative_arguments(state.translational_derivatives),
+                          state.angular_velocity, *self.derivative_arguments(state.rotational_derivatives), status, dt],
                   outputs=[evaluation.position, evaluation.velocity, evaluation.angular_velocity],
                   device=state.position.device)
 
@@ -74,8 +74,8 @@ class Integrator:
         wp.launch(self.correct_kernel, state.particle_count,
                   inputs=[model.particle_mass, model.particle_inertia, force, torque, wp.vec3(*model.gravity), dt,
                           int(self.track_orientation), *self.corrector_scalars(device), *_period(model)],
-                  outputs=[state.position, state.velocity, *self.corrector_rows(state.translational_derivatives),
-                           state.angular_velocity, *self.corrector_rows(state.rotational_derivatives),
+                  outputs=[state.position, state.velocity, *self.derivative_arguments(state.translational_derivatives),
+                           state.angular_velocity, *self.derivative_arguments(state.rotational_derivatives),
                            state.orientation, evaluation.position, evaluation.velocity, evaluation.angular_velocity,
                            evaluation.stale, status],
                   device=device)
@@ -85,8 +85,10 @@ class Integrator:
         default)."""
         return ()
 
-    def corrector_rows(self, derivatives: wp.array) -> list[wp.array]:
-        """How the corrector takes a (rows, N) derivative array: whole, by default."""
+    def derivative_arguments(self, derivatives: wp.array) -> list[wp.array]:
+        """How the predictor and corrector take a (rows, N) derivative array: whole, by default
+        (kernels that index a row beyond the first take 1D views instead: see
+        ``Gear5Integrator``)."""
         return [derivatives]
 
     def start(self, simulation) -> None:
@@ -121,8 +123,9 @@ class Gear5Integrator(Integrator):
     def corrector_scalars(self, device) -> tuple:
         return (int(device.is_cpu if self.reuse_prediction is None else self.reuse_prediction),)
 
-    def corrector_rows(self, derivatives: wp.array) -> list[wp.array]:
-        """One 1D view per row (no copy; see ``gear5.gear5_correct``)."""
+    def derivative_arguments(self, derivatives: wp.array) -> list[wp.array]:
+        """One 1D view per row (no copy; see ``gear5.gear5_correct``: a 2D array's rows beyond
+        the first are misaddressed in kernels past 178,956,970 particles)."""
         return [derivatives[k] for k in range(derivatives.shape[0])]
 
     def start(self, simulation) -> None:
@@ -144,7 +147,8 @@ class Gear5Integrator(Integrator):
             simulation.evaluate_now(evaluation.position, evaluation.velocity, evaluation.angular_velocity, h, h)
             _accelerations(simulation, acc[index], ang[index])
         wp.launch(gear5.gear5_start_derivatives, n, inputs=[*acc, *ang, dt],
-                  outputs=[state.translational_derivatives, state.rotational_derivatives], device=model.device)
+                  outputs=[*self.derivative_arguments(state.translational_derivatives),
+                           *self.derivative_arguments(state.rotational_derivatives)], device=model.device)
 
 
 class VelocityVerletIntegrator(Integrator):

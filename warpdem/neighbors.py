@@ -29,6 +29,10 @@ DEFAULT_STASH_PER_PARTICLE = 2.5
 frictional drum bed at rest has ~2.4 per grain, ~1.4 once it turns; a jammed frictionless
 packing 3): it grows when a rebuild needs more."""
 CELLS_PER_PARTICLE = 2.0
+INDEX_LIMIT = 2**31 - 1
+"""Warp's kernels index with 32-bit integers: an array's length and each of its byte strides
+must stay below this (a 2D array's row stride wraps beyond it, silently misaddressing rows
+past the first)."""
 """Buckets of the cell list per particle at most (4 bytes each); more only spread the buckets
 of a sparse box, and the list is built every ~10-30 steps."""
 GROWTH = 1.1
@@ -144,6 +148,12 @@ class NeighborList:
         """Buckets of the cell list per axis (cells wrap onto them modulo these)."""
         rows = np.full(model.wall_count, -1, dtype=np.int32)
         analytic = [w for w, wall in enumerate(model.walls) if wall.kind != "spheres"]
+        if len(analytic) > 1 and n * 12 > INDEX_LIMIT:
+            raise SimulationError(
+                f"{n} particles with {len(analytic)} plane/cylinder walls: the walls' contact history has a "
+                f"row of {n * 12} bytes per wall, beyond the {INDEX_LIMIT} bytes a Warp kernel addresses in a row; "
+                f"with more than one such wall at most {INDEX_LIMIT // 12} particles (one such wall, or walls "
+                f"of wall spheres, have no such limit)")
         rows[analytic] = np.arange(len(analytic), dtype=np.int32)
         with wp.ScopedDevice(model.device):
             self.cell_head = wp.zeros(int(np.prod(self.cell_dims)), dtype=wp.int32)
@@ -174,7 +184,7 @@ class NeighborList:
             self.wall_near = wp.zeros(n, dtype=wp.uint8)
 
     def _allocate_entries(self, capacity: int) -> None:
-        self.capacity = int(capacity)
+        self.capacity = _addressable(capacity, "neighbour-list entries")
         self.allocations += 1
         with wp.ScopedDevice(self.model.device):
             self.pair_key = wp.zeros(self.capacity, dtype=wp.int32)
@@ -182,7 +192,7 @@ class NeighborList:
             self.pair_touching = wp.zeros(self.capacity, dtype=wp.uint8)
 
     def _allocate_stash(self, capacity: int) -> None:
-        self.stash_capacity = int(capacity)
+        self.stash_capacity = _addressable(capacity, "stashed contacts")
         self.allocations += 1
         with wp.ScopedDevice(self.model.device):
             self.stash_key = wp.zeros(self.stash_capacity, dtype=wp.int32)
@@ -195,13 +205,13 @@ class NeighborList:
     def grow_entries(self, required: int) -> None:
         """After a build that ran out of entries: more entries; the stash (which holds all the
         history) is kept for the redone build."""
-        self._allocate_entries(math.ceil(GROWTH * max(int(required), self.capacity)))
+        self._allocate_entries(_grown(required, self.capacity))
         self.stash_kept.fill_(1)
         self.request_rebuild()
 
     def grow_stash(self, required: int) -> None:
         """After a build whose stash ran out (the live list is intact): a larger stash."""
-        self._allocate_stash(math.ceil(GROWTH * max(int(required), self.stash_capacity)))
+        self._allocate_stash(_grown(required, self.stash_capacity))
         self.request_rebuild()
 
     def reserve(self, entries: int | None = None, stash: int | None = None) -> None:
@@ -361,3 +371,16 @@ class NeighborList:
                   self.reference_wall_rotation, self.reference_wall_point, self.reference_wall_direction,
                   self.wall_reach, self.wall_near, self.cell_head, self.cell_next)
         return int(sum(a.capacity for a in arrays))
+
+
+def _grown(required: int, capacity: int) -> int:
+    """A capacity for ``required`` entries with room to grow, within what kernels can index."""
+    grown = math.ceil(GROWTH * max(int(required), capacity))
+    return grown if grown <= INDEX_LIMIT or int(required) > INDEX_LIMIT else INDEX_LIMIT
+
+
+def _addressable(capacity: int, what: str) -> int:
+    if int(capacity) > INDEX_LIMIT:
+        raise SimulationError(f"{int(capacity)} {what} needed, more than the {INDEX_LIMIT} a Warp kernel can index "
+                              f"(32-bit): the scene has too many particles or contacts for one simulation")
+    return int(capacity)
