@@ -13,13 +13,16 @@ candidates, about 4 per grain in a settled bed, not the worst case), its entries
 the contact stage then meets a particle's contacts in the same order whatever the list holds
 beyond the touching pairs, so results do not depend on when the lists were built.
 
-A rebuild, all kernels (no sort, no allocation, so it sits in a CUDA graph's conditional
-branch, ``wp.capture_if``): ``stash_contacts`` copies the touching entries (key, xi) into a
+A rebuild, all kernels (no sort, no allocation, no host decision): each takes the rebuild flag
+(``rebuild_in``) and returns at once while it is down, so a step launches the build's kernels
+every time and a CUDA graph needs no conditional node for it (``NeighborList.gated_build``;
+on the CPU they run in ``wp.capture_if``'s branch instead). ``begin_build`` zeroes the
+cursors; ``stash_contacts`` copies the touching entries (key, xi) into a
 compact stash; particles are binned into a linked cell list (``reset_cells``,
 ``bin_particles``); ``count_neighbors`` counts each row and takes its place;
 ``fill_neighbors`` writes the sorted keys and takes each key's spring back from the stash. On
 the CPU one thread sorts the particles by cell (``sort_particles_serial``) and builds the rows
-in one pass (``build_neighbors_serial``).
+in one pass (``build_neighbors_serial``); ``end_build`` counts the build and lowers the flag.
 Wall spheres are found through each sphere wall's static hash grid. Each particle also records
 which plane and cylinder walls are within the skin (``mark_near_walls``). ``neighbors_moved``,
 ``wall_spheres_moved`` and ``analytic_walls_moved`` raise the rebuild flag.
@@ -141,6 +144,7 @@ def mark_near_walls(
     wall_side: wp.array(dtype=float),
     wall_history_row: wp.array(dtype=wp.int32),
     # inputs
+    rebuild_in: wp.array(dtype=wp.int32),
     position_in: wp.array(dtype=wp.vec3),
     wall_point_in: wp.array(dtype=wp.vec3),
     wall_direction_in: wp.array(dtype=wp.vec3),
@@ -156,6 +160,8 @@ def mark_near_walls(
     (so that a contact that broke gets its switch-off corrected). The contact stage tries only
     those walls (and every wall of a later row); most grains of a drum are far from its wall.
     Also the farthest particle from each wall's point (``wall_reach_out``, zeroed before)."""
+    if rebuild_in[0] == 0:
+        return
     i = wp.tid()
     x = position_in[i]
     radius = particle_radius[i]
@@ -179,6 +185,7 @@ def mark_near_walls(
 @wp.kernel
 def store_wall_reference(
     # inputs
+    rebuild_in: wp.array(dtype=wp.int32),
     wall_center_in: wp.array(dtype=wp.vec3),
     wall_rotation_in: wp.array(dtype=wp.quat),
     wall_point_in: wp.array(dtype=wp.vec3),
@@ -190,6 +197,8 @@ def store_wall_reference(
     reference_wall_direction_out: wp.array(dtype=wp.vec3),
 ):
     """The wall poses the new lists are valid around."""
+    if rebuild_in[0] == 0:
+        return
     w = wp.tid()
     reference_wall_center_out[w] = wall_center_in[w]
     reference_wall_rotation_out[w] = wall_rotation_in[w]
@@ -238,16 +247,21 @@ def halt_for_entries(status: wp.array(dtype=wp.int32), required: int, particle: 
 
 @wp.kernel
 def reset_cells(
+    # inputs
+    rebuild_in: wp.array(dtype=wp.int32),
     # outputs
     cell_head_out: wp.array(dtype=wp.int32),
 ):
     """Empty every bucket of the cell list."""
+    if rebuild_in[0] == 0:
+        return
     cell_head_out[wp.tid()] = -1
 
 
 @wp.kernel
 def bin_particles(
     # inputs
+    rebuild_in: wp.array(dtype=wp.int32),
     position_in: wp.array(dtype=wp.vec3),
     # scalars
     inverse_cell_width: float,
@@ -260,6 +274,8 @@ def bin_particles(
 ):
     """Link particle i into its cell's list (the order within a cell depends on the atomics, but
     the neighbour lists are sorted, so nothing downstream sees it)."""
+    if rebuild_in[0] == 0:
+        return
     i = wp.tid()
     bucket = position_bucket(position_in[i], inverse_cell_width, dims_x, dims_y, dims_z)
     cell_next_out[i] = wp.atomic_exch(cell_head_out, bucket, i)
@@ -583,6 +599,7 @@ def complete_row(
 @wp.kernel
 def stash_contacts(
     # inputs
+    rebuild_in: wp.array(dtype=wp.int32),
     pair_count_in: wp.array(dtype=wp.int32),
     pair_first_in: wp.array(dtype=wp.int32),
     pair_key_in: wp.array(dtype=wp.int32),
@@ -601,6 +618,8 @@ def stash_contacts(
     ``cursor_out[1]``). Skipped while ``stash_kept_in[0]`` (the stash of a build that overflowed
     and is being redone). A full stash halts with the total it needed; the kernel still runs after
     its own halt (HALT_STASH_OVERFLOW) so that every row adds to that total."""
+    if rebuild_in[0] == 0:
+        return
     i = wp.tid()
     code = status_out[STATUS_HALT]
     if (code != 0 and code != HALT_STASH_OVERFLOW) or stash_kept_in[0] != 0:
@@ -639,6 +658,7 @@ def count_neighbors(
     wall_sphere_radius: wp.array(dtype=float),
     wall_sphere_wall: wp.array(dtype=wp.int32),
     # inputs
+    rebuild_in: wp.array(dtype=wp.int32),
     cell_head_in: wp.array(dtype=wp.int32),
     cell_next_in: wp.array(dtype=wp.int32),
     position_in: wp.array(dtype=wp.vec3),
@@ -668,6 +688,8 @@ def count_neighbors(
     """Row i's length and start (from ``cursor_out[0]``), and the positions the list is valid
     around. Runs only on a complete stash (it overwrites the live rows); too few entries halt with
     the total needed (every row still adds to it, as in ``stash_contacts``)."""
+    if rebuild_in[0] == 0:
+        return
     i = wp.tid()
     code = status_out[STATUS_HALT]
     if code != 0 and code != HALT_NEIGHBOR_OVERFLOW:
@@ -704,6 +726,7 @@ def fill_neighbors(
     wall_sphere_radius: wp.array(dtype=float),
     wall_sphere_wall: wp.array(dtype=wp.int32),
     # inputs
+    rebuild_in: wp.array(dtype=wp.int32),
     cell_head_in: wp.array(dtype=wp.int32),
     cell_next_in: wp.array(dtype=wp.int32),
     position_in: wp.array(dtype=wp.vec3),
@@ -733,6 +756,8 @@ def fill_neighbors(
 ):
     """Row i's keys, sorted, each with its spring and touching flag from the stash
     (``complete_row``)."""
+    if rebuild_in[0] == 0:
+        return
     i = wp.tid()
     if run_halted(status_out):
         return
@@ -820,6 +845,33 @@ def build_neighbors_serial(
 
 
 @wp.kernel
-def count_build(builds_out: wp.array(dtype=wp.int32)):
-    """One more build (a statistic for the host: steps per build)."""
-    builds_out[0] = builds_out[0] + 1
+def begin_build(
+    # inputs
+    rebuild_in: wp.array(dtype=wp.int32),
+    # outputs
+    cursor_out: wp.array(dtype=wp.int32),
+    wall_reach_out: wp.array(dtype=float),
+):
+    """Zero the build's entry cursors and the walls' reach (``mark_near_walls`` raises them)."""
+    if rebuild_in[0] == 0:
+        return
+    t = wp.tid()
+    if t < cursor_out.shape[0]:
+        cursor_out[t] = 0
+    if t < wall_reach_out.shape[0]:
+        wall_reach_out[t] = 0.0
+
+
+@wp.kernel
+def end_build(
+    # outputs
+    rebuild_out: wp.array(dtype=wp.int32),
+    stash_kept_out: wp.array(dtype=wp.int32),
+    builds_out: wp.array(dtype=wp.int32),
+):
+    """Count a build (a statistic for the host: steps per build) and lower the flags. (A build
+    that halted is redone from the start: the host raises ``rebuild`` again.)"""
+    if rebuild_out[0] != 0:
+        builds_out[0] = builds_out[0] + 1
+        rebuild_out[0] = 0
+        stash_kept_out[0] = 0

@@ -15,13 +15,17 @@ def dense_pile(device="cpu"):
                       device=device, check_overlaps=False)
 
 
-def test_list_overflow_grows_and_redoes_the_frame_bitwise(device):
+@pytest.mark.parametrize("build", ["device's own", "gated"])
+def test_list_overflow_grows_and_redoes_the_frame_bitwise(device, build):
     # A run whose lists start with one entry for all and a stash of one contact must run out of
     # both, grow (to 1.1 x what was needed) and redo the halted step, ending bitwise where a
     # run with room from the start ends: no contact or spring was dropped and no step was taken
     # twice. The cloud starts without contacts, so the growths happen inside step(), mid-frame.
+    # "gated": the parallel build with its kernels launched every step (CUDA's), also on the CPU.
     cloud = free_cloud(restitution=0.5, friction=0.5, speed=0.5, device=device)
     small = Simulation(cloud)
+    if build == "gated":
+        small.neighbors.serial_build, small.neighbors.gated_build = False, True
     small.neighbors.reserve(entries=1, stash=1)
     roomy = Simulation(cloud)
     small.step(1500)

@@ -142,21 +142,26 @@ def test_skin_changes_nothing_bitwise_in_a_turning_drum_of_wall_spheres():
         assert np.array_equal(getattr(every_step.state, name).numpy(), getattr(rare.state, name).numpy()), name
 
 
-def test_serial_and_parallel_builds_give_the_same_rows_and_results():
-    # The CPU builds its lists with one thread (cells sorted, one search per row) and CUDA with a
-    # linked cell list and two passes; forced onto the CPU, the parallel build must give the
-    # same rows (same keys, same order) and so the same bits, periodic images and a wall included.
+def test_serial_parallel_and_gated_builds_give_the_same_rows_and_results():
+    # The CPU builds its lists with one thread (cells sorted, one search per row) inside
+    # wp.capture_if's branch, CUDA with a linked cell list and two passes whose kernels run every
+    # step and return at once while the rebuild flag is down (gated_build). Forced onto the CPU,
+    # the parallel build, in the branch and gated, must give the same rows (same keys, same
+    # order), the same number of builds and so the same bits, periodic images and a wall included.
     model = periodic_column()
-    serial, parallel = Simulation(model), Simulation(model)
+    serial, parallel, gated = Simulation(model), Simulation(model), Simulation(model)
+    assert serial.neighbors.serial_build and not serial.neighbors.gated_build
     parallel.neighbors.serial_build = False
-    assert serial.neighbors.serial_build
+    gated.neighbors.serial_build, gated.neighbors.gated_build = False, True
     for _ in range(6):
-        serial.step(50)
-        parallel.step(50)
-        assert rows(serial.neighbors) == rows(parallel.neighbors)
-    assert int(serial.neighbors.builds.numpy()[0]) == int(parallel.neighbors.builds.numpy()[0]) > 3
+        for sim in (serial, parallel, gated):
+            sim.step(50)
+        assert rows(serial.neighbors) == rows(parallel.neighbors) == rows(gated.neighbors)
+    builds = [int(sim.neighbors.builds.numpy()[0]) for sim in (serial, parallel, gated)]
+    assert builds[0] == builds[1] == builds[2] > 3, builds
     for name in ("position", "velocity", "angular_velocity"):
         assert np.array_equal(getattr(serial.state, name).numpy(), getattr(parallel.state, name).numpy()), name
+        assert np.array_equal(getattr(serial.state, name).numpy(), getattr(gated.state, name).numpy()), name
 
 
 def test_wall_near_marks_the_grains_within_the_skin_of_each_analytic_wall():

@@ -14,7 +14,7 @@ import numpy as np
 import warp as wp
 
 from .errors import SimulationError
-from .kernels.neighbor_list import (analytic_walls_moved, bin_particles, build_neighbors_serial, count_build,
+from .kernels.neighbor_list import (analytic_walls_moved, bin_particles, begin_build, build_neighbors_serial, end_build,
                                     count_neighbors, fill_neighbors, mark_near_walls, neighbors_moved, reset_cells,
                                     sort_particles_serial, stash_contacts, store_wall_reference, wall_spheres_moved)
 from .model import Model, hash_grid_shape
@@ -136,6 +136,12 @@ class NeighborList:
         """Build the lists with one thread that sorts the particles by cell and searches each row
         once (``build_neighbors_serial``; the CPU's way), or in parallel with a linked cell list
         and a count and a fill pass (CUDA's). Both give the same rows."""
+        self.gated_build = not self.serial_build
+        """Launch the build's kernels every step, each returning at once while the rebuild flag
+        is down (CUDA), instead of inside ``wp.capture_if``'s branch (the CPU, whose serial
+        build has no gate). On an H100 each conditional node of a step's graph cost about
+        0.1 ms per step (the 1M drum: 0.814 ms per step with two per step, 0.728 with one);
+        the gated kernels that return at once cost a few microseconds each."""
         self.allocations = 0
         """How many times the entries or the stash were (re)allocated: captured graphs of steps
         hold these arrays' addresses, so a graph recorded before the last allocation is stale."""
@@ -247,9 +253,12 @@ class NeighborList:
                       inputs=[m.wall_kind, wall_point, wall_direction, self.reference_wall_point,
                               self.reference_wall_direction, self.wall_reach, self.skin],
                       outputs=[self.rebuild], device=m.device)
-        wp.capture_if(self.rebuild, on_true=self._build, position=position, wall_center=wall_center,
-                      wall_rotation=wall_rotation, wall_point=wall_point, wall_direction=wall_direction,
-                      status=status)
+        poses = dict(position=position, wall_center=wall_center, wall_rotation=wall_rotation, wall_point=wall_point,
+                     wall_direction=wall_direction, status=status)
+        if self.gated_build:
+            self._build(**poses)
+        else:
+            wp.capture_if(self.rebuild, on_true=self._build, **poses)
 
     def _build(self, position: wp.array, wall_center: wp.array, wall_rotation: wp.array, wall_point: wp.array,
                wall_direction: wp.array, status: wp.array) -> None:
@@ -259,17 +268,19 @@ class NeighborList:
                     m.wall_sphere_max_radius, m.wall_sphere_position, m.wall_sphere_radius, m.wall_sphere_wall]
         search = [*cells, m.max_particle_radius, self.skin, wp.vec3(*m.periodic_origin), wp.vec3(*m.periodic_axis),
                   m.periodic_length]
-        self.cursor.zero_()
+        gate = self.rebuild
+        wp.launch(begin_build, max(self.cursor.shape[0], self.wall_reach.shape[0]), inputs=[gate],
+                  outputs=[self.cursor, self.wall_reach], device=m.device)
         wp.launch(stash_contacts, n,
-                  inputs=[self.pair_count, self.pair_first, self.pair_key, self.pair_displacement, self.pair_touching,
-                          self.stash_kept],
+                  inputs=[gate, self.pair_count, self.pair_first, self.pair_key, self.pair_displacement,
+                          self.pair_touching, self.stash_kept],
                   outputs=[self.cursor, self.stash_count, self.stash_first, self.stash_key, self.stash_displacement,
                            status], device=m.device)
         cells_and_poses = [self.cell_head, self.cell_next, position, wall_center, wall_rotation]
         stash = [self.stash_count, self.stash_first, self.stash_key]
         if self.serial_build:
             # The CPU backend runs threads one after another: one thread sorts the particles by
-            # cell and searches each row once (see the kernels).
+            # cell and searches each row once (see the kernels). (Only inside ``wp.capture_if``.)
             wp.launch(sort_particles_serial, 1, inputs=[position, *cells], outputs=[self.cell_head, self.cell_next],
                       device=m.device)
             wp.launch(build_neighbors_serial, 1, inputs=[*geometry, *cells_and_poses, *stash, self.stash_displacement,
@@ -277,30 +288,28 @@ class NeighborList:
                       outputs=[self.cursor, self.pair_count, self.pair_first, self.pair_key, self.pair_displacement,
                                self.pair_touching, self.reference_position, status], device=m.device)
         else:
-            wp.launch(reset_cells, self.cell_head.shape[0], outputs=[self.cell_head], device=m.device)
-            wp.launch(bin_particles, n, inputs=[position, *cells], outputs=[self.cell_head, self.cell_next],
+            wp.launch(reset_cells, self.cell_head.shape[0], inputs=[gate], outputs=[self.cell_head], device=m.device)
+            wp.launch(bin_particles, n, inputs=[gate, position, *cells], outputs=[self.cell_head, self.cell_next],
                       device=m.device)
-            wp.launch(count_neighbors, n, inputs=[*geometry, *cells_and_poses, *stash, self.pair_key, *search],
+            wp.launch(count_neighbors, n, inputs=[*geometry, gate, *cells_and_poses, *stash, self.pair_key, *search],
                       outputs=[self.cursor, self.pair_count, self.pair_first, self.reference_position, status],
                       device=m.device)
             wp.launch(fill_neighbors, n,
-                      inputs=[*geometry, *cells_and_poses, self.pair_first, *stash, self.stash_displacement, *search],
+                      inputs=[*geometry, gate, *cells_and_poses, self.pair_first, *stash, self.stash_displacement,
+                              *search],
                       outputs=[self.pair_count, self.pair_key, self.pair_displacement, self.pair_touching, status],
                       device=m.device)
         if self.wall_displacement.shape[0]:
-            self.wall_reach.zero_()
             wp.launch(mark_near_walls, n,
-                      inputs=[m.particle_radius, m.wall_kind, m.wall_radius, m.wall_side, self.wall_history_row,
+                      inputs=[m.particle_radius, m.wall_kind, m.wall_radius, m.wall_side, self.wall_history_row, gate,
                               position, wall_point, wall_direction, self.wall_touching, self.skin],
                       outputs=[self.wall_near, self.wall_reach], device=m.device)
         if m.wall_count:
-            wp.launch(store_wall_reference, m.wall_count, inputs=[wall_center, wall_rotation, wall_point, wall_direction],
+            wp.launch(store_wall_reference, m.wall_count,
+                      inputs=[gate, wall_center, wall_rotation, wall_point, wall_direction],
                       outputs=[self.reference_wall_center, self.reference_wall_rotation, self.reference_wall_point,
                                self.reference_wall_direction], device=m.device)
-        # (a build that halted is redone from the start: the host raises ``rebuild`` again)
-        self.rebuild.zero_()
-        self.stash_kept.zero_()
-        wp.launch(count_build, 1, outputs=[self.builds], device=m.device)
+        wp.launch(end_build, 1, outputs=[self.rebuild, self.stash_kept, self.builds], device=m.device)
 
     # --- host views ------------------------------------------------------------------------------
     def contacts(self, particle: int) -> dict[int, np.ndarray]:
