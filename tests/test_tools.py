@@ -48,8 +48,9 @@ def test_memory_report_adds_up():
 
     sim = Simulation(free_cloud())
     report = sim.memory_report()
-    parts = ("model", "state", "forces", "evaluation_state", "neighbor_lists")
+    parts = ("model", "state", "forces", "evaluation_state", "neighbor_lists", "wall_sphere_grids")
     assert report["total"] == sum(report[p] for p in parts)
+    assert report["wall_sphere_grids"] == 0  # no sphere wall
     # E entries (int32 key, vec3 spring, uint8 flag), S stash entries (int32 key, vec3 spring),
     # per particle a row count and start, a stash count and start, a reference position and a
     # cell link; plus the cell heads and a few words
@@ -58,6 +59,22 @@ def test_memory_report_adds_up():
     per_particle = 4 + 4 + 4 + 4 + 12 + 4
     floor = lists.capacity * (4 + 12 + 1) + lists.stash_capacity * (4 + 12) + n * per_particle
     assert floor <= report["neighbor_lists"] <= floor + 4 * lists.cell_head.shape[0] + 256
+
+
+def test_memory_report_counts_the_wall_spheres_hash_grid():
+    # A drum of wall spheres: its hash grid (Warp's buffers, not arrays) is in the report, with at
+    # most WALL_GRID_CELLS_PER_SPHERE cells per sphere (8 bytes each) and the per-point buffers.
+    from warpdem.model import WALL_GRID_CELLS_PER_SPHERE
+    from warpdem.run import simulation_for
+    from warpdem.scene_file import load_scene
+
+    scene = load_scene(ROOT / "scenes" / "rotating_drum.toml", ["drum.length=0.05", 'simulation.device="cpu"'])
+    sim = simulation_for(scene, scene.builder.finalize("cpu"))
+    report = sim.memory_report()
+    spheres = sim.model.wall_sphere_count
+    assert spheres > 500
+    per_point = 2 * 4 * 2 * 1.5  # cell and id, double-buffered, reserved 1.5x
+    assert per_point * spheres - 16 <= report["wall_sphere_grids"] <= (8 * WALL_GRID_CELLS_PER_SPHERE + per_point) * spheres + 8 * 64
 
 
 def test_step_profile_and_bandwidth_tools_run(tmp_path):

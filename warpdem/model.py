@@ -24,6 +24,12 @@ MAX_GRID_CELLS_PER_POINT = 6
 """Cap on hash-table cells per point (each cell costs 8 bytes: its start and end). A drum's box is
 about 3.7 cells per grain (the bed fills a third of the cross-section); below that cells share
 buckets and queries slow down."""
+WALL_GRID_CELLS_PER_SPHERE = 4
+"""Cap on a sphere wall's hash-table cells per wall sphere (8 bytes each). A drum's wall spheres
+line the surface of their box, so most of its cells stay empty: the particles' cap of 6 gave the
+reference drum (0.2 wall spheres per grain) 9.2 bytes per grain of table, 4 gives 6.1. Its price
+is a few more aliased buckets for the list build's one query per grain: CPU, 20,002 grains,
+4.913 -> 4.944 ms per step (+0.6 %)."""
 MAX_GRID_CELLS = 2**31 - 1
 """Warp's hash grid indexes its table with a 32-bit integer."""
 
@@ -46,6 +52,13 @@ def hash_grid_shape(points: np.ndarray, cell: float, cells_per_point: float = MA
     return tuple(int(d) for d in dims)
 
 
+def hash_grid_bytes(shape: tuple[int, int, int], points: int) -> int:
+    """Device memory a built ``wp.HashGrid`` of this shape holds for ``points`` points: a start
+    and an end per cell (int32 each) and, per point, its cell and id, each double-buffered for the
+    radix sort and reserved 1.5x (Warp 1.x ``native/hashgrid.cpp``: 2 * 1.5 * points ints each)."""
+    return 8 * int(np.prod(shape)) + 2 * 4 * 2 * (points * 3 // 2)
+
+
 class Model:
     """Static device arrays of a scene; made by :meth:`warpdem.builder.SceneBuilder.finalize`.
 
@@ -63,8 +76,9 @@ class Model:
     """Moment of inertia of a solid sphere 2/5 m R^2, kg m^2, float32 (N,)."""
     particle_material: wp.array
     """Material index into ``material_names``, int32 (N,)."""
-    particle_id: wp.array
-    """Stable id (key of the contact history), int32 (N,)."""
+    particle_id: np.ndarray
+    """Stable id (key of the contact history), int32 (N,), on the host only: it is the particle's
+    index (nothing reorders the particles), which is what the kernels use."""
     max_particle_radius: float
     """Largest particle radius, m."""
     min_particle_radius: float
@@ -136,12 +150,12 @@ class Model:
         self.particle_inertia_host = 0.4 * mass * host["radius"] ** 2
         self.max_particle_radius = float(host["radius"].max())
         self.min_particle_radius = float(host["radius"].min())
+        self.particle_id = np.arange(n, dtype=np.int32)
         with wp.ScopedDevice(self.device):
             self.particle_radius = wp.array(host["radius"], dtype=float)
             self.particle_mass = wp.array(mass, dtype=float)
             self.particle_inertia = wp.array(self.particle_inertia_host, dtype=float)
             self.particle_material = wp.array(host["material"], dtype=wp.int32)
-            self.particle_id = wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32)
             self.pair_parameters = wp.array([_device_pair(p) for p in self.pair_table], dtype=PairParameters)
             self._build_walls(builder.walls)
         if check_overlaps:
@@ -224,6 +238,9 @@ class Model:
         self.wall_sphere_wall = wp.array(cat(sphere_wall, (0,)).astype(np.int32), dtype=wp.int32)
         # Each sphere wall gets a grid over its spheres in its own t = 0 frame, built once.
         self._wall_sphere_grids = {}
+        self.wall_sphere_grid_bytes = 0
+        """Device memory the sphere walls' hash grids hold (Warp's own buffers, not arrays of the
+        model: ``hash_grid_bytes``), bytes."""
         grid_ids = []
         for w, wall in enumerate(walls):
             count = wall.sphere_positions.shape[0]
@@ -231,10 +248,13 @@ class Model:
                 grid_ids.append(0)
                 continue
             width = self.max_particle_radius + sphere_max[w]
-            grid = wp.HashGrid(*hash_grid_shape(wall.sphere_positions, width))
-            points = wp.array(wall.sphere_positions, dtype=wp.vec3)
-            grid.build(points, width)
-            self._wall_sphere_grids[w] = (grid, points)  # the grid keeps no reference to its points
+            shape = hash_grid_shape(wall.sphere_positions, width, WALL_GRID_CELLS_PER_SPHERE)
+            grid = wp.HashGrid(*shape)
+            # The build reads these points only while it sorts them (queries give indices into
+            # ``wall_sphere_position``), so the copy is not kept.
+            grid.build(wp.array(wall.sphere_positions, dtype=wp.vec3), width)
+            self._wall_sphere_grids[w] = grid
+            self.wall_sphere_grid_bytes += hash_grid_bytes(shape, count)
             grid_ids.append(grid.id)
         self.wall_sphere_grid = wp.array(np.array(grid_ids, dtype=np.uint64), dtype=wp.uint64)
 
@@ -277,7 +297,7 @@ class Model:
                                          lambda j: f"{label(j)} across the periodic boundary")
             for w, wall in enumerate(self.walls):
                 if wall.kind == "spheres":
-                    wall_grid, _ = self._wall_sphere_grids[w]
+                    wall_grid = self._wall_sphere_grids[w]
                     reach = (self.max_particle_radius + float(wall.sphere_radii.max())) * (1.0 + 1e-5)
                     wp.launch(largest_initial_overlap, n,
                               inputs=[wall_grid.id, wp.array(wall.sphere_positions, dtype=wp.vec3d),

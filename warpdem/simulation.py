@@ -320,7 +320,9 @@ class Simulation:
         """Bytes of the device arrays by component, and per particle.
 
         ``neighbor_lists`` holds the lists with the contacts' history, the stash and the cell list
-        (``NeighborList.nbytes``); every part is the arrays' own sizes.
+        (``NeighborList.nbytes``); ``wall_sphere_grids`` the sphere walls' hash grids (Warp's
+        buffers, from their layout: ``model.hash_grid_bytes``); the other parts are the arrays'
+        own sizes.
         """
         def size(objects) -> int:
             return int(sum(getattr(o, "capacity", 0) for o in objects if isinstance(o, wp.array)))
@@ -331,7 +333,7 @@ class Simulation:
         forces = size(vars(self.forces).values())
         evaluation = size(vars(self.evaluation).values())
         parts = dict(model=model, state=state, forces=forces, evaluation_state=evaluation,
-                     neighbor_lists=self.neighbors.nbytes())
+                     neighbor_lists=self.neighbors.nbytes(), wall_sphere_grids=m.wall_sphere_grid_bytes)
         total = sum(parts.values())
         return dict(parts, total=total, bytes_per_particle=total / max(n, 1),
                     neighbor_entries=self.neighbors.capacity, stash_entries=self.neighbors.stash_capacity)
@@ -342,7 +344,7 @@ class Simulation:
         s, m = self.state, self.model
         return dict(time=np.float64(self.time), position=s.position.numpy(), velocity=s.velocity.numpy(),
                     angular_velocity=s.angular_velocity.numpy(), orientation=s.orientation.numpy(),
-                    radius=m.particle_radius.numpy(), id=m.particle_id.numpy(), material=m.particle_material.numpy())
+                    radius=m.particle_radius.numpy(), id=m.particle_id.copy(), material=m.particle_material.numpy())
 
     def wall_sphere_positions(self) -> np.ndarray:
         """Current world positions of all wall spheres, m, (S, 3)."""
