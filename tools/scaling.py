@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -114,18 +115,27 @@ def load_tiled(scene_path, overrides, tile: dict):
     return scene
 
 
+def _progress(start: float, what: str) -> None:
+    """One line per stage of a point (a 2e8-grain point spends minutes before its first step)."""
+    print(f"      {time.perf_counter() - start:7.1f} s  {what}", file=sys.stderr, flush=True)
+
+
 def measure(scene_path, overrides, warmup: int, steps: int, settle_first: bool, device: str | None,
             tile: dict | None = None) -> dict:
+    start = time.perf_counter()
     scene = load_scene(scene_path, overrides) if tile is None else load_tiled(scene_path, overrides, tile)
     # A settled bed overlaps by its contacts' deflections; the slice passed the check when built.
     model = scene.builder.finalize(device or scene.settings.device, check_overlaps=tile is None)
+    _progress(start, f"{model.particle_count} particles on {model.device}")
     sim = simulation_for(scene, model)
+    _progress(start, f"simulation ready: {sim.memory_report()['total'] / 1e6:.1f} MB on the device")
     if settle_first and tile is None:
         settle(scene, sim)
     if scene.drum is not None:
         for wall in scene.drum.rotating_walls:
             sim.set_wall_motion(wall, (0.0, 0.0, 0.0), scene.drum.spec.axis * scene.drum.spec.angular_speed)
     sim.step(warmup)
+    _progress(start, f"{warmup} warm-up steps done; timing {steps}")
     builds = int(sim.neighbors.builds.numpy()[0])
     seconds = timed_steps(sim, 0, steps)
     builds = int(sim.neighbors.builds.numpy()[0]) - builds
@@ -200,6 +210,8 @@ def main(argv=None) -> int:
             return 2
         row["label"] = label
         rows.append(row)
+        # Written after every point (atomically), so that a sweep cut short keeps what it measured.
+        write_csv(out / "scaling.csv", COLUMNS, rows)
         print(f"    {row['particles']} particles: {row['seconds_per_step'] * 1e3:.3f} ms/step, "
               f"{row['particle_steps_per_second']:.3g} particle-steps/s, {row['bytes_per_particle']:.0f} B/particle, "
               f"{row['steps_per_list_build']:.1f} steps per list build, fastest grain {row['max_speed']:.3g} m/s",
