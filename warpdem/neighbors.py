@@ -29,12 +29,12 @@ DEFAULT_STASH_PER_PARTICLE = 2.5
 frictional drum bed at rest has ~2.4 per grain, ~1.4 once it turns; a jammed frictionless
 packing 3): it grows when a rebuild needs more."""
 CELLS_PER_PARTICLE = 2.0
+"""Buckets of the cell list per particle at most (4 bytes each); more only spread the buckets
+of a sparse box, and the list is built every ~10-30 steps."""
 INDEX_LIMIT = 2**31 - 1
 """Warp's kernels index with 32-bit integers: an array's length and each of its byte strides
 must stay below this (a 2D array's row stride wraps beyond it, silently misaddressing rows
 past the first)."""
-"""Buckets of the cell list per particle at most (4 bytes each); more only spread the buckets
-of a sparse box, and the list is built every ~10-30 steps."""
 GROWTH = 1.1
 """An overflowing array grows to this factor times what the failed build needed (and at least
 by this factor), so that a slowly filling bed does not regrow at every build."""
