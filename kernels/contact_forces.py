@@ -3,7 +3,9 @@
 Each particle walks its row of the half pair list (``kernels/neighbor_list.py``): each pair
 is met once, by its lower id, which adds the pair force to itself and subtracts it from the
 partner with atomics (Newton's third law; half the pair work of full lists). Wall spheres are
-list entries too; analytic walls (planes, cylinders) are tried by every particle.
+list entries too. Analytic walls (planes, cylinders) have their own kernel,
+``analytic_wall_contact_forces``, run after the pairs' by the grains the list build marked near
+a wall.
 
 Contact keys (stable across list rebuilds; the list and this stage meet contacts in ascending
 key order):
@@ -249,10 +251,7 @@ def particle_contact_forces(
     pair_parameters: wp.array(dtype=PairParameters),
     wall_kind: wp.array(dtype=wp.int32),
     wall_material: wp.array(dtype=wp.int32),
-    wall_radius: wp.array(dtype=float),
-    wall_side: wp.array(dtype=float),
     wall_center_initial: wp.array(dtype=wp.vec3),
-    wall_history_row: wp.array(dtype=wp.int32),
     wall_sphere_position: wp.array(dtype=wp.vec3),
     wall_sphere_radius: wp.array(dtype=float),
     wall_sphere_wall: wp.array(dtype=wp.int32),
@@ -260,14 +259,11 @@ def particle_contact_forces(
     pair_count_in: wp.array(dtype=wp.int32),
     pair_first_in: wp.array(dtype=wp.int32),
     pair_key_in: wp.array(dtype=wp.int32),
-    wall_near_in: wp.array(dtype=wp.uint8),
     position_in: wp.array(dtype=wp.vec3),
     velocity_in: wp.array(dtype=wp.vec3),
     angular_velocity_in: wp.array(dtype=wp.vec3),
     wall_center_in: wp.array(dtype=wp.vec3),
     wall_rotation_in: wp.array(dtype=wp.quat),
-    wall_point_in: wp.array(dtype=wp.vec3),
-    wall_direction_in: wp.array(dtype=wp.vec3),
     wall_velocity_in: wp.array(dtype=wp.vec3),
     wall_angular_velocity_in: wp.array(dtype=wp.vec3),
     # scalars
@@ -280,15 +276,14 @@ def particle_contact_forces(
     # outputs (the history arrays are read and updated in place)
     pair_displacement_out: wp.array(dtype=wp.vec3),
     pair_touching_out: wp.array(dtype=wp.uint8),
-    wall_displacement_out: wp.array2d(dtype=wp.vec3),
-    wall_touching_out: wp.array2d(dtype=wp.uint8),
     force_out: wp.array(dtype=wp.vec3),
     torque_out: wp.array(dtype=wp.vec3),
     totals_out: wp.array(dtype=wp.float64),
     status_out: wp.array(dtype=wp.int32),
 ):
-    """Adds the contact forces (N) and torques (N m) at the given (predicted) state into
-    ``force_out`` and ``torque_out`` (zeroed before the launch).
+    """Adds the contact forces (N) and torques (N m) of particle pairs and wall spheres at the
+    given (predicted) state into ``force_out`` and ``torque_out`` (zeroed before the launch);
+    the analytic walls' follow in ``analytic_wall_contact_forces``.
 
     ``history_dt`` (s) advances the tangential springs; ``transition_weight`` is the integrator's W
     of the event correction (< 0: none, see ``resolve_contact``); with ``store_history`` 0 the
@@ -318,7 +313,8 @@ def particle_contact_forces(
     end = first + pair_count_in[i]
 
     # Contacts are met in ascending key order: wall spheres (the row's negative keys, sorted),
-    # analytic walls (keys -W .. -1), then particles (the row's keys >= 0).
+    # then particles (the row's keys >= 0); the analytic walls (keys -W .. -1) have their own
+    # kernel, which adds after this one.
 
     # --- wall spheres: the negative keys of i's row ------------------------------------------------
     first_particle = end
@@ -374,56 +370,6 @@ def particle_contact_forces(
                 pair_displacement_out[entry] = zero
                 pair_touching_out[entry] = wp.uint8(0)
 
-    # --- analytic walls (planes, cylinders), keys -W .. -1 ----------------------------------------
-    # Only those the list build found near i (or touching): a grain far from every wall skips
-    # the loop (a tenth of this stage on the CPU for a drum's grains otherwise).
-    near = int(wall_near_in[i])
-    walls_tried = wall_count
-    if near == 0 and wall_touching_out.shape[0] <= NEAR_WALL_BITS:
-        walls_tried = 0
-    for descending in range(walls_tried):
-        w = wall_count - 1 - descending
-        kind = wall_kind[w]
-        if kind == WALL_SPHERES:
-            continue
-        row = wall_history_row[w]
-        if row < NEAR_WALL_BITS and (near >> row) & 1 == 0:
-            continue
-        touched = int(wall_touching_out[row, i])
-        if touched == 0 and analytic_wall_apart(kind, wall_point_in[w], wall_direction_in[w], wall_radius[w],
-                                                wall_side[w], x_i, radius_i):
-            continue
-        center = wall_center_in[w]
-        overlap, normal = analytic_wall_contact(kind, wall_point_in[w], wall_direction_in[w], wall_radius[w],
-                                                wall_side[w], x_i, radius_i)
-        if overlap <= 0.0 and touched == 0:
-            continue
-        relative_velocity = wall_contact_velocity(normal, overlap, radius_i, x_i, v_i, w_i, wall_velocity_in[w],
-                                                  wall_angular_velocity_in[w], center)
-        params = pair_parameters[material_i * material_count + wall_material[w]]
-        xi_in = wp.vec3(0.0)
-        if touched != 0:
-            xi_in = wall_displacement_out[row, i]
-        if overlap > 0.0:
-            f, t, t_j, xi = resolve_contact(params, normal, overlap, radius_i, 0.0, radius_i, mass_i,
-                                               relative_velocity, touched, xi_in, history_dt, transition_weight)
-            force = force + f
-            torque = torque + t
-            if compute_totals != 0:
-                energy = energy + contact_spring_energy(params, radius_i, overlap, xi)
-            wall_contacts = wall_contacts + 1
-            if store_history != 0:
-                wall_displacement_out[row, i] = xi
-                wall_touching_out[row, i] = wp.uint8(1)
-        elif touched != 0:
-            f, t, t_j = exit_correction(params, normal, overlap, radius_i, 0.0, radius_i, mass_i, relative_velocity,
-                                        xi_in, history_dt, transition_weight)
-            force = force + f
-            torque = torque + t
-            if store_history != 0:
-                wall_displacement_out[row, i] = zero
-                wall_touching_out[row, i] = wp.uint8(0)
-
     # --- particles: the keys >= 0 of i's row (all > i: each pair once) -----------------------------
     for entry in range(first_particle, end):
         j = pair_key_in[entry]  # stable ids are the particles' indices (Model.particle_id)
@@ -477,4 +423,116 @@ def particle_contact_forces(
     if compute_totals != 0:
         wp.atomic_add(totals_out, TOTAL_ELASTIC, wp.float64(energy))
         wp.atomic_add(totals_out, TOTAL_PARTICLE_CONTACTS, wp.float64(particle_contacts))
+        wp.atomic_add(totals_out, TOTAL_WALL_CONTACTS, wp.float64(wall_contacts))
+
+
+@wp.kernel
+def analytic_wall_contact_forces(
+    # model
+    particle_radius: wp.array(dtype=float),
+    particle_mass: wp.array(dtype=float),
+    particle_material: wp.array(dtype=wp.int32),
+    material_count: int,
+    pair_parameters: wp.array(dtype=PairParameters),
+    wall_kind: wp.array(dtype=wp.int32),
+    wall_material: wp.array(dtype=wp.int32),
+    wall_radius: wp.array(dtype=float),
+    wall_side: wp.array(dtype=float),
+    wall_history_row: wp.array(dtype=wp.int32),
+    # inputs
+    wall_near_in: wp.array(dtype=wp.uint8),
+    position_in: wp.array(dtype=wp.vec3),
+    velocity_in: wp.array(dtype=wp.vec3),
+    angular_velocity_in: wp.array(dtype=wp.vec3),
+    wall_center_in: wp.array(dtype=wp.vec3),
+    wall_point_in: wp.array(dtype=wp.vec3),
+    wall_direction_in: wp.array(dtype=wp.vec3),
+    wall_velocity_in: wp.array(dtype=wp.vec3),
+    wall_angular_velocity_in: wp.array(dtype=wp.vec3),
+    # scalars
+    history_dt: float,
+    transition_weight: float,
+    store_history: int,
+    compute_totals: int,
+    # outputs (the history arrays are read and updated in place)
+    wall_displacement_out: wp.array2d(dtype=wp.vec3),
+    wall_touching_out: wp.array2d(dtype=wp.uint8),
+    force_out: wp.array(dtype=wp.vec3),
+    torque_out: wp.array(dtype=wp.vec3),
+    totals_out: wp.array(dtype=wp.float64),
+    status_out: wp.array(dtype=wp.int32),
+):
+    """Adds the contact forces (N) and torques (N m) of the analytic walls (planes, cylinders)
+    at the given state into ``force_out`` and ``torque_out``, after ``particle_contact_forces``
+    (same arguments' meaning). Its own kernel: inside the pair kernel this loop, though run by
+    the few grains near a wall, made the whole kernel 0.09 ms slower on a 10,080-grain CPU drum
+    (0.649 against 0.555 ms with no grain near a wall: the compiled pair loop's cost, not the
+    walls' work)."""
+    i = wp.tid()
+    if run_halted(status_out):
+        return
+    # Only the walls the list build found near i (or touching): a grain far from every wall
+    # returns at once (most grains of a drum).
+    near = int(wall_near_in[i])
+    wall_count = wall_kind.shape[0]
+    if near == 0 and wall_touching_out.shape[0] <= NEAR_WALL_BITS:
+        return
+    x_i = position_in[i]
+    v_i = velocity_in[i]
+    w_i = angular_velocity_in[i]
+    radius_i = particle_radius[i]
+    mass_i = particle_mass[i]
+    material_i = particle_material[i]
+    force = wp.vec3(0.0)
+    torque = wp.vec3(0.0)
+    energy = float(0.0)
+    wall_contacts = int(0)
+    zero = wp.vec3(0.0)
+    for descending in range(wall_count):
+        w = wall_count - 1 - descending
+        kind = wall_kind[w]
+        if kind == WALL_SPHERES:
+            continue
+        row = wall_history_row[w]
+        if row < NEAR_WALL_BITS and (near >> row) & 1 == 0:
+            continue
+        touched = int(wall_touching_out[row, i])
+        if touched == 0 and analytic_wall_apart(kind, wall_point_in[w], wall_direction_in[w], wall_radius[w],
+                                                wall_side[w], x_i, radius_i):
+            continue
+        center = wall_center_in[w]
+        overlap, normal = analytic_wall_contact(kind, wall_point_in[w], wall_direction_in[w], wall_radius[w],
+                                                wall_side[w], x_i, radius_i)
+        if overlap <= 0.0 and touched == 0:
+            continue
+        relative_velocity = wall_contact_velocity(normal, overlap, radius_i, x_i, v_i, w_i, wall_velocity_in[w],
+                                                  wall_angular_velocity_in[w], center)
+        params = pair_parameters[material_i * material_count + wall_material[w]]
+        xi_in = wp.vec3(0.0)
+        if touched != 0:
+            xi_in = wall_displacement_out[row, i]
+        if overlap > 0.0:
+            f, t, t_j, xi = resolve_contact(params, normal, overlap, radius_i, 0.0, radius_i, mass_i,
+                                               relative_velocity, touched, xi_in, history_dt, transition_weight)
+            force = force + f
+            torque = torque + t
+            if compute_totals != 0:
+                energy = energy + contact_spring_energy(params, radius_i, overlap, xi)
+            wall_contacts = wall_contacts + 1
+            if store_history != 0:
+                wall_displacement_out[row, i] = xi
+                wall_touching_out[row, i] = wp.uint8(1)
+        elif touched != 0:
+            f, t, t_j = exit_correction(params, normal, overlap, radius_i, 0.0, radius_i, mass_i, relative_velocity,
+                                        xi_in, history_dt, transition_weight)
+            force = force + f
+            torque = torque + t
+            if store_history != 0:
+                wall_displacement_out[row, i] = zero
+                wall_touching_out[row, i] = wp.uint8(0)
+
+    wp.atomic_add(force_out, i, force)
+    wp.atomic_add(torque_out, i, torque)
+    if compute_totals != 0:
+        wp.atomic_add(totals_out, TOTAL_ELASTIC, wp.float64(energy))
         wp.atomic_add(totals_out, TOTAL_WALL_CONTACTS, wp.float64(wall_contacts))

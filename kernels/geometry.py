@@ -70,7 +70,7 @@ def cylinder_contact(axis_point: wp.vec3, unit_axis: wp.vec3, cylinder_radius: f
     overlap = radius - side * (cylinder_radius - rho)
     normal = wp.vec3(0.0)
     if rho > 0.0:
-        normal = -side * radial / rho
+        normal = radial * (-side / rho)  # one division, not three
     else:
         overlap = float(-1.0)  # on the axis the normal is undefined; no cylinder that small
     return overlap, normal

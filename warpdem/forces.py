@@ -1,4 +1,4 @@
-"""Force stage on the host side: wall poses, neighbour lists and the contact-force kernel.
+"""Force stage on the host side: wall poses, neighbour lists and the contact-force kernels.
 
 It meets the integrators only through arrays: it reads an evaluation state (position, velocity,
 angular velocity) and writes force and torque; the contacts' history lives in the neighbour
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from .kernels.contact_forces import particle_contact_forces
+from .kernels.contact_forces import analytic_wall_contact_forces, particle_contact_forces
 from .kernels.wall_motion import update_wall_poses
 from .model import Model
 from .neighbors import NeighborList
@@ -72,21 +72,33 @@ class ContactForces:
         lists.update(position, self.wall_center, self.wall_rotation, self.wall_point, self.wall_direction, status)
         self.force.zero_()
         self.torque.zero_()
+        totals_out = self._no_totals if totals is None else totals
+        flags = [history_dt, transition_weight, 1 if store_history else 0, 0 if totals is None else 1]
         wp.launch(
             particle_contact_forces,
             m.particle_count,
             inputs=[
                 m.particle_radius, m.particle_mass, m.particle_material, m.material_count,
-                m.pair_parameters, m.wall_kind, m.wall_material, m.wall_radius, m.wall_side, m.wall_center_initial,
-                lists.wall_history_row, m.wall_sphere_position, m.wall_sphere_radius, m.wall_sphere_wall,
-                lists.pair_count, lists.pair_first, lists.pair_key, lists.wall_near, position, velocity,
-                angular_velocity,
-                self.wall_center, self.wall_rotation, self.wall_point, self.wall_direction, state.wall_velocity,
-                state.wall_angular_velocity,
-                wp.vec3(*m.periodic_axis), m.periodic_length, history_dt, transition_weight,
-                1 if store_history else 0, 0 if totals is None else 1,
+                m.pair_parameters, m.wall_kind, m.wall_material, m.wall_center_initial,
+                m.wall_sphere_position, m.wall_sphere_radius, m.wall_sphere_wall,
+                lists.pair_count, lists.pair_first, lists.pair_key, position, velocity, angular_velocity,
+                self.wall_center, self.wall_rotation, state.wall_velocity, state.wall_angular_velocity,
+                wp.vec3(*m.periodic_axis), m.periodic_length, *flags,
             ],
-            outputs=[lists.pair_displacement, lists.pair_touching, lists.wall_displacement, lists.wall_touching,
-                     self.force, self.torque, self._no_totals if totals is None else totals, status],
+            outputs=[lists.pair_displacement, lists.pair_touching, self.force, self.torque, totals_out, status],
             device=m.device,
         )
+        if lists.wall_displacement.shape[0]:  # planes or cylinders
+            wp.launch(
+                analytic_wall_contact_forces,
+                m.particle_count,
+                inputs=[
+                    m.particle_radius, m.particle_mass, m.particle_material, m.material_count,
+                    m.pair_parameters, m.wall_kind, m.wall_material, m.wall_radius, m.wall_side,
+                    lists.wall_history_row, lists.wall_near, position, velocity, angular_velocity,
+                    self.wall_center, self.wall_point, self.wall_direction, state.wall_velocity,
+                    state.wall_angular_velocity, *flags,
+                ],
+                outputs=[lists.wall_displacement, lists.wall_touching, self.force, self.torque, totals_out, status],
+                device=m.device,
+            )
