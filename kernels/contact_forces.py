@@ -241,6 +241,98 @@ gathers of the partners' state, so it needs the threads to hide their latency: a
 against 0.34 ms at 127-128 registers (two blocks)."""
 
 
+@wp.func
+def add_pair_row(
+    particle_radius: wp.array(dtype=float),
+    particle_mass: wp.array(dtype=float),
+    particle_material: wp.array(dtype=wp.int32),
+    material_count: int,
+    pair_parameters: wp.array(dtype=PairParameters),
+    pair_key_in: wp.array(dtype=wp.int32),
+    position_in: wp.array(dtype=wp.vec3),
+    velocity_in: wp.array(dtype=wp.vec3),
+    angular_velocity_in: wp.array(dtype=wp.vec3),
+    periodic_axis: wp.vec3,
+    periodic_length: float,
+    history_dt: float,
+    transition_weight: float,
+    store_history: int,
+    compute_totals: int,
+    pair_displacement_out: wp.array(dtype=wp.vec3),
+    pair_touching_out: wp.array(dtype=wp.uint8),
+    force_out: wp.array(dtype=wp.vec3),
+    torque_out: wp.array(dtype=wp.vec3),
+    first_particle: int,
+    end: int,
+    x_i: wp.vec3,
+    v_i: wp.vec3,
+    w_i: wp.vec3,
+    radius_i: float,
+    mass_i: float,
+    material_i: int,
+    force_in: wp.vec3,
+    torque_in: wp.vec3,
+    energy_in: float,
+):
+    """Particle i's pairs (the row's keys >= 0, all > i: each pair once) from entry
+    ``first_particle`` to ``end``: the partners get their share through atomics; i's force,
+    torque and elastic energy come back added to the running sums passed in, with the number of
+    touching pairs."""
+    force = force_in
+    torque = torque_in
+    energy = energy_in
+    particle_contacts = int(0)
+    zero = wp.vec3(0.0)
+    for entry in range(first_particle, end):
+        j = pair_key_in[entry]  # stable ids are the particles' indices (Model.particle_id)
+        touched = int(pair_touching_out[entry])
+        separation = x_i - position_in[j]
+        separation = minimum_image(separation, periodic_axis, periodic_length)
+        radius_j = particle_radius[j]
+        reach = radius_i + radius_j
+        distance_squared = wp.dot(separation, separation)
+        if distance_squared >= reach * reach and touched == 0:
+            continue  # most entries: apart now and before, no square root needed
+        distance = wp.sqrt(distance_squared)
+        if distance <= 0.0:
+            continue
+        overlap = reach - distance
+        normal, relative_velocity = pair_contact(separation, distance, overlap, radius_i, radius_j, v_i, w_i,
+                                                 velocity_in[j], angular_velocity_in[j])
+        params = pair_parameters[material_i * material_count + particle_material[j]]
+        mass_j = particle_mass[j]
+        effective_radius = radius_i * radius_j / reach
+        effective_mass = mass_i * mass_j / (mass_i + mass_j)
+        xi_in = wp.vec3(0.0)  # a new contact's spring starts from zero
+        if touched != 0:
+            xi_in = pair_displacement_out[entry]
+        f = wp.vec3(0.0)
+        t = wp.vec3(0.0)
+        t_j = wp.vec3(0.0)
+        if overlap > 0.0:
+            f, t, t_j, xi = resolve_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
+                                               effective_mass, relative_velocity, touched, xi_in, history_dt,
+                                               transition_weight)
+            if compute_totals != 0:
+                energy = energy + contact_spring_energy(params, effective_radius, overlap, xi)
+            particle_contacts = particle_contacts + 1
+            if store_history != 0:
+                pair_displacement_out[entry] = xi
+                pair_touching_out[entry] = wp.uint8(1)
+        elif touched != 0:
+            f, t, t_j = exit_correction(params, normal, overlap, radius_i, radius_j, effective_radius,
+                                        effective_mass, relative_velocity, xi_in, history_dt, transition_weight)
+            if store_history != 0:
+                pair_displacement_out[entry] = zero
+                pair_touching_out[entry] = wp.uint8(0)
+        force = force + f
+        torque = torque + t
+        wp.atomic_sub(force_out, j, f)  # Newton's third law: the partner gets -f
+        wp.atomic_add(torque_out, j, t_j)
+
+    return force, torque, energy, particle_contacts
+
+
 @wp.kernel(launch_bounds=(256, CONTACT_BLOCKS_PER_SM))
 def particle_contact_forces(
     # model
@@ -304,7 +396,6 @@ def particle_contact_forces(
     force = wp.vec3(0.0)
     torque = wp.vec3(0.0)
     energy = float(0.0)
-    particle_contacts = int(0)
     wall_contacts = int(0)
     zero = wp.vec3(0.0)
 
@@ -370,53 +461,11 @@ def particle_contact_forces(
                 pair_displacement_out[entry] = zero
                 pair_touching_out[entry] = wp.uint8(0)
 
-    # --- particles: the keys >= 0 of i's row (all > i: each pair once) -----------------------------
-    for entry in range(first_particle, end):
-        j = pair_key_in[entry]  # stable ids are the particles' indices (Model.particle_id)
-        touched = int(pair_touching_out[entry])
-        separation = x_i - position_in[j]
-        separation = minimum_image(separation, periodic_axis, periodic_length)
-        radius_j = particle_radius[j]
-        reach = radius_i + radius_j
-        distance_squared = wp.dot(separation, separation)
-        if distance_squared >= reach * reach and touched == 0:
-            continue  # most entries: apart now and before, no square root needed
-        distance = wp.sqrt(distance_squared)
-        if distance <= 0.0:
-            continue
-        overlap = reach - distance
-        normal, relative_velocity = pair_contact(separation, distance, overlap, radius_i, radius_j, v_i, w_i,
-                                                 velocity_in[j], angular_velocity_in[j])
-        params = pair_parameters[material_i * material_count + particle_material[j]]
-        mass_j = particle_mass[j]
-        effective_radius = radius_i * radius_j / reach
-        effective_mass = mass_i * mass_j / (mass_i + mass_j)
-        xi_in = wp.vec3(0.0)  # a new contact's spring starts from zero
-        if touched != 0:
-            xi_in = pair_displacement_out[entry]
-        f = wp.vec3(0.0)
-        t = wp.vec3(0.0)
-        t_j = wp.vec3(0.0)
-        if overlap > 0.0:
-            f, t, t_j, xi = resolve_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
-                                               effective_mass, relative_velocity, touched, xi_in, history_dt,
-                                               transition_weight)
-            if compute_totals != 0:
-                energy = energy + contact_spring_energy(params, effective_radius, overlap, xi)
-            particle_contacts = particle_contacts + 1
-            if store_history != 0:
-                pair_displacement_out[entry] = xi
-                pair_touching_out[entry] = wp.uint8(1)
-        elif touched != 0:
-            f, t, t_j = exit_correction(params, normal, overlap, radius_i, radius_j, effective_radius,
-                                        effective_mass, relative_velocity, xi_in, history_dt, transition_weight)
-            if store_history != 0:
-                pair_displacement_out[entry] = zero
-                pair_touching_out[entry] = wp.uint8(0)
-        force = force + f
-        torque = torque + t
-        wp.atomic_sub(force_out, j, f)  # Newton's third law: the partner gets -f
-        wp.atomic_add(torque_out, j, t_j)
+    force, torque, energy, particle_contacts = add_pair_row(
+        particle_radius, particle_mass, particle_material, material_count, pair_parameters, pair_key_in, position_in,
+        velocity_in, angular_velocity_in, periodic_axis, periodic_length, history_dt, transition_weight, store_history,
+        compute_totals, pair_displacement_out, pair_touching_out, force_out, torque_out, first_particle, end, x_i, v_i,
+        w_i, radius_i, mass_i, material_i, force, torque, energy)
 
     wp.atomic_add(force_out, i, force)
     wp.atomic_add(torque_out, i, torque)
@@ -424,6 +473,57 @@ def particle_contact_forces(
         wp.atomic_add(totals_out, TOTAL_ELASTIC, wp.float64(energy))
         wp.atomic_add(totals_out, TOTAL_PARTICLE_CONTACTS, wp.float64(particle_contacts))
         wp.atomic_add(totals_out, TOTAL_WALL_CONTACTS, wp.float64(wall_contacts))
+
+
+@wp.kernel(launch_bounds=(256, CONTACT_BLOCKS_PER_SM))
+def particle_contact_forces_without_wall_spheres(
+    # model
+    particle_radius: wp.array(dtype=float),
+    particle_mass: wp.array(dtype=float),
+    particle_material: wp.array(dtype=wp.int32),
+    material_count: int,
+    pair_parameters: wp.array(dtype=PairParameters),
+    # inputs
+    pair_count_in: wp.array(dtype=wp.int32),
+    pair_first_in: wp.array(dtype=wp.int32),
+    pair_key_in: wp.array(dtype=wp.int32),
+    position_in: wp.array(dtype=wp.vec3),
+    velocity_in: wp.array(dtype=wp.vec3),
+    angular_velocity_in: wp.array(dtype=wp.vec3),
+    # scalars
+    periodic_axis: wp.vec3,
+    periodic_length: float,
+    history_dt: float,
+    transition_weight: float,
+    store_history: int,
+    compute_totals: int,
+    # outputs (the history arrays are read and updated in place)
+    pair_displacement_out: wp.array(dtype=wp.vec3),
+    pair_touching_out: wp.array(dtype=wp.uint8),
+    force_out: wp.array(dtype=wp.vec3),
+    torque_out: wp.array(dtype=wp.vec3),
+    totals_out: wp.array(dtype=wp.float64),
+    status_out: wp.array(dtype=wp.int32),
+):
+    """``particle_contact_forces`` for a scene without wall spheres (every key of a row is a
+    particle's): the same arithmetic in the same order, so the same bits, without the
+    wall-sphere loop, whose code alone, run zero times, slowed the pair loop (CPU, 10,080-grain
+    cylinder drum: 0.959 -> 0.916 ms per step)."""
+    i = wp.tid()
+    if run_halted(status_out):
+        return
+    first = pair_first_in[i]
+    force, torque, energy, particle_contacts = add_pair_row(
+        particle_radius, particle_mass, particle_material, material_count, pair_parameters, pair_key_in, position_in,
+        velocity_in, angular_velocity_in, periodic_axis, periodic_length, history_dt, transition_weight, store_history,
+        compute_totals, pair_displacement_out, pair_touching_out, force_out, torque_out, first,
+        first + pair_count_in[i], position_in[i], velocity_in[i], angular_velocity_in[i], particle_radius[i],
+        particle_mass[i], particle_material[i], wp.vec3(0.0), wp.vec3(0.0), float(0.0))
+    wp.atomic_add(force_out, i, force)
+    wp.atomic_add(torque_out, i, torque)
+    if compute_totals != 0:
+        wp.atomic_add(totals_out, TOTAL_ELASTIC, wp.float64(energy))
+        wp.atomic_add(totals_out, TOTAL_PARTICLE_CONTACTS, wp.float64(particle_contacts))
 
 
 @wp.kernel

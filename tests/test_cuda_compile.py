@@ -49,8 +49,8 @@ def test_contact_kernel_keeps_two_blocks_per_multiprocessor(tmp_path):
     registers = _register_counts(cubin.read_bytes())
     forward = [count for name, count in registers.items() if name.startswith("particle_contact_forces")
                and name.endswith("_cuda_kernel_forward")]
-    assert len(forward) == 1, registers
-    assert forward[0] <= 65536 // (256 * contact_forces.CONTACT_BLOCKS_PER_SM), registers
+    assert len(forward) == 2, registers  # with and without the wall-sphere loop
+    assert max(forward) <= 65536 // (256 * contact_forces.CONTACT_BLOCKS_PER_SM), registers
 
 
 def _register_counts(elf: bytes) -> dict[str, int]:

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import warp as wp
 
-from .kernels.contact_forces import analytic_wall_contact_forces, particle_contact_forces
+from .kernels.contact_forces import (analytic_wall_contact_forces, particle_contact_forces,
+                                     particle_contact_forces_without_wall_spheres)
 from .kernels.wall_motion import update_wall_poses
 from .model import Model
 from .neighbors import NeighborList
@@ -74,20 +75,19 @@ class ContactForces:
         self.torque.zero_()
         totals_out = self._no_totals if totals is None else totals
         flags = [history_dt, transition_weight, 1 if store_history else 0, 0 if totals is None else 1]
-        wp.launch(
-            particle_contact_forces,
-            m.particle_count,
-            inputs=[
-                m.particle_radius, m.particle_mass, m.particle_material, m.material_count,
-                m.pair_parameters, m.wall_kind, m.wall_material, m.wall_center_initial,
-                m.wall_sphere_position, m.wall_sphere_radius, m.wall_sphere_wall,
-                lists.pair_count, lists.pair_first, lists.pair_key, position, velocity, angular_velocity,
-                self.wall_center, self.wall_rotation, state.wall_velocity, state.wall_angular_velocity,
-                wp.vec3(*m.periodic_axis), m.periodic_length, *flags,
-            ],
-            outputs=[lists.pair_displacement, lists.pair_touching, self.force, self.torque, totals_out, status],
-            device=m.device,
-        )
+        pair_arrays = [lists.pair_count, lists.pair_first, lists.pair_key, position, velocity, angular_velocity]
+        pair_outputs = [lists.pair_displacement, lists.pair_touching, self.force, self.torque, totals_out, status]
+        particles = [m.particle_radius, m.particle_mass, m.particle_material, m.material_count, m.pair_parameters]
+        scalars = [wp.vec3(*m.periodic_axis), m.periodic_length, *flags]
+        if m.wall_sphere_count:
+            wp.launch(particle_contact_forces, m.particle_count,
+                      inputs=[*particles, m.wall_kind, m.wall_material, m.wall_center_initial, m.wall_sphere_position,
+                              m.wall_sphere_radius, m.wall_sphere_wall, *pair_arrays, self.wall_center,
+                              self.wall_rotation, state.wall_velocity, state.wall_angular_velocity, *scalars],
+                      outputs=pair_outputs, device=m.device)
+        else:  # the same arithmetic without the wall-sphere loop (see the kernel)
+            wp.launch(particle_contact_forces_without_wall_spheres, m.particle_count,
+                      inputs=[*particles, *pair_arrays, *scalars], outputs=pair_outputs, device=m.device)
         if lists.wall_displacement.shape[0]:  # planes or cylinders
             wp.launch(
                 analytic_wall_contact_forces,
