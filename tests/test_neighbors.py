@@ -242,3 +242,18 @@ def test_graph_replay_and_launches_one_by_one_give_the_same_bits():
     assert int(replayed.neighbors.builds.numpy()[0]) == int(launched.neighbors.builds.numpy()[0]) > 3
     for name in ("position", "velocity", "angular_velocity", "orientation"):
         assert np.array_equal(getattr(replayed.state, name).numpy(), getattr(launched.state, name).numpy()), name
+
+
+def test_pair_kernels_with_and_without_the_wall_sphere_loop_give_the_same_bits():
+    # A scene without wall spheres runs the pair kernel without the wall-sphere loop; the one with
+    # it must give the same bits there (same arithmetic in the same order), a wall included.
+    model = periodic_column()
+    assert model.wall_sphere_count == 0
+    lean, full = Simulation(model), Simulation(model)
+    assert not lean.forces.pair_kernel_walks_wall_spheres
+    full.forces.pair_kernel_walks_wall_spheres = True
+    lean.step(300)
+    full.step(300)
+    assert int(lean.neighbors.builds.numpy()[0]) > 1
+    for name in ("position", "velocity", "angular_velocity"):
+        assert np.array_equal(getattr(lean.state, name).numpy(), getattr(full.state, name).numpy()), name

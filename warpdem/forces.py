@@ -37,6 +37,9 @@ class ContactForces:
         n = model.particle_count
         self.neighbors = NeighborList(model, neighbor_skin, neighbor_capacity)
         """Half Verlet lists of candidate partners (particles and wall spheres) with the history."""
+        self.pair_kernel_walks_wall_spheres = model.wall_sphere_count > 0
+        """Use the pair kernel with the wall-sphere loop (``particle_contact_forces``), or, in a
+        scene without wall spheres, the one without it (same arithmetic, same bits, faster)."""
         with wp.ScopedDevice(model.device):
             self.force = wp.zeros(n, dtype=wp.vec3)
             self.torque = wp.zeros(n, dtype=wp.vec3)
@@ -79,7 +82,7 @@ class ContactForces:
         pair_outputs = [lists.pair_displacement, lists.pair_touching, self.force, self.torque, totals_out, status]
         particles = [m.particle_radius, m.particle_mass, m.particle_material, m.material_count, m.pair_parameters]
         scalars = [wp.vec3(*m.periodic_axis), m.periodic_length, *flags]
-        if m.wall_sphere_count:
+        if self.pair_kernel_walks_wall_spheres:
             wp.launch(particle_contact_forces, m.particle_count,
                       inputs=[*particles, m.wall_kind, m.wall_material, m.wall_center_initial, m.wall_sphere_position,
                               m.wall_sphere_radius, m.wall_sphere_wall, *pair_arrays, self.wall_center,
