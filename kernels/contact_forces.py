@@ -233,6 +233,39 @@ def exit_correction(
                         previous_displacement, phi - (1.0 - transition_weight))
 
 
+@wp.func
+def listed_contact(
+    params: PairParameters,
+    normal: wp.vec3,
+    overlap: float,
+    radius_i: float,
+    radius_j: float,
+    effective_radius: float,
+    effective_mass: float,
+    relative_velocity: wp.vec3,
+    touched: int,
+    previous_displacement: wp.vec3,
+    history_dt: float,
+    transition_weight: float,
+    compute_totals: int,
+):
+    """A contact that touches now (``overlap`` > 0) or touched at the previous evaluation (the
+    caller skips the others), of any kind: force on i, torques on i and on the partner (N, N m),
+    the spring and touching flag to store, and its elastic energy (J, with ``compute_totals``).
+    One that broke within the step gets its switch-off corrected and its spring reset."""
+    if overlap > 0.0:
+        f, t, t_j, xi = resolve_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
+                                        effective_mass, relative_velocity, touched, previous_displacement,
+                                        history_dt, transition_weight)
+        energy = float(0.0)
+        if compute_totals != 0:
+            energy = contact_spring_energy(params, effective_radius, overlap, xi)
+        return f, t, t_j, xi, int(1), energy
+    f, t, t_j = exit_correction(params, normal, overlap, radius_i, radius_j, effective_radius, effective_mass,
+                                relative_velocity, previous_displacement, history_dt, transition_weight)
+    return f, t, t_j, wp.vec3(0.0), int(0), float(0.0)
+
+
 CONTACT_BLOCKS_PER_SM = 2
 """CUDA blocks of 256 threads each multiprocessor must hold of ``particle_contact_forces``
 (``__launch_bounds__(256, 2)``: at most 128 registers per thread). The kernel is bound by its
@@ -282,7 +315,6 @@ def add_pair_row(
     torque = torque_in
     energy = energy_in
     particle_contacts = int(0)
-    zero = wp.vec3(0.0)
     for entry in range(first_particle, end):
         j = pair_key_in[entry]  # stable ids are the particles' indices (Model.particle_id)
         touched = int(pair_touching_out[entry])
@@ -306,25 +338,16 @@ def add_pair_row(
         xi_in = wp.vec3(0.0)  # a new contact's spring starts from zero
         if touched != 0:
             xi_in = pair_displacement_out[entry]
-        f = wp.vec3(0.0)
-        t = wp.vec3(0.0)
-        t_j = wp.vec3(0.0)
-        if overlap > 0.0:
-            f, t, t_j, xi = resolve_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
-                                               effective_mass, relative_velocity, touched, xi_in, history_dt,
-                                               transition_weight)
-            if compute_totals != 0:
-                energy = energy + contact_spring_energy(params, effective_radius, overlap, xi)
-            particle_contacts = particle_contacts + 1
-            if store_history != 0:
-                pair_displacement_out[entry] = xi
-                pair_touching_out[entry] = wp.uint8(1)
-        elif touched != 0:
-            f, t, t_j = exit_correction(params, normal, overlap, radius_i, radius_j, effective_radius,
-                                        effective_mass, relative_velocity, xi_in, history_dt, transition_weight)
-            if store_history != 0:
-                pair_displacement_out[entry] = zero
-                pair_touching_out[entry] = wp.uint8(0)
+        if overlap <= 0.0 and touched == 0:
+            continue
+        f, t, t_j, xi, touching, e = listed_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
+                                                    effective_mass, relative_velocity, touched, xi_in, history_dt,
+                                                    transition_weight, compute_totals)
+        energy = energy + e
+        particle_contacts = particle_contacts + touching
+        if store_history != 0:
+            pair_displacement_out[entry] = xi
+            pair_touching_out[entry] = wp.uint8(touching)
         force = force + f
         torque = torque + t
         wp.atomic_sub(force_out, j, f)  # Newton's third law: the partner gets -f
@@ -397,7 +420,6 @@ def particle_contact_forces(
     torque = wp.vec3(0.0)
     energy = float(0.0)
     wall_contacts = int(0)
-    zero = wp.vec3(0.0)
 
     wall_count = wall_kind.shape[0]
     first = pair_first_in[i]
@@ -440,26 +462,18 @@ def particle_contact_forces(
         xi_in = wp.vec3(0.0)  # a new contact's spring starts from zero
         if touched != 0:
             xi_in = pair_displacement_out[entry]
-        if overlap > 0.0:
-            f, t, t_j, xi = resolve_contact(params, normal, overlap, radius_i, sphere_radius, effective_radius,
-                                               mass_i, relative_velocity, touched, xi_in, history_dt,
-                                               transition_weight)
-            force = force + f
-            torque = torque + t
-            if compute_totals != 0:
-                energy = energy + contact_spring_energy(params, effective_radius, overlap, xi)
-            wall_contacts = wall_contacts + 1
-            if store_history != 0:
-                pair_displacement_out[entry] = xi
-                pair_touching_out[entry] = wp.uint8(1)
-        elif touched != 0:  # touched at the previous evaluation, open now: it broke within the step
-            f, t, t_j = exit_correction(params, normal, overlap, radius_i, sphere_radius, effective_radius, mass_i,
-                                        relative_velocity, xi_in, history_dt, transition_weight)
-            force = force + f
-            torque = torque + t
-            if store_history != 0:
-                pair_displacement_out[entry] = zero
-                pair_touching_out[entry] = wp.uint8(0)
+        if overlap <= 0.0 and touched == 0:
+            continue
+        f, t, t_j, xi, touching, e = listed_contact(params, normal, overlap, radius_i, sphere_radius,
+                                                    effective_radius, mass_i, relative_velocity, touched, xi_in,
+                                                    history_dt, transition_weight, compute_totals)
+        force = force + f
+        torque = torque + t
+        energy = energy + e
+        wall_contacts = wall_contacts + touching
+        if store_history != 0:
+            pair_displacement_out[entry] = xi
+            pair_touching_out[entry] = wp.uint8(touching)
 
     force, torque, energy, particle_contacts = add_pair_row(
         particle_radius, particle_mass, particle_material, material_count, pair_parameters, pair_key_in, position_in,
@@ -587,7 +601,6 @@ def analytic_wall_contact_forces(
     torque = wp.vec3(0.0)
     energy = float(0.0)
     wall_contacts = int(0)
-    zero = wp.vec3(0.0)
     for descending in range(wall_count):
         w = wall_count - 1 - descending
         kind = wall_kind[w]
@@ -611,25 +624,16 @@ def analytic_wall_contact_forces(
         xi_in = wp.vec3(0.0)
         if touched != 0:
             xi_in = wall_displacement_out[row, i]
-        if overlap > 0.0:
-            f, t, t_j, xi = resolve_contact(params, normal, overlap, radius_i, 0.0, radius_i, mass_i,
-                                               relative_velocity, touched, xi_in, history_dt, transition_weight)
-            force = force + f
-            torque = torque + t
-            if compute_totals != 0:
-                energy = energy + contact_spring_energy(params, radius_i, overlap, xi)
-            wall_contacts = wall_contacts + 1
-            if store_history != 0:
-                wall_displacement_out[row, i] = xi
-                wall_touching_out[row, i] = wp.uint8(1)
-        elif touched != 0:
-            f, t, t_j = exit_correction(params, normal, overlap, radius_i, 0.0, radius_i, mass_i, relative_velocity,
-                                        xi_in, history_dt, transition_weight)
-            force = force + f
-            torque = torque + t
-            if store_history != 0:
-                wall_displacement_out[row, i] = zero
-                wall_touching_out[row, i] = wp.uint8(0)
+        f, t, t_j, xi, touching, e = listed_contact(params, normal, overlap, radius_i, 0.0, radius_i, mass_i,
+                                                    relative_velocity, touched, xi_in, history_dt, transition_weight,
+                                                    compute_totals)
+        force = force + f
+        torque = torque + t
+        energy = energy + e
+        wall_contacts = wall_contacts + touching
+        if store_history != 0:
+            wall_displacement_out[row, i] = xi
+            wall_touching_out[row, i] = wp.uint8(touching)
 
     wp.atomic_add(force_out, i, force)
     wp.atomic_add(torque_out, i, torque)
