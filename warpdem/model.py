@@ -30,7 +30,11 @@ line the surface of their box, so most of its cells stay empty: the particles' c
 reference drum (0.2 wall spheres per grain) 9.2 bytes per grain of table, 4 gives 6.1. Its price
 is a few more aliased buckets for the list build's one query per grain: CPU, 20,002 grains,
 4.913 -> 4.944 ms per step (+0.6 %)."""
-MAX_GRID_CELLS = 2**31 - 1
+INDEX_LIMIT = 2**31 - 1
+"""Warp's kernels index with 32-bit integers: an array's length and each of its byte strides
+must stay below this (a 2D array's row stride wraps beyond it, silently misaddressing rows
+past the first)."""
+MAX_GRID_CELLS = INDEX_LIMIT
 """Warp's hash grid indexes its table with a 32-bit integer."""
 
 

@@ -17,7 +17,7 @@ from .errors import SimulationError
 from .kernels.neighbor_list import (analytic_walls_moved, bin_particles, begin_build, build_neighbors_serial, end_build,
                                     count_neighbors, fill_neighbors, mark_near_walls, neighbors_moved, reset_cells,
                                     sort_particles_serial, stash_contacts, store_wall_reference, wall_spheres_moved)
-from .model import Model, hash_grid_shape
+from .model import INDEX_LIMIT, Model, hash_grid_shape
 
 DEFAULT_SKIN_FRACTION = 0.2
 """Default skin as a fraction of the smallest particle radius (LAMMPS' granular examples use
@@ -31,10 +31,6 @@ packing 3): it grows when a rebuild needs more."""
 CELLS_PER_PARTICLE = 2.0
 """Buckets of the cell list per particle at most (4 bytes each); more only spread the buckets
 of a sparse box, and the list is built every ~10-30 steps."""
-INDEX_LIMIT = 2**31 - 1
-"""Warp's kernels index with 32-bit integers: an array's length and each of its byte strides
-must stay below this (a 2D array's row stride wraps beyond it, silently misaddressing rows
-past the first)."""
 GROWTH = 1.1
 """An overflowing array grows to this factor times what the failed build needed (and at least
 by this factor), so that a slowly filling bed does not regrow at every build."""
