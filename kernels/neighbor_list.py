@@ -151,7 +151,6 @@ def mark_near_walls(
     wall_touching_in: wp.array2d(dtype=wp.uint8),
     # scalars
     skin: float,
-    threads: int,
     # outputs
     wall_near_out: wp.array(dtype=wp.uint8),
     wall_reach_out: wp.array(dtype=float),
@@ -163,24 +162,24 @@ def mark_near_walls(
     Also the farthest particle from each wall's point (``wall_reach_out``, zeroed before)."""
     if rebuild_in[0] == 0:
         return
-    for i in range(wp.tid(), position_in.shape[0], threads):
-        x = position_in[i]
-        radius = particle_radius[i]
-        near = int(0)
-        for w in range(wall_kind.shape[0]):
-            kind = wall_kind[w]
-            if kind != WALL_PLANE and kind != WALL_CYLINDER:
-                continue
-            point = wall_point_in[w]
-            wp.atomic_max(wall_reach_out, w, wp.length(x - point))
-            row = wall_history_row[w]
-            if row >= NEAR_WALL_BITS:
-                continue
-            overlap, normal = analytic_wall_contact(kind, point, wall_direction_in[w], wall_radius[w], wall_side[w],
-                                                    x, radius)
-            if overlap > -skin or wall_touching_in[row, i] != wp.uint8(0):
-                near = near | (1 << row)
-        wall_near_out[i] = wp.uint8(near)
+    i = wp.tid()
+    x = position_in[i]
+    radius = particle_radius[i]
+    near = int(0)
+    for w in range(wall_kind.shape[0]):
+        kind = wall_kind[w]
+        if kind != WALL_PLANE and kind != WALL_CYLINDER:
+            continue
+        point = wall_point_in[w]
+        wp.atomic_max(wall_reach_out, w, wp.length(x - point))
+        row = wall_history_row[w]
+        if row >= NEAR_WALL_BITS:
+            continue
+        overlap, normal = analytic_wall_contact(kind, point, wall_direction_in[w], wall_radius[w], wall_side[w], x,
+                                                radius)
+        if overlap > -skin or wall_touching_in[row, i] != wp.uint8(0):
+            near = near | (1 << row)
+    wall_near_out[i] = wp.uint8(near)
 
 
 @wp.kernel
@@ -250,16 +249,13 @@ def halt_for_entries(status: wp.array(dtype=wp.int32), required: int, particle: 
 def reset_cells(
     # inputs
     rebuild_in: wp.array(dtype=wp.int32),
-    # scalars
-    threads: int,
     # outputs
     cell_head_out: wp.array(dtype=wp.int32),
 ):
     """Empty every bucket of the cell list."""
     if rebuild_in[0] == 0:
         return
-    for bucket in range(wp.tid(), cell_head_out.shape[0], threads):
-        cell_head_out[bucket] = -1
+    cell_head_out[wp.tid()] = -1
 
 
 @wp.kernel
@@ -272,7 +268,6 @@ def bin_particles(
     dims_x: int,
     dims_y: int,
     dims_z: int,
-    threads: int,
     # outputs
     cell_head_out: wp.array(dtype=wp.int32),
     cell_next_out: wp.array(dtype=wp.int32),
@@ -281,9 +276,9 @@ def bin_particles(
     the neighbour lists are sorted, so nothing downstream sees it)."""
     if rebuild_in[0] == 0:
         return
-    for i in range(wp.tid(), position_in.shape[0], threads):
-        bucket = position_bucket(position_in[i], inverse_cell_width, dims_x, dims_y, dims_z)
-        cell_next_out[i] = wp.atomic_exch(cell_head_out, bucket, i)
+    i = wp.tid()
+    bucket = position_bucket(position_in[i], inverse_cell_width, dims_x, dims_y, dims_z)
+    cell_next_out[i] = wp.atomic_exch(cell_head_out, bucket, i)
 
 
 @wp.kernel
@@ -611,8 +606,6 @@ def stash_contacts(
     pair_displacement_in: wp.array(dtype=wp.vec3),
     pair_touching_in: wp.array(dtype=wp.uint8),
     stash_kept_in: wp.array(dtype=wp.int32),
-    # scalars
-    threads: int,
     # outputs
     cursor_out: wp.array(dtype=wp.int32),
     stash_count_out: wp.array(dtype=wp.int32),
@@ -627,29 +620,29 @@ def stash_contacts(
     its own halt (HALT_STASH_OVERFLOW) so that every row adds to that total."""
     if rebuild_in[0] == 0:
         return
-    for i in range(wp.tid(), pair_count_in.shape[0], threads):
-        code = status_out[STATUS_HALT]
-        if (code != 0 and code != HALT_STASH_OVERFLOW) or stash_kept_in[0] != 0:
-            continue
-        first = pair_first_in[i]
-        end = first + pair_count_in[i]
-        touching = int(0)
-        for e in range(first, end):
-            if pair_touching_in[e] != wp.uint8(0):
-                touching = touching + 1
-        start = wp.atomic_add(cursor_out, 1, touching)
-        stash_first_out[i] = start
-        stash_count_out[i] = touching
-        if start + touching > stash_key_out.shape[0]:
-            wp.atomic_max(status_out, STATUS_REQUIRED_STASH, start + touching)
-            wp.atomic_max(status_out, STATUS_HALT, HALT_STASH_OVERFLOW)
-            continue
-        slot = start
-        for e in range(first, end):
-            if pair_touching_in[e] != wp.uint8(0):
-                stash_key_out[slot] = pair_key_in[e]
-                stash_displacement_out[slot] = pair_displacement_in[e]
-                slot = slot + 1
+    i = wp.tid()
+    code = status_out[STATUS_HALT]
+    if (code != 0 and code != HALT_STASH_OVERFLOW) or stash_kept_in[0] != 0:
+        return
+    first = pair_first_in[i]
+    end = first + pair_count_in[i]
+    touching = int(0)
+    for e in range(first, end):
+        if pair_touching_in[e] != wp.uint8(0):
+            touching = touching + 1
+    start = wp.atomic_add(cursor_out, 1, touching)
+    stash_first_out[i] = start
+    stash_count_out[i] = touching
+    if start + touching > stash_key_out.shape[0]:
+        wp.atomic_max(status_out, STATUS_REQUIRED_STASH, start + touching)
+        wp.atomic_max(status_out, STATUS_HALT, HALT_STASH_OVERFLOW)
+        return
+    slot = start
+    for e in range(first, end):
+        if pair_touching_in[e] != wp.uint8(0):
+            stash_key_out[slot] = pair_key_in[e]
+            stash_displacement_out[slot] = pair_displacement_in[e]
+            slot = slot + 1
 
 
 @wp.kernel
@@ -685,7 +678,6 @@ def count_neighbors(
     periodic_origin: wp.vec3,
     periodic_axis: wp.vec3,
     periodic_length: float,
-    threads: int,
     # outputs
     cursor_out: wp.array(dtype=wp.int32),
     pair_count_out: wp.array(dtype=wp.int32),
@@ -698,27 +690,27 @@ def count_neighbors(
     the total needed (every row still adds to it, as in ``stash_contacts``)."""
     if rebuild_in[0] == 0:
         return
-    for i in range(wp.tid(), position_in.shape[0], threads):
-        code = status_out[STATUS_HALT]
-        if code != 0 and code != HALT_NEIGHBOR_OVERFLOW:
-            continue
-        count = list_candidates(i, 0, 0, 0, particle_radius, wall_kind, wall_center_initial, wall_sphere_grid,
-                                wall_sphere_first, wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
-                                cell_head_in, cell_next_in, position_in, wall_center_in, wall_rotation_in,
-                                inverse_cell_width, dims_x, dims_y, dims_z, max_particle_radius, skin, periodic_origin,
-                                periodic_axis, periodic_length, LINKED_CELLS, pair_key_in)
-        for stashed in range(stash_first_in[i], stash_first_in[i] + stash_count_in[i]):
-            if not surely_listed(i, stash_key_in[stashed], particle_radius, wall_kind, wall_center_initial,
-                                 wall_sphere_position, wall_sphere_radius, wall_sphere_wall, wall_sphere_max_radius,
-                                 position_in, wall_center_in, wall_rotation_in, max_particle_radius, skin,
-                                 periodic_origin, periodic_axis, periodic_length):
-                count = count + 1  # room for a touching pair the search may not find
-        first = wp.atomic_add(cursor_out, 0, count)
-        if first + count > pair_key_in.shape[0]:
-            halt_for_entries(status_out, first + count, i)
-        pair_count_out[i] = count
-        pair_first_out[i] = first
-        reference_position_out[i] = position_in[i]
+    i = wp.tid()
+    code = status_out[STATUS_HALT]
+    if code != 0 and code != HALT_NEIGHBOR_OVERFLOW:
+        return
+    count = list_candidates(i, 0, 0, 0, particle_radius, wall_kind, wall_center_initial, wall_sphere_grid,
+                            wall_sphere_first, wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
+                            cell_head_in, cell_next_in, position_in, wall_center_in, wall_rotation_in,
+                            inverse_cell_width, dims_x, dims_y, dims_z, max_particle_radius, skin, periodic_origin,
+                            periodic_axis, periodic_length, LINKED_CELLS, pair_key_in)
+    for stashed in range(stash_first_in[i], stash_first_in[i] + stash_count_in[i]):
+        if not surely_listed(i, stash_key_in[stashed], particle_radius, wall_kind, wall_center_initial,
+                             wall_sphere_position, wall_sphere_radius, wall_sphere_wall, wall_sphere_max_radius,
+                             position_in, wall_center_in, wall_rotation_in, max_particle_radius, skin,
+                             periodic_origin, periodic_axis, periodic_length):
+            count = count + 1  # room for a touching pair the search may not find
+    first = wp.atomic_add(cursor_out, 0, count)
+    if first + count > pair_key_in.shape[0]:
+        halt_for_entries(status_out, first + count, i)
+    pair_count_out[i] = count
+    pair_first_out[i] = first
+    reference_position_out[i] = position_in[i]
 
 
 @wp.kernel
@@ -755,7 +747,6 @@ def fill_neighbors(
     periodic_origin: wp.vec3,
     periodic_axis: wp.vec3,
     periodic_length: float,
-    threads: int,
     # outputs (``pair_count_out`` holds the room ``count_neighbors`` gave each row on entry)
     pair_count_out: wp.array(dtype=wp.int32),
     pair_key_out: wp.array(dtype=wp.int32),
@@ -767,19 +758,19 @@ def fill_neighbors(
     (``complete_row``)."""
     if rebuild_in[0] == 0:
         return
-    for i in range(wp.tid(), position_in.shape[0], threads):
-        if run_halted(status_out):
-            continue
-        first = pair_first_in[i]
-        room = pair_count_out[i]
-        count = list_candidates(i, 1, first, room, particle_radius, wall_kind, wall_center_initial, wall_sphere_grid,
-                                wall_sphere_first, wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
-                                cell_head_in, cell_next_in, position_in, wall_center_in, wall_rotation_in,
-                                inverse_cell_width, dims_x, dims_y, dims_z, max_particle_radius, skin, periodic_origin,
-                                periodic_axis, periodic_length, LINKED_CELLS, pair_key_out)
-        count = complete_row(first, room, count, stash_first_in[i], stash_count_in[i], stash_key_in,
-                             stash_displacement_in, pair_key_out, pair_displacement_out, pair_touching_out)
-        pair_count_out[i] = wp.min(count, room)
+    i = wp.tid()
+    if run_halted(status_out):
+        return
+    first = pair_first_in[i]
+    room = pair_count_out[i]
+    count = list_candidates(i, 1, first, room, particle_radius, wall_kind, wall_center_initial, wall_sphere_grid,
+                            wall_sphere_first, wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
+                            cell_head_in, cell_next_in, position_in, wall_center_in, wall_rotation_in,
+                            inverse_cell_width, dims_x, dims_y, dims_z, max_particle_radius, skin, periodic_origin,
+                            periodic_axis, periodic_length, LINKED_CELLS, pair_key_out)
+    count = complete_row(first, room, count, stash_first_in[i], stash_count_in[i], stash_key_in,
+                         stash_displacement_in, pair_key_out, pair_displacement_out, pair_touching_out)
+    pair_count_out[i] = wp.min(count, room)
 
 
 @wp.kernel

@@ -142,33 +142,26 @@ def test_skin_changes_nothing_bitwise_in_a_turning_drum_of_wall_spheres():
         assert np.array_equal(getattr(every_step.state, name).numpy(), getattr(rare.state, name).numpy()), name
 
 
-def test_serial_parallel_gated_and_strided_builds_give_the_same_rows_and_results():
+def test_serial_parallel_and_gated_builds_give_the_same_rows_and_results():
     # The CPU builds its lists with one thread (cells sorted, one search per row) inside
     # wp.capture_if's branch, CUDA with a linked cell list and two passes whose kernels run every
-    # step and return at once while the rebuild flag is down (gated_build), each thread striding
-    # over rows tid, tid + threads, ... (build_threads: a GPU's resident threads). Forced onto the
-    # CPU, the parallel build, in the branch, gated, and gated with 3 threads striding over all
-    # rows and buckets, must give the same rows (same keys, same order), the same number of builds
-    # and so the same bits, periodic images and a wall included.
+    # step and return at once while the rebuild flag is down (gated_build). Forced onto the CPU,
+    # the parallel build, in the branch and gated, must give the same rows (same keys, same
+    # order), the same number of builds and so the same bits, periodic images and a wall included.
     model = periodic_column()
-    serial, parallel, gated, strided = (Simulation(model) for _ in range(4))
+    serial, parallel, gated = Simulation(model), Simulation(model), Simulation(model)
     assert serial.neighbors.serial_build and not serial.neighbors.gated_build
     parallel.neighbors.serial_build = False
     gated.neighbors.serial_build, gated.neighbors.gated_build = False, True
-    strided.neighbors.serial_build, strided.neighbors.gated_build, strided.neighbors.build_threads = False, True, 3
-    assert model.particle_count > 10 * strided.neighbors.build_threads  # every thread takes several rows
-    sims = (serial, parallel, gated, strided)
     for _ in range(6):
-        for sim in sims:
+        for sim in (serial, parallel, gated):
             sim.step(50)
-        assert rows(serial.neighbors) == rows(parallel.neighbors) == rows(gated.neighbors) == rows(strided.neighbors)
-        near = serial.neighbors.wall_near.numpy()
-        assert all(np.array_equal(near, sim.neighbors.wall_near.numpy()) for sim in sims)
-    builds = [int(sim.neighbors.builds.numpy()[0]) for sim in sims]
-    assert builds[0] == builds[1] == builds[2] == builds[3] > 3, builds
+        assert rows(serial.neighbors) == rows(parallel.neighbors) == rows(gated.neighbors)
+    builds = [int(sim.neighbors.builds.numpy()[0]) for sim in (serial, parallel, gated)]
+    assert builds[0] == builds[1] == builds[2] > 3, builds
     for name in ("position", "velocity", "angular_velocity"):
-        for sim in sims[1:]:
-            assert np.array_equal(getattr(serial.state, name).numpy(), getattr(sim.state, name).numpy()), name
+        assert np.array_equal(getattr(serial.state, name).numpy(), getattr(parallel.state, name).numpy()), name
+        assert np.array_equal(getattr(serial.state, name).numpy(), getattr(gated.state, name).numpy()), name
 
 
 def test_wall_near_marks_the_grains_within_the_skin_of_each_analytic_wall():

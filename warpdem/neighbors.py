@@ -35,18 +35,6 @@ GROWTH = 1.1
 """An overflowing array grows to this factor times what the failed build needed (and at least
 by this factor), so that a slowly filling bed does not regrow at every build."""
 
-THREADS_PER_SM = 2048
-"""Threads one SM holds at once (compute capability 7.0-9.0 except 8.6 and 8.9, which hold
-1536: there the striding build kernels launch a third more threads than fit, which costs nothing)."""
-
-
-def resident_threads(device: "wp.Device") -> int:
-    """Threads a striding build kernel launches at most: the GPU's SMs full, or on the CPU one
-    thread per row."""
-    if device.is_cpu or not getattr(device, "sm_count", 0):
-        return INDEX_LIMIT
-    return int(device.sm_count) * THREADS_PER_SM
-
 
 def default_entries_per_particle(model: Model, skin: float) -> float:
     """Pair-list entries per particle at the start: the candidates a grain of a randomly close
@@ -149,13 +137,7 @@ class NeighborList:
         is down (CUDA), instead of inside ``wp.capture_if``'s branch (the CPU, whose serial
         build has no gate). On an H100 each conditional node of a step's graph cost about
         0.1 ms per step (the 1M drum: 0.814 ms per step with two per step, 0.728 with one);
-        the gated kernels that return at once cost a few microseconds each (``build_threads``)."""
-        self.build_threads = resident_threads(model.device)
-        """The most threads a build kernel over the particles (or the cells) launches; each
-        thread strides over rows ``tid, tid + threads, ...``. CUDA: the threads its SMs hold at
-        once, so that a step whose flag is down pays for about one wave of threads that return,
-        not one thread per particle (at 20M particles, six launches of one thread per particle
-        cost about 2 % of the step; measured on an H100). The CPU, one after another: one per row."""
+        the gated kernels that return at once cost a few microseconds each."""
         self.allocations = 0
         """How many times the entries or the stash were (re)allocated: captured graphs of steps
         hold these arrays' addresses, so a graph recorded before the last allocation is stale."""
@@ -285,9 +267,9 @@ class NeighborList:
         gate = self.rebuild
         wp.launch(begin_build, max(self.cursor.shape[0], self.wall_reach.shape[0]), inputs=[gate],
                   outputs=[self.cursor, self.wall_reach], device=m.device)
-        wp.launch(stash_contacts, self._threads(n),
+        wp.launch(stash_contacts, n,
                   inputs=[gate, self.pair_count, self.pair_first, self.pair_key, self.pair_displacement,
-                          self.pair_touching, self.stash_kept, self._threads(n)],
+                          self.pair_touching, self.stash_kept],
                   outputs=[self.cursor, self.stash_count, self.stash_first, self.stash_key, self.stash_displacement,
                            status], device=m.device)
         cells_and_poses = [self.cell_head, self.cell_next, position, wall_center, wall_rotation]
@@ -302,24 +284,21 @@ class NeighborList:
                       outputs=[self.cursor, self.pair_count, self.pair_first, self.pair_key, self.pair_displacement,
                                self.pair_touching, self.reference_position, status], device=m.device)
         else:
-            buckets = self.cell_head.shape[0]
-            wp.launch(reset_cells, self._threads(buckets), inputs=[gate, self._threads(buckets)],
-                      outputs=[self.cell_head], device=m.device)
-            wp.launch(bin_particles, self._threads(n), inputs=[gate, position, *cells, self._threads(n)],
-                      outputs=[self.cell_head, self.cell_next], device=m.device)
-            wp.launch(count_neighbors, self._threads(n),
-                      inputs=[*geometry, gate, *cells_and_poses, *stash, self.pair_key, *search, self._threads(n)],
+            wp.launch(reset_cells, self.cell_head.shape[0], inputs=[gate], outputs=[self.cell_head], device=m.device)
+            wp.launch(bin_particles, n, inputs=[gate, position, *cells], outputs=[self.cell_head, self.cell_next],
+                      device=m.device)
+            wp.launch(count_neighbors, n, inputs=[*geometry, gate, *cells_and_poses, *stash, self.pair_key, *search],
                       outputs=[self.cursor, self.pair_count, self.pair_first, self.reference_position, status],
                       device=m.device)
-            wp.launch(fill_neighbors, self._threads(n),
+            wp.launch(fill_neighbors, n,
                       inputs=[*geometry, gate, *cells_and_poses, self.pair_first, *stash, self.stash_displacement,
-                              *search, self._threads(n)],
+                              *search],
                       outputs=[self.pair_count, self.pair_key, self.pair_displacement, self.pair_touching, status],
                       device=m.device)
         if self.wall_displacement.shape[0]:
-            wp.launch(mark_near_walls, self._threads(n),
+            wp.launch(mark_near_walls, n,
                       inputs=[m.particle_radius, m.wall_kind, m.wall_radius, m.wall_side, self.wall_history_row, gate,
-                              position, wall_point, wall_direction, self.wall_touching, self.skin, self._threads(n)],
+                              position, wall_point, wall_direction, self.wall_touching, self.skin],
                       outputs=[self.wall_near, self.wall_reach], device=m.device)
         if m.wall_count:
             wp.launch(store_wall_reference, m.wall_count,
@@ -327,10 +306,6 @@ class NeighborList:
                       outputs=[self.reference_wall_center, self.reference_wall_rotation, self.reference_wall_point,
                                self.reference_wall_direction], device=m.device)
         wp.launch(end_build, 1, outputs=[self.rebuild, self.stash_kept, self.builds], device=m.device)
-
-    def _threads(self, rows: int) -> int:
-        """Threads of a striding build kernel over ``rows`` rows (at least 1: Warp launches none for 0)."""
-        return max(1, min(rows, self.build_threads))
 
     # --- host views ------------------------------------------------------------------------------
     def contacts(self, particle: int) -> dict[int, np.ndarray]:
