@@ -4,6 +4,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,6 +41,24 @@ def test_scaling_tool_tiles_a_settled_slice(tmp_path):
     # copies' rounding differs a little: 5 %)
     a, b = points[0]["contacts_per_particle"], points[1]["contacts_per_particle"]
     assert a > 0 and abs(b - a) < 0.05 * a, (a, b)
+
+
+def test_scrambled_slice_permutes_every_grain_array_alike():
+    import scaling
+
+    rng = np.random.default_rng(1)
+    n = 50
+    tile = dict(position=rng.normal(size=(n, 3)), velocity=rng.normal(size=(n, 3)),
+                angular_velocity=rng.normal(size=(n, 3)), orientation=rng.normal(size=(n, 4)),
+                radius=rng.uniform(1, 2, n), id=np.arange(n), material=rng.integers(0, 2, n), length=0.01,
+                wall_sphere_positions=rng.normal(size=(n, 3)), wall_sphere_radii=rng.uniform(1, 2, n))
+    out = scaling.scrambled(tile)
+    order = out["id"]
+    assert sorted(order) == list(range(n)) and not np.array_equal(order, np.arange(n))
+    for key in ("position", "velocity", "angular_velocity", "orientation", "radius", "material"):
+        assert np.array_equal(out[key], tile[key][order]), key
+    # the wall is not the grains': it keeps its order even where it has as many spheres
+    assert out["wall_sphere_positions"] is tile["wall_sphere_positions"] and out["length"] == 0.01
 
 
 def test_memory_report_adds_up():

@@ -7,6 +7,8 @@ With ``--tile L0`` (a periodic drum; its length, set or varied, a multiple of L0
 and settled once, and every point is that settled bed repeated along the axis (its length rounded
 to a whole number of slices): a dense, representative bed at any size without settling each.
 Springs start from zero in the copies; the drum then turns during the warm-up and timed steps.
+``--scramble`` shuffles the slice's grains before repeating it: neighbours then sit far apart in
+memory, as after a long run's mixing, against the grid order a fresh build keeps.
 
 For each point: build the scene with that override, step ``--warmup`` steps (compilation, CUDA
 graph capture, the bed's first motion) untimed, synchronise the device, then time ``--steps``
@@ -70,6 +72,13 @@ def settled_tile(scene_path, overrides, length: float, device: str | None) -> di
     wall = scene.builder.walls[scene.drum.drum_wall]
     tile["wall_sphere_positions"], tile["wall_sphere_radii"] = wall.sphere_positions, wall.sphere_radii
     return tile
+
+
+def scrambled(tile: dict, seed: int = 0) -> dict:
+    """The slice with its grains in a random order (every per-grain array permuted alike)."""
+    order = np.random.default_rng(seed).permutation(tile["position"].shape[0])
+    per_grain = ("position", "velocity", "angular_velocity", "orientation", "radius", "id", "material")
+    return {key: value[order] if key in per_grain else value for key, value in tile.items()}
 
 
 def tile_particles(scene, tile: dict) -> None:
@@ -183,6 +192,9 @@ def main(argv=None) -> int:
     parser.add_argument("--settle", action="store_true")
     parser.add_argument("--tile", type=float, default=None, metavar="L0",
                         help="settle one periodic drum slice of length L0 (m) and repeat it to each drum.length")
+    parser.add_argument("--scramble", action="store_true",
+                        help="with --tile: shuffle the slice's grains before repeating it, the order a long run's "
+                             "mixing leaves (neighbours far apart in memory) instead of the build's grid order")
     parser.add_argument("--out", default="runs/scaling")
     args = parser.parse_args(argv)
     key, _, values = args.vary.partition("=")
@@ -200,6 +212,11 @@ def main(argv=None) -> int:
             print(f"scaling: {error}", file=sys.stderr)
             return 2
         print(f"    {tile['position'].shape[0]} grains per slice", file=sys.stderr, flush=True)
+        if args.scramble:
+            tile = scrambled(tile)
+    elif args.scramble:
+        print("scaling: --scramble needs --tile", file=sys.stderr)
+        return 2
     for k, value in enumerate(values.split(",")):
         label = f"{key}={value}"
         print(f"[{k + 1}/{len(values.split(','))}] {label} ...", file=sys.stderr, flush=True)
@@ -219,7 +236,7 @@ def main(argv=None) -> int:
     write_csv(out / "scaling.csv", COLUMNS, rows)
     exponent = plot(out / "scaling.png", rows)
     write_json(out / "scaling.json", dict(scene=args.scene, vary=args.vary, overrides=args.overrides, warmup=args.warmup,
-                                          steps=args.steps, tile=args.tile, fitted_exponent=exponent, points=rows))
+                                          steps=args.steps, tile=args.tile, scramble=args.scramble, fitted_exponent=exponent, points=rows))
     print(f"fitted exponent of time per step: {exponent:.3f}; outputs in {out}", file=sys.stderr)
     return 0
 
