@@ -150,10 +150,9 @@ class Simulation:
     def _launch_step(self, first: bool) -> None:
         """Launch one step. No sync. Only the ``first`` step of a run of launches (or of a
         graph) asks for the predictor (under the device's stale flag): the later ones find the
-        prediction the corrector before them wrote. (With the conditional in every step, an
-        H100's graph step of the 1M-grain drum spent 0.14 ms beyond its kernels' 0.68 ms, against
-        0.07 ms before the predictor went under the flag; one conditional per graph is not yet
-        timed on a GPU. On the CPU it makes no difference.)"""
+        prediction the corrector before them wrote. (With the predictor's conditional in every
+        step, an H100's graph step took 0.330 ms at 10k grains and 0.814 ms at 1M; with one per
+        graph 0.216 and 0.728. On the CPU it makes no difference.)"""
         state, evaluation, dt = self.state, self.evaluation, self.dt
         if first:
             self.integrator.predict(state, evaluation, dt, self.status)
