@@ -338,6 +338,8 @@ def add_pair_row(
         xi_in = wp.vec3(0.0)  # a new contact's spring starts from zero
         if touched != 0:
             xi_in = pair_displacement_out[entry]
+        # A distance rounded up to the reach. (Tested here rather than right after the overlap,
+        # as the analytic walls do: there, CPU steps measured 0.3-0.6 % slower, same bits.)
         if overlap <= 0.0 and touched == 0:
             continue
         f, t, t_j, xi, touching, e = listed_contact(params, normal, overlap, radius_i, radius_j, effective_radius,

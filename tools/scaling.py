@@ -233,10 +233,10 @@ def main(argv=None) -> int:
               f"{row['particle_steps_per_second']:.3g} particle-steps/s, {row['bytes_per_particle']:.0f} B/particle, "
               f"{row['steps_per_list_build']:.1f} steps per list build, fastest grain {row['max_speed']:.3g} m/s",
               file=sys.stderr, flush=True)
-    write_csv(out / "scaling.csv", COLUMNS, rows)
     exponent = plot(out / "scaling.png", rows)
     write_json(out / "scaling.json", dict(scene=args.scene, vary=args.vary, overrides=args.overrides, warmup=args.warmup,
-                                          steps=args.steps, tile=args.tile, scramble=args.scramble, fitted_exponent=exponent, points=rows))
+                                          steps=args.steps, tile=args.tile, scramble=args.scramble,
+                                          fitted_exponent=exponent, points=rows))
     print(f"fitted exponent of time per step: {exponent:.3f}; outputs in {out}", file=sys.stderr)
     return 0
 

@@ -92,16 +92,10 @@ class ContactForces:
             wp.launch(particle_contact_forces_without_wall_spheres, m.particle_count,
                       inputs=[*particles, *pair_arrays, *scalars], outputs=pair_outputs, device=m.device)
         if lists.wall_displacement.shape[0]:  # planes or cylinders
-            wp.launch(
-                analytic_wall_contact_forces,
-                m.particle_count,
-                inputs=[
-                    m.particle_radius, m.particle_mass, m.particle_material, m.material_count,
-                    m.pair_parameters, m.wall_kind, m.wall_material, m.wall_radius, m.wall_side,
-                    lists.wall_history_row, lists.wall_near, position, velocity, angular_velocity,
-                    self.wall_center, self.wall_point, self.wall_direction, state.wall_velocity,
-                    state.wall_angular_velocity, *flags,
-                ],
-                outputs=[lists.wall_displacement, lists.wall_touching, self.force, self.torque, totals_out, status],
-                device=m.device,
-            )
+            wp.launch(analytic_wall_contact_forces, m.particle_count,
+                      inputs=[*particles, m.wall_kind, m.wall_material, m.wall_radius, m.wall_side,
+                              lists.wall_history_row, lists.wall_near, position, velocity, angular_velocity,
+                              self.wall_center, self.wall_point, self.wall_direction, state.wall_velocity,
+                              state.wall_angular_velocity, *flags],
+                      outputs=[lists.wall_displacement, lists.wall_touching, self.force, self.torque, totals_out,
+                               status], device=m.device)
