@@ -15,6 +15,9 @@ Stages of one time step, in order (see ``warpdem.simulation``):
    next step's prediction.
 6. ``clock``           - simulated time and step counter, kept on the device.
 
+Between runs of steps, every ``sort_interval`` steps: ``reorder`` - the particles reordered by
+grid cell, the contact history re-keyed (``warpdem.reorder``).
+
 Every kernel lists its arguments in a fixed order: model arrays, inputs (``_in``), scalars,
 outputs (``_out``). Every kernel returns at once when the device-side status says the run
 halted (see ``status``), so a frame of substeps can run as one CUDA graph and be checked once.

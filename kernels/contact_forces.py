@@ -10,7 +10,9 @@ a wall.
 Contact keys (stable across list rebuilds; the list and this stage meet contacts in ascending
 key order):
 
-    key >= 0                      the partner particle's stable id (``Model.particle_id``)
+    key >= 0                      the partner particle's index (a reorder by cell re-keys the
+                                  history, ``kernels/reorder.py``; the host's views map indices
+                                  to stable ids, ``Model.particle_order``)
     key = -(1 + w)                analytic wall w (plane or cylinder)
     key = -(1 + wall_count + s)   wall sphere s (global index over all sphere walls)
 
@@ -316,7 +318,7 @@ def add_pair_row(
     energy = energy_in
     particle_contacts = int(0)
     for entry in range(first_particle, end):
-        j = pair_key_in[entry]  # stable ids are the particles' indices (Model.particle_id)
+        j = pair_key_in[entry]  # (a particle's key is its index)
         touched = int(pair_touching_out[entry])
         separation = x_i - position_in[j]
         separation = minimum_image(separation, periodic_axis, periodic_length)

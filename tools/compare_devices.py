@@ -69,8 +69,8 @@ def run(builder: SceneBuilder, device: str, checkpoints: list[int]) -> dict:
         seconds += time.perf_counter() - start
         done = target
         totals = sim.measure()
-        out[target] = dict(position=sim.state.position.numpy().astype(np.float64),
-                           velocity=sim.state.velocity.numpy().astype(np.float64),
+        out[target] = dict(position=sim.particle_array("position").astype(np.float64),  # (by id: each device
+                           velocity=sim.particle_array("velocity").astype(np.float64),  # may reorder its own way)
                            kinetic=totals.kinetic_total, contacts=totals.contacts, seconds=seconds)
     out["device"] = describe_device(sim.device)
     out["dt"] = sim.dt

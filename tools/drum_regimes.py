@@ -74,7 +74,7 @@ def run_point(scene_path, overrides, tile, froude: float, args, log) -> tuple[di
     started = time.perf_counter()
     sim.step(max(1, int(round(max(spin_up, 0.2) / sim.dt))))
     every = max(1, int(round(window / args.samples / sim.dt)))
-    radii = sim.model.particle_radius.numpy()
+    radii = sim.model.initial["radius"]  # (stable-id order, as particle_state)
     snapshots, last = [], None
     for _ in range(args.samples):
         sim.step(every)

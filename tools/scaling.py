@@ -8,16 +8,19 @@ and settled once, and every point is that settled bed repeated along the axis (i
 to a whole number of slices): a dense, representative bed at any size without settling each.
 Springs start from zero in the copies; the drum then turns during the warm-up and timed steps.
 ``--scramble`` shuffles the slice's grains before repeating it: neighbours then sit far apart in
-memory, as after a long run's mixing, against the grid order a fresh build keeps.
+memory, as after a long run's mixing, against the grid order a fresh build keeps (with the
+default ``simulation.sort_interval`` the first step reorders them by cell: ``--set
+simulation.sort_interval=0`` keeps the mixed order).
 
 For each point: build the scene with that override, step ``--warmup`` steps (compilation, CUDA
 graph capture, the bed's first motion) untimed, synchronise the device, then time ``--steps``
 steps and synchronise again. With ``--settle`` a staged scene first runs its settle stage and the
 drum turns during the timed steps (representative contacts; slower to set up). Records per point:
 particles, contacts per particle, steps, seconds per step, particle-steps per second, the device
-arrays' bytes (total and per particle, ``Simulation.memory_report``) and, on CUDA, the memory
-pool's peak. Writes scaling.csv, scaling.json and scaling.png (time per step against N with the
-fitted exponent, and throughput against N; log-log). Progress goes to stderr.
+arrays' bytes (total and per particle, ``Simulation.memory_report``), on CUDA the memory
+pool's peak, and the seconds of one reorder by cell (``Simulation.reorder``, after the rest).
+Writes scaling.csv, scaling.json and scaling.png (time per step against N with the fitted
+exponent, and throughput against N; log-log). Progress goes to stderr.
 """
 
 from __future__ import annotations
@@ -43,7 +46,8 @@ from timing import timed_steps  # noqa: E402
 
 COLUMNS = ("label", "device", "particles", "contacts_per_particle", "steps", "seconds_per_step",
            "particle_steps_per_second", "bytes_total", "bytes_per_particle", "peak_pool_bytes", "neighbor_skin",
-           "steps_per_list_build", "max_speed", "mean_speed")
+           "steps_per_list_build", "max_speed", "mean_speed", "sort_interval", "sort_curve",
+           "seconds_per_reorder")
 
 
 def settle(scene, sim) -> None:
@@ -130,13 +134,15 @@ def _progress(start: float, what: str) -> None:
 
 
 def measure(scene_path, overrides, warmup: int, steps: int, settle_first: bool, device: str | None,
-            tile: dict | None = None) -> dict:
+            tile: dict | None = None, sort_curve: str | None = None) -> dict:
     start = time.perf_counter()
     scene = load_scene(scene_path, overrides) if tile is None else load_tiled(scene_path, overrides, tile)
     # A settled bed overlaps by its contacts' deflections; the slice passed the check when built.
     model = scene.builder.finalize(device or scene.settings.device, check_overlaps=tile is None)
     _progress(start, f"{model.particle_count} particles on {model.device}")
     sim = simulation_for(scene, model)
+    if sort_curve:
+        sim.sorter.curve = sort_curve
     _progress(start, f"simulation ready: {sim.memory_report()['total'] / 1e6:.1f} MB on the device")
     if settle_first and tile is None:
         settle(scene, sim)
@@ -150,6 +156,7 @@ def measure(scene_path, overrides, warmup: int, steps: int, settle_first: bool, 
     builds = int(sim.neighbors.builds.numpy()[0]) - builds
     speed = np.linalg.norm(sim.state.velocity.numpy(), axis=1)
     totals = sim.measure()
+    reorder = time_reorder(sim)
     memory = sim.memory_report()
     peak = wp.get_mempool_used_mem_high(sim.device) if sim.device.is_cuda and wp.is_mempool_enabled(sim.device) else 0
     n = model.particle_count
@@ -157,7 +164,20 @@ def measure(scene_path, overrides, warmup: int, steps: int, settle_first: bool, 
                 steps=steps, seconds_per_step=seconds / steps, particle_steps_per_second=n * steps / seconds,
                 bytes_total=memory["total"], bytes_per_particle=memory["bytes_per_particle"], peak_pool_bytes=peak,
                 neighbor_skin=sim.neighbors.skin, steps_per_list_build=steps / max(builds, 1),
-                max_speed=float(speed.max()), mean_speed=float(speed.mean()), memory=memory)
+                max_speed=float(speed.max()), mean_speed=float(speed.mean()), sort_interval=sim.sort_interval,
+                sort_curve=sim.sorter.curve, seconds_per_reorder=reorder, memory=memory)
+
+
+def time_reorder(sim) -> float:
+    """Wall seconds of one reorder by cell (``Simulation.reorder``, after one untimed that
+    compiles its kernels), the device synchronised before and after: its cost per step is this
+    over ``sort_interval`` steps. (After the timed steps: it changes only the order.)"""
+    sim.reorder()
+    wp.synchronize_device(sim.device)
+    start = time.perf_counter()
+    sim.reorder()
+    wp.synchronize_device(sim.device)
+    return time.perf_counter() - start
 
 
 def plot(path, rows) -> float:
@@ -195,6 +215,9 @@ def main(argv=None) -> int:
     parser.add_argument("--scramble", action="store_true",
                         help="with --tile: shuffle the slice's grains before repeating it, the order a long run's "
                              "mixing leaves (neighbours far apart in memory) instead of the build's grid order")
+    parser.add_argument("--sort-curve", choices=("morton", "rows"), default=None,
+                        help="the order of the cells a reorder by cell (simulation.sort_interval) puts the grains "
+                             "in (default: the Simulation's, morton)")
     parser.add_argument("--out", default="runs/scaling")
     args = parser.parse_args(argv)
     key, _, values = args.vary.partition("=")
@@ -221,7 +244,8 @@ def main(argv=None) -> int:
         label = f"{key}={value}"
         print(f"[{k + 1}/{len(values.split(','))}] {label} ...", file=sys.stderr, flush=True)
         try:
-            row = measure(args.scene, [*args.overrides, label], args.warmup, args.steps, args.settle, args.device, tile)
+            row = measure(args.scene, [*args.overrides, label], args.warmup, args.steps, args.settle, args.device, tile,
+                          args.sort_curve)
         except WarpdemError as error:
             print(f"scaling: {label}: {error}", file=sys.stderr)
             return 2

@@ -9,7 +9,9 @@ Contents (format "warpdem-checkpoint", version CHECKPOINT_VERSION):
 * ``state.<name>``: every array of the :class:`~warpdem.state.State` (positions, velocities,
   orientations, Gear rows, float64 time and step, the walls' motion segments);
 * ``lists.<name>``: the neighbour lists with the contacts' tangential springs and touching flags
-  (``NeighborList.arrays``; keys are stable ids, so they restore onto any device);
+  (``NeighborList.arrays``; they restore onto any device);
+* ``model.particle_order``: the stable id of the particle at each index of the arrays above
+  (the order a reorder by cell left them in: ``warpdem.reorder``), restored with them;
 * ``frames.*``: the trajectory frames recorded so far (for the USD written at the end).
 
 Written atomically (``warpdem.io.write_atomic``). A checkpoint from another version is refused
@@ -29,7 +31,9 @@ from .errors import SceneError
 from .io import write_atomic
 
 CHECKPOINT_FORMAT = "warpdem-checkpoint"
-CHECKPOINT_VERSION = 2
+CHECKPOINT_VERSION = 3
+READABLE_VERSIONS = (2, 3)
+"""Version 2 is version 3 without ``model.particle_order`` (its particles are in build order)."""
 
 
 def save_checkpoint(path, simulation, meta: dict, frames: dict | None = None) -> None:
@@ -37,11 +41,13 @@ def save_checkpoint(path, simulation, meta: dict, frames: dict | None = None) ->
 
     arrays = {f"state.{name}": array.numpy() for name, array in simulation.state.arrays().items()}
     arrays.update({f"lists.{name}": array.numpy() for name, array in simulation.neighbors.arrays().items()})
+    arrays["model.particle_order"] = simulation.model.particle_order.copy()
     for key, value in (frames or {}).items():
         arrays[f"frames.{key}"] = np.asarray(value)
     header = dict(meta, format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION, warpdem_version=__version__,
                   warp_version=wp.config.version, step_count=simulation.step_count,
-                  capacity_growths=[list(g) for g in simulation.capacity_growths])
+                  capacity_growths=[list(g) for g in simulation.capacity_growths],
+                  reorders=simulation.sorter.reorders)
     arrays["meta"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
@@ -60,15 +66,24 @@ def load_checkpoint(path) -> tuple[dict, dict]:
         raise SceneError("not a warpdem checkpoint (unreadable or damaged)", file=str(path)) from None
     if meta.get("format") != CHECKPOINT_FORMAT:
         raise SceneError("not a warpdem checkpoint", file=str(path))
-    if meta.get("version") != CHECKPOINT_VERSION:
+    if meta.get("version") not in READABLE_VERSIONS:
         raise SceneError(f"checkpoint format version {meta.get('version')} is not supported by this warpdem "
-                         f"(reads version {CHECKPOINT_VERSION})", file=str(path))
+                         f"(reads versions {', '.join(map(str, READABLE_VERSIONS))})", file=str(path))
     arrays = {key: data[key] for key in data.files if key != "meta"}
     return meta, arrays
 
 
 def restore(simulation, meta: dict, arrays: dict) -> None:
-    """Put a checkpoint's state and contact history into a fresh simulation of the same scene."""
+    """Put a checkpoint's state and contact history into a fresh simulation of the same scene
+    (the model's per-particle arrays laid out in the checkpoint's order first)."""
+    model = simulation.model
+    order = arrays.get("model.particle_order", model.particle_id)
+    if order.shape != model.particle_id.shape or not np.array_equal(np.sort(order), model.particle_id):
+        raise SceneError(f"the checkpoint's particle order holds {order.shape[0]} particles, the scene has "
+                         f"{model.particle_count}: it belongs to another scene", key="checkpoint")
+    if not np.array_equal(order, model.particle_order):
+        simulation.claim_model_order()
+        model.put_in_order(order)
     for name, array in simulation.state.arrays().items():
         saved = arrays[f"state.{name}"]
         if saved.shape != array.numpy().shape:
@@ -78,3 +93,4 @@ def restore(simulation, meta: dict, arrays: dict) -> None:
     simulation.neighbors.restore({name: arrays[f"lists.{name}"] for name in simulation.neighbors.arrays()})
     simulation.step_count = int(meta["step_count"])
     simulation.capacity_growths = [tuple(g) for g in meta.get("capacity_growths", [])]
+    simulation.sorter.reorders = int(meta.get("reorders", 0))

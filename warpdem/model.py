@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import weakref
 
 import numpy as np
 import warp as wp
@@ -81,8 +82,12 @@ class Model:
     particle_material: wp.array
     """Material index into ``material_names``, int32 (N,)."""
     particle_id: np.ndarray
-    """Stable id (key of the contact history), int32 (N,), on the host only: it is the particle's
-    index (nothing reorders the particles), which is what the kernels use."""
+    """Stable id of each particle in build order (0 ... N-1, the order of ``initial`` and of the
+    scene's particle entries), int32 (N,), on the host."""
+    particle_order: np.ndarray
+    """Stable id of the particle at each index of the device's per-particle arrays (these and
+    the state's), int32 (N,), on the host: ``particle_id`` until a Simulation reorders its
+    particles by cell (``warpdem.reorder``)."""
     max_particle_radius: float
     """Largest particle radius, m."""
     min_particle_radius: float
@@ -155,6 +160,9 @@ class Model:
         self.max_particle_radius = float(host["radius"].max())
         self.min_particle_radius = float(host["radius"].min())
         self.particle_id = np.arange(n, dtype=np.int32)
+        self.particle_order = self.particle_id.copy()
+        self.simulations = weakref.WeakSet()
+        """The live Simulations of this model (a reordering one must have it to itself)."""
         with wp.ScopedDevice(self.device):
             self.particle_radius = wp.array(host["radius"], dtype=float)
             self.particle_mass = wp.array(mass, dtype=float)
@@ -193,6 +201,19 @@ class Model:
         along = (host["position"] - periodic.origin) @ periodic.axis
         host["position"] = host["position"] - np.outer(np.floor(along / periodic.length) * periodic.length,
                                                        periodic.axis)
+
+    def put_in_order(self, order: np.ndarray) -> None:
+        """Lay the per-particle device arrays out in ``order`` (stable ids, one per index) from
+        the host copies in build order (a checkpoint's order, for a Simulation restoring it)."""
+        order = np.asarray(order, dtype=np.int32)
+        if np.array_equal(order, self.particle_order):
+            return
+        host = self.initial
+        self.particle_radius.assign(host["radius"][order].astype(np.float32))
+        self.particle_mass.assign(self.particle_mass_host[order].astype(np.float32))
+        self.particle_inertia.assign(self.particle_inertia_host[order].astype(np.float32))
+        self.particle_material.assign(host["material"][order].astype(np.int32))
+        self.particle_order = order.copy()
 
     @property
     def is_periodic(self) -> bool:

@@ -48,6 +48,15 @@ def default_entries_per_particle(model: Model, skin: float) -> float:
     return 1.2 * owned * spread + walls
 
 
+def cell_table_shape(model: Model, cell_width: float) -> tuple[int, int, int]:
+    """Buckets per axis of a table of cells ``cell_width`` (m) wide over the scene's box at the
+    start (particles and wall spheres), at most ``CELLS_PER_PARTICLE`` per particle in all and at
+    least 3 per axis (cells beyond the box wrap onto its buckets)."""
+    extent = np.concatenate([model.initial["position"], model.wall_sphere_position_host.reshape(-1, 3)])
+    cells_per_point = CELLS_PER_PARTICLE * max(1, model.particle_count) / max(1, len(extent))
+    return tuple(max(3, d) for d in hash_grid_shape(extent, cell_width, cells_per_point))
+
+
 def fit_skin(model: Model, skin: float) -> float:
     """The skin, shrunk where a periodic period leaves no room for it: the period must exceed
     twice the largest reach (2 R_max + skin) so that a neighbour is listed through one image."""
@@ -146,9 +155,7 @@ class NeighborList:
         self.stash_capacity = max(16, math.ceil(DEFAULT_STASH_PER_PARTICLE * n))
         # Cells as wide as the largest query distance: a query spans at most 3 cells per axis.
         self.cell_width = 2.0 * model.max_particle_radius + self.skin
-        extent = np.concatenate([model.initial["position"], model.wall_sphere_position.numpy().reshape(-1, 3)])
-        cells_per_point = CELLS_PER_PARTICLE * max(1, n) / max(1, len(extent))  # (the box spans the wall spheres too)
-        self.cell_dims = tuple(max(3, d) for d in hash_grid_shape(extent, self.cell_width, cells_per_point))
+        self.cell_dims = cell_table_shape(model, self.cell_width)
         """Buckets of the cell list per axis (cells wrap onto them modulo these)."""
         rows = np.full(model.wall_count, -1, dtype=np.int32)
         analytic = [w for w, wall in enumerate(model.walls) if wall.kind != "spheres"]
@@ -311,8 +318,9 @@ class NeighborList:
 
     # --- host views ------------------------------------------------------------------------------
     def contacts(self, particle: int) -> dict[int, np.ndarray]:
-        """{partner key: xi (m, float64)} of the contacts ``particle`` touched at the last force
-        evaluation, seen from it (a pair listed by its partner gives -xi, the partner's key i)."""
+        """{partner key: xi (m, float64)} of the contacts the particle at index ``particle`` touched
+        at the last force evaluation, seen from it (a pair listed by its partner gives -xi, the
+        partner's key i); keys in index space (``Simulation.contacts`` gives stable ids)."""
         owner, entries = self._entries()
         key, xi = self.pair_key.numpy()[entries], self.pair_displacement.numpy()[entries].astype(np.float64)
         touching = self.pair_touching.numpy()[entries].astype(bool)
@@ -336,7 +344,8 @@ class NeighborList:
         return owner, np.repeat(first, count) + (np.arange(owner.size) - row_start)
 
     def contact_counts(self) -> np.ndarray:
-        """Contacts (particles and walls) each particle touched at the last force evaluation, (N,)."""
+        """Contacts (particles and walls) each particle touched at the last force evaluation, (N,),
+        by index (``Simulation.contact_counts``: by stable id)."""
         n = self.model.particle_count
         key, touching = self.pair_key.numpy(), self.pair_touching.numpy().astype(bool)
         owner, entries = self._entries()

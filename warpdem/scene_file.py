@@ -4,7 +4,8 @@ A scene file has these tables (units SI; see README "Scene-file reference"):
 
     [simulation]        device, integrator, dt, min_steps_per_contact, gravity, duration,
                         output_interval, seed, neighbor_skin, neighbor_capacity,
-                        max_neighbors, fps, checkpoint_interval, usd, track_orientation
+                        max_neighbors, fps, checkpoint_interval, usd, track_orientation,
+                        sort_interval
     [materials.NAME]    density, normal_stiffness | youngs_modulus, tangential_stiffness |
                         poisson_ratio, restitution | normal_damping, tangential_damping,
                         friction, clip_normal_force
@@ -45,7 +46,7 @@ else:  # pragma: no cover - Python 3.10
 TOP_LEVEL_KEYS = ("simulation", "materials", "material_pairs", "particles", "lattices", "walls", "drum", "stages")
 SIMULATION_KEYS = ("device", "integrator", "dt", "min_steps_per_contact", "gravity", "duration", "output_interval",
                    "seed", "neighbor_capacity", "max_neighbors", "neighbor_skin", "fps", "checkpoint_interval", "usd",
-                   "track_orientation")
+                   "track_orientation", "sort_interval")
 DRUM_KEYS = ("radius", "length", "center", "axis", "rpm", "froude", "material", "wall", "wall_sphere_radius", "ends",
              "end_caps_rotate", "fill_fraction", "packing_fraction", "fraction_basis", "initial_speed", "species")
 SPECIES_KEYS = ("name", "diameter", "fraction", "material", "color")
@@ -92,6 +93,9 @@ class RunSettings:
     """Write trajectory.usdc for staged (drum) runs."""
     track_orientation: bool = True
     """Turn each sphere's orientation quaternion with its angular velocity (False: they stay as built)."""
+    sort_interval: int | str = "auto"
+    """Steps between reorders of the particles by grid cell (0: never; "auto": every 1000 steps
+    from 4096 particles; ``Simulation(sort_interval=)``)."""
 
 
 @dataclass
@@ -398,6 +402,9 @@ def _settings(sim: dict, staged: bool = False) -> RunSettings:
         s.usd = schema.boolean(sim["usd"], key + "usd")
     if "track_orientation" in sim:
         s.track_orientation = schema.boolean(sim["track_orientation"], key + "track_orientation")
+    if "sort_interval" in sim and sim["sort_interval"] != "auto":
+        s.sort_interval = schema.integer(sim["sort_interval"], key + "sort_interval", low=0,
+                                         allowed='"auto" or a whole number of steps >= 0 (0: never)')
     if "max_neighbors" in sim:
         s.max_neighbors = schema.positive(sim["max_neighbors"], key + "max_neighbors", "list entries per particle")
     if "neighbor_skin" in sim and sim["neighbor_skin"] != "auto":

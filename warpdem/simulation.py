@@ -15,10 +15,15 @@ it once at the end. A list rebuild that ran out of entries then grows the list a
 halted step (its state was left untouched); a non-finite state stops the run with a clear message.
 On the CPU the steps run with subnormal floats flushed to zero (``kernels.float_mode``), and the
 caller's float mode is put back when ``step`` returns.
+
+Every ``sort_interval`` steps (between runs of launches, never inside a graph) the particles
+are reordered by grid cell (``warpdem.reorder``): the device's per-particle arrays then follow
+``Model.particle_order``, and every host view here is in stable-id order.
 """
 
 from __future__ import annotations
 
+import gc
 import math
 from dataclasses import dataclass
 
@@ -30,10 +35,11 @@ from .errors import SimulationError
 from .forces import ContactForces
 from .neighbors import DEFAULT_SKIN_FRACTION
 from .integrators import EvaluationState, make_integrator
-from .kernels import clock, contact_forces, diagnostics, float_mode, neighbor_list, wall_motion
+from .kernels import clock, contact_forces, diagnostics, float_mode, neighbor_list, reorder, wall_motion
 from .kernels.status import HALT_NEIGHBOR_OVERFLOW, HALT_NON_FINITE, HALT_STASH_OVERFLOW, STATUS_HALT, \
     STATUS_PARTICLE, STATUS_REQUIRED_NEIGHBORS, STATUS_REQUIRED_STASH, STATUS_SIZE
 from .model import Model
+from .reorder import ParticleSorter
 from .state import State
 from .timestep import DEFAULT_STEPS_PER_CONTACT, TimeStep, choose_time_step, contact_kinds, shortest_contact
 
@@ -41,6 +47,10 @@ DEFAULT_MAX_NEIGHBORS = 256
 """Mean pair-list entries per particle beyond which a run stops instead of growing its lists."""
 GRAPH_STEPS = 500
 """Steps per captured graph; longer runs replay it."""
+AUTO_SORT_INTERVAL = 1000
+"""Steps between reorders by cell with ``sort_interval = "auto"`` (LAMMPS's default sort period)."""
+AUTO_SORT_MIN_PARTICLES = 4096
+"""``sort_interval = "auto"`` reorders only scenes of at least this many particles."""
 
 
 @dataclass(frozen=True)
@@ -84,9 +94,16 @@ class Simulation:
                  min_steps_per_contact: float = DEFAULT_STEPS_PER_CONTACT, use_graph: bool = True,
                  graph_steps: int = GRAPH_STEPS, event_correction: bool = True, neighbor_skin="auto",
                  neighbor_capacity: float | None = None, max_neighbors: float = DEFAULT_MAX_NEIGHBORS,
-                 check_time_step: bool = True, track_orientation: bool = True):
+                 check_time_step: bool = True, track_orientation: bool = True, sort_interval="auto"):
         self.model = model
         self.device = model.device
+        self.sort_interval, self.sort_explicit = _sort_interval(sort_interval, model.particle_count)
+        """Steps between reorders of the particles by grid cell (0: never; ``warpdem.reorder``).
+        ``"auto"``: every ``AUTO_SORT_INTERVAL`` steps in scenes of ``AUTO_SORT_MIN_PARTICLES`` or
+        more, while this Simulation is its model's only one (the reorder rearranges the model's
+        per-particle arrays too); a number of steps asks for it, and then the model must not
+        serve another Simulation (finalize the builder again for each)."""
+        _claim_model(model, self)
         self.integrator = make_integrator(integrator)
         self.integrator.track_orientation = bool(track_orientation)
         """False: the orientation quaternions stay as built (a sphere's orientation feeds nothing
@@ -129,6 +146,10 @@ class Simulation:
         self._float_mode = wp.zeros(1, dtype=wp.int32, device=self.device)
         self._graphs: dict[tuple[int, int], object] = {}
         self._totals = wp.zeros(diagnostics.TOTAL_COUNT, dtype=wp.float64, device=self.device)
+        self.sorter = ParticleSorter(self)
+        """Reorders the particles by cell (``sorter.reorders``: how many times so far)."""
+        self._sorted_at = -1
+        """Step count at the last reorder (-1: none yet)."""
         self.integrator.start(self)
 
     # --- properties ----------------------------------------------------------------------------
@@ -138,13 +159,30 @@ class Simulation:
         return float(self.state.time.numpy()[0])
 
     def contacts(self, particle: int) -> dict[int, np.ndarray]:
-        """{partner key: tangential spring xi (m)} of the contacts ``particle`` touched at the
-        last step, seen from it (keys: ``warpdem.kernels.contact_forces``)."""
-        return self.neighbors.contacts(particle)
+        """{partner key: tangential spring xi (m)} of the contacts particle ``particle`` (a
+        stable id) touched at the last step, seen from it (keys: a partner particle's stable id,
+        or a wall's key of ``warpdem.kernels.contact_forces``)."""
+        order = self.model.particle_order
+        if not 0 <= int(particle) < len(order):
+            raise SimulationError(f"no particle {particle}: the scene has {len(order)} (ids 0 ... {len(order) - 1})")
+        index = int(np.flatnonzero(order == int(particle))[0])
+        found = self.neighbors.contacts(index)
+        return dict(sorted((int(order[key]) if key >= 0 else key, xi) for key, xi in found.items()))
 
     def contact_counts(self) -> np.ndarray:
-        """Contacts (with particles and walls) of each particle at the last step, int (N,)."""
-        return self.neighbors.contact_counts()
+        """Contacts (with particles and walls) of each particle at the last step, int (N,), by stable id."""
+        return self.in_id_order(self.neighbors.contact_counts())
+
+    def in_id_order(self, values: np.ndarray) -> np.ndarray:
+        """A host copy of a per-particle array (device order, first axis) in stable-id order."""
+        order = self.model.particle_order
+        out = np.empty_like(values)
+        out[order] = values
+        return out
+
+    def particle_label(self, index: int) -> str:
+        """Which scene entry the particle at device index ``index`` came from (error messages)."""
+        return self.model.builder.particle_label(int(self.model.particle_order[index]))
 
     # --- one step ------------------------------------------------------------------------------
     def _launch_step(self, first: bool) -> None:
@@ -209,16 +247,60 @@ class Simulation:
         stepping (benchmarks call it so that their clock sees replays only)."""
         self._load_modules()
         if self.use_graph:
-            for chunk in self._graph_chunks(int(steps)):
-                self._graph(chunk)
+            for _, run in self._runs(int(steps)):
+                for chunk in self._graph_chunks(run):
+                    self._graph(chunk)
+
+    def _runs(self, steps: int):
+        """(reorder first, steps) of each run of launches that ``step(steps)`` makes from now:
+        runs end where a reorder is due (at every multiple of ``sort_interval`` steps)."""
+        count, end, interval = self.step_count, self.step_count + steps, self._sort_interval_now()
+        while count < end:
+            if not interval:
+                yield False, end - count
+                return
+            due = count % interval == 0 and count != self._sorted_at
+            run = min(end - count, interval - count % interval)
+            yield due, run
+            count += run
+
+    def _sort_interval_now(self) -> int:
+        """The sort interval in force: ``"auto"`` leaves a model that serves several Simulations alone."""
+        if self.sort_interval and not self.sort_explicit and len(self.model.simulations) > 1:
+            return 0
+        return self.sort_interval
+
+    def reorder(self) -> None:
+        """Reorder the particles by grid cell now (``warpdem.reorder``; ``step`` does it every
+        ``sort_interval`` steps). The model must serve no other Simulation."""
+        self.claim_model_order()
+        self.sorter.reorder()
+        self._sorted_at = self.step_count
+
+    def claim_model_order(self) -> None:
+        """Refuse to rearrange the model's per-particle arrays while another Simulation uses them."""
+        others = _other_simulations(self.model, self)
+        if others:
+            raise SimulationError("reordering the particles rearranges the model's per-particle arrays, and this "
+                                  f"model serves {len(others)} other Simulation(s): finalize the builder again for "
+                                  "each Simulation")
 
     def _load_modules(self) -> None:
         modules = (*self.integrator.modules, contact_forces, neighbor_list, wall_motion, clock)
-        for module in modules + ((float_mode,) if self.flush_subnormals else ()):
+        modules += (float_mode,) if self.flush_subnormals else ()
+        for module in modules + ((reorder,) if self.sort_interval else ()):
             wp.load_module(module, device=self.device)
 
     def step(self, steps: int = 1) -> None:
-        """Advance ``steps`` time steps; waits for the device once, at the end."""
+        """Advance ``steps`` time steps; waits for the device once at the end, and once at each
+        reorder by cell (every ``sort_interval`` steps)."""
+        for due, run in list(self._runs(int(steps))):
+            if due:
+                self.sorter.reorder()
+                self._sorted_at = self.step_count
+            self._step_run(run)
+
+    def _step_run(self, steps: int) -> None:
         remaining = int(steps)
         while remaining > 0:
             before = self.step_count
@@ -239,7 +321,7 @@ class Simulation:
         """Grow the neighbour lists or their stash after an overflow (the step is then redone), or stop."""
         code = int(status[STATUS_HALT])
         particle = int(status[STATUS_PARTICLE])
-        label = self.model.builder.particle_label(particle)
+        label = self.particle_label(particle)
         if code == HALT_NON_FINITE:
             raise SimulationError(
                 f"{label} got a non-finite position or velocity at step {self.step_count + 1} "
@@ -341,9 +423,15 @@ class Simulation:
     def particle_state(self) -> dict[str, np.ndarray]:
         """Host copies (SI units) of the particles' state, in stable-id order."""
         s, m = self.state, self.model
-        return dict(time=np.float64(self.time), position=s.position.numpy(), velocity=s.velocity.numpy(),
-                    angular_velocity=s.angular_velocity.numpy(), orientation=s.orientation.numpy(),
-                    radius=m.particle_radius.numpy(), id=m.particle_id.copy(), material=m.particle_material.numpy())
+        arrays = dict(position=s.position, velocity=s.velocity, angular_velocity=s.angular_velocity,
+                      orientation=s.orientation, radius=m.particle_radius, material=m.particle_material)
+        host = {name: self.in_id_order(array.numpy()) for name, array in arrays.items()}
+        return dict(time=np.float64(self.time), **host, id=m.particle_id.copy())
+
+    def particle_array(self, name: str) -> np.ndarray:
+        """A host copy of one per-particle state array (``"position"``, ``"velocity"``,
+        ``"angular_velocity"``, ``"orientation"``) in stable-id order."""
+        return self.in_id_order(getattr(self.state, name).numpy())
 
     def wall_sphere_positions(self) -> np.ndarray:
         """Current world positions of all wall spheres, m, (S, 3)."""
@@ -355,3 +443,31 @@ class Simulation:
                       inputs=[m.wall_sphere_position, m.wall_sphere_wall, m.wall_center_initial, self.forces.wall_center,
                               self.forces.wall_rotation], outputs=[out], device=self.device)
         return out.numpy()
+
+
+def _sort_interval(value, particle_count: int) -> tuple[int, bool]:
+    """(steps between reorders, whether asked for explicitly) of ``sort_interval``."""
+    if isinstance(value, str) and value == "auto":
+        return (AUTO_SORT_INTERVAL if particle_count >= AUTO_SORT_MIN_PARTICLES else 0), False
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise SimulationError(f"sort_interval must be \"auto\" or a whole number of steps >= 0 (0: never), "
+                              f"got {value!r}")
+    return int(value), int(value) > 0
+
+
+def _other_simulations(model: Model, simulation) -> list:
+    if any(s is not simulation for s in model.simulations):
+        gc.collect()  # (Simulations no longer referenced but not yet collected; no reference held here)
+    return [s for s in model.simulations if s is not simulation]
+
+
+def _claim_model(model: Model, simulation: "Simulation") -> None:
+    """Register ``simulation`` with its model; refuse a model that a reordering one must own."""
+    if simulation.sort_explicit or any(s.sort_explicit for s in model.simulations):
+        others = _other_simulations(model, simulation)
+        if others:
+            raise SimulationError(
+                "this model already serves another Simulation, and one of them reorders the particles by cell "
+                "(sort_interval > 0), which rearranges the model's per-particle arrays: finalize the builder "
+                "again for each Simulation (or pass sort_interval=0)")
+    model.simulations.add(simulation)

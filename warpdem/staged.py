@@ -160,7 +160,7 @@ class StagedRun:
         sim = self.sim
         self.frames["time"].append(sim.time)
         self.frames["position"].append(position.astype(np.float32))
-        self.frames["orientation"].append(sim.state.orientation.numpy())
+        self.frames["orientation"].append(sim.particle_array("orientation"))
         if sim.model.wall_count:
             sim.forces.update_walls(sim.state, 0.0)
             wall = self.scene.drum.drum_wall if self.scene.drum is not None else 0
@@ -201,7 +201,7 @@ class StagedRun:
             first = sim.measure().row()
             first["stage"] = stages[0].name
             self.rows.append(first)
-            self.record_frame(sim.state.position.numpy())
+            self.record_frame(sim.particle_array("position"))
         energy_path = self.out_dir / "energy.csv"
         last_csv = time.perf_counter()
         rate_start, rate_steps = time.perf_counter(), sim.step_count
@@ -222,13 +222,13 @@ class StagedRun:
                 sim.step(target - sim.step_count)
                 position = None
                 if sim.step_count % self.frame_steps == 0:
-                    position = sim.state.position.numpy()
+                    position = sim.particle_array("position")
                     self.record_frame(position)
                 if sim.step_count % self.row_steps == 0 or sim.step_count == end_step:
                     row = sim.measure().row()
                     row["stage"] = stage.name
                     self.rows.append(row)
-                    self.check_inside(position if position is not None else sim.state.position.numpy())
+                    self.check_inside(position if position is not None else sim.particle_array("position"))
                     elapsed = sim.time - self.stage_start_time
                     ke = row["kinetic_total"]
                     self.stage_peak = max(self.stage_peak, ke)
@@ -260,7 +260,7 @@ class StagedRun:
                         self.checkpoint(self.latest)
                         raise RunInterrupted(self.latest)
             if self.frames["time"] and self.frames["time"][-1] != sim.time:
-                self.record_frame(sim.state.position.numpy())  # every stage's end state is a frame
+                self.record_frame(sim.particle_array("position"))  # every stage's end state is a frame
             self.stage_log.append(dict(name=stage.name, type=stage.kind, start_time=self.stage_start_time,
                                        end_time=sim.time, steps=sim.step_count - self.stage_start_step,
                                        final_kinetic_total=self.rows[-1]["kinetic_total"],

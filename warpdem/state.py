@@ -9,6 +9,10 @@ import warp as wp
 class State:
     """Dynamic device arrays; particle arrays have shape (N,), derivative rows shape (K, N).
 
+    Particle arrays are in the model's order (``Model.particle_order``: the stable id at each
+    index), which a reordering Simulation changes; ``Simulation.particle_state`` gives host
+    copies in stable-id order.
+
     K = ``derivative_rows`` is the integrator's: 4 for ``gear5`` (the 2nd to 5th derivative of
     the position, and the 1st to 4th of the angular velocity), 1 for ``verlet`` (acceleration and
     angular acceleration), 0 for ``euler``.
@@ -43,7 +47,8 @@ class State:
 
     def __init__(self, model, derivative_rows: int):
         n = model.particle_count
-        init = model.initial
+        order = model.particle_order  # the device's order (a model reordered by an earlier Simulation)
+        init = {key: model.initial[key][order] for key in ("position", "velocity", "angular_velocity")}
         self.particle_count = n
         self.derivative_rows = derivative_rows
         with wp.ScopedDevice(model.device):

@@ -1,0 +1,225 @@
+"""Reordering the particles by grid cell: the sort keys, the gathers, the history's new keys.
+
+Particles that are close in space are then close in memory, so the pair list's rows, the
+partner reads of the contact stage and the atomics of Newton's third law touch few cache lines
+(a mixed bed, e.g. a drum that has turned for a while, costs 9-10 % more per step on the CPU
+without it: ``docs/performance.md``). Host side and order of the launches:
+``warpdem/reorder.py``.
+
+The permutation ``order`` maps a new index n to the old index ``order[n]`` of the particle put
+there (a stable radix sort of the cell keys: particles of a cell keep their order). Per-particle
+arrays are gathered through a scratch buffer as 32-bit words (a float, an int, a vec3 as 3, a
+quaternion as 4; in parts of at most the scratch's words per particle) or bytes, then put back
+into the same arrays (captured graphs hold their addresses).
+
+The contact history is carried in the stash (``kernels/neighbor_list.py``), re-keyed: a pair
+(i, j) listed by i = min(i, j) with spring xi seen from i becomes the pair (i', j') of the new
+indices, listed by min(i', j') and seen from it (xi negated where the owner changes); wall
+keys (< 0) stay. The rows are then re-bucketed by their new owner and sorted by key, as the
+build expects them.
+"""
+
+import warp as wp
+
+from .neighbor_list import wrapped
+
+
+@wp.func
+def interleaved_bits(bx: int, by: int, bz: int, bits_x: int, bits_y: int, bits_z: int):
+    """The Morton (Z-order) key of bucket coordinates (bx, by, bz) < 2^bits each: their bits
+    interleaved from the lowest up (z, y, x), an axis with fewer bits dropping out above them."""
+    key = int(0)
+    out = int(0)
+    for b in range(wp.max(bits_x, wp.max(bits_y, bits_z))):
+        if b < bits_z:
+            key = key | (((bz >> b) & 1) << out)
+            out = out + 1
+        if b < bits_y:
+            key = key | (((by >> b) & 1) << out)
+            out = out + 1
+        if b < bits_x:
+            key = key | (((bx >> b) & 1) << out)
+            out = out + 1
+    return key
+
+
+@wp.kernel
+def cell_sort_keys(
+    # inputs
+    position_in: wp.array(dtype=wp.vec3),
+    # scalars
+    inverse_cell_width: float,
+    dims_x: int,
+    dims_y: int,
+    dims_z: int,
+    morton: int,
+    coarsen: int,
+    bits_x: int,
+    bits_y: int,
+    bits_z: int,
+    # outputs
+    key_out: wp.array(dtype=wp.int32),
+    index_out: wp.array(dtype=wp.int32),
+):
+    """Particle i's sort key and its index (the sort's value). The key: with ``morton`` the
+    Morton key of its cell's bucket in the sort's cell table (coordinates shifted right by
+    ``coarsen`` bits where the full key would not fit 31 bits), else the bucket's index (rows
+    along z, then y, then x)."""
+    i = wp.tid()
+    c = position_in[i] * inverse_cell_width
+    bx = wrapped(int(wp.floor(c[0])), dims_x)
+    by = wrapped(int(wp.floor(c[1])), dims_y)
+    bz = wrapped(int(wp.floor(c[2])), dims_z)
+    if morton != 0:
+        key_out[i] = interleaved_bits(bx >> coarsen, by >> coarsen, bz >> coarsen, bits_x, bits_y, bits_z)
+    else:
+        key_out[i] = (bx * dims_y + by) * dims_z + bz
+    index_out[i] = i
+
+
+@wp.kernel
+def invert_order(
+    # inputs
+    order_in: wp.array(dtype=wp.int32),
+    # outputs
+    new_index_out: wp.array(dtype=wp.int32),
+):
+    """New index of each old index: ``new_index_out[order_in[n]] = n``."""
+    n = wp.tid()
+    new_index_out[order_in[n]] = n
+
+
+@wp.kernel
+def gather_words(
+    # inputs
+    source_in: wp.array(dtype=wp.int32),
+    order_in: wp.array(dtype=wp.int32),
+    # scalars
+    words_per_item: int,
+    first_word: int,
+    word_count: int,
+    # outputs
+    gathered_out: wp.array(dtype=wp.int32),
+):
+    """Words [first_word, first_word + word_count) of item ``order_in[n]`` of ``source_in`` (an
+    array of ``words_per_item`` words per item) into slot n of ``gathered_out`` (``word_count``
+    words per slot)."""
+    n = wp.tid()
+    source = order_in[n] * words_per_item + first_word
+    for k in range(word_count):
+        gathered_out[n * word_count + k] = source_in[source + k]
+
+
+@wp.kernel
+def put_words(
+    # inputs
+    gathered_in: wp.array(dtype=wp.int32),
+    # scalars
+    words_per_item: int,
+    first_word: int,
+    word_count: int,
+    # outputs
+    target_out: wp.array(dtype=wp.int32),
+):
+    """Slot n of ``gathered_in`` back into words [first_word, first_word + word_count) of item n."""
+    n = wp.tid()
+    target = n * words_per_item + first_word
+    for k in range(word_count):
+        target_out[target + k] = gathered_in[n * word_count + k]
+
+
+@wp.kernel
+def gather_bytes(
+    # inputs
+    source_in: wp.array(dtype=wp.uint8),
+    order_in: wp.array(dtype=wp.int32),
+    # outputs
+    gathered_out: wp.array(dtype=wp.uint8),
+):
+    """Byte ``order_in[n]`` of ``source_in`` into byte n of ``gathered_out``."""
+    n = wp.tid()
+    gathered_out[n] = source_in[order_in[n]]
+
+
+@wp.func
+def relabelled_contact(owner: int, key: int, new_index: wp.array(dtype=wp.int32)):
+    """The new (owner, key) of a stashed contact of old row ``owner``, and +1 or -1: whether its
+    spring keeps its sign (the owner stays the lower index of a pair) or is negated."""
+    new_owner = new_index[owner]
+    if key < 0:  # a wall sphere: the key is the wall's, the row the particle's
+        return new_owner, key, 1.0
+    new_partner = new_index[key]
+    if new_partner < new_owner:
+        return new_partner, new_owner, -1.0
+    return new_owner, new_partner, 1.0
+
+
+@wp.kernel
+def count_relabelled_contacts(
+    # inputs
+    stash_count_in: wp.array(dtype=wp.int32),
+    stash_first_in: wp.array(dtype=wp.int32),
+    stash_key_in: wp.array(dtype=wp.int32),
+    new_index_in: wp.array(dtype=wp.int32),
+    # outputs
+    new_count_out: wp.array(dtype=wp.int32),
+):
+    """Stashed contacts of old row i counted into their new owner's row (zeroed before)."""
+    i = wp.tid()
+    first = stash_first_in[i]
+    for stashed in range(first, first + stash_count_in[i]):
+        owner, key, sign = relabelled_contact(i, stash_key_in[stashed], new_index_in)
+        wp.atomic_add(new_count_out, owner, 1)
+
+
+@wp.kernel
+def scatter_relabelled_contacts(
+    # inputs
+    stash_count_in: wp.array(dtype=wp.int32),
+    stash_first_in: wp.array(dtype=wp.int32),
+    stash_key_in: wp.array(dtype=wp.int32),
+    stash_displacement_in: wp.array(dtype=wp.vec3),
+    new_index_in: wp.array(dtype=wp.int32),
+    new_first_in: wp.array(dtype=wp.int32),
+    # outputs (``new_fill_out`` zeroed before: it ends as each new row's count)
+    new_fill_out: wp.array(dtype=wp.int32),
+    new_key_out: wp.array(dtype=wp.int32),
+    new_displacement_out: wp.array(dtype=wp.vec3),
+):
+    """Stashed contacts of old row i into their new rows (in an order the atomics decide; the
+    rows are sorted next)."""
+    i = wp.tid()
+    first = stash_first_in[i]
+    for stashed in range(first, first + stash_count_in[i]):
+        owner, key, sign = relabelled_contact(i, stash_key_in[stashed], new_index_in)
+        slot = new_first_in[owner] + wp.atomic_add(new_fill_out, owner, 1)
+        new_key_out[slot] = key
+        new_displacement_out[slot] = sign * stash_displacement_in[stashed]
+
+
+@wp.kernel
+def sort_contact_rows(
+    # inputs
+    row_count_in: wp.array(dtype=wp.int32),
+    row_first_in: wp.array(dtype=wp.int32),
+    # outputs
+    key_out: wp.array(dtype=wp.int32),
+    displacement_out: wp.array(dtype=wp.vec3),
+):
+    """Row n's (key, spring) pairs sorted by key, ascending (insertion sort: a row holds the few
+    contacts one grain owns; keys within a row are distinct)."""
+    n = wp.tid()
+    first = row_first_in[n]
+    end = first + row_count_in[n]
+    for e in range(first + 1, end):
+        key = key_out[e]
+        xi = displacement_out[e]
+        slot = e
+        while slot > first:
+            if key_out[slot - 1] < key:
+                break
+            key_out[slot] = key_out[slot - 1]
+            displacement_out[slot] = displacement_out[slot - 1]
+            slot = slot - 1
+        key_out[slot] = key
+        displacement_out[slot] = xi

@@ -1,0 +1,195 @@
+"""Reordering a simulation's particles by grid cell, between runs of steps.
+
+A granular bed mixes (a drum turns it over), and then grains that touch sit far apart in
+memory: the contact stage reads its partners and adds its reactions through scattered cache
+lines. Every ``sort_interval`` steps ``Simulation.step`` reorders the particles by the cell of
+the neighbour list's table they are in (``ParticleSorter.reorder``; device code:
+``warpdem.kernels.reorder``; the cells are a diameter wide). Nothing about the physics changes: the contacts' tangential
+springs are carried over exactly, re-keyed to the new indices, and every host view
+(``Simulation.particle_state``, ``contacts``, ``contact_counts``, trajectory frames,
+checkpoints) is in stable-id order whatever the device order. Only the order in which a
+particle's forces are summed changes, so trajectories differ from an unsorted run's by float32
+round-off.
+
+No memory is added (a grain costs ~400 bytes on a GPU, and every byte of it counts at 2e8
+grains): the sort's keys and values and the gathers' scratch are arrays that are free between
+steps: the force and torque arrays (rewritten by every evaluation), the evaluation state (the
+first step of a run predicts afresh), the cell list and the pair list (rebuilt from the stash,
+which then holds the whole history, as after a build that overflowed).
+
+The per-particle arrays of the ``Model`` are reordered too (in place: captured graphs hold their
+addresses), so a reordering Simulation must have its model to itself: see
+``Simulation(sort_interval=)``. ``Model.particle_order`` (host) records the order.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+from .kernels import reorder as kernels
+from .kernels.neighbor_list import stash_contacts
+from .kernels.status import HALT_STASH_OVERFLOW, STATUS_HALT, STATUS_REQUIRED_STASH
+from .neighbors import cell_table_shape
+
+KEY_BITS = 31
+"""Bits of a sort key (a non-negative int32)."""
+GATHER_WORDS = 3
+"""Scratch words per particle for a gather (the evaluation state's position: one vec3)."""
+
+
+def word_view(array: wp.array, dtype, count: int) -> wp.array:
+    """``count`` items of ``dtype`` over the memory of ``array`` (no copy; ``array`` keeps it alive)."""
+    size = wp.types.type_size_in_bytes(dtype) * count
+    if size > array.capacity:
+        raise ValueError(f"a view of {count} {dtype} needs {size} bytes, the array holds {array.capacity}")
+    return wp.array(ptr=array.ptr, dtype=dtype, shape=(count,), device=array.device)
+
+
+class ParticleSorter:
+    """Reorders the particles of one :class:`~warpdem.simulation.Simulation` by grid cell."""
+
+    def __init__(self, simulation):
+        self.simulation = simulation
+        self.reorders = 0
+        """Reorders done so far."""
+        self._one = wp.ones(1, dtype=wp.int32, device=simulation.device)
+        model = simulation.model
+        self.cell_width = 2.0 * model.max_particle_radius
+        """Width of the sort's cells, m: the largest particle's diameter, not the neighbour list's
+        cells (which add the skin), so that the order, and with it the order in which forces
+        are summed, does not depend on the skin."""
+        self.cell_dims = cell_table_shape(model, self.cell_width)
+        """Buckets of the sort's cell table per axis (cells beyond the box wrap onto them)."""
+        bits = [max(0, int(d - 1).bit_length()) for d in self.cell_dims]
+        self.coarsen = max(0, math.ceil((sum(bits) - KEY_BITS) / 3))
+        """Low bits dropped from each bucket coordinate so that the Morton key fits ``KEY_BITS``."""
+        self.key_bits = tuple(max(0, b - self.coarsen) for b in bits)
+        """Bits of each (coarsened) bucket coordinate in the key: x, y, z."""
+        self.curve = "morton"
+        """The order of the cells: ``"morton"`` (Z-order: a run of indices is a compact block of
+        space) or ``"rows"`` (the buckets' index: along z, then y, then x); see
+        ``docs/performance.md`` for both measured."""
+
+    def word_arrays(self) -> list[wp.array]:
+        """Every per-particle array whose values survive a step (32-bit words per item)."""
+        sim = self.simulation
+        m, s, lists = sim.model, sim.state, sim.neighbors
+        arrays = [m.particle_radius, m.particle_mass, m.particle_inertia, m.particle_material, s.position,
+                  s.velocity, s.angular_velocity, s.orientation]
+        arrays += [s.translational_derivatives[k] for k in range(s.translational_derivatives.shape[0])]
+        arrays += [s.rotational_derivatives[k] for k in range(s.rotational_derivatives.shape[0])]
+        arrays += [lists.wall_displacement[r] for r in range(lists.wall_displacement.shape[0])]
+        return arrays
+
+    def byte_arrays(self) -> list[wp.array]:
+        lists = self.simulation.neighbors
+        return [lists.wall_touching[r] for r in range(lists.wall_touching.shape[0])]
+
+    def reorder(self) -> None:
+        """Put the particles in the order of their cells. One wait for the device (whether the
+        stash held every contact); the rest is launched."""
+        sim = self.simulation
+        n, device = sim.model.particle_count, sim.device
+        if n < 2:
+            return
+        self._stash_history()
+        lists, forces = sim.neighbors, sim.forces
+        keys = word_view(forces.force, wp.int32, 2 * n)  # (the radix sort's double buffers: 2 N each)
+        values = word_view(forces.torque, wp.int32, 2 * n)
+        morton = self.curve == "morton"
+        cells = (1.0 / self.cell_width, *self.cell_dims, int(morton), self.coarsen, *self.key_bits)
+        wp.launch(kernels.cell_sort_keys, n, inputs=[sim.state.position, *cells], outputs=[keys, values],
+                  device=device)
+        bits = sum(self.key_bits) if morton else int(int(np.prod(self.cell_dims)) - 1).bit_length()
+        wp.utils.radix_sort_pairs(keys, values, n, end_bit=max(1, bits))
+        order = word_view(forces.torque, wp.int32, n)  # new index -> old index
+        new_index = lists.cell_next  # old index -> new index
+        wp.launch(kernels.invert_order, n, inputs=[order], outputs=[new_index], device=device)
+        scratch = word_view(sim.evaluation.position, wp.int32, GATHER_WORDS * n)
+        for array in self.word_arrays():
+            self._gather_words(array, order, scratch)
+        byte_scratch = word_view(forces.force, wp.uint8, n)
+        for array in self.byte_arrays():
+            wp.launch(kernels.gather_bytes, n, inputs=[array, order], outputs=[byte_scratch], device=device)
+            wp.copy(array, byte_scratch, count=n)
+        self._relabel_history(new_index)
+        model = sim.model
+        model.particle_order = model.particle_order[order.numpy()]
+        lists.stash_kept.fill_(1)  # the build takes the history from the stash, as after an overflow
+        lists.request_rebuild()
+        sim.evaluation.stale.fill_(1)
+        self.reorders += 1
+        self._rebuild_lists()
+
+    def _rebuild_lists(self) -> None:
+        """The lists built now, around the current positions, so that they (and the host views
+        of the contacts) are valid at once; more entries where they ran out."""
+        sim = self.simulation
+        forces, state = sim.forces, sim.state
+        while True:
+            forces.update_walls(state, 0.0)
+            sim.neighbors.update(state.position, forces.wall_center, forces.wall_rotation, forces.wall_point,
+                                 forces.wall_direction, sim.status)
+            status = sim.status.numpy()
+            if status[STATUS_HALT] == 0:
+                return
+            sim._recover(status)
+
+    def _gather_words(self, array: wp.array, order: wp.array, scratch: wp.array) -> None:
+        n, device = order.shape[0], order.device
+        words = wp.types.type_size_in_bytes(array.dtype) // 4
+        source = word_view(array, wp.int32, words * n)
+        for first in range(0, words, GATHER_WORDS):
+            count = min(GATHER_WORDS, words - first)
+            wp.launch(kernels.gather_words, n, inputs=[source, order, words, first, count], outputs=[scratch],
+                      device=device)
+            wp.launch(kernels.put_words, n, inputs=[scratch, words, first, count], outputs=[source], device=device)
+
+    def _stash_history(self) -> None:
+        """Every touching pair's (key, spring) into the stash, by (old) owner; a larger stash where it
+        ran out (the live list is untouched until then). Skipped by the kernel while the stash
+        already holds the history (``stash_kept``)."""
+        sim = self.simulation
+        lists = sim.neighbors
+        while True:
+            lists.cursor.zero_()
+            wp.launch(stash_contacts, sim.model.particle_count,
+                      inputs=[self._one, lists.pair_count, lists.pair_first, lists.pair_key, lists.pair_displacement,
+                              lists.pair_touching, lists.stash_kept],
+                      outputs=[lists.cursor, lists.stash_count, lists.stash_first, lists.stash_key,
+                               lists.stash_displacement, sim.status], device=sim.device)
+            status = sim.status.numpy()
+            if status[STATUS_HALT] == 0:
+                return
+            if status[STATUS_HALT] != HALT_STASH_OVERFLOW:
+                raise RuntimeError(f"reorder: unexpected halt code {int(status[STATUS_HALT])} in the stash")
+            old = lists.stash_capacity
+            lists.grow_stash(int(status[STATUS_REQUIRED_STASH]))
+            sim.capacity_growths.append((sim.step_count, "stash", old, lists.stash_capacity))
+            sim.status.zero_()
+
+    def _relabel_history(self, new_index: wp.array) -> None:
+        """The stash re-keyed to the new indices, bucketed by new owner and sorted by key (the pair
+        list's arrays, rebuilt next, serve as the new rows; then copied back into the stash)."""
+        sim = self.simulation
+        lists, n, device = sim.neighbors, sim.model.particle_count, sim.device
+        new_count, new_first = lists.pair_count, lists.pair_first
+        stash = [lists.stash_count, lists.stash_first, lists.stash_key]
+        new_count.zero_()
+        wp.launch(kernels.count_relabelled_contacts, n, inputs=[*stash, new_index], outputs=[new_count], device=device)
+        wp.utils.array_scan(new_count, new_first, inclusive=False)
+        new_count.zero_()
+        wp.launch(kernels.scatter_relabelled_contacts, n,
+                  inputs=[*stash, lists.stash_displacement, new_index, new_first],
+                  outputs=[new_count, lists.pair_key, lists.pair_displacement], device=device)
+        wp.launch(kernels.sort_contact_rows, n, inputs=[new_count, new_first],
+                  outputs=[lists.pair_key, lists.pair_displacement], device=device)
+        wp.copy(lists.stash_count, new_count)
+        wp.copy(lists.stash_first, new_first)
+        # The stash holds only touching entries of the list, so at most the list's capacity.
+        entries = min(lists.capacity, lists.stash_capacity)
+        wp.copy(lists.stash_key, lists.pair_key, count=entries)
+        wp.copy(lists.stash_displacement, lists.pair_displacement, count=entries)
