@@ -21,12 +21,10 @@ build expects them.
 
 import warp as wp
 
-from .neighbor_list import wrapped
-
 
 @wp.func
 def interleaved_bits(bx: int, by: int, bz: int, bits_x: int, bits_y: int, bits_z: int):
-    """The Morton (Z-order) key of bucket coordinates (bx, by, bz) < 2^bits each: their bits
+    """The Morton (Z-order) key of cell coordinates (bx, by, bz) < 2^bits each: their bits
     interleaved from the lowest up (z, y, x), an axis with fewer bits dropping out above them."""
     key = int(0)
     out = int(0)
@@ -43,17 +41,26 @@ def interleaved_bits(bx: int, by: int, bz: int, bits_x: int, bits_y: int, bits_z
     return key
 
 
+@wp.func
+def cell_coordinate(x: float, origin: float, inverse_cell_width: float, cells: int, coarsen: int):
+    """A coordinate's cell along one axis of the sort's box, clamped into it (a grain outside
+    shares the border's cell), with its ``coarsen`` low bits dropped."""
+    c = int(wp.floor((x - origin) * inverse_cell_width))
+    return wp.clamp(c, 0, cells - 1) >> coarsen
+
+
 @wp.kernel
 def cell_sort_keys(
     # inputs
     position_in: wp.array(dtype=wp.vec3),
     # scalars
+    origin: wp.vec3,
     inverse_cell_width: float,
-    dims_x: int,
-    dims_y: int,
-    dims_z: int,
-    morton: int,
+    cells_x: int,
+    cells_y: int,
+    cells_z: int,
     coarsen: int,
+    morton: int,
     bits_x: int,
     bits_y: int,
     bits_z: int,
@@ -61,19 +68,21 @@ def cell_sort_keys(
     key_out: wp.array(dtype=wp.int32),
     index_out: wp.array(dtype=wp.int32),
 ):
-    """Particle i's sort key and its index (the sort's value). The key: with ``morton`` the
-    Morton key of its cell's bucket in the sort's cell table (coordinates shifted right by
-    ``coarsen`` bits where the full key would not fit 31 bits), else the bucket's index (rows
-    along z, then y, then x)."""
+    """Particle i's sort key and its index (the sort's value). The key: its cell in the sort's
+    box (``cells_*`` per axis from ``origin``; coordinates shifted right by ``coarsen`` bits
+    where the key would not fit 31 bits), as a Morton key (``morton``: ``bits_*`` bits per
+    coarsened coordinate), else as the cell's index in rows along z, then y, then x."""
     i = wp.tid()
-    c = position_in[i] * inverse_cell_width
-    bx = wrapped(int(wp.floor(c[0])), dims_x)
-    by = wrapped(int(wp.floor(c[1])), dims_y)
-    bz = wrapped(int(wp.floor(c[2])), dims_z)
+    x = position_in[i]
+    cx = cell_coordinate(x[0], origin[0], inverse_cell_width, cells_x, coarsen)
+    cy = cell_coordinate(x[1], origin[1], inverse_cell_width, cells_y, coarsen)
+    cz = cell_coordinate(x[2], origin[2], inverse_cell_width, cells_z, coarsen)
     if morton != 0:
-        key_out[i] = interleaved_bits(bx >> coarsen, by >> coarsen, bz >> coarsen, bits_x, bits_y, bits_z)
+        key_out[i] = interleaved_bits(cx, cy, cz, bits_x, bits_y, bits_z)
     else:
-        key_out[i] = (bx * dims_y + by) * dims_z + bz
+        rows_y = ((cells_y - 1) >> coarsen) + 1
+        rows_z = ((cells_z - 1) >> coarsen) + 1
+        key_out[i] = (cx * rows_y + cy) * rows_z + cz
     index_out[i] = i
 
 

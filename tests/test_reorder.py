@@ -8,7 +8,6 @@ import pytest
 
 from warpdem import SceneBuilder, Simulation
 from warpdem.errors import SceneError, SimulationError
-from warpdem.neighbors import cell_table_shape
 
 RADIUS = 0.005
 
@@ -66,13 +65,13 @@ def assert_same(a: dict, b: dict) -> int:
 def sort_keys(sim: Simulation) -> np.ndarray:
     """Each particle's cell key, in device order (an independent NumPy version of the kernel's)."""
     sorter = sim.sorter
-    # (as the kernel computes it: float32 position times the float32 inverse width)
-    c = np.floor(sim.state.position.numpy() * np.float32(1.0 / sorter.cell_width)).astype(np.int64)
-    buckets = c % np.array(sorter.cell_dims)
+    # (as the kernel computes it, in float32)
+    offset = sim.state.position.numpy() - sorter.origin.astype(np.float32)
+    c = np.floor(offset * np.float32(1.0 / sorter.cell_width)).astype(np.int64)
+    coarse = np.clip(c, 0, np.array(sorter.cells) - 1) >> sorter.coarsen
     if sorter.curve == "rows":
-        dx, dy, dz = sorter.cell_dims
-        return (buckets[:, 0] * dy + buckets[:, 1]) * dz + buckets[:, 2]
-    coarse = buckets >> sorter.coarsen
+        _, rows_y, rows_z = ((np.array(sorter.cells) - 1) >> sorter.coarsen) + 1
+        return (coarse[:, 0] * rows_y + coarse[:, 1]) * rows_z + coarse[:, 2]
     key = np.zeros(len(c), dtype=np.int64)
     out = 0
     for bit in range(max(sorter.key_bits)):
@@ -222,8 +221,8 @@ def test_scene_file_sort_interval_is_checked(tmp_path):
 def test_sort_cells_do_not_depend_on_the_skin():
     a = Simulation(mixed_bed(side=4, wall_spheres=False), neighbor_skin=0.0, sort_interval=0)
     b = Simulation(mixed_bed(side=4, wall_spheres=False), neighbor_skin=0.004, sort_interval=0)
-    assert a.sorter.cell_width == b.sorter.cell_width and a.sorter.cell_dims == b.sorter.cell_dims
-    assert a.sorter.cell_dims == cell_table_shape(a.model, 2.0 * RADIUS)
+    assert a.sorter.cell_width == b.sorter.cell_width == 2.0 * RADIUS
+    assert a.sorter.cells == b.sorter.cells and np.array_equal(a.sorter.origin, b.sorter.origin)
 
 
 def test_morton_keys_coarsened_to_fit_31_bits():
@@ -232,7 +231,7 @@ def test_morton_keys_coarsened_to_fit_31_bits():
     sim = Simulation(mixed_bed(side=4, wall_spheres=False), sort_interval=0)
     sim.step(50)
     sorter = sim.sorter
-    bits = [int(d - 1).bit_length() for d in sorter.cell_dims]
+    bits = [int(c - 1).bit_length() for c in sorter.cells]
     sorter.coarsen, sorter.key_bits = 1, tuple(b - 1 for b in bits)
     sim.reorder()
     keys = sort_keys(sim)

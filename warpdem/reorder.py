@@ -4,7 +4,8 @@ A granular bed mixes (a drum turns it over), and then grains that touch sit far 
 memory: the contact stage reads its partners and adds its reactions through scattered cache
 lines. Every ``sort_interval`` steps ``Simulation.step`` reorders the particles by the cell of
 the neighbour list's table they are in (``ParticleSorter.reorder``; device code:
-``warpdem.kernels.reorder``; the cells are a diameter wide). Nothing about the physics changes: the contacts' tangential
+``warpdem.kernels.reorder``; the cells are a diameter wide, in Morton order over the scene's
+box). Nothing about the physics changes: the contacts' tangential
 springs are carried over exactly, re-keyed to the new indices, and every host view
 (``Simulation.particle_state``, ``contacts``, ``contact_counts``, trajectory frames,
 checkpoints) is in stable-id order whatever the device order. Only the order in which a
@@ -32,7 +33,6 @@ import warp as wp
 from .kernels import reorder as kernels
 from .kernels.neighbor_list import stash_contacts
 from .kernels.status import HALT_STASH_OVERFLOW, STATUS_HALT, STATUS_REQUIRED_STASH
-from .neighbors import cell_table_shape
 
 KEY_BITS = 31
 """Bits of a sort key (a non-negative int32)."""
@@ -61,13 +61,19 @@ class ParticleSorter:
         """Width of the sort's cells, m: the largest particle's diameter, not the neighbour list's
         cells (which add the skin), so that the order, and with it the order in which forces
         are summed, does not depend on the skin."""
-        self.cell_dims = cell_table_shape(model, self.cell_width)
-        """Buckets of the sort's cell table per axis (cells beyond the box wrap onto them)."""
-        bits = [max(0, int(d - 1).bit_length()) for d in self.cell_dims]
+        points = np.concatenate([model.initial["position"], model.wall_sphere_position_host.reshape(-1, 3)])
+        low, high = points.min(axis=0), points.max(axis=0)
+        margin = 0.125 * (high - low) + self.cell_width  # (room for a bed that spreads a little)
+        self.origin = low - margin
+        """Corner of the sort's box, m: the scene's box at the start (grains and wall spheres) with a
+        margin; a grain outside it is sorted into the border's cell."""
+        self.cells = tuple(int(c) for c in np.ceil((high - low + 2.0 * margin) / self.cell_width))
+        """Cells of the box per axis (no table is kept: a cell is only a key)."""
+        bits = [max(0, int(c - 1).bit_length()) for c in self.cells]
         self.coarsen = max(0, math.ceil((sum(bits) - KEY_BITS) / 3))
-        """Low bits dropped from each bucket coordinate so that the Morton key fits ``KEY_BITS``."""
+        """Low bits dropped from each cell coordinate so that a key fits ``KEY_BITS`` bits."""
         self.key_bits = tuple(max(0, b - self.coarsen) for b in bits)
-        """Bits of each (coarsened) bucket coordinate in the key: x, y, z."""
+        """Bits of each (coarsened) cell coordinate in a Morton key: x, y, z."""
         self.curve = "morton"
         """The order of the cells: ``"morton"`` (Z-order: a run of indices is a compact block of
         space) or ``"rows"`` (the buckets' index: along z, then y, then x); see
@@ -100,10 +106,11 @@ class ParticleSorter:
         keys = word_view(forces.force, wp.int32, 2 * n)  # (the radix sort's double buffers: 2 N each)
         values = word_view(forces.torque, wp.int32, 2 * n)
         morton = self.curve == "morton"
-        cells = (1.0 / self.cell_width, *self.cell_dims, int(morton), self.coarsen, *self.key_bits)
-        wp.launch(kernels.cell_sort_keys, n, inputs=[sim.state.position, *cells], outputs=[keys, values],
+        box = (wp.vec3(*self.origin), 1.0 / self.cell_width, *self.cells, self.coarsen, int(morton), *self.key_bits)
+        wp.launch(kernels.cell_sort_keys, n, inputs=[sim.state.position, *box], outputs=[keys, values],
                   device=device)
-        bits = sum(self.key_bits) if morton else int(int(np.prod(self.cell_dims)) - 1).bit_length()
+        rows = int(np.prod([((c - 1) >> self.coarsen) + 1 for c in self.cells]))
+        bits = sum(self.key_bits) if morton else int(rows - 1).bit_length()
         wp.utils.radix_sort_pairs(keys, values, n, end_bit=max(1, bits))
         order = word_view(forces.torque, wp.int32, n)  # new index -> old index
         new_index = lists.cell_next  # old index -> new index
