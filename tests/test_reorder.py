@@ -233,6 +233,8 @@ def test_morton_keys_coarsened_to_fit_31_bits():
     sorter = sim.sorter
     bits = [int(c - 1).bit_length() for c in sorter.cells]
     sorter.coarsen, sorter.key_bits = 1, tuple(b - 1 for b in bits)
-    sim.reorder()
-    keys = sort_keys(sim)
-    assert np.all(np.diff(keys) >= 0) and keys.max() < 2 ** (sum(bits) - 3)
+    for curve in ("morton", "rows"):
+        sorter.curve = curve
+        sim.reorder()
+        keys = sort_keys(sim)
+        assert np.all(np.diff(keys) >= 0) and keys.max() < 2 ** (sum(bits) - 3), curve

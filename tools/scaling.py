@@ -217,7 +217,7 @@ def main(argv=None) -> int:
                              "mixing leaves (neighbours far apart in memory) instead of the build's grid order")
     parser.add_argument("--sort-curve", choices=("morton", "rows"), default=None,
                         help="the order of the cells a reorder by cell (simulation.sort_interval) puts the grains "
-                             "in (default: the Simulation's, morton)")
+                             "in (default: the Simulation's, rows)")
     parser.add_argument("--out", default="runs/scaling")
     args = parser.parse_args(argv)
     key, _, values = args.vary.partition("=")
