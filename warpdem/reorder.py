@@ -61,8 +61,9 @@ class ParticleSorter:
         """Width of the sort's cells, m: the largest particle's diameter, not the neighbour list's
         cells (which add the skin), so that the order, and with it the order in which forces
         are summed, does not depend on the skin."""
-        points = np.concatenate([model.initial["position"], model.wall_sphere_position_host.reshape(-1, 3)])
-        low, high = points.min(axis=0), points.max(axis=0)
+        boxes = [(p.min(axis=0), p.max(axis=0)) for p in (model.initial["position"],
+                                                         model.wall_sphere_position_host.reshape(-1, 3)) if len(p)]
+        low, high = np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
         margin = 0.125 * (high - low) + self.cell_width  # (room for a bed that spreads a little)
         self.origin = low - margin
         """Corner of the sort's box, m: the scene's box at the start (grains and wall spheres) with a
