@@ -2,11 +2,13 @@
 
 A granular bed mixes (a drum turns it over), and then grains that touch sit far apart in
 memory: the contact stage reads its partners and adds its reactions through scattered cache
-lines. Every ``sort_interval`` steps ``Simulation.step`` reorders the particles by the cell of
-the neighbour list's table they are in (``ParticleSorter.reorder``; device code:
-``warpdem.kernels.reorder``; the cells are a diameter wide, in Morton order over the scene's
-box). Nothing about the physics changes: the contacts' tangential
-springs are carried over exactly, re-keyed to the new indices, and every host view
+lines. Every ``sort_interval`` steps ``Simulation.step`` reorders the particles by the cell
+they are in (``ParticleSorter.reorder``; device code: ``warpdem.kernels.reorder``): cells a
+diameter wide over the scene's box at the start, taken in rows (along z, then y, then x; a
+Morton order is the other choice, ``ParticleSorter.curve``). A mixed bed of 40,004 grains then
+runs 9-10 % faster on the CPU, as fast as a freshly built one (``docs/performance.md``).
+Nothing about the physics changes: the contacts' tangential springs are carried over exactly,
+re-keyed to the new indices, and every host view
 (``Simulation.particle_state``, ``contacts``, ``contact_counts``, trajectory frames,
 checkpoints) is in stable-id order whatever the device order. Only the order in which a
 particle's forces are summed changes, so trajectories differ from an unsorted run's by float32
