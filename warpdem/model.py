@@ -206,8 +206,6 @@ class Model:
         """Lay the per-particle device arrays out in ``order`` (stable ids, one per index) from
         the host copies in build order (a checkpoint's order, for a Simulation restoring it)."""
         order = np.asarray(order, dtype=np.int32)
-        if np.array_equal(order, self.particle_order):
-            return
         host = self.initial
         self.particle_radius.assign(host["radius"][order].astype(np.float32))
         self.particle_mass.assign(self.particle_mass_host[order].astype(np.float32))

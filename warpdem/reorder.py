@@ -34,7 +34,7 @@ import warp as wp
 
 from .kernels import reorder as kernels
 from .kernels.neighbor_list import stash_contacts
-from .kernels.status import HALT_STASH_OVERFLOW, STATUS_HALT, STATUS_REQUIRED_STASH
+from .kernels.status import STATUS_HALT
 
 KEY_BITS = 31
 """Bits of a sort key (a non-negative int32)."""
@@ -176,12 +176,7 @@ class ParticleSorter:
             status = sim.status.numpy()
             if status[STATUS_HALT] == 0:
                 return
-            if status[STATUS_HALT] != HALT_STASH_OVERFLOW:
-                raise RuntimeError(f"reorder: unexpected halt code {int(status[STATUS_HALT])} in the stash")
-            old = lists.stash_capacity
-            lists.grow_stash(int(status[STATUS_REQUIRED_STASH]))
-            sim.capacity_growths.append((sim.step_count, "stash", old, lists.stash_capacity))
-            sim.status.zero_()
+            sim._recover(status)  # (a larger stash, as after a build whose stash ran out)
 
     def _relabel_history(self, new_index: wp.array) -> None:
         """The stash re-keyed to the new indices, bucketed by new owner and sorted by key (the pair

@@ -296,8 +296,7 @@ class Simulation:
         reorder by cell (every ``sort_interval`` steps)."""
         for due, run in list(self._runs(int(steps))):
             if due:
-                self.sorter.reorder()
-                self._sorted_at = self.step_count
+                self.reorder()
             self._step_run(run)
 
     def _step_run(self, steps: int) -> None:

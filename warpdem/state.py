@@ -47,8 +47,10 @@ class State:
 
     def __init__(self, model, derivative_rows: int):
         n = model.particle_count
+        init = model.initial
         order = model.particle_order  # the device's order (a model reordered by an earlier Simulation)
-        init = {key: model.initial[key][order] for key in ("position", "velocity", "angular_velocity")}
+        if not np.array_equal(order, model.particle_id):  # (else no copies: 4.8 GB each at 2e8 grains)
+            init = {key: init[key][order] for key in ("position", "velocity", "angular_velocity")}
         self.particle_count = n
         self.derivative_rows = derivative_rows
         with wp.ScopedDevice(model.device):
