@@ -128,13 +128,28 @@ class ParticleSorter:
             wp.launch(kernels.gather_bytes, n, inputs=[array, order], outputs=[byte_scratch], device=device)
             wp.copy(array, byte_scratch, count=n)
         self._relabel_history(new_index)
-        model = sim.model
-        model.particle_order = model.particle_order[order.numpy()]
+        sim.model.particle_order = self._order_after(order)
         lists.stash_kept.fill_(1)  # the build takes the history from the stash, as after an overflow
         lists.request_rebuild()
         sim.evaluation.stale.fill_(1)
         self.reorders += 1
         self._rebuild_lists()
+
+    def _order_after(self, order: wp.array) -> np.ndarray:
+        """``Model.particle_order`` (index -> stable id) in the new order, gathered on the device:
+        a host gather (NumPy) of a 2e8-grain order took 2.0 s for a mostly local permutation, as
+        a reorder makes, and 8.7 s for a random one on one CPU core (2026-12-17), at every
+        reorder; here it costs a copy each way. The old ids wait in the force array (rewritten
+        by the next evaluation), the new ones in the evaluation's position (the gathers'
+        scratch, free again)."""
+        sim = self.simulation
+        n = sim.model.particle_count
+        ids = word_view(sim.forces.force, wp.int32, n)
+        ids.assign(sim.model.particle_order)
+        gathered = word_view(sim.evaluation.position, wp.int32, n)
+        wp.launch(kernels.gather_words, n, inputs=[ids, order, 1, 0, 1], outputs=[gathered], device=sim.device)
+        host = gathered.numpy()
+        return host.copy() if sim.device.is_cpu else host  # (on the CPU, a view of the scratch)
 
     def _rebuild_lists(self) -> None:
         """The lists built now, around the current positions, so that they (and the host views

@@ -1,6 +1,6 @@
 """warpdem against LAMMPS (gran/hooke/history, serial, one core) on the same rotating drum.
 
-    python tools/peers/compare_lammps.py [--length 0.04] [--warmup 200] [--steps 1000] [--out DIR]
+    python tools/peers/compare_lammps.py [--length 0.04] [--warmup 200] [--steps 1000] [--repeat 1] [--out DIR]
 
 Builds scenes/rotating_drum.toml with a smooth cylinder wall (LAMMPS's wall/gran/region cylinder),
 writes its initial grains (grid placement and random velocities) as a LAMMPS data file, and runs
@@ -10,6 +10,12 @@ gear5 with the orientations untracked, as nve/sphere leaves them) and ``lmp`` (D
 serial, nve/sphere, skin 10% of a diameter, neighbour check every step).
 Times only the last ``--steps`` steps of each. Reports particle-steps per second and the ratios,
 and writes compare_lammps.json into --out.
+
+``--repeat K`` runs K rounds, each LAMMPS and the three warpdem runs back to back (every other
+round in the reverse order), and takes each ratio against the LAMMPS run of its own round: on a
+shared or throttled machine both codes' speeds drift by tens of percent within a minute, and a
+ratio of two runs minutes apart measures the drift. The summary gives each code's median ratio
+and range over the rounds.
 """
 
 from __future__ import annotations
@@ -106,22 +112,37 @@ def main(argv=None) -> int:
     parser.add_argument("--length", type=float, default=0.04)
     parser.add_argument("--warmup", type=int, default=200)
     parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--repeat", type=int, default=1, help="rounds of all runs, ratios taken within each round")
     parser.add_argument("--out", default=".")
     args = parser.parse_args(argv)
+    if args.repeat < 1:
+        parser.error("--repeat must be at least 1")
     if shutil.which("lmp") is None:
         print("compare_lammps: no lmp on PATH (Debian: apt-get install lammps)", file=sys.stderr)
         return 1
+    codes = [("gear5", True), ("verlet", True), ("gear5", False)]  # (False: orientations untracked, as LAMMPS)
+    rows, summary = [], {}
     with tempfile.TemporaryDirectory() as work:
-        rows = [lammps_rate(args.length, args.warmup, args.steps, Path(work))]
-    for integrator in ("gear5", "verlet"):
-        rows.append(warpdem_rate(args.length, integrator, args.warmup, args.steps)[0])
-    # LAMMPS's nve/sphere does not track orientations; the same physics here:
-    rows.append(warpdem_rate(args.length, "gear5", args.warmup, args.steps, track_orientation=False)[0])
-    base = rows[0]["particle_steps_per_second"]
-    for row in rows:
-        row["ratio_to_lammps"] = row["particle_steps_per_second"] / base
-        print(json.dumps(row), flush=True)
-    write_json(Path(args.out) / "compare_lammps.json", dict(length=args.length, dt=reference_dt(args.length), rows=rows))
+        for round_ in range(args.repeat):
+            runs = [None] + codes if round_ % 2 == 0 else codes[::-1] + [None]
+            results = {}
+            for code in runs:
+                results[code] = (lammps_rate(args.length, args.warmup, args.steps, Path(work)) if code is None
+                                 else warpdem_rate(args.length, code[0], args.warmup, args.steps,
+                                                   track_orientation=code[1])[0])
+            base = results[None]["particle_steps_per_second"]
+            for code in [None] + codes:
+                row = dict(results[code], round=round_, ratio_to_lammps=results[code]["particle_steps_per_second"] / base)
+                rows.append(row)
+                summary.setdefault(row["code"], []).append(row["ratio_to_lammps"])
+                print(json.dumps(row), flush=True)
+    summary = {code: dict(median=float(np.median(r)), low=min(r), high=max(r), rounds=len(r)) for code, r in summary.items()}
+    if args.repeat > 1:
+        for code, s in summary.items():
+            print(f"{code}: ratio to LAMMPS median {s['median']:.3f} (range {s['low']:.3f}-{s['high']:.3f}, "
+                  f"{s['rounds']} rounds)", flush=True)
+    write_json(Path(args.out) / "compare_lammps.json", dict(length=args.length, dt=reference_dt(args.length), rows=rows,
+                                                            repeat=args.repeat, ratio_summary=summary))
     return 0
 
 
