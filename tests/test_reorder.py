@@ -45,19 +45,31 @@ def snapshot(sim: Simulation) -> dict:
     return dict(state=state, rows=rows, contacts=contacts, counts=sim.contact_counts())
 
 
-def assert_same(a: dict, b: dict) -> int:
-    """Bitwise equal snapshots; returns the number of contacts compared."""
-    for key in ("position", "velocity", "angular_velocity", "orientation", "radius", "material", "id"):
+def assert_same(a: dict, b: dict, last_bits: bool = False) -> int:
+    """Bitwise equal snapshots (``last_bits``: floats equal to a few units in their last place
+    instead; ids, counts and contact keys still exactly); returns the number of contacts compared."""
+    def same(x, y, what):
+        if not last_bits:
+            np.testing.assert_array_equal(x, y, err_msg=what)
+            return
+        # A relabelling error (a spring seen from the wrong side, a lost or doubled contact)
+        # changes a value by its whole size; the last bits of a product differ by 1e-7 of it.
+        scale = float(np.abs(y).max()) if np.size(y) else 0.0
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6 * scale, err_msg=what)
+
+    for key in ("position", "velocity", "angular_velocity", "orientation"):
+        same(a["state"][key], b["state"][key], key)
+    for key in ("radius", "material", "id"):
         np.testing.assert_array_equal(a["state"][key], b["state"][key], err_msg=key)
     for name in a["rows"]:
         for row_a, row_b in zip(a["rows"][name], b["rows"][name]):
-            np.testing.assert_array_equal(row_a, row_b, err_msg=name)
+            same(row_a, row_b, name)
     np.testing.assert_array_equal(a["counts"], b["counts"])
     compared = 0
     for particle, found in a["contacts"].items():
         assert found.keys() == b["contacts"][particle].keys(), particle
         for key, xi in found.items():
-            np.testing.assert_array_equal(xi, b["contacts"][particle][key], err_msg=f"{particle} {key}")
+            same(xi, b["contacts"][particle][key], f"{particle} {key}")
             compared += 1
     return compared
 
@@ -138,9 +150,13 @@ def isolated_pairs(device="cpu", pairs=40, seed=2):
 
 
 def test_a_sorted_run_equals_an_unsorted_one_where_the_sums_have_one_order(device):
-    """Bitwise: with one pair contact per grain the reorder changes no sum's order (on CUDA too:
-    each grain's force gets one atomic add from the pairs), so any difference would be the
-    relabelling's (a spring seen from the wrong side, a lost contact)."""
+    """Bitwise on the CPU: with one pair contact per grain the reorder changes no sum's order, so
+    any difference would be the relabelling's (a spring seen from the wrong side, a lost
+    contact). On CUDA to the last bits: there the compiler contracts a*b + c*d into a fused
+    multiply-add, which rounds one of the two products and not the other, so a pair whose owner
+    flips at a reorder (its force then computed from the other grain's side) differs in the
+    last bit of a product (measured on an H100, 2026-12-17: 4 of 240 coordinates, by 1.6e-7 of
+    their size, after 400 steps and 8 reorders)."""
     plain = Simulation(isolated_pairs(device), sort_interval=0)
     sorted_ = Simulation(isolated_pairs(device), sort_interval=50)
     plain.step(400)
@@ -148,9 +164,14 @@ def test_a_sorted_run_equals_an_unsorted_one_where_the_sums_have_one_order(devic
     assert sorted_.sorter.reorders == 8  # at steps 0, 50, ..., 350
     assert not np.array_equal(sorted_.model.particle_order, np.arange(sorted_.model.particle_count))
     a, b = snapshot(plain), snapshot(sorted_)
-    assert assert_same(a, b) > 2 * 30  # most stacks touch (a top grain may be in the air, bouncing)
+    assert assert_same(a, b, last_bits=not plain.device.is_cpu) > 2 * 30  # most stacks touch (a top grain may be in the air, bouncing)
     # the premise: no grain has more than one particle contact
     assert max(sum(key >= 0 for key in found) for found in a["contacts"].values()) == 1
+    # and the comparison to the last bits still sees a spring from the wrong side
+    particle, key = next((p, k) for p, found in b["contacts"].items() for k, xi in found.items() if np.any(xi))
+    b["contacts"][particle][key] = -b["contacts"][particle][key]
+    with pytest.raises(AssertionError):
+        assert_same(a, b, last_bits=True)
 
 
 def test_checkpoint_of_a_sorted_run_resumes_bit_for_bit(tmp_path):
