@@ -224,6 +224,9 @@ def test_sort_interval_auto_and_bad_values():
     for bad in (-1, 2.5, "often", True):
         with pytest.raises(SimulationError, match="sort_interval"):
             Simulation(mixed_bed(side=4, wall_spheres=False), sort_interval=bad)
+    assert Simulation(mixed_bed(side=4, wall_spheres=False), sort_curve="morton").sorter.curve == "morton"
+    with pytest.raises(SimulationError, match="sort_curve must be one of rows, morton, got 'hilbert'"):
+        Simulation(mixed_bed(side=4, wall_spheres=False), sort_curve="hilbert")
 
 
 def test_scene_file_sort_interval_is_checked(tmp_path):
@@ -237,6 +240,13 @@ def test_scene_file_sort_interval_is_checked(tmp_path):
         load_scene(text)
     message = str(error.value)
     assert "s.toml" in message and "simulation.sort_interval" in message and "whole number of steps" in message
+    text.write_text(text.read_text().replace('sort_interval = "often"', 'sort_curve = "hilbert"'))
+    with pytest.raises(SceneError) as error:
+        load_scene(text)
+    message = str(error.value)
+    assert "s.toml" in message and "simulation.sort_curve" in message and "allowed: rows, morton" in message
+    text.write_text(text.read_text().replace('"hilbert"', '"morton"').replace("restitution = 0.5", "restitution = 0.5\nfriction = 0.5"))
+    assert load_scene(text).settings.sort_curve == "morton"
 
 
 def test_sort_cells_do_not_depend_on_the_skin():

@@ -38,6 +38,8 @@ from .kernels.status import STATUS_HALT
 
 KEY_BITS = 31
 """Bits of a sort key (a non-negative int32)."""
+SORT_CURVES = ("rows", "morton")
+"""The orders of the cells a reorder can follow (``ParticleSorter.curve``)."""
 GATHER_WORDS = 3
 """Scratch words per particle for a gather (the evaluation state's position: one vec3)."""
 

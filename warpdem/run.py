@@ -67,7 +67,8 @@ def simulation_for(scene: Scene, model) -> Simulation:
     return Simulation(model, integrator=settings.integrator, dt=settings.dt,
                       min_steps_per_contact=settings.min_steps_per_contact, neighbor_skin=settings.neighbor_skin,
                       neighbor_capacity=settings.neighbor_capacity, max_neighbors=settings.max_neighbors,
-                      track_orientation=settings.track_orientation, sort_interval=settings.sort_interval)
+                      track_orientation=settings.track_orientation, sort_interval=settings.sort_interval,
+                      sort_curve=settings.sort_curve)
 
 
 def run_summary(scene: Scene, sim: Simulation, warp_device, wall_seconds: float) -> dict:
@@ -85,7 +86,7 @@ def run_summary(scene: Scene, sim: Simulation, warp_device, wall_seconds: float)
         stash_entries=sim.neighbors.stash_capacity,
         list_growths=[dict(step=s, array=a, old=o, new=n) for s, a, o, n in sim.capacity_growths],
         neighbor_list_builds=int(sim.neighbors.builds.numpy()[0]),
-        sort_interval=sim.sort_interval, reorders=sim.sorter.reorders,
+        sort_interval=sim.sort_interval, sort_curve=sim.sorter.curve, reorders=sim.sorter.reorders,
     )
 
 

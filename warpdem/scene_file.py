@@ -5,7 +5,7 @@ A scene file has these tables (units SI; see README "Scene-file reference"):
     [simulation]        device, integrator, dt, min_steps_per_contact, gravity, duration,
                         output_interval, seed, neighbor_skin, neighbor_capacity,
                         max_neighbors, fps, checkpoint_interval, usd, track_orientation,
-                        sort_interval
+                        sort_interval, sort_curve
     [materials.NAME]    density, normal_stiffness | youngs_modulus, tangential_stiffness |
                         poisson_ratio, restitution | normal_damping, tangential_damping,
                         friction, clip_normal_force
@@ -36,6 +36,7 @@ from .device import DEVICE_CHOICES
 from .errors import SceneError
 from .integrators import INTEGRATORS
 from .materials import MATERIAL_KEYS, PAIR_KEYS
+from .reorder import SORT_CURVES
 from .timestep import DEFAULT_STEPS_PER_CONTACT
 
 if sys.version_info >= (3, 11):
@@ -46,7 +47,7 @@ else:  # pragma: no cover - Python 3.10
 TOP_LEVEL_KEYS = ("simulation", "materials", "material_pairs", "particles", "lattices", "walls", "drum", "stages")
 SIMULATION_KEYS = ("device", "integrator", "dt", "min_steps_per_contact", "gravity", "duration", "output_interval",
                    "seed", "neighbor_capacity", "max_neighbors", "neighbor_skin", "fps", "checkpoint_interval", "usd",
-                   "track_orientation", "sort_interval")
+                   "track_orientation", "sort_interval", "sort_curve")
 DRUM_KEYS = ("radius", "length", "center", "axis", "rpm", "froude", "material", "wall", "wall_sphere_radius", "ends",
              "end_caps_rotate", "fill_fraction", "packing_fraction", "fraction_basis", "initial_speed", "species")
 SPECIES_KEYS = ("name", "diameter", "fraction", "material", "color")
@@ -96,6 +97,8 @@ class RunSettings:
     sort_interval: int | str = "auto"
     """Steps between reorders of the particles by grid cell (0: never; "auto": every 1000 steps
     from 4096 particles; ``Simulation(sort_interval=)``)."""
+    sort_curve: str = "rows"
+    """The order of the cells a reorder puts the particles in: "rows" or "morton"."""
 
 
 @dataclass
@@ -405,6 +408,8 @@ def _settings(sim: dict, staged: bool = False) -> RunSettings:
     if "sort_interval" in sim and sim["sort_interval"] != "auto":
         s.sort_interval = schema.integer(sim["sort_interval"], key + "sort_interval", low=0,
                                          allowed='"auto" or a whole number of steps >= 0 (0: never)')
+    if "sort_curve" in sim:
+        s.sort_curve = schema.string(sim["sort_curve"], key + "sort_curve", SORT_CURVES)
     if "max_neighbors" in sim:
         s.max_neighbors = schema.positive(sim["max_neighbors"], key + "max_neighbors", "list entries per particle")
     if "neighbor_skin" in sim and sim["neighbor_skin"] != "auto":

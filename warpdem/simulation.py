@@ -17,7 +17,8 @@ On the CPU the steps run with subnormal floats flushed to zero (``kernels.float_
 caller's float mode is put back when ``step`` returns.
 
 Every ``sort_interval`` steps (between runs of launches, never inside a graph) the particles
-are reordered by grid cell (``warpdem.reorder``): the device's per-particle arrays then follow
+are reordered by grid cell (``warpdem.reorder``), the cells taken in ``sort_curve`` order
+(``"rows"``, the default, or ``"morton"``): the device's per-particle arrays then follow
 ``Model.particle_order``, and every host view here is in stable-id order.
 """
 
@@ -39,7 +40,7 @@ from .kernels import clock, contact_forces, diagnostics, float_mode, neighbor_li
 from .kernels.status import HALT_NEIGHBOR_OVERFLOW, HALT_NON_FINITE, HALT_STASH_OVERFLOW, STATUS_HALT, \
     STATUS_PARTICLE, STATUS_REQUIRED_NEIGHBORS, STATUS_REQUIRED_STASH, STATUS_SIZE
 from .model import Model
-from .reorder import ParticleSorter
+from .reorder import SORT_CURVES, ParticleSorter
 from .state import State
 from .timestep import DEFAULT_STEPS_PER_CONTACT, TimeStep, choose_time_step, contact_kinds, shortest_contact
 
@@ -94,7 +95,8 @@ class Simulation:
                  min_steps_per_contact: float = DEFAULT_STEPS_PER_CONTACT, use_graph: bool = True,
                  graph_steps: int = GRAPH_STEPS, event_correction: bool = True, neighbor_skin="auto",
                  neighbor_capacity: float | None = None, max_neighbors: float = DEFAULT_MAX_NEIGHBORS,
-                 check_time_step: bool = True, track_orientation: bool = True, sort_interval="auto"):
+                 check_time_step: bool = True, track_orientation: bool = True, sort_interval="auto",
+                 sort_curve: str = "rows"):
         self.model = model
         self.device = model.device
         self.sort_interval, self.sort_explicit = _sort_interval(sort_interval, model.particle_count)
@@ -146,8 +148,11 @@ class Simulation:
         self._float_mode = wp.zeros(1, dtype=wp.int32, device=self.device)
         self._graphs: dict[tuple[int, int], object] = {}
         self._totals = wp.zeros(diagnostics.TOTAL_COUNT, dtype=wp.float64, device=self.device)
+        if sort_curve not in SORT_CURVES:
+            raise SimulationError(f"sort_curve must be one of {', '.join(SORT_CURVES)}, got {sort_curve!r}")
         self.sorter = ParticleSorter(self)
         """Reorders the particles by cell (``sorter.reorders``: how many times so far)."""
+        self.sorter.curve = sort_curve
         self._sorted_at = -1
         """Step count at the last reorder (-1: none yet)."""
         self.integrator.start(self)
