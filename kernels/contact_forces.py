@@ -43,6 +43,7 @@ from .geometry import (
     wall_to_world,
 )
 from .diagnostics import TOTAL_ELASTIC, TOTAL_PARTICLE_CONTACTS, TOTAL_WALL_CONTACTS
+from .indexing import nonnegative
 from .status import run_halted
 
 
@@ -317,8 +318,9 @@ def add_pair_row(
     torque = torque_in
     energy = energy_in
     particle_contacts = int(0)
-    for entry in range(first_particle, end):
-        j = pair_key_in[entry]  # (a particle's key is its index)
+    for listed in range(first_particle, end):
+        entry = nonnegative(listed)
+        j = nonnegative(pair_key_in[entry])  # (a particle's key is its index)
         touched = int(pair_touching_out[entry])
         separation = x_i - position_in[j]
         separation = minimum_image(separation, periodic_axis, periodic_length)
@@ -409,7 +411,7 @@ def particle_contact_forces(
     springs and touching flags are read, not written. With ``compute_totals`` 1 the elastic energy
     (J) and the contact counts (each pair once) are added into ``totals_out``.
     """
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     if run_halted(status_out):
         return
 
@@ -435,14 +437,15 @@ def particle_contact_forces(
 
     # --- wall spheres: the negative keys of i's row ------------------------------------------------
     first_particle = end
-    for entry in range(first, end):
+    for listed in range(first, end):
+        entry = nonnegative(listed)
         key = pair_key_in[entry]
         if key >= 0:
             first_particle = entry
             break
         touched = int(pair_touching_out[entry])
         # Wall sphere s of wall w, where the wall's pose puts it now.
-        s = -key - 1 - wall_count
+        s = nonnegative(-key - 1 - wall_count)
         w = wall_sphere_wall[s]
         center = wall_center_in[w]
         sphere_radius = wall_sphere_radius[s]
@@ -527,7 +530,7 @@ def particle_contact_forces_without_wall_spheres(
     particle's): the same arithmetic in the same order, so the same bits, without the
     wall-sphere loop, whose code alone, run zero times, slowed the pair loop (CPU, 10,080-grain
     cylinder drum: 0.959 -> 0.916 ms per step)."""
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     if run_halted(status_out):
         return
     first = pair_first_in[i]
@@ -586,7 +589,7 @@ def analytic_wall_contact_forces(
     the few grains near a wall, made the whole kernel 0.09 ms slower on a 10,080-grain CPU drum
     (0.649 against 0.555 ms with no grain near a wall: the compiled pair loop's cost, not the
     walls' work)."""
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     if run_halted(status_out):
         return
     # Only the walls the list build found near i (or touching): a grain far from every wall

@@ -7,6 +7,7 @@ Forces are evaluated at the current state (x, v, omega) at time t, then
 
 import warp as wp
 
+from .indexing import nonnegative
 from .orientation import rotate_orientation
 from .periodic import wrap_into_period
 from .status import flag_non_finite, run_halted
@@ -28,7 +29,7 @@ def euler_predict(
     velocity_out: wp.array(dtype=wp.vec3),
     angular_velocity_out: wp.array(dtype=wp.vec3),
 ):
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     if run_halted(status_in):
         return
     position_out[i] = position_in[i]
@@ -67,7 +68,7 @@ def euler_correct(
     """The state at t + dt, also written as the next step's evaluation state (forces are taken at
     the state itself; ``prediction_stale`` cleared). With ``track_orientation`` 0 the
     orientation quaternions are left as they are."""
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     if run_halted(status):
         return
     v_new = velocity[i] + dt * (force_in[i] / particle_mass[i] + gravity)

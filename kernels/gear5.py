@@ -26,6 +26,7 @@ first (``Integrator.predict``: under ``wp.capture_if`` on the stale flag).
 
 import warp as wp
 
+from .indexing import nonnegative
 from .orientation import rotate_orientation
 from .periodic import wrap_into_period
 from .status import flag_non_finite, run_halted
@@ -88,7 +89,7 @@ def gear5_predict(
 ):
     """Predicted x (m), v (m/s) and omega (rad/s) at t + dt, where forces are evaluated. The
     rows come as 1D views, as in ``gear5_correct``."""
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     if run_halted(status_in):
         return
     a = acceleration_in[i]
@@ -152,7 +153,7 @@ def gear5_correct(
     computed on the host in 64 bits, where a kernel's 2D indexing multiplies the row by Warp's
     32-bit byte stride, which wraps for rows of more than 178,956,970 vec3 (a 2e8-grain drum).
     With ``track_orientation`` 0 the orientation quaternions are left as they are."""
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     if run_halted(status):
         return
     x = position[i]
@@ -244,7 +245,7 @@ def taylor_start_state(
     angular_velocity_out: wp.array(dtype=wp.vec3),
 ):
     """State at t0 + h from the second-order Taylor series, for the Gear start-up."""
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     a = acceleration_in[i]
     position_out[i] = position_in[i] + h * velocity_in[i] + (0.5 * h * h) * a
     velocity_out[i] = velocity_in[i] + h * a
@@ -266,7 +267,7 @@ def accelerations(
     angular_acceleration_out: wp.array(dtype=wp.vec3),
 ):
     """a = F/m + g (m/s^2) and alpha = T/I (rad/s^2)."""
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     acceleration_out[i] = force_in[i] / particle_mass[i] + gravity
     angular_acceleration_out[i] = torque_in[i] / particle_inertia[i]
 
@@ -300,7 +301,7 @@ def gear5_start_derivatives(
     The inputs may be rows 1-3 of the outputs (``Gear5Integrator.start``): each thread reads
     its three accelerations before it writes a row.
     """
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     a_minus = acceleration_before_in[i]
     a0 = acceleration_in[i]
     a_plus = acceleration_after_in[i]

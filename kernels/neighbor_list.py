@@ -37,6 +37,7 @@ import warp as wp
 
 from .contact_forces import NEAR_WALL_BITS, analytic_wall_contact, minimum_image, periodic_image_shift
 from .geometry import WALL_CYLINDER, WALL_PLANE, WALL_SPHERES, wall_to_world, world_to_wall
+from .indexing import nonnegative
 from .status import (
     HALT_NEIGHBOR_OVERFLOW,
     HALT_STASH_OVERFLOW,
@@ -61,7 +62,7 @@ def neighbors_moved(
     rebuild_out: wp.array(dtype=wp.int32),
 ):
     """Raise ``rebuild_out[0]`` if a particle moved more than skin / 2 since the list was built."""
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     moved = position_in[i] - reference_position_in[i]
     moved = minimum_image(moved, periodic_axis, periodic_length)  # a wrap is no motion
     if wp.dot(moved, moved) > half_skin * half_skin:
@@ -162,7 +163,7 @@ def mark_near_walls(
     Also the farthest particle from each wall's point (``wall_reach_out``, zeroed before)."""
     if rebuild_in[0] == 0:
         return
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     x = position_in[i]
     radius = particle_radius[i]
     near = int(0)
@@ -276,7 +277,7 @@ def bin_particles(
     the neighbour lists are sorted, so nothing downstream sees it)."""
     if rebuild_in[0] == 0:
         return
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     bucket = position_bucket(position_in[i], inverse_cell_width, dims_x, dims_y, dims_z)
     cell_next_out[i] = wp.atomic_exch(cell_head_out, bucket, i)
 
@@ -620,7 +621,7 @@ def stash_contacts(
     its own halt (HALT_STASH_OVERFLOW) so that every row adds to that total."""
     if rebuild_in[0] == 0:
         return
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     code = status_out[STATUS_HALT]
     if (code != 0 and code != HALT_STASH_OVERFLOW) or stash_kept_in[0] != 0:
         return
@@ -690,7 +691,7 @@ def count_neighbors(
     the total needed (every row still adds to it, as in ``stash_contacts``)."""
     if rebuild_in[0] == 0:
         return
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     code = status_out[STATUS_HALT]
     if code != 0 and code != HALT_NEIGHBOR_OVERFLOW:
         return
@@ -758,7 +759,7 @@ def fill_neighbors(
     (``complete_row``)."""
     if rebuild_in[0] == 0:
         return
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     if run_halted(status_out):
         return
     first = pair_first_in[i]

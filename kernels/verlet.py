@@ -13,6 +13,7 @@ instead), then
 
 import warp as wp
 
+from .indexing import nonnegative
 from .orientation import rotate_orientation
 from .periodic import wrap_into_period
 from .status import flag_non_finite, run_halted
@@ -41,7 +42,7 @@ def verlet_predict(
     velocity_out: wp.array(dtype=wp.vec3),
     angular_velocity_out: wp.array(dtype=wp.vec3),
 ):
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     if run_halted(status_in):
         return
     x_p, v_p, w_p = verlet_prediction(position_in[i], velocity_in[i], translational_derivatives_in[0, i],
@@ -81,7 +82,7 @@ def verlet_correct(
 ):
     """The state at t + dt, and the next step's prediction (``prediction_stale`` cleared). With
     ``track_orientation`` 0 the orientation quaternions are left as they are."""
-    i = wp.tid()
+    i = nonnegative(wp.tid())
     if run_halted(status):
         return
     a = translational_derivatives[0, i]
