@@ -134,15 +134,13 @@ def _progress(start: float, what: str) -> None:
 
 
 def measure(scene_path, overrides, warmup: int, steps: int, settle_first: bool, device: str | None,
-            tile: dict | None = None, sort_curve: str | None = None) -> dict:
+            tile: dict | None = None) -> dict:
     start = time.perf_counter()
     scene = load_scene(scene_path, overrides) if tile is None else load_tiled(scene_path, overrides, tile)
     # A settled bed overlaps by its contacts' deflections; the slice passed the check when built.
     model = scene.builder.finalize(device or scene.settings.device, check_overlaps=tile is None)
     _progress(start, f"{model.particle_count} particles on {model.device}")
     sim = simulation_for(scene, model)
-    if sort_curve:
-        sim.sorter.curve = sort_curve
     _progress(start, f"simulation ready: {sim.memory_report()['total'] / 1e6:.1f} MB on the device")
     if settle_first and tile is None:
         settle(scene, sim)
@@ -217,9 +215,11 @@ def main(argv=None) -> int:
                              "mixing leaves (neighbours far apart in memory) instead of the build's grid order")
     parser.add_argument("--sort-curve", choices=("morton", "rows"), default=None,
                         help="the order of the cells a reorder by cell (simulation.sort_interval) puts the grains "
-                             "in (default: the Simulation's, rows)")
+                             "in: the same as --set simulation.sort_curve=... (default: the scene's, rows)")
     parser.add_argument("--out", default="runs/scaling")
     args = parser.parse_args(argv)
+    if args.sort_curve:
+        args.overrides.append(f'simulation.sort_curve="{args.sort_curve}"')
     key, _, values = args.vary.partition("=")
     if not key or not values:
         print("scaling: --vary needs KEY=V1,V2,...", file=sys.stderr)
@@ -244,8 +244,7 @@ def main(argv=None) -> int:
         label = f"{key}={value}"
         print(f"[{k + 1}/{len(values.split(','))}] {label} ...", file=sys.stderr, flush=True)
         try:
-            row = measure(args.scene, [*args.overrides, label], args.warmup, args.steps, args.settle, args.device, tile,
-                          args.sort_curve)
+            row = measure(args.scene, [*args.overrides, label], args.warmup, args.steps, args.settle, args.device, tile)
         except WarpdemError as error:
             print(f"scaling: {label}: {error}", file=sys.stderr)
             return 2

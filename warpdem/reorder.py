@@ -55,7 +55,7 @@ def word_view(array: wp.array, dtype, count: int) -> wp.array:
 class ParticleSorter:
     """Reorders the particles of one :class:`~warpdem.simulation.Simulation` by grid cell."""
 
-    def __init__(self, simulation):
+    def __init__(self, simulation, curve: str = "rows"):
         self.simulation = simulation
         self.reorders = 0
         """Reorders done so far."""
@@ -79,7 +79,7 @@ class ParticleSorter:
         """Low bits dropped from each cell coordinate so that a key fits ``KEY_BITS`` bits."""
         self.key_bits = tuple(max(0, b - self.coarsen) for b in bits)
         """Bits of each (coarsened) cell coordinate in a Morton key: x, y, z."""
-        self.curve = "rows"
+        self.curve = curve
         """The order of the cells: ``"rows"`` (along z, then y, then x) or ``"morton"`` (Z-order: a
         run of indices is a compact block of space). Rows measured faster on the CPU (a mixed
         bed of 40,004 grains: 16.32 ms per step sorted in rows, 17.19 / 16.82 in Morton order,

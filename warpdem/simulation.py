@@ -100,6 +100,8 @@ class Simulation:
         self.model = model
         self.device = model.device
         self.sort_interval, self.sort_explicit = _sort_interval(sort_interval, model.particle_count)
+        if sort_curve not in SORT_CURVES:
+            raise SimulationError(f"sort_curve must be one of {', '.join(SORT_CURVES)}, got {sort_curve!r}")
         """Steps between reorders of the particles by grid cell (0: never; ``warpdem.reorder``).
         ``"auto"``: every ``AUTO_SORT_INTERVAL`` steps in scenes of ``AUTO_SORT_MIN_PARTICLES`` or
         more, while this Simulation is its model's only one (the reorder rearranges the model's
@@ -148,11 +150,8 @@ class Simulation:
         self._float_mode = wp.zeros(1, dtype=wp.int32, device=self.device)
         self._graphs: dict[tuple[int, int], object] = {}
         self._totals = wp.zeros(diagnostics.TOTAL_COUNT, dtype=wp.float64, device=self.device)
-        if sort_curve not in SORT_CURVES:
-            raise SimulationError(f"sort_curve must be one of {', '.join(SORT_CURVES)}, got {sort_curve!r}")
-        self.sorter = ParticleSorter(self)
+        self.sorter = ParticleSorter(self, sort_curve)
         """Reorders the particles by cell (``sorter.reorders``: how many times so far)."""
-        self.sorter.curve = sort_curve
         self._sorted_at = -1
         """Step count at the last reorder (-1: none yet)."""
         self.integrator.start(self)
