@@ -53,3 +53,13 @@ def free_cloud(count_per_axis=4, radius=0.005, spacing_factor=1.02, speed=0.3, r
     w = rng.normal(size=grid.shape) * speed / radius
     b.add_particles("m", radius, grid, velocities=v, angular_velocities=w)
     return b.finalize(device, check_overlaps=check_overlaps)
+
+
+def nvrtc_available() -> bool:
+    """Whether this Warp build can compile CUDA code here (NVRTC), with or without a GPU."""
+    try:
+        from warp._src import context
+    except ImportError:  # Warp < 1.15 keeps it at the top level
+        from warp import context
+    runtime = context.runtime
+    return bool(getattr(runtime, "is_cuda_enabled", False) and getattr(runtime, "nvrtc_supported_archs", None))

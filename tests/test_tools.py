@@ -193,3 +193,39 @@ def test_tiled_scene_built_at_the_tile_length_is_the_long_drum_tiled():
     assert a.periodic_length == b.periodic_length == 0.06
     assert np.array_equal(a.periodic_origin, b.periodic_origin)
     assert stretched.drum.spec.length == 0.06
+
+
+def _kernel_tree(root: Path, factor: str) -> Path:
+    """A two-module kernels/ folder: a kernel calling a wp.func of another module (which has no kernel)."""
+    (root / "kernels").mkdir(parents=True)
+    (root / "kernels" / "__init__.py").write_text("")
+    (root / "kernels" / "scaling_law.py").write_text(
+        f"import warp as wp\n\n\n@wp.func\ndef scaled(x: float):\n    return x * {factor}\n")
+    (root / "kernels" / "stage.py").write_text(
+        "import warp as wp\n\nfrom .scaling_law import scaled\n\n\n@wp.kernel\n"
+        "def scale_in_place(values: wp.array(dtype=float)):\n    i = wp.tid()\n    values[i] = scaled(values[i])\n")
+    return root
+
+
+def test_ptx_diff_tells_identical_kernels_from_changed_ones(tmp_path, capsys):
+    from helpers import nvrtc_available
+
+    import ptx_diff
+
+    if not nvrtc_available():
+        pytest.skip("no NVRTC in this Warp build")
+    original = _kernel_tree(tmp_path / "a", "2.0")
+    same = _kernel_tree(tmp_path / "b", "2.0")
+    changed = _kernel_tree(tmp_path / "c", "3.0")
+    # b's module hash equals a's (same source); c's differs and must not count as a change by
+    # itself: the kernel's symbol carries the hash, which the tool removes
+    assert ptx_diff.main([str(original), str(same), "--out", str(tmp_path / "same")]) == 0
+    report = json.loads((tmp_path / "same" / "ptx_diff.json").read_text())
+    assert report["identical"] == ["stage/scale_in_place_cuda_kernel_backward", "stage/scale_in_place_cuda_kernel_forward"]
+    assert ptx_diff.main([str(original), str(changed), "--out", str(tmp_path / "changed")]) == 1
+    report = json.loads((tmp_path / "changed" / "ptx_diff.json").read_text())
+    assert "stage/scale_in_place_cuda_kernel_forward" in report["differ"], report
+    with pytest.raises(SystemExit) as bad:
+        ptx_diff.main([str(tmp_path), str(original)])
+    assert bad.value.code == 2
+    assert f"{tmp_path} holds no kernels/__init__.py" in capsys.readouterr().err
