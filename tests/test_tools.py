@@ -221,7 +221,8 @@ def test_ptx_diff_tells_identical_kernels_from_changed_ones(tmp_path, capsys):
     # itself: the kernel's symbol carries the hash, which the tool removes
     assert ptx_diff.main([str(original), str(same), "--out", str(tmp_path / "same")]) == 0
     report = json.loads((tmp_path / "same" / "ptx_diff.json").read_text())
-    assert report["identical"] == ["stage/scale_in_place_cuda_kernel_backward", "stage/scale_in_place_cuda_kernel_forward"]
+    assert {"stage/scale_in_place_cuda_kernel_forward", "stage/scale_in_place_cuda_kernel_backward",
+            "stage/(before the kernels)"} == set(report["identical"]), report
     assert ptx_diff.main([str(original), str(changed), "--out", str(tmp_path / "changed")]) == 1
     report = json.loads((tmp_path / "changed" / "ptx_diff.json").read_text())
     assert "stage/scale_in_place_cuda_kernel_forward" in report["differ"], report

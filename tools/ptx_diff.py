@@ -5,12 +5,13 @@
 OLD and NEW are git revisions of this repository or folders holding a ``kernels/`` tree (NEW:
 this checkout). Each version's every kernel module is compiled ahead of time to PTX for
 ``sm_<arch>`` through Warp's NVRTC (present in the CPU wheels too), in a kernel cache of its own
-and a process of its own; then each kernel's instructions are compared after removing what does
-not change the code: comments, debug locations, the module hash in symbol names, the numbering of labels (renumbered
-in order of appearance) and of local depots (the kernels' order in the file). A CPU-side change that leaves every kernel
-identical cannot change CUDA speed or results, which makes this the check for CPU work done
-without a GPU at hand. Prints the kernels that differ with their opcode-count changes; writes
-``ptx_diff.json`` under ``--out``. Exit status 0 when every kernel is identical, 1 when any
+and a process of its own; then each kernel's instructions, and each file's part before its first
+kernel (global constants, device functions not inlined), are compared after removing what does
+not change the code: comments, debug locations, the module's hash and file name in symbol names, the numbering
+of labels (renumbered in order of appearance) and of local depots (the kernels' order in the
+file). A CPU-side change that leaves every kernel identical cannot change CUDA speed or results,
+which makes this the check for CPU work done without a GPU at hand. Prints the kernels that
+differ with their opcode-count changes; writes ``ptx_diff.json`` under ``--out``. Exit status 0 when every kernel is identical, 1 when any
 differs or is only in one version, 2 on bad input.
 """
 
@@ -56,20 +57,23 @@ def emit(kernels_dir: Path, out: Path, arch: int) -> None:
 
 
 _SYMBOL_HASH = re.compile(r"_[0-9a-f]{7,}_cuda")
+_INTERNAL = re.compile(r"_INTERNAL_\w*?_[0-9a-f]{7,}_cu_[0-9a-f]+")  # file-local symbols name the module's file
 _LABEL = re.compile(r"\$L__\w+")
 _DEPOT = re.compile(r"__local_depot\d+")
 _ENTRY = re.compile(r"\.entry\s+([^\s(]+)\s*\(")
 
 
 def kernel_instructions(ptx_root: Path) -> dict[str, list[str]]:
-    """{module/kernel: normalised instruction lines} of every ``.entry`` under ``ptx_root``."""
+    """{module/kernel: normalised lines} of every ``.entry`` under ``ptx_root``, and of each file's part before them."""
     kernels = {}
     for path in sorted(ptx_root.glob("*/*.ptx")):
         text = path.read_text().replace("\x00", "")
         starts = [m.start() for m in re.finditer(r"^(?:\.visible\s+)?\.entry\s", text, re.M)] + [len(text)]
-        for begin, end in zip(starts, starts[1:]):
+        # what precedes the first kernel (global constants, device functions not inlined) as a part of its own
+        for part, (begin, end) in enumerate(zip([0] + starts[:-1], starts)):
             chunk = text[begin:end]
-            name = _SYMBOL_HASH.sub("_cuda", _ENTRY.search(chunk).group(1))
+            entry = _ENTRY.search(chunk) if part else None
+            name = _SYMBOL_HASH.sub("_cuda", entry.group(1)) if entry else "(before the kernels)"
             lines, labels = [], {}
             renumber = lambda match: labels.setdefault(match.group(0), f"$L{len(labels)}")  # noqa: E731
             for line in chunk.splitlines():
@@ -77,7 +81,8 @@ def kernel_instructions(ptx_root: Path) -> dict[str, list[str]]:
                 if not line or line.startswith((".loc", ".file", ".section", "{", "}")):
                     continue
                 # labels renumbered in order of appearance, so a branch to another place still differs
-                lines.append(_DEPOT.sub("__local_depot", _LABEL.sub(renumber, _SYMBOL_HASH.sub("_cuda", line))))
+                line = _INTERNAL.sub("_INTERNAL_", _SYMBOL_HASH.sub("_cuda", line))
+                lines.append(_DEPOT.sub("__local_depot", _LABEL.sub(renumber, line)))
             kernels[f"{path.parent.name}/{name}"] = lines
     return kernels
 
@@ -166,8 +171,10 @@ def main(argv=None) -> int:
     for label in ("only_old", "only_new"):
         for name in report[label]:
             print(f"  only in {label[5:]}: {name}")
-    print(f"ptx_diff: {len(report['identical'])} kernels identical, {len(report['differ'])} differ, "
-          f"{len(report['only_old'])} only in old, {len(report['only_new'])} only in new")
+    preambles = sum(name.endswith("/(before the kernels)") for name in report["identical"])
+    print(f"ptx_diff: {len(report['identical']) - preambles} kernels identical (and {preambles} modules' parts before "
+          f"their kernels), {len(report['differ'])} differ, {len(report['only_old'])} only in old, "
+          f"{len(report['only_new'])} only in new")
     if args.out is not None:
         sys.path.insert(0, str(REPOSITORY))
         from warpdem.io import write_json
