@@ -56,6 +56,8 @@ def emit(kernels_dir: Path, out: Path, arch: int) -> None:
                 raise  # (modules of wp.func only compile into the modules that call them)
 
 
+PREAMBLE = "(before the kernels)"
+"""The name of a module's part before its first kernel (global constants, functions not inlined)."""
 _SYMBOL_HASH = re.compile(r"_[0-9a-f]{7,}_cuda")
 _INTERNAL = re.compile(r"_INTERNAL_\w*?_[0-9a-f]{7,}_cu_[0-9a-f]+")  # file-local symbols name the module's file
 _LABEL = re.compile(r"\$L__\w+")
@@ -73,7 +75,7 @@ def kernel_instructions(ptx_root: Path) -> dict[str, list[str]]:
         for part, (begin, end) in enumerate(zip([0] + starts[:-1], starts)):
             chunk = text[begin:end]
             entry = _ENTRY.search(chunk) if part else None
-            name = _SYMBOL_HASH.sub("_cuda", entry.group(1)) if entry else "(before the kernels)"
+            name = _SYMBOL_HASH.sub("_cuda", entry.group(1)) if entry else PREAMBLE
             lines, labels = [], {}
             renumber = lambda match: labels.setdefault(match.group(0), f"$L{len(labels)}")  # noqa: E731
             for line in chunk.splitlines():
@@ -124,14 +126,14 @@ def kernels_of(version: str, scratch: Path) -> Path:
     if folder.is_dir():
         if not (folder / "kernels" / "__init__.py").is_file():
             bad_input(f"ptx_diff: {folder} holds no kernels/__init__.py (give a folder with the repository's "
-                             f"kernels/ tree, or a git revision)")
+                      f"kernels/ tree, or a git revision)")
         return folder.resolve() / "kernels"
     archive = scratch / "tree.tar"
     result = subprocess.run(["git", "-C", str(REPOSITORY), "archive", "--format=tar", "-o", str(archive), version,
                              "kernels"], capture_output=True, text=True)
     if result.returncode != 0:
         bad_input(f"ptx_diff: {version!r} is neither a folder nor a git revision of {REPOSITORY} "
-                         f"with a kernels/ tree ({result.stderr.strip()})")
+                  f"with a kernels/ tree ({result.stderr.strip()})")
     with tarfile.open(archive) as tar:
         tar.extractall(scratch / "tree", filter="data")
     return scratch / "tree" / "kernels"
@@ -171,15 +173,16 @@ def main(argv=None) -> int:
     for label in ("only_old", "only_new"):
         for name in report[label]:
             print(f"  only in {label[5:]}: {name}")
-    preambles = sum(name.endswith("/(before the kernels)") for name in report["identical"])
+    preambles = sum(name.endswith("/" + PREAMBLE) for name in report["identical"])
     print(f"ptx_diff: {len(report['identical']) - preambles} kernels identical (and {preambles} modules' parts before "
           f"their kernels), {len(report['differ'])} differ, {len(report['only_old'])} only in old, "
           f"{len(report['only_new'])} only in new")
     if args.out is not None:
+        # (imported here, not at the top: the --emit child must not import the host package,
+        # whose import loads the installed warpdem.kernels before emit() puts the tree's in place)
         sys.path.insert(0, str(REPOSITORY))
         from warpdem.io import write_json
 
-        args.out.mkdir(parents=True, exist_ok=True)
         write_json(args.out / "ptx_diff.json", report)
     return 0 if not (report["differ"] or report["only_old"] or report["only_new"]) else 1
 

@@ -100,13 +100,13 @@ class Simulation:
         self.model = model
         self.device = model.device
         self.sort_interval, self.sort_explicit = _sort_interval(sort_interval, model.particle_count)
-        if sort_curve not in SORT_CURVES:
-            raise SimulationError(f"sort_curve must be one of {', '.join(SORT_CURVES)}, got {sort_curve!r}")
         """Steps between reorders of the particles by grid cell (0: never; ``warpdem.reorder``).
         ``"auto"``: every ``AUTO_SORT_INTERVAL`` steps in scenes of ``AUTO_SORT_MIN_PARTICLES`` or
         more, while this Simulation is its model's only one (the reorder rearranges the model's
         per-particle arrays too); a number of steps asks for it, and then the model must not
         serve another Simulation (finalize the builder again for each)."""
+        if sort_curve not in SORT_CURVES:
+            raise SimulationError(f"sort_curve must be one of {', '.join(SORT_CURVES)}, got {sort_curve!r}")
         _claim_model(model, self)
         self.integrator = make_integrator(integrator)
         self.integrator.track_orientation = bool(track_orientation)
