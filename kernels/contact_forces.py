@@ -44,6 +44,8 @@ from .geometry import (
 )
 from .diagnostics import TOTAL_ELASTIC, TOTAL_PARTICLE_CONTACTS, TOTAL_WALL_CONTACTS
 from .indexing import nonnegative
+from .mass import sphere_mass
+from .precision import contact_reach, overlap_and_normal
 from .status import run_halted
 
 
@@ -54,56 +56,59 @@ every particle at every force evaluation."""
 
 
 @wp.func
-def periodic_image_shift(image: int, along: float, query_radius: float, axis: wp.vec3, length: float):
+def periodic_image_shift(image: int, along: wp.float64, query_radius: wp.float64, axis: wp.vec3d,
+                         length: wp.float64):
     """Shift (m) from x_i to the image it searches from: image 0 none; 1: +L axis when i is
     within the query radius of the lower end; 2: -L axis near the upper end; else zero (skip)."""
     if image == 1 and along < query_radius:
         return length * axis
     if image == 2 and along > length - query_radius:
         return -length * axis
-    return wp.vec3(0.0)
+    return wp.vec3d(wp.float64(0.0))
 
 
 @wp.func
-def minimum_image(separation: wp.vec3, axis: wp.vec3, length: float):
+def minimum_image(separation: wp.vec3d, axis: wp.vec3d, length: wp.float64):
     """The separation (m) moved by a period along ``axis`` to its shortest image; unchanged where
     space is not periodic (length 0). For separations within 1.5 periods along the axis, as all
     are here (positions are wrapped into the period): two compares instead of the division and
-    rounding of the general case, which were a tenth of the contact stage on the CPU."""
-    if length <= 0.0:
+    rounding of the general case, which were a tenth of the contact stage on the CPU. In
+    float64 (``kernels.precision``)."""
+    if length <= wp.float64(0.0):
         return separation
     along = wp.dot(separation, axis)
-    if along >= 0.5 * length:
+    half = wp.float64(0.5) * length
+    if along >= half:
         return separation - length * axis
-    if along <= -0.5 * length:
+    if along <= -half:
         return separation + length * axis
     return separation
 
 
 @wp.func
-def pair_contact(separation: wp.vec3, distance: float, overlap: float, radius_i: float, radius_j: float,
-                 v_i: wp.vec3, w_i: wp.vec3, v_j: wp.vec3, w_j: wp.vec3):
-    """Normal n_ij and contact-point relative velocity v_ci - v_cj (m/s) of two spheres.
+def pair_contact_velocity(normal: wp.vec3, overlap: float, radius_i: float, radius_j: float,
+                          v_i: wp.vec3, w_i: wp.vec3, v_j: wp.vec3, w_j: wp.vec3):
+    """Contact-point relative velocity v_ci - v_cj (m/s) of two spheres along the normal n_ij.
 
     Both lever arms lie along n (d_i = -a_i n, d_j = a_j n with a = R - h/2), so
     v_ci - v_cj = v_i - v_j - (a_i w_i + a_j w_j) x n: one cross product instead of two."""
-    normal = separation * (1.0 / distance)  # (one division, not three)
     arm_i = arm_length(radius_i, overlap)
     arm_j = arm_length(radius_j, overlap)
-    return normal, (v_i - v_j) - wp.cross(arm_i * w_i + arm_j * w_j, normal)
+    return (v_i - v_j) - wp.cross(arm_i * w_i + arm_j * w_j, normal)
 
 
 @wp.func
-def wall_contact_velocity(normal: wp.vec3, overlap: float, radius_i: float, x_i: wp.vec3, v_i: wp.vec3,
-                          w_i: wp.vec3, wall_v: wp.vec3, wall_omega: wp.vec3, wall_center: wp.vec3):
-    """Contact-point velocity of particle i relative to the wall material there (m/s)."""
+def wall_contact_velocity(normal: wp.vec3, overlap: float, radius_i: float, arm_from_wall_center: wp.vec3,
+                          v_i: wp.vec3, w_i: wp.vec3, wall_v: wp.vec3, wall_omega: wp.vec3):
+    """Contact-point velocity of particle i relative to the wall material there (m/s);
+    ``arm_from_wall_center``: i's centre less the wall's centre (m, formed in float64)."""
     d_i = lever_arm(normal, radius_i, overlap)
-    return (v_i + wp.cross(w_i, d_i)) - rigid_point_velocity(wall_v, wall_omega, wall_center, x_i + d_i)
+    return (v_i + wp.cross(w_i, d_i)) - rigid_point_velocity(wall_v, wall_omega, arm_from_wall_center + d_i)
 
 
 @wp.func
-def analytic_wall_contact(kind: int, point: wp.vec3, direction: wp.vec3, cylinder_radius: float, side: float,
-                          x: wp.vec3, radius: float):
+def analytic_wall_contact(kind: int, point: wp.vec3d, direction: wp.vec3d, cylinder_radius: wp.float64, side: float,
+                          x: wp.vec3d, radius: float):
     """Overlap (m) and normal of a sphere against a plane or cylinder wall posed at (point, direction)."""
     if kind == WALL_PLANE:
         return plane_contact(point, direction, x, radius)
@@ -114,8 +119,8 @@ def analytic_wall_contact(kind: int, point: wp.vec3, direction: wp.vec3, cylinde
 
 
 @wp.func
-def analytic_wall_apart(kind: int, point: wp.vec3, direction: wp.vec3, cylinder_radius: float, side: float,
-                        x: wp.vec3, radius: float):
+def analytic_wall_apart(kind: int, point: wp.vec3d, direction: wp.vec3d, cylinder_radius: wp.float64, side: float,
+                        x: wp.vec3d, radius: float):
     """Whether a sphere is surely apart from a cylinder wall, by squared distances only (most
     grains of a drum are far from its wall; the exact test needs a square root and divisions).
     Planes are cheap anyway: False, the exact test decides."""
@@ -125,9 +130,9 @@ def analytic_wall_apart(kind: int, point: wp.vec3, direction: wp.vec3, cylinder_
     radial = offset - wp.dot(offset, direction) * direction
     rho_squared = wp.dot(radial, radial)
     if side > 0.0:  # inside: apart while rho < R - r
-        free = cylinder_radius - radius
-        return free > 0.0 and rho_squared < free * free
-    reach = cylinder_radius + radius  # outside a rod: apart while rho > R + r
+        free = cylinder_radius - wp.float64(radius)
+        return free > wp.float64(0.0) and rho_squared < free * free
+    reach = cylinder_radius + wp.float64(radius)  # outside a rod: apart while rho > R + r
     return rho_squared > reach * reach
 
 
@@ -269,6 +274,25 @@ def listed_contact(
     return f, t, t_j, wp.vec3(0.0), int(0), float(0.0)
 
 
+@wp.kernel
+def clear_forces(
+    # inputs
+    status_in: wp.array(dtype=wp.int32),
+    # outputs
+    force_out: wp.array(dtype=wp.vec3),
+    torque_out: wp.array(dtype=wp.vec3),
+):
+    """Zero the force (N) and torque (N m) before the contact kernels add into them; a halted
+    step leaves them alone: between its list build and the forces they lend their memory to the
+    build's scratch, and a build that ran out of entries keeps its stash there for the redo
+    (``warpdem.neighbors.NeighborList.lent``)."""
+    i = nonnegative(wp.tid())
+    if run_halted(status_in):
+        return
+    force_out[i] = wp.vec3(0.0)
+    torque_out[i] = wp.vec3(0.0)
+
+
 CONTACT_BLOCKS_PER_SM = 2
 """CUDA blocks of 256 threads each multiprocessor must hold of ``particle_contact_forces``
 (``__launch_bounds__(256, 2)``: at most 128 registers per thread). The kernel is bound by its
@@ -280,16 +304,16 @@ against 0.34 ms at 127-128 registers (two blocks)."""
 @wp.func
 def add_pair_row(
     particle_radius: wp.array(dtype=float),
-    particle_mass: wp.array(dtype=float),
     particle_material: wp.array(dtype=wp.int32),
+    material_mass: wp.array(dtype=float),
     material_count: int,
     pair_parameters: wp.array(dtype=PairParameters),
     pair_key_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3),
+    position_in: wp.array(dtype=wp.vec3d),
     velocity_in: wp.array(dtype=wp.vec3),
     angular_velocity_in: wp.array(dtype=wp.vec3),
-    periodic_axis: wp.vec3,
-    periodic_length: float,
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
     history_dt: float,
     transition_weight: float,
     store_history: int,
@@ -300,7 +324,7 @@ def add_pair_row(
     torque_out: wp.array(dtype=wp.vec3),
     first_particle: int,
     end: int,
-    x_i: wp.vec3,
+    x_i: wp.vec3d,
     v_i: wp.vec3,
     w_i: wp.vec3,
     radius_i: float,
@@ -322,22 +346,23 @@ def add_pair_row(
         entry = nonnegative(listed)
         j = nonnegative(pair_key_in[entry])  # (a particle's key is its index)
         touched = int(pair_touching_out[entry])
-        separation = x_i - position_in[j]
-        separation = minimum_image(separation, periodic_axis, periodic_length)
+        # The separation, distance and overlap in float64 (``kernels.precision``).
+        separation = minimum_image(x_i - position_in[j], periodic_axis, periodic_length)
         radius_j = particle_radius[j]
-        reach = radius_i + radius_j
+        reach = contact_reach(radius_i, radius_j)
         distance_squared = wp.dot(separation, separation)
         if distance_squared >= reach * reach and touched == 0:
             continue  # most entries: apart now and before, no square root needed
         distance = wp.sqrt(distance_squared)
-        if distance <= 0.0:
+        if distance <= wp.float64(0.0):
             continue
-        overlap = reach - distance
-        normal, relative_velocity = pair_contact(separation, distance, overlap, radius_i, radius_j, v_i, w_i,
-                                                 velocity_in[j], angular_velocity_in[j])
-        params = pair_parameters[material_i * material_count + particle_material[j]]
-        mass_j = particle_mass[j]
-        effective_radius = radius_i * radius_j / reach
+        overlap, normal = overlap_and_normal(separation, distance, reach)
+        relative_velocity = pair_contact_velocity(normal, overlap, radius_i, radius_j, v_i, w_i, velocity_in[j],
+                                                  angular_velocity_in[j])
+        material_j = particle_material[j]
+        params = pair_parameters[material_i * material_count + material_j]
+        mass_j = sphere_mass(radius_j, material_mass[material_j])
+        effective_radius = radius_i * radius_j / (radius_i + radius_j)
         effective_mass = mass_i * mass_j / (mass_i + mass_j)
         xi_in = wp.vec3(0.0)  # a new contact's spring starts from zero
         if touched != 0:
@@ -366,30 +391,30 @@ def add_pair_row(
 def particle_contact_forces(
     # model
     particle_radius: wp.array(dtype=float),
-    particle_mass: wp.array(dtype=float),
     particle_material: wp.array(dtype=wp.int32),
+    material_mass: wp.array(dtype=float),
     material_count: int,
     pair_parameters: wp.array(dtype=PairParameters),
     wall_kind: wp.array(dtype=wp.int32),
     wall_material: wp.array(dtype=wp.int32),
-    wall_center_initial: wp.array(dtype=wp.vec3),
-    wall_sphere_position: wp.array(dtype=wp.vec3),
+    wall_center_initial: wp.array(dtype=wp.vec3d),
+    wall_sphere_position: wp.array(dtype=wp.vec3d),
     wall_sphere_radius: wp.array(dtype=float),
     wall_sphere_wall: wp.array(dtype=wp.int32),
     # inputs
     pair_count_in: wp.array(dtype=wp.int32),
     pair_first_in: wp.array(dtype=wp.int32),
     pair_key_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3),
+    position_in: wp.array(dtype=wp.vec3d),
     velocity_in: wp.array(dtype=wp.vec3),
     angular_velocity_in: wp.array(dtype=wp.vec3),
-    wall_center_in: wp.array(dtype=wp.vec3),
-    wall_rotation_in: wp.array(dtype=wp.quat),
+    wall_center_in: wp.array(dtype=wp.vec3d),
+    wall_rotation_in: wp.array(dtype=wp.quatd),
     wall_velocity_in: wp.array(dtype=wp.vec3),
     wall_angular_velocity_in: wp.array(dtype=wp.vec3),
     # scalars
-    periodic_axis: wp.vec3,
-    periodic_length: float,
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
     history_dt: float,
     transition_weight: float,
     store_history: int,
@@ -419,8 +444,8 @@ def particle_contact_forces(
     v_i = velocity_in[i]
     w_i = angular_velocity_in[i]
     radius_i = particle_radius[i]
-    mass_i = particle_mass[i]
     material_i = particle_material[i]
+    mass_i = sphere_mass(radius_i, material_mass[material_i])
 
     force = wp.vec3(0.0)
     torque = wp.vec3(0.0)
@@ -450,20 +475,18 @@ def particle_contact_forces(
         center = wall_center_in[w]
         sphere_radius = wall_sphere_radius[s]
         x_s = wall_to_world(wall_center_initial[w], center, wall_rotation_in[w], wall_sphere_position[s])
-        separation = x_i - x_s
-        separation = minimum_image(separation, periodic_axis, periodic_length)
-        reach = radius_i + sphere_radius
+        separation = minimum_image(x_i - x_s, periodic_axis, periodic_length)
+        reach = contact_reach(radius_i, sphere_radius)
         distance_squared = wp.dot(separation, separation)
         if distance_squared >= reach * reach and touched == 0:
             continue
         distance = wp.sqrt(distance_squared)
-        if distance <= 0.0:
+        if distance <= wp.float64(0.0):
             continue
-        overlap = reach - distance
-        normal = separation * (1.0 / distance)
+        overlap, normal = overlap_and_normal(separation, distance, reach)
         # (at i's image beside the sphere: a wall of spheres repeats with the period)
-        relative_velocity = wall_contact_velocity(normal, overlap, radius_i, x_s + separation, v_i, w_i,
-                                                  wall_velocity_in[w], wall_angular_velocity_in[w], center)
+        relative_velocity = wall_contact_velocity(normal, overlap, radius_i, wp.vec3((x_s - center) + separation),
+                                                  v_i, w_i, wall_velocity_in[w], wall_angular_velocity_in[w])
         params = pair_parameters[material_i * material_count + wall_material[w]]
         effective_radius = radius_i * sphere_radius / (radius_i + sphere_radius)
         xi_in = wp.vec3(0.0)  # a new contact's spring starts from zero
@@ -483,7 +506,7 @@ def particle_contact_forces(
             pair_touching_out[entry] = wp.uint8(touching)
 
     force, torque, energy, particle_contacts = add_pair_row(
-        particle_radius, particle_mass, particle_material, material_count, pair_parameters, pair_key_in, position_in,
+        particle_radius, particle_material, material_mass, material_count, pair_parameters, pair_key_in, position_in,
         velocity_in, angular_velocity_in, periodic_axis, periodic_length, history_dt, transition_weight, store_history,
         compute_totals, pair_displacement_out, pair_touching_out, force_out, torque_out, first_particle, end, x_i, v_i,
         w_i, radius_i, mass_i, material_i, force, torque, energy)
@@ -500,20 +523,20 @@ def particle_contact_forces(
 def particle_contact_forces_without_wall_spheres(
     # model
     particle_radius: wp.array(dtype=float),
-    particle_mass: wp.array(dtype=float),
     particle_material: wp.array(dtype=wp.int32),
+    material_mass: wp.array(dtype=float),
     material_count: int,
     pair_parameters: wp.array(dtype=PairParameters),
     # inputs
     pair_count_in: wp.array(dtype=wp.int32),
     pair_first_in: wp.array(dtype=wp.int32),
     pair_key_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3),
+    position_in: wp.array(dtype=wp.vec3d),
     velocity_in: wp.array(dtype=wp.vec3),
     angular_velocity_in: wp.array(dtype=wp.vec3),
     # scalars
-    periodic_axis: wp.vec3,
-    periodic_length: float,
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
     history_dt: float,
     transition_weight: float,
     store_history: int,
@@ -534,12 +557,14 @@ def particle_contact_forces_without_wall_spheres(
     if run_halted(status_out):
         return
     first = pair_first_in[i]
+    radius_i = particle_radius[i]
+    material_i = particle_material[i]
     force, torque, energy, particle_contacts = add_pair_row(
-        particle_radius, particle_mass, particle_material, material_count, pair_parameters, pair_key_in, position_in,
+        particle_radius, particle_material, material_mass, material_count, pair_parameters, pair_key_in, position_in,
         velocity_in, angular_velocity_in, periodic_axis, periodic_length, history_dt, transition_weight, store_history,
         compute_totals, pair_displacement_out, pair_touching_out, force_out, torque_out, first,
-        first + pair_count_in[i], position_in[i], velocity_in[i], angular_velocity_in[i], particle_radius[i],
-        particle_mass[i], particle_material[i], wp.vec3(0.0), wp.vec3(0.0), float(0.0))
+        first + pair_count_in[i], position_in[i], velocity_in[i], angular_velocity_in[i], radius_i,
+        sphere_mass(radius_i, material_mass[material_i]), material_i, wp.vec3(0.0), wp.vec3(0.0), float(0.0))
     wp.atomic_add(force_out, i, force)
     wp.atomic_add(torque_out, i, torque)
     if compute_totals != 0:
@@ -551,23 +576,23 @@ def particle_contact_forces_without_wall_spheres(
 def analytic_wall_contact_forces(
     # model
     particle_radius: wp.array(dtype=float),
-    particle_mass: wp.array(dtype=float),
     particle_material: wp.array(dtype=wp.int32),
+    material_mass: wp.array(dtype=float),
     material_count: int,
     pair_parameters: wp.array(dtype=PairParameters),
     wall_kind: wp.array(dtype=wp.int32),
     wall_material: wp.array(dtype=wp.int32),
-    wall_radius: wp.array(dtype=float),
+    wall_radius: wp.array(dtype=wp.float64),
     wall_side: wp.array(dtype=float),
     wall_history_row: wp.array(dtype=wp.int32),
     # inputs
     wall_near_in: wp.array(dtype=wp.uint8),
-    position_in: wp.array(dtype=wp.vec3),
+    position_in: wp.array(dtype=wp.vec3d),
     velocity_in: wp.array(dtype=wp.vec3),
     angular_velocity_in: wp.array(dtype=wp.vec3),
-    wall_center_in: wp.array(dtype=wp.vec3),
-    wall_point_in: wp.array(dtype=wp.vec3),
-    wall_direction_in: wp.array(dtype=wp.vec3),
+    wall_center_in: wp.array(dtype=wp.vec3d),
+    wall_point_in: wp.array(dtype=wp.vec3d),
+    wall_direction_in: wp.array(dtype=wp.vec3d),
     wall_velocity_in: wp.array(dtype=wp.vec3),
     wall_angular_velocity_in: wp.array(dtype=wp.vec3),
     # scalars
@@ -602,8 +627,8 @@ def analytic_wall_contact_forces(
     v_i = velocity_in[i]
     w_i = angular_velocity_in[i]
     radius_i = particle_radius[i]
-    mass_i = particle_mass[i]
     material_i = particle_material[i]
+    mass_i = sphere_mass(radius_i, material_mass[material_i])
     force = wp.vec3(0.0)
     torque = wp.vec3(0.0)
     energy = float(0.0)
@@ -625,8 +650,8 @@ def analytic_wall_contact_forces(
                                                 wall_side[w], x_i, radius_i)
         if overlap <= 0.0 and touched == 0:
             continue
-        relative_velocity = wall_contact_velocity(normal, overlap, radius_i, x_i, v_i, w_i, wall_velocity_in[w],
-                                                  wall_angular_velocity_in[w], center)
+        relative_velocity = wall_contact_velocity(normal, overlap, radius_i, wp.vec3(x_i - center), v_i, w_i,
+                                                  wall_velocity_in[w], wall_angular_velocity_in[w])
         params = pair_parameters[material_i * material_count + wall_material[w]]
         xi_in = wp.vec3(0.0)
         if touched != 0:

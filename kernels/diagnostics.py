@@ -3,6 +3,8 @@ the contact counts are added by the contact-force kernel (``compute_totals``).""
 
 import warp as wp
 
+from .mass import sphere_mass
+
 TOTAL_KINETIC_TRANSLATIONAL = wp.constant(0)
 TOTAL_KINETIC_ROTATIONAL = wp.constant(1)
 TOTAL_POTENTIAL_GRAVITY = wp.constant(2)
@@ -15,10 +17,11 @@ TOTAL_COUNT = 6
 @wp.kernel
 def accumulate_totals(
     # model
-    particle_mass: wp.array(dtype=float),
-    particle_inertia: wp.array(dtype=float),
+    particle_radius: wp.array(dtype=float),
+    particle_material: wp.array(dtype=wp.int32),
+    material_mass: wp.array(dtype=float),
     # inputs
-    position_in: wp.array(dtype=wp.vec3),
+    position_in: wp.array(dtype=wp.vec3d),
     velocity_in: wp.array(dtype=wp.vec3),
     angular_velocity_in: wp.array(dtype=wp.vec3),
     # scalars
@@ -29,9 +32,11 @@ def accumulate_totals(
     """Adds each particle's kinetic energy m v^2/2 and I omega^2/2 and gravitational potential
     -m g.x (zero at the origin) into ``totals_out`` (J, float64)."""
     i = wp.tid()
-    m = particle_mass[i]
+    radius = particle_radius[i]
+    m = sphere_mass(radius, material_mass[particle_material[i]])
     v = velocity_in[i]
     w = angular_velocity_in[i]
     wp.atomic_add(totals_out, TOTAL_KINETIC_TRANSLATIONAL, wp.float64(0.5 * m * wp.dot(v, v)))
-    wp.atomic_add(totals_out, TOTAL_KINETIC_ROTATIONAL, wp.float64(0.5 * particle_inertia[i] * wp.dot(w, w)))
-    wp.atomic_add(totals_out, TOTAL_POTENTIAL_GRAVITY, -wp.float64(m) * wp.float64(wp.dot(gravity, position_in[i])))
+    wp.atomic_add(totals_out, TOTAL_KINETIC_ROTATIONAL, wp.float64(0.2 * m * radius * radius * wp.dot(w, w)))
+    g = wp.vec3d(gravity)
+    wp.atomic_add(totals_out, TOTAL_POTENTIAL_GRAVITY, -wp.float64(m) * wp.dot(g, position_in[i]))

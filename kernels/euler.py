@@ -8,15 +8,17 @@ Forces are evaluated at the current state (x, v, omega) at time t, then
 import warp as wp
 
 from .indexing import nonnegative
+from .mass import inverse_mass_and_inertia
 from .orientation import rotate_orientation
 from .periodic import wrap_into_period
+from .precision import advanced
 from .status import flag_non_finite, run_halted
 
 
 @wp.kernel
 def euler_predict(
     # inputs
-    position_in: wp.array(dtype=wp.vec3),
+    position_in: wp.array(dtype=wp.vec3d),
     velocity_in: wp.array(dtype=wp.vec3),
     translational_derivatives_in: wp.array2d(dtype=wp.vec3),
     angular_velocity_in: wp.array(dtype=wp.vec3),
@@ -25,7 +27,7 @@ def euler_predict(
     # scalars
     dt: float,
     # outputs
-    position_out: wp.array(dtype=wp.vec3),
+    position_out: wp.array(dtype=wp.vec3d),
     velocity_out: wp.array(dtype=wp.vec3),
     angular_velocity_out: wp.array(dtype=wp.vec3),
 ):
@@ -40,8 +42,9 @@ def euler_predict(
 @wp.kernel
 def euler_correct(
     # model
-    particle_mass: wp.array(dtype=float),
-    particle_inertia: wp.array(dtype=float),
+    particle_radius: wp.array(dtype=float),
+    particle_material: wp.array(dtype=wp.int32),
+    material_mass: wp.array(dtype=float),
     # inputs
     force_in: wp.array(dtype=wp.vec3),
     torque_in: wp.array(dtype=wp.vec3),
@@ -49,17 +52,17 @@ def euler_correct(
     gravity: wp.vec3,
     dt: float,
     track_orientation: int,
-    periodic_origin: wp.vec3,
-    periodic_axis: wp.vec3,
-    periodic_length: float,
+    periodic_origin: wp.vec3d,
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
     # outputs (read and written in place)
-    position: wp.array(dtype=wp.vec3),
+    position: wp.array(dtype=wp.vec3d),
     velocity: wp.array(dtype=wp.vec3),
     translational_derivatives: wp.array2d(dtype=wp.vec3),
     angular_velocity: wp.array(dtype=wp.vec3),
     rotational_derivatives: wp.array2d(dtype=wp.vec3),
     orientation: wp.array(dtype=wp.quat),
-    predicted_position: wp.array(dtype=wp.vec3),
+    predicted_position: wp.array(dtype=wp.vec3d),
     predicted_velocity: wp.array(dtype=wp.vec3),
     predicted_angular_velocity: wp.array(dtype=wp.vec3),
     prediction_stale: wp.array(dtype=wp.int32),
@@ -71,9 +74,10 @@ def euler_correct(
     i = nonnegative(wp.tid())
     if run_halted(status):
         return
-    v_new = velocity[i] + dt * (force_in[i] / particle_mass[i] + gravity)
-    x_new = position[i] + dt * v_new
-    w_new = angular_velocity[i] + dt * (torque_in[i] / particle_inertia[i])
+    inverse_mass, inverse_inertia = inverse_mass_and_inertia(particle_radius[i], material_mass[particle_material[i]])
+    v_new = velocity[i] + dt * (force_in[i] * inverse_mass + gravity)
+    x_new = advanced(position[i], dt * v_new)
+    w_new = angular_velocity[i] + dt * (torque_in[i] * inverse_inertia)
     x_stored = wrap_into_period(x_new, periodic_origin, periodic_axis, periodic_length)
     velocity[i] = v_new
     position[i] = x_stored
@@ -85,4 +89,4 @@ def euler_correct(
     predicted_angular_velocity[i] = w_new
     if i == 0:
         prediction_stale[0] = 0
-    flag_non_finite(i, x_new, v_new, w_new, status)
+    flag_non_finite(i, wp.vec3(x_new), v_new, w_new, status)

@@ -27,8 +27,10 @@ first (``Integrator.predict``: under ``wp.capture_if`` on the stale flag).
 import warp as wp
 
 from .indexing import nonnegative
+from .mass import inverse_mass_and_inertia
 from .orientation import rotate_orientation
 from .periodic import wrap_into_period
+from .precision import advanced
 from .status import flag_non_finite, run_halted
 
 GEAR_C0 = wp.constant(3.0 / 16.0)
@@ -45,9 +47,10 @@ THIRD = wp.constant(1.0 / 3.0)
 
 
 @wp.func
-def taylor5(x: wp.vec3, d1: wp.vec3, d2: wp.vec3, d3: wp.vec3, d4: wp.vec3, d5: wp.vec3, dt: float):
-    """x(t+dt) from x and its first five derivatives."""
-    return x + dt * (d1 + (0.5 * dt) * (d2 + (THIRD * dt) * (d3 + (0.25 * dt) * (d4 + (0.2 * dt) * d5))))
+def taylor5(x: wp.vec3d, d1: wp.vec3, d2: wp.vec3, d3: wp.vec3, d4: wp.vec3, d5: wp.vec3, dt: float):
+    """x(t+dt) from the float64 centre x and its first five derivatives (the displacement in
+    float32, added in float64: ``kernels.precision``)."""
+    return advanced(x, dt * (d1 + (0.5 * dt) * (d2 + (THIRD * dt) * (d3 + (0.25 * dt) * (d4 + (0.2 * dt) * d5)))))
 
 
 @wp.func
@@ -68,7 +71,7 @@ def taylor2(x: wp.vec3, d1: wp.vec3, d2: wp.vec3, dt: float):
 @wp.kernel
 def gear5_predict(
     # inputs
-    position_in: wp.array(dtype=wp.vec3),
+    position_in: wp.array(dtype=wp.vec3d),
     velocity_in: wp.array(dtype=wp.vec3),
     acceleration_in: wp.array(dtype=wp.vec3),
     acceleration_d1_in: wp.array(dtype=wp.vec3),
@@ -83,7 +86,7 @@ def gear5_predict(
     # scalars
     dt: float,
     # outputs
-    position_out: wp.array(dtype=wp.vec3),
+    position_out: wp.array(dtype=wp.vec3d),
     velocity_out: wp.array(dtype=wp.vec3),
     angular_velocity_out: wp.array(dtype=wp.vec3),
 ):
@@ -108,8 +111,9 @@ def gear5_predict(
 @wp.kernel
 def gear5_correct(
     # model
-    particle_mass: wp.array(dtype=float),
-    particle_inertia: wp.array(dtype=float),
+    particle_radius: wp.array(dtype=float),
+    particle_material: wp.array(dtype=wp.int32),
+    material_mass: wp.array(dtype=float),
     # inputs
     force_in: wp.array(dtype=wp.vec3),
     torque_in: wp.array(dtype=wp.vec3),
@@ -118,11 +122,11 @@ def gear5_correct(
     dt: float,
     track_orientation: int,
     reuse_prediction: int,
-    periodic_origin: wp.vec3,
-    periodic_axis: wp.vec3,
-    periodic_length: float,
+    periodic_origin: wp.vec3d,
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
     # outputs (read and written in place)
-    position: wp.array(dtype=wp.vec3),
+    position: wp.array(dtype=wp.vec3d),
     velocity: wp.array(dtype=wp.vec3),
     acceleration: wp.array(dtype=wp.vec3),
     acceleration_d1: wp.array(dtype=wp.vec3),
@@ -134,7 +138,7 @@ def gear5_correct(
     angular_acceleration_d2: wp.array(dtype=wp.vec3),
     angular_acceleration_d3: wp.array(dtype=wp.vec3),
     orientation: wp.array(dtype=wp.quat),
-    predicted_position: wp.array(dtype=wp.vec3),
+    predicted_position: wp.array(dtype=wp.vec3d),
     predicted_velocity: wp.array(dtype=wp.vec3),
     predicted_angular_velocity: wp.array(dtype=wp.vec3),
     prediction_stale: wp.array(dtype=wp.int32),
@@ -162,7 +166,7 @@ def gear5_correct(
     a1 = acceleration_d1[i]
     a2 = acceleration_d2[i]
     a3 = acceleration_d3[i]
-    x_p = wp.vec3(0.0)
+    x_p = wp.vec3d(wp.float64(0.0))
     v_p = wp.vec3(0.0)
     if reuse_prediction != 0:
         x_p = predicted_position[i]
@@ -179,8 +183,9 @@ def gear5_correct(
     c3 = GEAR_C3 * 3.0 * inv_dt
     c4 = GEAR_C4 * 12.0 * inv_dt * inv_dt
     c5 = GEAR_C5 * 60.0 * inv_dt * inv_dt * inv_dt
-    delta = force_in[i] / particle_mass[i] + gravity - a_p
-    x_new = x_p + (GEAR_C0 * 0.5 * dt * dt) * delta
+    inverse_mass, inverse_inertia = inverse_mass_and_inertia(particle_radius[i], material_mass[particle_material[i]])
+    delta = force_in[i] * inverse_mass + gravity - a_p
+    x_new = advanced(x_p, (GEAR_C0 * 0.5 * dt * dt) * delta)
     v_new = v_p + (GEAR_C1 * 0.5 * dt) * delta
     x_stored = wrap_into_period(x_new, periodic_origin, periodic_axis, periodic_length)
     a_new = a_p + GEAR_C2 * delta
@@ -209,7 +214,7 @@ def gear5_correct(
     b_p = taylor3(b, b1, b2, b3, dt)
     b1_p = taylor2(b1, b2, b3, dt)
     b2_p = b2 + dt * b3
-    angular_delta = torque_in[i] / particle_inertia[i] - b_p
+    angular_delta = torque_in[i] * inverse_inertia - b_p
     w_new = w_p + (GEAR_C1 * 0.5 * dt) * angular_delta
     b_new = b_p + GEAR_C2 * angular_delta
     b1_new = b1_p + c3 * angular_delta
@@ -226,13 +231,13 @@ def gear5_correct(
     if i == 0:
         prediction_stale[0] = 0
 
-    flag_non_finite(i, x_new, v_new, w_new, status)
+    flag_non_finite(i, wp.vec3(x_new), v_new, w_new, status)
 
 
 @wp.kernel
 def taylor_start_state(
     # inputs
-    position_in: wp.array(dtype=wp.vec3),
+    position_in: wp.array(dtype=wp.vec3d),
     velocity_in: wp.array(dtype=wp.vec3),
     angular_velocity_in: wp.array(dtype=wp.vec3),
     acceleration_in: wp.array(dtype=wp.vec3),
@@ -240,14 +245,14 @@ def taylor_start_state(
     # scalars
     h: float,
     # outputs
-    position_out: wp.array(dtype=wp.vec3),
+    position_out: wp.array(dtype=wp.vec3d),
     velocity_out: wp.array(dtype=wp.vec3),
     angular_velocity_out: wp.array(dtype=wp.vec3),
 ):
     """State at t0 + h from the second-order Taylor series, for the Gear start-up."""
     i = nonnegative(wp.tid())
     a = acceleration_in[i]
-    position_out[i] = position_in[i] + h * velocity_in[i] + (0.5 * h * h) * a
+    position_out[i] = advanced(position_in[i], h * velocity_in[i] + (0.5 * h * h) * a)
     velocity_out[i] = velocity_in[i] + h * a
     angular_velocity_out[i] = angular_velocity_in[i] + h * angular_acceleration_in[i]
 
@@ -255,8 +260,9 @@ def taylor_start_state(
 @wp.kernel
 def accelerations(
     # model
-    particle_mass: wp.array(dtype=float),
-    particle_inertia: wp.array(dtype=float),
+    particle_radius: wp.array(dtype=float),
+    particle_material: wp.array(dtype=wp.int32),
+    material_mass: wp.array(dtype=float),
     # inputs
     force_in: wp.array(dtype=wp.vec3),
     torque_in: wp.array(dtype=wp.vec3),
@@ -268,8 +274,9 @@ def accelerations(
 ):
     """a = F/m + g (m/s^2) and alpha = T/I (rad/s^2)."""
     i = nonnegative(wp.tid())
-    acceleration_out[i] = force_in[i] / particle_mass[i] + gravity
-    angular_acceleration_out[i] = torque_in[i] / particle_inertia[i]
+    inverse_mass, inverse_inertia = inverse_mass_and_inertia(particle_radius[i], material_mass[particle_material[i]])
+    acceleration_out[i] = force_in[i] * inverse_mass + gravity
+    angular_acceleration_out[i] = torque_in[i] * inverse_inertia
 
 
 @wp.kernel

@@ -33,33 +33,37 @@ def lever_arm(normal: wp.vec3, radius: float, overlap: float):
 
 
 @wp.func
-def rigid_point_velocity(linear_velocity: wp.vec3, angular_velocity: wp.vec3, center: wp.vec3, point: wp.vec3):
-    """Velocity (m/s) at ``point`` of a body moving with v and omega about ``center``."""
-    return linear_velocity + wp.cross(angular_velocity, point - center)
+def rigid_point_velocity(linear_velocity: wp.vec3, angular_velocity: wp.vec3, arm: wp.vec3):
+    """Velocity (m/s) of a body moving with v and omega about a centre, at the point ``arm`` (m)
+    from that centre (the difference taken in float64 by the caller: see ``kernels.precision``)."""
+    return linear_velocity + wp.cross(angular_velocity, arm)
 
 
 @wp.func
-def wall_to_world(center_initial: wp.vec3, center: wp.vec3, rotation: wp.quat, point_initial: wp.vec3):
-    """Current position of a wall point given at t = 0 (m)."""
+def wall_to_world(center_initial: wp.vec3d, center: wp.vec3d, rotation: wp.quatd, point_initial: wp.vec3d):
+    """Current position of a wall point given at t = 0 (m, float64)."""
     return center + wp.quat_rotate(rotation, point_initial - center_initial)
 
 
 @wp.func
-def world_to_wall(center_initial: wp.vec3, center: wp.vec3, rotation: wp.quat, point: wp.vec3):
-    """Where a world point sits in the wall's t = 0 frame (m)."""
+def world_to_wall(center_initial: wp.vec3d, center: wp.vec3d, rotation: wp.quatd, point: wp.vec3d):
+    """Where a world point sits in the wall's t = 0 frame (m, float64)."""
     return center_initial + wp.quat_rotate_inv(rotation, point - center)
 
 
 @wp.func
-def plane_contact(point: wp.vec3, unit_normal: wp.vec3, x: wp.vec3, radius: float):
-    """Overlap (m) and normal of a sphere against a plane; the plane is a solid half-space."""
+def plane_contact(point: wp.vec3d, unit_normal: wp.vec3d, x: wp.vec3d, radius: float):
+    """Overlap (m) and normal of a sphere against a plane; the plane is a solid half-space. The
+    distance is taken in float64 and only the overlap rounded (``kernels.precision``)."""
     distance = wp.dot(x - point, unit_normal)
-    return radius - distance, unit_normal
+    return wp.float32(wp.float64(radius) - distance), wp.vec3(unit_normal)
 
 
 @wp.func
-def cylinder_contact(axis_point: wp.vec3, unit_axis: wp.vec3, cylinder_radius: float, side: float, x: wp.vec3, radius: float):
-    """Overlap (m) and normal of a sphere against a cylinder.
+def cylinder_contact(axis_point: wp.vec3d, unit_axis: wp.vec3d, cylinder_radius: wp.float64, side: float,
+                     x: wp.vec3d, radius: float):
+    """Overlap (m) and normal of a sphere against a cylinder, in float64 until the overlap is
+    rounded (a drum's radius of 0.1 m in float32 is 7e-9 m coarse, a contact's overlap 1e-8 m).
 
     ``side`` = +1: particles inside (the seed's drum, a cylinder of "negative radius"; the solid is
     everything outside the cylinder); -1: particles outside (a solid rod).
@@ -67,10 +71,10 @@ def cylinder_contact(axis_point: wp.vec3, unit_axis: wp.vec3, cylinder_radius: f
     offset = x - axis_point
     radial = offset - wp.dot(offset, unit_axis) * unit_axis
     rho = wp.length(radial)
-    overlap = radius - side * (cylinder_radius - rho)
+    overlap = wp.float32(wp.float64(radius) - wp.float64(side) * (cylinder_radius - rho))
     normal = wp.vec3(0.0)
-    if rho > 0.0:
-        normal = radial * (-side / rho)  # one division, not three
+    if rho > wp.float64(0.0):
+        normal = wp.vec3(radial * (wp.float64(-side) / rho))  # one division, not three
     else:
         overlap = float(-1.0)  # on the axis the normal is undefined; no cylinder that small
     return overlap, normal

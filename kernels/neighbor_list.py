@@ -38,6 +38,7 @@ import warp as wp
 from .contact_forces import NEAR_WALL_BITS, analytic_wall_contact, minimum_image, periodic_image_shift
 from .geometry import WALL_CYLINDER, WALL_PLANE, WALL_SPHERES, wall_to_world, world_to_wall
 from .indexing import nonnegative
+from .precision import grid_query_radius
 from .status import (
     HALT_NEIGHBOR_OVERFLOW,
     HALT_STASH_OVERFLOW,
@@ -52,34 +53,33 @@ from .status import (
 @wp.kernel
 def neighbors_moved(
     # inputs
-    position_in: wp.array(dtype=wp.vec3),
-    reference_position_in: wp.array(dtype=wp.vec3),
+    position_in: wp.array(dtype=wp.vec3d),
+    reference_position_in: wp.array(dtype=wp.vec3d),
     # scalars
     half_skin: float,
-    periodic_axis: wp.vec3,
-    periodic_length: float,
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
     # outputs
     rebuild_out: wp.array(dtype=wp.int32),
 ):
     """Raise ``rebuild_out[0]`` if a particle moved more than skin / 2 since the list was built."""
     i = nonnegative(wp.tid())
-    moved = position_in[i] - reference_position_in[i]
-    moved = minimum_image(moved, periodic_axis, periodic_length)  # a wrap is no motion
-    if wp.dot(moved, moved) > half_skin * half_skin:
+    moved = minimum_image(position_in[i] - reference_position_in[i], periodic_axis, periodic_length)  # a wrap is no motion
+    if wp.dot(moved, moved) > wp.float64(half_skin * half_skin):
         rebuild_out[0] = 1
 
 
 @wp.kernel
 def wall_spheres_moved(
     # model
-    wall_center_initial: wp.array(dtype=wp.vec3),
-    wall_sphere_position: wp.array(dtype=wp.vec3),
+    wall_center_initial: wp.array(dtype=wp.vec3d),
+    wall_sphere_position: wp.array(dtype=wp.vec3d),
     wall_sphere_wall: wp.array(dtype=wp.int32),
     # inputs
-    wall_center_in: wp.array(dtype=wp.vec3),
-    wall_rotation_in: wp.array(dtype=wp.quat),
-    reference_wall_center_in: wp.array(dtype=wp.vec3),
-    reference_wall_rotation_in: wp.array(dtype=wp.quat),
+    wall_center_in: wp.array(dtype=wp.vec3d),
+    wall_rotation_in: wp.array(dtype=wp.quatd),
+    reference_wall_center_in: wp.array(dtype=wp.vec3d),
+    reference_wall_rotation_in: wp.array(dtype=wp.quatd),
     # scalars
     half_skin: float,
     # outputs
@@ -94,7 +94,7 @@ def wall_spheres_moved(
     point = wall_sphere_position[s]
     moved = wall_to_world(center0, wall_center_in[w], wall_rotation_in[w], point) - wall_to_world(
         center0, reference_wall_center_in[w], reference_wall_rotation_in[w], point)
-    if wp.dot(moved, moved) > half_skin * half_skin:
+    if wp.dot(moved, moved) > wp.float64(half_skin * half_skin):
         rebuild_out[0] = 1
 
 
@@ -103,10 +103,10 @@ def analytic_walls_moved(
     # model
     wall_kind: wp.array(dtype=wp.int32),
     # inputs
-    wall_point_in: wp.array(dtype=wp.vec3),
-    wall_direction_in: wp.array(dtype=wp.vec3),
-    reference_wall_point_in: wp.array(dtype=wp.vec3),
-    reference_wall_direction_in: wp.array(dtype=wp.vec3),
+    wall_point_in: wp.array(dtype=wp.vec3d),
+    wall_direction_in: wp.array(dtype=wp.vec3d),
+    reference_wall_point_in: wp.array(dtype=wp.vec3d),
+    reference_wall_direction_in: wp.array(dtype=wp.vec3d),
     wall_reach_in: wp.array(dtype=float),
     # scalars
     skin: float,
@@ -126,13 +126,13 @@ def analytic_walls_moved(
     direction = wall_direction_in[w]
     shift = wall_point_in[w] - reference_wall_point_in[w]
     tilt = wp.length(direction - reference_wall_direction_in[w])
-    reach = wall_reach_in[w] + skin
-    bound = float(0.0)
+    reach = wp.float64(wall_reach_in[w] + skin)
+    bound = wp.float64(0.0)
     if kind == WALL_PLANE:
         bound = wp.abs(wp.dot(shift, direction)) + reach * tilt
     else:
-        bound = wp.length(shift - wp.dot(shift, direction) * direction) + 2.0 * reach * tilt
-    if bound > 0.5 * skin:
+        bound = wp.length(shift - wp.dot(shift, direction) * direction) + wp.float64(2.0) * reach * tilt
+    if bound > wp.float64(0.5 * skin):
         rebuild_out[0] = 1
 
 
@@ -141,14 +141,14 @@ def mark_near_walls(
     # model
     particle_radius: wp.array(dtype=float),
     wall_kind: wp.array(dtype=wp.int32),
-    wall_radius: wp.array(dtype=float),
+    wall_radius: wp.array(dtype=wp.float64),
     wall_side: wp.array(dtype=float),
     wall_history_row: wp.array(dtype=wp.int32),
     # inputs
     rebuild_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3),
-    wall_point_in: wp.array(dtype=wp.vec3),
-    wall_direction_in: wp.array(dtype=wp.vec3),
+    position_in: wp.array(dtype=wp.vec3d),
+    wall_point_in: wp.array(dtype=wp.vec3d),
+    wall_direction_in: wp.array(dtype=wp.vec3d),
     wall_touching_in: wp.array2d(dtype=wp.uint8),
     # scalars
     skin: float,
@@ -172,7 +172,7 @@ def mark_near_walls(
         if kind != WALL_PLANE and kind != WALL_CYLINDER:
             continue
         point = wall_point_in[w]
-        wp.atomic_max(wall_reach_out, w, wp.length(x - point))
+        wp.atomic_max(wall_reach_out, w, wp.float32(wp.length(x - point)))
         row = wall_history_row[w]
         if row >= NEAR_WALL_BITS:
             continue
@@ -187,15 +187,15 @@ def mark_near_walls(
 def store_wall_reference(
     # inputs
     rebuild_in: wp.array(dtype=wp.int32),
-    wall_center_in: wp.array(dtype=wp.vec3),
-    wall_rotation_in: wp.array(dtype=wp.quat),
-    wall_point_in: wp.array(dtype=wp.vec3),
-    wall_direction_in: wp.array(dtype=wp.vec3),
+    wall_center_in: wp.array(dtype=wp.vec3d),
+    wall_rotation_in: wp.array(dtype=wp.quatd),
+    wall_point_in: wp.array(dtype=wp.vec3d),
+    wall_direction_in: wp.array(dtype=wp.vec3d),
     # outputs
-    reference_wall_center_out: wp.array(dtype=wp.vec3),
-    reference_wall_rotation_out: wp.array(dtype=wp.quat),
-    reference_wall_point_out: wp.array(dtype=wp.vec3),
-    reference_wall_direction_out: wp.array(dtype=wp.vec3),
+    reference_wall_center_out: wp.array(dtype=wp.vec3d),
+    reference_wall_rotation_out: wp.array(dtype=wp.quatd),
+    reference_wall_point_out: wp.array(dtype=wp.vec3d),
+    reference_wall_direction_out: wp.array(dtype=wp.vec3d),
 ):
     """The wall poses the new lists are valid around."""
     if rebuild_in[0] == 0:
@@ -232,7 +232,7 @@ def cell_bucket(cx: int, cy: int, cz: int, dims_x: int, dims_y: int, dims_z: int
 
 
 @wp.func
-def position_bucket(x: wp.vec3, inverse_cell_width: float, dims_x: int, dims_y: int, dims_z: int):
+def position_bucket(x: wp.vec3d, inverse_cell_width: wp.float64, dims_x: int, dims_y: int, dims_z: int):
     """Bucket of the cell that holds position x (m)."""
     c = x * inverse_cell_width
     return cell_bucket(int(wp.floor(c[0])), int(wp.floor(c[1])), int(wp.floor(c[2])), dims_x, dims_y, dims_z)
@@ -263,9 +263,9 @@ def reset_cells(
 def bin_particles(
     # inputs
     rebuild_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3),
+    position_in: wp.array(dtype=wp.vec3d),
     # scalars
-    inverse_cell_width: float,
+    inverse_cell_width: wp.float64,
     dims_x: int,
     dims_y: int,
     dims_z: int,
@@ -285,9 +285,9 @@ def bin_particles(
 @wp.kernel
 def sort_particles_serial(
     # inputs
-    position_in: wp.array(dtype=wp.vec3),
+    position_in: wp.array(dtype=wp.vec3d),
     # scalars
-    inverse_cell_width: float,
+    inverse_cell_width: wp.float64,
     dims_x: int,
     dims_y: int,
     dims_z: int,
@@ -339,10 +339,16 @@ def insert_sorted(first: int, count: int, room: int, key: int, pair_key_out: wp.
 
 
 @wp.func
+def candidate_limit(radius_i: float, radius_j: float, skin: float):
+    """R_i + R_j + skin (m) in float64: the distance within which a pair is listed."""
+    return wp.float64(radius_i) + wp.float64(radius_j) + wp.float64(skin)
+
+
+@wp.func
 def take_candidate(
     j: int,
-    x_i: wp.vec3,
-    shift: wp.vec3,
+    x_i: wp.vec3d,
+    shift: wp.vec3d,
     radius_i: float,
     skin: float,
     fill: int,
@@ -350,14 +356,14 @@ def take_candidate(
     count: int,
     room: int,
     particle_radius: wp.array(dtype=float),
-    position_in: wp.array(dtype=wp.vec3),
+    position_in: wp.array(dtype=wp.vec3d),
     pair_key_out: wp.array(dtype=wp.int32),
 ):
     """Count particle j (and with ``fill`` insert it into the row) if its surface is within the
     skin of i's (at x_i moved by the periodic image's ``shift``). ``surely_listed`` repeats this
     arithmetic in this order: (x_i - x_j) + shift."""
     separation = (x_i - position_in[j]) + shift
-    limit = radius_i + particle_radius[j] + skin
+    limit = candidate_limit(radius_i, particle_radius[j], skin)
     if wp.dot(separation, separation) < limit * limit:
         if fill != 0:
             return insert_sorted(first, count, room, j, pair_key_out)
@@ -366,12 +372,12 @@ def take_candidate(
 
 
 @wp.func
-def periodic_images(x: wp.vec3, periodic_origin: wp.vec3, periodic_axis: wp.vec3, periodic_length: float):
+def periodic_images(x: wp.vec3d, periodic_origin: wp.vec3d, periodic_axis: wp.vec3d, periodic_length: wp.float64):
     """How many images a search from x tries (1, or 3 where space is periodic: x itself and a
     period either way, see ``periodic_image_shift``) and x's coordinate along the periodic axis (m)."""
-    if periodic_length > 0.0:
+    if periodic_length > wp.float64(0.0):
         return int(3), wp.dot(x - periodic_origin, periodic_axis)
-    return int(1), float(0.0)
+    return int(1), wp.float64(0.0)
 
 
 @wp.func
@@ -382,26 +388,26 @@ def list_candidates(
     room: int,
     particle_radius: wp.array(dtype=float),
     wall_kind: wp.array(dtype=wp.int32),
-    wall_center_initial: wp.array(dtype=wp.vec3),
+    wall_center_initial: wp.array(dtype=wp.vec3d),
     wall_sphere_grid: wp.array(dtype=wp.uint64),
     wall_sphere_first: wp.array(dtype=wp.int32),
     wall_sphere_max_radius: wp.array(dtype=float),
-    wall_sphere_position: wp.array(dtype=wp.vec3),
+    wall_sphere_position: wp.array(dtype=wp.vec3d),
     wall_sphere_radius: wp.array(dtype=float),
     cell_head_in: wp.array(dtype=wp.int32),
     cell_next_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3),
-    wall_center_in: wp.array(dtype=wp.vec3),
-    wall_rotation_in: wp.array(dtype=wp.quat),
-    inverse_cell_width: float,
+    position_in: wp.array(dtype=wp.vec3d),
+    wall_center_in: wp.array(dtype=wp.vec3d),
+    wall_rotation_in: wp.array(dtype=wp.quatd),
+    inverse_cell_width: wp.float64,
     dims_x: int,
     dims_y: int,
     dims_z: int,
     max_particle_radius: float,
     skin: float,
-    periodic_origin: wp.vec3,
-    periodic_axis: wp.vec3,
-    periodic_length: float,
+    periodic_origin: wp.vec3d,
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
     cell_layout: int,
     pair_key_out: wp.array(dtype=wp.int32),
 ):
@@ -414,15 +420,15 @@ def list_candidates(
     radius_i = particle_radius[i]
     images, along = periodic_images(x_i, periodic_origin, periodic_axis, periodic_length)
     count = int(0)
-    reach = radius_i + max_particle_radius + skin
+    reach = candidate_limit(radius_i, max_particle_radius, skin)
     for image in range(images):
         shift = periodic_image_shift(image, along, reach, periodic_axis, periodic_length)
-        if image > 0 and wp.dot(shift, shift) == 0.0:
+        if image > 0 and wp.dot(shift, shift) == wp.float64(0.0):
             continue
         # The cells the sphere of radius ``reach`` around x_i + shift overlaps (at most 3 per axis:
         # cells are as wide as the largest reach).
-        low = (x_i + shift - wp.vec3(reach)) * inverse_cell_width
-        high = (x_i + shift + wp.vec3(reach)) * inverse_cell_width
+        low = (x_i + shift - wp.vec3d(reach)) * inverse_cell_width
+        high = (x_i + shift + wp.vec3d(reach)) * inverse_cell_width
         low_x = int(wp.floor(low[0]))
         low_y = int(wp.floor(low[1]))
         low_z = int(wp.floor(low[2]))
@@ -469,18 +475,22 @@ def list_candidates(
         center = wall_center_in[w]
         rotation = wall_rotation_in[w]
         sphere_first = wall_sphere_first[w]
-        sphere_reach = radius_i + wall_sphere_max_radius[w] + skin
+        sphere_reach = candidate_limit(radius_i, wall_sphere_max_radius[w], skin)
         for image in range(images):
             shift = periodic_image_shift(image, along, sphere_reach, periodic_axis, periodic_length)
-            if image > 0 and wp.dot(shift, shift) == 0.0:
+            if image > 0 and wp.dot(shift, shift) == wp.float64(0.0):
                 continue
             x_q = x_i + shift
-            query = wp.hash_grid_query(wall_sphere_grid[w], world_to_wall(center0, center, rotation, x_q), sphere_reach)
+            # The grid is float32 (Warp's): its candidates come from a radius widened by the
+            # rounding of both its points and the query; the test below is exact (float64).
+            query_point = world_to_wall(center0, center, rotation, x_q)
+            query = wp.hash_grid_query(wall_sphere_grid[w], wp.vec3(query_point),
+                                       grid_query_radius(sphere_reach, query_point))
             k = int(0)
             while wp.hash_grid_query_next(query, k):
                 s = sphere_first + k
                 separation = x_q - wall_to_world(center0, center, rotation, wall_sphere_position[s])
-                limit = radius_i + wall_sphere_radius[s] + skin
+                limit = candidate_limit(radius_i, wall_sphere_radius[s], skin)
                 if wp.dot(separation, separation) < limit * limit:
                     if fill != 0:
                         count = insert_sorted(first, count, room, -(1 + wall_count + s), pair_key_out)
@@ -495,19 +505,19 @@ def surely_listed(
     key: int,
     particle_radius: wp.array(dtype=float),
     wall_kind: wp.array(dtype=wp.int32),
-    wall_center_initial: wp.array(dtype=wp.vec3),
-    wall_sphere_position: wp.array(dtype=wp.vec3),
+    wall_center_initial: wp.array(dtype=wp.vec3d),
+    wall_sphere_position: wp.array(dtype=wp.vec3d),
     wall_sphere_radius: wp.array(dtype=float),
     wall_sphere_wall: wp.array(dtype=wp.int32),
     wall_sphere_max_radius: wp.array(dtype=float),
-    position_in: wp.array(dtype=wp.vec3),
-    wall_center_in: wp.array(dtype=wp.vec3),
-    wall_rotation_in: wp.array(dtype=wp.quat),
+    position_in: wp.array(dtype=wp.vec3d),
+    wall_center_in: wp.array(dtype=wp.vec3d),
+    wall_rotation_in: wp.array(dtype=wp.quatd),
     max_particle_radius: float,
     skin: float,
-    periodic_origin: wp.vec3,
-    periodic_axis: wp.vec3,
-    periodic_length: float,
+    periodic_origin: wp.vec3d,
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
 ):
     """Whether ``list_candidates`` finds partner ``key`` of i, with a margin of 1e-6 of the
     distance limit (the same images and arithmetic; the margin leaves no round-off case where this
@@ -517,27 +527,27 @@ def surely_listed(
     radius_i = particle_radius[i]
     images, along = periodic_images(x_i, periodic_origin, periodic_axis, periodic_length)
     wall_count = wall_kind.shape[0]
-    partner = wp.vec3(0.0)
-    reach = float(0.0)
-    limit = float(0.0)
+    partner = wp.vec3d(wp.float64(0.0))
+    reach = wp.float64(0.0)
+    limit = wp.float64(0.0)
     if key >= 0:
         partner = position_in[key]
-        reach = radius_i + max_particle_radius + skin
-        limit = radius_i + particle_radius[key] + skin
+        reach = candidate_limit(radius_i, max_particle_radius, skin)
+        limit = candidate_limit(radius_i, particle_radius[key], skin)
     else:
         s = -key - 1 - wall_count
         w = wall_sphere_wall[s]
         partner = wall_to_world(wall_center_initial[w], wall_center_in[w], wall_rotation_in[w], wall_sphere_position[s])
-        reach = radius_i + wall_sphere_max_radius[w] + skin
-        limit = radius_i + wall_sphere_radius[s] + skin
-    limit = limit * (1.0 - 1.0e-6)
+        reach = candidate_limit(radius_i, wall_sphere_max_radius[w], skin)
+        limit = candidate_limit(radius_i, wall_sphere_radius[s], skin)
+    limit = limit * wp.float64(1.0 - 1.0e-6)
     found = bool(False)
     for image in range(images):
         shift = periodic_image_shift(image, along, reach, periodic_axis, periodic_length)
-        if image > 0 and wp.dot(shift, shift) == 0.0:
+        if image > 0 and wp.dot(shift, shift) == wp.float64(0.0):
             continue
         # (as the search writes it: far from the origin, another order would round differently)
-        separation = wp.vec3(0.0)
+        separation = wp.vec3d(wp.float64(0.0))
         if key >= 0:
             separation = (x_i - partner) + shift
         else:
@@ -651,39 +661,39 @@ def count_neighbors(
     # model
     particle_radius: wp.array(dtype=float),
     wall_kind: wp.array(dtype=wp.int32),
-    wall_center_initial: wp.array(dtype=wp.vec3),
+    wall_center_initial: wp.array(dtype=wp.vec3d),
     wall_sphere_grid: wp.array(dtype=wp.uint64),
     wall_sphere_first: wp.array(dtype=wp.int32),
     wall_sphere_max_radius: wp.array(dtype=float),
-    wall_sphere_position: wp.array(dtype=wp.vec3),
+    wall_sphere_position: wp.array(dtype=wp.vec3d),
     wall_sphere_radius: wp.array(dtype=float),
     wall_sphere_wall: wp.array(dtype=wp.int32),
     # inputs
     rebuild_in: wp.array(dtype=wp.int32),
     cell_head_in: wp.array(dtype=wp.int32),
     cell_next_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3),
-    wall_center_in: wp.array(dtype=wp.vec3),
-    wall_rotation_in: wp.array(dtype=wp.quat),
+    position_in: wp.array(dtype=wp.vec3d),
+    wall_center_in: wp.array(dtype=wp.vec3d),
+    wall_rotation_in: wp.array(dtype=wp.quatd),
     stash_count_in: wp.array(dtype=wp.int32),
     stash_first_in: wp.array(dtype=wp.int32),
     stash_key_in: wp.array(dtype=wp.int32),
     pair_key_in: wp.array(dtype=wp.int32),
     # scalars
-    inverse_cell_width: float,
+    inverse_cell_width: wp.float64,
     dims_x: int,
     dims_y: int,
     dims_z: int,
     max_particle_radius: float,
     skin: float,
-    periodic_origin: wp.vec3,
-    periodic_axis: wp.vec3,
-    periodic_length: float,
+    periodic_origin: wp.vec3d,
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
     # outputs
     cursor_out: wp.array(dtype=wp.int32),
     pair_count_out: wp.array(dtype=wp.int32),
     pair_first_out: wp.array(dtype=wp.int32),
-    reference_position_out: wp.array(dtype=wp.vec3),
+    reference_position_out: wp.array(dtype=wp.vec3d),
     status_out: wp.array(dtype=wp.int32),
 ):
     """Row i's length and start (from ``cursor_out[0]``), and the positions the list is valid
@@ -719,35 +729,35 @@ def fill_neighbors(
     # model
     particle_radius: wp.array(dtype=float),
     wall_kind: wp.array(dtype=wp.int32),
-    wall_center_initial: wp.array(dtype=wp.vec3),
+    wall_center_initial: wp.array(dtype=wp.vec3d),
     wall_sphere_grid: wp.array(dtype=wp.uint64),
     wall_sphere_first: wp.array(dtype=wp.int32),
     wall_sphere_max_radius: wp.array(dtype=float),
-    wall_sphere_position: wp.array(dtype=wp.vec3),
+    wall_sphere_position: wp.array(dtype=wp.vec3d),
     wall_sphere_radius: wp.array(dtype=float),
     wall_sphere_wall: wp.array(dtype=wp.int32),
     # inputs
     rebuild_in: wp.array(dtype=wp.int32),
     cell_head_in: wp.array(dtype=wp.int32),
     cell_next_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3),
-    wall_center_in: wp.array(dtype=wp.vec3),
-    wall_rotation_in: wp.array(dtype=wp.quat),
+    position_in: wp.array(dtype=wp.vec3d),
+    wall_center_in: wp.array(dtype=wp.vec3d),
+    wall_rotation_in: wp.array(dtype=wp.quatd),
     pair_first_in: wp.array(dtype=wp.int32),
     stash_count_in: wp.array(dtype=wp.int32),
     stash_first_in: wp.array(dtype=wp.int32),
     stash_key_in: wp.array(dtype=wp.int32),
     stash_displacement_in: wp.array(dtype=wp.vec3),
     # scalars
-    inverse_cell_width: float,
+    inverse_cell_width: wp.float64,
     dims_x: int,
     dims_y: int,
     dims_z: int,
     max_particle_radius: float,
     skin: float,
-    periodic_origin: wp.vec3,
-    periodic_axis: wp.vec3,
-    periodic_length: float,
+    periodic_origin: wp.vec3d,
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
     # outputs (``pair_count_out`` holds the room ``count_neighbors`` gave each row on entry)
     pair_count_out: wp.array(dtype=wp.int32),
     pair_key_out: wp.array(dtype=wp.int32),
@@ -779,33 +789,33 @@ def build_neighbors_serial(
     # model
     particle_radius: wp.array(dtype=float),
     wall_kind: wp.array(dtype=wp.int32),
-    wall_center_initial: wp.array(dtype=wp.vec3),
+    wall_center_initial: wp.array(dtype=wp.vec3d),
     wall_sphere_grid: wp.array(dtype=wp.uint64),
     wall_sphere_first: wp.array(dtype=wp.int32),
     wall_sphere_max_radius: wp.array(dtype=float),
-    wall_sphere_position: wp.array(dtype=wp.vec3),
+    wall_sphere_position: wp.array(dtype=wp.vec3d),
     wall_sphere_radius: wp.array(dtype=float),
     wall_sphere_wall: wp.array(dtype=wp.int32),
     # inputs
     cell_head_in: wp.array(dtype=wp.int32),
     cell_next_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3),
-    wall_center_in: wp.array(dtype=wp.vec3),
-    wall_rotation_in: wp.array(dtype=wp.quat),
+    position_in: wp.array(dtype=wp.vec3d),
+    wall_center_in: wp.array(dtype=wp.vec3d),
+    wall_rotation_in: wp.array(dtype=wp.quatd),
     stash_count_in: wp.array(dtype=wp.int32),
     stash_first_in: wp.array(dtype=wp.int32),
     stash_key_in: wp.array(dtype=wp.int32),
     stash_displacement_in: wp.array(dtype=wp.vec3),
     # scalars
-    inverse_cell_width: float,
+    inverse_cell_width: wp.float64,
     dims_x: int,
     dims_y: int,
     dims_z: int,
     max_particle_radius: float,
     skin: float,
-    periodic_origin: wp.vec3,
-    periodic_axis: wp.vec3,
-    periodic_length: float,
+    periodic_origin: wp.vec3d,
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
     # outputs
     cursor_out: wp.array(dtype=wp.int32),
     pair_count_out: wp.array(dtype=wp.int32),
@@ -813,7 +823,7 @@ def build_neighbors_serial(
     pair_key_out: wp.array(dtype=wp.int32),
     pair_displacement_out: wp.array(dtype=wp.vec3),
     pair_touching_out: wp.array(dtype=wp.uint8),
-    reference_position_out: wp.array(dtype=wp.vec3),
+    reference_position_out: wp.array(dtype=wp.vec3d),
     status_out: wp.array(dtype=wp.int32),
 ):
     """``count_neighbors`` and ``fill_neighbors`` in one pass over the cells of

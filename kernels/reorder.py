@@ -9,7 +9,7 @@ without it: ``docs/performance.md``). Host side and order of the launches:
 The permutation ``order`` maps a new index n to the old index ``order[n]`` of the particle put
 there (a stable radix sort of the cell keys: particles of a cell keep their order). Per-particle
 arrays are gathered through a scratch buffer as 32-bit words (a float, an int, a vec3 as 3, a
-quaternion as 4; in parts of at most the scratch's words per particle) or bytes, then put back
+quaternion as 4, a float64 centre as 6; in parts of at most the scratch's words per particle) or bytes, then put back
 into the same arrays (captured graphs hold their addresses).
 
 The contact history is carried in the stash (``kernels/neighbor_list.py``), re-keyed: a pair
@@ -42,7 +42,7 @@ def interleaved_bits(bx: int, by: int, bz: int, bits_x: int, bits_y: int, bits_z
 
 
 @wp.func
-def cell_coordinate(x: float, origin: float, inverse_cell_width: float, cells: int, coarsen: int):
+def cell_coordinate(x: wp.float64, origin: wp.float64, inverse_cell_width: wp.float64, cells: int, coarsen: int):
     """A coordinate's cell along one axis of the sort's box, clamped into it (a grain outside
     shares the border's cell), with its ``coarsen`` low bits dropped."""
     c = int(wp.floor((x - origin) * inverse_cell_width))
@@ -52,10 +52,10 @@ def cell_coordinate(x: float, origin: float, inverse_cell_width: float, cells: i
 @wp.kernel
 def cell_sort_keys(
     # inputs
-    position_in: wp.array(dtype=wp.vec3),
+    position_in: wp.array(dtype=wp.vec3d),
     # scalars
-    origin: wp.vec3,
-    inverse_cell_width: float,
+    origin: wp.vec3d,
+    inverse_cell_width: wp.float64,
     cells_x: int,
     cells_y: int,
     cells_z: int,

@@ -19,15 +19,19 @@ def largest_initial_overlap(
     # outputs
     partner_out: wp.array(dtype=wp.int32),
     overlap_out: wp.array(dtype=wp.float64),
+    count_out: wp.array(dtype=wp.int32),
 ):
-    """For each sphere, the partner (index into ``other_*``) it overlaps most, or -1; overlap in m.
+    """For each sphere: the partner (index into ``other_*``) it overlaps by the largest fraction
+    of the smaller radius, or -1; that overlap (m); and how many partners it overlaps at all.
 
-    Candidates come from the float32 grid searched with a radius widened by the caller; the
-    overlap itself is computed in float64 from the positions as given.
+    Candidates come from the float32 grid searched with a radius widened by the caller (for the
+    grid's rounding too); the overlap itself is computed in float64 from the positions as given.
     """
     i = wp.tid()
     best = int(-1)
     best_overlap = wp.float64(0.0)
+    best_fraction = wp.float64(0.0)
+    count = int(0)
     x = position_exact_in[i]
     r = radius_in[i]
     query = wp.hash_grid_query(grid, position_in[i], search_radius)
@@ -36,8 +40,13 @@ def largest_initial_overlap(
         if same_set != 0 and j == i:
             continue
         overlap = r + other_radius[j] - wp.length(x - other_position[j])
-        if overlap > best_overlap:
-            best_overlap = overlap
-            best = j
+        if overlap > wp.float64(0.0):
+            count = count + 1
+            fraction = overlap / wp.min(r, other_radius[j])
+            if fraction > best_fraction:
+                best_fraction = fraction
+                best_overlap = overlap
+                best = j
     partner_out[i] = best
     overlap_out[i] = best_overlap
+    count_out[i] = count

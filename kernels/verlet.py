@@ -14,22 +14,25 @@ instead), then
 import warp as wp
 
 from .indexing import nonnegative
+from .mass import inverse_mass_and_inertia
 from .orientation import rotate_orientation
 from .periodic import wrap_into_period
+from .precision import advanced
 from .status import flag_non_finite, run_halted
 
 
 @wp.func
-def verlet_prediction(x: wp.vec3, v: wp.vec3, a: wp.vec3, w: wp.vec3, alpha: wp.vec3, dt: float):
+def verlet_prediction(x: wp.vec3d, v: wp.vec3, a: wp.vec3, w: wp.vec3, alpha: wp.vec3, dt: float):
     """x^p, v^p, omega^p from the state (one function for the predictor and for the corrector's
-    prediction of the next step, so both give the same bits)."""
-    return x + dt * v + (0.5 * dt * dt) * a, v + dt * a, w + dt * alpha
+    prediction of the next step, so both give the same bits; the float64 centre moved by a
+    float32 displacement, ``kernels.precision``)."""
+    return advanced(x, dt * v + (0.5 * dt * dt) * a), v + dt * a, w + dt * alpha
 
 
 @wp.kernel
 def verlet_predict(
     # inputs
-    position_in: wp.array(dtype=wp.vec3),
+    position_in: wp.array(dtype=wp.vec3d),
     velocity_in: wp.array(dtype=wp.vec3),
     translational_derivatives_in: wp.array2d(dtype=wp.vec3),
     angular_velocity_in: wp.array(dtype=wp.vec3),
@@ -38,7 +41,7 @@ def verlet_predict(
     # scalars
     dt: float,
     # outputs
-    position_out: wp.array(dtype=wp.vec3),
+    position_out: wp.array(dtype=wp.vec3d),
     velocity_out: wp.array(dtype=wp.vec3),
     angular_velocity_out: wp.array(dtype=wp.vec3),
 ):
@@ -55,8 +58,9 @@ def verlet_predict(
 @wp.kernel
 def verlet_correct(
     # model
-    particle_mass: wp.array(dtype=float),
-    particle_inertia: wp.array(dtype=float),
+    particle_radius: wp.array(dtype=float),
+    particle_material: wp.array(dtype=wp.int32),
+    material_mass: wp.array(dtype=float),
     # inputs
     force_in: wp.array(dtype=wp.vec3),
     torque_in: wp.array(dtype=wp.vec3),
@@ -64,17 +68,17 @@ def verlet_correct(
     gravity: wp.vec3,
     dt: float,
     track_orientation: int,
-    periodic_origin: wp.vec3,
-    periodic_axis: wp.vec3,
-    periodic_length: float,
+    periodic_origin: wp.vec3d,
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
     # outputs (read and written in place)
-    position: wp.array(dtype=wp.vec3),
+    position: wp.array(dtype=wp.vec3d),
     velocity: wp.array(dtype=wp.vec3),
     translational_derivatives: wp.array2d(dtype=wp.vec3),
     angular_velocity: wp.array(dtype=wp.vec3),
     rotational_derivatives: wp.array2d(dtype=wp.vec3),
     orientation: wp.array(dtype=wp.quat),
-    predicted_position: wp.array(dtype=wp.vec3),
+    predicted_position: wp.array(dtype=wp.vec3d),
     predicted_velocity: wp.array(dtype=wp.vec3),
     predicted_angular_velocity: wp.array(dtype=wp.vec3),
     prediction_stale: wp.array(dtype=wp.int32),
@@ -86,7 +90,8 @@ def verlet_correct(
     if run_halted(status):
         return
     a = translational_derivatives[0, i]
-    a_new = force_in[i] / particle_mass[i] + gravity
+    inverse_mass, inverse_inertia = inverse_mass_and_inertia(particle_radius[i], material_mass[particle_material[i]])
+    a_new = force_in[i] * inverse_mass + gravity
     v = velocity[i]
     x_new = predicted_position[i]  # x^p is the new position (the predictor's or the last corrector's)
     v_new = v + (0.5 * dt) * (a + a_new)
@@ -95,7 +100,7 @@ def verlet_correct(
     velocity[i] = v_new
     translational_derivatives[0, i] = a_new
     b = rotational_derivatives[0, i]
-    b_new = torque_in[i] / particle_inertia[i]
+    b_new = torque_in[i] * inverse_inertia
     w = angular_velocity[i]
     w_new = w + (0.5 * dt) * (b + b_new)
     angular_velocity[i] = w_new
@@ -108,4 +113,4 @@ def verlet_correct(
     predicted_angular_velocity[i] = w_p
     if i == 0:
         prediction_stale[0] = 0
-    flag_non_finite(i, x_new, v_new, w_new, status)
+    flag_non_finite(i, wp.vec3(x_new), v_new, w_new, status)

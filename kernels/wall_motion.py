@@ -4,7 +4,9 @@ A wall's motion is a sequence of segments (a drum at rest while the bed settles,
 each holds a velocity v and angular velocity omega from a start time t_s and start pose
 (c_s, q_s), kept in float64 in the ``State``. The rotation angle omega (t - t_s) and the
 translation v (t - t_s) are computed in float64 from the float64 clock, so that a drum keeps its
-exact angle over millions of steps; only the resulting pose is rounded to float32.
+exact angle over millions of steps. The poses stay float64 on the device, as every centre
+(``kernels.precision``): a drum's wall spheres 0.1 m from its axis, turned by a float32
+quaternion, would sit 1e-8 m off, the size of a stiff contact's overlap.
 """
 
 import warp as wp
@@ -63,9 +65,9 @@ def wall_pose(
 @wp.kernel
 def update_wall_poses(
     # model
-    wall_center_initial: wp.array(dtype=wp.vec3),
-    wall_point: wp.array(dtype=wp.vec3),
-    wall_direction: wp.array(dtype=wp.vec3),
+    wall_center_initial: wp.array(dtype=wp.vec3d),
+    wall_point: wp.array(dtype=wp.vec3d),
+    wall_direction: wp.array(dtype=wp.vec3d),
     # inputs
     wall_velocity_in: wp.array(dtype=wp.vec3),
     wall_angular_velocity_in: wp.array(dtype=wp.vec3),
@@ -76,10 +78,10 @@ def update_wall_poses(
     # scalars
     time_offset: wp.float64,
     # outputs
-    wall_center_out: wp.array(dtype=wp.vec3),
-    wall_rotation_out: wp.array(dtype=wp.quat),
-    wall_point_out: wp.array(dtype=wp.vec3),
-    wall_direction_out: wp.array(dtype=wp.vec3),
+    wall_center_out: wp.array(dtype=wp.vec3d),
+    wall_rotation_out: wp.array(dtype=wp.quatd),
+    wall_point_out: wp.array(dtype=wp.vec3d),
+    wall_direction_out: wp.array(dtype=wp.vec3d),
 ):
     """Pose of wall w at time ``time_in[0] + time_offset`` (s): centre c(t) (m), rotation q(t),
     and where that pose puts the wall's point (m) and direction (a plane's normal, a cylinder's
@@ -87,11 +89,10 @@ def update_wall_poses(
     w = wp.tid()
     center, rotation = wall_pose(wall_velocity_in[w], wall_angular_velocity_in[w], wall_start_time_in[w],
                                  wall_start_center_in[w], wall_start_rotation_in[w], time_in[0] + time_offset)
-    c = wp.vec3(wp.float32(center[0]), wp.float32(center[1]), wp.float32(center[2]))
-    q = wp.quat(wp.float32(rotation[0]), wp.float32(rotation[1]), wp.float32(rotation[2]), wp.float32(rotation[3]))
-    wall_center_out[w] = c
+    q = wp.quatd(rotation[0], rotation[1], rotation[2], rotation[3])
+    wall_center_out[w] = center
     wall_rotation_out[w] = q
-    wall_point_out[w] = wall_to_world(wall_center_initial[w], c, q, wall_point[w])
+    wall_point_out[w] = wall_to_world(wall_center_initial[w], center, q, wall_point[w])
     wall_direction_out[w] = wp.quat_rotate(q, wall_direction[w])
 
 
@@ -125,14 +126,14 @@ def change_wall_motion(
 @wp.kernel
 def wall_sphere_world_positions(
     # model
-    wall_sphere_position: wp.array(dtype=wp.vec3),
+    wall_sphere_position: wp.array(dtype=wp.vec3d),
     wall_sphere_wall: wp.array(dtype=wp.int32),
-    wall_center_initial: wp.array(dtype=wp.vec3),
+    wall_center_initial: wp.array(dtype=wp.vec3d),
     # inputs
-    wall_center_in: wp.array(dtype=wp.vec3),
-    wall_rotation_in: wp.array(dtype=wp.quat),
+    wall_center_in: wp.array(dtype=wp.vec3d),
+    wall_rotation_in: wp.array(dtype=wp.quatd),
     # outputs
-    position_out: wp.array(dtype=wp.vec3),
+    position_out: wp.array(dtype=wp.vec3d),
 ):
     """Current world positions (m) of all wall spheres (for output; forces query in the wall frame)."""
     s = wp.tid()

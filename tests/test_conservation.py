@@ -39,7 +39,7 @@ def test_colliding_cloud_conserves_linear_momentum(device):
     # of |m v|. Tolerance 1e-5 of that sum.
     model = free_cloud(restitution=0.5, friction=0.5, device=device)
     sim = Simulation(model)
-    m = model.particle_mass.numpy().astype(np.float64)
+    m = model.particle_mass_host
 
     def momentum():
         v = sim.state.velocity.numpy().astype(np.float64)

@@ -165,9 +165,17 @@ def test_staged_run_writes_energy_plots_usd_and_checkpoints(tiny, tmp_path):
     frames = read_frames(out / "trajectory.usdc")
     assert stage.GetEndTimeCode() == len(frames["times"]) - 1 == summary["frames"] - 1
     state = np.load(out / "state.npz")
-    # the last frame is the final state (both float32 copies of the same device array)
+    # the last frame is the final state: the float64 centres as float32 offsets from the
+    # trajectory's origin (the Grains prim's translate, here the drum's centre)
+    origin = np.asarray(UsdGeom.Xformable(stage.GetPrimAtPath("/World/Grains")).ComputeLocalToWorldTransform(0.0))[3, :3]
+    assert np.array_equal(origin, summary["drum"]["center"])
+
+    def as_frame(position):
+        return (position - origin).astype(np.float32).astype(np.float64) + origin
+
+    assert state["position"].dtype == np.float64
     assert float(frames["times"][-1]) == pytest.approx(float(state["time"]), abs=1e-12)
-    assert np.array_equal(frames["positions"][-1], state["position"])
+    assert np.array_equal(frames["positions"][-1], as_frame(state["position"]))
     assert stage.GetRootLayer().customLayerData["warpdem"]["drum.radius"] == 0.02
     # ... and the frame at the end of settling is the state its checkpoint holds
     from warpdem.checkpoint import load_checkpoint
@@ -175,7 +183,7 @@ def test_staged_run_writes_energy_plots_usd_and_checkpoints(tiny, tmp_path):
     _, saved = load_checkpoint(out / "checkpoints" / "stage-1-settle.ckpt.npz")
     settled = float(saved["state.time"][0])
     k = int(np.flatnonzero(np.isclose(frames["times"], settled, rtol=0, atol=1e-12))[0])
-    assert np.array_equal(frames["positions"][k], saved["state.position"])
+    assert np.array_equal(frames["positions"][k], as_frame(saved["state.position"]))
     grains = UsdGeom.PointInstancer(stage.GetPrimAtPath("/World/Grains"))
     colors = [UsdGeom.Sphere(stage.GetPrimAtPath(p)).GetDisplayColorAttr().Get()[0]
               for p in grains.GetPrototypesRel().GetTargets()]

@@ -182,9 +182,10 @@ def test_wall_near_marks_the_grains_within_the_skin_of_each_analytic_wall():
     sim = Simulation(b.finalize("cpu"), neighbor_skin=0.5 * r)
     sim.step(1)
     lists = sim.neighbors
-    position = lists.reference_position.numpy().astype(np.float64)
-    gap_plane = position[:, 2] - floor - r
-    gap_drum = drum - np.hypot(position[:, 0], position[:, 2]) - r
+    position = lists.reference_position.numpy()
+    radius = sim.model.initial["radius"]  # (r as the device holds it: rounded to float32)
+    gap_plane = position[:, 2] - floor - radius
+    gap_drum = drum - np.hypot(position[:, 0], position[:, 2]) - radius
     near = lists.wall_near.numpy()
     rows_of = lists.wall_history_row.numpy()
     for wall, gap in ((0, gap_plane), (1, gap_drum)):

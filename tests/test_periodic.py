@@ -48,7 +48,7 @@ def test_momentum_is_conserved_across_the_boundary(device):
     # Pair forces across the boundary are computed from (x_i - x_j) + shift, exactly negated for
     # the partner: total momentum stays at its start to float32 round-off (1e-6 of |p|).
     sim = pressed_pair(L - 2e-5, True, device)
-    m = sim.model.particle_mass.numpy().astype(np.float64)
+    m = sim.model.particle_mass_host
     p0 = (m[:, None] * sim.state.velocity.numpy()).sum(axis=0)
     sim.step(40)
     p1 = (m[:, None] * sim.state.velocity.numpy()).sum(axis=0)

@@ -214,7 +214,7 @@ def test_a_reordering_simulation_needs_its_model_to_itself():
     later = Simulation(model, sort_interval=0)  # a new one on a reordered model starts in its order
     assert not np.array_equal(model.particle_order, model.particle_id)
     state = later.particle_state()
-    np.testing.assert_array_equal(state["position"], model.initial["position"].astype(np.float32))
+    np.testing.assert_array_equal(state["position"], model.initial["position"])
     np.testing.assert_array_equal(state["radius"], model.initial["radius"].astype(np.float32))
 
 
@@ -252,7 +252,7 @@ def test_scene_file_sort_interval_is_checked(tmp_path):
 def test_sort_cells_do_not_depend_on_the_skin():
     a = Simulation(mixed_bed(side=4, wall_spheres=False), neighbor_skin=0.0, sort_interval=0)
     b = Simulation(mixed_bed(side=4, wall_spheres=False), neighbor_skin=0.004, sort_interval=0)
-    assert a.sorter.cell_width == b.sorter.cell_width == 2.0 * RADIUS
+    assert a.sorter.cell_width == b.sorter.cell_width == 2.0 * float(np.float32(RADIUS))  # (radii are float32)
     assert a.sorter.cells == b.sorter.cells and np.array_equal(a.sorter.origin, b.sorter.origin)
 
 

@@ -71,13 +71,15 @@ def test_memory_report_adds_up():
     assert report["total"] == sum(report[p] for p in parts)
     assert report["wall_sphere_grids"] == 0  # no sphere wall
     # E entries (int32 key, vec3 spring, uint8 flag), S stash entries (int32 key, vec3 spring),
-    # per particle a row count and start, a stash count and start, a reference position and a
-    # cell link; plus the cell heads and a few words
+    # per particle a row count and start and a float64 reference position; plus a few words. The
+    # build's scratch (cell list, the stash's row index) lives in the force and torque arrays.
     n, lists = sim.model.particle_count, sim.neighbors
+    assert lists.lent and lists.cells_borrowed
     assert report["neighbor_entries"] == lists.capacity and report["stash_entries"] == lists.stash_capacity
-    per_particle = 4 + 4 + 4 + 4 + 12 + 4
+    per_particle = 4 + 4 + 24
     floor = lists.capacity * (4 + 12 + 1) + lists.stash_capacity * (4 + 12) + n * per_particle
-    assert floor <= report["neighbor_lists"] <= floor + 4 * lists.cell_head.shape[0] + 256
+    assert floor <= report["neighbor_lists"] <= floor + 256
+    assert report["forces"] == n * 24 + 8 and report["evaluation_state"] == n * (24 + 12 + 12) + 4  # (+ flags)
 
 
 def test_memory_report_counts_the_wall_spheres_hash_grid():

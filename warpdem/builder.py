@@ -21,6 +21,21 @@ from .errors import SceneError
 from .materials import Material, make_material, validate_pair_overrides
 
 WALL_TYPES = ("plane", "cylinder", "spheres")
+
+
+FLOAT32_NORMAL_RANGE = (1.1754944e-38, 3.4028235e38)
+
+
+def float32_values(radii: np.ndarray, key: str = "radius") -> np.ndarray:
+    """Radii as the float32 numbers the device stores (in float64): the host's checks, masses and
+    outputs then use the same values as the kernels (a relative change of at most 6e-8)."""
+    radii = np.asarray(radii, dtype=np.float64)
+    low, high = FLOAT32_NORMAL_RANGE
+    bad = np.flatnonzero(~((radii >= low) & (radii <= high)))
+    if bad.size:
+        raise SceneError(f"{radii[bad[0]]!r} m is not allowed: radii are stored in float32, so they must lie "
+                         f"between {low:.3g} and {high:.3g} m", key=key)
+    return radii.astype(np.float32).astype(np.float64)
 CYLINDER_SIDES = ("inside", "outside")
 
 
@@ -158,6 +173,7 @@ class SceneBuilder:
             bad = np.flatnonzero(~(np.isfinite(radii) & (radii > 0)))
             if bad.size:
                 raise SceneError(f"{radii[bad[0]]!r} is not allowed: must be a number > 0 m", key="radius")
+        radii = float32_values(radii)
         velocity = self._per_particle(velocities, count, "velocity")
         angular_velocity = self._per_particle(angular_velocities, count, "angular_velocity")
         material_index = list(self.materials).index(material)
@@ -250,6 +266,7 @@ class SceneBuilder:
             radii = np.asarray(radius, dtype=np.float64)
             if radii.shape != (centers.shape[0],) or not np.all(np.isfinite(radii) & (radii > 0)):
                 raise SceneError("must be one radius > 0 or one per wall sphere", key="radius")
+        radii = float32_values(radii)
         wall = WallSpec("spheres", self._check_material(material), centers.mean(axis=0), np.array([0.0, 0.0, 1.0]),
                         self._motion(velocity, angular_velocity, rotation_center),
                         sphere_positions=centers, sphere_radii=radii,
@@ -274,10 +291,13 @@ class SceneBuilder:
                                      origin=schema.vec3(origin, "periodic.origin", "m"))
 
     # --- finalize ----------------------------------------------------------------------------
-    def finalize(self, device=None, check_overlaps: bool = True):
-        """Copy the scene onto ``device`` as a static :class:`~warpdem.model.Model`."""
-        from .model import Model
+    def finalize(self, device=None, check_overlaps: bool = True, max_initial_overlap: float | None = None):
+        """Copy the scene onto ``device`` as a static :class:`~warpdem.model.Model`. Initial overlaps
+        deeper than ``max_initial_overlap`` of the smaller radius are refused (default
+        ``warpdem.model.DEFAULT_MAX_INITIAL_OVERLAP``; ``check_overlaps=False`` skips the check)."""
+        from .model import DEFAULT_MAX_INITIAL_OVERLAP, Model
 
         if self._count == 0:
             raise SceneError("the scene has no particles", key="particles")
-        return Model.from_builder(self, device, check_overlaps=check_overlaps)
+        limit = DEFAULT_MAX_INITIAL_OVERLAP if max_initial_overlap is None else max_initial_overlap
+        return Model.from_builder(self, device, check_overlaps=check_overlaps, max_initial_overlap=limit)

@@ -72,3 +72,13 @@ def graphs_supported(device) -> bool:
         except Exception:  # noqa: BLE001 - any failure means: launch one by one
             _GRAPH_SUPPORT[device.alias] = False
     return _GRAPH_SUPPORT[device.alias]
+
+
+def word_view(array: wp.array, dtype, count: int, offset: int = 0) -> wp.array:
+    """``count`` items of ``dtype`` over the memory of ``array``, from item ``offset`` on (no copy;
+    ``array`` must stay alive while the view is used)."""
+    item = wp.types.type_size_in_bytes(dtype)
+    if item * (offset + count) > array.capacity:
+        raise ValueError(f"a view of {count} {dtype} from item {offset} needs {item * (offset + count)} bytes, the "
+                         f"array holds {array.capacity}")
+    return wp.array(ptr=array.ptr + item * offset, dtype=dtype, shape=(count,), device=array.device)

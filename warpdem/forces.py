@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from .kernels.contact_forces import (analytic_wall_contact_forces, particle_contact_forces,
+from .kernels.contact_forces import (analytic_wall_contact_forces, clear_forces, particle_contact_forces,
                                      particle_contact_forces_without_wall_spheres)
 from .kernels.wall_motion import update_wall_poses
 from .model import Model
@@ -24,29 +24,32 @@ class ContactForces:
     torque: wp.array
     """Contact torque on each particle about its centre, N m, vec3 (N,)."""
     wall_center: wp.array
-    """Current rotation centre c(t) of each wall, m, vec3 (W,)."""
+    """Current rotation centre c(t) of each wall, m, vec3d (W,)."""
     wall_rotation: wp.array
-    """Current rotation q(t) of each wall, quat (W,)."""
+    """Current rotation q(t) of each wall, quatd (W,)."""
     wall_point: wp.array
-    """Current position of each wall's reference point, m, vec3 (W,)."""
+    """Current position of each wall's reference point, m, vec3d (W,)."""
     wall_direction: wp.array
-    """Current direction of each wall (plane normal, cylinder axis), vec3 (W,)."""
+    """Current direction of each wall (plane normal, cylinder axis), vec3d (W,)."""
 
     def __init__(self, model: Model, neighbor_skin: float, neighbor_capacity: float | None = None):
         self.model = model
         n = model.particle_count
-        self.neighbors = NeighborList(model, neighbor_skin, neighbor_capacity)
-        """Half Verlet lists of candidate partners (particles and wall spheres) with the history."""
+        with wp.ScopedDevice(model.device):
+            self.force = wp.zeros(n, dtype=wp.vec3)
+            self.torque = wp.zeros(n, dtype=wp.vec3)
+        self.neighbors = NeighborList(model, neighbor_skin, neighbor_capacity, lent=(self.force, self.torque))
+        """Half Verlet lists of candidate partners (particles and wall spheres) with the history;
+        a build's scratch (the cell list, the stash's row index) lives in the force and torque
+        arrays, which every evaluation writes only after its build."""
         self.pair_kernel_walks_wall_spheres = model.wall_sphere_count > 0
         """Use the pair kernel with the wall-sphere loop (``particle_contact_forces``), or, in a
         scene without wall spheres, the one without it (same arithmetic, same bits, faster)."""
         with wp.ScopedDevice(model.device):
-            self.force = wp.zeros(n, dtype=wp.vec3)
-            self.torque = wp.zeros(n, dtype=wp.vec3)
-            self.wall_center = wp.zeros(model.wall_count, dtype=wp.vec3)
-            self.wall_rotation = wp.zeros(model.wall_count, dtype=wp.quat)
-            self.wall_point = wp.zeros(model.wall_count, dtype=wp.vec3)
-            self.wall_direction = wp.zeros(model.wall_count, dtype=wp.vec3)
+            self.wall_center = wp.zeros(model.wall_count, dtype=wp.vec3d)
+            self.wall_rotation = wp.zeros(model.wall_count, dtype=wp.quatd)
+            self.wall_point = wp.zeros(model.wall_count, dtype=wp.vec3d)
+            self.wall_direction = wp.zeros(model.wall_count, dtype=wp.vec3d)
             self._no_totals = wp.zeros(1, dtype=wp.float64)
 
     def update_walls(self, state, time_offset: float) -> None:
@@ -74,14 +77,13 @@ class ContactForces:
         self.update_walls(state, time_offset)
         lists = self.neighbors
         lists.update(position, self.wall_center, self.wall_rotation, self.wall_point, self.wall_direction, status)
-        self.force.zero_()
-        self.torque.zero_()
+        wp.launch(clear_forces, m.particle_count, inputs=[status], outputs=[self.force, self.torque], device=m.device)
         totals_out = self._no_totals if totals is None else totals
         flags = [history_dt, transition_weight, 1 if store_history else 0, 0 if totals is None else 1]
         pair_arrays = [lists.pair_count, lists.pair_first, lists.pair_key, position, velocity, angular_velocity]
         pair_outputs = [lists.pair_displacement, lists.pair_touching, self.force, self.torque, totals_out, status]
-        particles = [m.particle_radius, m.particle_mass, m.particle_material, m.material_count, m.pair_parameters]
-        scalars = [wp.vec3(*m.periodic_axis), m.periodic_length, *flags]
+        particles = [m.particle_radius, m.particle_material, m.material_mass, m.material_count, m.pair_parameters]
+        scalars = [*m.periodic_box()[1:], *flags]
         if self.pair_kernel_walks_wall_spheres:
             wp.launch(particle_contact_forces, m.particle_count,
                       inputs=[*particles, m.wall_kind, m.wall_material, m.wall_center_initial, m.wall_sphere_position,

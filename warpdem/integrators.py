@@ -20,7 +20,7 @@ class EvaluationState:
     """Where the forces of a step are evaluated (written by ``predict``)."""
 
     position: wp.array
-    """Predicted position, m, vec3 (N,)."""
+    """Predicted position, m, vec3d (N,) (float64, as the state's)."""
     velocity: wp.array
     """Predicted velocity, m/s, vec3 (N,)."""
     angular_velocity: wp.array
@@ -31,7 +31,7 @@ class EvaluationState:
 
     def __init__(self, particle_count: int, device):
         with wp.ScopedDevice(device):
-            self.position = wp.zeros(particle_count, dtype=wp.vec3)
+            self.position = wp.zeros(particle_count, dtype=wp.vec3d)
             self.velocity = wp.zeros(particle_count, dtype=wp.vec3)
             self.angular_velocity = wp.zeros(particle_count, dtype=wp.vec3)
             self.stale = wp.ones(1, dtype=wp.int32)
@@ -72,8 +72,8 @@ class Integrator:
         new positions wrapped into a periodic cell, and the next step's prediction."""
         device = state.position.device
         wp.launch(self.correct_kernel, state.particle_count,
-                  inputs=[model.particle_mass, model.particle_inertia, force, torque, wp.vec3(*model.gravity), dt,
-                          int(self.track_orientation), *self.corrector_scalars(device), *_period(model)],
+                  inputs=[*model.particle_inertia_arrays(), force, torque, wp.vec3(*model.gravity), dt,
+                          int(self.track_orientation), *self.corrector_scalars(device), *model.periodic_box()],
                   outputs=[state.position, state.velocity, *self.derivative_arguments(state.translational_derivatives),
                            state.angular_velocity, *self.derivative_arguments(state.rotational_derivatives),
                            state.orientation, evaluation.position, evaluation.velocity, evaluation.angular_velocity,
@@ -95,15 +95,10 @@ class Integrator:
         """Fill the derivative rows at t0 from the initial state (nothing to do by default)."""
 
 
-def _period(model) -> tuple:
-    """The correctors' periodic-boundary scalars: origin, axis, length (0: none)."""
-    return wp.vec3(*model.periodic_origin), wp.vec3(*model.periodic_axis), float(model.periodic_length)
-
-
 def _accelerations(simulation, acceleration: wp.array, angular_acceleration: wp.array) -> None:
     model = simulation.model
     wp.launch(gear5.accelerations, model.particle_count,
-              inputs=[model.particle_mass, model.particle_inertia, simulation.forces.force, simulation.forces.torque,
+              inputs=[*model.particle_inertia_arrays(), simulation.forces.force, simulation.forces.torque,
                       wp.vec3(*model.gravity)],
               outputs=[acceleration, angular_acceleration], device=model.device)
 

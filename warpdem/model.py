@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import weakref
+from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
@@ -15,8 +16,13 @@ from .kernels.geometry import WALL_CYLINDER, WALL_PLANE, WALL_SPHERES
 from .kernels.validation import largest_initial_overlap
 from .materials import PairProperties, pair_table
 
-INITIAL_OVERLAP_TOLERANCE = 1e-9
-"""Initial overlaps up to this fraction of the smaller radius are taken as touching (float64 rounding)."""
+DEFAULT_MAX_INITIAL_OVERLAP = 0.05
+"""Initial overlaps up to this fraction of the smaller radius are accepted by default
+(``simulation.max_initial_overlap``): touching placements, a settled bed taken from an earlier
+run's state (its grains overlap by their weight)."""
+INITIAL_OVERLAP_ROUNDING = 1e-9
+"""Initial overlaps up to this fraction of the smaller radius are always accepted (a touching
+placement's float64 rounding), whatever the limit."""
 
 _WALL_KIND_CODES = {"plane": WALL_PLANE, "cylinder": WALL_CYLINDER, "spheres": WALL_SPHERES}
 
@@ -74,13 +80,14 @@ class Model:
     device: "wp.Device"
     particle_count: int
     particle_radius: wp.array
-    """Radius R, m, float32 (N,)."""
-    particle_mass: wp.array
-    """Mass m = density 4/3 pi R^3, kg, float32 (N,)."""
-    particle_inertia: wp.array
-    """Moment of inertia of a solid sphere 2/5 m R^2, kg m^2, float32 (N,)."""
+    """Radius R, m, float32 (N,) (the builder rounds the scene's radii to float32 values, so that
+    the host's float64 copies in ``initial`` are the same numbers)."""
     particle_material: wp.array
     """Material index into ``material_names``, int32 (N,)."""
+    material_mass: wp.array
+    """(4/3) pi rho of each material, kg/m^3, float32 (M,): a sphere's mass is this times R^3 and
+    its moment of inertia 2/5 m R^2, formed in the kernels (``kernels.mass``; host copies:
+    ``particle_mass_host``, ``particle_inertia_host``)."""
     particle_id: np.ndarray
     """Stable id of each particle in build order (0 ... N-1, the order of ``initial`` and of the
     scene's particle entries), int32 (N,), on the host."""
@@ -103,15 +110,15 @@ class Model:
     wall_material: wp.array
     """Material index, int32 (W,)."""
     wall_point: wp.array
-    """Plane point / cylinder axis point at t = 0, m, vec3 (W,)."""
+    """Plane point / cylinder axis point at t = 0, m, vec3d (W,)."""
     wall_direction: wp.array
-    """Plane unit normal (towards the particles) / cylinder unit axis at t = 0, vec3 (W,)."""
+    """Plane unit normal (towards the particles) / cylinder unit axis at t = 0, vec3d (W,)."""
     wall_radius: wp.array
-    """Cylinder radius, m, float32 (W,)."""
+    """Cylinder radius, m, float64 (W,)."""
     wall_side: wp.array
     """+1: particles inside the cylinder, -1: outside, float32 (W,)."""
     wall_center_initial: wp.array
-    """Rotation centre c0 at t = 0, m, vec3 (W,)."""
+    """Rotation centre c0 at t = 0, m, vec3d (W,)."""
     wall_velocity: wp.array
     """Translation velocity the scene gives (the initial motion; the current one is in
     ``State.wall_velocity``), m/s, vec3 (W,)."""
@@ -125,9 +132,9 @@ class Model:
     """Largest sphere radius of each sphere wall, m, float32 (W,)."""
     wall_sphere_count: int
     wall_sphere_position: wp.array
-    """Wall-sphere centres at t = 0, m, vec3 (S,)."""
+    """Wall-sphere centres at t = 0, m, vec3d (S,)."""
     wall_sphere_radius: wp.array
-    """Wall-sphere radii, m, float32 (S,)."""
+    """Wall-sphere radii, m, float32 (S,) (rounded as the particles' radii)."""
     wall_sphere_wall: wp.array
     """Wall index of each wall sphere, int32 (S,)."""
     gravity: np.ndarray
@@ -140,7 +147,8 @@ class Model:
     """Start of the periodic cell, m, (3,) on the host."""
 
     @classmethod
-    def from_builder(cls, builder, device=None, check_overlaps: bool = True) -> "Model":
+    def from_builder(cls, builder, device=None, check_overlaps: bool = True,
+                     max_initial_overlap: float = DEFAULT_MAX_INITIAL_OVERLAP) -> "Model":
         self = cls()
         self.device = resolve_device(device)
         self.builder = builder
@@ -165,13 +173,12 @@ class Model:
         """The live Simulations of this model (a reordering one must have it to itself)."""
         with wp.ScopedDevice(self.device):
             self.particle_radius = wp.array(host["radius"], dtype=float)
-            self.particle_mass = wp.array(mass, dtype=float)
-            self.particle_inertia = wp.array(self.particle_inertia_host, dtype=float)
             self.particle_material = wp.array(host["material"], dtype=wp.int32)
+            self.material_mass = wp.array([(4.0 / 3.0) * math.pi * m.density for m in materials], dtype=float)
             self.pair_parameters = wp.array([_device_pair(p) for p in self.pair_table], dtype=PairParameters)
             self._build_walls(builder.walls)
-        if check_overlaps:
-            self.check_initial_overlaps()
+        self.initial_overlaps = self.check_initial_overlaps(max_initial_overlap) if check_overlaps else None
+        """The overlaps the scene starts with (``InitialOverlaps``; None where the check was skipped)."""
         return self
 
     def _set_periodic(self, periodic, host) -> None:
@@ -208,14 +215,22 @@ class Model:
         order = np.asarray(order, dtype=np.int32)
         host = self.initial
         self.particle_radius.assign(host["radius"][order].astype(np.float32))
-        self.particle_mass.assign(self.particle_mass_host[order].astype(np.float32))
-        self.particle_inertia.assign(self.particle_inertia_host[order].astype(np.float32))
         self.particle_material.assign(host["material"][order].astype(np.int32))
         self.particle_order = order.copy()
 
     @property
     def is_periodic(self) -> bool:
         return self.periodic_length > 0.0
+
+    def particle_inertia_arrays(self) -> tuple:
+        """What kernels read to form a particle's mass and moment of inertia (``kernels.mass``):
+        radius, material and the materials' (4/3) pi rho."""
+        return self.particle_radius, self.particle_material, self.material_mass
+
+    def periodic_box(self) -> tuple:
+        """The kernels' periodic-boundary scalars, float64: the cell's start (m), the unit axis and
+        the period (m; 0: no periodic boundary)."""
+        return wp.vec3d(*self.periodic_origin), wp.vec3d(*self.periodic_axis), wp.float64(self.periodic_length)
 
     @property
     def material_count(self) -> int:
@@ -241,14 +256,14 @@ class Model:
             sphere_wall.append(np.full(count, w, dtype=np.int32))
             first += count
         self.wall_sphere_count = first
-        vec = lambda rows: wp.array(np.asarray(rows, dtype=np.float64).reshape(-1, 3), dtype=wp.vec3)  # noqa: E731
+        vec = lambda rows, dtype=wp.vec3: wp.array(np.asarray(rows, dtype=np.float64).reshape(-1, 3), dtype=dtype)  # noqa: E731
         self.wall_kind = wp.array([_WALL_KIND_CODES[w.kind] for w in walls], dtype=wp.int32)
         self.wall_material = wp.array([index[w.material] for w in walls], dtype=wp.int32)
-        self.wall_point = vec([w.point for w in walls])
-        self.wall_direction = vec([w.direction for w in walls])
-        self.wall_radius = wp.array([w.radius for w in walls], dtype=float)
+        self.wall_point = vec([w.point for w in walls], wp.vec3d)
+        self.wall_direction = vec([w.direction for w in walls], wp.vec3d)
+        self.wall_radius = wp.array([w.radius for w in walls], dtype=wp.float64)
         self.wall_side = wp.array([1.0 if w.side == "inside" else -1.0 for w in walls], dtype=float)
-        self.wall_center_initial = vec([w.rotation_center for w in walls])
+        self.wall_center_initial = vec([w.rotation_center for w in walls], wp.vec3d)
         self.wall_velocity = vec([w.motion.velocity for w in walls])
         self.wall_angular_velocity = vec([w.motion.angular_velocity for w in walls])
         self.wall_sphere_first = wp.array(sphere_first, dtype=wp.int32)
@@ -256,7 +271,7 @@ class Model:
         cat = lambda parts, shape: np.concatenate(parts) if parts else np.zeros(shape)  # noqa: E731
         self.wall_sphere_position_host = cat(sphere_positions, (0, 3))
         self.wall_sphere_radius_host = cat(sphere_radii, (0,))
-        self.wall_sphere_position = vec(self.wall_sphere_position_host)
+        self.wall_sphere_position = vec(self.wall_sphere_position_host, wp.vec3d)
         self.wall_sphere_radius = wp.array(self.wall_sphere_radius_host, dtype=float)
         self.wall_sphere_wall = wp.array(cat(sphere_wall, (0,)).astype(np.int32), dtype=wp.int32)
         # Each sphere wall gets a grid over its spheres in its own t = 0 frame, built once.
@@ -282,73 +297,132 @@ class Model:
         self.wall_sphere_grid = wp.array(np.array(grid_ids, dtype=np.uint64), dtype=wp.uint64)
 
     # --- checks ------------------------------------------------------------------------------
-    def check_initial_overlaps(self) -> None:
-        """Refuse initial positions where spheres overlap each other, a wall or a wall sphere."""
+    def check_initial_overlaps(self, max_fraction: float = DEFAULT_MAX_INITIAL_OVERLAP) -> "InitialOverlaps":
+        """The overlaps the scene starts with, between spheres and against walls and wall spheres;
+        an overlap deeper than ``max_fraction`` of the smaller radius is refused (SceneError)."""
         host = self.initial
         position, radius = host["position"], host["radius"]
         n = self.particle_count
         label = self.builder.particle_label
+        found = _OverlapTally(max(float(max_fraction), INITIAL_OVERLAP_ROUNDING))
         with wp.ScopedDevice(self.device):
             exact = wp.array(position, dtype=wp.vec3d)
             exact_radius = wp.array(radius, dtype=wp.float64)
             rounded = wp.array(position, dtype=wp.vec3)
-            search = 2.0 * self.max_particle_radius * (1.0 + 1e-5)
-            grid = wp.HashGrid(*hash_grid_shape(position, search))
-            grid.build(rounded, search)
-            partner = wp.zeros(n, dtype=wp.int32)
-            overlap = wp.zeros(n, dtype=wp.float64)
-            wp.launch(largest_initial_overlap, n, inputs=[grid.id, exact, exact_radius, rounded, exact, exact_radius,
-                                                          search, 1], outputs=[partner, overlap])
-            self._refuse_overlap(partner.numpy(), overlap.numpy(), radius, radius, lambda j: label(j))
+            reach = 2.0 * self.max_particle_radius * (1.0 + 1e-5)
+            search = _float32_grid_radius(reach, position)
+            grid = wp.HashGrid(*hash_grid_shape(position, reach))
+            grid.build(rounded, reach)
+
+            def largest(grid_id, others, other_radii, points, points_exact, radii, query_radius, same_set):
+                outputs = [wp.zeros(len(radii), dtype=dtype) for dtype in (wp.int32, wp.float64, wp.int32)]
+                wp.launch(largest_initial_overlap, len(radii),
+                          inputs=[grid_id, others, other_radii, points, points_exact, radii, query_radius, same_set],
+                          outputs=outputs)
+                return [a.numpy() for a in outputs]
+
+            partner, overlap, count = largest(grid.id, exact, exact_radius, rounded, exact, exact_radius, search, 1)
+            found.add(np.arange(n), partner, overlap, count, radius, radius, label, label, pairs_counted_twice=True)
             if self.is_periodic:
                 # Across the boundary: the particles near the upper end, moved down one period,
                 # against all particles (each pair across the boundary is seen once this way).
                 along = (position - self.periodic_origin) @ self.periodic_axis
-                near = np.flatnonzero(along > self.periodic_length - search)
+                near = np.flatnonzero(along > self.periodic_length - reach)
                 if near.size:
                     shifted = position[near] - self.periodic_length * self.periodic_axis
-                    near_partner = wp.zeros(near.size, dtype=wp.int32)
-                    near_overlap = wp.zeros(near.size, dtype=wp.float64)
-                    wp.launch(largest_initial_overlap, near.size,
-                              inputs=[grid.id, exact, exact_radius, wp.array(shifted, dtype=wp.vec3),
-                                      wp.array(shifted, dtype=wp.vec3d), wp.array(radius[near], dtype=wp.float64),
-                                      search, 0], outputs=[near_partner, near_overlap])
-                    full_partner = -np.ones(n, dtype=np.int32)
-                    full_overlap = np.zeros(n)
-                    full_partner[near], full_overlap[near] = near_partner.numpy(), near_overlap.numpy()
-                    self._refuse_overlap(full_partner, full_overlap, radius, radius,
-                                         lambda j: f"{label(j)} across the periodic boundary")
+                    partner, overlap, count = largest(grid.id, exact, exact_radius, wp.array(shifted, dtype=wp.vec3),
+                                                      wp.array(shifted, dtype=wp.vec3d),
+                                                      wp.array(radius[near], dtype=wp.float64), search, 0)
+                    found.add(near, partner, overlap, count, radius, radius, label,
+                              lambda j: f"{label(j)} across the periodic boundary")
             for w, wall in enumerate(self.walls):
                 if wall.kind == "spheres":
-                    wall_grid = self._wall_sphere_grids[w]
-                    reach = (self.max_particle_radius + float(wall.sphere_radii.max())) * (1.0 + 1e-5)
-                    wp.launch(largest_initial_overlap, n,
-                              inputs=[wall_grid.id, wp.array(wall.sphere_positions, dtype=wp.vec3d),
-                                      wp.array(wall.sphere_radii, dtype=wp.float64), rounded, exact, exact_radius,
-                                      reach, 0],
-                              outputs=[partner, overlap])
-                    self._refuse_overlap(partner.numpy(), overlap.numpy(), radius, wall.sphere_radii,
-                                         lambda j, wall=wall: f"{wall.label}, sphere {j}")
+                    sphere_reach = (self.max_particle_radius + float(wall.sphere_radii.max())) * (1.0 + 1e-5)
+                    partner, overlap, count = largest(
+                        self._wall_sphere_grids[w].id, wp.array(wall.sphere_positions, dtype=wp.vec3d),
+                        wp.array(wall.sphere_radii, dtype=wp.float64), rounded, exact, exact_radius,
+                        _float32_grid_radius(sphere_reach, wall.sphere_positions), 0)
+                    found.add(np.arange(n), partner, overlap, count, radius, wall.sphere_radii, label,
+                              lambda j, wall=wall: f"{wall.label}, sphere {j}")
                 else:
                     depth = _analytic_wall_overlap(wall, position, radius)
-                    worst = int(np.argmax(depth))
-                    if depth[worst] > INITIAL_OVERLAP_TOLERANCE * radius[worst]:
-                        raise SceneError(
-                            f"{label(worst)} (radius {radius[worst]:g} m at {position[worst].tolist()}) overlaps "
-                            f"{wall.label} by {depth[worst]:.3g} m: initial positions must not overlap", key="particles")
+                    touching = depth > 0.0
+                    found.add(np.arange(n), np.where(touching, 0, -1), np.where(touching, depth, 0.0),
+                              touching.astype(np.int32), radius, np.full(1, np.inf), label,
+                              lambda j, wall=wall: wall.label)
+        return found.report()
 
-    def _refuse_overlap(self, partner, overlap, radius, other_radius, other_label) -> None:
-        if partner.size == 0:
+def _float32_grid_radius(reach: float, points: np.ndarray) -> float:
+    """A float32 hash grid's query radius that finds every point within ``reach`` (m) of a query
+    whatever the float32 rounding of the points and the query (``kernels.precision``)."""
+    largest = float(np.abs(np.asarray(points)).max(initial=0.0)) + reach
+    return (reach + 4.0 * 2.0**-24 * largest) * (1.0 + 1e-6)
+
+
+@dataclass(frozen=True)
+class InitialOverlaps:
+    """The overlaps a scene starts with (``Model.initial_overlaps``)."""
+
+    contacts: int
+    """Particle pairs and particle-wall contacts that overlap."""
+    largest: float
+    """The deepest overlap relative to the smaller radius, m."""
+    largest_fraction: float
+    """That overlap as a fraction of the smaller radius."""
+    between: str
+    """Where it is (the two partners)."""
+    limit: float
+    """The fraction of the smaller radius allowed (``simulation.max_initial_overlap``)."""
+
+    def summary(self) -> dict:
+        return dict(contacts=self.contacts, largest=self.largest, largest_fraction=self.largest_fraction,
+                    between=self.between, limit=self.limit)
+
+    def line(self) -> str:
+        if self.contacts == 0:
+            return "no initial overlaps"
+        return (f"{self.contacts} initial contacts overlap, the deepest {self.largest:.3g} m "
+                f"({100 * self.largest_fraction:.3g} % of the smaller radius: {self.between}; "
+                f"max_initial_overlap = {self.limit:g})")
+
+
+class _OverlapTally:
+    """Collects the overlaps found per particle by ``largest_initial_overlap`` (and the walls')."""
+
+    def __init__(self, limit: float):
+        self.limit = limit
+        self.contacts = 0
+        self.worst = None  # (fraction, overlap, particle, partner, radii)
+        self.too_deep = 0
+
+    def add(self, index, partner, overlap, count, radius, other_radius, label, other_label,
+            pairs_counted_twice: bool = False) -> None:
+        """Per particle ``index[k]``: its worst ``partner[k]`` (-1: none), ``overlap[k]`` (m) and the
+        number of partners it overlaps; radii of the particles and of the partners."""
+        self.contacts += int(count.sum()) // (2 if pairs_counted_twice else 1)
+        has = np.flatnonzero(partner >= 0)
+        if has.size == 0:
             return
-        allowed = INITIAL_OVERLAP_TOLERANCE * np.minimum(radius, other_radius[np.maximum(partner, 0)])
-        bad = np.flatnonzero((partner >= 0) & (overlap > allowed))
-        if bad.size:
-            i = int(bad[np.argmax(overlap[bad])])
-            j = int(partner[i])
+        own = radius[index[has]]
+        other = other_radius[np.minimum(partner[has], len(other_radius) - 1)]
+        fraction = overlap[has] / np.minimum(own, other)
+        self.too_deep += int(np.count_nonzero(fraction > self.limit))
+        k = int(np.argmax(fraction))
+        if self.worst is None or fraction[k] > self.worst[0]:
+            i, j = int(index[has[k]]), int(partner[has[k]])
+            radii = f"radii {own[k]:g} and {other[k]:g} m" if np.isfinite(other[k]) else f"radius {own[k]:g} m"
+            self.worst = (float(fraction[k]), float(overlap[has[k]]), label(i), other_label(j), radii)
+
+    def report(self) -> InitialOverlaps:
+        if self.worst is None:
+            return InitialOverlaps(0, 0.0, 0.0, "", self.limit)
+        fraction, overlap, first, second, radii = self.worst
+        if fraction > self.limit:
             raise SceneError(
-                f"{self.builder.particle_label(i)} overlaps {other_label(j)} by {overlap[i]:.3g} m "
-                f"(radii {radius[i]:g} and {other_radius[j]:g} m): initial positions must not overlap "
-                f"({bad.size} particles overlap)", key="particles")
+                f"{first} overlaps {second} by {overlap:.3g} m ({radii}; {100 * fraction:.3g} % of the smaller "
+                f"radius): initial positions may overlap by at most simulation.max_initial_overlap = {self.limit:g} "
+                f"of the smaller radius ({self.too_deep} overlap more)", key="particles")
+        return InitialOverlaps(self.contacts, overlap, fraction, f"{first} and {second}", self.limit)
 
 
 def _analytic_wall_overlap(wall, position: np.ndarray, radius: np.ndarray) -> np.ndarray:

@@ -13,6 +13,7 @@ import math
 import numpy as np
 import warp as wp
 
+from .device import word_view
 from .errors import SimulationError
 from .kernels.neighbor_list import (analytic_walls_moved, bin_particles, begin_build, build_neighbors_serial, end_build,
                                     count_neighbors, fill_neighbors, mark_near_walls, neighbors_moved, reset_cells,
@@ -106,27 +107,36 @@ class NeighborList:
     cursor: wp.array
     """Entries handed out by the build so far: [pair list, stash], int32 (2,)."""
     reference_position: wp.array
-    """Positions at the last build, m, vec3 (N,)."""
+    """Positions at the last build, m, vec3d (N,)."""
     rebuild: wp.array
     """1 when the list must be rebuilt before the next force evaluation, int32 (1,)."""
     builds: wp.array
     """Number of builds so far, int32 (1,) (a statistic: steps per build = steps / builds)."""
     reference_wall_center: wp.array
-    """Wall rotation centres at the last build, m, vec3 (W,)."""
+    """Wall rotation centres at the last build, m, vec3d (W,)."""
     reference_wall_rotation: wp.array
-    """Wall rotations at the last build, quat (W,)."""
+    """Wall rotations at the last build, quatd (W,)."""
     reference_wall_point: wp.array
-    """Posed wall points (plane point, cylinder axis point) at the last build, m, vec3 (W,)."""
+    """Posed wall points (plane point, cylinder axis point) at the last build, m, vec3d (W,)."""
     reference_wall_direction: wp.array
-    """Posed wall directions (plane normal, cylinder axis) at the last build, vec3 (W,)."""
+    """Posed wall directions (plane normal, cylinder axis) at the last build, vec3d (W,)."""
     wall_reach: wp.array
     """Distance of the farthest particle from each plane or cylinder wall's point at the last
     build, m, float32 (W,) (bounds how far a tilt moves the wall's surface at any particle)."""
     wall_near: wp.array
     """Bit r set: the particle was within the skin of the analytic wall of history row r (r < 8)
-    at the last build, or touched it, uint8 (N,) (``kernels.neighbor_list.mark_near_walls``)."""
+    at the last build, or touched it, uint8 (N,), or (0,) in a scene without plane or cylinder
+    walls (``kernels.neighbor_list.mark_near_walls``)."""
+    cell_head: wp.array
+    """CUDA: first particle of each bucket's list (-1: empty); CPU: where each bucket's particles
+    end in ``cell_next`` (``kernels.neighbor_list.SORTED_CELLS``), int32 (buckets,). Scratch of a
+    build (``cells_borrowed``)."""
+    cell_next: wp.array
+    """CUDA: next particle in the same bucket (-1: last); CPU: the particles sorted by bucket,
+    int32 (N,). Scratch of a build."""
 
-    def __init__(self, model: Model, skin: float, entries_per_particle: float | None = None):
+    def __init__(self, model: Model, skin: float, entries_per_particle: float | None = None,
+                 lent: tuple[wp.array, wp.array] | None = None):
         if not skin >= 0.0:
             raise SimulationError(f"neighbor_skin must be >= 0 m, got {skin!r}")
         self.model = model
@@ -166,33 +176,48 @@ class NeighborList:
                 f"with more than one such wall at most {INDEX_LIMIT // 12} particles (one such wall, or walls "
                 f"of wall spheres, have no such limit)")
         rows[analytic] = np.arange(len(analytic), dtype=np.int32)
+        buckets = int(np.prod(self.cell_dims))
+        self.lent = lent is not None
+        """Whether the build's scratch lives in ``lent`` (the contact forces' force and torque
+        arrays, 20 bytes per grain): the cell list in the first (``cells_borrowed``), the stash's
+        row starts and lengths in the second. Both are written and read within a build, which
+        every evaluation runs before it writes the forces; a halted step leaves the forces
+        alone (``kernels.contact_forces.clear_forces``), so a stash kept for a redone build
+        survives in the torque array."""
+        self.cells_borrowed = self.lent and 4 * (buckets + n) <= lent[0].capacity
+        """Whether the cell list lives in the force array (a scene too small for its table has
+        arrays of its own)."""
         with wp.ScopedDevice(model.device):
-            self.cell_head = wp.zeros(int(np.prod(self.cell_dims)), dtype=wp.int32)
-            """CUDA: first particle of each bucket's list (-1: empty); CPU: where each bucket's
-            particles end in ``cell_next`` (``kernels.neighbor_list.SORTED_CELLS``), int32 (buckets,)."""
-            self.cell_next = wp.zeros(n, dtype=wp.int32)
-            """CUDA: next particle in the same bucket (-1: last); CPU: the particles sorted by
-            bucket, int32 (N,)."""
+            if self.cells_borrowed:
+                self.cell_head = word_view(lent[0], wp.int32, buckets)
+                self.cell_next = word_view(lent[0], wp.int32, n, offset=buckets)
+            else:
+                self.cell_head = wp.zeros(buckets, dtype=wp.int32)
+                self.cell_next = wp.zeros(n, dtype=wp.int32)
             self.pair_count = wp.zeros(n, dtype=wp.int32)
             self.pair_first = wp.zeros(n, dtype=wp.int32)
             self._allocate_entries(self.capacity)
             self.wall_history_row = wp.array(rows, dtype=wp.int32)
             self.wall_displacement = wp.zeros((len(analytic), n), dtype=wp.vec3)
             self.wall_touching = wp.zeros((len(analytic), n), dtype=wp.uint8)
-            self.stash_count = wp.zeros(n, dtype=wp.int32)
-            self.stash_first = wp.zeros(n, dtype=wp.int32)
+            if self.lent:
+                self.stash_count = word_view(lent[1], wp.int32, n)
+                self.stash_first = word_view(lent[1], wp.int32, n, offset=n)
+            else:
+                self.stash_count = wp.zeros(n, dtype=wp.int32)
+                self.stash_first = wp.zeros(n, dtype=wp.int32)
             self._allocate_stash(self.stash_capacity)
             self.stash_kept = wp.zeros(1, dtype=wp.int32)
             self.cursor = wp.zeros(2, dtype=wp.int32)
-            self.reference_position = wp.zeros(n, dtype=wp.vec3)
+            self.reference_position = wp.zeros(n, dtype=wp.vec3d)
             self.rebuild = wp.ones(1, dtype=wp.int32)
             self.builds = wp.zeros(1, dtype=wp.int32)
-            self.reference_wall_center = wp.zeros(model.wall_count, dtype=wp.vec3)
-            self.reference_wall_rotation = wp.zeros(model.wall_count, dtype=wp.quat)
-            self.reference_wall_point = wp.zeros(model.wall_count, dtype=wp.vec3)
-            self.reference_wall_direction = wp.zeros(model.wall_count, dtype=wp.vec3)
+            self.reference_wall_center = wp.zeros(model.wall_count, dtype=wp.vec3d)
+            self.reference_wall_rotation = wp.zeros(model.wall_count, dtype=wp.quatd)
+            self.reference_wall_point = wp.zeros(model.wall_count, dtype=wp.vec3d)
+            self.reference_wall_direction = wp.zeros(model.wall_count, dtype=wp.vec3d)
             self.wall_reach = wp.zeros(model.wall_count, dtype=float)
-            self.wall_near = wp.zeros(n, dtype=wp.uint8)
+            self.wall_near = wp.zeros(n if analytic else 0, dtype=wp.uint8)
 
     def _allocate_entries(self, capacity: int) -> None:
         self.capacity = _addressable(capacity, "neighbour-list entries")
@@ -246,7 +271,7 @@ class NeighborList:
         m = self.model
         half_skin = 0.5 * self.skin
         wp.launch(neighbors_moved, m.particle_count,
-                  inputs=[position, self.reference_position, half_skin, wp.vec3(*m.periodic_axis), m.periodic_length],
+                  inputs=[position, self.reference_position, half_skin, *m.periodic_box()[1:]],
                   outputs=[self.rebuild], device=m.device)
         if m.wall_sphere_count:
             wp.launch(wall_spheres_moved, m.wall_sphere_count,
@@ -268,11 +293,10 @@ class NeighborList:
     def _build(self, position: wp.array, wall_center: wp.array, wall_rotation: wp.array, wall_point: wp.array,
                wall_direction: wp.array, status: wp.array) -> None:
         m, n = self.model, self.model.particle_count
-        cells = (1.0 / self.cell_width, *self.cell_dims)
+        cells = (wp.float64(1.0 / self.cell_width), *self.cell_dims)
         geometry = [m.particle_radius, m.wall_kind, m.wall_center_initial, m.wall_sphere_grid, m.wall_sphere_first,
                     m.wall_sphere_max_radius, m.wall_sphere_position, m.wall_sphere_radius, m.wall_sphere_wall]
-        search = [*cells, m.max_particle_radius, self.skin, wp.vec3(*m.periodic_origin), wp.vec3(*m.periodic_axis),
-                  m.periodic_length]
+        search = [*cells, m.max_particle_radius, self.skin, *m.periodic_box()]
         gate = self.rebuild
         wp.launch(begin_build, max(self.cursor.shape[0], self.wall_reach.shape[0]), inputs=[gate],
                   outputs=[self.cursor, self.wall_reach], device=m.device)
@@ -381,11 +405,15 @@ class NeighborList:
 
     def nbytes(self) -> int:
         arrays = (self.pair_count, self.pair_first, self.pair_key, self.pair_displacement, self.pair_touching,
-                  self.wall_displacement, self.wall_touching, self.wall_history_row, self.stash_count,
-                  self.stash_first, self.stash_key, self.stash_displacement, self.stash_kept, self.cursor,
+                  self.wall_displacement, self.wall_touching, self.wall_history_row, self.stash_key,
+                  self.stash_displacement, self.stash_kept, self.cursor,
                   self.reference_position, self.rebuild, self.builds, self.reference_wall_center,
                   self.reference_wall_rotation, self.reference_wall_point, self.reference_wall_direction,
-                  self.wall_reach, self.wall_near, self.cell_head, self.cell_next)
+                  self.wall_reach, self.wall_near)
+        if not self.cells_borrowed:
+            arrays += (self.cell_head, self.cell_next)
+        if not self.lent:
+            arrays += (self.stash_count, self.stash_first)
         return int(sum(a.capacity for a in arrays))
 
 

@@ -109,10 +109,12 @@ class Trajectory:
         self.wall = UsdGeom.PointInstancer(wall) if wall and wall.IsA(UsdGeom.PointInstancer) else None
 
     def grain_positions(self, frame: int) -> np.ndarray:
-        value = self.grains.GetPositionsAttr().Get(float(self.start + frame))
-        if value is None:
+        """World positions (m, float64) of the grains at ``frame`` (through the prim's transform)."""
+        from .usd_export import grain_world_positions
+
+        if self.grains.GetPositionsAttr().Get(float(self.start + frame)) is None:
             raise SceneError(f"/World/Grains has no positions at frame {frame}", file=str(self.path))
-        return np.asarray(value, dtype=np.float64)
+        return grain_world_positions(self.grains, float(self.start + frame))
 
     def wall_spheres(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
         if self.wall is None:
@@ -229,20 +231,23 @@ def render_frame(frame: Frame, camera: Camera, width: int, height: int, device=N
                  ambient: float = 0.25) -> tuple[np.ndarray, np.ndarray]:
     """(H, W, 3) float image in 0..1 and (H, W) index of the sphere each pixel shows (-1: none)."""
     device = wp.get_device(device) if device is not None else wp.get_device("cpu")
+    # The rays and the BVH are float32: the scene is cast relative to the camera, so that its
+    # precision follows the view, not the distance from the origin.
+    relative = frame.center - camera.eye
     with wp.ScopedDevice(device):
-        center = wp.array(frame.center.astype(np.float32), dtype=wp.vec3)
+        center = wp.array(relative.astype(np.float32), dtype=wp.vec3)
         radius = wp.array(frame.radius.astype(np.float32), dtype=float)
         color = wp.array(frame.color.astype(np.float32), dtype=wp.vec3)
-        extent = frame.radius[:, None].astype(np.float32)
-        lowers = wp.array((frame.center - extent).astype(np.float32), dtype=wp.vec3)
-        uppers = wp.array((frame.center + extent).astype(np.float32), dtype=wp.vec3)
+        extent = frame.radius[:, None]
+        lowers = wp.array((relative - extent).astype(np.float32), dtype=wp.vec3)
+        uppers = wp.array((relative + extent).astype(np.float32), dtype=wp.vec3)
         bvh = wp.Bvh(lowers, uppers)
         image = wp.zeros(width * height, dtype=wp.vec3)
         sphere = wp.zeros(width * height, dtype=wp.int32)
         light = -camera.forward + 0.55 * camera.up - 0.35 * camera.right
         light /= np.linalg.norm(light)
         wp.launch(render_spheres, width * height,
-                  inputs=[bvh.id, center, radius, color, wp.vec3(*camera.eye), wp.vec3(*camera.forward),
+                  inputs=[bvh.id, center, radius, color, wp.vec3(0.0), wp.vec3(*camera.forward),
                           wp.vec3(*camera.right), wp.vec3(*camera.up), camera.half_width, camera.half_height,
                           int(camera.orthographic), wp.vec3(*light), wp.vec3(*BACKGROUND), ambient, int(shadows),
                           width, height],

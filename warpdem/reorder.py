@@ -16,9 +16,9 @@ round-off.
 
 No memory is added (a grain costs ~400 bytes on a GPU, and every byte of it counts at 2e8
 grains): the sort's keys and values and the gathers' scratch are arrays that are free between
-steps: the force and torque arrays (rewritten by every evaluation), the evaluation state (the
-first step of a run predicts afresh), the cell list and the pair list (rebuilt from the stash,
-which then holds the whole history, as after a build that overflowed).
+steps: the evaluation state (the first step of a run predicts afresh), the force array with the
+cell list it lends (rewritten by every evaluation and build), and the pair list (rebuilt from
+the stash, which then holds the whole history, as after a build that overflowed).
 
 The per-particle arrays of the ``Model`` are reordered too (in place: captured graphs hold their
 addresses), so a reordering Simulation must have its model to itself: see
@@ -32,6 +32,7 @@ import math
 import numpy as np
 import warp as wp
 
+from .device import word_view
 from .kernels import reorder as kernels
 from .kernels.neighbor_list import stash_contacts
 from .kernels.status import STATUS_HALT
@@ -40,16 +41,8 @@ KEY_BITS = 31
 """Bits of a sort key (a non-negative int32)."""
 SORT_CURVES = ("rows", "morton")
 """The orders of the cells a reorder can follow (``ParticleSorter.curve``)."""
-GATHER_WORDS = 3
-"""Scratch words per particle for a gather (the evaluation state's position: one vec3)."""
-
-
-def word_view(array: wp.array, dtype, count: int) -> wp.array:
-    """``count`` items of ``dtype`` over the memory of ``array`` (no copy; ``array`` keeps it alive)."""
-    size = wp.types.type_size_in_bytes(dtype) * count
-    if size > array.capacity:
-        raise ValueError(f"a view of {count} {dtype} needs {size} bytes, the array holds {array.capacity}")
-    return wp.array(ptr=array.ptr, dtype=dtype, shape=(count,), device=array.device)
+GATHER_WORDS = 6
+"""Scratch words per particle for a gather (the evaluation state's position: one vec3d)."""
 
 
 class ParticleSorter:
@@ -90,7 +83,7 @@ class ParticleSorter:
         """Every per-particle array whose values survive a step (32-bit words per item)."""
         sim = self.simulation
         m, s, lists = sim.model, sim.state, sim.neighbors
-        arrays = [m.particle_radius, m.particle_mass, m.particle_inertia, m.particle_material, s.position,
+        arrays = [m.particle_radius, m.particle_material, s.position,
                   s.velocity, s.angular_velocity, s.orientation]
         arrays += [s.translational_derivatives[k] for k in range(s.translational_derivatives.shape[0])]
         arrays += [s.rotational_derivatives[k] for k in range(s.rotational_derivatives.shape[0])]
@@ -110,22 +103,24 @@ class ParticleSorter:
             return
         self._stash_history()
         lists, forces = sim.neighbors, sim.forces
-        keys = word_view(forces.force, wp.int32, 2 * n)  # (the radix sort's double buffers: 2 N each)
-        values = word_view(forces.torque, wp.int32, 2 * n)
+        evaluation = sim.evaluation  # (free: the first step after a reorder predicts afresh)
+        keys = word_view(evaluation.velocity, wp.int32, 2 * n)  # (the radix sort's double buffers: 2 N each)
+        values = word_view(evaluation.angular_velocity, wp.int32, 2 * n)
         morton = self.curve == "morton"
-        box = (wp.vec3(*self.origin), 1.0 / self.cell_width, *self.cells, self.coarsen, int(morton), *self.key_bits)
+        box = (wp.vec3d(*self.origin), wp.float64(1.0 / self.cell_width), *self.cells, self.coarsen, int(morton),
+               *self.key_bits)
         wp.launch(kernels.cell_sort_keys, n, inputs=[sim.state.position, *box], outputs=[keys, values],
                   device=device)
         rows = int(np.prod([((c - 1) >> self.coarsen) + 1 for c in self.cells]))
         bits = sum(self.key_bits) if morton else int(rows - 1).bit_length()
         wp.utils.radix_sort_pairs(keys, values, n, end_bit=max(1, bits))
-        order = word_view(forces.torque, wp.int32, n)  # new index -> old index
-        new_index = lists.cell_next  # old index -> new index
+        order = word_view(evaluation.angular_velocity, wp.int32, n)  # new index -> old index
+        new_index = word_view(evaluation.velocity, wp.int32, n)  # old index -> new index (the keys are done)
         wp.launch(kernels.invert_order, n, inputs=[order], outputs=[new_index], device=device)
-        scratch = word_view(sim.evaluation.position, wp.int32, GATHER_WORDS * n)
+        scratch = word_view(evaluation.position, wp.int32, GATHER_WORDS * n)
         for array in self.word_arrays():
             self._gather_words(array, order, scratch)
-        byte_scratch = word_view(forces.force, wp.uint8, n)
+        byte_scratch = word_view(forces.force, wp.uint8, n)  # (and the cell list it lends: both rebuilt next)
         for array in self.byte_arrays():
             wp.launch(kernels.gather_bytes, n, inputs=[array, order], outputs=[byte_scratch], device=device)
             wp.copy(array, byte_scratch, count=n)

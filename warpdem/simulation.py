@@ -391,7 +391,7 @@ class Simulation:
         self._totals.zero_()
         self.evaluate_now(state.position, state.velocity, state.angular_velocity, 0.0, 0.0, totals=self._totals)
         wp.launch(diagnostics.accumulate_totals, m.particle_count,
-                  inputs=[m.particle_mass, m.particle_inertia, state.position, state.velocity, state.angular_velocity,
+                  inputs=[*m.particle_inertia_arrays(), state.position, state.velocity, state.angular_velocity,
                           wp.vec3(*m.gravity)],
                   outputs=[self._totals], device=self.device)
         t = self._totals.numpy()
@@ -439,7 +439,7 @@ class Simulation:
     def wall_sphere_positions(self) -> np.ndarray:
         """Current world positions of all wall spheres, m, (S, 3)."""
         m = self.model
-        out = wp.zeros(m.wall_sphere_count, dtype=wp.vec3, device=self.device)
+        out = wp.zeros(m.wall_sphere_count, dtype=wp.vec3d, device=self.device)
         if m.wall_sphere_count:
             self.forces.update_walls(self.state, 0.0)
             wp.launch(wall_motion.wall_sphere_world_positions, m.wall_sphere_count,

@@ -39,7 +39,7 @@ from .run import Progress, RunResult, run_summary, simulation_for
 from .simulation import Simulation
 
 ESCAPE_TOLERANCE = 1e-6
-"""Relative slack of the inside-the-drum check (float32 positions)."""
+"""Relative slack of the inside-the-drum check (a grain pressed into the wall overlaps it a little)."""
 
 
 class RunInterrupted(Exception):
@@ -111,6 +111,9 @@ class StagedRun:
         self.stage_log: list[dict] = []
         self.rows: list[dict] = []
         self.frames = dict(time=[], position=[], orientation=[], wall_center=[], wall_rotation=[])
+        self.frame_origin = np.asarray(scene.drum.spec.center if scene.drum is not None else np.zeros(3), np.float64)
+        """The trajectory's origin, m: frames keep float32 positions relative to it (the USD's
+        Grains translate), precise to 6e-8 of the drum's size wherever it sits."""
         self.last_checkpoint_wall = time.perf_counter()
         self.wall_seconds_before = 0.0
         self.latest = out_dir / "checkpoints" / "latest.ckpt.npz"
@@ -159,7 +162,7 @@ class StagedRun:
     def record_frame(self, position: np.ndarray) -> None:
         sim = self.sim
         self.frames["time"].append(sim.time)
-        self.frames["position"].append(position.astype(np.float32))
+        self.frames["position"].append((position - self.frame_origin).astype(np.float32))
         self.frames["orientation"].append(sim.particle_array("orientation"))
         if sim.model.wall_count:
             sim.forces.update_walls(sim.state, 0.0)
@@ -322,7 +325,8 @@ class StagedRun:
             path, frame_times=frames["time"], positions=frames["position"], orientations=frames["orientation"],
             radii=state["radius"], ids=state["id"], species_index=drum.species_index,
             species_names=[s.name for s in drum.spec.species], species_colors=drum.colors, fps=self.fps,
-            gravity=scene.builder.gravity, parameters=self.usd_parameters(), wall_sphere_positions=wall_positions,
+            gravity=scene.builder.gravity, parameters=self.usd_parameters(), origin=self.frame_origin,
+            wall_sphere_positions=wall_positions,
             wall_sphere_radii=wall_radii, wall_center_initial=drum.spec.center,
             wall_centers=frames.get("wall_center"), wall_rotations=frames.get("wall_rotation"))
 

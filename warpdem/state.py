@@ -19,7 +19,8 @@ class State:
     """
 
     position: wp.array
-    """Centre position, m, vec3 (N,)."""
+    """Centre position, m, vec3d (N,): float64, as every centre (``warpdem.kernels.precision`` says
+    why); the quantities above it (velocities, Gear rows) are float32."""
     velocity: wp.array
     """Velocity, m/s, vec3 (N,)."""
     angular_velocity: wp.array
@@ -54,7 +55,7 @@ class State:
         self.particle_count = n
         self.derivative_rows = derivative_rows
         with wp.ScopedDevice(model.device):
-            self.position = wp.array(init["position"], dtype=wp.vec3)
+            self.position = wp.array(init["position"], dtype=wp.vec3d)
             self.velocity = wp.array(init["velocity"], dtype=wp.vec3)
             self.angular_velocity = wp.array(init["angular_velocity"], dtype=wp.vec3)
             self.orientation = wp.array(np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)), dtype=wp.quat)

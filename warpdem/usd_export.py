@@ -6,13 +6,17 @@ stage is a frame too; ``warpdem:frameTimes`` gives each frame's exact simulated 
 
     /World                       Xform, default prim; customData: the scene's parameters
     /World/Grains                PointInstancer of the grains
+        xformOp:translate        double3, the trajectory's origin o (m): the float64 centres x
+                                 are written as x - o, so that float32 points keep them to
+                                 6e-8 of the scene's size however far from 0 the scene sits
         prototypes               one unit Sphere per species under Grains/Prototypes, coloured
                                  with that species' displayColor (protoIndices = species)
-        positions                point3f[], time-sampled, m
+        positions                point3f[], time-sampled, m, relative to the origin
         orientations             quath[], time-sampled (x, y, z, w of the state, as w + xyz)
         scales                   float3[] (radius, radius, radius), m
         ids                      int64[], the particles' stable ids
-    /World/Drum                  Xform, time-sampled translate c(t) and orient q(t) of the drum
+    /World/Drum                  Xform, time-sampled translate c(t) (double3) and orient q(t)
+                                 (quatd) of the drum
     /World/Drum/WallSpheres      PointInstancer of the wall spheres in the drum's frame (x0 - c0)
 
 The layer's customLayerData["warpdem"] holds the scene's parameters (drum size, speed, species,
@@ -73,12 +77,14 @@ def _custom_data(parameters: dict) -> dict:
 
 
 def write_trajectory(path, *, frame_times, positions, orientations, radii, ids, species_index, species_names,
-                     species_colors, fps: float, gravity, parameters: dict, wall_sphere_positions=None,
-                     wall_sphere_radii=None, wall_center_initial=None, wall_centers=None, wall_rotations=None) -> None:
+                     species_colors, fps: float, gravity, parameters: dict, origin=(0.0, 0.0, 0.0),
+                     wall_sphere_positions=None, wall_sphere_radii=None, wall_center_initial=None, wall_centers=None,
+                     wall_rotations=None) -> None:
     """Write the frames atomically into ``path`` (.usdc or .usda).
 
-    positions (F, N, 3) m, orientations (F, N, 4) as (x, y, z, w), radii (N,) m, species_index (N,);
-    wall_centers (F, 3) and wall_rotations (F, 4, as x, y, z, w) give the drum's pose per frame.
+    positions (F, N, 3) m relative to ``origin`` (m, float64: the Grains prim's translate),
+    orientations (F, N, 4) as (x, y, z, w), radii (N,) m, species_index (N,); wall_centers (F, 3)
+    and wall_rotations (F, 4, as x, y, z, w) give the drum's pose per frame.
     """
     Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
     path = Path(path)
@@ -101,6 +107,7 @@ def write_trajectory(path, *, frame_times, positions, orientations, radii, ids, 
         layer.customLayerData = {"warpdem": _custom_data(parameters)}
 
         grains = UsdGeom.PointInstancer.Define(stage, "/World/Grains")
+        grains.AddTranslateOp().Set(Gf.Vec3d(*map(float, origin)))
         prototypes = []
         for k, (name, color) in enumerate(zip(species_names, species_colors)):
             sphere = UsdGeom.Sphere.Define(stage, f"/World/Grains/Prototypes/species_{k}")
@@ -128,11 +135,11 @@ def write_trajectory(path, *, frame_times, positions, orientations, radii, ids, 
         if wall_sphere_positions is not None and len(wall_sphere_positions):
             drum = UsdGeom.Xform.Define(stage, "/World/Drum")
             translate = drum.AddTranslateOp()
-            orient = drum.AddOrientOp()
+            orient = drum.AddOrientOp(UsdGeom.XformOp.PrecisionDouble)
             for k in range(frames):
                 translate.Set(Gf.Vec3d(*map(float, wall_centers[k])), float(k))
                 x, y, z, w = map(float, wall_rotations[k])
-                orient.Set(Gf.Quatf(w, x, y, z), float(k))
+                orient.Set(Gf.Quatd(w, x, y, z), float(k))
             spheres = UsdGeom.PointInstancer.Define(stage, "/World/Drum/WallSpheres")
             prototype = UsdGeom.Sphere.Define(stage, "/World/Drum/WallSpheres/Prototypes/wall_sphere")
             prototype.CreateRadiusAttr(1.0)
@@ -153,6 +160,16 @@ def write_trajectory(path, *, frame_times, positions, orientations, radii, ids, 
             os.unlink(temporary)
 
 
+def grain_world_positions(instancer, time: float) -> np.ndarray:
+    """A PointInstancer's positions at ``time`` in world coordinates (m, float64): its points
+    through its prim's local-to-world transform (warpdem's: the origin's translate)."""
+    from pxr import UsdGeom
+
+    local = np.asarray(instancer.GetPositionsAttr().Get(time), dtype=np.float64).reshape(-1, 3)
+    matrix = np.asarray(UsdGeom.Xformable(instancer.GetPrim()).ComputeLocalToWorldTransform(time), dtype=np.float64)
+    return local @ matrix[:3, :3] + matrix[3, :3]  # USD matrices act on row vectors
+
+
 def validate(path) -> list[str]:
     """Errors (as text) that usd-core's validators (those ``usdchecker`` runs) find in ``path``."""
     from pxr import Usd, UsdValidation
@@ -166,13 +183,14 @@ def validate(path) -> list[str]:
 
 
 def read_frames(path) -> dict:
-    """Grain positions (F, N, 3), frame times (F,) and species indices from a trajectory."""
+    """Grain positions (F, N, 3; world, m, float64), frame times (F,) and species indices from a
+    trajectory."""
     from pxr import Usd, UsdGeom
 
     stage = Usd.Stage.Open(str(path))
     grains = UsdGeom.PointInstancer(stage.GetPrimAtPath("/World/Grains"))
     start, end = int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode())
-    positions = np.stack([np.asarray(grains.GetPositionsAttr().Get(float(k))) for k in range(start, end + 1)])
+    positions = np.stack([grain_world_positions(grains, float(k)) for k in range(start, end + 1)])
     times = np.asarray(grains.GetPrim().GetAttribute("warpdem:frameTimes").Get())
     return dict(positions=positions, times=times, species=np.asarray(grains.GetProtoIndicesAttr().Get()),
                 fps=stage.GetTimeCodesPerSecond())
