@@ -45,6 +45,7 @@ from .geometry import (
 from .diagnostics import TOTAL_ELASTIC, TOTAL_PARTICLE_CONTACTS, TOTAL_WALL_CONTACTS
 from .indexing import nonnegative
 from .mass import sphere_mass
+from .periodic import minimum_image
 from .precision import contact_reach, overlap_and_normal
 from .status import run_halted
 
@@ -53,36 +54,6 @@ NEAR_WALL_BITS = wp.constant(8)
 """Analytic walls (by history row) whose nearness each particle records in its ``wall_near``
 byte at a list build (``neighbor_list.mark_near_walls``); walls of later rows are tried by
 every particle at every force evaluation."""
-
-
-@wp.func
-def periodic_image_shift(image: int, along: wp.float64, query_radius: wp.float64, axis: wp.vec3d,
-                         length: wp.float64):
-    """Shift (m) from x_i to the image it searches from: image 0 none; 1: +L axis when i is
-    within the query radius of the lower end; 2: -L axis near the upper end; else zero (skip)."""
-    if image == 1 and along < query_radius:
-        return length * axis
-    if image == 2 and along > length - query_radius:
-        return -length * axis
-    return wp.vec3d(wp.float64(0.0))
-
-
-@wp.func
-def minimum_image(separation: wp.vec3d, axis: wp.vec3d, length: wp.float64):
-    """The separation (m) moved by a period along ``axis`` to its shortest image; unchanged where
-    space is not periodic (length 0). For separations within 1.5 periods along the axis, as all
-    are here (positions are wrapped into the period): two compares instead of the division and
-    rounding of the general case, which were a tenth of the contact stage on the CPU. In
-    float64 (``kernels.precision``)."""
-    if length <= wp.float64(0.0):
-        return separation
-    along = wp.dot(separation, axis)
-    half = wp.float64(0.5) * length
-    if along >= half:
-        return separation - length * axis
-    if along <= -half:
-        return separation + length * axis
-    return separation
 
 
 @wp.func

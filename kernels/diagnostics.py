@@ -22,8 +22,8 @@ def accumulate_totals(
     material_mass: wp.array(dtype=float),
     # inputs
     position_in: wp.array(dtype=wp.vec3d),
-    velocity_in: wp.array(dtype=wp.vec3),
-    angular_velocity_in: wp.array(dtype=wp.vec3),
+    velocity_in: wp.array(dtype=wp.vec3d),
+    angular_velocity_in: wp.array(dtype=wp.vec3d),
     # scalars
     gravity: wp.vec3,
     # outputs
@@ -36,7 +36,7 @@ def accumulate_totals(
     m = sphere_mass(radius, material_mass[particle_material[i]])
     v = velocity_in[i]
     w = angular_velocity_in[i]
-    wp.atomic_add(totals_out, TOTAL_KINETIC_TRANSLATIONAL, wp.float64(0.5 * m * wp.dot(v, v)))
-    wp.atomic_add(totals_out, TOTAL_KINETIC_ROTATIONAL, wp.float64(0.2 * m * radius * radius * wp.dot(w, w)))
-    g = wp.vec3d(gravity)
-    wp.atomic_add(totals_out, TOTAL_POTENTIAL_GRAVITY, -wp.float64(m) * wp.dot(g, position_in[i]))
+    mass = wp.float64(m)
+    wp.atomic_add(totals_out, TOTAL_KINETIC_TRANSLATIONAL, wp.float64(0.5) * mass * wp.dot(v, v))
+    wp.atomic_add(totals_out, TOTAL_KINETIC_ROTATIONAL, wp.float64(0.2 * m * radius * radius) * wp.dot(w, w))
+    wp.atomic_add(totals_out, TOTAL_POTENTIAL_GRAVITY, -mass * wp.dot(wp.vec3d(gravity), position_in[i]))

@@ -7,11 +7,11 @@ Forces are evaluated at the current state (x, v, omega) at time t, then
 
 import warp as wp
 
+from .evaluation import moved_by
 from .indexing import nonnegative
 from .mass import inverse_mass_and_inertia
 from .orientation import rotate_orientation
 from .periodic import wrap_into_period
-from .precision import advanced
 from .status import flag_non_finite, run_halted
 
 
@@ -19,24 +19,30 @@ from .status import flag_non_finite, run_halted
 def euler_predict(
     # inputs
     position_in: wp.array(dtype=wp.vec3d),
-    velocity_in: wp.array(dtype=wp.vec3),
+    velocity_in: wp.array(dtype=wp.vec3d),
     translational_derivatives_in: wp.array2d(dtype=wp.vec3),
-    angular_velocity_in: wp.array(dtype=wp.vec3),
+    angular_velocity_in: wp.array(dtype=wp.vec3d),
     rotational_derivatives_in: wp.array2d(dtype=wp.vec3),
     status_in: wp.array(dtype=wp.int32),
     # scalars
     dt: float,
-    # outputs
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
+    # outputs (the evaluation state; its position and displacement are read and written)
     position_out: wp.array(dtype=wp.vec3d),
     velocity_out: wp.array(dtype=wp.vec3),
     angular_velocity_out: wp.array(dtype=wp.vec3),
+    displacement_since_build_out: wp.array(dtype=wp.vec3),
 ):
     i = nonnegative(wp.tid())
     if run_halted(status_in):
         return
-    position_out[i] = position_in[i]
-    velocity_out[i] = velocity_in[i]
-    angular_velocity_out[i] = angular_velocity_in[i]
+    x = position_in[i]
+    displacement_since_build_out[i] = displacement_since_build_out[i] + moved_by(position_out[i], x, periodic_axis,
+                                                                                 periodic_length)
+    position_out[i] = x
+    velocity_out[i] = wp.vec3(velocity_in[i])
+    angular_velocity_out[i] = wp.vec3(angular_velocity_in[i])
 
 
 @wp.kernel
@@ -57,36 +63,40 @@ def euler_correct(
     periodic_length: wp.float64,
     # outputs (read and written in place)
     position: wp.array(dtype=wp.vec3d),
-    velocity: wp.array(dtype=wp.vec3),
+    velocity: wp.array(dtype=wp.vec3d),
     translational_derivatives: wp.array2d(dtype=wp.vec3),
-    angular_velocity: wp.array(dtype=wp.vec3),
+    angular_velocity: wp.array(dtype=wp.vec3d),
     rotational_derivatives: wp.array2d(dtype=wp.vec3),
     orientation: wp.array(dtype=wp.quat),
     predicted_position: wp.array(dtype=wp.vec3d),
     predicted_velocity: wp.array(dtype=wp.vec3),
     predicted_angular_velocity: wp.array(dtype=wp.vec3),
+    displacement_since_build: wp.array(dtype=wp.vec3),
     prediction_stale: wp.array(dtype=wp.int32),
     status: wp.array(dtype=wp.int32),
 ):
     """The state at t + dt, also written as the next step's evaluation state (forces are taken at
-    the state itself; ``prediction_stale`` cleared). With ``track_orientation`` 0 the
-    orientation quaternions are left as they are."""
+    the state itself; ``prediction_stale`` cleared), the evaluation's displacement since the list
+    build advanced by the step. x, v and omega are float64 (see ``gear5.gear5_correct``). With
+    ``track_orientation`` 0 the orientation quaternions are left as they are."""
     i = nonnegative(wp.tid())
     if run_halted(status):
         return
     inverse_mass, inverse_inertia = inverse_mass_and_inertia(particle_radius[i], material_mass[particle_material[i]])
-    v_new = velocity[i] + dt * (force_in[i] * inverse_mass + gravity)
-    x_new = advanced(position[i], dt * v_new)
-    w_new = angular_velocity[i] + dt * (torque_in[i] * inverse_inertia)
+    v_new = velocity[i] + wp.vec3d(dt * (force_in[i] * inverse_mass + gravity))
+    step = v_new * wp.float64(dt)
+    x_new = position[i] + step
+    w_new = angular_velocity[i] + wp.vec3d(dt * (torque_in[i] * inverse_inertia))
     x_stored = wrap_into_period(x_new, periodic_origin, periodic_axis, periodic_length)
     velocity[i] = v_new
     position[i] = x_stored
     angular_velocity[i] = w_new
     if track_orientation != 0:
-        orientation[i] = rotate_orientation(orientation[i], w_new, dt)
+        orientation[i] = rotate_orientation(orientation[i], wp.vec3(w_new), dt)
     predicted_position[i] = x_stored
-    predicted_velocity[i] = v_new
-    predicted_angular_velocity[i] = w_new
+    predicted_velocity[i] = wp.vec3(v_new)
+    predicted_angular_velocity[i] = wp.vec3(w_new)
+    displacement_since_build[i] = displacement_since_build[i] + wp.vec3(step)
     if i == 0:
         prediction_stale[0] = 0
-    flag_non_finite(i, wp.vec3(x_new), v_new, w_new, status)
+    flag_non_finite(i, wp.vec3(x_new), wp.vec3(v_new), wp.vec3(w_new), status)

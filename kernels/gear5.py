@@ -18,6 +18,9 @@ uses the same coefficients with omega as y_1 (the angular coordinate y_0 itself 
 for spheres, whose inertia is isotropic). The orientation quaternion turns by the mean of the
 old and new omega over dt and is renormalised.
 
+Precision: x, v and omega, which sum small increments step after step, are float64; the Gear
+rows and every increment are float32 (``kernels.precision``, ``gear5_correct``).
+
 The predictor writes only the evaluation arrays, so a step that halts before ``gear5_correct``
 leaves the state untouched. The corrector also writes the next step's prediction (the same
 arithmetic on the values it stores), so within a run of steps the predictor runs only for the
@@ -26,6 +29,7 @@ first (``Integrator.predict``: under ``wp.capture_if`` on the stale flag).
 
 import warp as wp
 
+from .evaluation import moved_by
 from .indexing import nonnegative
 from .mass import inverse_mass_and_inertia
 from .orientation import rotate_orientation
@@ -47,15 +51,17 @@ THIRD = wp.constant(1.0 / 3.0)
 
 
 @wp.func
-def taylor5(x: wp.vec3d, d1: wp.vec3, d2: wp.vec3, d3: wp.vec3, d4: wp.vec3, d5: wp.vec3, dt: float):
-    """x(t+dt) from the float64 centre x and its first five derivatives (the displacement in
-    float32, added in float64: ``kernels.precision``)."""
-    return advanced(x, dt * (d1 + (0.5 * dt) * (d2 + (THIRD * dt) * (d3 + (0.25 * dt) * (d4 + (0.2 * dt) * d5)))))
+def position_step(v: wp.vec3d, d2: wp.vec3, d3: wp.vec3, d4: wp.vec3, d5: wp.vec3, dt: float):
+    """x(t+dt) - x(t) (m, float64) from the float64 velocity and the float32 higher derivatives:
+    v dt in float64, the smaller terms in float32 (``kernels.precision``)."""
+    return v * wp.float64(dt) + wp.vec3d((0.5 * dt * dt) * (d2 + (THIRD * dt) * (d3 + (0.25 * dt) * (d4 + (0.2 * dt) * d5))))
 
 
 @wp.func
-def taylor4(x: wp.vec3, d1: wp.vec3, d2: wp.vec3, d3: wp.vec3, d4: wp.vec3, dt: float):
-    return x + dt * (d1 + (0.5 * dt) * (d2 + (THIRD * dt) * (d3 + (0.25 * dt) * d4)))
+def velocity_step(d2: wp.vec3, d3: wp.vec3, d4: wp.vec3, d5: wp.vec3, dt: float):
+    """v(t+dt) - v(t) (m/s, float32) from the acceleration and its next three derivatives (the
+    same for omega from alpha and its derivatives)."""
+    return dt * (d2 + (0.5 * dt) * (d3 + (THIRD * dt) * (d4 + (0.25 * dt) * d5)))
 
 
 @wp.func
@@ -72,12 +78,12 @@ def taylor2(x: wp.vec3, d1: wp.vec3, d2: wp.vec3, dt: float):
 def gear5_predict(
     # inputs
     position_in: wp.array(dtype=wp.vec3d),
-    velocity_in: wp.array(dtype=wp.vec3),
+    velocity_in: wp.array(dtype=wp.vec3d),
     acceleration_in: wp.array(dtype=wp.vec3),
     acceleration_d1_in: wp.array(dtype=wp.vec3),
     acceleration_d2_in: wp.array(dtype=wp.vec3),
     acceleration_d3_in: wp.array(dtype=wp.vec3),
-    angular_velocity_in: wp.array(dtype=wp.vec3),
+    angular_velocity_in: wp.array(dtype=wp.vec3d),
     angular_acceleration_in: wp.array(dtype=wp.vec3),
     angular_acceleration_d1_in: wp.array(dtype=wp.vec3),
     angular_acceleration_d2_in: wp.array(dtype=wp.vec3),
@@ -85,13 +91,17 @@ def gear5_predict(
     status_in: wp.array(dtype=wp.int32),
     # scalars
     dt: float,
-    # outputs
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
+    # outputs (the evaluation state; its position and displacement are read and written)
     position_out: wp.array(dtype=wp.vec3d),
     velocity_out: wp.array(dtype=wp.vec3),
     angular_velocity_out: wp.array(dtype=wp.vec3),
+    displacement_since_build_out: wp.array(dtype=wp.vec3),
 ):
-    """Predicted x (m), v (m/s) and omega (rad/s) at t + dt, where forces are evaluated. The
-    rows come as 1D views, as in ``gear5_correct``."""
+    """Predicted x (m), v (m/s) and omega (rad/s) at t + dt, where forces are evaluated, and the
+    evaluation's displacement since the list build advanced by the move. The rows come as 1D
+    views, as in ``gear5_correct``."""
     i = nonnegative(wp.tid())
     if run_halted(status_in):
         return
@@ -99,13 +109,17 @@ def gear5_predict(
     a1 = acceleration_d1_in[i]
     a2 = acceleration_d2_in[i]
     a3 = acceleration_d3_in[i]
-    position_out[i] = taylor5(position_in[i], velocity_in[i], a, a1, a2, a3, dt)
-    velocity_out[i] = taylor4(velocity_in[i], a, a1, a2, a3, dt)
+    v = velocity_in[i]
+    x_p = position_in[i] + position_step(v, a, a1, a2, a3, dt)
+    displacement_since_build_out[i] = displacement_since_build_out[i] + moved_by(position_out[i], x_p, periodic_axis,
+                                                                                 periodic_length)
+    position_out[i] = x_p
+    velocity_out[i] = wp.vec3(v + wp.vec3d(velocity_step(a, a1, a2, a3, dt)))
     b = angular_acceleration_in[i]
     b1 = angular_acceleration_d1_in[i]
     b2 = angular_acceleration_d2_in[i]
     b3 = angular_acceleration_d3_in[i]
-    angular_velocity_out[i] = taylor4(angular_velocity_in[i], b, b1, b2, b3, dt)
+    angular_velocity_out[i] = wp.vec3(angular_velocity_in[i] + wp.vec3d(velocity_step(b, b1, b2, b3, dt)))
 
 
 @wp.kernel
@@ -127,12 +141,12 @@ def gear5_correct(
     periodic_length: wp.float64,
     # outputs (read and written in place)
     position: wp.array(dtype=wp.vec3d),
-    velocity: wp.array(dtype=wp.vec3),
+    velocity: wp.array(dtype=wp.vec3d),
     acceleration: wp.array(dtype=wp.vec3),
     acceleration_d1: wp.array(dtype=wp.vec3),
     acceleration_d2: wp.array(dtype=wp.vec3),
     acceleration_d3: wp.array(dtype=wp.vec3),
-    angular_velocity: wp.array(dtype=wp.vec3),
+    angular_velocity: wp.array(dtype=wp.vec3d),
     angular_acceleration: wp.array(dtype=wp.vec3),
     angular_acceleration_d1: wp.array(dtype=wp.vec3),
     angular_acceleration_d2: wp.array(dtype=wp.vec3),
@@ -141,39 +155,46 @@ def gear5_correct(
     predicted_position: wp.array(dtype=wp.vec3d),
     predicted_velocity: wp.array(dtype=wp.vec3),
     predicted_angular_velocity: wp.array(dtype=wp.vec3),
+    displacement_since_build: wp.array(dtype=wp.vec3),
     prediction_stale: wp.array(dtype=wp.int32),
     status: wp.array(dtype=wp.int32),
 ):
     """Corrected state at t + dt from the force (N) and torque (N m) at the predicted state, and
     the prediction for the next step (``gear5_predict``'s arithmetic on the values just stored,
-    so the next step needs no predictor pass; ``prediction_stale`` cleared).
+    so the next step needs no predictor pass; ``prediction_stale`` cleared), the evaluation's
+    displacement since the list build advanced by the correction and the next prediction's step
+    (float32 increments: a periodic wrap is no motion).
 
-    With ``reuse_prediction`` 1 this step's predicted x, v and omega are read from the prediction
-    arrays (the CPU's choice, where this kernel is bound by its instruction count); with 0 they
-    are recomputed from the rows this kernel reads anyway (a GPU's choice, where the 36 bytes per
-    particle of reading them cost more than the arithmetic). The Gear rows come as one 1D view each
-    (rows 0-3 of ``State.translational_derivatives`` / ``rotational_derivatives``): simpler
-    addressing than the 2D arrays, 6-8 % of this kernel on the CPU; and a row view's address is
-    computed on the host in 64 bits, where a kernel's 2D indexing multiplies the row by Warp's
-    32-bit byte stride, which wraps for rows of more than 178,956,970 vec3 (a 2e8-grain drum).
-    With ``track_orientation`` 0 the orientation quaternions are left as they are."""
+    The centre, velocity and angular velocity are float64: each step sums an increment onto a
+    value that can be 1e5 times larger (v = 5 m/s, a dt = 1e-5 m/s with a stiff contact), which
+    float32 rounds by up to half its resolution of the value, the same way step after step: a
+    systematic error of a few percent of the increment (measured: docs/validation.md,
+    "Precision"). The increments and the Gear rows stay float32.
+
+    With ``reuse_prediction`` 1 this step's predicted x is read from the prediction array (the
+    CPU's choice, where this kernel is bound by its instruction count); with 0 it is recomputed
+    from the rows this kernel reads anyway (a GPU's choice, where reading it costs more than the
+    arithmetic). The predicted v and omega are always recomputed (the prediction arrays hold
+    them rounded to float32). The Gear rows come as one 1D view each (rows 0-3 of
+    ``State.translational_derivatives`` / ``rotational_derivatives``): simpler addressing than
+    the 2D arrays, 6-8 % of this kernel on the CPU; and a row view's address is computed on the
+    host in 64 bits, where a kernel's 2D indexing multiplies the row by Warp's 32-bit byte
+    stride, which wraps for rows of more than 178,956,970 vec3 (a 2e8-grain drum). With
+    ``track_orientation`` 0 the orientation quaternions are left as they are."""
     i = nonnegative(wp.tid())
     if run_halted(status):
         return
-    x = position[i]
     v = velocity[i]
     a = acceleration[i]
     a1 = acceleration_d1[i]
     a2 = acceleration_d2[i]
     a3 = acceleration_d3[i]
     x_p = wp.vec3d(wp.float64(0.0))
-    v_p = wp.vec3(0.0)
     if reuse_prediction != 0:
         x_p = predicted_position[i]
-        v_p = predicted_velocity[i]
     else:
-        x_p = taylor5(x, v, a, a1, a2, a3, dt)
-        v_p = taylor4(v, a, a1, a2, a3, dt)
+        x_p = position[i] + position_step(v, a, a1, a2, a3, dt)
+    v_p = v + wp.vec3d(velocity_step(a, a1, a2, a3, dt))
     a_p = taylor3(a, a1, a2, a3, dt)
     a1_p = taylor2(a1, a2, a3, dt)
     a2_p = a2 + dt * a3
@@ -185,8 +206,9 @@ def gear5_correct(
     c5 = GEAR_C5 * 60.0 * inv_dt * inv_dt * inv_dt
     inverse_mass, inverse_inertia = inverse_mass_and_inertia(particle_radius[i], material_mass[particle_material[i]])
     delta = force_in[i] * inverse_mass + gravity - a_p
-    x_new = advanced(x_p, (GEAR_C0 * 0.5 * dt * dt) * delta)
-    v_new = v_p + (GEAR_C1 * 0.5 * dt) * delta
+    correction = (GEAR_C0 * 0.5 * dt * dt) * delta
+    x_new = advanced(x_p, correction)
+    v_new = v_p + wp.vec3d((GEAR_C1 * 0.5 * dt) * delta)
     x_stored = wrap_into_period(x_new, periodic_origin, periodic_axis, periodic_length)
     a_new = a_p + GEAR_C2 * delta
     a1_new = a1_p + c3 * delta
@@ -198,24 +220,22 @@ def gear5_correct(
     acceleration_d1[i] = a1_new
     acceleration_d2[i] = a2_new
     acceleration_d3[i] = a3_new
-    predicted_position[i] = taylor5(x_stored, v_new, a_new, a1_new, a2_new, a3_new, dt)
-    predicted_velocity[i] = taylor4(v_new, a_new, a1_new, a2_new, a3_new, dt)
+    next_step = position_step(v_new, a_new, a1_new, a2_new, a3_new, dt)
+    predicted_position[i] = x_stored + next_step
+    predicted_velocity[i] = wp.vec3(v_new + wp.vec3d(velocity_step(a_new, a1_new, a2_new, a3_new, dt)))
+    displacement_since_build[i] = displacement_since_build[i] + (correction + wp.vec3(next_step))
 
     w = angular_velocity[i]
     b = angular_acceleration[i]
     b1 = angular_acceleration_d1[i]
     b2 = angular_acceleration_d2[i]
     b3 = angular_acceleration_d3[i]
-    w_p = wp.vec3(0.0)
-    if reuse_prediction != 0:
-        w_p = predicted_angular_velocity[i]
-    else:
-        w_p = taylor4(w, b, b1, b2, b3, dt)
+    w_p = w + wp.vec3d(velocity_step(b, b1, b2, b3, dt))
     b_p = taylor3(b, b1, b2, b3, dt)
     b1_p = taylor2(b1, b2, b3, dt)
     b2_p = b2 + dt * b3
     angular_delta = torque_in[i] * inverse_inertia - b_p
-    w_new = w_p + (GEAR_C1 * 0.5 * dt) * angular_delta
+    w_new = w_p + wp.vec3d((GEAR_C1 * 0.5 * dt) * angular_delta)
     b_new = b_p + GEAR_C2 * angular_delta
     b1_new = b1_p + c3 * angular_delta
     b2_new = b2_p + c4 * angular_delta
@@ -225,36 +245,44 @@ def gear5_correct(
     angular_acceleration_d1[i] = b1_new
     angular_acceleration_d2[i] = b2_new
     angular_acceleration_d3[i] = b3_new
-    predicted_angular_velocity[i] = taylor4(w_new, b_new, b1_new, b2_new, b3_new, dt)
+    predicted_angular_velocity[i] = wp.vec3(w_new + wp.vec3d(velocity_step(b_new, b1_new, b2_new, b3_new, dt)))
     if track_orientation != 0:
-        orientation[i] = rotate_orientation(orientation[i], 0.5 * (w + w_new), dt)
+        orientation[i] = rotate_orientation(orientation[i], wp.vec3(wp.float64(0.5) * (w + w_new)), dt)
     if i == 0:
         prediction_stale[0] = 0
 
-    flag_non_finite(i, wp.vec3(x_new), v_new, w_new, status)
+    flag_non_finite(i, wp.vec3(x_new), wp.vec3(v_new), wp.vec3(w_new), status)
 
 
 @wp.kernel
 def taylor_start_state(
     # inputs
     position_in: wp.array(dtype=wp.vec3d),
-    velocity_in: wp.array(dtype=wp.vec3),
-    angular_velocity_in: wp.array(dtype=wp.vec3),
+    velocity_in: wp.array(dtype=wp.vec3d),
+    angular_velocity_in: wp.array(dtype=wp.vec3d),
     acceleration_in: wp.array(dtype=wp.vec3),
     angular_acceleration_in: wp.array(dtype=wp.vec3),
     # scalars
     h: float,
-    # outputs
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
+    # outputs (the evaluation state; its position and displacement are read and written)
     position_out: wp.array(dtype=wp.vec3d),
     velocity_out: wp.array(dtype=wp.vec3),
     angular_velocity_out: wp.array(dtype=wp.vec3),
+    displacement_since_build_out: wp.array(dtype=wp.vec3),
 ):
-    """State at t0 + h from the second-order Taylor series, for the Gear start-up."""
+    """State at t0 + h from the second-order Taylor series, for the Gear start-up (the
+    evaluation's displacement since the list build advanced by the move)."""
     i = nonnegative(wp.tid())
     a = acceleration_in[i]
-    position_out[i] = advanced(position_in[i], h * velocity_in[i] + (0.5 * h * h) * a)
-    velocity_out[i] = velocity_in[i] + h * a
-    angular_velocity_out[i] = angular_velocity_in[i] + h * angular_acceleration_in[i]
+    v = velocity_in[i]
+    x = position_in[i] + v * wp.float64(h) + wp.vec3d((0.5 * h * h) * a)
+    displacement_since_build_out[i] = displacement_since_build_out[i] + moved_by(position_out[i], x, periodic_axis,
+                                                                                 periodic_length)
+    position_out[i] = x
+    velocity_out[i] = wp.vec3(v + wp.vec3d(h * a))
+    angular_velocity_out[i] = wp.vec3(angular_velocity_in[i] + wp.vec3d(h * angular_acceleration_in[i]))
 
 
 @wp.kernel

@@ -35,10 +35,11 @@ history, and the host keeps it (``stash_kept``) for the redo.
 
 import warp as wp
 
-from .contact_forces import NEAR_WALL_BITS, analytic_wall_contact, minimum_image, periodic_image_shift
+from .contact_forces import NEAR_WALL_BITS, analytic_wall_contact
+from .periodic import periodic_image_shift
 from .geometry import WALL_CYLINDER, WALL_PLANE, WALL_SPHERES, wall_to_world, world_to_wall
 from .indexing import nonnegative
-from .precision import grid_query_radius
+from .wall_sphere_cells import WallSphereCells, cell_span, wrapped_cell
 from .status import (
     HALT_NEIGHBOR_OVERFLOW,
     HALT_STASH_OVERFLOW,
@@ -50,22 +51,39 @@ from .status import (
 )
 
 
+MAX_CHECKS_BETWEEN_BUILDS = wp.constant(4096)
+"""A list build at least every this many checks (evaluations), whatever moved: the float32
+displacements since the build (``kernels.evaluation``) then carry at most 2 x 4096 sums' rounding
+(a corrector's, and a predictor's or ``load_state``'s, per evaluation; each at most 2 sqrt(3)
+2^-24 of half the skin while below it, increment included): under 0.2 % of half the skin, which
+``DISPLACEMENT_MARGIN`` covers. (A creeping grain's step, below float32's resolution of its sum,
+could otherwise go unsummed for ever.) A bed at rest rebuilds once per 4096 steps for it."""
+DISPLACEMENT_MARGIN = wp.constant(0.99)
+"""The list rebuilds once a displacement since the build passes this fraction of half the skin."""
+
+
 @wp.kernel
 def neighbors_moved(
     # inputs
-    position_in: wp.array(dtype=wp.vec3d),
-    reference_position_in: wp.array(dtype=wp.vec3d),
+    displacement_since_build_in: wp.array(dtype=wp.vec3),
     # scalars
     half_skin: float,
-    periodic_axis: wp.vec3d,
-    periodic_length: wp.float64,
     # outputs
+    checks_since_build_out: wp.array(dtype=wp.int32),
     rebuild_out: wp.array(dtype=wp.int32),
 ):
-    """Raise ``rebuild_out[0]`` if a particle moved more than skin / 2 since the list was built."""
+    """Raise ``rebuild_out[0]`` if a particle moved more than skin / 2 since the list was built
+    (its evaluation position, ``kernels.evaluation``; a NaN displacement counts as moved), or
+    after ``MAX_CHECKS_BETWEEN_BUILDS`` checks (counted in ``checks_since_build_out``)."""
     i = nonnegative(wp.tid())
-    moved = minimum_image(position_in[i] - reference_position_in[i], periodic_axis, periodic_length)  # a wrap is no motion
-    if wp.dot(moved, moved) > wp.float64(half_skin * half_skin):
+    if i == 0:
+        checks = checks_since_build_out[0] + 1
+        checks_since_build_out[0] = checks
+        if checks >= MAX_CHECKS_BETWEEN_BUILDS:
+            rebuild_out[0] = 1
+    moved = displacement_since_build_in[i]
+    limit = DISPLACEMENT_MARGIN * half_skin
+    if not (wp.dot(moved, moved) <= limit * limit):
         rebuild_out[0] = 1
 
 
@@ -389,8 +407,7 @@ def list_candidates(
     particle_radius: wp.array(dtype=float),
     wall_kind: wp.array(dtype=wp.int32),
     wall_center_initial: wp.array(dtype=wp.vec3d),
-    wall_sphere_grid: wp.array(dtype=wp.uint64),
-    wall_sphere_first: wp.array(dtype=wp.int32),
+    wall_sphere_cells: WallSphereCells,
     wall_sphere_max_radius: wp.array(dtype=float),
     wall_sphere_position: wp.array(dtype=wp.vec3d),
     wall_sphere_radius: wp.array(dtype=float),
@@ -466,7 +483,7 @@ def list_candidates(
                             j = cell_next_in[j]
                 by = next_wrapped(by, dims_y)
             bx = next_wrapped(bx, dims_x)
-    # Wall spheres, through each sphere wall's own grid in its t = 0 frame (see contact_forces).
+    # Wall spheres, through each sphere wall's cell table in its t = 0 frame (see contact_forces).
     wall_count = wall_kind.shape[0]
     for w in range(wall_count):
         if wall_kind[w] != WALL_SPHERES:
@@ -474,28 +491,35 @@ def list_candidates(
         center0 = wall_center_initial[w]
         center = wall_center_in[w]
         rotation = wall_rotation_in[w]
-        sphere_first = wall_sphere_first[w]
         sphere_reach = candidate_limit(radius_i, wall_sphere_max_radius[w], skin)
+        origin = wall_sphere_cells.origin[w]
+        inverse_width = wall_sphere_cells.inverse_width[w]
+        dims = wall_sphere_cells.dims[w]
+        first_bucket = wall_sphere_cells.first_bucket[w]
         for image in range(images):
             shift = periodic_image_shift(image, along, sphere_reach, periodic_axis, periodic_length)
             if image > 0 and wp.dot(shift, shift) == wp.float64(0.0):
                 continue
             x_q = x_i + shift
-            # The grid is float32 (Warp's): its candidates come from a radius widened by the
-            # rounding of both its points and the query; the test below is exact (float64).
-            query_point = world_to_wall(center0, center, rotation, x_q)
-            query = wp.hash_grid_query(wall_sphere_grid[w], wp.vec3(query_point),
-                                       grid_query_radius(sphere_reach, query_point))
-            k = int(0)
-            while wp.hash_grid_query_next(query, k):
-                s = sphere_first + k
-                separation = x_q - wall_to_world(center0, center, rotation, wall_sphere_position[s])
-                limit = candidate_limit(radius_i, wall_sphere_radius[s], skin)
-                if wp.dot(separation, separation) < limit * limit:
-                    if fill != 0:
-                        count = insert_sorted(first, count, room, -(1 + wall_count + s), pair_key_out)
-                    else:
-                        count = count + 1
+            q = world_to_wall(center0, center, rotation, x_q)
+            low_x, cells_x = cell_span(q[0] - sphere_reach, q[0] + sphere_reach, origin[0], inverse_width, dims[0])
+            low_y, cells_y = cell_span(q[1] - sphere_reach, q[1] + sphere_reach, origin[1], inverse_width, dims[1])
+            low_z, cells_z = cell_span(q[2] - sphere_reach, q[2] + sphere_reach, origin[2], inverse_width, dims[2])
+            for cx in range(low_x, low_x + cells_x):
+                bx = wrapped_cell(cx, dims[0])
+                for cy in range(low_y, low_y + cells_y):
+                    by = wrapped_cell(cy, dims[1])
+                    for cz in range(low_z, low_z + cells_z):
+                        bucket = first_bucket + (bx * dims[1] + by) * dims[2] + wrapped_cell(cz, dims[2])
+                        for k in range(wall_sphere_cells.bucket_start[bucket], wall_sphere_cells.bucket_start[bucket + 1]):
+                            s = wall_sphere_cells.spheres[k]
+                            separation = x_q - wall_to_world(center0, center, rotation, wall_sphere_position[s])
+                            limit = candidate_limit(radius_i, wall_sphere_radius[s], skin)
+                            if wp.dot(separation, separation) < limit * limit:
+                                if fill != 0:
+                                    count = insert_sorted(first, count, room, -(1 + wall_count + s), pair_key_out)
+                                else:
+                                    count = count + 1
     return count
 
 
@@ -662,8 +686,7 @@ def count_neighbors(
     particle_radius: wp.array(dtype=float),
     wall_kind: wp.array(dtype=wp.int32),
     wall_center_initial: wp.array(dtype=wp.vec3d),
-    wall_sphere_grid: wp.array(dtype=wp.uint64),
-    wall_sphere_first: wp.array(dtype=wp.int32),
+    wall_sphere_cells: WallSphereCells,
     wall_sphere_max_radius: wp.array(dtype=float),
     wall_sphere_position: wp.array(dtype=wp.vec3d),
     wall_sphere_radius: wp.array(dtype=float),
@@ -693,11 +716,11 @@ def count_neighbors(
     cursor_out: wp.array(dtype=wp.int32),
     pair_count_out: wp.array(dtype=wp.int32),
     pair_first_out: wp.array(dtype=wp.int32),
-    reference_position_out: wp.array(dtype=wp.vec3d),
+    displacement_since_build_out: wp.array(dtype=wp.vec3),
     status_out: wp.array(dtype=wp.int32),
 ):
-    """Row i's length and start (from ``cursor_out[0]``), and the positions the list is valid
-    around. Runs only on a complete stash (it overwrites the live rows); too few entries halt with
+    """Row i's length and start (from ``cursor_out[0]``), and i's displacement since the build
+    zeroed (the list is valid around ``position_in``). Runs only on a complete stash (it overwrites the live rows); too few entries halt with
     the total needed (every row still adds to it, as in ``stash_contacts``)."""
     if rebuild_in[0] == 0:
         return
@@ -705,8 +728,8 @@ def count_neighbors(
     code = status_out[STATUS_HALT]
     if code != 0 and code != HALT_NEIGHBOR_OVERFLOW:
         return
-    count = list_candidates(i, 0, 0, 0, particle_radius, wall_kind, wall_center_initial, wall_sphere_grid,
-                            wall_sphere_first, wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
+    count = list_candidates(i, 0, 0, 0, particle_radius, wall_kind, wall_center_initial, wall_sphere_cells,
+                            wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
                             cell_head_in, cell_next_in, position_in, wall_center_in, wall_rotation_in,
                             inverse_cell_width, dims_x, dims_y, dims_z, max_particle_radius, skin, periodic_origin,
                             periodic_axis, periodic_length, LINKED_CELLS, pair_key_in)
@@ -721,7 +744,7 @@ def count_neighbors(
         halt_for_entries(status_out, first + count, i)
     pair_count_out[i] = count
     pair_first_out[i] = first
-    reference_position_out[i] = position_in[i]
+    displacement_since_build_out[i] = wp.vec3(0.0)
 
 
 @wp.kernel
@@ -730,8 +753,7 @@ def fill_neighbors(
     particle_radius: wp.array(dtype=float),
     wall_kind: wp.array(dtype=wp.int32),
     wall_center_initial: wp.array(dtype=wp.vec3d),
-    wall_sphere_grid: wp.array(dtype=wp.uint64),
-    wall_sphere_first: wp.array(dtype=wp.int32),
+    wall_sphere_cells: WallSphereCells,
     wall_sphere_max_radius: wp.array(dtype=float),
     wall_sphere_position: wp.array(dtype=wp.vec3d),
     wall_sphere_radius: wp.array(dtype=float),
@@ -774,8 +796,8 @@ def fill_neighbors(
         return
     first = pair_first_in[i]
     room = pair_count_out[i]
-    count = list_candidates(i, 1, first, room, particle_radius, wall_kind, wall_center_initial, wall_sphere_grid,
-                            wall_sphere_first, wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
+    count = list_candidates(i, 1, first, room, particle_radius, wall_kind, wall_center_initial, wall_sphere_cells,
+                            wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
                             cell_head_in, cell_next_in, position_in, wall_center_in, wall_rotation_in,
                             inverse_cell_width, dims_x, dims_y, dims_z, max_particle_radius, skin, periodic_origin,
                             periodic_axis, periodic_length, LINKED_CELLS, pair_key_out)
@@ -790,8 +812,7 @@ def build_neighbors_serial(
     particle_radius: wp.array(dtype=float),
     wall_kind: wp.array(dtype=wp.int32),
     wall_center_initial: wp.array(dtype=wp.vec3d),
-    wall_sphere_grid: wp.array(dtype=wp.uint64),
-    wall_sphere_first: wp.array(dtype=wp.int32),
+    wall_sphere_cells: WallSphereCells,
     wall_sphere_max_radius: wp.array(dtype=float),
     wall_sphere_position: wp.array(dtype=wp.vec3d),
     wall_sphere_radius: wp.array(dtype=float),
@@ -823,7 +844,7 @@ def build_neighbors_serial(
     pair_key_out: wp.array(dtype=wp.int32),
     pair_displacement_out: wp.array(dtype=wp.vec3),
     pair_touching_out: wp.array(dtype=wp.uint8),
-    reference_position_out: wp.array(dtype=wp.vec3d),
+    displacement_since_build_out: wp.array(dtype=wp.vec3),
     status_out: wp.array(dtype=wp.int32),
 ):
     """``count_neighbors`` and ``fill_neighbors`` in one pass over the cells of
@@ -839,8 +860,8 @@ def build_neighbors_serial(
     first = int(0)
     for i in range(position_in.shape[0]):
         room = wp.max(capacity - first, 0)
-        count = list_candidates(i, 1, first, room, particle_radius, wall_kind, wall_center_initial, wall_sphere_grid,
-                                wall_sphere_first, wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
+        count = list_candidates(i, 1, first, room, particle_radius, wall_kind, wall_center_initial, wall_sphere_cells,
+                                wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
                                 cell_head_in, cell_next_in, position_in, wall_center_in, wall_rotation_in,
                                 inverse_cell_width, dims_x, dims_y, dims_z, max_particle_radius, skin,
                                 periodic_origin, periodic_axis, periodic_length, SORTED_CELLS, pair_key_out)
@@ -850,7 +871,7 @@ def build_neighbors_serial(
             halt_for_entries(status_out, first + count, i)
         pair_count_out[i] = wp.min(count, room)
         pair_first_out[i] = first
-        reference_position_out[i] = position_in[i]
+        displacement_since_build_out[i] = wp.vec3(0.0)
         first = first + count
     cursor_out[0] = first
 
@@ -879,6 +900,7 @@ def end_build(
     rebuild_out: wp.array(dtype=wp.int32),
     stash_kept_out: wp.array(dtype=wp.int32),
     builds_out: wp.array(dtype=wp.int32),
+    checks_since_build_out: wp.array(dtype=wp.int32),
 ):
     """Count a build (a statistic for the host: steps per build) and lower the flags. (A build
     that halted is redone from the start: the host raises ``rebuild`` again.)"""
@@ -886,3 +908,4 @@ def end_build(
         builds_out[0] = builds_out[0] + 1
         rebuild_out[0] = 0
         stash_kept_out[0] = 0
+        checks_since_build_out[0] = 0

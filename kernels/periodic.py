@@ -1,4 +1,4 @@
-"""Periodic boundary: keep every particle inside the periodic cell after each step."""
+"""Periodic boundary: every particle kept inside the periodic cell, separations by their shortest image."""
 
 import warp as wp
 
@@ -21,3 +21,33 @@ def wrap_into_period(x: wp.vec3d, origin: wp.vec3d, axis: wp.vec3d, length: wp.f
         return x
     periods = wp.floor(along / length)
     return x - (periods * length) * axis
+
+
+@wp.func
+def periodic_image_shift(image: int, along: wp.float64, query_radius: wp.float64, axis: wp.vec3d,
+                         length: wp.float64):
+    """Shift (m) from x_i to the image it searches from: image 0 none; 1: +L axis when i is
+    within the query radius of the lower end; 2: -L axis near the upper end; else zero (skip)."""
+    if image == 1 and along < query_radius:
+        return length * axis
+    if image == 2 and along > length - query_radius:
+        return -length * axis
+    return wp.vec3d(wp.float64(0.0))
+
+
+@wp.func
+def minimum_image(separation: wp.vec3d, axis: wp.vec3d, length: wp.float64):
+    """The separation (m) moved by a period along ``axis`` to its shortest image; unchanged where
+    space is not periodic (length 0). For separations within 1.5 periods along the axis, as all
+    are here (positions are wrapped into the period): two compares instead of the division and
+    rounding of the general case, which were a tenth of the contact stage on the CPU. In
+    float64 (``kernels.precision``)."""
+    if length <= wp.float64(0.0):
+        return separation
+    along = wp.dot(separation, axis)
+    half = wp.float64(0.5) * length
+    if along >= half:
+        return separation - length * axis
+    if along <= -half:
+        return separation + length * axis
+    return separation

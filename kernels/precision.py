@@ -53,17 +53,3 @@ def overlap_and_normal(separation: wp.vec3d, distance: wp.float64, reach: wp.flo
     i), rounded to float32 once formed in float64 (the normal needs no more than float32)."""
     return wp.float32(reach - distance), wp.vec3(separation) * (1.0 / wp.float32(distance))
 
-
-GRID_ROUNDING = wp.constant(wp.float64(4.0 * 2.0**-24))
-"""Bound, relative to the largest coordinate, of the distance error between a float32 hash
-grid's point and a float32 query point (each coordinate rounded by at most 2^-24 of it, both
-points, over three axes: 2 sqrt(3) 2^-24 < 4 2^-24)."""
-
-
-@wp.func
-def grid_query_radius(reach: wp.float64, point: wp.vec3d):
-    """The radius (m, float32) a query of Warp's float32 hash grid around ``point`` (float64)
-    needs so that it finds every grid point within ``reach`` of it (such points have
-    coordinates of at most |point| + reach); the caller then tests the candidates in float64."""
-    largest = wp.max(wp.abs(point[0]), wp.max(wp.abs(point[1]), wp.abs(point[2]))) + reach
-    return wp.float32(reach + GRID_ROUNDING * largest) * (1.0 + 1.0e-6)

@@ -13,46 +13,51 @@ instead), then
 
 import warp as wp
 
+from .evaluation import moved_by
 from .indexing import nonnegative
 from .mass import inverse_mass_and_inertia
 from .orientation import rotate_orientation
 from .periodic import wrap_into_period
-from .precision import advanced
 from .status import flag_non_finite, run_halted
 
 
 @wp.func
-def verlet_prediction(x: wp.vec3d, v: wp.vec3, a: wp.vec3, w: wp.vec3, alpha: wp.vec3, dt: float):
-    """x^p, v^p, omega^p from the state (one function for the predictor and for the corrector's
-    prediction of the next step, so both give the same bits; the float64 centre moved by a
-    float32 displacement, ``kernels.precision``)."""
-    return advanced(x, dt * v + (0.5 * dt * dt) * a), v + dt * a, w + dt * alpha
+def verlet_step(v: wp.vec3d, a: wp.vec3, dt: float):
+    """x^p - x = v dt + a dt^2/2 (m, float64: v dt in float64, the rest in float32; one function
+    for the predictor and the corrector's prediction, so both give the same bits)."""
+    return v * wp.float64(dt) + wp.vec3d((0.5 * dt * dt) * a)
 
 
 @wp.kernel
 def verlet_predict(
     # inputs
     position_in: wp.array(dtype=wp.vec3d),
-    velocity_in: wp.array(dtype=wp.vec3),
+    velocity_in: wp.array(dtype=wp.vec3d),
     translational_derivatives_in: wp.array2d(dtype=wp.vec3),
-    angular_velocity_in: wp.array(dtype=wp.vec3),
+    angular_velocity_in: wp.array(dtype=wp.vec3d),
     rotational_derivatives_in: wp.array2d(dtype=wp.vec3),
     status_in: wp.array(dtype=wp.int32),
     # scalars
     dt: float,
-    # outputs
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
+    # outputs (the evaluation state; its position and displacement are read and written)
     position_out: wp.array(dtype=wp.vec3d),
     velocity_out: wp.array(dtype=wp.vec3),
     angular_velocity_out: wp.array(dtype=wp.vec3),
+    displacement_since_build_out: wp.array(dtype=wp.vec3),
 ):
     i = nonnegative(wp.tid())
     if run_halted(status_in):
         return
-    x_p, v_p, w_p = verlet_prediction(position_in[i], velocity_in[i], translational_derivatives_in[0, i],
-                                      angular_velocity_in[i], rotational_derivatives_in[0, i], dt)
+    v = velocity_in[i]
+    a = translational_derivatives_in[0, i]
+    x_p = position_in[i] + verlet_step(v, a, dt)
+    displacement_since_build_out[i] = displacement_since_build_out[i] + moved_by(position_out[i], x_p, periodic_axis,
+                                                                                 periodic_length)
     position_out[i] = x_p
-    velocity_out[i] = v_p
-    angular_velocity_out[i] = w_p
+    velocity_out[i] = wp.vec3(v + wp.vec3d(dt * a))
+    angular_velocity_out[i] = wp.vec3(angular_velocity_in[i] + wp.vec3d(dt * rotational_derivatives_in[0, i]))
 
 
 @wp.kernel
@@ -73,19 +78,22 @@ def verlet_correct(
     periodic_length: wp.float64,
     # outputs (read and written in place)
     position: wp.array(dtype=wp.vec3d),
-    velocity: wp.array(dtype=wp.vec3),
+    velocity: wp.array(dtype=wp.vec3d),
     translational_derivatives: wp.array2d(dtype=wp.vec3),
-    angular_velocity: wp.array(dtype=wp.vec3),
+    angular_velocity: wp.array(dtype=wp.vec3d),
     rotational_derivatives: wp.array2d(dtype=wp.vec3),
     orientation: wp.array(dtype=wp.quat),
     predicted_position: wp.array(dtype=wp.vec3d),
     predicted_velocity: wp.array(dtype=wp.vec3),
     predicted_angular_velocity: wp.array(dtype=wp.vec3),
+    displacement_since_build: wp.array(dtype=wp.vec3),
     prediction_stale: wp.array(dtype=wp.int32),
     status: wp.array(dtype=wp.int32),
 ):
-    """The state at t + dt, and the next step's prediction (``prediction_stale`` cleared). With
-    ``track_orientation`` 0 the orientation quaternions are left as they are."""
+    """The state at t + dt, and the next step's prediction (``prediction_stale`` cleared), the
+    evaluation's displacement since the list build advanced by its step. x, v and omega are
+    float64 (see ``gear5.gear5_correct``). With ``track_orientation`` 0 the orientation
+    quaternions are left as they are."""
     i = nonnegative(wp.tid())
     if run_halted(status):
         return
@@ -94,7 +102,7 @@ def verlet_correct(
     a_new = force_in[i] * inverse_mass + gravity
     v = velocity[i]
     x_new = predicted_position[i]  # x^p is the new position (the predictor's or the last corrector's)
-    v_new = v + (0.5 * dt) * (a + a_new)
+    v_new = v + wp.vec3d((0.5 * dt) * (a + a_new))
     x_stored = wrap_into_period(x_new, periodic_origin, periodic_axis, periodic_length)
     position[i] = x_stored
     velocity[i] = v_new
@@ -102,15 +110,16 @@ def verlet_correct(
     b = rotational_derivatives[0, i]
     b_new = torque_in[i] * inverse_inertia
     w = angular_velocity[i]
-    w_new = w + (0.5 * dt) * (b + b_new)
+    w_new = w + wp.vec3d((0.5 * dt) * (b + b_new))
     angular_velocity[i] = w_new
     rotational_derivatives[0, i] = b_new
     if track_orientation != 0:
-        orientation[i] = rotate_orientation(orientation[i], 0.5 * (w + w_new), dt)
-    x_p, v_p, w_p = verlet_prediction(x_stored, v_new, a_new, w_new, b_new, dt)
-    predicted_position[i] = x_p
-    predicted_velocity[i] = v_p
-    predicted_angular_velocity[i] = w_p
+        orientation[i] = rotate_orientation(orientation[i], wp.vec3(wp.float64(0.5) * (w + w_new)), dt)
+    next_step = verlet_step(v_new, a_new, dt)
+    predicted_position[i] = x_stored + next_step
+    predicted_velocity[i] = wp.vec3(v_new + wp.vec3d(dt * a_new))
+    predicted_angular_velocity[i] = wp.vec3(w_new + wp.vec3d(dt * b_new))
+    displacement_since_build[i] = displacement_since_build[i] + wp.vec3(next_step)
     if i == 0:
         prediction_stale[0] = 0
-    flag_non_finite(i, wp.vec3(x_new), v_new, w_new, status)
+    flag_non_finite(i, wp.vec3(x_new), wp.vec3(v_new), wp.vec3(w_new), status)

@@ -28,8 +28,8 @@ def put_back(sim, saved):
 
 def step_forces(sim):
     """One evaluation at the current state that advances and stores the springs (as a step does)."""
-    s = sim.state
-    sim.forces.evaluate(s.position, s.velocity, s.angular_velocity, s, 0.0, sim.dt, sim.status, store_history=True)
+    sim.load_state()
+    sim.forces.evaluate(sim.evaluation, sim.state, 0.0, sim.dt, sim.status, store_history=True)
     assert sim.status.numpy()[0] == 0
 
 
@@ -83,7 +83,8 @@ def test_a_rebuild_carries_every_spring_by_key(device):
     assert sorted(before[0]) == [-1, 1] and sorted(before[1]) == [0], before
     builds = int(sim.neighbors.builds.numpy()[0])
     sim.neighbors.request_rebuild()
-    sim.evaluate_now(sim.state.position, sim.state.velocity, sim.state.angular_velocity, 0.0, sim.dt)
+    sim.load_state()
+    sim.evaluate_now(0.0, sim.dt)
     assert int(sim.neighbors.builds.numpy()[0]) == builds + 1
     after = [history(sim, p) for p in range(2)]
     for b, a in zip(before, after):

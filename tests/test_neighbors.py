@@ -82,7 +82,7 @@ def test_list_holds_each_pair_within_the_skin_once():
     skin = 0.3 * float(model.min_particle_radius)
     sim = Simulation(model, neighbor_skin=skin)
     sim.step(1)
-    x = sim.neighbors.reference_position.numpy().astype(np.float64)
+    x = sim.evaluation.position.numpy() - sim.evaluation.displacement_since_build.numpy()  # (at the build)
     r = model.particle_radius.numpy().astype(np.float64)
     distance = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=-1)
     within = (distance < r[:, None] + r[None, :] + skin) & ~np.eye(len(r), dtype=bool)
@@ -182,7 +182,7 @@ def test_wall_near_marks_the_grains_within_the_skin_of_each_analytic_wall():
     sim = Simulation(b.finalize("cpu"), neighbor_skin=0.5 * r)
     sim.step(1)
     lists = sim.neighbors
-    position = lists.reference_position.numpy()
+    position = sim.evaluation.position.numpy() - sim.evaluation.displacement_since_build.numpy()  # (at the build)
     radius = sim.model.initial["radius"]  # (r as the device holds it: rounded to float32)
     gap_plane = position[:, 2] - floor - radius
     gap_drum = drum - np.hypot(position[:, 0], position[:, 2]) - radius

@@ -67,24 +67,27 @@ def test_memory_report_adds_up():
 
     sim = Simulation(free_cloud())
     report = sim.memory_report()
-    parts = ("model", "state", "forces", "evaluation_state", "neighbor_lists", "wall_sphere_grids")
+    parts = ("model", "state", "forces", "evaluation_state", "neighbor_lists", "wall_sphere_cells")
     assert report["total"] == sum(report[p] for p in parts)
-    assert report["wall_sphere_grids"] == 0  # no sphere wall
+    assert report["wall_sphere_cells"] <= 16  # no sphere wall: placeholders
     # E entries (int32 key, vec3 spring, uint8 flag), S stash entries (int32 key, vec3 spring),
-    # per particle a row count and start and a float64 reference position; plus a few words. The
-    # build's scratch (cell list, the stash's row index) lives in the force and torque arrays.
+    # per particle a row count and start; plus a few words. The build's scratch (cell list, the
+    # stash's row index) lives in the force and torque arrays; the evaluation state holds the
+    # displacement since the build (no reference positions).
     n, lists = sim.model.particle_count, sim.neighbors
     assert lists.lent and lists.cells_borrowed
     assert report["neighbor_entries"] == lists.capacity and report["stash_entries"] == lists.stash_capacity
-    per_particle = 4 + 4 + 24
-    floor = lists.capacity * (4 + 12 + 1) + lists.stash_capacity * (4 + 12) + n * per_particle
+    floor = lists.capacity * (4 + 12 + 1) + lists.stash_capacity * (4 + 12) + n * (4 + 4)
     assert floor <= report["neighbor_lists"] <= floor + 256
-    assert report["forces"] == n * 24 + 8 and report["evaluation_state"] == n * (24 + 12 + 12) + 4  # (+ flags)
+    assert report["forces"] == n * 24 + 8  # (+ the totals' float64)
+    assert report["evaluation_state"] == n * (24 + 12 + 12 + 12) + 4  # x_p float64, v_p, omega_p, displacement; flag
+    rows = sim.state.translational_derivatives.shape[0]  # x, v, omega float64, quaternion, Gear rows, time, step
+    assert report["state"] == n * (3 * 24 + 16 + 2 * rows * 12) + 16
 
 
-def test_memory_report_counts_the_wall_spheres_hash_grid():
-    # A drum of wall spheres: its hash grid (Warp's buffers, not arrays) is in the report, with at
-    # most WALL_GRID_CELLS_PER_SPHERE cells per sphere (8 bytes each) and the per-point buffers.
+def test_memory_report_counts_the_wall_spheres_cell_table():
+    # A drum of wall spheres: its cell table is in the report, at most WALL_GRID_CELLS_PER_SPHERE
+    # buckets per sphere (4 bytes each) and the sorted sphere indices (4 bytes each).
     from warpdem.model import WALL_GRID_CELLS_PER_SPHERE
     from warpdem.run import simulation_for
     from warpdem.scene_file import load_scene
@@ -94,8 +97,7 @@ def test_memory_report_counts_the_wall_spheres_hash_grid():
     report = sim.memory_report()
     spheres = sim.model.wall_sphere_count
     assert spheres > 500
-    per_point = 2 * 4 * 2 * 1.5  # cell and id, double-buffered, reserved 1.5x
-    assert per_point * spheres - 16 <= report["wall_sphere_grids"] <= (8 * WALL_GRID_CELLS_PER_SPHERE + per_point) * spheres + 8 * 64
+    assert 4 * spheres <= report["wall_sphere_cells"] <= (4 * WALL_GRID_CELLS_PER_SPHERE + 4) * spheres + 256
 
 
 def test_step_profile_and_bandwidth_tools_run(tmp_path):

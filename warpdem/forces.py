@@ -1,7 +1,7 @@
 """Force stage on the host side: wall poses, neighbour lists and the contact-force kernels.
 
 It meets the integrators only through arrays: it reads an evaluation state (position, velocity,
-angular velocity) and writes force and torque; the contacts' history lives in the neighbour
+angular velocity, the displacement since the list build) and writes force and torque; the contacts' history lives in the neighbour
 lists (``warpdem.neighbors``) and is updated there.
 """
 
@@ -62,10 +62,11 @@ class ContactForces:
                       outputs=[self.wall_center, self.wall_rotation, self.wall_point, self.wall_direction],
                       device=m.device)
 
-    def evaluate(self, position: wp.array, velocity: wp.array, angular_velocity: wp.array, state,
-                 time_offset: float, history_dt: float, status: wp.array, transition_weight: float = -1.0,
-                 store_history: bool = True, totals: wp.array | None = None) -> None:
-        """Forces at the given positions and velocities, with walls posed at ``state.time[0] + time_offset``.
+    def evaluate(self, evaluation, state, time_offset: float, history_dt: float, status: wp.array,
+                 transition_weight: float = -1.0, store_history: bool = True, totals: wp.array | None = None) -> None:
+        """Forces at the evaluation state (``warpdem.integrators.EvaluationState``: its positions,
+        velocities and displacement since the list build), with walls posed at
+        ``state.time[0] + time_offset``.
 
         ``transition_weight`` is the integrator's weight of the contact-event correction (< 0 for
         none: measurements, start-up evaluations); ``history_dt`` (s) advances the springs, which
@@ -74,9 +75,11 @@ class ContactForces:
         (``warpdem.kernels.diagnostics``).
         """
         m = self.model
+        position, velocity, angular_velocity = evaluation.position, evaluation.velocity, evaluation.angular_velocity
         self.update_walls(state, time_offset)
         lists = self.neighbors
-        lists.update(position, self.wall_center, self.wall_rotation, self.wall_point, self.wall_direction, status)
+        lists.update(position, evaluation.displacement_since_build, self.wall_center, self.wall_rotation,
+                     self.wall_point, self.wall_direction, status)
         wp.launch(clear_forces, m.particle_count, inputs=[status], outputs=[self.force, self.torque], device=m.device)
         totals_out = self._no_totals if totals is None else totals
         flags = [history_dt, transition_weight, 1 if store_history else 0, 0 if totals is None else 1]

@@ -17,14 +17,20 @@ from .kernels import euler, gear5, verlet
 
 
 class EvaluationState:
-    """Where the forces of a step are evaluated (written by ``predict``)."""
+    """Where the forces of a step are evaluated (written by ``predict``, or by
+    ``Simulation.load_state`` for an evaluation at the state itself)."""
 
     position: wp.array
     """Predicted position, m, vec3d (N,) (float64, as the state's)."""
     velocity: wp.array
-    """Predicted velocity, m/s, vec3 (N,)."""
+    """Predicted velocity, m/s, vec3 (N,) (float32: it enters a contact's relative velocity, and
+    is not summed step after step as the state's float64 one is)."""
     angular_velocity: wp.array
     """Predicted angular velocity, rad/s, vec3 (N,)."""
+    displacement_since_build: wp.array
+    """How far ``position`` moved since the neighbour lists were last built, m, vec3 (N,): every
+    kernel that moves ``position`` adds its move, a build zeroes it (``kernels.evaluation``); the
+    lists rebuild when one exceeds half the skin."""
     stale: wp.array
     """1 unless the arrays hold the prediction from the current state (which every corrector
     writes for the next step; ``Simulation.step`` sets it before each run of steps), int32 (1,)."""
@@ -34,6 +40,7 @@ class EvaluationState:
             self.position = wp.zeros(particle_count, dtype=wp.vec3d)
             self.velocity = wp.zeros(particle_count, dtype=wp.vec3)
             self.angular_velocity = wp.zeros(particle_count, dtype=wp.vec3)
+            self.displacement_since_build = wp.zeros(particle_count, dtype=wp.vec3)
             self.stale = wp.ones(1, dtype=wp.int32)
 
 
@@ -53,17 +60,19 @@ class Integrator:
     """Whether the corrector turns the orientation quaternions (``Simulation(track_orientation=)``);
     a sphere's orientation feeds nothing back into the dynamics."""
 
-    def predict(self, state, evaluation: EvaluationState, dt: float, status: wp.array) -> None:
+    def predict(self, model, state, evaluation: EvaluationState, dt: float, status: wp.array) -> None:
         """``evaluation`` from the state, where the last corrector's prediction is stale (the
         first step of a run of steps; every corrector writes the next step's): decided on the
         device."""
-        wp.capture_if(evaluation.stale, on_true=lambda: self._launch_predict(state, evaluation, dt, status))
+        wp.capture_if(evaluation.stale, on_true=lambda: self._launch_predict(model, state, evaluation, dt, status))
 
-    def _launch_predict(self, state, evaluation: EvaluationState, dt: float, status: wp.array) -> None:
+    def _launch_predict(self, model, state, evaluation: EvaluationState, dt: float, status: wp.array) -> None:
         wp.launch(self.predict_kernel, state.particle_count,
                   inputs=[state.position, state.velocity, *self.derivative_arguments(state.translational_derivatives),
-                          state.angular_velocity, *self.derivative_arguments(state.rotational_derivatives), status, dt],
-                  outputs=[evaluation.position, evaluation.velocity, evaluation.angular_velocity],
+                          state.angular_velocity, *self.derivative_arguments(state.rotational_derivatives), status, dt,
+                          *model.periodic_box()[1:]],
+                  outputs=[evaluation.position, evaluation.velocity, evaluation.angular_velocity,
+                           evaluation.displacement_since_build],
                   device=state.position.device)
 
     def correct(self, model, state, evaluation: EvaluationState, force: wp.array, torque: wp.array, dt: float,
@@ -77,7 +86,7 @@ class Integrator:
                   outputs=[state.position, state.velocity, *self.derivative_arguments(state.translational_derivatives),
                            state.angular_velocity, *self.derivative_arguments(state.rotational_derivatives),
                            state.orientation, evaluation.position, evaluation.velocity, evaluation.angular_velocity,
-                           evaluation.stale, status],
+                           evaluation.displacement_since_build, evaluation.stale, status],
                   device=device)
 
     def corrector_scalars(self, device) -> tuple:
@@ -131,15 +140,18 @@ class Gear5Integrator(Integrator):
         # the rows (no scratch: the start-up would otherwise set the run's peak memory).
         acc = [state.translational_derivatives[k] for k in (1, 2, 3)]
         ang = [state.rotational_derivatives[k] for k in (1, 2, 3)]
-        simulation.evaluate_now(state.position, state.velocity, state.angular_velocity, 0.0, 0.0)
+        simulation.load_state()
+        simulation.evaluate_now(0.0, 0.0)
         _accelerations(simulation, acc[1], ang[1])
         evaluation = simulation.evaluation
         for index, h in ((0, -dt), (2, dt)):
             wp.launch(gear5.taylor_start_state, n,
-                      inputs=[state.position, state.velocity, state.angular_velocity, acc[1], ang[1], h],
-                      outputs=[evaluation.position, evaluation.velocity, evaluation.angular_velocity],
+                      inputs=[state.position, state.velocity, state.angular_velocity, acc[1], ang[1], h,
+                              *model.periodic_box()[1:]],
+                      outputs=[evaluation.position, evaluation.velocity, evaluation.angular_velocity,
+                               evaluation.displacement_since_build],
                       device=model.device)
-            simulation.evaluate_now(evaluation.position, evaluation.velocity, evaluation.angular_velocity, h, h)
+            simulation.evaluate_now(h, h)
             _accelerations(simulation, acc[index], ang[index])
         wp.launch(gear5.gear5_start_derivatives, n, inputs=[*acc, *ang, dt],
                   outputs=[*self.derivative_arguments(state.translational_derivatives),
@@ -158,7 +170,8 @@ class VelocityVerletIntegrator(Integrator):
     def start(self, simulation) -> None:
         """The acceleration row from the forces at t0."""
         state = simulation.state
-        simulation.evaluate_now(state.position, state.velocity, state.angular_velocity, 0.0, 0.0)
+        simulation.load_state()
+        simulation.evaluate_now(0.0, 0.0)
         _accelerations(simulation, state.translational_derivatives.flatten(), state.rotational_derivatives.flatten())
 
 

@@ -14,6 +14,7 @@ from .errors import SceneError
 from .kernels.contact_law import PairParameters
 from .kernels.geometry import WALL_CYLINDER, WALL_PLANE, WALL_SPHERES
 from .kernels.validation import largest_initial_overlap
+from .kernels.wall_sphere_cells import WallSphereCells
 from .materials import PairProperties, pair_table
 
 DEFAULT_MAX_INITIAL_OVERLAP = 0.05
@@ -32,11 +33,9 @@ MAX_GRID_CELLS_PER_POINT = 6
 about 3.7 cells per grain (the bed fills a third of the cross-section); below that cells share
 buckets and queries slow down."""
 WALL_GRID_CELLS_PER_SPHERE = 4
-"""Cap on a sphere wall's hash-table cells per wall sphere (8 bytes each). A drum's wall spheres
-line the surface of their box, so most of its cells stay empty: the particles' cap of 6 gave the
-reference drum (0.2 wall spheres per grain) 9.2 bytes per grain of table, 4 gives 6.1. Its price
-is a few more aliased buckets for the list build's one query per grain: CPU, 20,002 grains,
-4.913 -> 4.944 ms per step (+0.6 %)."""
+"""Cap on a sphere wall's cell-table buckets per wall sphere (4 bytes each). A drum's wall
+spheres line the surface of their box, so most of its cells stay empty; fewer buckets alias
+cells far apart into one (more candidates for the list build's one query per grain)."""
 INDEX_LIMIT = 2**31 - 1
 """Warp's kernels index with 32-bit integers: an array's length and each of its byte strides
 must stay below this (a 2D array's row stride wraps beyond it, silently misaddressing rows
@@ -63,11 +62,42 @@ def hash_grid_shape(points: np.ndarray, cell: float, cells_per_point: float = MA
     return tuple(int(d) for d in dims)
 
 
-def hash_grid_bytes(shape: tuple[int, int, int], points: int) -> int:
-    """Device memory a built ``wp.HashGrid`` of this shape holds for ``points`` points: a start
-    and an end per cell (int32 each) and, per point, its cell and id, each double-buffered for the
-    radix sort and reserved 1.5x (Warp 1.x ``native/hashgrid.cpp``: 2 * 1.5 * points ints each)."""
-    return 8 * int(np.prod(shape)) + 2 * 4 * 2 * (points * 3 // 2)
+def wall_sphere_cells(walls, sphere_first: list[int], widths: list[float], device) -> tuple[WallSphereCells, int]:
+    """Each sphere wall's spheres binned into cells ``widths[w]`` wide in its t = 0 frame (at most
+    ``WALL_GRID_CELLS_PER_SPHERE`` buckets per sphere: ``hash_grid_shape``), and the tables'
+    bytes on the device."""
+    origin, inverse_width, dims, first_bucket, bucket_start, spheres = [], [], [], [], [], []
+    buckets_so_far = 0
+    for w, wall in enumerate(walls):
+        points = np.asarray(wall.sphere_positions, dtype=np.float64).reshape(-1, 3)
+        first_bucket.append(buckets_so_far)
+        if wall.kind != "spheres" or len(points) == 0:  # (never queried)
+            origin.append(np.zeros(3))
+            inverse_width.append(1.0)
+            dims.append((1, 1, 1))
+            continue
+        shape = hash_grid_shape(points, widths[w], WALL_GRID_CELLS_PER_SPHERE)
+        corner = points.min(axis=0) - widths[w]
+        cell = np.floor((points - corner) / widths[w]).astype(np.int64) % np.asarray(shape)
+        bucket = (cell[:, 0] * shape[1] + cell[:, 1]) * shape[2] + cell[:, 2]
+        counts = np.bincount(bucket, minlength=int(np.prod(shape)))
+        origin.append(corner)
+        inverse_width.append(1.0 / widths[w])
+        dims.append(shape)
+        bucket_start.append(sphere_first[w] + np.concatenate([[0], np.cumsum(counts)]))
+        spheres.append(sphere_first[w] + np.argsort(bucket, kind="stable"))
+        buckets_so_far += len(counts) + 1
+    cells = WallSphereCells()
+    with wp.ScopedDevice(device):
+        cells.origin = wp.array(np.reshape(origin, (-1, 3)), dtype=wp.vec3d)
+        cells.inverse_width = wp.array(inverse_width, dtype=wp.float64)
+        cells.dims = wp.array(np.reshape(dims, (-1, 3)).astype(np.int32), dtype=wp.vec3i)
+        cells.first_bucket = wp.array(first_bucket, dtype=wp.int32)
+        cat = lambda parts: np.concatenate(parts).astype(np.int32) if parts else np.zeros(1, np.int32)  # noqa: E731
+        cells.bucket_start = wp.array(cat(bucket_start), dtype=wp.int32)
+        cells.spheres = wp.array(cat(spheres), dtype=wp.int32)
+    arrays = (cells.origin, cells.inverse_width, cells.dims, cells.first_bucket, cells.bucket_start, cells.spheres)
+    return cells, int(sum(a.capacity for a in arrays))
 
 
 class Model:
@@ -124,10 +154,9 @@ class Model:
     ``State.wall_velocity``), m/s, vec3 (W,)."""
     wall_angular_velocity: wp.array
     """Angular velocity about the axis through c(t) the scene gives (initial motion), rad/s, vec3 (W,)."""
-    wall_sphere_grid: wp.array
-    """Hash-grid id of each sphere wall's spheres in the wall's t = 0 frame (0 for others), uint64 (W,)."""
-    wall_sphere_first: wp.array
-    """Index of each sphere wall's first sphere in the wall-sphere arrays, int32 (W,)."""
+    wall_sphere_cells: WallSphereCells
+    """Each sphere wall's spheres binned once into cells in the wall's t = 0 frame
+    (``kernels.wall_sphere_cells``)."""
     wall_sphere_max_radius: wp.array
     """Largest sphere radius of each sphere wall, m, float32 (W,)."""
     wall_sphere_count: int
@@ -266,7 +295,6 @@ class Model:
         self.wall_center_initial = vec([w.rotation_center for w in walls], wp.vec3d)
         self.wall_velocity = vec([w.motion.velocity for w in walls])
         self.wall_angular_velocity = vec([w.motion.angular_velocity for w in walls])
-        self.wall_sphere_first = wp.array(sphere_first, dtype=wp.int32)
         self.wall_sphere_max_radius = wp.array(sphere_max, dtype=float)
         cat = lambda parts, shape: np.concatenate(parts) if parts else np.zeros(shape)  # noqa: E731
         self.wall_sphere_position_host = cat(sphere_positions, (0, 3))
@@ -274,27 +302,10 @@ class Model:
         self.wall_sphere_position = vec(self.wall_sphere_position_host, wp.vec3d)
         self.wall_sphere_radius = wp.array(self.wall_sphere_radius_host, dtype=float)
         self.wall_sphere_wall = wp.array(cat(sphere_wall, (0,)).astype(np.int32), dtype=wp.int32)
-        # Each sphere wall gets a grid over its spheres in its own t = 0 frame, built once.
-        self._wall_sphere_grids = {}
-        self.wall_sphere_grid_bytes = 0
-        """Device memory the sphere walls' hash grids hold (Warp's own buffers, not arrays of the
-        model: ``hash_grid_bytes``), bytes."""
-        grid_ids = []
-        for w, wall in enumerate(walls):
-            count = wall.sphere_positions.shape[0]
-            if count == 0:
-                grid_ids.append(0)
-                continue
-            width = self.max_particle_radius + sphere_max[w]
-            shape = hash_grid_shape(wall.sphere_positions, width, WALL_GRID_CELLS_PER_SPHERE)
-            grid = wp.HashGrid(*shape)
-            # The build reads these points only while it sorts them (queries give indices into
-            # ``wall_sphere_position``), so the copy is not kept.
-            grid.build(wp.array(wall.sphere_positions, dtype=wp.vec3), width)
-            self._wall_sphere_grids[w] = grid
-            self.wall_sphere_grid_bytes += hash_grid_bytes(shape, count)
-            grid_ids.append(grid.id)
-        self.wall_sphere_grid = wp.array(np.array(grid_ids, dtype=np.uint64), dtype=wp.uint64)
+        # Each sphere wall gets a cell table of its spheres in its own t = 0 frame, built once.
+        self.wall_sphere_cells, self.wall_sphere_cell_bytes = wall_sphere_cells(
+            walls, sphere_first, [self.max_particle_radius + r for r in sphere_max], self.device)
+        """The sphere walls' cell tables (``kernels.wall_sphere_cells``) and their bytes."""
 
     # --- checks ------------------------------------------------------------------------------
     def check_initial_overlaps(self, max_fraction: float = DEFAULT_MAX_INITIAL_OVERLAP) -> "InitialOverlaps":
@@ -338,8 +349,10 @@ class Model:
             for w, wall in enumerate(self.walls):
                 if wall.kind == "spheres":
                     sphere_reach = (self.max_particle_radius + float(wall.sphere_radii.max())) * (1.0 + 1e-5)
+                    wall_grid = wp.HashGrid(*hash_grid_shape(wall.sphere_positions, sphere_reach))
+                    wall_grid.build(wp.array(wall.sphere_positions, dtype=wp.vec3), sphere_reach)
                     partner, overlap, count = largest(
-                        self._wall_sphere_grids[w].id, wp.array(wall.sphere_positions, dtype=wp.vec3d),
+                        wall_grid.id, wp.array(wall.sphere_positions, dtype=wp.vec3d),
                         wp.array(wall.sphere_radii, dtype=wp.float64), rounded, exact, exact_radius,
                         _float32_grid_radius(sphere_reach, wall.sphere_positions), 0)
                     found.add(np.arange(n), partner, overlap, count, radius, wall.sphere_radii, label,

@@ -106,12 +106,13 @@ class NeighborList:
     """1 while the stash holds the history of a build that overflowed and is redone, int32 (1,)."""
     cursor: wp.array
     """Entries handed out by the build so far: [pair list, stash], int32 (2,)."""
-    reference_position: wp.array
-    """Positions at the last build, m, vec3d (N,)."""
     rebuild: wp.array
     """1 when the list must be rebuilt before the next force evaluation, int32 (1,)."""
     builds: wp.array
     """Number of builds so far, int32 (1,) (a statistic: steps per build = steps / builds)."""
+    checks_since_build: wp.array
+    """Displacement checks since the last build, int32 (1,): a build comes at least every
+    ``kernels.neighbor_list.MAX_CHECKS_BETWEEN_BUILDS`` of them."""
     reference_wall_center: wp.array
     """Wall rotation centres at the last build, m, vec3d (W,)."""
     reference_wall_rotation: wp.array
@@ -209,9 +210,9 @@ class NeighborList:
             self._allocate_stash(self.stash_capacity)
             self.stash_kept = wp.zeros(1, dtype=wp.int32)
             self.cursor = wp.zeros(2, dtype=wp.int32)
-            self.reference_position = wp.zeros(n, dtype=wp.vec3d)
             self.rebuild = wp.ones(1, dtype=wp.int32)
             self.builds = wp.zeros(1, dtype=wp.int32)
+            self.checks_since_build = wp.zeros(1, dtype=wp.int32)
             self.reference_wall_center = wp.zeros(model.wall_count, dtype=wp.vec3d)
             self.reference_wall_rotation = wp.zeros(model.wall_count, dtype=wp.quatd)
             self.reference_wall_point = wp.zeros(model.wall_count, dtype=wp.vec3d)
@@ -263,16 +264,16 @@ class NeighborList:
     def request_rebuild(self) -> None:
         self.rebuild.fill_(1)
 
-    def update(self, position: wp.array, wall_center: wp.array, wall_rotation: wp.array, wall_point: wp.array,
-               wall_direction: wp.array, status: wp.array) -> None:
-        """Rebuild the lists around ``position`` and the wall poses (centre, rotation; posed point
-        and direction) if a particle, a wall sphere or a wall's surface moved more than skin / 2
-        since the last build (decided on the device). Launches only."""
+    def update(self, position: wp.array, displacement_since_build: wp.array, wall_center: wp.array,
+               wall_rotation: wp.array, wall_point: wp.array, wall_direction: wp.array, status: wp.array) -> None:
+        """Rebuild the lists around ``position`` (the evaluation state's, with its displacement
+        since the last build, which a build zeroes) and the wall poses (centre, rotation; posed
+        point and direction) if a particle, a wall sphere or a wall's surface moved more than
+        skin / 2 since the last build (decided on the device). Launches only."""
         m = self.model
         half_skin = 0.5 * self.skin
-        wp.launch(neighbors_moved, m.particle_count,
-                  inputs=[position, self.reference_position, half_skin, *m.periodic_box()[1:]],
-                  outputs=[self.rebuild], device=m.device)
+        wp.launch(neighbors_moved, m.particle_count, inputs=[displacement_since_build, half_skin],
+                  outputs=[self.checks_since_build, self.rebuild], device=m.device)
         if m.wall_sphere_count:
             wp.launch(wall_spheres_moved, m.wall_sphere_count,
                       inputs=[m.wall_center_initial, m.wall_sphere_position, m.wall_sphere_wall, wall_center,
@@ -283,18 +284,18 @@ class NeighborList:
                       inputs=[m.wall_kind, wall_point, wall_direction, self.reference_wall_point,
                               self.reference_wall_direction, self.wall_reach, self.skin],
                       outputs=[self.rebuild], device=m.device)
-        poses = dict(position=position, wall_center=wall_center, wall_rotation=wall_rotation, wall_point=wall_point,
-                     wall_direction=wall_direction, status=status)
+        poses = dict(position=position, displacement_since_build=displacement_since_build, wall_center=wall_center,
+                     wall_rotation=wall_rotation, wall_point=wall_point, wall_direction=wall_direction, status=status)
         if self.gated_build:
             self._build(**poses)
         else:
             wp.capture_if(self.rebuild, on_true=self._build, **poses)
 
-    def _build(self, position: wp.array, wall_center: wp.array, wall_rotation: wp.array, wall_point: wp.array,
-               wall_direction: wp.array, status: wp.array) -> None:
+    def _build(self, position: wp.array, displacement_since_build: wp.array, wall_center: wp.array,
+               wall_rotation: wp.array, wall_point: wp.array, wall_direction: wp.array, status: wp.array) -> None:
         m, n = self.model, self.model.particle_count
         cells = (wp.float64(1.0 / self.cell_width), *self.cell_dims)
-        geometry = [m.particle_radius, m.wall_kind, m.wall_center_initial, m.wall_sphere_grid, m.wall_sphere_first,
+        geometry = [m.particle_radius, m.wall_kind, m.wall_center_initial, m.wall_sphere_cells,
                     m.wall_sphere_max_radius, m.wall_sphere_position, m.wall_sphere_radius, m.wall_sphere_wall]
         search = [*cells, m.max_particle_radius, self.skin, *m.periodic_box()]
         gate = self.rebuild
@@ -315,13 +316,13 @@ class NeighborList:
             wp.launch(build_neighbors_serial, 1, inputs=[*geometry, *cells_and_poses, *stash, self.stash_displacement,
                                                          *search],
                       outputs=[self.cursor, self.pair_count, self.pair_first, self.pair_key, self.pair_displacement,
-                               self.pair_touching, self.reference_position, status], device=m.device)
+                               self.pair_touching, displacement_since_build, status], device=m.device)
         else:
             wp.launch(reset_cells, self.cell_head.shape[0], inputs=[gate], outputs=[self.cell_head], device=m.device)
             wp.launch(bin_particles, n, inputs=[gate, position, *cells], outputs=[self.cell_head, self.cell_next],
                       device=m.device)
             wp.launch(count_neighbors, n, inputs=[*geometry, gate, *cells_and_poses, *stash, self.pair_key, *search],
-                      outputs=[self.cursor, self.pair_count, self.pair_first, self.reference_position, status],
+                      outputs=[self.cursor, self.pair_count, self.pair_first, displacement_since_build, status],
                       device=m.device)
             wp.launch(fill_neighbors, n,
                       inputs=[*geometry, gate, *cells_and_poses, self.pair_first, *stash, self.stash_displacement,
@@ -338,7 +339,8 @@ class NeighborList:
                       inputs=[gate, wall_center, wall_rotation, wall_point, wall_direction],
                       outputs=[self.reference_wall_center, self.reference_wall_rotation, self.reference_wall_point,
                                self.reference_wall_direction], device=m.device)
-        wp.launch(end_build, 1, outputs=[self.rebuild, self.stash_kept, self.builds], device=m.device)
+        wp.launch(end_build, 1, outputs=[self.rebuild, self.stash_kept, self.builds, self.checks_since_build],
+                  device=m.device)
 
     # --- host views ------------------------------------------------------------------------------
     def contacts(self, particle: int) -> dict[int, np.ndarray]:
@@ -407,7 +409,7 @@ class NeighborList:
         arrays = (self.pair_count, self.pair_first, self.pair_key, self.pair_displacement, self.pair_touching,
                   self.wall_displacement, self.wall_touching, self.wall_history_row, self.stash_key,
                   self.stash_displacement, self.stash_kept, self.cursor,
-                  self.reference_position, self.rebuild, self.builds, self.reference_wall_center,
+                  self.rebuild, self.builds, self.checks_since_build, self.reference_wall_center,
                   self.reference_wall_rotation, self.reference_wall_point, self.reference_wall_direction,
                   self.wall_reach, self.wall_near)
         if not self.cells_borrowed:

@@ -153,10 +153,11 @@ class ParticleSorter:
         of the contacts) are valid at once; more entries where they ran out."""
         sim = self.simulation
         forces, state = sim.forces, sim.state
+        sim.load_state()  # (the reorder used the evaluation state as scratch; the build zeroes its displacement)
         while True:
             forces.update_walls(state, 0.0)
-            sim.neighbors.update(state.position, forces.wall_center, forces.wall_rotation, forces.wall_point,
-                                 forces.wall_direction, sim.status)
+            sim.neighbors.update(sim.evaluation.position, sim.evaluation.displacement_since_build, forces.wall_center,
+                                 forces.wall_rotation, forces.wall_point, forces.wall_direction, sim.status)
             status = sim.status.numpy()
             if status[STATUS_HALT] == 0:
                 return

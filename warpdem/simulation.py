@@ -37,6 +37,7 @@ from .forces import ContactForces
 from .neighbors import DEFAULT_SKIN_FRACTION
 from .integrators import EvaluationState, make_integrator
 from .kernels import clock, contact_forces, diagnostics, float_mode, neighbor_list, reorder, wall_motion
+from .kernels import evaluation as evaluation_kernels
 from .kernels.status import HALT_NEIGHBOR_OVERFLOW, HALT_NON_FINITE, HALT_STASH_OVERFLOW, STATUS_HALT, \
     STATUS_PARTICLE, STATUS_REQUIRED_NEIGHBORS, STATUS_REQUIRED_STASH, STATUS_SIZE
 from .model import Model
@@ -197,9 +198,8 @@ class Simulation:
         graph 0.216 and 0.728. On the CPU it makes no difference.)"""
         state, evaluation, dt = self.state, self.evaluation, self.dt
         if first:
-            self.integrator.predict(state, evaluation, dt, self.status)
-        self.forces.evaluate(evaluation.position, evaluation.velocity, evaluation.angular_velocity, state,
-                             self.integrator.evaluation_time_offset * dt, dt, self.status,
+            self.integrator.predict(self.model, state, evaluation, dt, self.status)
+        self.forces.evaluate(evaluation, state, self.integrator.evaluation_time_offset * dt, dt, self.status,
                              transition_weight=self.transition_weight)
         self.integrator.correct(self.model, state, evaluation, self.forces.force, self.forces.torque, dt, self.status)
         wp.launch(clock.advance_clock, 1, inputs=[wp.float64(dt)], outputs=[state.time, state.step, self.status],
@@ -290,7 +290,7 @@ class Simulation:
                                   "each Simulation")
 
     def _load_modules(self) -> None:
-        modules = (*self.integrator.modules, contact_forces, neighbor_list, wall_motion, clock)
+        modules = (*self.integrator.modules, contact_forces, neighbor_list, wall_motion, clock, evaluation_kernels)
         modules += (float_mode,) if self.flush_subnormals else ()
         for module in modules + ((reorder,) if self.sort_interval else ()):
             wp.load_module(module, device=self.device)
@@ -370,15 +370,25 @@ class Simulation:
         return float(2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), w)) % (2.0 * math.pi)
 
     # --- evaluations outside the step loop -------------------------------------------------------
-    def evaluate_now(self, position, velocity, angular_velocity, time_offset: float, history_dt: float,
-                     totals: wp.array | None = None) -> None:
-        """Forces at a given state into ``forces``; the contacts' history is read, not changed.
+    def load_state(self) -> None:
+        """Put the state itself (positions, velocities, angular velocities) into the evaluation
+        state, for an evaluation at the current time (``evaluate_now``); the next run of steps
+        predicts afresh. Launches only."""
+        s, e = self.state, self.evaluation
+        wp.launch(evaluation_kernels.load_state, self.model.particle_count,
+                  inputs=[s.position, s.velocity, s.angular_velocity, *self.model.periodic_box()[1:]],
+                  outputs=[e.position, e.velocity, e.angular_velocity, e.displacement_since_build], device=self.device)
+
+    def evaluate_now(self, time_offset: float, history_dt: float, totals: wp.array | None = None) -> None:
+        """Forces at the evaluation state (``self.evaluation``: ``load_state`` puts the current
+        state there) into ``forces``, walls posed at the state's time plus ``time_offset`` (s); the
+        contacts' history is read, not changed.
 
         ``totals``: see ``ContactForces.evaluate``. A list overflow grows the lists and retries.
         """
         while True:
-            self.forces.evaluate(position, velocity, angular_velocity, self.state, time_offset, history_dt,
-                                 self.status, store_history=False, totals=totals)
+            self.forces.evaluate(self.evaluation, self.state, time_offset, history_dt, self.status,
+                                 store_history=False, totals=totals)
             status = self.status.numpy()
             if status[STATUS_HALT] == 0:
                 return
@@ -389,7 +399,8 @@ class Simulation:
         state = self.state
         m = self.model
         self._totals.zero_()
-        self.evaluate_now(state.position, state.velocity, state.angular_velocity, 0.0, 0.0, totals=self._totals)
+        self.load_state()
+        self.evaluate_now(0.0, 0.0, totals=self._totals)
         wp.launch(diagnostics.accumulate_totals, m.particle_count,
                   inputs=[*m.particle_inertia_arrays(), state.position, state.velocity, state.angular_velocity,
                           wp.vec3(*m.gravity)],
@@ -404,9 +415,8 @@ class Simulation:
         """Bytes of the device arrays by component, and per particle.
 
         ``neighbor_lists`` holds the lists with the contacts' history, the stash and the cell list
-        (``NeighborList.nbytes``); ``wall_sphere_grids`` the sphere walls' hash grids (Warp's
-        buffers, from their layout: ``model.hash_grid_bytes``); the other parts are the arrays'
-        own sizes.
+        (``NeighborList.nbytes``); ``wall_sphere_cells`` the sphere walls' cell tables
+        (``model.wall_sphere_cells``); the other parts are the arrays' own sizes.
         """
         def size(objects) -> int:
             return int(sum(getattr(o, "capacity", 0) for o in objects if isinstance(o, wp.array)))
@@ -417,7 +427,7 @@ class Simulation:
         forces = size(vars(self.forces).values())
         evaluation = size(vars(self.evaluation).values())
         parts = dict(model=model, state=state, forces=forces, evaluation_state=evaluation,
-                     neighbor_lists=self.neighbors.nbytes(), wall_sphere_grids=m.wall_sphere_grid_bytes)
+                     neighbor_lists=self.neighbors.nbytes(), wall_sphere_cells=m.wall_sphere_cell_bytes)
         total = sum(parts.values())
         return dict(parts, total=total, bytes_per_particle=total / max(n, 1),
                     neighbor_entries=self.neighbors.capacity, stash_entries=self.neighbors.stash_capacity)

@@ -20,11 +20,12 @@ class State:
 
     position: wp.array
     """Centre position, m, vec3d (N,): float64, as every centre (``warpdem.kernels.precision`` says
-    why); the quantities above it (velocities, Gear rows) are float32."""
+    why); the Gear rows above the velocities are float32."""
     velocity: wp.array
-    """Velocity, m/s, vec3 (N,)."""
+    """Velocity, m/s, vec3d (N,): float64, as the position, since each step adds a small
+    increment to it (``kernels.gear5.gear5_correct``)."""
     angular_velocity: wp.array
-    """Angular velocity, rad/s, vec3 (N,)."""
+    """Angular velocity, rad/s, vec3d (N,) (float64, as the velocity)."""
     orientation: wp.array
     """Orientation quaternion (x, y, z, w), body to world, quat (N,)."""
     translational_derivatives: wp.array
@@ -56,8 +57,8 @@ class State:
         self.derivative_rows = derivative_rows
         with wp.ScopedDevice(model.device):
             self.position = wp.array(init["position"], dtype=wp.vec3d)
-            self.velocity = wp.array(init["velocity"], dtype=wp.vec3)
-            self.angular_velocity = wp.array(init["angular_velocity"], dtype=wp.vec3)
+            self.velocity = wp.array(init["velocity"], dtype=wp.vec3d)
+            self.angular_velocity = wp.array(init["angular_velocity"], dtype=wp.vec3d)
             self.orientation = wp.array(np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)), dtype=wp.quat)
             self.translational_derivatives = wp.zeros((derivative_rows, n), dtype=wp.vec3)
             self.rotational_derivatives = wp.zeros((derivative_rows, n), dtype=wp.vec3)

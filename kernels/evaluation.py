@@ -1,0 +1,47 @@
+"""The evaluation state: where a step's forces are evaluated, and how far it moved since the
+neighbour lists were built.
+
+Every kernel that writes the evaluation's positions (the integrators' predictors and
+correctors, the Gear start-up, ``load_state`` here) adds what it moved them by to
+``displacement_since_build`` (float32; a periodic wrap is no motion), and every list build sets
+it to zero: the lists' check (``neighbor_list.neighbors_moved``) then reads 12 bytes per grain,
+where comparing float64 positions with float64 reference positions read 48 and kept 24 bytes
+per grain more (``warpdem.integrators.EvaluationState``).
+"""
+
+import warp as wp
+
+from .indexing import nonnegative
+from .periodic import minimum_image
+
+
+@wp.func
+def moved_by(old: wp.vec3d, new: wp.vec3d, periodic_axis: wp.vec3d, periodic_length: wp.float64):
+    """new - old (m) as a float32 displacement, by the shortest periodic image."""
+    return wp.vec3(minimum_image(new - old, periodic_axis, periodic_length))
+
+
+@wp.kernel
+def load_state(
+    # inputs
+    position_in: wp.array(dtype=wp.vec3d),
+    velocity_in: wp.array(dtype=wp.vec3d),
+    angular_velocity_in: wp.array(dtype=wp.vec3d),
+    # scalars
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
+    # outputs (the evaluation state; its position and displacement are read and written)
+    position_out: wp.array(dtype=wp.vec3d),
+    velocity_out: wp.array(dtype=wp.vec3),
+    angular_velocity_out: wp.array(dtype=wp.vec3),
+    displacement_since_build_out: wp.array(dtype=wp.vec3),
+):
+    """The evaluation state set to the state itself (x m, v m/s, omega rad/s; velocities rounded
+    to float32), its displacement since the build advanced by the move."""
+    i = nonnegative(wp.tid())
+    x = position_in[i]
+    displacement_since_build_out[i] = displacement_since_build_out[i] + moved_by(position_out[i], x, periodic_axis,
+                                                                                 periodic_length)
+    position_out[i] = x
+    velocity_out[i] = wp.vec3(velocity_in[i])
+    angular_velocity_out[i] = wp.vec3(angular_velocity_in[i])
