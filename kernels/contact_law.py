@@ -31,7 +31,7 @@ restitution coefficient) are one formula with no branch:
     k_n     = normal_stiffness + normal_stiffness_per_radius * R_eff          (N/m)
     k_t     = tangential_stiffness + tangential_stiffness_ratio * k_n         (N/m)
     gamma_n = normal_damping + 2 normal_damping_ratio sqrt(k_n / m_eff)       (1/s)
-    gamma_t = tangential_damping                                              (1/s)
+    gamma_t = tangential_damping + tangential_damping_ratio * gamma_n         (1/s)
 
 with ``normal_damping_ratio = -ln e / sqrt(pi^2 + ln^2 e)`` for a restitution e, which gives that
 restitution exactly for every pair whatever its m_eff.
@@ -57,7 +57,9 @@ class PairParameters:
     normal_damping_ratio: float
     """Damping ratio zeta_n, dimensionless: gamma_n += 2 zeta_n sqrt(k_n / m_eff)."""
     tangential_damping: float
-    """gamma_t, 1/s."""
+    """Constant part of gamma_t, 1/s."""
+    tangential_damping_ratio: float
+    """Part of gamma_t proportional to gamma_n, dimensionless (LAMMPS' gran/hooke/history: 1/2)."""
     friction: float
     """Coulomb friction coefficient mu, dimensionless."""
     clip_normal_force: int
@@ -95,7 +97,6 @@ def spring_dashpot_contact(
     k_n, k_t = contact_stiffnesses(params, effective_radius)
     normal_dashpot = params.normal_damping * effective_mass + 2.0 * params.normal_damping_ratio * wp.sqrt(
         k_n * effective_mass)  # gamma_n m_eff, kg/s
-    gamma_t = params.tangential_damping
 
     normal_speed = wp.dot(relative_velocity, normal)
     tangential_velocity = relative_velocity - normal_speed * normal
@@ -124,7 +125,8 @@ def spring_dashpot_contact(
                 xi = xi * wp.sqrt(length_squared / projected_squared)
     xi = xi + tangential_velocity * history_dt
 
-    damping_force = -gamma_t * effective_mass * tangential_velocity
+    tangential_dashpot = params.tangential_damping * effective_mass + params.tangential_damping_ratio * normal_dashpot
+    damping_force = -tangential_dashpot * tangential_velocity  # gamma_t m_eff v_t
     tangential_force = -k_t * xi + damping_force
     tangential_squared = wp.dot(tangential_force, tangential_force)
     limit = params.friction * wp.abs(normal_magnitude)

@@ -16,13 +16,15 @@ def largest_initial_overlap(
     # scalars
     search_radius: float,
     same_set: int,
+    touching_fraction: wp.float64,
     # outputs
     partner_out: wp.array(dtype=wp.int32),
     overlap_out: wp.array(dtype=wp.float64),
     count_out: wp.array(dtype=wp.int32),
 ):
     """For each sphere: the partner (index into ``other_*``) it overlaps by the largest fraction
-    of the smaller radius, or -1; that overlap (m); and how many partners it overlaps at all.
+    of the smaller radius, or -1; that overlap (m); and how many partners it overlaps by more
+    than ``touching_fraction`` of the smaller radius (less is a touching placement's rounding).
 
     Candidates come from the float32 grid searched with a radius widened by the caller (for the
     grid's rounding too); the overlap itself is computed in float64 from the positions as given.
@@ -40,9 +42,9 @@ def largest_initial_overlap(
         if same_set != 0 and j == i:
             continue
         overlap = r + other_radius[j] - wp.length(x - other_position[j])
-        if overlap > wp.float64(0.0):
+        fraction = overlap / wp.min(r, other_radius[j])
+        if fraction > touching_fraction:
             count = count + 1
-            fraction = overlap / wp.min(r, other_radius[j])
             if fraction > best_fraction:
                 best_fraction = fraction
                 best_overlap = overlap

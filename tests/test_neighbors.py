@@ -155,7 +155,7 @@ def test_serial_parallel_and_gated_builds_give_the_same_rows_and_results():
     gated.neighbors.serial_build, gated.neighbors.gated_build = False, True
     for _ in range(6):
         for sim in (serial, parallel, gated):
-            sim.step(50)
+            sim.step(100)
         assert rows(serial.neighbors) == rows(parallel.neighbors) == rows(gated.neighbors)
     builds = [int(sim.neighbors.builds.numpy()[0]) for sim in (serial, parallel, gated)]
     assert builds[0] == builds[1] == builds[2] > 3, builds

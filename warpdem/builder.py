@@ -113,6 +113,9 @@ class SceneBuilder:
         self._position: list[np.ndarray] = []
         self._velocity: list[np.ndarray] = []
         self._angular_velocity: list[np.ndarray] = []
+        self._orientation: list[np.ndarray] = []
+        self.initial_contacts: tuple[np.ndarray, np.ndarray] | None = None
+        """Tangential springs the first contacts start with (``set_initial_contacts``), or None."""
         self._count = 0
 
     # --- materials ---------------------------------------------------------------------------
@@ -159,8 +162,9 @@ class SceneBuilder:
         return int(first[0])
 
     def add_particles(self, material: str, radius, positions, velocities=None, angular_velocities=None,
-                      label: str | None = None) -> np.ndarray:
-        """Add spheres of one material; ``radius`` is one value or one per sphere. Returns their ids."""
+                      label: str | None = None, orientations=None) -> np.ndarray:
+        """Add spheres of one material; ``radius`` is one value or one per sphere, ``orientations``
+        None (identity) or one unit quaternion (x, y, z, w) per sphere. Returns their ids."""
         self._check_material(material)
         position = schema.points(positions, "position")
         count = position.shape[0]
@@ -182,6 +186,7 @@ class SceneBuilder:
         self._position.append(position)
         self._velocity.append(velocity)
         self._angular_velocity.append(angular_velocity)
+        self._orientation.append(_orientations(orientations, count))
         ids = np.arange(self._count, self._count + count)
         self.blocks.append(ParticleBlock(label or f"particles added as block {len(self.blocks)}", self._count, count))
         self._count += count
@@ -189,7 +194,8 @@ class SceneBuilder:
 
     def clear_particles(self) -> None:
         """Remove all particles added so far (walls, materials and periodicity stay)."""
-        for parts in (self._radius, self._material, self._position, self._velocity, self._angular_velocity):
+        for parts in (self._radius, self._material, self._position, self._velocity, self._angular_velocity,
+                      self._orientation):
             parts.clear()
         self.blocks.clear()
         self._count = 0
@@ -224,7 +230,19 @@ class SceneBuilder:
             position=cat(self._position, (0, 3), np.float64),
             velocity=cat(self._velocity, (0, 3), np.float64),
             angular_velocity=cat(self._angular_velocity, (0, 3), np.float64),
+            orientation=cat(self._orientation, (0, 4), np.float64),
         )
+
+    def set_initial_contacts(self, pairs, springs) -> None:
+        """Tangential springs the simulation starts with (a settled bed restarted with its friction
+        loaded): ``pairs`` (K, 2) of a particle's id and its partner's (a particle id >= 0, or a
+        wall's contact key < 0: ``warpdem.kernels.contact_forces``), ``springs`` (K, 3) xi in m seen
+        from the first. Pairs that do not touch at the start are dropped by the first step."""
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        springs = np.asarray(springs, dtype=np.float64).reshape(-1, 3)
+        if len(pairs) != len(springs) or not np.all(np.isfinite(springs)):
+            raise SceneError("initial contacts need one finite spring per pair", key="initial_contacts")
+        self.initial_contacts = (pairs, springs)
 
     # --- walls -------------------------------------------------------------------------------
     def _motion(self, velocity, angular_velocity, rotation_center) -> RigidMotion:
@@ -301,3 +319,16 @@ class SceneBuilder:
             raise SceneError("the scene has no particles", key="particles")
         limit = DEFAULT_MAX_INITIAL_OVERLAP if max_initial_overlap is None else max_initial_overlap
         return Model.from_builder(self, device, check_overlaps=check_overlaps, max_initial_overlap=limit)
+
+
+def _orientations(orientations, count: int) -> np.ndarray:
+    """(count, 4) unit quaternions (x, y, z, w): identity for None."""
+    if orientations is None:
+        return np.tile([0.0, 0.0, 0.0, 1.0], (count, 1))
+    q = np.asarray(orientations, dtype=np.float64)
+    if q.shape != (count, 4) or not np.all(np.isfinite(q)):
+        raise SceneError(f"must be one quaternion (x, y, z, w) per particle, shape ({count}, 4)", key="orientation")
+    length = np.linalg.norm(q, axis=1)
+    if np.any(np.abs(length - 1.0) > 1e-3):
+        raise SceneError("orientations must be unit quaternions (x, y, z, w)", key="orientation")
+    return q / length[:, None]

@@ -215,8 +215,10 @@ def wall_sphere_rings(spec: DrumSpec, up: np.ndarray, side: np.ndarray) -> tuple
     return centers, (around, pitch), gap
 
 
-def build_drum(builder, spec: DrumSpec) -> DrumLayout:
-    """Add the drum's walls and grains to ``builder`` (a ``SceneBuilder`` with the materials)."""
+def build_drum(builder, spec: DrumSpec, bed=None) -> DrumLayout:
+    """Add the drum's walls and grains to ``builder`` (a ``SceneBuilder`` with the materials).
+    With ``bed`` (the species index of each grain the builder already holds, e.g. from an earlier
+    run's state: ``bed_species``) the drum builds its walls only, around those grains."""
     gravity = np.asarray(builder.gravity, dtype=np.float64)
     axis = spec.axis / np.linalg.norm(spec.axis)
     spec.axis = axis
@@ -248,6 +250,11 @@ def build_drum(builder, spec: DrumSpec) -> DrumLayout:
                                     label=f"drum end cap ({'front' if sign < 0 else 'back'})")
             if spec.end_caps_rotate:
                 rotating.append(cap)
+    if bed is not None:
+        bed = np.asarray(bed, dtype=np.int64)
+        return DrumLayout(spec=spec, rotating_walls=rotating, drum_wall=drum_wall, first_particle=0,
+                          species_index=bed, counts=[int((bed == k).sum()) for k in range(len(spec.species))],
+                          wall_sphere_pitch=pitch, wall_gap_radius=gap)
     densities = [builder.materials[s.material].density for s in spec.species]
     counts = particle_counts(spec, densities)
     cells = grid_cells(spec, gravity)
@@ -274,6 +281,25 @@ def build_drum(builder, spec: DrumSpec) -> DrumLayout:
     species_index = np.concatenate([np.full(int((labels == k).sum()), k) for k in range(len(spec.species))])
     return DrumLayout(spec=spec, rotating_walls=rotating, drum_wall=drum_wall, first_particle=first,
                       species_index=species_index, counts=counts, wall_sphere_pitch=pitch, wall_gap_radius=gap)
+
+
+def bed_species(spec: DrumSpec, radius: np.ndarray, material: list, given=None, key: str = "simulation.initial_state"):
+    """The species index of each grain of a bed read from a file: ``given`` (a drum run's state
+    holds them) if it fits the drum's species, else the species of the grain's material whose
+    diameter is 2 R (within 1e-6)."""
+    if given is not None:
+        given = np.asarray(given, dtype=np.int64)
+        if len(given) == len(radius) and (len(given) == 0 or (given.min() >= 0 and given.max() < len(spec.species))):
+            return given
+    out = np.empty(len(radius), dtype=np.int64)
+    for k, (r, name) in enumerate(zip(radius, material)):
+        match = [s for s, species in enumerate(spec.species)
+                 if species.material == name and abs(species.diameter - 2.0 * r) <= 1e-6 * species.diameter]
+        if not match:
+            raise SceneError(f"grain {k} (material '{name}', radius {r:g} m) matches no [[drum.species]] (diameter and "
+                             "material)", key=key)
+        out[k] = match[0]
+    return out
 
 
 def angular_speed(rpm: float | None, froude: float | None, radius: float, gravity: np.ndarray) -> float:

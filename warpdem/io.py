@@ -2,7 +2,7 @@
 run killed at any moment leaves either the previous complete file or the new one, never half.
 
     energy.csv     one row per output interval (ENERGY_COLUMNS; SI units)
-    state.npz      time and the particle arrays (STATE_ARRAYS; SI units)
+    state.npz      time, the particle arrays and the contacts' springs (STATE_ARRAYS; SI units)
     summary.json   what ran, where and how fast
 """
 
@@ -31,7 +31,12 @@ ENERGY_COLUMNS = (
     "wall_contacts",
 )
 """Columns of energy.csv; staged runs add ``stage`` (the stage's name) last."""
-STATE_ARRAYS = ("time", "position", "velocity", "angular_velocity", "orientation", "radius", "id", "material")
+STATE_ARRAYS = ("time", "position", "velocity", "angular_velocity", "orientation", "radius", "id", "material",
+                "material_names", "species", "contact_pairs", "contact_springs")
+"""state.npz's arrays (the last four: the scene's material names, which ``material`` indexes; a
+drum run's species index per grain; the touching contacts (K, 2: a stable id and its partner's
+or a wall's key) and their tangential springs (K, 3, m); ``simulation.initial_state`` reads them
+all back)."""
 
 
 _UMASK = os.umask(0)

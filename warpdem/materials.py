@@ -16,7 +16,9 @@ poisson_ratio                 -            in (-1, 0.5)
 tangential_stiffness          N/m          k_t directly (not with youngs_modulus)
 restitution                   -            in (0, 1] ...
 normal_damping                1/s          ... or gamma_n directly
-tangential_damping            1/s          gamma_t (default 0)
+tangential_damping            1/s          gamma_t (default 0) ...
+tangential_damping_ratio      -            ... or gamma_t = this times the pair's gamma_n
+                                           (LAMMPS gran/hooke/history's default: 0.5)
 friction                      -            Coulomb mu >= 0
 clip_normal_force             -            true: no attractive normal force (default false)
 ============================  ===========  =============================================
@@ -38,7 +40,9 @@ Mixing rules for a pair (a, b), each reducing to the material's own value when a
 * ``restitution``: e = sqrt(e_a e_b), turned into the damping ratio
   zeta = -ln e / sqrt(pi^2 + ln^2 e) so that each contact, whatever its effective mass, has
   restitution e. ``normal_damping``: arithmetic mean.
-* ``tangential_damping``: arithmetic mean. ``friction``: mu = sqrt(mu_a mu_b).
+* ``tangential_damping`` and ``tangential_damping_ratio``: arithmetic means (each 0 where a
+  material does not give it; gamma_t = their mean constant plus their mean ratio times gamma_n).
+  ``friction``: mu = sqrt(mu_a mu_b).
 * ``clip_normal_force``: clipped if either material clips.
 
 Two materials that give a quantity in different ways (a stiffness and a modulus, a restitution
@@ -47,7 +51,8 @@ needs a ``[[material_pairs]]`` entry for that quantity.
 
 Pair properties that ``[[material_pairs]]`` may set: ``normal_stiffness`` (N/m),
 ``tangential_stiffness`` (N/m), ``tangential_stiffness_ratio`` (-), ``restitution`` (-),
-``normal_damping`` (1/s), ``tangential_damping`` (1/s), ``friction`` (-), ``clip_normal_force``.
+``normal_damping`` (1/s), ``tangential_damping`` (1/s), ``tangential_damping_ratio`` (-),
+``friction`` (-), ``clip_normal_force``.
 """
 
 from __future__ import annotations
@@ -69,6 +74,7 @@ MATERIAL_KEYS = (
     "restitution",
     "normal_damping",
     "tangential_damping",
+    "tangential_damping_ratio",
     "friction",
     "clip_normal_force",
 )
@@ -79,6 +85,7 @@ PAIR_KEYS = (
     "restitution",
     "normal_damping",
     "tangential_damping",
+    "tangential_damping_ratio",
     "friction",
     "clip_normal_force",
 )
@@ -118,6 +125,7 @@ _VALUE_RULES = {
     "restitution": dict(low=0.0, high=1.0, low_open=True, allowed="in (0, 1]"),
     "normal_damping": dict(low=0.0, allowed=">= 0 1/s"),
     "tangential_damping": dict(low=0.0, allowed=">= 0 1/s"),
+    "tangential_damping_ratio": dict(low=0.0, allowed=">= 0 (gamma_t over the pair's gamma_n)"),
     "friction": dict(low=0.0, allowed=">= 0"),
 }
 
@@ -144,6 +152,7 @@ class Material:
     restitution: float | None = None
     normal_damping: float | None = None
     tangential_damping: float = 0.0
+    tangential_damping_ratio: float = 0.0
     clip_normal_force: bool = False
 
     @property
@@ -181,6 +190,7 @@ def make_material(name: str, **props) -> Material:
     _exactly_one(values, ("normal_stiffness", "youngs_modulus"))
     _exactly_one(values, ("restitution", "normal_damping"))
     _exactly_one(values, ("tangential_stiffness", "poisson_ratio"), required=False)
+    _exactly_one(values, ("tangential_damping", "tangential_damping_ratio"), required=False)
     if "youngs_modulus" in values and "poisson_ratio" not in values:
         raise SceneError("youngs_modulus needs poisson_ratio too (for E* and the tangential stiffness)", key="poisson_ratio")
     return Material(name=name, **values)
@@ -197,6 +207,7 @@ class PairProperties:
     normal_damping: float = 0.0
     normal_damping_ratio: float = 0.0
     tangential_damping: float = 0.0
+    tangential_damping_ratio: float = 0.0
     friction: float = 0.0
     clip_normal_force: bool = False
 
@@ -211,6 +222,11 @@ class PairProperties:
         """gamma_n (1/s) of a contact with this effective radius (m) and mass (kg)."""
         k = self.normal_stiffness_at(effective_radius)
         return self.normal_damping + 2.0 * self.normal_damping_ratio * math.sqrt(k / effective_mass)
+
+    def tangential_damping_at(self, effective_radius: float, effective_mass: float) -> float:
+        """gamma_t (1/s) of a contact with this effective radius (m) and mass (kg)."""
+        return self.tangential_damping + self.tangential_damping_ratio * self.normal_damping_at(effective_radius,
+                                                                                               effective_mass)
 
 
 def _mismatch(a: Material, b: Material, what: str, key: str) -> SceneError:
@@ -257,6 +273,11 @@ def _mix_normal_damping(a: Material, b: Material) -> dict:
     raise _mismatch(a, b, "normal damping", "restitution (or normal_damping)")
 
 
+def _mix_tangential_damping(a: Material, b: Material) -> dict:
+    return dict(tangential_damping=0.5 * (a.tangential_damping + b.tangential_damping),
+                tangential_damping_ratio=0.5 * (a.tangential_damping_ratio + b.tangential_damping_ratio))
+
+
 # Override keys that replace a whole family's mixing rule (the family needs no common rule then).
 _FAMILY_OF_KEY = {
     "normal_stiffness": "normal_stiffness",
@@ -264,11 +285,14 @@ _FAMILY_OF_KEY = {
     "tangential_stiffness_ratio": "tangential_stiffness",
     "restitution": "normal_damping",
     "normal_damping": "normal_damping",
+    "tangential_damping": "tangential_damping",
+    "tangential_damping_ratio": "tangential_damping",
 }
 _FAMILY_RULES = {
     "normal_stiffness": _mix_normal_stiffness,
     "tangential_stiffness": _mix_tangential_stiffness,
     "normal_damping": _mix_normal_damping,
+    "tangential_damping": _mix_tangential_damping,
 }
 
 
@@ -287,7 +311,6 @@ def mix(a: Material, b: Material, overrides: dict | None = None) -> PairProperti
         if family not in overridden:
             values.update(rule(a, b))
     values.update(
-        tangential_damping=0.5 * (a.tangential_damping + b.tangential_damping),
         friction=math.sqrt(a.friction * b.friction),
         clip_normal_force=a.clip_normal_force or b.clip_normal_force,
     )
@@ -304,7 +327,8 @@ def validate_pair_overrides(overrides: dict) -> dict:
 
         raise SceneError(unknown_key_message(unknown[0], PAIR_KEYS), key=unknown[0])
     values = {k: _check_value(k, v) for k, v in overrides.items()}
-    for pair in (("restitution", "normal_damping"), ("tangential_stiffness", "tangential_stiffness_ratio")):
+    for pair in (("restitution", "normal_damping"), ("tangential_stiffness", "tangential_stiffness_ratio"),
+                 ("tangential_damping", "tangential_damping_ratio")):
         _exactly_one(values, pair, required=False)
     return values
 

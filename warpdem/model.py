@@ -21,9 +21,10 @@ DEFAULT_MAX_INITIAL_OVERLAP = 0.05
 """Initial overlaps up to this fraction of the smaller radius are accepted by default
 (``simulation.max_initial_overlap``): touching placements, a settled bed taken from an earlier
 run's state (its grains overlap by their weight)."""
-INITIAL_OVERLAP_ROUNDING = 1e-9
-"""Initial overlaps up to this fraction of the smaller radius are always accepted (a touching
-placement's float64 rounding), whatever the limit."""
+INITIAL_OVERLAP_ROUNDING = 2.0**-21
+"""Initial overlaps up to this fraction of the smaller radius (4.8e-7) are a touching placement,
+not counted and always accepted: radii are rounded to float32 (2^-24 of each, up or down), the
+positions were given in float64."""
 
 _WALL_KIND_CODES = {"plane": WALL_PLANE, "cylinder": WALL_CYLINDER, "spheres": WALL_SPHERES}
 
@@ -206,9 +207,25 @@ class Model:
             self.material_mass = wp.array([(4.0 / 3.0) * math.pi * m.density for m in materials], dtype=float)
             self.pair_parameters = wp.array([_device_pair(p) for p in self.pair_table], dtype=PairParameters)
             self._build_walls(builder.walls)
+        self.initial_contacts = self._checked_contacts(builder.initial_contacts)
+        """Tangential springs the first contacts start with (``SceneBuilder.set_initial_contacts``:
+        pairs by stable id or wall key, springs), or None."""
         self.initial_overlaps = self.check_initial_overlaps(max_initial_overlap) if check_overlaps else None
         """The overlaps the scene starts with (``InitialOverlaps``; None where the check was skipped)."""
         return self
+
+    def _checked_contacts(self, contacts):
+        if contacts is None:
+            return None
+        pairs, springs = contacts
+        n, keys = self.particle_count, self.wall_count + self.wall_sphere_count
+        bad = (pairs[:, 0] < 0) | (pairs[:, 0] >= n) | (pairs[:, 1] >= n) | (pairs[:, 1] < -keys) | (
+            pairs[:, 0] == pairs[:, 1])
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise SceneError(f"initial contact {pairs[k].tolist()} names no particle or wall of this scene ({n} "
+                             f"particles, {keys} wall keys)", key="initial_contacts")
+        return pairs, springs
 
     def _set_periodic(self, periodic, host) -> None:
         self.periodic_length = 0.0
@@ -315,7 +332,7 @@ class Model:
         position, radius = host["position"], host["radius"]
         n = self.particle_count
         label = self.builder.particle_label
-        found = _OverlapTally(max(float(max_fraction), INITIAL_OVERLAP_ROUNDING))
+        found = _OverlapTally(float(max_fraction))
         with wp.ScopedDevice(self.device):
             exact = wp.array(position, dtype=wp.vec3d)
             exact_radius = wp.array(radius, dtype=wp.float64)
@@ -328,7 +345,8 @@ class Model:
             def largest(grid_id, others, other_radii, points, points_exact, radii, query_radius, same_set):
                 outputs = [wp.zeros(len(radii), dtype=dtype) for dtype in (wp.int32, wp.float64, wp.int32)]
                 wp.launch(largest_initial_overlap, len(radii),
-                          inputs=[grid_id, others, other_radii, points, points_exact, radii, query_radius, same_set],
+                          inputs=[grid_id, others, other_radii, points, points_exact, radii, query_radius, same_set,
+                                  wp.float64(INITIAL_OVERLAP_ROUNDING)],
                           outputs=outputs)
                 return [a.numpy() for a in outputs]
 
@@ -359,7 +377,7 @@ class Model:
                               lambda j, wall=wall: f"{wall.label}, sphere {j}")
                 else:
                     depth = _analytic_wall_overlap(wall, position, radius)
-                    touching = depth > 0.0
+                    touching = depth > INITIAL_OVERLAP_ROUNDING * radius
                     found.add(np.arange(n), np.where(touching, 0, -1), np.where(touching, depth, 0.0),
                               touching.astype(np.int32), radius, np.full(1, np.inf), label,
                               lambda j, wall=wall: wall.label)
@@ -458,6 +476,7 @@ def _device_pair(p: PairProperties) -> PairParameters:
     d.normal_damping = p.normal_damping
     d.normal_damping_ratio = p.normal_damping_ratio
     d.tangential_damping = p.tangential_damping
+    d.tangential_damping_ratio = p.tangential_damping_ratio
     d.friction = p.friction
     d.clip_normal_force = 1 if p.clip_normal_force else 0
     return d

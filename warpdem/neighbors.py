@@ -390,6 +390,43 @@ class NeighborList:
                     pair_displacement=self.pair_displacement, pair_touching=self.pair_touching,
                     wall_displacement=self.wall_displacement, wall_touching=self.wall_touching)
 
+    def seed_history(self, pairs: np.ndarray, springs: np.ndarray) -> None:
+        """Start the contacts' history from ``pairs`` (K, 2: a particle's stable id and its
+        partner's, or a wall's key < 0) with springs (K, 3, m) seen from the first: pairs and
+        wall-sphere contacts go into the stash, kept for the next build (which takes the history
+        from it, as after an overflow), the analytic walls' into their rows."""
+        m, n = self.model, self.model.particle_count
+        index_of = np.empty(n, dtype=np.int64)
+        index_of[m.particle_order] = np.arange(n)
+        first, second = index_of[pairs[:, 0]], pairs[:, 1]
+        analytic = (second < 0) & (second >= -m.wall_count)
+        if analytic.any():
+            rows = self.wall_history_row.numpy()[-second[analytic] - 1]
+            xi, touching = self.wall_displacement.numpy(), self.wall_touching.numpy()
+            xi[rows, first[analytic]] = springs[analytic]
+            touching[rows, first[analytic]] = 1
+            self.wall_displacement.assign(xi)
+            self.wall_touching.assign(touching)
+        listed = ~analytic
+        first, second, springs = first[listed], second[listed], springs[listed]
+        partner = np.where(second >= 0, index_of[np.maximum(second, 0)], second)
+        swap = (second >= 0) & (partner < first)  # each pair in the row of its lower index, seen from it
+        owner, key = np.where(swap, partner, first), np.where(swap, first, partner)
+        springs = np.where(swap[:, None], -springs, springs)
+        order = np.lexsort((key, owner))
+        owner, key, springs = owner[order], key[order], springs[order]
+        count = np.bincount(owner, minlength=n)
+        if len(key) > self.stash_capacity:
+            self._allocate_stash(_grown(len(key), self.stash_capacity))
+        self.stash_count.assign(count.astype(np.int32))
+        self.stash_first.assign((np.cumsum(count) - count).astype(np.int32))
+        stash_key, stash_xi = np.zeros(self.stash_capacity, np.int32), np.zeros((self.stash_capacity, 3), np.float32)
+        stash_key[: len(key)], stash_xi[: len(key)] = key, springs
+        self.stash_key.assign(stash_key)
+        self.stash_displacement.assign(stash_xi)
+        self.stash_kept.fill_(1)
+        self.request_rebuild()
+
     def restore(self, saved: dict[str, np.ndarray]) -> None:
         """Put a checkpoint's list and history back; the next update rebuilds around the restored
         positions and takes the history over."""

@@ -13,6 +13,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import warp as wp
 
 from . import __version__
@@ -71,6 +72,21 @@ def simulation_for(scene: Scene, model) -> Simulation:
                       sort_curve=settings.sort_curve)
 
 
+def state_file_arrays(sim: Simulation, state: dict, species=None) -> dict:
+    """What state.npz holds: the particles' state (``Simulation.particle_state``), the materials'
+    names, the drum species if any, the touching contacts and their springs."""
+    pairs, springs = sim.contact_springs()
+    extra = dict(material_names=np.array(sim.model.material_names), contact_pairs=pairs, contact_springs=springs)
+    if species is not None:
+        extra["species"] = np.asarray(species, dtype=np.int32)
+    return dict(state, **extra)
+
+
+def model_for(scene: Scene, device):
+    """The scene finalized onto ``device`` with its ``[simulation]`` checks (initial overlaps)."""
+    return scene.builder.finalize(device, max_initial_overlap=scene.settings.max_initial_overlap)
+
+
 def run_summary(scene: Scene, sim: Simulation, warp_device, wall_seconds: float) -> dict:
     """What summary.json says of every run: versions, sizes, the time step and why, device, speed."""
     model = sim.model
@@ -87,7 +103,19 @@ def run_summary(scene: Scene, sim: Simulation, warp_device, wall_seconds: float)
         list_growths=[dict(step=s, array=a, old=o, new=n) for s, a, o, n in sim.capacity_growths],
         neighbor_list_builds=int(sim.neighbors.builds.numpy()[0]),
         sort_interval=sim.sort_interval, sort_curve=sim.sorter.curve, reorders=sim.sorter.reorders,
+        time_step_warning=sim.time_step.warning or None,
+        initial_overlaps=model.initial_overlaps.summary() if model.initial_overlaps is not None else None,
     )
+
+
+def start_lines(sim: Simulation) -> list[str]:
+    """What a run says of its start beyond its sizes: the initial overlaps, a time-step warning."""
+    lines = []
+    if sim.model.initial_overlaps is not None:
+        lines.append(sim.model.initial_overlaps.line())
+    if sim.time_step.warning:
+        lines.append(f"warning: {sim.time_step.warning}")
+    return lines
 
 
 def run_scene(scene: Scene, out_dir, device: str | None = None, progress: bool = True, log=None) -> RunResult:
@@ -98,15 +126,17 @@ def run_scene(scene: Scene, out_dir, device: str | None = None, progress: bool =
     out_dir.mkdir(parents=True, exist_ok=True)
     chosen = device or settings.device
     warp_device = resolve_device(chosen)
-    log(f"warpdem {__version__}: device {describe_device(warp_device)}{device_choice_note(chosen, warp_device)}")
-    model = scene.builder.finalize(warp_device)
+    model = model_for(scene, warp_device)  # (bad input is refused before anything is said)
     sim = simulation_for(scene, model)
+    log(f"warpdem {__version__}: device {describe_device(warp_device)}{device_choice_note(chosen, warp_device)}")
     dt = sim.dt
     total_steps = max(1, math.ceil(settings.duration / dt - 1e-9))
     frame_steps = max(1, int(round(settings.output_interval / dt)))
     log(f"{model.particle_count} particles, {model.wall_count} walls; {settings.integrator}, dt = {dt:.4g} s "
         f"({sim.steps_per_contact:.1f} steps per contact, limited by {sim.time_step.limited_by}); "
         f"{total_steps} steps, a row every {frame_steps}")
+    for line in start_lines(sim):
+        log(line)
     rows = [sim.measure().row()]
     energy_path = out_dir / "energy.csv"
     write_energy_csv(energy_path, rows)
@@ -132,7 +162,7 @@ def run_scene(scene: Scene, out_dir, device: str | None = None, progress: bool =
     wall_seconds = time.perf_counter() - wall_start
     bar.done()
     write_energy_csv(energy_path, rows)
-    write_state_npz(out_dir / "state.npz", sim.particle_state())
+    write_state_npz(out_dir / "state.npz", state_file_arrays(sim, sim.particle_state()))
     summary = dict(run_summary(scene, sim, warp_device, wall_seconds),
                    final_kinetic_total=rows[-1]["kinetic_total"], final_contacts=rows[-1]["contacts"])
     write_json(out_dir / "summary.json", summary)

@@ -5,12 +5,13 @@ A scene file has these tables (units SI; see README "Scene-file reference"):
     [simulation]        device, integrator, dt, min_steps_per_contact, gravity, duration,
                         output_interval, seed, neighbor_skin, neighbor_capacity,
                         max_neighbors, fps, checkpoint_interval, usd, track_orientation,
-                        sort_interval, sort_curve
+                        sort_interval, sort_curve, max_initial_overlap, initial_state
     [materials.NAME]    density, normal_stiffness | youngs_modulus, tangential_stiffness |
                         poisson_ratio, restitution | normal_damping, tangential_damping,
                         friction, clip_normal_force
     [[material_pairs]]  materials = ["a", "b"], then any pair property to override
-    [[particles]]       material, radius, position, velocity, angular_velocity
+    [[particles]]       material, radius, position, velocity, angular_velocity; or file
+                        (a CSV of grains, ``warpdem.particle_files``) with material
     [[lattices]]        material, radius, origin, counts, spacing, velocity, random_speed
     [[walls]]           type = "plane" | "cylinder" | "spheres", material, velocity,
                         angular_velocity, rotation_center, label, and per type:
@@ -37,6 +38,8 @@ from .errors import SceneError
 from .integrators import INTEGRATORS
 from .materials import MATERIAL_KEYS, PAIR_KEYS
 from .reorder import SORT_CURVES
+from .model import DEFAULT_MAX_INITIAL_OVERLAP
+from .particle_files import read_particle_csv, read_state
 from .timestep import DEFAULT_STEPS_PER_CONTACT
 
 if sys.version_info >= (3, 11):
@@ -47,7 +50,7 @@ else:  # pragma: no cover - Python 3.10
 TOP_LEVEL_KEYS = ("simulation", "materials", "material_pairs", "particles", "lattices", "walls", "drum", "stages")
 SIMULATION_KEYS = ("device", "integrator", "dt", "min_steps_per_contact", "gravity", "duration", "output_interval",
                    "seed", "neighbor_capacity", "max_neighbors", "neighbor_skin", "fps", "checkpoint_interval", "usd",
-                   "track_orientation", "sort_interval", "sort_curve")
+                   "track_orientation", "sort_interval", "sort_curve", "max_initial_overlap", "initial_state")
 DRUM_KEYS = ("radius", "length", "center", "axis", "rpm", "froude", "material", "wall", "wall_sphere_radius", "ends",
              "end_caps_rotate", "fill_fraction", "packing_fraction", "fraction_basis", "initial_speed", "species")
 SPECIES_KEYS = ("name", "diameter", "fraction", "material", "color")
@@ -56,7 +59,8 @@ STAGE_KEYS = {
                "min_duration"),
     "rotate": ("type", "name", "revolutions", "duration"),
 }
-PARTICLE_KEYS = ("material", "radius", "position", "velocity", "angular_velocity", "label")
+PARTICLE_KEYS = ("material", "radius", "position", "velocity", "angular_velocity", "label", "file")
+PARTICLE_FILE_KEYS = ("file", "material", "velocity", "angular_velocity", "label")
 LATTICE_KEYS = ("material", "radius", "origin", "counts", "spacing", "velocity", "random_speed", "label")
 WALL_COMMON_KEYS = ("type", "material", "velocity", "angular_velocity", "rotation_center", "label")
 WALL_KEYS = {
@@ -99,6 +103,10 @@ class RunSettings:
     from 4096 particles; ``Simulation(sort_interval=)``)."""
     sort_curve: str = "rows"
     """The order of the cells a reorder puts the particles in: "rows" or "morton"."""
+    max_initial_overlap: float = DEFAULT_MAX_INITIAL_OVERLAP
+    """Initial overlaps accepted, as a fraction of the smaller radius (deeper ones are refused)."""
+    initial_state: str | None = None
+    """A state.npz of an earlier run whose grains (and contact springs) the scene starts from."""
 
 
 @dataclass
@@ -247,13 +255,20 @@ def scene_from_table(table: dict, base_dir: Path | None = None, path: Path | Non
         except SceneError as error:
             raise error.located(key=where) from None
     rng = np.random.default_rng(settings.seed)
+    bed = None
+    if settings.initial_state is not None:
+        given = [k for k in ("particles", "lattices") if table.get(k)]
+        if given:
+            raise SceneError(f"a scene with simulation.initial_state takes its grains from that file: remove "
+                             f"[[{given[0]}]]", key=given[0])
+        bed = _add_initial_state(builder, base_dir / settings.initial_state)
     for index, entry in enumerate(_array_of_tables(table, "particles")):
-        _add_particle(builder, entry, f"particles[{index}]")
+        _add_particle(builder, entry, f"particles[{index}]", base_dir)
     for index, entry in enumerate(_array_of_tables(table, "lattices")):
         _add_lattice(builder, entry, f"lattices[{index}]", rng)
     for index, entry in enumerate(_array_of_tables(table, "walls")):
         _add_wall(builder, entry, f"walls[{index}]", base_dir)
-    drum = _add_drum(builder, table["drum"], settings) if "drum" in table else None
+    drum = _add_drum(builder, table["drum"], settings, bed) if "drum" in table else None
     stages = [_stage(entry, f"stages[{k}]", drum) for k, entry in enumerate(_array_of_tables(table, "stages"))]
     if "drum" in table and not stages:
         raise SceneError("a [drum] scene needs [[stages]] (e.g. a settle stage, then a rotate stage)", key="stages")
@@ -262,9 +277,11 @@ def scene_from_table(table: dict, base_dir: Path | None = None, path: Path | Non
     return Scene(builder=builder, settings=settings, path=path, table=table, drum=drum, stages=stages)
 
 
-def _add_drum(builder: SceneBuilder, table: dict, settings: RunSettings):
+def _add_drum(builder: SceneBuilder, table: dict, settings: RunSettings, bed=None):
+    """The [drum]; with ``bed`` (grains from simulation.initial_state: their species from the
+    file, else from their material and diameter) its walls around those grains."""
     from .drum import END_KINDS, FRACTION_BASES, WALL_KINDS, DEFAULT_COLORS, DrumSpec, Species, angular_speed, \
-        build_drum, parse_color
+        bed_species, build_drum, parse_color
 
     where = "drum"
     schema.check_keys(table, DRUM_KEYS, required=("radius", "length", "material", "fill_fraction", "species"),
@@ -312,7 +329,10 @@ def _add_drum(builder: SceneBuilder, table: dict, settings: RunSettings):
         initial_speed=schema.non_negative(table.get("initial_speed", 0.05), "drum.initial_speed", "m/s"),
         seed=settings.seed,
     )
-    return build_drum(builder, spec)
+    species = None
+    if bed is not None:
+        species = bed_species(spec, bed.radius, bed.material, bed.species)
+    return build_drum(builder, spec, bed=species)
 
 
 def _stage(entry: dict, where: str, drum) -> Stage:
@@ -412,6 +432,12 @@ def _settings(sim: dict, staged: bool = False) -> RunSettings:
         s.sort_curve = schema.string(sim["sort_curve"], key + "sort_curve", SORT_CURVES)
     if "max_neighbors" in sim:
         s.max_neighbors = schema.positive(sim["max_neighbors"], key + "max_neighbors", "list entries per particle")
+    if "max_initial_overlap" in sim:
+        s.max_initial_overlap = schema.number(sim["max_initial_overlap"], key + "max_initial_overlap", low=0.0,
+                                              high=1.0, high_open=True,
+                                              allowed="a fraction of the smaller radius in [0, 1)")
+    if "initial_state" in sim:
+        s.initial_state = schema.string(sim["initial_state"], key + "initial_state")
     if "neighbor_skin" in sim and sim["neighbor_skin"] != "auto":
         s.neighbor_skin = schema.number(sim["neighbor_skin"], key + "neighbor_skin", low=0.0,
                                         allowed='"auto" or a distance >= 0 m')
@@ -425,11 +451,57 @@ def _located(where: str, call):
         raise error.located(key=where) from None
 
 
-def _add_particle(builder: SceneBuilder, entry: dict, where: str) -> None:
+def _add_particle(builder: SceneBuilder, entry: dict, where: str, base_dir: Path) -> None:
+    if isinstance(entry, dict) and "file" in entry:
+        schema.check_keys(entry, PARTICLE_FILE_KEYS, where=where)
+        name = schema.string(entry["file"], f"{where}.file")
+        grains = read_particle_csv(base_dir / name, f"{where}.file")
+        default = entry.get("material")
+        if default is not None:
+            builder._check_material(default, key=f"{where}.material")
+        for k, material in enumerate(grains.material):
+            if material is None and default is None:
+                raise SceneError(f"{name} has no material column: give material", key=f"{where}.material")
+            if material is not None:
+                builder._check_material(material, key=f"{where}.file (line {grains.extra['lines'][k]})")
+        materials = [m if m is not None else default for m in grains.material]
+        columns = grains.extra["columns"]
+        if "vx" not in columns:  # the entry's velocity for every grain of a file without one
+            grains.velocity[:] = schema.vec3(entry.get("velocity", (0.0, 0.0, 0.0)), f"{where}.velocity", "m/s")
+        if "wx" not in columns:
+            grains.angular_velocity[:] = schema.vec3(entry.get("angular_velocity", (0.0, 0.0, 0.0)),
+                                                     f"{where}.angular_velocity", "rad/s")
+        _add_grains(builder, grains, materials, entry.get("label", f"{where} ({name})"), where)
+        return
     schema.check_keys(entry, PARTICLE_KEYS, required=("material", "radius", "position"), where=where)
     _located(where, lambda: builder.add_particle(
         entry["material"], entry["radius"], entry["position"], velocity=entry.get("velocity", (0.0, 0.0, 0.0)),
         angular_velocity=entry.get("angular_velocity", (0.0, 0.0, 0.0)), label=entry.get("label", where)))
+
+
+def _add_grains(builder: SceneBuilder, grains, materials: list[str], label: str, where: str) -> None:
+    """Grains read from a file, in the file's order (runs of one material become one block each)."""
+    start = 0
+    while start < grains.count:
+        end = start + 1
+        while end < grains.count and materials[end] == materials[start]:
+            end += 1
+        part = slice(start, end)
+        _located(where, lambda: builder.add_particles(
+            materials[start], grains.radius[part], grains.position[part], velocities=grains.velocity[part],
+            angular_velocities=grains.angular_velocity[part], label=label,
+            orientations=None if grains.orientation is None else grains.orientation[part]))
+        start = end
+
+
+def _add_initial_state(builder: SceneBuilder, path: Path):
+    """The grains of an earlier run's state.npz (and their contact springs): returns them (for a drum's species)."""
+    key = "simulation.initial_state"
+    grains = read_state(path, key, list(builder.materials))
+    _add_grains(builder, grains, grains.material, f"grain of {path.name}", key)
+    if grains.contact_pairs is not None and len(grains.contact_pairs):
+        builder.set_initial_contacts(grains.contact_pairs, grains.contact_springs)
+    return grains
 
 
 def _add_lattice(builder: SceneBuilder, entry: dict, where: str, rng: np.random.Generator) -> None:

@@ -155,6 +155,8 @@ class Simulation:
         """Reorders the particles by cell (``sorter.reorders``: how many times so far)."""
         self._sorted_at = -1
         """Step count at the last reorder (-1: none yet)."""
+        if model.initial_contacts is not None:
+            self.neighbors.seed_history(*model.initial_contacts)
         self.integrator.start(self)
 
     # --- properties ----------------------------------------------------------------------------
@@ -173,6 +175,33 @@ class Simulation:
         index = int(np.flatnonzero(order == int(particle))[0])
         found = self.neighbors.contacts(index)
         return dict(sorted((int(order[key]) if key >= 0 else key, xi) for key, xi in found.items()))
+
+    def contact_springs(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every contact that touched at the last step: pairs (K, 2, int64) of a particle's stable
+        id and its partner's (a higher stable id, or a wall's key < 0) and their springs xi (K, 3,
+        m, float64) seen from the first (``state.npz``'s ``contact_pairs`` / ``contact_springs``;
+        ``SceneBuilder.set_initial_contacts`` takes them back)."""
+        lists, order = self.neighbors, self.model.particle_order.astype(np.int64)
+        owner, entries = lists._entries()
+        touching = lists.pair_touching.numpy()[entries].astype(bool)
+        owner, entries = owner[touching], entries[touching]
+        key = lists.pair_key.numpy()[entries].astype(np.int64)
+        xi = lists.pair_displacement.numpy()[entries].astype(np.float64)
+        first = order[owner]
+        second = np.where(key >= 0, order[np.maximum(key, 0)], key)
+        swap = (key >= 0) & (second < first)
+        pairs = [np.stack([np.where(swap, second, first), np.where(swap, first, second)], axis=1)]
+        springs = [np.where(swap[:, None], -xi, xi)]
+        rows = lists.wall_history_row.numpy()
+        wall_touching, wall_xi = lists.wall_touching.numpy(), lists.wall_displacement.numpy()
+        for w, row in enumerate(rows):
+            if row >= 0:
+                at = np.flatnonzero(wall_touching[row])
+                pairs.append(np.stack([order[at], np.full(len(at), -(1 + w))], axis=1))
+                springs.append(wall_xi[row, at].astype(np.float64))
+        pairs, springs = np.concatenate(pairs), np.concatenate(springs)
+        ranked = np.lexsort((pairs[:, 1], pairs[:, 0]))
+        return pairs[ranked], springs[ranked]
 
     def contact_counts(self) -> np.ndarray:
         """Contacts (with particles and walls) of each particle at the last step, int (N,), by stable id."""

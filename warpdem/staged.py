@@ -35,7 +35,7 @@ from .device import describe_device, device_choice_note, resolve_device
 from .errors import SceneError, SimulationError
 from .io import write_energy_csv, write_json, write_state_npz
 from .plots import bed_snapshot, energy_plot
-from .run import Progress, RunResult, run_summary, simulation_for
+from .run import Progress, RunResult, model_for, run_summary, simulation_for, start_lines, state_file_arrays
 from .simulation import Simulation
 
 ESCAPE_TOLERANCE = 1e-6
@@ -52,7 +52,7 @@ class RunInterrupted(Exception):
 
 def _build(scene, device):
     warp_device = resolve_device(device or scene.settings.device)
-    return warp_device, simulation_for(scene, scene.builder.finalize(warp_device))
+    return warp_device, simulation_for(scene, model_for(scene, warp_device))
 
 
 def run_staged(scene, out_dir, device: str | None = None, progress: bool = True, log=None,
@@ -201,6 +201,8 @@ class StagedRun:
                      f"particles, {sim.model.wall_sphere_count} wall spheres; {scene.settings.integrator}, dt = "
                      f"{sim.dt:.4g} s ({sim.steps_per_contact:.1f} steps per contact); stages: "
                      + ", ".join(s.name for s in stages))
+            for line in start_lines(sim):
+                self.log(line)
             first = sim.measure().row()
             first["stage"] = stages[0].name
             self.rows.append(first)
@@ -284,10 +286,10 @@ class StagedRun:
         wall_seconds = self.wall_seconds_before + time.perf_counter() - self.wall_start
         write_energy_csv(out / "energy.csv", self.rows)
         state = sim.particle_state()  # one host copy for state.npz, the snapshot and the USD
-        write_state_npz(out / "state.npz", state)
+        drum = scene.drum
+        write_state_npz(out / "state.npz", state_file_arrays(sim, state, drum.species_index if drum else None))
         title = Path(scene.path).stem if scene.path else "run"
         energy_plot(out / "energy.png", self.rows, title=f"{title}: total kinetic energy")
-        drum = scene.drum
         if drum is not None:
             spec = drum.spec
             from .drum import drum_frame

@@ -52,14 +52,14 @@ class State:
         init = model.initial
         order = model.particle_order  # the device's order (a model reordered by an earlier Simulation)
         if not np.array_equal(order, model.particle_id):  # (else no copies: 4.8 GB each at 2e8 grains)
-            init = {key: init[key][order] for key in ("position", "velocity", "angular_velocity")}
+            init = {key: init[key][order] for key in ("position", "velocity", "angular_velocity", "orientation")}
         self.particle_count = n
         self.derivative_rows = derivative_rows
         with wp.ScopedDevice(model.device):
             self.position = wp.array(init["position"], dtype=wp.vec3d)
             self.velocity = wp.array(init["velocity"], dtype=wp.vec3d)
             self.angular_velocity = wp.array(init["angular_velocity"], dtype=wp.vec3d)
-            self.orientation = wp.array(np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)), dtype=wp.quat)
+            self.orientation = wp.array(init["orientation"], dtype=wp.quat)
             self.translational_derivatives = wp.zeros((derivative_rows, n), dtype=wp.vec3)
             self.rotational_derivatives = wp.zeros((derivative_rows, n), dtype=wp.vec3)
             self.time = wp.zeros(1, dtype=wp.float64)

@@ -8,8 +8,10 @@ lasts (until the overlap returns to zero)
 ``dt = "auto"`` takes T_c / min_steps_per_contact for the shortest T_c of the scene, so that
 every contact is resolved in at least that many steps (default 20; the seed asks for >= 10).
 A dt leaving fewer than 10 steps per contact is refused. Both "auto" and a given dt are also
-checked against the integrator's linear stability on every contact's damping
-(``warpdem.stability``): "auto" shrinks to stay stable, a given dt that is unstable is refused.
+checked against the integrator's linear stability on every contact kind, its normal and its
+sticking tangential mode with their dashpots, alone and as a dense bed's collective modes
+(``warpdem.stability``): "auto" shrinks to stay stable in all of them; a given dt that a single
+contact cannot take is refused, one that only a dense bed cannot take is run with a warning.
 
 The shortest contact is found among the extreme particles of each material: k / m_eff grows
 as particles get lighter (for a constant stiffness, and for k = 2 E* R_eff, where
@@ -52,12 +54,6 @@ class ContactTime:
     tangential_damping: float = 0.0
     """gamma_t, 1/s."""
 
-    def modes(self) -> list[tuple[float, float]]:
-        """(Omega in rad/s, Gamma in 1/s) of the normal and the sticking tangential oscillation."""
-        out = [(math.sqrt(self.stiffness / self.effective_mass), self.normal_damping)]
-        if self.tangential_stiffness > 0.0:
-            out.append((math.sqrt(3.5 * self.tangential_stiffness / self.effective_mass), 3.5 * self.tangential_damping))
-        return out
 
 
 def contact_duration(stiffness: float, damping_rate: float, effective_mass: float) -> float | None:
@@ -111,7 +107,8 @@ def contact_kinds(model) -> list[ContactTime]:
                 f"and could not rebound: lower normal_damping below {critical:g} 1/s or give a restitution",
                 key="materials")
         kinds.append(ContactTime(t, description, k, effective_mass, gamma,
-                                 pair.tangential_stiffness_at(effective_radius), pair.tangential_damping))
+                                 pair.tangential_stiffness_at(effective_radius),
+                                 pair.tangential_damping_at(effective_radius, effective_mass)))
     return kinds
 
 
@@ -129,12 +126,15 @@ class TimeStep:
     contact: ContactTime
     """The shortest contact."""
     limited_by: str
-    """"contact time", or the contact whose damping the integrator's stability limits dt for."""
+    """"contact time", or the contact whose stability limits dt (``warpdem.stability``)."""
+    warning: str = ""
+    """For a given dt that a dense bed's collective modes cannot take (a single contact can): why
+    a settled bed would not settle at it, and the limit; "" otherwise."""
 
 
 def choose_time_step(dt, min_steps_per_contact, kinds: list[ContactTime], integrator: str = "gear5") -> TimeStep:
     """The time step from the scene's ``dt`` ("auto" or seconds) and ``min_steps_per_contact``."""
-    from .stability import STABILITY_MARGIN, is_stable, largest_stable_dt, packing_modes
+    from .stability import PACKING_FACTOR, STABILITY_MARGIN, is_stable, largest_stable_dt
 
     contact = min(kinds, key=lambda c: c.seconds)
     if isinstance(min_steps_per_contact, bool) or not isinstance(min_steps_per_contact, (int, float)) \
@@ -146,17 +146,12 @@ def choose_time_step(dt, min_steps_per_contact, kinds: list[ContactTime], integr
         chosen = contact.seconds / float(min_steps_per_contact)
         reason = "contact time"
         for kind in kinds:
-            for mode, (single_omega, single_gamma) in enumerate(kind.modes()):
-                # Collective modes of the normal springs and dashpots only: tangential springs in a
-                # packing are capped by friction, whose slips dissipate (gear5 beds with e = 0.9 at
-                # 20 steps per contact settle to 1e-7 of their peak energy).
-                candidates = packing_modes(single_omega, single_gamma) if mode == 0 else [(single_omega, single_gamma)]
-                for collective, (omega, gamma) in enumerate(candidates):
-                    stable = STABILITY_MARGIN * largest_stable_dt(integrator, omega, gamma, chosen / STABILITY_MARGIN,
-                                                                  collective=bool(collective))
-                    if stable < chosen:
-                        what = "the packing modes of" if collective else "the damping of"
-                        chosen, reason = stable, f"{integrator} stability with {what} {kind.description}"
+            # Every mode of the contact alone and of a dense bed's equivalent contact (mass m_eff / c):
+            # normal and tangential, with their dashpots; a margin below the largest stable step.
+            for packing, what in ((1.0, "the contact"), (PACKING_FACTOR, "a dense bed's collective modes with")):
+                stable = STABILITY_MARGIN * largest_stable_dt(integrator, kind, chosen / STABILITY_MARGIN, packing)
+                if stable < chosen:
+                    chosen, reason = stable, f"{integrator} stability of {what} {kind.description}"
         return TimeStep(chosen, contact, reason)
     if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) or dt <= 0:
         raise SceneError(f"{dt!r} is not allowed: must be \"auto\" or a time step > 0 s (at most {limit:.4g} s here)",
@@ -166,12 +161,18 @@ def choose_time_step(dt, min_steps_per_contact, kinds: list[ContactTime], integr
             f"dt = {dt:g} s leaves {contact.seconds / dt:.2f} steps per contact, fewer than {MIN_STEPS_PER_CONTACT}: "
             f"the limit is dt <= {limit:.4g} s (shortest contact T_c = {contact.seconds:.4g} s, {contact.description})",
             key="simulation.dt")
+    warning = ""
     for kind in kinds:
-        for omega, gamma in kind.modes():
-            if not is_stable(integrator, omega, gamma, dt):
-                stable = largest_stable_dt(integrator, omega, gamma, dt)
-                raise SceneError(
-                    f"dt = {dt:g} s is unstable for the {integrator} integrator with the damping of {kind.description} "
-                    f"(Gamma dt = {gamma * dt:.3f}, Omega dt = {omega * dt:.3f}): use dt <= {stable:.4g} s, or dt = \"auto\"",
-                    key="simulation.dt")
-    return TimeStep(float(dt), contact, "given")
+        if not is_stable(integrator, kind, dt):
+            stable = largest_stable_dt(integrator, kind, dt)
+            raise SceneError(
+                f"dt = {dt:g} s is unstable for the {integrator} integrator on the contact {kind.description} "
+                f"(its normal or sticking tangential mode, with their damping): use dt <= {stable:.4g} s, or "
+                f"dt = \"auto\"", key="simulation.dt")
+        if not warning and not is_stable(integrator, kind, dt, PACKING_FACTOR):
+            stable = largest_stable_dt(integrator, kind, dt, PACKING_FACTOR)
+            warning = (f"dt = {dt:g} s is unstable for a dense bed's collective modes with the {integrator} integrator "
+                       f"({kind.description}): a settled bed will not settle (it heats up); fine for impacts and "
+                       f"dilute flows. The limit is dt <= {stable:.4g} s (dt = \"auto\" takes "
+                       f"{STABILITY_MARGIN:g} of it)")
+    return TimeStep(float(dt), contact, "given", warning)
