@@ -7,7 +7,7 @@ Forces are evaluated at the current state (x, v, omega) at time t, then
 
 import warp as wp
 
-from .evaluation import moved_by
+from .evaluation import evaluate_at_state
 from .indexing import nonnegative
 from .mass import inverse_mass_and_inertia
 from .orientation import rotate_orientation
@@ -37,12 +37,8 @@ def euler_predict(
     i = nonnegative(wp.tid())
     if run_halted(status_in):
         return
-    x = position_in[i]
-    displacement_since_build_out[i] = displacement_since_build_out[i] + moved_by(position_out[i], x, periodic_axis,
-                                                                                 periodic_length)
-    position_out[i] = x
-    velocity_out[i] = wp.vec3(velocity_in[i])
-    angular_velocity_out[i] = wp.vec3(angular_velocity_in[i])
+    evaluate_at_state(i, position_in, velocity_in, angular_velocity_in, periodic_axis, periodic_length, position_out,
+                      velocity_out, angular_velocity_out, displacement_since_build_out)
 
 
 @wp.kernel

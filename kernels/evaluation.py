@@ -21,6 +21,29 @@ def moved_by(old: wp.vec3d, new: wp.vec3d, periodic_axis: wp.vec3d, periodic_len
     return wp.vec3(minimum_image(new - old, periodic_axis, periodic_length))
 
 
+@wp.func
+def evaluate_at_state(
+    i: int,
+    position_in: wp.array(dtype=wp.vec3d),
+    velocity_in: wp.array(dtype=wp.vec3d),
+    angular_velocity_in: wp.array(dtype=wp.vec3d),
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
+    position_out: wp.array(dtype=wp.vec3d),
+    velocity_out: wp.array(dtype=wp.vec3),
+    angular_velocity_out: wp.array(dtype=wp.vec3),
+    displacement_since_build_out: wp.array(dtype=wp.vec3),
+):
+    """Grain i's evaluation state set to its state (velocities rounded to float32), the
+    displacement since the build advanced by the move (``load_state``, Euler's predictor)."""
+    x = position_in[i]
+    displacement_since_build_out[i] = displacement_since_build_out[i] + moved_by(position_out[i], x, periodic_axis,
+                                                                                 periodic_length)
+    position_out[i] = x
+    velocity_out[i] = wp.vec3(velocity_in[i])
+    angular_velocity_out[i] = wp.vec3(angular_velocity_in[i])
+
+
 @wp.kernel
 def load_state(
     # inputs
@@ -38,10 +61,5 @@ def load_state(
 ):
     """The evaluation state set to the state itself (x m, v m/s, omega rad/s; velocities rounded
     to float32), its displacement since the build advanced by the move."""
-    i = nonnegative(wp.tid())
-    x = position_in[i]
-    displacement_since_build_out[i] = displacement_since_build_out[i] + moved_by(position_out[i], x, periodic_axis,
-                                                                                 periodic_length)
-    position_out[i] = x
-    velocity_out[i] = wp.vec3(velocity_in[i])
-    angular_velocity_out[i] = wp.vec3(angular_velocity_in[i])
+    evaluate_at_state(nonnegative(wp.tid()), position_in, velocity_in, angular_velocity_in, periodic_axis,
+                      periodic_length, position_out, velocity_out, angular_velocity_out, displacement_since_build_out)

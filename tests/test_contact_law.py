@@ -4,6 +4,7 @@ whose contact normal has turned by small and by large angles (the two paths of t
 rotation onto the tangent plane)."""
 
 import numpy as np
+import pytest
 import warp as wp
 
 from warpdem.kernels.contact_law import PairParameters, contact_spring_energy, spring_dashpot_contact
@@ -46,24 +47,31 @@ def reference_law(p, n, h, radius, mass, v, d, dt):
     if np.linalg.norm(xi) > 0.0:
         xi = xi * np.linalg.norm(d) / np.linalg.norm(xi)
     xi = xi + v_t * dt
-    f_t = -k_t * xi - p["tangential_damping"] * mass * v_t
+    gamma_t = p["tangential_damping"] + p["tangential_damping_ratio"] * gamma_n
+    f_t = -k_t * xi - gamma_t * mass * v_t
     limit = p["friction"] * abs(f_n_magnitude)
     trial = np.linalg.norm(f_t)
     sliding = trial > limit
     near_limit = abs(trial - limit) <= 1e-4 * max(limit, trial)
+    spring_scale = np.linalg.norm(xi)
     if sliding:
         f_t = f_t * limit / np.linalg.norm(f_t)
-        xi = (-p["tangential_damping"] * mass * v_t - f_t) / k_t
+        xi = (-gamma_t * mass * v_t - f_t) / k_t
+        # A difference of two forces over k_t: float32 rounds it relative to the larger of them.
+        spring_scale = max(np.linalg.norm(xi), (np.linalg.norm(gamma_t * mass * v_t) + np.linalg.norm(f_t)) / k_t)
     energy = 0.5 * k_n * h * h + 0.5 * k_t * xi @ xi
-    return f_n_magnitude * n, f_t, xi, energy, sliding, near_limit
+    return f_n_magnitude * n, f_t, xi, spring_scale, energy, sliding, near_limit
 
 
-def test_contact_law_matches_a_float64_reference():
+@pytest.mark.parametrize("tangential_damping_ratio", [0.0, 0.5])
+def test_contact_law_matches_a_float64_reference(tangential_damping_ratio):
+    """gamma_t is the sum of a fixed rate and a ratio of the pair's gamma_n: the ratio's case
+    has both parts non-zero, so that each is checked."""
     rng = np.random.default_rng(11)
     count = 4000
     p = dict(normal_stiffness=2.0e4, normal_stiffness_per_radius=3.0e6, tangential_stiffness=1.0e3,
              tangential_stiffness_ratio=2.0 / 7.0, normal_damping=5.0, normal_damping_ratio=0.2,
-             tangential_damping=30.0, friction=0.4)
+             tangential_damping=30.0, tangential_damping_ratio=tangential_damping_ratio, friction=0.4)
     params = PairParameters()
     for key, value in p.items():
         setattr(params, key, value)
@@ -97,7 +105,7 @@ def test_contact_law_matches_a_float64_reference():
     sliding_count = 0
     compared = 0
     for i in range(count):
-        f_n, f_t, xi, energy, sliding, near_limit = reference_law(p, n[i], overlap[i], radius[i], mass[i], v[i],
+        f_n, f_t, xi, spring_scale, energy, sliding, near_limit = reference_law(p, n[i], overlap[i], radius[i], mass[i], v[i],
                                                                   d[i], dt)
         sliding_count += sliding
         if near_limit:  # within 1e-4 of the Coulomb limit float32 may take the other branch
@@ -105,9 +113,10 @@ def test_contact_law_matches_a_float64_reference():
         compared += 1
         # float32 evaluation of a few dozen operations: a relative 1e-5 of each quantity's scale
         # (about 100 float32 roundings of 6e-8).
-        for name, want, have in (("normal force", f_n, got[0][i]), ("tangential force", f_t, got[1][i]),
-                                 ("spring", xi, got[2][i])):
-            scale = max(np.linalg.norm(want), 1e-30)
+        for name, want, have, scale in (("normal force", f_n, got[0][i], np.linalg.norm(f_n)),
+                                        ("tangential force", f_t, got[1][i], np.linalg.norm(f_t)),
+                                        ("spring", xi, got[2][i], spring_scale)):
+            scale = max(scale, 1e-30)
             assert np.linalg.norm(have - want) <= 1e-5 * scale, (name, i, want, have)
         assert abs(got[3][i] - energy) <= 1e-5 * max(energy, 1e-30), ("energy", i)
     assert compared > 0.99 * count

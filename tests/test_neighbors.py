@@ -258,3 +258,42 @@ def test_pair_kernels_with_and_without_the_wall_sphere_loop_give_the_same_bits()
     assert int(lean.neighbors.builds.numpy()[0]) > 1
     for name in ("position", "velocity", "angular_velocity"):
         assert np.array_equal(getattr(lean.state, name).numpy(), getattr(full.state, name).numpy()), name
+
+
+def test_a_bed_at_rest_rebuilds_its_lists_once_per_4096_checks():
+    """Nothing moves, so only the cap on checks between builds (MAX_CHECKS_BETWEEN_BUILDS)
+    rebuilds: it bounds the float32 rounding of the displacement sums (kernels/neighbor_list.py)."""
+    from warpdem.kernels.neighbor_list import MAX_CHECKS_BETWEEN_BUILDS
+
+    b = SceneBuilder(gravity=(0.0, 0.0, 0.0))
+    b.add_material("m", density=2500.0, normal_stiffness=1e4, restitution=0.6, friction=0.5)
+    b.add_particles("m", 0.002, [(0.0, 0.0, 0.0), (0.01, 0.0, 0.0)])
+    sim = Simulation(b.finalize("cpu"), integrator="verlet", dt=1e-5)  # one check per step
+    sim.step(1)
+    first = int(sim.neighbors.builds.numpy()[0])
+    checks = int(MAX_CHECKS_BETWEEN_BUILDS)
+    sim.step(2 * checks)
+    assert int(sim.neighbors.builds.numpy()[0]) - first == 2
+
+
+def test_the_displacement_since_the_build_sums_moves_below_float32_s_resolution_of_the_position():
+    """A grain 1e4 m from the origin moving 1e-8 m per step (float32 resolves 1e-3 m there):
+    the list's displacement since the build follows its float64 move."""
+    b = SceneBuilder(gravity=(0.0, 0.0, 0.0))
+    b.add_material("m", density=2500.0, normal_stiffness=1e4, restitution=0.6, friction=0.5)
+    velocity = np.array([1e-3, 2e-4, -5e-4])
+    b.add_particles("m", 0.002, [(1.0e4, 3.0e3, -2.0e3)], velocities=[velocity])
+    sim = Simulation(b.finalize("cpu"), integrator="verlet", dt=1e-5, neighbor_skin=4e-4)
+    sim.step(1)
+    builds = int(sim.neighbors.builds.numpy()[0])
+    start_position = sim.evaluation.position.numpy()[0].astype(np.float64)
+    start_moved = sim.evaluation.displacement_since_build.numpy()[0].astype(np.float64)
+    sim.step(3000)
+    assert int(sim.neighbors.builds.numpy()[0]) == builds  # 3e-5 m moved, under half the skin
+    moved = sim.evaluation.position.numpy()[0] - start_position
+    # float64 positions: each of the 3000 sums rounds by at most half of 1.8e-12 m (1e4 m's ulp).
+    assert np.abs(moved - 3000 * 1e-5 * velocity).max() < 3000 * 0.5 * 1.82e-12
+    # 3000 float32 sums of 1e-8 m steps into a sum below 4e-5 m: each rounds by at most 2^-24 of
+    # the sum (2.4e-12 m), 7e-9 m in all; 1e-3 of the move.
+    summed = sim.evaluation.displacement_since_build.numpy()[0] - start_moved
+    assert np.linalg.norm(summed - moved) < 1e-3 * np.linalg.norm(moved)

@@ -12,20 +12,21 @@ from warpdem.usd_export import write_trajectory
 RED, BLUE = (0.9, 0.1, 0.1), (0.1, 0.2, 0.9)
 
 
-def write(path, positions, radii, species, frames=1):
+def write(path, positions, radii, species, frames=1, origin=(0.0, 0.0, 0.0)):
     positions = np.asarray(positions, dtype=np.float32)
     n = len(radii)
     write_trajectory(path, frame_times=np.arange(frames) * 0.1, positions=np.repeat(positions[None], frames, axis=0),
                      orientations=np.tile([0.0, 0.0, 0.0, 1.0], (frames, n, 1)), radii=np.asarray(radii),
                      ids=range(n), species_index=species, species_names=["red", "blue"], species_colors=[RED, BLUE],
-                     fps=10.0, gravity=(0, 0, -9.81), parameters={"test": True})
+                     fps=10.0, gravity=(0, 0, -9.81), parameters={"test": True}, origin=origin)
     return path
 
 
-def picture(path, eye, width=201, height=201):
+def picture(path, eye, width=201, height=201, target=(0.0, 0.0, 0.0)):
     trajectory = Trajectory(path)
     frame, _ = make_frame(trajectory, 0, "species")
-    camera = frame_camera(np.asarray(eye, dtype=float), np.zeros(3), 1.0, trajectory.axis, trajectory.up, width, height)
+    camera = frame_camera(np.asarray(eye, dtype=float), np.asarray(target, dtype=float), 1.0, trajectory.axis,
+                          trajectory.up, width, height)
     return render_frame(frame, camera, width, height, "cpu", shadows=False)
 
 
@@ -103,3 +104,20 @@ def test_bad_input_gives_a_clear_error(case, tmp_path, capsys):
     expected = {"missing": "no such USD file", "garbage": "not a USD file", "no grains": "/World/Grains",
                 "bad frames": "--frames", "bad camera": "--camera"}[case]
     assert expected in message, message
+
+
+def test_a_scene_far_from_the_origin_renders_as_it_does_at_the_origin(tmp_path):
+    """The two spheres of the occlusion test 1e4 m from the origin on every axis (a kiln's far
+    end), camera with them: the trajectory's double origin and the camera-relative ray casts keep
+    the picture; float32 world coordinates there (1e-3 m apart) would not."""
+    far = np.array([1.0e4, -1.0e4, 1.0e4])
+    near_path = write(tmp_path / "near.usda", [[0.0, 0.03, 0.0], [0.0, -0.03, 0.0]], [0.008, 0.02], [0, 1])
+    far_path = write(tmp_path / "far.usda", [[0.0, 0.03, 0.0], [0.0, -0.03, 0.0]], [0.008, 0.02], [0, 1], origin=far)
+    near_pixels, near_index = picture(near_path, [0.0, 0.15, 0.0])
+    far_pixels, far_index = picture(far_path, far + [0.0, 0.15, 0.0], target=far)
+    assert (near_index >= 0).sum() > 1000
+    # A pixel's ray may graze a silhouette differently by the camera's float64 rounding at 1e4 m
+    # (1e-12 m against pixels of 1e-3 m): at most a few edge pixels.
+    assert (near_index != far_index).sum() <= 5
+    same = near_index == far_index
+    assert np.abs(near_pixels[same] - far_pixels[same]).max() < 1e-3

@@ -18,7 +18,11 @@ SCENES = sorted((Path(__file__).resolve().parents[1] / "scenes").glob("*.toml"))
 QUICK_STAGES = ["--set", "stages.0.relative_kinetic_energy_below=0.5", "--set", "stages.0.min_duration=0.02",
                 "--set", "stages.1.revolutions=0.02"]
 SHORTER = {"box_fill": ["--set", "simulation.duration=0.05"], "rotating_drum": QUICK_STAGES,
-           "bidisperse_drum": QUICK_STAGES}
+           "bidisperse_drum": QUICK_STAGES,
+           # a slice two grains long (1,796 grains) at 68 steps per contact, settled past the first impact (0.1 s)
+           "lammps_drum": ["--set", "drum.length=0.0084", "--set", "stages.0.relative_kinetic_energy_below=0.5",
+                           "--set", "stages.0.min_duration=0.1", "--set", "stages.0.max_duration=0.15",
+                           "--set", "stages.1.revolutions=0.002"]}
 
 
 @pytest.mark.parametrize("scene", SCENES, ids=[s.stem for s in SCENES])

@@ -1,8 +1,6 @@
 """The stable time step: warpdem.stability's linear maps against the kernels, and dt = "auto" on a
 settled dense bed over the damping, restitution and stiffness ratios a user may give."""
 
-import math
-
 import numpy as np
 import pytest
 
@@ -113,3 +111,44 @@ def test_gear5_at_the_auto_step_keeps_a_settled_bed_at_rest(settled_box, restitu
         sim.step(max(1, int(0.01 / sim.dt)))
         energies.append(sim.measure().kinetic_total)
     assert energies[-1] < 1e-2 * max(energies), (sim.steps_per_contact, energies)
+
+
+@pytest.mark.parametrize("integrator", ["gear5", "verlet", "euler"])
+@pytest.mark.parametrize("partner", ["wall", "sphere"])
+def test_the_bed_map_of_one_contact_is_the_single_contact_map(integrator, partner):
+    """bed_stability's step map of a network of one contact (a grain on a wall, or two equal
+    grains touching) has the single contact's spectral radius and largest stable dt: the two
+    modules build their maps independently (state vectors of grains, against one of the
+    relative motion in arc length)."""
+    from types import SimpleNamespace
+
+    from warpdem.bed_stability import BedNetwork
+
+    radius, mass, k_n = 0.002, 8.4e-5, 1000.0
+    k_t, gamma_n, gamma_t = 0.5 * k_n, 120.0, 60.0  # gamma: 1/s, of the contact's m_eff
+    grains = 1 if partner == "wall" else 2
+    m_eff = mass if partner == "wall" else 0.5 * mass
+    network = BedNetwork(
+        i=np.array([0]), j=np.array([-1 if partner == "wall" else 1]), normal=np.array([[0.0, 0.6, 0.8]]),
+        arm_i=np.array([radius]), arm_j=np.array([0.0 if partner == "wall" else radius]),
+        k_n=np.array([k_n]), k_t=np.array([k_t]), c_n=np.array([gamma_n * m_eff]), c_t=np.array([gamma_t * m_eff]),
+        mass=np.full(grains, mass), inertia=np.full(grains, 0.4 * mass * radius**2))
+    contact = SimpleNamespace(stiffness=k_n, effective_mass=m_eff, normal_damping=gamma_n,
+                              tangential_stiffness=k_t, tangential_damping=gamma_t)
+    limit = stability.largest_stable_dt(integrator, contact, upper=1e-2)
+
+    def single(dt):  # the contact's two modes; the network also has free modes (1: a spin about n, ...)
+        return max(1.0, stability.spectral_radius(integrator, (k_n / m_eff) ** 0.5 * dt, gamma_n * dt),
+                   stability.spectral_radius(integrator, (k_t / m_eff) ** 0.5 * dt, gamma_t * dt, tangential=True))
+
+    for factor in (0.9, 1.2, 1.4):  # stable and not (gear5's limit is its undamped mode's: above it, damped ones)
+        want = single(factor * limit)
+        # Power iteration over 1000 steps (the growth of the last 500): the dominant modulus to ~1e-4.
+        assert abs(network.growth_per_step(integrator, factor * limit, steps=1000) - want) < 1e-3 * want, factor
+    # The edge where the growth passes 1 + 2e-4 (network's tolerance), bisected on the single
+    # contact's maps, against nine geometric bisections of [0.8, 1.6] x limit (0.1 % apart).
+    low, high = 0.8 * limit, 1.6 * limit
+    for _ in range(40):
+        low, high = ((low + high) / 2, high) if single((low + high) / 2) <= 1.0002 else (low, (low + high) / 2)
+    got = network.largest_stable_dt(integrator, upper=1.6 * limit, lower=0.8 * limit, steps=1000)
+    assert abs(got / low - 1.0) < 0.005

@@ -112,6 +112,7 @@ def test_step_profile_and_bandwidth_tools_run(tmp_path):
     assert json.loads((tmp_path / "bandwidth.json").read_text())["bytes_per_second"] > 0
 
 
+@pytest.mark.slow
 def test_integrator_study_quick_mode_and_its_reference(tmp_path):
     import math
 
@@ -152,6 +153,7 @@ def test_mixing_tool_on_a_short_bidisperse_run(tmp_path):
     assert mixing.main([str(run), "--tracer", "nope"]) == 2
 
 
+@pytest.mark.slow
 def test_drum_regimes_quick_mode(tmp_path):
     # A slow and an over-critical drum from one settled bed (two Froude numbers, a few degrees):
     # the fast one must centrifuge (most grains ride the wall at 2.5 times the critical Fr);
@@ -234,3 +236,53 @@ def test_ptx_diff_tells_identical_kernels_from_changed_ones(tmp_path, capsys):
         ptx_diff.main([str(tmp_path), str(original)])
     assert bad.value.code == 2
     assert f"{tmp_path} holds no kernels/__init__.py" in capsys.readouterr().err
+
+
+def test_drum_contact_study_plans_its_runs_and_reports_the_verdicts(tmp_path):
+    """The plan (cases, the spread's seeds and far centre, no repeats) and the report's verdict:
+    gear5 settled below 1e-6 of its peak and within 1 degree of Verlet's angle, per case."""
+    import argparse
+
+    import drum_contact_study as study
+
+    plan = study.planned(argparse.Namespace(integrators="gear5,verlet", far="0,0,500", seeds="3,4", cases="gammas",
+                                            no_spread=False))
+    assert len(plan) == 6 + 3  # three cases x two integrators, and the issue case at 500 m (seed 3) and seed 4 twice
+    assert len(set(plan)) == len(plan) and ("gear5", study.ISSUE_CASE, (0.0, 0.0, 500.0), 4) in plan
+    assert len(study.cases("corners")) == 4 and len(study.cases("full")) == 18
+
+    def run(integrator, case, angle, ratio, center="0 0 0", seed=3):
+        e, kt, gt = case
+        row = dict(integrator=integrator, restitution=e, k_t_ratio=kt, damping_ratio=gt, center=center, seed=seed,
+                   particles=100, dt=1e-5, steps_per_contact=50.0, peak_kinetic=1.0, final_kinetic=ratio,
+                   final_ratio=ratio, settled_at=0.5, angle=angle, angle_std=0.5, wall_seconds=1.0, device="cpu",
+                   settle_times=[0.1, 0.2], settle_kinetic=[1.0, ratio], angles=[angle])
+        (tmp_path / "runs").mkdir(exist_ok=True)
+        (tmp_path / "runs" / f"{integrator}{gt}{center}{seed}.json").write_text(json.dumps(row))
+
+    run("gear5", study.ISSUE_CASE, 27.5, 4e-7)
+    run("verlet", study.ISSUE_CASE, 27.0, 3e-7)
+    run("gear5", (0.5, 2 / 7, 0.0), 29.5, 4e-7)  # 2 degrees off Verlet's
+    run("verlet", (0.5, 2 / 7, 0.0), 27.5, 3e-7)
+    run("gear5", study.ISSUE_CASE, 26.9, 4e-7, center="0 0 500")
+    study.report(tmp_path)
+    text = (tmp_path / "drum_contact_study.md").read_text()
+    assert "within 1 deg in 1 of 2 cases" in text
+    assert "Centred at (0 0 500) m: 26.90 deg, -0.35 deg from the origin" in text and (tmp_path / "drum_contact_study.png").stat().st_size > 0
+
+
+def test_anywhere_study_report_takes_the_largest_deviation_per_distance(tmp_path):
+    import anywhere_study
+
+    def result(label, deviations):
+        rows = [dict(axis=a, distance=d, scene="stack", quantity="wall overlap", value=1.0, origin=1.0, deviation=v)
+                for d, values in deviations.items() for a, v in zip("xyz", values)]
+        path = tmp_path / f"{label}.json"
+        path.write_text(json.dumps(dict(label=label, rows=rows, inclines=[], refused={})))
+        return str(path)
+
+    files = [result("a", {10.0: (1e-9, 0.0, 3e-8), 1e4: (0.0, 2e-6, 0.0)}), result("b", {10.0: (0.0, 0.0, 0.9),
+                                                                                       1e4: (0.0, 0.0, 110.0)})]
+    anywhere_study.report(files, tmp_path)
+    lines = (tmp_path / "anywhere.md").read_text().splitlines()
+    assert "| 10 | 3.0e-08 | 9.0e-01 |" in lines and "| 10000 | 2.0e-06 | 1.1e+02 |" in lines

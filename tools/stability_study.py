@@ -15,7 +15,9 @@ geometry kept) the largest dt at which the bed's linear step map does not grow (
 iteration, 9 geometric bisections: 0.5 % apart) and ``c``, the mass divisor at which
 ``warpdem.stability``'s equivalent contact (one contact of mass m_eff / c) gives that same dt:
 what ``PACKING_FACTOR`` must cover. Writes stability_study.csv and .json, and stability_study.png
-(c per case and bed). Progress goes to stderr. About 25 minutes for the box and bidisperse beds
+(c per case and bed). ``--quick-beds drum,fcc`` runs only the 4 quick cases on those beds (the
+drum's take 5-15 minutes each); ``--include CSV`` reports an earlier run's rows with this one's.
+Progress goes to stderr. About 25 minutes for the box and bidisperse beds
 over the full grid on one CPU core; --quick: 4 cases on the box bed (about 3 minutes).
 """
 
@@ -192,11 +194,22 @@ def plot(rows: list[dict], path: Path) -> None:
     save_figure(figure, path)
 
 
+def read_rows(path) -> list[dict]:
+    """Rows of an earlier run's stability_study.csv (numbers as floats, except the names)."""
+    import csv
+
+    with open(path, newline="") as handle:
+        return [{k: (v if k in ("bed", "integrator") else float(v)) for k, v in row.items()}
+                for row in csv.DictReader(handle)]
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--beds", default="box,bidisperse", help="comma-separated: box, bidisperse, drum, fcc")
     parser.add_argument("--integrators", default="gear5")
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--quick-beds", default="", help="comma-separated beds that run only the 4 quick cases")
+    parser.add_argument("--include", default=None, metavar="CSV", help="an earlier run's rows, reported with these")
     parser.add_argument("--out", default="runs/stability_study")
     args = parser.parse_args(argv)
     out = Path(args.out)
@@ -207,12 +220,14 @@ def main(argv=None) -> int:
     builders = dict(box=lambda: BedNetwork.of(box_bed(7, 6, False)),
                     bidisperse=lambda: BedNetwork.of(box_bed(9, 6, True)), drum=lambda: BedNetwork.of(drum_bed()),
                     fcc=fcc_network)
-    cases = QUICK if args.quick else list(itertools.product(*GRID.values()))
-    rows = []
+    full = list(itertools.product(*GRID.values()))
+    quick_beds = set(filter(None, args.quick_beds.split(",")))
+    rows = read_rows(args.include) if args.include else []
     for name in (["box"] if args.quick else args.beds.split(",")):
         if name not in builders:
             parser.error(f"unknown bed {name!r}: use {', '.join(builders)}")
         log(f"settling and linearising the {name} bed ...")
+        cases = QUICK if args.quick or name in quick_beds else full
         rows += study(name, builders[name](), cases, args.integrators.split(","), log)
         write_csv(out / "stability_study.csv", COLUMNS, rows)
     write_json(out / "stability_study.json", dict(packing_factor=stability.PACKING_FACTOR,
