@@ -22,6 +22,22 @@ def moved_by(old: wp.vec3d, new: wp.vec3d, periodic_axis: wp.vec3d, periodic_len
 
 
 @wp.func
+def move_evaluation_to(
+    i: int,
+    x: wp.vec3d,
+    periodic_axis: wp.vec3d,
+    periodic_length: wp.float64,
+    position_out: wp.array(dtype=wp.vec3d),
+    displacement_since_build_out: wp.array(dtype=wp.vec3),
+):
+    """Grain i's evaluation position set to x (m), its displacement since the build advanced by
+    the move (the shortest periodic image): what every writer of an evaluation position owes."""
+    displacement_since_build_out[i] = displacement_since_build_out[i] + moved_by(position_out[i], x, periodic_axis,
+                                                                                 periodic_length)
+    position_out[i] = x
+
+
+@wp.func
 def evaluate_at_state(
     i: int,
     position_in: wp.array(dtype=wp.vec3d),
@@ -36,10 +52,7 @@ def evaluate_at_state(
 ):
     """Grain i's evaluation state set to its state (velocities rounded to float32), the
     displacement since the build advanced by the move (``load_state``, Euler's predictor)."""
-    x = position_in[i]
-    displacement_since_build_out[i] = displacement_since_build_out[i] + moved_by(position_out[i], x, periodic_axis,
-                                                                                 periodic_length)
-    position_out[i] = x
+    move_evaluation_to(i, position_in[i], periodic_axis, periodic_length, position_out, displacement_since_build_out)
     velocity_out[i] = wp.vec3(velocity_in[i])
     angular_velocity_out[i] = wp.vec3(angular_velocity_in[i])
 

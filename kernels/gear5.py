@@ -29,7 +29,7 @@ first (``Integrator.predict``: under ``wp.capture_if`` on the stale flag).
 
 import warp as wp
 
-from .evaluation import moved_by
+from .evaluation import move_evaluation_to
 from .indexing import nonnegative
 from .mass import inverse_mass_and_inertia
 from .orientation import rotate_orientation
@@ -111,9 +111,7 @@ def gear5_predict(
     a3 = acceleration_d3_in[i]
     v = velocity_in[i]
     x_p = position_in[i] + position_step(v, a, a1, a2, a3, dt)
-    displacement_since_build_out[i] = displacement_since_build_out[i] + moved_by(position_out[i], x_p, periodic_axis,
-                                                                                 periodic_length)
-    position_out[i] = x_p
+    move_evaluation_to(i, x_p, periodic_axis, periodic_length, position_out, displacement_since_build_out)
     velocity_out[i] = wp.vec3(v + wp.vec3d(velocity_step(a, a1, a2, a3, dt)))
     b = angular_acceleration_in[i]
     b1 = angular_acceleration_d1_in[i]
@@ -278,9 +276,7 @@ def taylor_start_state(
     a = acceleration_in[i]
     v = velocity_in[i]
     x = position_in[i] + v * wp.float64(h) + wp.vec3d((0.5 * h * h) * a)
-    displacement_since_build_out[i] = displacement_since_build_out[i] + moved_by(position_out[i], x, periodic_axis,
-                                                                                 periodic_length)
-    position_out[i] = x
+    move_evaluation_to(i, x, periodic_axis, periodic_length, position_out, displacement_since_build_out)
     velocity_out[i] = wp.vec3(v + wp.vec3d(h * a))
     angular_velocity_out[i] = wp.vec3(angular_velocity_in[i] + wp.vec3d(h * angular_acceleration_in[i]))
 

@@ -13,7 +13,7 @@ instead), then
 
 import warp as wp
 
-from .evaluation import moved_by
+from .evaluation import move_evaluation_to
 from .indexing import nonnegative
 from .mass import inverse_mass_and_inertia
 from .orientation import rotate_orientation
@@ -53,9 +53,7 @@ def verlet_predict(
     v = velocity_in[i]
     a = translational_derivatives_in[0, i]
     x_p = position_in[i] + verlet_step(v, a, dt)
-    displacement_since_build_out[i] = displacement_since_build_out[i] + moved_by(position_out[i], x_p, periodic_axis,
-                                                                                 periodic_length)
-    position_out[i] = x_p
+    move_evaluation_to(i, x_p, periodic_axis, periodic_length, position_out, displacement_since_build_out)
     velocity_out[i] = wp.vec3(v + wp.vec3d(dt * a))
     angular_velocity_out[i] = wp.vec3(angular_velocity_in[i] + wp.vec3d(dt * rotational_derivatives_in[0, i]))
 

@@ -155,6 +155,7 @@ def report(out: Path) -> None:
         raise SystemExit(f"{out / 'runs'}: no runs to report")
     write_csv(out / "drum_contact_study.csv", COLUMNS, rows)
     origin = [r for r in rows if r["center"] == "0 0 0"]
+    first_seed = min(r["seed"] for r in origin)  # the grid's runs (other seeds: the spread)
     lines = ["# Issue 18's drum over the contact laws", "",
              f"Device: {rows[0]['device']}; {rows[0]['particles']} grains. KE: the kinetic energy over its peak "
              f"during the settle (its first time below {SETTLED:g}; at the end of the settle; the largest of "
@@ -163,7 +164,7 @@ def report(out: Path) -> None:
              "verlet spc | below at (s) | KE end | KE last 0.3 s | verlet angle | difference |", "|" + "---|" * 14]
     verdicts = []
     keyed = {(r["integrator"], r["restitution"], r["k_t_ratio"], r["damping_ratio"]): r
-             for r in origin if r["seed"] == min(x["seed"] for x in origin)}
+             for r in origin if r["seed"] == first_seed}
     for (integrator, e, kt, gt), gear in sorted(keyed.items()):
         if integrator != "gear5":
             continue
@@ -199,7 +200,7 @@ def report(out: Path) -> None:
         style = "-" if r["integrator"] == "gear5" else ":"
         settle.semilogy(r["settle_times"], np.array(r["settle_kinetic"]) / r["peak_kinetic"], style, lw=0.8,
                         label=f"{r['integrator']} e{r['restitution']:g} kt{r['k_t_ratio']:.2f} gt{r['damping_ratio']:g}"
-                              + ("" if r["seed"] == min(x["seed"] for x in origin) else f" seed {r['seed']}"))
+                              + ("" if r["seed"] == first_seed else f" seed {r['seed']}"))
     settle.axhline(SETTLED, color="k", lw=0.8)
     settle.legend(fontsize=6)
     settle.set_xlabel("time (s)")

@@ -37,6 +37,16 @@ GROWTH = 1.1
 by this factor), so that a slowly filling bed does not regrow at every build."""
 
 
+def seen_from_lower(first: np.ndarray, second: np.ndarray, springs: np.ndarray):
+    """Contacts (first, second, spring xi seen from first; second < 0: a wall's key) each turned
+    to be seen from the lower of its two particles, the spring negated where that swaps them:
+    how the lists hold a pair (in the row of its lower index), whatever the numbering (device
+    indices or stable ids). Returns (first, second, springs)."""
+    swap = (second >= 0) & (second < first)
+    return (np.where(swap, second, first), np.where(swap, first, second),
+            np.where(swap[:, None], -springs, springs))
+
+
 def default_entries_per_particle(model: Model, skin: float) -> float:
     """Pair-list entries per particle at the start: the candidates a grain of a randomly close
     packed bed has within 2 R + skin (phi ((2 R + skin) / R)^3 centres, half of them owned, the
@@ -410,9 +420,7 @@ class NeighborList:
         listed = ~analytic
         first, second, springs = first[listed], second[listed], springs[listed]
         partner = np.where(second >= 0, index_of[np.maximum(second, 0)], second)
-        swap = (second >= 0) & (partner < first)  # each pair in the row of its lower index, seen from it
-        owner, key = np.where(swap, partner, first), np.where(swap, first, partner)
-        springs = np.where(swap[:, None], -springs, springs)
+        owner, key, springs = seen_from_lower(first, partner, springs)  # each pair in the row of its lower index
         order = np.lexsort((key, owner))
         owner, key, springs = owner[order], key[order], springs[order]
         count = np.bincount(owner, minlength=n)

@@ -34,7 +34,7 @@ import warp as wp
 from .device import graphs_supported
 from .errors import SimulationError
 from .forces import ContactForces
-from .neighbors import DEFAULT_SKIN_FRACTION
+from .neighbors import DEFAULT_SKIN_FRACTION, seen_from_lower
 from .integrators import EvaluationState, make_integrator
 from .kernels import clock, contact_forces, diagnostics, float_mode, neighbor_list, reorder, wall_motion
 from .kernels import evaluation as evaluation_kernels
@@ -189,9 +189,8 @@ class Simulation:
         xi = lists.pair_displacement.numpy()[entries].astype(np.float64)
         first = order[owner]
         second = np.where(key >= 0, order[np.maximum(key, 0)], key)
-        swap = (key >= 0) & (second < first)
-        pairs = [np.stack([np.where(swap, second, first), np.where(swap, first, second)], axis=1)]
-        springs = [np.where(swap[:, None], -xi, xi)]
+        first, second, xi = seen_from_lower(first, second, xi)
+        pairs, springs = [np.stack([first, second], axis=1)], [xi]
         rows = lists.wall_history_row.numpy()
         wall_touching, wall_xi = lists.wall_touching.numpy(), lists.wall_displacement.numpy()
         for w, row in enumerate(rows):
