@@ -3,7 +3,7 @@
 Installed and imported as ``warpdem.kernels`` (a setuptools package-dir mapping from the
 repository's top-level ``kernels/`` folder); never import it as a top-level ``kernels``.
 
-Stages of one time step, in order (see ``warpdem.simulation``):
+Stages of one time step, in order (see ``warpdem.engine.simulation``):
 
 1. ``wall_motion``     - poses of the kinematically driven walls at the force-evaluation time.
 2. ``gear5`` / ``verlet`` / ``euler`` ``*_predict`` - the state at which forces are evaluated
@@ -16,7 +16,7 @@ Stages of one time step, in order (see ``warpdem.simulation``):
 6. ``clock``           - simulated time and step counter, kept on the device.
 
 Between runs of steps, every ``sort_interval`` steps: ``reorder`` - the particles reordered by
-grid cell, the contact history re-keyed (``warpdem.reorder``).
+grid cell, the contact history re-keyed (``warpdem.engine.reorder``).
 
 Every kernel lists its arguments in a fixed order: model arrays, inputs (``_in``), scalars,
 outputs (``_out``). Every kernel returns at once when the device-side status says the run

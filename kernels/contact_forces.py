@@ -256,7 +256,7 @@ def clear_forces(
     """Zero the force (N) and torque (N m) before the contact kernels add into them; a halted
     step leaves them alone: between its list build and the forces they lend their memory to the
     build's scratch, and a build that ran out of entries keeps its stash there for the redo
-    (``warpdem.neighbors.NeighborList.lent``)."""
+    (``warpdem.engine.neighbors.NeighborList.lent``)."""
     i = nonnegative(wp.tid())
     if run_halted(status_in):
         return

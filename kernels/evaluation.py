@@ -6,7 +6,7 @@ correctors, the Gear start-up, ``load_state`` here) adds what it moved them by t
 ``displacement_since_build`` (float32; a periodic wrap is no motion), and every list build sets
 it to zero: the lists' check (``neighbor_list.neighbors_moved``) then reads 12 bytes per grain,
 where comparing float64 positions with float64 reference positions read 48 and kept 24 bytes
-per grain more (``warpdem.integrators.EvaluationState``).
+per grain more (``warpdem.engine.integrators.EvaluationState``).
 """
 
 import warp as wp

@@ -1,4 +1,4 @@
-"""Ray casting of spheres for off-screen pictures (``warpdem.render``): one thread per pixel.
+"""Ray casting of spheres for off-screen pictures (``warpdem.io.render``): one thread per pixel.
 
 A BVH over the spheres' bounding boxes (``wp.Bvh``) gives each ray only the spheres whose boxes
 it crosses; the nearest exact ray-sphere hit is shaded with Lambert's law from a light near the

@@ -127,8 +127,8 @@ def test_wall_sphere_csv_errors_name_the_file(tmp_path, capsys):
 
 
 def test_scene_can_leave_orientations_untracked(tmp_path):
-    from warpdem.run import simulation_for
-    from warpdem.scene_file import load_scene
+    from warpdem.run.scene_runs import simulation_for
+    from warpdem.scene.file import load_scene
 
     scene_path = tmp_path / "still.toml"
     scene_path.write_text(GOOD.replace("duration = 0.001", "duration = 0.001\ntrack_orientation = false", 1))

@@ -79,7 +79,7 @@ def test_sizes_beyond_32_bit_kernel_indexing_are_refused_by_name(monkeypatch):
     # stride wraps past 2^31 - 1 bytes and silently misaddresses every row after the first.
     # Such scenes (~1.8e8 grains) cannot be built here, so the limit is lowered to 200 (bytes,
     # entries): 64 grains and two planes need a history row of 768 bytes per wall.
-    import warpdem.neighbors as neighbors
+    import warpdem.engine.neighbors as neighbors
     from warpdem import SceneBuilder
     monkeypatch.setattr(neighbors, "INDEX_LIMIT", 200)
 

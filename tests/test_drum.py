@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from warpdem.cli import main
-from warpdem.drum import DrumSpec, Species, build_drum, particle_counts
-from warpdem.scene_file import load_scene
-from warpdem.staged import RunInterrupted, resume_run, run_staged
+from warpdem.scene.drum import DrumSpec, Species, build_drum, particle_counts
+from warpdem.scene.file import load_scene
+from warpdem.run.scene_runs import resume_run, run_scene, scene_run, simulation_for, model_for
+from warpdem import RunInterrupted
 from warpdem import SceneBuilder, SimulationError
 
 TINY = """
@@ -126,7 +127,7 @@ def test_wall_spheres_follow_the_prescribed_rotation_exactly(tiny):
     # After settling and part of a rotation, every wall sphere sits at R(omega (t - t_s)) x0 about
     # the drum centre, computed here in float64: within float32 rounding (1e-6 of the radius).
     scene = load_scene(tiny)
-    result = run_staged(scene, tiny.parent / "out", progress=False, log=lambda s: None)
+    result = run_scene(scene, tiny.parent / "out", progress=False, log=lambda s: None)
     sim = result.simulation
     rotate = result.summary["stages"][1]
     omega = 20.0 * 2 * math.pi / 60
@@ -155,7 +156,7 @@ def test_staged_run_writes_energy_plots_usd_and_checkpoints(tiny, tmp_path):
         assert (out / name).is_file(), name
     from pxr import Usd, UsdGeom
 
-    from warpdem.usd_export import read_frames, validate
+    from warpdem.io.usd import read_frames, validate
 
     assert validate(out / "trajectory.usdc") == []
     stage = Usd.Stage.Open(str(out / "trajectory.usdc"))
@@ -178,7 +179,7 @@ def test_staged_run_writes_energy_plots_usd_and_checkpoints(tiny, tmp_path):
     assert np.array_equal(frames["positions"][-1], as_frame(state["position"]))
     assert stage.GetRootLayer().customLayerData["warpdem"]["drum.radius"] == 0.02
     # ... and the frame at the end of settling is the state its checkpoint holds
-    from warpdem.checkpoint import load_checkpoint
+    from warpdem.run.checkpoint import load_checkpoint
 
     _, saved = load_checkpoint(out / "checkpoints" / "stage-1-settle.ckpt.npz")
     settled = float(saved["state.time"][0])
@@ -195,10 +196,10 @@ def test_resume_is_bit_identical_to_an_uninterrupted_run(tiny, tmp_path):
     # On the CPU the same kernels run in the same order on the same state: a run stopped
     # mid-rotation and resumed from its checkpoint must end bitwise where the uninterrupted run ends.
     scene = load_scene(tiny)
-    whole = run_staged(scene, tmp_path / "whole", progress=False, log=lambda s: None)
+    whole = run_scene(scene, tmp_path / "whole", progress=False, log=lambda s: None)
     steps = whole.simulation.step_count
     with pytest.raises(RunInterrupted) as stop:
-        run_staged(load_scene(tiny), tmp_path / "cut", progress=False, log=lambda s: None,
+        run_scene(load_scene(tiny), tmp_path / "cut", progress=False, log=lambda s: None,
                    interrupt_after_step=steps - 1000)
     resumed = resume_run(stop.value.checkpoint, progress=False, log=lambda s: None)
     assert resumed.simulation.step_count == steps
@@ -211,7 +212,7 @@ def test_resume_is_bit_identical_to_an_uninterrupted_run(tiny, tmp_path):
 def test_settle_time_limit_stops_with_a_message_and_resume_goes_on(tiny, tmp_path, capsys):
     out = tmp_path / "short"
     code = main(["run", str(tiny), "--out", str(out), "--quiet", "--set", "stages.0.relative_kinetic_energy_below=1e-9",
-                 "--set", "stages.0.max_duration=0.03"])
+                 "--set", "stages.0.max_duration=0.03", "--set", "stages.0.min_duration=0.01"])
     assert code == 1
     message = capsys.readouterr().err
     assert "did not settle" in message and "warpdem resume" in message and "Traceback" not in message
@@ -222,15 +223,14 @@ def test_settle_time_limit_stops_with_a_message_and_resume_goes_on(tiny, tmp_pat
 
 def test_a_grain_outside_the_drum_stops_the_run(tiny, tmp_path):
     scene = load_scene(tiny)
-    from warpdem.staged import StagedRun, _build
-
-    device, sim = _build(scene, "cpu")
+    sim = simulation_for(scene, model_for(scene, "cpu"))
     position = sim.state.position.numpy()
     position[0] = [0.0, 0.0, -0.05]  # through the wall
     sim.state.position.assign(position)
-    run = StagedRun(scene, sim, tmp_path / "escape", device, "cpu", False, lambda s: None)
+    run = scene_run(scene, sim, "cpu", progress=False, log=lambda s: None)
     with pytest.raises(SimulationError, match="left the drum"):
-        run.execute()
+        run.execute(tmp_path / "escape")
+    assert (tmp_path / "escape" / "checkpoints" / "latest.ckpt.npz").is_file()
 
 
 @pytest.mark.parametrize("wall", ["spheres", "cylinder"])
@@ -262,6 +262,6 @@ def test_closed_drum_with_turning_end_caps_and_smooth_wall(tiny, tmp_path):
     # and every grain stays between the caps and inside the wall (the runner checks each row).
     scene = load_scene(tiny, ['drum.ends="walls"', "drum.end_caps_rotate=true", 'drum.wall="cylinder"'])
     assert len(scene.drum.rotating_walls) == 3
-    result = run_staged(scene, tmp_path / "closed", progress=False, log=lambda s: None)
+    result = run_scene(scene, tmp_path / "closed", progress=False, log=lambda s: None)
     x = result.simulation.state.position.numpy()
     assert np.all(np.abs(x[:, 1]) <= 0.006) and np.all(np.hypot(x[:, 0], x[:, 2]) <= 0.02)

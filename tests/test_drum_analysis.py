@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from warpdem.drum_analysis import surface_angle, transverse_frame
+from warpdem.analysis.surface import surface_angle, transverse_frame
 
 AXIS, GRAVITY = (0.0, 1.0, 0.0), (0.0, 0.0, -9.81)
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from test_drum_analysis import AXIS, GRAVITY, cut_bed
-from warpdem.drum_analysis import surface_angle, surface_bend, transverse_frame
-from warpdem.drum_regimes import (active_layer, classify_regime, co_rotating, mellmann_regimes, snapshot_measures,
+from warpdem.analysis.surface import surface_angle, surface_bend, transverse_frame
+from warpdem.analysis.regimes import (active_layer, classify_regime, co_rotating, mellmann_regimes, snapshot_measures,
                                   summarize)
 
 GRAIN = 0.001

@@ -27,7 +27,7 @@ def measure_impact(e, wall, steps_per_contact, integrator="gear5", device="cpu")
     m_eff = m if wall else m / 2
     _, contact_time = linear_contact(K, m_eff, e)
     model = head_on(e, wall=wall, k=K, radius=R, density=RHO, speed=V, gap=GAP, device=device)
-    sim = Simulation(model, integrator, dt=contact_time / steps_per_contact)
+    sim = Simulation(model, integrator=integrator, dt=contact_time / steps_per_contact)
     approach = V if wall else 2 * V
     touch = GAP / approach  # exact: free flight before the contact
     sim.step(int((touch + 1.6 * contact_time) / sim.dt))

@@ -9,7 +9,7 @@ from helpers import sphere_mass
 from warpdem import SceneBuilder, Simulation
 from warpdem.cli import main
 from warpdem.errors import SceneError
-from warpdem.scene_file import load_scene
+from warpdem.scene.file import load_scene
 
 G = 9.81
 

@@ -28,7 +28,7 @@ def oscillation_error(integrator, steps_per_period, periods=4, device="cpu"):
     b.add_particle("m", RADIUS, (0.0, 0.0, -h0 - amplitude))
     b.add_plane((0.0, 0.0, -RADIUS), (0.0, 0.0, 1.0), "m")
     period = 2.0 * math.pi / omega
-    sim = Simulation(b.finalize(device, check_overlaps=False), integrator, dt=period / steps_per_period)
+    sim = Simulation(b.finalize(device, check_overlaps=False), integrator=integrator, dt=period / steps_per_period)
     worst = 0.0
     chunk = max(1, steps_per_period // 8)
     for _ in range(periods * 8):
@@ -62,7 +62,7 @@ def test_gear5_corrector_reading_or_recomputing_the_prediction_gives_the_same_bi
     # or the predictor); CUDA's recomputes them from the rows. Same arithmetic on the same values:
     # the same bits, on a bed with contacts, walls and list rebuilds, over several runs of steps.
     from helpers import free_cloud
-    from warpdem.integrators import Gear5Integrator
+    from warpdem.engine.integrators import Gear5Integrator
 
     model = free_cloud(restitution=0.5, friction=0.5, speed=0.5)
     runs = []

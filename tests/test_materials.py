@@ -6,7 +6,7 @@ import pytest
 
 from helpers import linear_contact, sphere_mass
 from warpdem import SceneBuilder, SceneError, Simulation
-from warpdem.materials import damping_ratio_from_restitution, make_material, mix
+from warpdem.scene.materials import damping_ratio_from_restitution, make_material, mix
 
 
 def test_mixing_rules_reduce_to_the_material_and_follow_the_documented_means():

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from warpdem.mixing import lacey_index, radial_profile
+from warpdem.analysis.segregation import lacey_index, radial_profile
 
 AXIS = (0.0, 1.0, 0.0)  # the drum axis: cells live in the x-z plane
 

@@ -83,7 +83,7 @@ def test_list_holds_each_pair_within_the_skin_once():
     sim = Simulation(model, neighbor_skin=skin)
     sim.step(1)
     x = sim.evaluation.position.numpy() - sim.evaluation.displacement_since_build.numpy()  # (at the build)
-    r = model.particle_radius.numpy().astype(np.float64)
+    r = sim.state.radius.numpy().astype(np.float64)
     distance = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=-1)
     within = (distance < r[:, None] + r[None, :] + skin) & ~np.eye(len(r), dtype=bool)
     listed = rows(sim.neighbors)
@@ -120,8 +120,8 @@ def test_skin_changes_nothing_bitwise_in_a_turning_drum_of_wall_spheres():
     # grains (a fast turn: the wall, not the grains, triggers most rebuilds).
     from pathlib import Path
 
-    from warpdem.run import simulation_for
-    from warpdem.scene_file import load_scene
+    from warpdem.run.scene_runs import simulation_for
+    from warpdem.scene.file import load_scene
 
     scene = load_scene(Path(__file__).resolve().parents[1] / "scenes" / "rotating_drum.toml",
                        ["drum.length=0.012", 'simulation.device="cpu"'])

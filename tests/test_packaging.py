@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PROBE = ("import sys, warpdem, warpdem.kernels, warpdem.kernels.contact_forces, warpdem.simulation; "
+PROBE = ("import sys, warpdem, warpdem.kernels, warpdem.kernels.contact_forces, warpdem.engine.simulation; "
          "print(warpdem.kernels.__file__); print('kernels' in sys.modules)")
 
 
@@ -61,3 +61,21 @@ def test_built_wheel_installs_kernels_as_warpdem_kernels(tmp_path):
     path, leaked = out.stdout.split()
     assert Path(path).resolve() == (target / "warpdem" / "kernels" / "__init__.py").resolve()
     assert leaked == "False"
+
+
+def test_readme_settings_table_is_the_declared_one():
+    # warpdem.scene.settings declares each [simulation] key once; the README shows that table.
+    from warpdem.scene.settings import SETTINGS, readme_table
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = readme.split("<!-- settings-table: python -m warpdem.scene.settings -->\n", 1)[1]
+    assert block.split("<!-- /settings-table -->", 1)[0] == readme_table()
+    import inspect
+
+    from warpdem import Simulation
+
+    parameters = inspect.signature(Simulation).parameters
+    for setting in SETTINGS:
+        if setting.simulation:
+            assert parameters[setting.name].kind is inspect.Parameter.KEYWORD_ONLY
+            assert parameters[setting.name].default == setting.default, setting.name

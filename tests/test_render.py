@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from warpdem.cli import main
-from warpdem.render import FIELD_OF_VIEW, Trajectory, frame_camera, make_frame, render_frame
-from warpdem.usd_export import write_trajectory
+from warpdem.io.render import FIELD_OF_VIEW, Trajectory, frame_camera, make_frame, render_frame
+from warpdem.io.usd import write_trajectory
 
 RED, BLUE = (0.9, 0.1, 0.1), (0.1, 0.2, 0.9)
 

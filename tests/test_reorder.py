@@ -1,4 +1,4 @@
-"""Reordering the particles by grid cell (``warpdem.reorder``): a relabelling that changes nothing
+"""Reordering the particles by grid cell (``warpdem.engine.reorder``): a relabelling that changes nothing
 but the device's order, with the contacts' history carried over exactly."""
 
 from __future__ import annotations
@@ -108,7 +108,7 @@ def test_reorder_is_an_exact_relabelling_with_the_history_kept(device):
     assert np.all(np.diff(sort_keys(sim)) >= 0), "the particles are in the order of their cells' rows"
     sim.sorter.curve = "morton"
     sim.reorder()
-    order = sim.model.particle_order
+    order = sim.state.particle_order
     assert sorted(order) == list(range(n)) and not np.array_equal(order, np.arange(n))
     keys = sort_keys(sim)
     assert np.all(np.diff(keys) >= 0), "the particles are in the Morton order of their cells"
@@ -162,7 +162,7 @@ def test_a_sorted_run_equals_an_unsorted_one_where_the_sums_have_one_order(devic
     plain.step(400)
     sorted_.step(400)
     assert sorted_.sorter.reorders == 8  # at steps 0, 50, ..., 350
-    assert not np.array_equal(sorted_.model.particle_order, np.arange(sorted_.model.particle_count))
+    assert not np.array_equal(sorted_.state.particle_order, np.arange(sorted_.model.particle_count))
     a, b = snapshot(plain), snapshot(sorted_)
     assert assert_same(a, b, last_bits=not plain.device.is_cpu) > 2 * 30  # most stacks touch (a top grain may be in the air, bouncing)
     # the premise: no grain has more than one particle contact
@@ -176,7 +176,7 @@ def test_a_sorted_run_equals_an_unsorted_one_where_the_sums_have_one_order(devic
 
 def test_checkpoint_of_a_sorted_run_resumes_bit_for_bit(tmp_path):
     """(On the CPU: there every force sum has one order, so a resumed run is the same bits.)"""
-    from warpdem.checkpoint import load_checkpoint, restore, save_checkpoint
+    from warpdem.run.checkpoint import load_checkpoint, restore, save_checkpoint
 
     sim = Simulation(mixed_bed(side=6, wall_spheres=True), sort_interval=100)
     sim.step(250)
@@ -184,53 +184,49 @@ def test_checkpoint_of_a_sorted_run_resumes_bit_for_bit(tmp_path):
     sim.step(150)  # reorders at 300
     resumed = Simulation(mixed_bed(side=6, wall_spheres=True), sort_interval=100)
     restore(resumed, *load_checkpoint(tmp_path / "c.npz"))
-    assert np.array_equal(resumed.model.particle_order, np.load(tmp_path / "c.npz")["model.particle_order"])
+    assert np.array_equal(resumed.state.particle_order, np.load(tmp_path / "c.npz")["state.particle_order"])
     resumed.step(150)
     assert sim.sorter.reorders == resumed.sorter.reorders == 4  # 0, 100, 200, 300
     assert assert_same(snapshot(sim), snapshot(resumed)) > 0
 
 
-def test_a_reordering_simulation_needs_its_model_to_itself():
+def test_simulations_share_a_static_model_while_one_reorders():
     def bed():
         return mixed_bed(side=4, wall_spheres=False)
 
+    # The Model is static: a reordering Simulation permutes its own State only, so Simulations
+    # share a model, and one made after a reorder starts in build order and steps the same.
     model = bed()
-    first = Simulation(model, sort_interval=0)
-    with pytest.raises(SimulationError, match="finalize the builder again"):
-        Simulation(model, sort_interval=100)
-    model = bed()
-    first, second = Simulation(model, sort_interval=0), Simulation(model, sort_interval=0)
-    assert first._sort_interval_now() == second._sort_interval_now() == 0  # ("auto" leaves a shared model alone)
-    with pytest.raises(SimulationError, match="finalize the builder again"):
-        first.reorder()
-    model = bed()
-    sorting = Simulation(model, sort_interval=100)
-    with pytest.raises(SimulationError, match="finalize the builder again"):
-        Simulation(model, sort_interval=0)
-    model = bed()
-    sorting = Simulation(model, sort_interval=100)
+    sorting, plain = Simulation(model, sort_interval=100), Simulation(model, sort_interval=0)
     sorting.reorder()
-    del sorting
-    later = Simulation(model, sort_interval=0)  # a new one on a reordered model starts in its order
-    assert not np.array_equal(model.particle_order, model.particle_id)
-    state = later.particle_state()
-    np.testing.assert_array_equal(state["position"], model.initial["position"])
-    np.testing.assert_array_equal(state["radius"], model.initial["radius"].astype(np.float32))
+    assert not np.array_equal(sorting.state.particle_order, model.particle_id)
+    assert np.array_equal(plain.state.particle_order, model.particle_id)
+    later = Simulation(model, sort_interval=0)
+    for sim in (sorting, plain, later):
+        state = sim.particle_state()
+        np.testing.assert_array_equal(state["position"], model.initial["position"])
+        np.testing.assert_array_equal(state["radius"], model.initial["radius"].astype(np.float32))
+    plain.step(50)
+    later.step(50)
+    assert np.array_equal(plain.particle_state()["position"], later.particle_state()["position"])
 
 
 def test_sort_interval_auto_and_bad_values():
     small = Simulation(mixed_bed(side=4, wall_spheres=False))
     assert small.sort_interval == 0  # "auto": too few particles to gain from it
+    # bad values are bad input, refused with the scene file's messages (warpdem.scene.settings)
     for bad in (-1, 2.5, "often", True):
-        with pytest.raises(SimulationError, match="sort_interval"):
+        with pytest.raises(SceneError) as error:
             Simulation(mixed_bed(side=4, wall_spheres=False), sort_interval=bad)
+        assert error.value.key == "sort_interval"
     assert Simulation(mixed_bed(side=4, wall_spheres=False), sort_curve="morton").sorter.curve == "morton"
-    with pytest.raises(SimulationError, match="sort_curve must be one of rows, morton, got 'hilbert'"):
+    with pytest.raises(SceneError, match="'hilbert'") as error:
         Simulation(mixed_bed(side=4, wall_spheres=False), sort_curve="hilbert")
+    assert error.value.key == "sort_curve" and "morton" in error.value.message
 
 
 def test_scene_file_sort_interval_is_checked(tmp_path):
-    from warpdem.scene_file import load_scene
+    from warpdem.scene.file import load_scene
 
     text = (tmp_path / "s.toml")
     text.write_text('[simulation]\nduration = 0.01\nsort_interval = "often"\n[materials.m]\ndensity = 2500.0\n'

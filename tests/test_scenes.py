@@ -11,7 +11,7 @@ import pytest
 
 from helpers import linear_contact, sphere_mass
 from warpdem.cli import main
-from warpdem.io import ENERGY_COLUMNS
+from warpdem.io.files import ENERGY_COLUMNS
 
 SCENES = sorted((Path(__file__).resolve().parents[1] / "scenes").glob("*.toml"))
 # Shortened where the full scene takes longer than a CI test should (it still runs every stage).
@@ -44,6 +44,22 @@ def test_scene_runs_and_writes_outputs(scene, tmp_path):
     for key in ("particles", "steps", "dt", "device", "wall_seconds", "particle_steps_per_second"):
         assert key in summary
     assert summary["particles"] == n and summary["device"] == "cpu"
+    # every scene gets the same outputs: a USD trajectory (its last frame the final state),
+    # checkpoints, plots; and resumes from the end of its first stage to the same state, bitwise
+    from warpdem.io.usd import read_frames
+
+    frames = read_frames(out / "trajectory.usdc")
+    assert len(frames["times"]) == summary["frames"] >= 2
+    assert frames["times"][-1] == pytest.approx(float(state["time"]), abs=1e-12)
+    assert (out / "energy.png").is_file() and (out / "checkpoints" / "latest.ckpt.npz").is_file()
+    first_stage = sorted((out / "checkpoints").glob("stage-1-*.ckpt.npz"))[0]
+    copy = tmp_path / "resumed"
+    assert main(["resume", str(first_stage), "--out", str(copy), "--quiet"]) == 0
+    again = np.load(copy / "state.npz")
+    for key in ("position", "velocity", "angular_velocity", "orientation", "time"):
+        assert np.array_equal(state[key], again[key]), key
+    assert (copy / "energy.csv").read_text() == (out / "energy.csv").read_text()
+    assert len(read_frames(copy / "trajectory.usdc")["times"]) == summary["frames"]
 
 
 def test_pair_impact_scene_rebounds_with_its_restitution(tmp_path):

@@ -1,12 +1,13 @@
-"""The stable time step: warpdem.stability's linear maps against the kernels, and dt = "auto" on a
+"""The stable time step: warpdem.engine.stability's linear maps against the kernels, and dt = "auto" on a
 settled dense bed over the damping, restitution and stiffness ratios a user may give."""
 
 import numpy as np
 import pytest
 
 from helpers import sphere_mass
-from warpdem import SceneBuilder, Simulation, stability
-from warpdem.timestep import contact_kinds
+from warpdem import SceneBuilder, Simulation
+from warpdem.engine import stability
+from warpdem.engine.timestep import contact_kinds
 
 G = 9.81
 
@@ -122,7 +123,7 @@ def test_the_bed_map_of_one_contact_is_the_single_contact_map(integrator, partne
     relative motion in arc length)."""
     from types import SimpleNamespace
 
-    from warpdem.bed_stability import BedNetwork
+    from warpdem.analysis.bed_stability import BedNetwork
 
     radius, mass, k_n = 0.002, 8.4e-5, 1000.0
     k_t, gamma_n, gamma_t = 0.5 * k_n, 120.0, 60.0  # gamma: 1/s, of the contact's m_eff

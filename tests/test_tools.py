@@ -81,16 +81,16 @@ def test_memory_report_adds_up():
     assert floor <= report["neighbor_lists"] <= floor + 256
     assert report["forces"] == n * 24 + 8  # (+ the totals' float64)
     assert report["evaluation_state"] == n * (24 + 12 + 12 + 12) + 4  # x_p float64, v_p, omega_p, displacement; flag
-    rows = sim.state.translational_derivatives.shape[0]  # x, v, omega float64, quaternion, Gear rows, time, step
-    assert report["state"] == n * (3 * 24 + 16 + 2 * rows * 12) + 16
+    rows = sim.state.translational_derivatives.shape[0]  # x, v, omega float64, quaternion, R, material, Gear rows, time, step
+    assert report["state"] == n * (3 * 24 + 16 + 4 + 4 + 2 * rows * 12) + 16  # (+ radius, material)
 
 
 def test_memory_report_counts_the_wall_spheres_cell_table():
     # A drum of wall spheres: its cell table is in the report, at most WALL_GRID_CELLS_PER_SPHERE
     # buckets per sphere (4 bytes each) and the sorted sphere indices (4 bytes each).
-    from warpdem.model import WALL_GRID_CELLS_PER_SPHERE
-    from warpdem.run import simulation_for
-    from warpdem.scene_file import load_scene
+    from warpdem.engine.model import WALL_GRID_CELLS_PER_SPHERE
+    from warpdem.run.scene_runs import simulation_for
+    from warpdem.scene.file import load_scene
 
     scene = load_scene(ROOT / "scenes" / "rotating_drum.toml", ["drum.length=0.05", 'simulation.device="cpu"'])
     sim = simulation_for(scene, scene.builder.finalize("cpu"))
@@ -177,14 +177,14 @@ def test_tiled_scene_built_at_the_tile_length_is_the_long_drum_tiled():
     # tiling the long drum itself, grains, wall spheres and period.
     import numpy as np
     import scaling
-    from warpdem.scene_file import load_scene
+    from warpdem.scene.file import load_scene
 
     path, over = ROOT / "scenes" / "rotating_drum.toml", ['simulation.device="cpu"']
     slice_ = load_scene(path, [*over, "drum.length=0.02"])
     model = slice_.builder.finalize("cpu")
     wall = slice_.builder.walls[slice_.drum.drum_wall]
     tile = dict(length=0.02, position=model.initial["position"], radius=model.initial["radius"],
-                material=model.particle_material.numpy(), velocity=model.initial["velocity"],
+                material=model.initial["material"], velocity=model.initial["velocity"],
                 angular_velocity=np.zeros_like(model.initial["velocity"]), wall_sphere_positions=wall.sphere_positions,
                 wall_sphere_radii=wall.sphere_radii)
     long = load_scene(path, [*over, "drum.length=0.06"])

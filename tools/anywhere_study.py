@@ -81,7 +81,7 @@ def measure(args) -> dict:
 
 
 def report(paths, out: Path) -> None:
-    from warpdem.plots import pyplot, save_figure
+    from warpdem.io.plots import pyplot, save_figure
 
     results = [json.loads(Path(p).read_text()) for p in paths]
     plt = pyplot()
@@ -129,7 +129,7 @@ def main(argv=None) -> int:
         report(args.report, out)
         return 0
     result = measure(args)
-    from warpdem.io import write_json  # the chosen tree's (measure put it first on sys.path)
+    from warpdem.io.files import write_json  # the chosen tree's (measure put it first on sys.path)
 
     name = "".join(c if c.isalnum() else "_" for c in args.label)
     write_json(out / f"{name}.json", result)

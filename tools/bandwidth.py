@@ -19,8 +19,8 @@ import warp as wp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from warpdem.device import describe_device  # noqa: E402
-from warpdem.io import write_json  # noqa: E402
+from warpdem.engine.device import describe_device  # noqa: E402
+from warpdem.io.files import write_json  # noqa: E402
 
 
 def copy_bandwidth(device, mebibytes: int, repeats: int) -> dict:

@@ -31,8 +31,8 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 import warpdem  # noqa: E402
 from warpdem import SceneBuilder, Simulation  # noqa: E402
-from warpdem.device import describe_device  # noqa: E402
-from warpdem.io import write_json  # noqa: E402
+from warpdem.engine.device import describe_device  # noqa: E402
+from warpdem.io.files import write_json  # noqa: E402
 
 
 def box_scene(particles: int, seed: int = 1) -> SceneBuilder:

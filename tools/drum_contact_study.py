@@ -13,7 +13,7 @@ for its material, dt = "auto" for its integrator, settles it for ``--settle`` s 
 rest (the kinetic energy every 0.02 s: its peak, the first time it falls below 1e-6 of the peak,
 and its value at the end), then turns the drum at the scene's rpm: a spin-up of ``--spin-up``
 revolutions, then ``--samples`` snapshots over ``--window`` revolutions, each fitted with
-``warpdem.drum_analysis.surface_angle`` (the central 60 % of the free surface). Cases:
+``warpdem.analysis.surface.surface_angle`` (the central 60 % of the free surface). Cases:
 ``issue``, the scene as it is (e = 0.5, k_t/k_n = 2/7, gamma_t/gamma_n = 1/2); ``standard``, that
 case and gamma_t/gamma_n in {0, 1/2, 1} x e in {0.3, 0.9} x k_t/k_n in {2/7, 1}; ``full``, e in
 {0.3, 0.5, 0.9}; ``gammas``, the three gamma_t at the issue's e and k_t; ``corners``, the four
@@ -44,12 +44,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from warpdem.device import describe_device  # noqa: E402
-from warpdem.drum_analysis import surface_angle  # noqa: E402
-from warpdem.io import write_csv, write_json  # noqa: E402
-from warpdem.plots import pyplot, save_figure  # noqa: E402
-from warpdem.run import model_for, simulation_for  # noqa: E402
-from warpdem.scene_file import load_scene  # noqa: E402
+from warpdem.engine.device import describe_device  # noqa: E402
+from warpdem.analysis.surface import surface_angle  # noqa: E402
+from warpdem.io.files import write_csv, write_json  # noqa: E402
+from warpdem.io.plots import pyplot, save_figure  # noqa: E402
+from warpdem.run.scene_runs import model_for, simulation_for  # noqa: E402
+from warpdem.scene.file import load_scene  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 ISSUE_CASE = (0.5, 2.0 / 7.0, 0.5)  # restitution, k_t / k_n, gamma_t / gamma_n

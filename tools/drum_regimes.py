@@ -8,7 +8,7 @@ Settles the scene's drum once (its first stage, drum at rest), then for every Fr
 Fr = omega^2 R / g starts from that settled bed and turns the drum at omega = sqrt(Fr g / R):
 first a spin-up (``--spin-up`` degrees of drum rotation, one revolution more from Fr >= 0.1, at
 least 0.2 s), then ``--window`` degrees (at least 0.5 s) in which ``--samples`` snapshots are
-measured with ``warpdem.drum_regimes`` (method and thresholds there). Slow drums run only part of
+measured with ``warpdem.analysis.regimes`` (method and thresholds there). Slow drums run only part of
 a revolution: a slumping bed avalanches every few degrees, so 180 degrees hold many avalanches.
 
 Writes drum_regimes.csv/.json (one row per Froude number), angle_vs_froude.png (dynamic angle
@@ -32,15 +32,15 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from warpdem.device import describe_device, resolve_device  # noqa: E402
-from warpdem.drum_analysis import transverse_frame  # noqa: E402
-from warpdem.drum_regimes import (MELLMANN_FROUDE_RANGES, REGIME_RULES, REGIMES, classify_regime,  # noqa: E402
+from warpdem.engine.device import describe_device, resolve_device  # noqa: E402
+from warpdem.analysis.surface import transverse_frame  # noqa: E402
+from warpdem.analysis.regimes import (MELLMANN_FROUDE_RANGES, REGIME_RULES, REGIMES, classify_regime,  # noqa: E402
                                   mellmann_regimes, snapshot_measures, summarize)
 from warpdem.errors import WarpdemError  # noqa: E402
-from warpdem.io import write_atomic, write_csv, write_json  # noqa: E402
-from warpdem.plots import pyplot, save_figure  # noqa: E402
-from warpdem.run import simulation_for  # noqa: E402
-from warpdem.scene_file import load_scene  # noqa: E402
+from warpdem.io.files import write_atomic, write_csv, write_json  # noqa: E402
+from warpdem.io.plots import pyplot, save_figure  # noqa: E402
+from warpdem.run.scene_runs import simulation_for  # noqa: E402
+from warpdem.scene.file import load_scene  # noqa: E402
 from scaling import settled_tile, tile_particles  # noqa: E402
 
 FROUDE = (1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 0.1, 0.2, 0.4, 0.7, 1.0, 1.5, 2.5)
@@ -185,7 +185,7 @@ def report(path, rows, meta) -> None:
               f"{meta['particles']} grains of {meta['diameter'] * 1e3:g} mm, fill {meta['fill']:g}, friction "
               f"{meta['friction']}, wall {meta['wall']}. Each run starts from the same settled bed; snapshots over "
               f"{meta['window']:g} degrees of rotation after a spin-up (see the tool's docstring; measures and "
-              f"thresholds: `warpdem/drum_regimes.py`, {REGIME_RULES}).\n\n")
+              f"thresholds: `warpdem/analysis/regimes.py`, {REGIME_RULES}).\n\n")
     out.write("| Fr | rpm | regime | Mellmann 2001 | angle (deg) | bend (deg) | active layer (d) | surface flowing "
               "| free flight | thrown | carried |\n| ---: | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n")
     for r in rows:

@@ -35,10 +35,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from warpdem import SceneBuilder, Simulation  # noqa: E402
-from warpdem.device import describe_device  # noqa: E402
+from warpdem.engine.device import describe_device  # noqa: E402
 from warpdem.errors import SimulationError  # noqa: E402
-from warpdem.io import write_atomic, write_csv  # noqa: E402
-from warpdem.plots import pyplot, save_figure  # noqa: E402
+from warpdem.io.files import write_atomic, write_csv  # noqa: E402
+from warpdem.io.plots import pyplot, save_figure  # noqa: E402
 
 INTEGRATORS = ("gear5", "verlet", "euler")
 STEPS = (5, 7, 10, 14, 20, 28, 40, 57, 80, 113, 160, 200)
@@ -63,7 +63,7 @@ def contact_time(k: float, m_eff: float, e: float) -> tuple[float, float]:
 
 
 def _simulation(builder, device, integrator, dt) -> Simulation:
-    return Simulation(builder.finalize(device, check_overlaps=False), integrator, dt=dt, check_time_step=False)
+    return Simulation(builder.finalize(device, check_overlaps=False), integrator=integrator, dt=dt, check_time_step=False)
 
 
 # --- (a) undamped oscillation in permanent contact --------------------------------------------

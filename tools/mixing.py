@@ -5,7 +5,7 @@
 
 Reads the run's trajectory.usdc (grain positions per frame, species) and energy.csv (when the
 rotate stage began). For every frame: Lacey's index of the tracer species (default: the species
-of the smallest grains) in square cells of the drum's cross-section (``warpdem.mixing``; default
+of the smallest grains) in square cells of the drum's cross-section (``warpdem.analysis.segregation``; default
 width three largest diameters, cells with fewer than 5 grains left out). Writes mixing.csv,
 mixing.png (index against time since the drum started turning; the tracer fraction against the
 distance from the bed's centroid at the last frame), segregation.png (the last frame rendered
@@ -26,10 +26,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from warpdem.errors import WarpdemError  # noqa: E402
-from warpdem.io import write_atomic, write_csv  # noqa: E402
-from warpdem.plots import pyplot, save_figure  # noqa: E402
-from warpdem.mixing import lacey_index, radial_profile  # noqa: E402
-from warpdem.render import Trajectory, render_trajectory  # noqa: E402
+from warpdem.io.files import write_atomic, write_csv  # noqa: E402
+from warpdem.io.plots import pyplot, save_figure  # noqa: E402
+from warpdem.analysis.segregation import lacey_index, radial_profile  # noqa: E402
+from warpdem.io.render import Trajectory, render_trajectory  # noqa: E402
 
 
 def rotation_start(run: Path) -> float:

@@ -181,7 +181,7 @@ def main(argv=None) -> int:
         # (imported here, not at the top: the --emit child must not import the host package,
         # whose import loads the installed warpdem.kernels before emit() puts the tree's in place)
         sys.path.insert(0, str(REPOSITORY))
-        from warpdem.io import write_json
+        from warpdem.io.files import write_json
 
         write_json(args.out / "ptx_diff.json", report)
     return 0 if not (report["differ"] or report["only_old"] or report["only_new"]) else 1

@@ -23,9 +23,9 @@ import warp as wp
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import warpdem  # noqa: E402,F401
-from warpdem.device import describe_device, resolve_device  # noqa: E402
-from warpdem.io import write_json  # noqa: E402
-from warpdem.render import Frame, frame_camera, render_frame  # noqa: E402
+from warpdem.engine.device import describe_device, resolve_device  # noqa: E402
+from warpdem.io.files import write_json  # noqa: E402
+from warpdem.io.render import Frame, frame_camera, render_frame  # noqa: E402
 
 
 def bed(count: int, seed: int = 0) -> Frame:

@@ -36,12 +36,12 @@ import warp as wp
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from warpdem.device import describe_device  # noqa: E402
+from warpdem.engine.device import describe_device  # noqa: E402
 from warpdem.errors import WarpdemError  # noqa: E402
-from warpdem.io import write_csv, write_json  # noqa: E402
-from warpdem.plots import pyplot, save_figure  # noqa: E402
-from warpdem.scene_file import load_scene, read_scene_table  # noqa: E402
-from warpdem.run import simulation_for  # noqa: E402
+from warpdem.io.files import write_csv, write_json  # noqa: E402
+from warpdem.io.plots import pyplot, save_figure  # noqa: E402
+from warpdem.scene.file import load_scene, read_scene_table  # noqa: E402
+from warpdem.run.scene_runs import simulation_for  # noqa: E402
 from timing import timed_steps  # noqa: E402
 
 COLUMNS = ("label", "device", "particles", "contacts_per_particle", "steps", "seconds_per_step",
@@ -60,7 +60,7 @@ def settle(scene, sim) -> None:
         sim.step(max(1, int(scene.settings.output_interval / sim.dt)))
         kinetic = sim.measure().kinetic_total
         peak = max(peak, kinetic)
-        if sim.time > stage.min_duration and kinetic < stage.kinetic_energy_threshold(peak):
+        if sim.time > stage.min_duration and kinetic < stage.threshold(peak):
             break
 
 

@@ -3,7 +3,7 @@
     python tools/stability_study.py [--beds box,bidisperse,drum] [--quick] [--out runs/stability_study]
 
 Beds (settled with velocity Verlet at 40 steps per contact, then linearised with every touching
-contact sticking: ``warpdem.bed_stability``): ``box``, about 300 grains of 4 mm in a box of five
+contact sticking: ``warpdem.analysis.bed_stability``): ``box``, about 300 grains of 4 mm in a box of five
 planes; ``bidisperse``, about 500 grains of 2 and 4 mm in equal numbers in a wider box;
 ``drum``, the drum issue 18 set up as LAMMPS users do (R = 0.1 m, 4 mm glass, k_n = 1000 N/m, a
 smooth cylinder, a periodic slice of about 4,300 grains, settled for 1.2 s); ``fcc``, a perfect
@@ -13,7 +13,7 @@ face-centred cubic crystal of 108 grains with periodic faces, every neighbour to
 For each bed, integrator and contact law (restitution e, k_t/k_n, gamma_t/gamma_n; the bed's
 geometry kept) the largest dt at which the bed's linear step map does not grow (power
 iteration, 9 geometric bisections: 0.5 % apart) and ``c``, the mass divisor at which
-``warpdem.stability``'s equivalent contact (one contact of mass m_eff / c) gives that same dt:
+``warpdem.engine.stability``'s equivalent contact (one contact of mass m_eff / c) gives that same dt:
 what ``PACKING_FACTOR`` must cover. Writes stability_study.csv and .json, and stability_study.png
 (c per case and bed). ``--quick-beds drum,fcc`` runs only the 4 quick cases on those beds (the
 drum's take 5-15 minutes each); ``--include CSV`` reports an earlier run's rows with this one's.
@@ -36,10 +36,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from warpdem import SceneBuilder, Simulation, stability  # noqa: E402
-from warpdem.bed_stability import BedNetwork  # noqa: E402
-from warpdem.io import write_csv, write_json  # noqa: E402
-from warpdem.materials import damping_ratio_from_restitution  # noqa: E402
+from warpdem import SceneBuilder, Simulation  # noqa: E402
+from warpdem.engine import stability  # noqa: E402
+from warpdem.analysis.bed_stability import BedNetwork  # noqa: E402
+from warpdem.io.files import write_csv, write_json  # noqa: E402
+from warpdem.scene.materials import damping_ratio_from_restitution  # noqa: E402
 
 COLUMNS = ("bed", "grains", "contacts", "coordination", "integrator", "restitution", "k_t_ratio", "damping_ratio",
            "bed_dt", "contact_dt", "c", "seconds")
@@ -51,7 +52,7 @@ RADIUS, DENSITY, STIFFNESS = 0.002, 2500.0, 1000.0
 
 @dataclass(frozen=True)
 class Kind:
-    """A contact kind for ``warpdem.stability`` (the fields ``timestep.ContactTime`` has)."""
+    """A contact kind for ``warpdem.engine.stability`` (the fields ``timestep.ContactTime`` has)."""
 
     stiffness: float
     effective_mass: float
@@ -89,8 +90,8 @@ def box_bed(side: int, layers: int, bidisperse: bool, seed: int = 1) -> Simulati
 
 
 def drum_bed() -> Simulation:
-    from warpdem.run import model_for, simulation_for
-    from warpdem.scene_file import load_scene
+    from warpdem.run.scene_runs import model_for, simulation_for
+    from warpdem.scene.file import load_scene
 
     scene = load_scene(Path(__file__).resolve().parents[1] / "scenes" / "lammps_drum.toml",
                        ['simulation.integrator="verlet"', "simulation.dt=2e-5", 'simulation.device="cpu"'])
@@ -142,7 +143,7 @@ def contact_kinds(network: BedNetwork) -> list[Kind]:
 
 
 def equivalent_c(integrator: str, kinds: list[Kind], bed_dt: float) -> float:
-    """The mass divisor c at which the scene's contact kinds, as warpdem.stability's equivalent
+    """The mass divisor c at which the scene's contact kinds, as warpdem.engine.stability's equivalent
     contact, are first unstable at the bed's own limit."""
     def limit(c):
         return min(stability.largest_stable_dt(integrator, kind, 1.0, packing=c) for kind in kinds)
@@ -175,7 +176,7 @@ def study(name: str, network: BedNetwork, cases, integrators, log) -> list[dict]
 
 
 def plot(rows: list[dict], path: Path) -> None:
-    from warpdem.plots import pyplot, save_figure
+    from warpdem.io.plots import pyplot, save_figure
 
     plt = pyplot()
     figure, axes = plt.subplots(figsize=(9, 4.5))

@@ -25,10 +25,10 @@ import warp as wp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from warpdem.device import describe_device  # noqa: E402
-from warpdem.io import write_json  # noqa: E402
-from warpdem.run import simulation_for  # noqa: E402
-from warpdem.scene_file import load_scene  # noqa: E402
+from warpdem.engine.device import describe_device  # noqa: E402
+from warpdem.io.files import write_json  # noqa: E402
+from warpdem.run.scene_runs import simulation_for  # noqa: E402
+from warpdem.scene.file import load_scene  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from scaling import settled_tile, tile_particles  # noqa: E402

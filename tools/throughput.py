@@ -17,8 +17,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from compare_devices import box_scene  # noqa: E402
 from timing import timed_steps  # noqa: E402
 from warpdem import Simulation  # noqa: E402
-from warpdem.device import describe_device  # noqa: E402
-from warpdem.io import write_json  # noqa: E402
+from warpdem.engine.device import describe_device  # noqa: E402
+from warpdem.io.files import write_json  # noqa: E402
 
 
 def main(argv=None) -> int:

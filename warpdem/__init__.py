@@ -12,13 +12,21 @@
 
 __version__ = "0.1.0"
 
-from .device import quiet_warp as _quiet_warp  # noqa: E402
+from warpdem.engine.device import quiet_warp as _quiet_warp  # noqa: E402
 
 _quiet_warp()
 
-from .builder import SceneBuilder  # noqa: E402
-from .errors import SceneError, SimulationError, WarpdemError  # noqa: E402
-from .model import Model  # noqa: E402
-from .simulation import Simulation, Totals  # noqa: E402
+from warpdem.engine.model import Model  # noqa: E402
+from warpdem.engine.simulation import Simulation, Totals  # noqa: E402
+from warpdem.errors import SceneError, SimulationError, WarpdemError  # noqa: E402
+from warpdem.run.runner import Run, RunInterrupted, RunResult  # noqa: E402
+from warpdem.run.stages import Rotate, RunFor, Settle, Stage  # noqa: E402
+from warpdem.run.writers import (Checkpoints, EnergyCsv, Plots, StateFile, Summary, UsdTrajectory,  # noqa: E402
+                                 VtkSeries, Writer)
+from warpdem.scene.builder import SceneBuilder  # noqa: E402
+from warpdem.scene.drum import DrumSpec, Species  # noqa: E402
+from warpdem.scene.file import load_scene  # noqa: E402
 
-__all__ = ["Model", "SceneBuilder", "SceneError", "Simulation", "SimulationError", "Totals", "WarpdemError"]
+__all__ = ["Checkpoints", "DrumSpec", "EnergyCsv", "Model", "Plots", "Rotate", "Run", "RunFor", "RunInterrupted",
+           "RunResult", "SceneBuilder", "SceneError", "Settle", "Simulation", "SimulationError", "Species", "Stage",
+           "StateFile", "Summary", "Totals", "UsdTrajectory", "VtkSeries", "WarpdemError", "Writer", "load_scene"]

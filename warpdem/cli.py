@@ -22,19 +22,22 @@ def _run_options(command, out_help: str, set_help: str) -> None:
     command.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                          help=set_help)
     command.add_argument("--quiet", action="store_true", help="no progress lines")
+    command.add_argument("--vtk", action="store_true",
+                         help="also write a ParaView series (trajectory.pvd, vtk/*.vtp): simulation.vtk = true")
 
 
 def _parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from warpdem import __version__
 
     parser = argparse.ArgumentParser(prog="warpdem", description="Discrete element simulations of spheres on NVIDIA Warp.")
     parser.add_argument("--version", action="version", version=f"warpdem {__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
-    run = commands.add_parser("run", help="run a scene file and write energy.csv, state.npz, summary.json")
+    run = commands.add_parser("run", help="run a scene file: energy.csv, state.npz, summary.json, plots, a USD "
+                                          "trajectory, checkpoints (and with --vtk a ParaView series)")
     run.add_argument("scene", help="scene file (TOML), e.g. scenes/rotating_drum.toml")
     _run_options(run, "output folder (default: runs/<scene name>)",
                  "override a scene value, TOML syntax, e.g. --set simulation.duration=0.5 (repeatable)")
-    resume = commands.add_parser("resume", help="continue a staged run from a checkpoint")
+    resume = commands.add_parser("resume", help="continue a run from a checkpoint")
     resume.add_argument("checkpoint", help="e.g. runs/rotating_drum/checkpoints/latest.ckpt.npz")
     _run_options(resume, "output folder (default: the original run's)",
                  "change a stage setting, e.g. --set stages.0.max_duration=3 (the scene must stay the same)")
@@ -54,8 +57,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _check_device(device: str) -> None:
-    from .device import resolve_device
-    from .errors import SceneError
+    from warpdem.engine.device import resolve_device
+    from warpdem.errors import SceneError
 
     try:
         resolve_device(device)
@@ -65,25 +68,21 @@ def _check_device(device: str) -> None:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    from .errors import SceneError, SimulationError
+    from warpdem.errors import SceneError, SimulationError
 
     try:
         if args.command == "run":
-            from .run import run_scene
-            from .scene_file import load_scene
+            from warpdem.run.scene_runs import run_scene
+            from warpdem.scene.file import load_scene
 
-            scene = load_scene(args.scene, args.overrides)
+            overrides = list(args.overrides) + (["simulation.vtk=true"] if args.vtk else [])
+            scene = load_scene(args.scene, overrides)
             if args.device is not None:
                 _check_device(args.device)
             out = Path(args.out) if args.out else Path("runs") / Path(args.scene).stem
-            if scene.stages:
-                from .staged import run_staged
-
-                run_staged(scene, out, device=args.device, progress=not args.quiet)
-            else:
-                run_scene(scene, out, device=args.device, progress=not args.quiet)
+            run_scene(scene, out, device=args.device, progress=not args.quiet)
         elif args.command == "render":
-            from .render import render_trajectory
+            from warpdem.io.render import render_trajectory
 
             if args.device is not None:
                 _check_device(args.device)
@@ -97,10 +96,13 @@ def main(argv=None) -> int:
                               camera=args.camera, color_by=args.color_by, gif=args.gif, device=args.device,
                               shadows=not args.no_shadows, progress=show)
         elif args.command == "resume":
-            from .staged import resume_run
+            from warpdem.run.scene_runs import resume_run
 
             if args.device is not None:
                 _check_device(args.device)
+            if args.vtk:
+                raise SceneError("--vtk cannot be added on resume: a run resumes with the writers it started with",
+                                 key="--vtk")
             resume_run(args.checkpoint, out_dir=args.out, device=args.device, overrides=args.overrides,
                        progress=not args.quiet)
         return 0

@@ -35,10 +35,10 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
-from warpdem.io import write_json  # noqa: E402
-from warpdem.scene_file import load_scene  # noqa: E402
+from warpdem.io.files import write_json  # noqa: E402
+from warpdem.scene.file import load_scene  # noqa: E402
 from timing import timed_steps  # noqa: E402
-from warpdem.simulation import Simulation  # noqa: E402
+from warpdem.engine.simulation import Simulation  # noqa: E402
 
 
 def scene(length: float):

@@ -27,8 +27,8 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
-from warpdem.device import graphs_supported  # noqa: E402
-from warpdem.io import write_json  # noqa: E402
+from warpdem.engine.device import graphs_supported  # noqa: E402
+from warpdem.io.files import write_json  # noqa: E402
 
 def load_example():
     path = Path(wp.__file__).parent / "examples" / "core" / "example_dem.py"

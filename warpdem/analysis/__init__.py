@@ -1,0 +1,1 @@
+"""Measurements of results: the bed's surface angle, drum regimes, segregation, bed stability."""

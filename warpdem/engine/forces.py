@@ -1,0 +1,109 @@
+"""Force stage on the host side: wall poses, neighbour lists and the contact-force kernels.
+
+It meets the integrators only through arrays: it reads an evaluation state (position, velocity,
+angular velocity, the displacement since the list build) and writes force and torque; the contacts' history lives in the neighbour
+lists (``warpdem.engine.neighbors``) and is updated there.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from warpdem.kernels.contact_forces import (analytic_wall_contact_forces, clear_forces, particle_contact_forces,
+                                     particle_contact_forces_without_wall_spheres)
+from warpdem.kernels.wall_motion import update_wall_poses
+from warpdem.engine.model import Model
+from warpdem.engine.neighbors import NeighborList
+
+
+class ContactForces:
+    """Evaluates contact forces of all particles; launches only, never waits for the device."""
+
+    force: wp.array
+    """Contact force on each particle, N, vec3 (N,)."""
+    torque: wp.array
+    """Contact torque on each particle about its centre, N m, vec3 (N,)."""
+    wall_center: wp.array
+    """Current rotation centre c(t) of each wall, m, vec3d (W,)."""
+    wall_rotation: wp.array
+    """Current rotation q(t) of each wall, quatd (W,)."""
+    wall_point: wp.array
+    """Current position of each wall's reference point, m, vec3d (W,)."""
+    wall_direction: wp.array
+    """Current direction of each wall (plane normal, cylinder axis), vec3d (W,)."""
+
+    def __init__(self, model: Model, state, neighbor_skin: float, neighbor_capacity: float | None = None):
+        self.model = model
+        self.particles = state
+        """The State whose per-particle radii and materials the kernels read (a reorder permutes
+        them in place, so the captured graphs stay valid)."""
+        n = model.particle_count
+        with wp.ScopedDevice(model.device):
+            self.force = wp.zeros(n, dtype=wp.vec3)
+            self.torque = wp.zeros(n, dtype=wp.vec3)
+        self.neighbors = NeighborList(model, state, neighbor_skin, neighbor_capacity, lent=(self.force, self.torque))
+        """Half Verlet lists of candidate partners (particles and wall spheres) with the history;
+        a build's scratch (the cell list, the stash's row index) lives in the force and torque
+        arrays, which every evaluation writes only after its build."""
+        self.pair_kernel_walks_wall_spheres = model.wall_sphere_count > 0
+        """Use the pair kernel with the wall-sphere loop (``particle_contact_forces``), or, in a
+        scene without wall spheres, the one without it (same arithmetic, same bits, faster)."""
+        with wp.ScopedDevice(model.device):
+            self.wall_center = wp.zeros(model.wall_count, dtype=wp.vec3d)
+            self.wall_rotation = wp.zeros(model.wall_count, dtype=wp.quatd)
+            self.wall_point = wp.zeros(model.wall_count, dtype=wp.vec3d)
+            self.wall_direction = wp.zeros(model.wall_count, dtype=wp.vec3d)
+            self._no_totals = wp.zeros(1, dtype=wp.float64)
+
+    def update_walls(self, state, time_offset: float) -> None:
+        """Wall poses at ``state.time[0] + time_offset`` (s) from the walls' motion in ``state``."""
+        m = self.model
+        if m.wall_count:
+            wp.launch(update_wall_poses, m.wall_count,
+                      inputs=[m.wall_center_initial, m.wall_point, m.wall_direction, state.wall_velocity, state.wall_angular_velocity, state.wall_start_time,
+                              state.wall_start_center, state.wall_start_rotation, state.time, wp.float64(time_offset)],
+                      outputs=[self.wall_center, self.wall_rotation, self.wall_point, self.wall_direction],
+                      device=m.device)
+
+    def evaluate(self, evaluation, state, time_offset: float, history_dt: float, status: wp.array,
+                 transition_weight: float = -1.0, store_history: bool = True, totals: wp.array | None = None) -> None:
+        """Forces at the evaluation state (``warpdem.engine.integrators.EvaluationState``: its positions,
+        velocities and displacement since the list build), with walls posed at
+        ``state.time[0] + time_offset``.
+
+        ``transition_weight`` is the integrator's weight of the contact-event correction (< 0 for
+        none: measurements, start-up evaluations); ``history_dt`` (s) advances the springs, which
+        are written back only with ``store_history``. With ``totals`` (float64, zeroed by the
+        caller) the elastic energy and the contact counts are added into it
+        (``warpdem.kernels.diagnostics``).
+        """
+        m = self.model
+        position, velocity, angular_velocity = evaluation.position, evaluation.velocity, evaluation.angular_velocity
+        self.update_walls(state, time_offset)
+        lists = self.neighbors
+        lists.update(position, evaluation.displacement_since_build, self.wall_center, self.wall_rotation,
+                     self.wall_point, self.wall_direction, status)
+        wp.launch(clear_forces, m.particle_count, inputs=[status], outputs=[self.force, self.torque], device=m.device)
+        totals_out = self._no_totals if totals is None else totals
+        flags = [history_dt, transition_weight, 1 if store_history else 0, 0 if totals is None else 1]
+        pair_arrays = [lists.pair_count, lists.pair_first, lists.pair_key, position, velocity, angular_velocity]
+        pair_outputs = [lists.pair_displacement, lists.pair_touching, self.force, self.torque, totals_out, status]
+        particles = [state.radius, state.material, m.material_mass, m.material_count, m.pair_parameters]
+        scalars = [*m.periodic_box()[1:], *flags]
+        if self.pair_kernel_walks_wall_spheres:
+            wp.launch(particle_contact_forces, m.particle_count,
+                      inputs=[*particles, m.wall_kind, m.wall_material, m.wall_center_initial, m.wall_sphere_position,
+                              m.wall_sphere_radius, m.wall_sphere_wall, *pair_arrays, self.wall_center,
+                              self.wall_rotation, state.wall_velocity, state.wall_angular_velocity, *scalars],
+                      outputs=pair_outputs, device=m.device)
+        else:  # the same arithmetic without the wall-sphere loop (see the kernel)
+            wp.launch(particle_contact_forces_without_wall_spheres, m.particle_count,
+                      inputs=[*particles, *pair_arrays, *scalars], outputs=pair_outputs, device=m.device)
+        if lists.wall_displacement.shape[0]:  # planes or cylinders
+            wp.launch(analytic_wall_contact_forces, m.particle_count,
+                      inputs=[*particles, m.wall_kind, m.wall_material, m.wall_radius, m.wall_side,
+                              lists.wall_history_row, lists.wall_near, position, velocity, angular_velocity,
+                              self.wall_center, self.wall_point, self.wall_direction, state.wall_velocity,
+                              state.wall_angular_velocity, *flags],
+                      outputs=[lists.wall_displacement, lists.wall_touching, self.force, self.torque, totals_out,
+                               status], device=m.device)

@@ -1,0 +1,1 @@
+"""Files a run writes and reads: CSV/NPZ/JSON, USD trajectories, ParaView (VTK) series, plots, renders."""

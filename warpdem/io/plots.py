@@ -1,0 +1,93 @@
+"""Pictures of a run: the kinetic energy over time (the seed's Figure 4.4) and a transverse view of
+the bed. Written off-screen (matplotlib's Agg backend) and atomically."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+from warpdem.io.files import write_atomic
+
+
+def pyplot():
+    """matplotlib.pyplot on the off-screen Agg backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(figure, path, dpi: int = 120) -> None:
+    """Write ``figure`` as a PNG atomically and close it."""
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=dpi)
+    pyplot().close(figure)
+    write_atomic(path, buffer.getvalue())
+
+
+def energy_plot(path, rows: list[dict], title: str = "") -> None:
+    """Total kinetic energy vs time on a log axis, one colour per stage, boundaries marked."""
+    plt = pyplot()
+    figure, axes = plt.subplots(figsize=(8, 4.5))
+    time = np.array([r["time"] for r in rows])
+    energy = np.array([r["kinetic_total"] for r in rows])
+    stages = [r.get("stage", "") for r in rows]
+    names = list(dict.fromkeys(stages))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    positive = energy > 0
+    for k, name in enumerate(names):
+        mask = np.array([s == name for s in stages]) & positive
+        if mask.any():
+            axes.semilogy(time[mask], energy[mask], color=colors[k % len(colors)], label=name or "run")
+    for k, name in enumerate(names[1:], start=1):
+        start = time[stages.index(name)]
+        axes.axvline(start, color="0.5", linestyle="--", linewidth=0.8)
+        axes.annotate(name, (start, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12),
+                      textcoords="offset points", color="0.3", fontsize=9)
+    axes.set_xlabel("time (s)")
+    axes.set_ylabel("total kinetic energy (J)")
+    axes.set_title(title or "Total kinetic energy")
+    axes.grid(True, which="both", alpha=0.3)
+    axes.legend(loc="best")
+    figure.tight_layout()
+    save_figure(figure, path)
+
+
+def bed_snapshot(path, positions, radii, species_index, colors, names, center, axis, up, drum_radius,
+                 wall_spheres=None, wall_sphere_radius: float = 0.0, title: str = "") -> None:
+    """The bed seen along the drum axis: every grain a disc of its radius, coloured by species."""
+    from matplotlib.collections import EllipseCollection
+    from matplotlib.patches import Circle, Patch
+
+    plt = pyplot()
+    side = np.cross(up, axis)
+    offset = np.asarray(positions, np.float64) - center
+    x, y = offset @ side, offset @ up
+    figure, axes = plt.subplots(figsize=(6, 6))
+    axes.add_patch(Circle((0.0, 0.0), drum_radius, fill=False, color="0.3", linewidth=1.0))
+    if wall_spheres is not None and len(wall_spheres):
+        w = np.asarray(wall_spheres, np.float64) - center
+        near = np.abs(w @ axis - np.median(w @ axis)) <= wall_sphere_radius  # one ring
+        diameters = np.full(int(near.sum()), 2.0 * wall_sphere_radius)
+        axes.add_collection(EllipseCollection(diameters, diameters, 0.0, units="xy", offsets=np.c_[w[near] @ side,
+                                              w[near] @ up], offset_transform=axes.transData, facecolors="0.75",
+                                              edgecolors="0.5", linewidths=0.3))
+    order = np.argsort(offset @ axis)  # far grains first, near ones on top
+    diameters = 2.0 * np.asarray(radii)[order]
+    face = np.asarray(colors)[np.asarray(species_index)[order]]
+    axes.add_collection(EllipseCollection(diameters, diameters, 0.0, units="xy", offsets=np.c_[x[order], y[order]],
+                                          offset_transform=axes.transData, facecolors=face, edgecolors="0.2",
+                                          linewidths=0.2))
+    limit = 1.08 * (drum_radius + 2.0 * wall_sphere_radius)
+    axes.set_xlim(-limit, limit)
+    axes.set_ylim(-limit, limit)
+    axes.set_aspect("equal")
+    axes.set_xlabel("across the axis (m)")
+    axes.set_ylabel("up (m)")
+    axes.set_title(title or "Bed, transverse view")
+    axes.legend(handles=[Patch(color=c, label=n) for c, n in zip(colors, names)], loc="upper right", fontsize=8)
+    figure.tight_layout()
+    save_figure(figure, path)

@@ -1,0 +1,1 @@
+"""Running a simulation: the runner, its stages and writers, checkpoints."""

@@ -1,0 +1,84 @@
+"""Scene files through the runner: the same Run, stages and writers a Python script builds.
+
+    scene = load_scene("scenes/rotating_drum.toml")
+    result = run_scene(scene, "runs/rotating_drum")
+    resume_run("runs/rotating_drum/checkpoints/latest.ckpt.npz")      # after an interruption
+
+A scene's writers come from its ``[simulation]`` table: energy.csv every ``output_interval``
+(also the interval of the run's checks), state.npz, summary.json, plots, a USD trajectory at
+``fps`` (default: one frame per output interval; ``usd = false`` leaves it out), a ParaView
+series with ``vtk = true`` (or ``warpdem run --vtk``), checkpoints every
+``checkpoint_interval`` seconds of wall time and at each stage's end.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from warpdem.engine.device import resolve_device
+from warpdem.engine.simulation import Simulation
+from warpdem.errors import SceneError
+from warpdem.run.checkpoint import load_checkpoint
+from warpdem.run.runner import Run, RunResult
+from warpdem.run.writers import Checkpoints, EnergyCsv, Plots, StateFile, Summary, UsdTrajectory, VtkSeries
+
+
+def model_for(scene, device):
+    """The scene finalized onto ``device`` with its ``[simulation]`` checks (initial overlaps)."""
+    return scene.builder.finalize(device, max_initial_overlap=scene.settings.max_initial_overlap)
+
+
+def simulation_for(scene, model) -> Simulation:
+    """The scene's ``[simulation]`` settings applied to a finalized model."""
+    return Simulation(model, **scene.settings.simulation_options())
+
+
+def scene_writers(scene) -> list:
+    """The writers a scene file's ``[simulation]`` table asks for (module docstring)."""
+    s = scene.settings
+    frames = dict(fps=s.fps) if s.fps > 0 else dict(every=s.output_interval)
+    writers = [EnergyCsv(every=s.output_interval), StateFile(), Summary(), Plots()]
+    if s.usd:
+        writers.append(UsdTrajectory(**frames))
+    if s.vtk:
+        writers.append(VtkSeries(**frames))
+    writers.append(Checkpoints(every_seconds=s.checkpoint_interval))
+    return writers
+
+
+def scene_run(scene, sim: Simulation, device_request=None, progress: bool = True, log=None) -> Run:
+    """The Run of a scene file: its stages and writers around ``sim``."""
+    title = Path(scene.path).stem if scene.path else "run"
+    return Run(sim, scene.stages, scene_writers(scene), check_every=scene.settings.output_interval, title=title,
+               scene=scene, device_request=device_request or scene.settings.device, progress=progress, log=log)
+
+
+def run_scene(scene, out_dir, device: str | None = None, progress: bool = True, log=None,
+              interrupt_after_step: int | None = None) -> RunResult:
+    """Run a scene from its initial state and write its outputs into ``out_dir``."""
+    sim = simulation_for(scene, model_for(scene, resolve_device(device or scene.settings.device)))
+    return scene_run(scene, sim, device, progress, log).execute(out_dir, interrupt_after_step=interrupt_after_step)
+
+
+def resume_run(checkpoint, out_dir=None, device: str | None = None, overrides=(), progress: bool = True, log=None,
+               interrupt_after_step: int | None = None) -> RunResult:
+    """Continue a scene file's run from a checkpoint (bit-identical to an uninterrupted run on the CPU)."""
+    from warpdem.scene.file import apply_overrides, scene_from_table, tomllib
+
+    meta, _ = load_checkpoint(checkpoint)
+    if not meta.get("scene_text"):
+        raise SceneError("this checkpoint comes from a run built in Python, not read from a scene file, so "
+                         "`warpdem resume` cannot rebuild it: rebuild the same simulation, stages and writers "
+                         "in Python and call Run.execute(out_dir, resume_from=checkpoint)", file=str(checkpoint))
+    table = tomllib.loads(meta["scene_text"])
+    all_overrides = list(meta.get("overrides", [])) + list(overrides or [])
+    try:
+        apply_overrides(table, all_overrides)
+        scene = scene_from_table(table, base_dir=Path(meta["scene_dir"]), path=Path(meta["scene_path"]))
+    except SceneError as error:
+        raise error.located(file=meta["scene_path"]) from None
+    scene.text, scene.overrides = meta["scene_text"], tuple(all_overrides)
+    device = device or meta.get("device")
+    sim = simulation_for(scene, model_for(scene, resolve_device(device or scene.settings.device)))
+    run = scene_run(scene, sim, device, progress, log)
+    return run.execute(out_dir or meta["out_dir"], resume_from=checkpoint, interrupt_after_step=interrupt_after_step)

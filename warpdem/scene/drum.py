@@ -1,0 +1,372 @@
+"""Rotating drums as in the seed: a packed bed on an orthogonal grid inside a cylinder of
+kinematic wall spheres (or a smooth cylinder), periodic along the axis or closed by end caps.
+
+    spec = DrumSpec(radius=0.05, length=0.02, species=[Species("glass", 0.004, 1.0, "glass")],
+                    material="steel", fill_fraction=0.3, rpm=10)
+    layout = builder.add_drum(spec)
+
+DrumSpec and Species check their values themselves (keys as in a scene file's [drum], which adds
+the ``drum.`` prefix), so that a script and a scene file refuse the same values with the same
+messages.
+
+Particle numbers. The bed fills ``fill_fraction`` of the cross-section, A = f pi R^2 (R the
+inner radius of the drum), over the drum length L, at the solid ``packing_fraction`` phi of a
+settled bed, so the grains' total volume is V_s = phi A L. This is the seed's
+n_i = f w_i A / (pi d_i^2 / 4) (areas of a 2-D bed) carried to three dimensions:
+
+* ``fraction_basis = "number"``: w_i are number fractions, N = V_s / sum_i w_i (pi d_i^3 / 6),
+  n_i = w_i N (the seed's Figure 3: two sizes "at equal number concentrations" is w = 0.5, 0.5);
+* ``"volume"``: w_i are fractions of the solid volume, n_i = w_i V_s / (pi d_i^3 / 6) (the
+  seed's formula as written, with a volume per grain for the area per grain);
+* ``"mass"``: w_i are mass fractions, n_i = w_i M / (rho_i pi d_i^3 / 6) with M such that the
+  volumes add up to V_s.
+
+Each n_i is rounded to the nearest integer (at least 1).
+
+Placement (the seed): an orthogonal grid of pitch equal to the largest diameter, in the drum's
+own frame (axis, and two directions across it, one of them "up" against gravity), keeping the
+cells whose sphere of the largest size lies wholly inside the drum; the lowest cells (against
+gravity) take the grains, their species shuffled with the seed so the bed starts mixed, and
+every grain gets a random velocity of magnitude ``initial_speed`` in a random direction.
+
+Wall spheres. Rings of spheres of radius r_w with centres on the circle of radius R + r_w (so
+that the wall's inner envelope is the drum radius R), touching or overlapping their neighbours
+around the ring and along the axis (pitches a, b <= 2 r_w). The widest gap is at the middle of
+four neighbours: a grain passes it only if its radius is below sqrt(a^2 + b^2) / 2 - r_w, which
+must be smaller than the smallest grain radius (r_w < 2.41 r_min for touching spheres); the
+builder refuses anything else. They rotate rigidly with the drum.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from warpdem.scene import validate as schema
+from warpdem.errors import SceneError
+
+WALL_KINDS = ("spheres", "cylinder")
+END_KINDS = ("periodic", "walls")
+FRACTION_BASES = ("number", "volume", "mass")
+DEFAULT_PACKING_FRACTION = 0.6
+"""Solid fraction of a settled random bed of spheres (random loose to close packing: 0.55-0.64)."""
+
+NAMED_COLORS = {
+    "red": (0.85, 0.15, 0.15), "blue": (0.15, 0.35, 0.85), "green": (0.2, 0.7, 0.3), "yellow": (0.95, 0.85, 0.2),
+    "orange": (0.95, 0.55, 0.1), "white": (0.95, 0.95, 0.95), "gray": (0.5, 0.5, 0.5), "grey": (0.5, 0.5, 0.5),
+    "black": (0.08, 0.08, 0.08), "purple": (0.55, 0.25, 0.7), "cyan": (0.2, 0.8, 0.85), "brown": (0.55, 0.35, 0.2),
+}
+DEFAULT_COLORS = ("orange", "blue", "green", "red", "purple", "yellow")
+
+
+def parse_color(value, key: str) -> tuple[float, float, float]:
+    """A colour as [r, g, b] in 0..1, "#rrggbb" or a name (NAMED_COLORS)."""
+    if isinstance(value, str):
+        text = value.strip().lower()
+        if text in NAMED_COLORS:
+            return NAMED_COLORS[text]
+        if len(text) == 7 and text.startswith("#"):
+            try:
+                return tuple(int(text[k:k + 2], 16) / 255.0 for k in (1, 3, 5))
+            except ValueError:
+                pass
+        raise SceneError(f"{value!r} is not a colour: give [r, g, b] in 0..1, \"#rrggbb\" or one of "
+                         f"{', '.join(NAMED_COLORS)}", key=key)
+    rgb = schema.vec3(value, key)
+    if np.any(rgb < 0.0) or np.any(rgb > 1.0):
+        raise SceneError(f"{list(rgb)} is not allowed: components in 0..1", key=key)
+    return tuple(float(c) for c in rgb)
+
+
+@dataclass
+class Species:
+    """One size class of grains."""
+
+    name: str
+    diameter: float
+    """m."""
+    fraction: float = 1.0
+    """Share of the bed by ``DrumSpec.fraction_basis`` (normalised over the species)."""
+    material: str = ""
+    color: tuple | str = (0.85, 0.5, 0.1)
+    """Display colour (r, g, b) in 0..1, or a name of ``NAMED_COLORS``."""
+
+    def __post_init__(self):
+        self.name = schema.string(self.name, "name")
+        self.diameter = schema.positive(self.diameter, "diameter", "m")
+        self.fraction = schema.number(self.fraction, "fraction", low=0.0, low_open=True, allowed="a number > 0")
+        self.material = schema.string(self.material, "material")
+        self.color = parse_color(self.color, "color")
+
+
+@dataclass
+class DrumSpec:
+    radius: float
+    """Inner radius R of the drum (the wall's inner envelope), m."""
+    length: float
+    """Length L along the axis (the period for periodic ends), m."""
+    species: list
+    material: str
+    """Wall material (also of the end caps)."""
+    fill_fraction: float
+    center: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """Centre of the drum (middle of its length, on the axis), m."""
+    axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 1.0, 0.0]))
+    angular_speed: float | None = None
+    """Rotation rate omega (rad/s) of the rotate stages, right-handed about ``axis``; or give
+    ``rpm`` (rev/min) or ``froude`` (omega^2 R / g), one of the three (none: at rest)."""
+    rpm: float | None = None
+    froude: float | None = None
+    wall: str = "spheres"
+    wall_sphere_radius: float | None = None
+    """r_w, m (default: the smallest grain radius)."""
+    ends: str = "periodic"
+    end_caps_rotate: bool = False
+    packing_fraction: float = DEFAULT_PACKING_FRACTION
+    fraction_basis: str = "number"
+    initial_speed: float = 0.05
+    """Magnitude of the random initial velocities, m/s."""
+    seed: int = 0
+
+    def __post_init__(self):
+        self.radius = schema.positive(self.radius, "radius", "m")
+        self.length = schema.positive(self.length, "length", "m")
+        if not isinstance(self.species, (list, tuple)) or not self.species:
+            raise SceneError("must hold at least one species (Species, or a [[drum.species]] table)", key="species")
+        for k, species in enumerate(self.species):
+            if not isinstance(species, Species):
+                raise SceneError(f"must be a Species, got {type(species).__name__}", key=f"species[{k}]")
+        self.species = list(self.species)
+        self.material = schema.string(self.material, "material")
+        self.fill_fraction = schema.number(self.fill_fraction, "fill_fraction", low=0.0, high=1.0, low_open=True,
+                                           high_open=True, allowed="a number in (0, 1)")
+        self.center = schema.vec3(self.center, "center", "m")
+        self.axis = schema.unit_vector(self.axis, "axis")
+        given = [k for k in ("angular_speed", "rpm", "froude") if getattr(self, k) is not None]
+        if len(given) > 1:
+            raise SceneError("give the rotation as either rpm or froude (= omega^2 R / g)", key="rpm | froude")
+        if self.rpm is not None:
+            self.rpm = schema.number(self.rpm, "rpm", allowed="a number (rev/min; sign = sense about the axis)")
+        if self.froude is not None:
+            self.froude = schema.number(self.froude, "froude", low=0.0, allowed="a number >= 0")
+        if self.angular_speed is not None:
+            self.angular_speed = schema.number(self.angular_speed, "angular_speed", allowed="a number (rad/s)")
+        self.wall = schema.string(self.wall, "wall", WALL_KINDS)
+        if self.wall_sphere_radius is not None:
+            self.wall_sphere_radius = schema.positive(self.wall_sphere_radius, "wall_sphere_radius", "m")
+        self.ends = schema.string(self.ends, "ends", END_KINDS)
+        self.end_caps_rotate = schema.boolean(self.end_caps_rotate, "end_caps_rotate")
+        self.packing_fraction = schema.number(self.packing_fraction, "packing_fraction", low=0.0, high=0.74,
+                                              low_open=True, allowed="a number in (0, 0.74]")
+        self.fraction_basis = schema.string(self.fraction_basis, "fraction_basis", FRACTION_BASES)
+        self.initial_speed = schema.non_negative(self.initial_speed, "initial_speed", "m/s")
+        self.seed = schema.integer(self.seed, "seed", low=0, allowed="an integer >= 0")
+
+
+@dataclass
+class DrumLayout:
+    """What ``build_drum`` added: wall indices and which particles belong to which species."""
+
+    spec: DrumSpec
+    rotating_walls: list
+    """Walls that turn with the drum during rotate stages."""
+    drum_wall: int
+    first_particle: int
+    species_index: np.ndarray
+    """Species of each drum grain, (N,)."""
+    counts: list
+    wall_sphere_pitch: tuple = (0.0, 0.0)
+    """(around the ring, along the axis) centre distances of neighbouring wall spheres, m."""
+    wall_gap_radius: float = 0.0
+    """Largest sphere radius that fits through the widest gap of the sphere wall, m."""
+
+    @property
+    def colors(self) -> list:
+        return [s.color for s in self.spec.species]
+
+
+def drum_frame(axis: np.ndarray, gravity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(up, side): unit vectors across the axis, ``up`` as close to -gravity as the axis allows."""
+    down = gravity / np.linalg.norm(gravity) if np.linalg.norm(gravity) > 0 else np.array([0.0, 0.0, -1.0])
+    up = -down - (-down @ axis) * axis
+    if np.linalg.norm(up) < 1e-9:  # gravity along the axis: any transverse direction
+        up = np.cross(axis, [1.0, 0.0, 0.0])
+        if np.linalg.norm(up) < 1e-9:
+            up = np.cross(axis, [0.0, 1.0, 0.0])
+    up /= np.linalg.norm(up)
+    return up, np.cross(up, axis)
+
+
+def particle_counts(spec: DrumSpec, densities: list[float]) -> list[int]:
+    """Grains of each species (see the module docstring for the formulas)."""
+    w = np.array([s.fraction for s in spec.species], dtype=np.float64)
+    w = w / w.sum()
+    d = np.array([s.diameter for s in spec.species])
+    grain_volume = math.pi * d**3 / 6.0
+    solid_volume = spec.packing_fraction * spec.fill_fraction * math.pi * spec.radius**2 * spec.length
+    if spec.fraction_basis == "number":
+        n = w * solid_volume / float(w @ grain_volume)
+    elif spec.fraction_basis == "volume":
+        n = w * solid_volume / grain_volume
+    else:
+        rho = np.array(densities)
+        total_mass = solid_volume / float((w / rho).sum())
+        n = w * total_mass / (rho * grain_volume)
+    return [max(1, int(round(x))) for x in n]
+
+
+def grid_cells(spec: DrumSpec, gravity: np.ndarray) -> np.ndarray:
+    """Centres (m) of the orthogonal grid's cells inside the drum, lowest (against gravity) first."""
+    d_max = max(s.diameter for s in spec.species)
+    pitch = d_max * (1.0 + 1e-6)  # the seed's pitch, a hair wider so that float64 rounding never overlaps
+    r_max = d_max / 2.0
+    up, side = drum_frame(spec.axis, gravity)
+    reach = spec.radius - r_max * (1.0 + 1e-6)
+    count = int(math.floor(reach / pitch))
+    transverse = pitch * np.arange(-count, count + 1)
+    if spec.ends == "periodic":
+        rows = int(math.floor(spec.length / pitch))
+        along = -spec.length / 2.0 + pitch * (np.arange(rows) + 0.5)
+    else:
+        rows = int(math.floor((spec.length - 2 * r_max) / pitch)) + 1
+        along = -spec.length / 2.0 + r_max * (1.0 + 1e-6) + pitch * np.arange(rows)
+    u, s = np.meshgrid(transverse, transverse, indexing="ij")
+    inside = u**2 + s**2 <= reach**2
+    u, s = u[inside], s[inside]
+    order = np.lexsort((s, u))  # lowest first, then across
+    u, s = u[order], s[order]
+    cells = (spec.center[None, None, :] + u[:, None, None] * up + s[:, None, None] * side
+             + along[None, :, None] * spec.axis)
+    return cells.reshape(-1, 3)
+
+
+def wall_sphere_rings(spec: DrumSpec, up: np.ndarray, side: np.ndarray) -> tuple[np.ndarray, tuple, float]:
+    """Centres (m) of the wall spheres, the two pitches (m) and the widest gap's passing radius (m)."""
+    r_w = spec.wall_sphere_radius
+    ring_radius = spec.radius + r_w
+    per_ring = int(math.ceil(2.0 * math.pi * ring_radius / (2.0 * r_w)))
+    around = 2.0 * ring_radius * math.sin(math.pi / per_ring)  # chord between neighbours
+    if spec.ends == "periodic":
+        rings = int(math.ceil(spec.length / (2.0 * r_w)))
+        pitch = spec.length / rings
+        along = -spec.length / 2.0 + pitch * np.arange(rings)
+    else:
+        rings = int(math.ceil(spec.length / (2.0 * r_w))) + 1
+        pitch = spec.length / (rings - 1)
+        along = -spec.length / 2.0 + pitch * np.arange(rings)
+    angles = 2.0 * math.pi * np.arange(per_ring) / per_ring
+    ring = ring_radius * (np.cos(angles)[:, None] * up + np.sin(angles)[:, None] * side)
+    centers = (spec.center + ring[None, :, :] + along[:, None, None] * spec.axis).reshape(-1, 3)
+    gap = math.hypot(around, pitch) / 2.0 - r_w
+    return centers, (around, pitch), gap
+
+
+def build_drum(builder, spec: DrumSpec, bed=None) -> DrumLayout:
+    """Add the drum's walls and grains to ``builder`` (a ``SceneBuilder`` with the materials).
+    With ``bed`` (the species index of each grain the builder already holds, e.g. from an earlier
+    run's state: ``bed_species``) the drum builds its walls only, around those grains."""
+    gravity = np.asarray(builder.gravity, dtype=np.float64)
+    axis = spec.axis / np.linalg.norm(spec.axis)
+    spec.axis = axis
+    up, side = drum_frame(axis, gravity)
+    builder._check_material(spec.material, key="drum.material")
+    for k, species in enumerate(spec.species):
+        builder._check_material(species.material, key=f"drum.species[{k}].material")
+    if spec.angular_speed is None:
+        spec.angular_speed = angular_speed(spec.rpm, spec.froude, spec.radius, gravity) \
+            if spec.rpm is not None or spec.froude is not None else 0.0
+    r_min = min(s.diameter for s in spec.species) / 2.0
+    r_max = max(s.diameter for s in spec.species) / 2.0
+    if spec.wall_sphere_radius is None:
+        spec.wall_sphere_radius = r_min
+    rotating = []
+    pitch, gap = (0.0, 0.0), 0.0
+    if spec.wall == "spheres":
+        centers, pitch, gap = wall_sphere_rings(spec, up, side)
+        if gap >= r_min:
+            raise SceneError(
+                f"wall spheres of radius {spec.wall_sphere_radius:g} m leave gaps a grain of radius {gap:.3g} m passes, "
+                f"but the smallest grain has radius {r_min:g} m: use wall_sphere_radius < {r_min / (math.sqrt(2) - 1):.3g} m",
+                key="drum.wall_sphere_radius")
+        drum_wall = builder.add_wall_spheres(centers, spec.wall_sphere_radius, spec.material,
+                                             rotation_center=spec.center, label="drum wall (spheres)")
+    else:
+        drum_wall = builder.add_cylinder(spec.center, axis, spec.radius, spec.material, rotation_center=spec.center,
+                                         label="drum wall (cylinder)")
+    rotating.append(drum_wall)
+    if spec.ends == "periodic":
+        longest = r_max + max(r_max, spec.wall_sphere_radius if spec.wall == "spheres" else 0.0)
+        if spec.length <= 2.0 * longest:  # (the model's periodic check, said in the drum's words)
+            raise SceneError(f"{spec.length:g} m is too short for periodic ends: must exceed {2 * longest:.4g} m "
+                             "(twice the largest contact distance), so that no grain touches another and its image",
+                             key="drum.length")
+        builder.set_periodic(axis, spec.length, origin=spec.center - 0.5 * spec.length * axis)
+    else:
+        for sign in (-1.0, 1.0):
+            cap = builder.add_plane(spec.center + sign * 0.5 * spec.length * axis, -sign * axis, spec.material,
+                                    rotation_center=spec.center,
+                                    label=f"drum end cap ({'front' if sign < 0 else 'back'})")
+            if spec.end_caps_rotate:
+                rotating.append(cap)
+    if bed is not None:
+        bed = np.asarray(bed, dtype=np.int64)
+        return DrumLayout(spec=spec, rotating_walls=rotating, drum_wall=drum_wall, first_particle=0,
+                          species_index=bed, counts=[int((bed == k).sum()) for k in range(len(spec.species))],
+                          wall_sphere_pitch=pitch, wall_gap_radius=gap)
+    densities = [builder.materials[s.material].density for s in spec.species]
+    counts = particle_counts(spec, densities)
+    cells = grid_cells(spec, gravity)
+    total = sum(counts)
+    if total > cells.shape[0]:
+        raise SceneError(
+            f"{total} grains do not fit the placement grid ({cells.shape[0]} cells of pitch "
+            f"{max(s.diameter for s in spec.species):g} m inside the drum): lower fill_fraction or packing_fraction",
+            key="drum.fill_fraction")
+    rng = np.random.default_rng(spec.seed)
+    labels = np.concatenate([np.full(c, k) for k, c in enumerate(counts)])
+    rng.shuffle(labels)
+    positions = cells[:total]
+    directions = rng.normal(size=(total, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    velocities = spec.initial_speed * directions
+    first = builder.particle_count
+    for k, species in enumerate(spec.species):
+        members = np.flatnonzero(labels == k)
+        if members.size:
+            builder.add_particles(species.material, species.diameter / 2.0, positions[members],
+                                  velocities=velocities[members], label=f"drum species '{species.name}'")
+    # Species blocks were added one after another: the species of each grain in particle order.
+    species_index = np.concatenate([np.full(int((labels == k).sum()), k) for k in range(len(spec.species))])
+    return DrumLayout(spec=spec, rotating_walls=rotating, drum_wall=drum_wall, first_particle=first,
+                      species_index=species_index, counts=counts, wall_sphere_pitch=pitch, wall_gap_radius=gap)
+
+
+def bed_species(spec: DrumSpec, radius: np.ndarray, material: list, given=None, key: str = "simulation.initial_state"):
+    """The species index of each grain of a bed read from a file: ``given`` (a drum run's state
+    holds them) if it fits the drum's species, else the species of the grain's material whose
+    diameter is 2 R (within 1e-6)."""
+    if given is not None:
+        given = np.asarray(given, dtype=np.int64)
+        if len(given) == len(radius) and (len(given) == 0 or (given.min() >= 0 and given.max() < len(spec.species))):
+            return given
+    out = np.empty(len(radius), dtype=np.int64)
+    for k, (r, name) in enumerate(zip(radius, material)):
+        match = [s for s, species in enumerate(spec.species)
+                 if species.material == name and abs(species.diameter - 2.0 * r) <= 1e-6 * species.diameter]
+        if not match:
+            raise SceneError(f"grain {k} (material '{name}', radius {r:g} m) matches no [[drum.species]] (diameter and "
+                             "material)", key=key)
+        out[k] = match[0]
+    return out
+
+
+def angular_speed(rpm: float | None, froude: float | None, radius: float, gravity: np.ndarray) -> float:
+    """omega (rad/s) from rpm (2 pi rpm / 60) or a Froude number Fr = omega^2 R / g."""
+    if rpm is not None:
+        return 2.0 * math.pi * rpm / 60.0
+    g = float(np.linalg.norm(gravity))
+    if g == 0.0:
+        raise SceneError("froude needs gravity (Fr = omega^2 R / g); give rpm instead", key="drum.froude")
+    return math.sqrt(froude * g / radius)

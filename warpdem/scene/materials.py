@@ -1,0 +1,348 @@
+"""Materials and the material-pair table.
+
+A contact between materials a and b uses one entry of a symmetric pair table, built from the two
+materials by the mixing rules below and then overridden key by key by any ``[[material_pairs]]``
+entry (``SceneBuilder.set_material_pair``).
+
+Per material (SI units):
+
+============================  ===========  =============================================
+key                           unit         meaning
+============================  ===========  =============================================
+density                       kg/m^3       mass = density 4/3 pi R^3, inertia 2/5 m R^2
+normal_stiffness              N/m          k_n directly ...
+youngs_modulus                Pa           ... or from E and nu (needs poisson_ratio)
+poisson_ratio                 -            in (-1, 0.5)
+tangential_stiffness          N/m          k_t directly (not with youngs_modulus)
+restitution                   -            in (0, 1] ...
+normal_damping                1/s          ... or gamma_n directly
+tangential_damping            1/s          gamma_t (default 0) ...
+tangential_damping_ratio      -            ... or gamma_t = this times the pair's gamma_n
+                                           (LAMMPS gran/hooke/history's default: 0.5)
+friction                      -            Coulomb mu >= 0
+clip_normal_force             -            true: no attractive normal force (default false)
+============================  ===========  =============================================
+
+Mixing rules for a pair (a, b), each reducing to the material's own value when a = b:
+
+* ``normal_stiffness``: k_n = 2 k_a k_b / (k_a + k_b) (two half-contacts in series).
+* ``youngs_modulus``: k_n = 2 E* R_eff with the Hertz effective modulus
+  1/E* = (1 - nu_a^2)/E_a + (1 - nu_b^2)/E_b and R_eff = R_i R_j / (R_i + R_j) (R_i for a
+  plane or cylinder). This is the tangent stiffness of a Hertz contact, 2 E* a, taken at a
+  contact radius a = R_eff: far stiffer than Hertz at small overlaps, like every linear model
+  fitted to a modulus; give ``normal_stiffness`` to choose the stiffness yourself.
+* tangential stiffness: ``tangential_stiffness`` on both: harmonic mean as above. Otherwise
+  k_t = r k_n with the Mindlin ratio r = 4 G*/E* (1/G* = (2 - nu_a)/G_a + (2 - nu_b)/G_b,
+  G = E / (2 (1 + nu))) when both give E and nu, i.e. 2 (1 - nu)/(2 - nu) for one material;
+  else the mean of the materials' ratios, each 2 (1 - nu)/(2 - nu) from poisson_ratio, or
+  **2/7 when a material gives neither** (the ratio at which the tangential and normal
+  oscillations of a sphere contact have the same frequency).
+* ``restitution``: e = sqrt(e_a e_b), turned into the damping ratio
+  zeta = -ln e / sqrt(pi^2 + ln^2 e) so that each contact, whatever its effective mass, has
+  restitution e. ``normal_damping``: arithmetic mean.
+* ``tangential_damping`` and ``tangential_damping_ratio``: arithmetic means (each 0 where a
+  material does not give it; gamma_t = their mean constant plus their mean ratio times gamma_n).
+  ``friction``: mu = sqrt(mu_a mu_b).
+* ``clip_normal_force``: clipped if either material clips.
+
+Two materials that give a quantity in different ways (a stiffness and a modulus, a restitution
+and a damping rate, a tangential stiffness and a ratio) have no mixing rule: the pair then
+needs a ``[[material_pairs]]`` entry for that quantity.
+
+Pair properties that ``[[material_pairs]]`` may set: ``normal_stiffness`` (N/m),
+``tangential_stiffness`` (N/m), ``tangential_stiffness_ratio`` (-), ``restitution`` (-),
+``normal_damping`` (1/s), ``tangential_damping`` (1/s), ``tangential_damping_ratio`` (-),
+``friction`` (-), ``clip_normal_force``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from warpdem.errors import SceneError
+
+DEFAULT_TANGENTIAL_STIFFNESS_RATIO = 2.0 / 7.0
+"""k_t / k_n when a material gives neither tangential_stiffness nor poisson_ratio."""
+
+MATERIAL_KEYS = (
+    "density",
+    "normal_stiffness",
+    "youngs_modulus",
+    "poisson_ratio",
+    "tangential_stiffness",
+    "restitution",
+    "normal_damping",
+    "tangential_damping",
+    "tangential_damping_ratio",
+    "friction",
+    "clip_normal_force",
+)
+PAIR_KEYS = (
+    "normal_stiffness",
+    "tangential_stiffness",
+    "tangential_stiffness_ratio",
+    "restitution",
+    "normal_damping",
+    "tangential_damping",
+    "tangential_damping_ratio",
+    "friction",
+    "clip_normal_force",
+)
+
+
+def damping_ratio_from_restitution(restitution: float) -> float:
+    """zeta = -ln e / sqrt(pi^2 + ln^2 e): the damping ratio of a linear contact with restitution e."""
+    log_e = math.log(restitution)
+    return -log_e / math.sqrt(math.pi**2 + log_e**2)
+
+
+def mindlin_ratio(poisson_ratio: float) -> float:
+    """k_t / k_n = 2 (1 - nu) / (2 - nu) for two spheres of one material (Mindlin over Hertz)."""
+    return 2.0 * (1.0 - poisson_ratio) / (2.0 - poisson_ratio)
+
+
+def _check_range(key: str, value, low=None, high=None, low_open=False, high_open=False, allowed: str = ""):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SceneError(f"must be a number ({allowed}), got {value!r}", key=key)
+    value = float(value)
+    if not math.isfinite(value):
+        raise SceneError(f"must be a finite number ({allowed}), got {value!r}", key=key)
+    bad_low = low is not None and (value <= low if low_open else value < low)
+    bad_high = high is not None and (value >= high if high_open else value > high)
+    if bad_low or bad_high:
+        raise SceneError(f"{value:g} is not allowed: must be {allowed}", key=key)
+    return value
+
+
+_VALUE_RULES = {
+    "density": dict(low=0.0, low_open=True, allowed="> 0 kg/m^3"),
+    "normal_stiffness": dict(low=0.0, low_open=True, allowed="> 0 N/m"),
+    "youngs_modulus": dict(low=0.0, low_open=True, allowed="> 0 Pa"),
+    "poisson_ratio": dict(low=-1.0, high=0.5, low_open=True, high_open=True, allowed="in (-1, 0.5)"),
+    "tangential_stiffness": dict(low=0.0, allowed=">= 0 N/m"),
+    "tangential_stiffness_ratio": dict(low=0.0, allowed=">= 0"),
+    "restitution": dict(low=0.0, high=1.0, low_open=True, allowed="in (0, 1]"),
+    "normal_damping": dict(low=0.0, allowed=">= 0 1/s"),
+    "tangential_damping": dict(low=0.0, allowed=">= 0 1/s"),
+    "tangential_damping_ratio": dict(low=0.0, allowed=">= 0 (gamma_t over the pair's gamma_n)"),
+    "friction": dict(low=0.0, allowed=">= 0"),
+}
+
+
+def _check_value(key: str, value):
+    if key == "clip_normal_force":
+        if not isinstance(value, bool):
+            raise SceneError(f"must be true or false, got {value!r}", key=key)
+        return value
+    return _check_range(key, value, **_VALUE_RULES[key])
+
+
+@dataclass(frozen=True)
+class Material:
+    """A particle or wall material (SI units); build with :func:`make_material`."""
+
+    name: str
+    density: float
+    friction: float
+    normal_stiffness: float | None = None
+    youngs_modulus: float | None = None
+    poisson_ratio: float | None = None
+    tangential_stiffness: float | None = None
+    restitution: float | None = None
+    normal_damping: float | None = None
+    tangential_damping: float = 0.0
+    tangential_damping_ratio: float = 0.0
+    clip_normal_force: bool = False
+
+    @property
+    def tangential_stiffness_ratio(self) -> float:
+        if self.poisson_ratio is not None:
+            return mindlin_ratio(self.poisson_ratio)
+        return DEFAULT_TANGENTIAL_STIFFNESS_RATIO
+
+    @property
+    def shear_modulus(self) -> float:
+        return self.youngs_modulus / (2.0 * (1.0 + self.poisson_ratio))
+
+
+def _exactly_one(props: dict, keys: tuple[str, str], required: bool = True):
+    given = [k for k in keys if props.get(k) is not None]
+    if len(given) > 1:
+        raise SceneError(f"give either {keys[0]} or {keys[1]}, not both", key=given[1])
+    if required and not given:
+        raise SceneError(f"missing: give {keys[0]} or {keys[1]}", key=f"{keys[0]} | {keys[1]}")
+
+
+def make_material(name: str, **props) -> Material:
+    """Validate a material's properties (see the module docstring for keys and units)."""
+    if not isinstance(name, str) or not name:
+        raise SceneError(f"a material needs a non-empty name, got {name!r}", key="name")
+    unknown = [k for k in props if k not in MATERIAL_KEYS]
+    if unknown:
+        from warpdem.scene.validate import unknown_key_message
+
+        raise SceneError(unknown_key_message(unknown[0], MATERIAL_KEYS), key=unknown[0])
+    values = {k: _check_value(k, v) for k, v in props.items() if v is not None}
+    for key in ("density", "friction"):
+        if key not in values:
+            raise SceneError("missing (required for every material)", key=key)
+    _exactly_one(values, ("normal_stiffness", "youngs_modulus"))
+    _exactly_one(values, ("restitution", "normal_damping"))
+    _exactly_one(values, ("tangential_stiffness", "poisson_ratio"), required=False)
+    _exactly_one(values, ("tangential_damping", "tangential_damping_ratio"), required=False)
+    if "youngs_modulus" in values and "poisson_ratio" not in values:
+        raise SceneError("youngs_modulus needs poisson_ratio too (for E* and the tangential stiffness)", key="poisson_ratio")
+    return Material(name=name, **values)
+
+
+@dataclass(frozen=True)
+class PairProperties:
+    """Host copy of one pair-table entry; fields as in ``warpdem.kernels.contact_law.PairParameters``."""
+
+    normal_stiffness: float = 0.0
+    normal_stiffness_per_radius: float = 0.0
+    tangential_stiffness: float = 0.0
+    tangential_stiffness_ratio: float = 0.0
+    normal_damping: float = 0.0
+    normal_damping_ratio: float = 0.0
+    tangential_damping: float = 0.0
+    tangential_damping_ratio: float = 0.0
+    friction: float = 0.0
+    clip_normal_force: bool = False
+
+    def normal_stiffness_at(self, effective_radius: float) -> float:
+        """k_n (N/m) of a contact with this effective radius (m)."""
+        return self.normal_stiffness + self.normal_stiffness_per_radius * effective_radius
+
+    def tangential_stiffness_at(self, effective_radius: float) -> float:
+        return self.tangential_stiffness + self.tangential_stiffness_ratio * self.normal_stiffness_at(effective_radius)
+
+    def normal_damping_at(self, effective_radius: float, effective_mass: float) -> float:
+        """gamma_n (1/s) of a contact with this effective radius (m) and mass (kg)."""
+        k = self.normal_stiffness_at(effective_radius)
+        return self.normal_damping + 2.0 * self.normal_damping_ratio * math.sqrt(k / effective_mass)
+
+    def tangential_damping_at(self, effective_radius: float, effective_mass: float) -> float:
+        """gamma_t (1/s) of a contact with this effective radius (m) and mass (kg)."""
+        return self.tangential_damping + self.tangential_damping_ratio * self.normal_damping_at(effective_radius,
+                                                                                               effective_mass)
+
+
+def _mismatch(a: Material, b: Material, what: str, key: str) -> SceneError:
+    return SceneError(
+        f"materials '{a.name}' and '{b.name}' give the {what} in different ways, which has no mixing rule: "
+        f"add a [[material_pairs]] entry with materials = [\"{a.name}\", \"{b.name}\"] and {key}",
+        key=f"materials.{b.name}",
+    )
+
+
+def _effective_modulus(a: Material, b: Material) -> float:
+    """Hertz E* (Pa): 1/E* = (1 - nu_a^2)/E_a + (1 - nu_b^2)/E_b."""
+    return 1.0 / ((1 - a.poisson_ratio**2) / a.youngs_modulus + (1 - b.poisson_ratio**2) / b.youngs_modulus)
+
+
+def _harmonic_mean(x: float, y: float) -> float:
+    return 2.0 * x * y / (x + y) if x + y > 0 else 0.0
+
+
+def _mix_normal_stiffness(a: Material, b: Material) -> dict:
+    if a.normal_stiffness is not None and b.normal_stiffness is not None:
+        return dict(normal_stiffness=_harmonic_mean(a.normal_stiffness, b.normal_stiffness))
+    if a.youngs_modulus is not None and b.youngs_modulus is not None:
+        return dict(normal_stiffness_per_radius=2.0 * _effective_modulus(a, b))
+    raise _mismatch(a, b, "normal stiffness", "normal_stiffness")
+
+
+def _mix_tangential_stiffness(a: Material, b: Material) -> dict:
+    if a.tangential_stiffness is not None and b.tangential_stiffness is not None:
+        return dict(tangential_stiffness=_harmonic_mean(a.tangential_stiffness, b.tangential_stiffness))
+    if a.tangential_stiffness is not None or b.tangential_stiffness is not None:
+        raise _mismatch(a, b, "tangential stiffness", "tangential_stiffness (or tangential_stiffness_ratio)")
+    if a.youngs_modulus is not None and b.youngs_modulus is not None:
+        effective_shear = 1.0 / ((2 - a.poisson_ratio) / a.shear_modulus + (2 - b.poisson_ratio) / b.shear_modulus)
+        return dict(tangential_stiffness_ratio=4.0 * effective_shear / _effective_modulus(a, b))
+    return dict(tangential_stiffness_ratio=0.5 * (a.tangential_stiffness_ratio + b.tangential_stiffness_ratio))
+
+
+def _mix_normal_damping(a: Material, b: Material) -> dict:
+    if a.restitution is not None and b.restitution is not None:
+        return dict(normal_damping_ratio=damping_ratio_from_restitution(math.sqrt(a.restitution * b.restitution)))
+    if a.normal_damping is not None and b.normal_damping is not None:
+        return dict(normal_damping=0.5 * (a.normal_damping + b.normal_damping))
+    raise _mismatch(a, b, "normal damping", "restitution (or normal_damping)")
+
+
+def _mix_tangential_damping(a: Material, b: Material) -> dict:
+    return dict(tangential_damping=0.5 * (a.tangential_damping + b.tangential_damping),
+                tangential_damping_ratio=0.5 * (a.tangential_damping_ratio + b.tangential_damping_ratio))
+
+
+# Override keys that replace a whole family's mixing rule (the family needs no common rule then).
+_FAMILY_OF_KEY = {
+    "normal_stiffness": "normal_stiffness",
+    "tangential_stiffness": "tangential_stiffness",
+    "tangential_stiffness_ratio": "tangential_stiffness",
+    "restitution": "normal_damping",
+    "normal_damping": "normal_damping",
+    "tangential_damping": "tangential_damping",
+    "tangential_damping_ratio": "tangential_damping",
+}
+_FAMILY_RULES = {
+    "normal_stiffness": _mix_normal_stiffness,
+    "tangential_stiffness": _mix_tangential_stiffness,
+    "normal_damping": _mix_normal_damping,
+    "tangential_damping": _mix_tangential_damping,
+}
+
+
+def _override_values(key: str, value) -> dict:
+    if key == "restitution":
+        return dict(normal_damping_ratio=damping_ratio_from_restitution(value))
+    return {key: value}
+
+
+def mix(a: Material, b: Material, overrides: dict | None = None) -> PairProperties:
+    """Pair-table entry of materials a and b: the mixing rules, then the pair's overrides."""
+    overrides = overrides or {}
+    values: dict = {}
+    overridden = {_FAMILY_OF_KEY[k] for k in overrides if k in _FAMILY_OF_KEY}
+    for family, rule in _FAMILY_RULES.items():
+        if family not in overridden:
+            values.update(rule(a, b))
+    values.update(
+        friction=math.sqrt(a.friction * b.friction),
+        clip_normal_force=a.clip_normal_force or b.clip_normal_force,
+    )
+    for key, value in overrides.items():
+        values.update(_override_values(key, value))
+    return PairProperties(**values)
+
+
+def validate_pair_overrides(overrides: dict) -> dict:
+    """Check a [[material_pairs]] entry's property values; returns them as floats/bools."""
+    unknown = [k for k in overrides if k not in PAIR_KEYS]
+    if unknown:
+        from warpdem.scene.validate import unknown_key_message
+
+        raise SceneError(unknown_key_message(unknown[0], PAIR_KEYS), key=unknown[0])
+    values = {k: _check_value(k, v) for k, v in overrides.items()}
+    for pair in (("restitution", "normal_damping"), ("tangential_stiffness", "tangential_stiffness_ratio"),
+                 ("tangential_damping", "tangential_damping_ratio")):
+        _exactly_one(values, pair, required=False)
+    return values
+
+
+def pair_table(materials: list[Material], overrides: dict[frozenset, dict]) -> list[PairProperties]:
+    """Symmetric table, row-major: entry ``a * len(materials) + b`` is the pair (a, b).
+
+    ``overrides`` maps ``frozenset({name_a, name_b})`` to that pair's validated properties.
+    """
+    count = len(materials)
+    table: list = [None] * (count * count)
+    for a in range(count):
+        for b in range(a, count):
+            key = frozenset((materials[a].name, materials[b].name))
+            entry = mix(materials[a], materials[b], overrides.get(key))
+            table[a * count + b] = table[b * count + a] = entry
+    return table
