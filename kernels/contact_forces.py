@@ -30,7 +30,7 @@ order: results agree to float32 round-off, not bitwise, from run to run.
 
 import warp as wp
 
-from .contact_law import PairParameters, contact_spring_energy, spring_dashpot_contact
+from .contact_law import PairParameters, contact_spring_energy, spring_dashpot_contact, PairTable
 from .geometry import (
     WALL_CYLINDER,
     WALL_PLANE,
@@ -45,9 +45,12 @@ from .geometry import (
 from .diagnostics import TOTAL_ELASTIC, TOTAL_PARTICLE_CONTACTS, TOTAL_WALL_CONTACTS
 from .indexing import nonnegative
 from .mass import sphere_mass
-from .periodic import minimum_image
+from .periodic import minimum_image, PeriodicBox
 from .precision import contact_reach, overlap_and_normal
 from .status import run_halted
+from .wall_sphere_cells import WallSpheres
+
+wp.set_module_options({"enable_backward": False})
 
 
 NEAR_WALL_BITS = wp.constant(8)
@@ -248,10 +251,10 @@ def listed_contact(
 @wp.kernel
 def clear_forces(
     # inputs
-    status_in: wp.array(dtype=wp.int32),
+    status_in: wp.array[wp.int32],
     # outputs
-    force_out: wp.array(dtype=wp.vec3),
-    torque_out: wp.array(dtype=wp.vec3),
+    force_out: wp.array[wp.vec3],
+    torque_out: wp.array[wp.vec3],
 ):
     """Zero the force (N) and torque (N m) before the contact kernels add into them; a halted
     step leaves them alone: between its list build and the forces they lend their memory to the
@@ -274,25 +277,22 @@ against 0.34 ms at 127-128 registers (two blocks)."""
 
 @wp.func
 def add_pair_row(
-    particle_radius: wp.array(dtype=float),
-    particle_material: wp.array(dtype=wp.int32),
-    material_mass: wp.array(dtype=float),
-    material_count: int,
-    pair_parameters: wp.array(dtype=PairParameters),
-    pair_key_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3d),
-    velocity_in: wp.array(dtype=wp.vec3),
-    angular_velocity_in: wp.array(dtype=wp.vec3),
-    periodic_axis: wp.vec3d,
-    periodic_length: wp.float64,
+    particle_radius: wp.array[float],
+    particle_material: wp.array[wp.int32],
+    pairs: PairTable,
+    pair_key_in: wp.array[wp.int32],
+    position_in: wp.array[wp.vec3d],
+    velocity_in: wp.array[wp.vec3],
+    angular_velocity_in: wp.array[wp.vec3],
+    periodic: PeriodicBox,
     history_dt: float,
     transition_weight: float,
     store_history: int,
     compute_totals: int,
-    pair_displacement_out: wp.array(dtype=wp.vec3),
-    pair_touching_out: wp.array(dtype=wp.uint8),
-    force_out: wp.array(dtype=wp.vec3),
-    torque_out: wp.array(dtype=wp.vec3),
+    pair_displacement_out: wp.array[wp.vec3],
+    pair_touching_out: wp.array[wp.uint8],
+    force_out: wp.array[wp.vec3],
+    torque_out: wp.array[wp.vec3],
     first_particle: int,
     end: int,
     x_i: wp.vec3d,
@@ -318,7 +318,7 @@ def add_pair_row(
         j = nonnegative(pair_key_in[entry])  # (a particle's key is its index)
         touched = int(pair_touching_out[entry])
         # The separation, distance and overlap in float64 (``kernels.precision``).
-        separation = minimum_image(x_i - position_in[j], periodic_axis, periodic_length)
+        separation = minimum_image(x_i - position_in[j], periodic)
         radius_j = particle_radius[j]
         reach = contact_reach(radius_i, radius_j)
         distance_squared = wp.dot(separation, separation)
@@ -331,8 +331,8 @@ def add_pair_row(
         relative_velocity = pair_contact_velocity(normal, overlap, radius_i, radius_j, v_i, w_i, velocity_in[j],
                                                   angular_velocity_in[j])
         material_j = particle_material[j]
-        params = pair_parameters[material_i * material_count + material_j]
-        mass_j = sphere_mass(radius_j, material_mass[material_j])
+        params = pairs.parameters[material_i * pairs.material_count + material_j]
+        mass_j = sphere_mass(radius_j, pairs.material_mass[material_j])
         effective_radius = radius_i * radius_j / (radius_i + radius_j)
         effective_mass = mass_i * mass_j / (mass_i + mass_j)
         xi_in = wp.vec3(0.0)  # a new contact's spring starts from zero
@@ -358,226 +358,184 @@ def add_pair_row(
     return force, torque, energy, particle_contacts
 
 
-@wp.kernel(launch_bounds=(256, CONTACT_BLOCKS_PER_SM))
-def particle_contact_forces(
-    # model
-    particle_radius: wp.array(dtype=float),
-    particle_material: wp.array(dtype=wp.int32),
-    material_mass: wp.array(dtype=float),
-    material_count: int,
-    pair_parameters: wp.array(dtype=PairParameters),
-    wall_kind: wp.array(dtype=wp.int32),
-    wall_material: wp.array(dtype=wp.int32),
-    wall_center_initial: wp.array(dtype=wp.vec3d),
-    wall_sphere_position: wp.array(dtype=wp.vec3d),
-    wall_sphere_radius: wp.array(dtype=float),
-    wall_sphere_wall: wp.array(dtype=wp.int32),
-    # inputs
-    pair_count_in: wp.array(dtype=wp.int32),
-    pair_first_in: wp.array(dtype=wp.int32),
-    pair_key_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3d),
-    velocity_in: wp.array(dtype=wp.vec3),
-    angular_velocity_in: wp.array(dtype=wp.vec3),
-    wall_center_in: wp.array(dtype=wp.vec3d),
-    wall_rotation_in: wp.array(dtype=wp.quatd),
-    wall_velocity_in: wp.array(dtype=wp.vec3),
-    wall_angular_velocity_in: wp.array(dtype=wp.vec3),
-    # scalars
-    periodic_axis: wp.vec3d,
-    periodic_length: wp.float64,
-    history_dt: float,
-    transition_weight: float,
-    store_history: int,
-    compute_totals: int,
-    # outputs (the history arrays are read and updated in place)
-    pair_displacement_out: wp.array(dtype=wp.vec3),
-    pair_touching_out: wp.array(dtype=wp.uint8),
-    force_out: wp.array(dtype=wp.vec3),
-    torque_out: wp.array(dtype=wp.vec3),
-    totals_out: wp.array(dtype=wp.float64),
-    status_out: wp.array(dtype=wp.int32),
-):
-    """Adds the contact forces (N) and torques (N m) of particle pairs and wall spheres at the
-    given (predicted) state into ``force_out`` and ``torque_out`` (zeroed before the launch);
-    the analytic walls' follow in ``analytic_wall_contact_forces``.
+def make_particle_contact_forces(walk_wall_spheres: bool):
+    """The pair kernel, with or without its loop over the row's wall spheres (``wp.static``: the
+    branch not taken is not compiled)."""
 
-    ``history_dt`` (s) advances the tangential springs; ``transition_weight`` is the integrator's W
-    of the event correction (< 0: none, see ``resolve_contact``); with ``store_history`` 0 the
-    springs and touching flags are read, not written. With ``compute_totals`` 1 the elastic energy
-    (J) and the contact counts (each pair once) are added into ``totals_out``.
-    """
-    i = nonnegative(wp.tid())
-    if run_halted(status_out):
-        return
+    @wp.kernel(launch_bounds=(256, CONTACT_BLOCKS_PER_SM))
+    def particle_contact_forces(
+        # model
+        particle_radius: wp.array[float],
+        particle_material: wp.array[wp.int32],
+        pairs: PairTable,
+        wall_kind: wp.array[wp.int32],
+        wall_material: wp.array[wp.int32],
+        wall_center_initial: wp.array[wp.vec3d],
+        wall_spheres: WallSpheres,
+        # inputs
+        pair_count_in: wp.array[wp.int32],
+        pair_first_in: wp.array[wp.int32],
+        pair_key_in: wp.array[wp.int32],
+        position_in: wp.array[wp.vec3d],
+        velocity_in: wp.array[wp.vec3],
+        angular_velocity_in: wp.array[wp.vec3],
+        wall_center_in: wp.array[wp.vec3d],
+        wall_rotation_in: wp.array[wp.quatd],
+        wall_velocity_in: wp.array[wp.vec3],
+        wall_angular_velocity_in: wp.array[wp.vec3],
+        status_in: wp.array[wp.int32],
+        # scalars
+        periodic: PeriodicBox,
+        history_dt: float,
+        transition_weight: float,
+        store_history: int,
+        compute_totals: int,
+        # outputs (the history arrays are read and updated in place)
+        pair_displacement_out: wp.array[wp.vec3],
+        pair_touching_out: wp.array[wp.uint8],
+        force_out: wp.array[wp.vec3],
+        torque_out: wp.array[wp.vec3],
+        totals_out: wp.array[wp.float64],
+    ):
+        """Adds the contact forces (N) and torques (N m) of particle pairs and wall spheres at the
+        given (predicted) state into ``force_out`` and ``torque_out`` (zeroed before the launch);
+        the analytic walls' follow in ``analytic_wall_contact_forces``. Made by
+        ``make_particle_contact_forces``: without ``walk_wall_spheres`` the wall-sphere loop is not
+        compiled at all (a scene without wall spheres, whose rows hold particles only), the same
+        arithmetic in the same order, so the same bits, and faster (docs/performance.md, "pair
+        kernel without the wall-sphere loop").
 
-    x_i = position_in[i]
-    v_i = velocity_in[i]
-    w_i = angular_velocity_in[i]
-    radius_i = particle_radius[i]
-    material_i = particle_material[i]
-    mass_i = sphere_mass(radius_i, material_mass[material_i])
+        ``history_dt`` (s) advances the tangential springs; ``transition_weight`` is the integrator's W
+        of the event correction (< 0: none, see ``resolve_contact``); with ``store_history`` 0 the
+        springs and touching flags are read, not written. With ``compute_totals`` 1 the elastic energy
+        (J) and the contact counts (each pair once) are added into ``totals_out``.
+        """
+        i = nonnegative(wp.tid())
+        if run_halted(status_in):
+            return
 
-    force = wp.vec3(0.0)
-    torque = wp.vec3(0.0)
-    energy = float(0.0)
-    wall_contacts = int(0)
+        x_i = position_in[i]
+        v_i = velocity_in[i]
+        w_i = angular_velocity_in[i]
+        radius_i = particle_radius[i]
+        material_i = particle_material[i]
+        mass_i = sphere_mass(radius_i, pairs.material_mass[material_i])
 
-    wall_count = wall_kind.shape[0]
-    first = pair_first_in[i]
-    end = first + pair_count_in[i]
+        force = wp.vec3(0.0)
+        torque = wp.vec3(0.0)
+        energy = float(0.0)
+        wall_contacts = int(0)
 
-    # Contacts are met in ascending key order: wall spheres (the row's negative keys, sorted),
-    # then particles (the row's keys >= 0); the analytic walls (keys -W .. -1) have their own
-    # kernel, which adds after this one.
+        first = pair_first_in[i]
+        end = first + pair_count_in[i]
 
-    # --- wall spheres: the negative keys of i's row ------------------------------------------------
-    first_particle = end
-    for listed in range(first, end):
-        entry = nonnegative(listed)
-        key = pair_key_in[entry]
-        if key >= 0:
-            first_particle = entry
-            break
-        touched = int(pair_touching_out[entry])
-        # Wall sphere s of wall w, where the wall's pose puts it now.
-        s = nonnegative(-key - 1 - wall_count)
-        w = wall_sphere_wall[s]
-        center = wall_center_in[w]
-        sphere_radius = wall_sphere_radius[s]
-        x_s = wall_to_world(wall_center_initial[w], center, wall_rotation_in[w], wall_sphere_position[s])
-        separation = minimum_image(x_i - x_s, periodic_axis, periodic_length)
-        reach = contact_reach(radius_i, sphere_radius)
-        distance_squared = wp.dot(separation, separation)
-        if distance_squared >= reach * reach and touched == 0:
-            continue
-        distance = wp.sqrt(distance_squared)
-        if distance <= wp.float64(0.0):
-            continue
-        overlap, normal = overlap_and_normal(separation, distance, reach)
-        # (at i's image beside the sphere: a wall of spheres repeats with the period)
-        relative_velocity = wall_contact_velocity(normal, overlap, radius_i, wp.vec3((x_s - center) + separation),
-                                                  v_i, w_i, wall_velocity_in[w], wall_angular_velocity_in[w])
-        params = pair_parameters[material_i * material_count + wall_material[w]]
-        effective_radius = radius_i * sphere_radius / (radius_i + sphere_radius)
-        xi_in = wp.vec3(0.0)  # a new contact's spring starts from zero
-        if touched != 0:
-            xi_in = pair_displacement_out[entry]
-        if overlap <= 0.0 and touched == 0:
-            continue
-        f, t, t_j, xi, touching, e = listed_contact(params, normal, overlap, radius_i, sphere_radius,
-                                                    effective_radius, mass_i, relative_velocity, touched, xi_in,
-                                                    history_dt, transition_weight, compute_totals)
-        force = force + f
-        torque = torque + t
-        energy = energy + e
-        wall_contacts = wall_contacts + touching
-        if store_history != 0:
-            pair_displacement_out[entry] = xi
-            pair_touching_out[entry] = wp.uint8(touching)
+        # Contacts are met in ascending key order: wall spheres (the row's negative keys, sorted),
+        # then particles (the row's keys >= 0); the analytic walls (keys -W .. -1) have their own
+        # kernel, which adds after this one.
 
-    force, torque, energy, particle_contacts = add_pair_row(
-        particle_radius, particle_material, material_mass, material_count, pair_parameters, pair_key_in, position_in,
-        velocity_in, angular_velocity_in, periodic_axis, periodic_length, history_dt, transition_weight, store_history,
-        compute_totals, pair_displacement_out, pair_touching_out, force_out, torque_out, first_particle, end, x_i, v_i,
-        w_i, radius_i, mass_i, material_i, force, torque, energy)
+        # --- wall spheres: the negative keys of i's row ------------------------------------------------
+        first_particle = first
+        if wp.static(walk_wall_spheres):
+            wall_count = wall_kind.shape[0]
+            first_particle = end
+            for listed in range(first, end):
+                entry = nonnegative(listed)
+                key = pair_key_in[entry]
+                if key >= 0:
+                    first_particle = entry
+                    break
+                touched = int(pair_touching_out[entry])
+                # Wall sphere s of wall w, where the wall's pose puts it now.
+                s = nonnegative(-key - 1 - wall_count)
+                w = wall_spheres.wall[s]
+                center = wall_center_in[w]
+                sphere_radius = wall_spheres.radius[s]
+                x_s = wall_to_world(wall_center_initial[w], center, wall_rotation_in[w], wall_spheres.position[s])
+                separation = minimum_image(x_i - x_s, periodic)
+                reach = contact_reach(radius_i, sphere_radius)
+                distance_squared = wp.dot(separation, separation)
+                if distance_squared >= reach * reach and touched == 0:
+                    continue
+                distance = wp.sqrt(distance_squared)
+                if distance <= wp.float64(0.0):
+                    continue
+                overlap, normal = overlap_and_normal(separation, distance, reach)
+                # (at i's image beside the sphere: a wall of spheres repeats with the period)
+                relative_velocity = wall_contact_velocity(normal, overlap, radius_i, wp.vec3((x_s - center) + separation),
+                                                          v_i, w_i, wall_velocity_in[w], wall_angular_velocity_in[w])
+                params = pairs.parameters[material_i * pairs.material_count + wall_material[w]]
+                effective_radius = radius_i * sphere_radius / (radius_i + sphere_radius)
+                xi_in = wp.vec3(0.0)  # a new contact's spring starts from zero
+                if touched != 0:
+                    xi_in = pair_displacement_out[entry]
+                if overlap <= 0.0 and touched == 0:
+                    continue
+                f, t, t_j, xi, touching, e = listed_contact(params, normal, overlap, radius_i, sphere_radius,
+                                                            effective_radius, mass_i, relative_velocity, touched, xi_in,
+                                                            history_dt, transition_weight, compute_totals)
+                force = force + f
+                torque = torque + t
+                energy = energy + e
+                wall_contacts = wall_contacts + touching
+                if store_history != 0:
+                    pair_displacement_out[entry] = xi
+                    pair_touching_out[entry] = wp.uint8(touching)
 
-    wp.atomic_add(force_out, i, force)
-    wp.atomic_add(torque_out, i, torque)
-    if compute_totals != 0:
-        wp.atomic_add(totals_out, TOTAL_ELASTIC, wp.float64(energy))
-        wp.atomic_add(totals_out, TOTAL_PARTICLE_CONTACTS, wp.float64(particle_contacts))
-        wp.atomic_add(totals_out, TOTAL_WALL_CONTACTS, wp.float64(wall_contacts))
+        force, torque, energy, particle_contacts = add_pair_row(
+            particle_radius, particle_material, pairs, pair_key_in, position_in,
+            velocity_in, angular_velocity_in, periodic, history_dt, transition_weight, store_history,
+            compute_totals, pair_displacement_out, pair_touching_out, force_out, torque_out, first_particle, end, x_i, v_i,
+            w_i, radius_i, mass_i, material_i, force, torque, energy)
+
+        wp.atomic_add(force_out, i, force)
+        wp.atomic_add(torque_out, i, torque)
+        if compute_totals != 0:
+            wp.atomic_add(totals_out, TOTAL_ELASTIC, wp.float64(energy))
+            wp.atomic_add(totals_out, TOTAL_PARTICLE_CONTACTS, wp.float64(particle_contacts))
+            if wp.static(walk_wall_spheres):
+                wp.atomic_add(totals_out, TOTAL_WALL_CONTACTS, wp.float64(wall_contacts))
+
+    return particle_contact_forces
 
 
-@wp.kernel(launch_bounds=(256, CONTACT_BLOCKS_PER_SM))
-def particle_contact_forces_without_wall_spheres(
-    # model
-    particle_radius: wp.array(dtype=float),
-    particle_material: wp.array(dtype=wp.int32),
-    material_mass: wp.array(dtype=float),
-    material_count: int,
-    pair_parameters: wp.array(dtype=PairParameters),
-    # inputs
-    pair_count_in: wp.array(dtype=wp.int32),
-    pair_first_in: wp.array(dtype=wp.int32),
-    pair_key_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3d),
-    velocity_in: wp.array(dtype=wp.vec3),
-    angular_velocity_in: wp.array(dtype=wp.vec3),
-    # scalars
-    periodic_axis: wp.vec3d,
-    periodic_length: wp.float64,
-    history_dt: float,
-    transition_weight: float,
-    store_history: int,
-    compute_totals: int,
-    # outputs (the history arrays are read and updated in place)
-    pair_displacement_out: wp.array(dtype=wp.vec3),
-    pair_touching_out: wp.array(dtype=wp.uint8),
-    force_out: wp.array(dtype=wp.vec3),
-    torque_out: wp.array(dtype=wp.vec3),
-    totals_out: wp.array(dtype=wp.float64),
-    status_out: wp.array(dtype=wp.int32),
-):
-    """``particle_contact_forces`` for a scene without wall spheres (every key of a row is a
-    particle's): the same arithmetic in the same order, so the same bits, without the
-    wall-sphere loop, whose code alone, run zero times, slowed the pair loop (CPU, 10,080-grain
-    cylinder drum: 0.959 -> 0.916 ms per step)."""
-    i = nonnegative(wp.tid())
-    if run_halted(status_out):
-        return
-    first = pair_first_in[i]
-    radius_i = particle_radius[i]
-    material_i = particle_material[i]
-    force, torque, energy, particle_contacts = add_pair_row(
-        particle_radius, particle_material, material_mass, material_count, pair_parameters, pair_key_in, position_in,
-        velocity_in, angular_velocity_in, periodic_axis, periodic_length, history_dt, transition_weight, store_history,
-        compute_totals, pair_displacement_out, pair_touching_out, force_out, torque_out, first,
-        first + pair_count_in[i], position_in[i], velocity_in[i], angular_velocity_in[i], radius_i,
-        sphere_mass(radius_i, material_mass[material_i]), material_i, wp.vec3(0.0), wp.vec3(0.0), float(0.0))
-    wp.atomic_add(force_out, i, force)
-    wp.atomic_add(torque_out, i, torque)
-    if compute_totals != 0:
-        wp.atomic_add(totals_out, TOTAL_ELASTIC, wp.float64(energy))
-        wp.atomic_add(totals_out, TOTAL_PARTICLE_CONTACTS, wp.float64(particle_contacts))
+particle_contact_forces = make_particle_contact_forces(True)
+particle_contact_forces_without_wall_spheres = make_particle_contact_forces(False)
+"""The pair kernel for scenes without wall spheres (``ContactForces.pair_kernel_walks_wall_spheres``)."""
 
 
 @wp.kernel
 def analytic_wall_contact_forces(
     # model
-    particle_radius: wp.array(dtype=float),
-    particle_material: wp.array(dtype=wp.int32),
-    material_mass: wp.array(dtype=float),
-    material_count: int,
-    pair_parameters: wp.array(dtype=PairParameters),
-    wall_kind: wp.array(dtype=wp.int32),
-    wall_material: wp.array(dtype=wp.int32),
-    wall_radius: wp.array(dtype=wp.float64),
-    wall_side: wp.array(dtype=float),
-    wall_history_row: wp.array(dtype=wp.int32),
+    particle_radius: wp.array[float],
+    particle_material: wp.array[wp.int32],
+    pairs: PairTable,
+    wall_kind: wp.array[wp.int32],
+    wall_material: wp.array[wp.int32],
+    wall_radius: wp.array[wp.float64],
+    wall_side: wp.array[float],
+    wall_history_row: wp.array[wp.int32],
     # inputs
-    wall_near_in: wp.array(dtype=wp.uint8),
-    position_in: wp.array(dtype=wp.vec3d),
-    velocity_in: wp.array(dtype=wp.vec3),
-    angular_velocity_in: wp.array(dtype=wp.vec3),
-    wall_center_in: wp.array(dtype=wp.vec3d),
-    wall_point_in: wp.array(dtype=wp.vec3d),
-    wall_direction_in: wp.array(dtype=wp.vec3d),
-    wall_velocity_in: wp.array(dtype=wp.vec3),
-    wall_angular_velocity_in: wp.array(dtype=wp.vec3),
+    wall_near_in: wp.array[wp.uint8],
+    position_in: wp.array[wp.vec3d],
+    velocity_in: wp.array[wp.vec3],
+    angular_velocity_in: wp.array[wp.vec3],
+    wall_center_in: wp.array[wp.vec3d],
+    wall_point_in: wp.array[wp.vec3d],
+    wall_direction_in: wp.array[wp.vec3d],
+    wall_velocity_in: wp.array[wp.vec3],
+    wall_angular_velocity_in: wp.array[wp.vec3],
+    status_in: wp.array[wp.int32],
     # scalars
     history_dt: float,
     transition_weight: float,
     store_history: int,
     compute_totals: int,
     # outputs (the history arrays are read and updated in place)
-    wall_displacement_out: wp.array2d(dtype=wp.vec3),
-    wall_touching_out: wp.array2d(dtype=wp.uint8),
-    force_out: wp.array(dtype=wp.vec3),
-    torque_out: wp.array(dtype=wp.vec3),
-    totals_out: wp.array(dtype=wp.float64),
-    status_out: wp.array(dtype=wp.int32),
+    wall_displacement_out: wp.array2d[wp.vec3],
+    wall_touching_out: wp.array2d[wp.uint8],
+    force_out: wp.array[wp.vec3],
+    torque_out: wp.array[wp.vec3],
+    totals_out: wp.array[wp.float64],
 ):
     """Adds the contact forces (N) and torques (N m) of the analytic walls (planes, cylinders)
     at the given state into ``force_out`` and ``torque_out``, after ``particle_contact_forces``
@@ -586,7 +544,7 @@ def analytic_wall_contact_forces(
     (0.649 against 0.555 ms with no grain near a wall: the compiled pair loop's cost, not the
     walls' work)."""
     i = nonnegative(wp.tid())
-    if run_halted(status_out):
+    if run_halted(status_in):
         return
     # Only the walls the list build found near i (or touching): a grain far from every wall
     # returns at once (most grains of a drum).
@@ -599,7 +557,7 @@ def analytic_wall_contact_forces(
     w_i = angular_velocity_in[i]
     radius_i = particle_radius[i]
     material_i = particle_material[i]
-    mass_i = sphere_mass(radius_i, material_mass[material_i])
+    mass_i = sphere_mass(radius_i, pairs.material_mass[material_i])
     force = wp.vec3(0.0)
     torque = wp.vec3(0.0)
     energy = float(0.0)
@@ -623,7 +581,7 @@ def analytic_wall_contact_forces(
             continue
         relative_velocity = wall_contact_velocity(normal, overlap, radius_i, wp.vec3(x_i - center), v_i, w_i,
                                                   wall_velocity_in[w], wall_angular_velocity_in[w])
-        params = pair_parameters[material_i * material_count + wall_material[w]]
+        params = pairs.parameters[material_i * pairs.material_count + wall_material[w]]
         xi_in = wp.vec3(0.0)
         if touched != 0:
             xi_in = wall_displacement_out[row, i]

@@ -39,6 +39,8 @@ restitution exactly for every pair whatever its m_eff.
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.struct
 class PairParameters:
@@ -64,6 +66,18 @@ class PairParameters:
     """Coulomb friction coefficient mu, dimensionless."""
     clip_normal_force: int
     """1: the normal force is never attractive (F_n . n >= 0); 0 (default): not clipped."""
+
+
+@wp.struct
+class PairTable:
+    """The material-pair table (``Model.pairs``): entry a * material_count + b for materials a, b,
+    and each material's (4/3) pi rho, from which the kernels form masses (``kernels.mass``)."""
+
+    material_mass: wp.array[float]
+    """(4/3) pi rho of each material, kg/m^3 (M,)."""
+    material_count: int
+    parameters: wp.array[PairParameters]
+    """(M * M,)."""
 
 
 @wp.func

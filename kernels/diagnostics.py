@@ -5,6 +5,8 @@ import warp as wp
 
 from .mass import sphere_mass
 
+wp.set_module_options({"enable_backward": False})
+
 TOTAL_KINETIC_TRANSLATIONAL = wp.constant(0)
 TOTAL_KINETIC_ROTATIONAL = wp.constant(1)
 TOTAL_POTENTIAL_GRAVITY = wp.constant(2)
@@ -17,17 +19,17 @@ TOTAL_COUNT = 6
 @wp.kernel
 def accumulate_totals(
     # model
-    particle_radius: wp.array(dtype=float),
-    particle_material: wp.array(dtype=wp.int32),
-    material_mass: wp.array(dtype=float),
+    particle_radius: wp.array[float],
+    particle_material: wp.array[wp.int32],
+    material_mass: wp.array[float],
     # inputs
-    position_in: wp.array(dtype=wp.vec3d),
-    velocity_in: wp.array(dtype=wp.vec3d),
-    angular_velocity_in: wp.array(dtype=wp.vec3d),
+    position_in: wp.array[wp.vec3d],
+    velocity_in: wp.array[wp.vec3d],
+    angular_velocity_in: wp.array[wp.vec3d],
     # scalars
     gravity: wp.vec3,
     # outputs
-    totals_out: wp.array(dtype=wp.float64),
+    totals_out: wp.array[wp.float64],
 ):
     """Adds each particle's kinetic energy m v^2/2 and I omega^2/2 and gravitational potential
     -m g.x (zero at the origin) into ``totals_out`` (J, float64)."""

@@ -15,6 +15,8 @@ the caller runs keep IEEE subnormals.
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 FLUSH_TO_ZERO_BITS = wp.constant(0x8040)
 """The x86 MXCSR's flush-to-zero (bit 15) and denormals-are-zero (bit 6) bits."""
 
@@ -40,7 +42,7 @@ def exchange_flush_to_zero(bits: int) -> int:
 @wp.kernel
 def enter_flush_to_zero(
     # outputs
-    previous_mode_out: wp.array(dtype=wp.int32),
+    previous_mode_out: wp.array[wp.int32],
 ):
     """Flush subnormals to zero from now on in this thread; the two mode bits it had go to
     ``previous_mode_out[0]``. Launch with one thread."""
@@ -50,7 +52,7 @@ def enter_flush_to_zero(
 @wp.kernel
 def leave_flush_to_zero(
     # inputs
-    previous_mode_in: wp.array(dtype=wp.int32),
+    previous_mode_in: wp.array[wp.int32],
 ):
     """Put back the mode bits ``enter_flush_to_zero`` found. Launch with one thread."""
     exchange_flush_to_zero(previous_mode_in[0])

@@ -33,9 +33,11 @@ from .evaluation import move_evaluation_to
 from .indexing import nonnegative
 from .mass import inverse_mass_and_inertia
 from .orientation import rotate_orientation
-from .periodic import wrap_into_period
+from .periodic import wrap_into_period, PeriodicBox
 from .precision import advanced
 from .status import flag_non_finite, run_halted
+
+wp.set_module_options({"enable_backward": False})
 
 GEAR_C0 = wp.constant(3.0 / 16.0)
 GEAR_C1 = wp.constant(251.0 / 360.0)
@@ -77,27 +79,26 @@ def taylor2(x: wp.vec3, d1: wp.vec3, d2: wp.vec3, dt: float):
 @wp.kernel
 def gear5_predict(
     # inputs
-    position_in: wp.array(dtype=wp.vec3d),
-    velocity_in: wp.array(dtype=wp.vec3d),
-    acceleration_in: wp.array(dtype=wp.vec3),
-    acceleration_d1_in: wp.array(dtype=wp.vec3),
-    acceleration_d2_in: wp.array(dtype=wp.vec3),
-    acceleration_d3_in: wp.array(dtype=wp.vec3),
-    angular_velocity_in: wp.array(dtype=wp.vec3d),
-    angular_acceleration_in: wp.array(dtype=wp.vec3),
-    angular_acceleration_d1_in: wp.array(dtype=wp.vec3),
-    angular_acceleration_d2_in: wp.array(dtype=wp.vec3),
-    angular_acceleration_d3_in: wp.array(dtype=wp.vec3),
-    status_in: wp.array(dtype=wp.int32),
+    position_in: wp.array[wp.vec3d],
+    velocity_in: wp.array[wp.vec3d],
+    acceleration_in: wp.array[wp.vec3],
+    acceleration_d1_in: wp.array[wp.vec3],
+    acceleration_d2_in: wp.array[wp.vec3],
+    acceleration_d3_in: wp.array[wp.vec3],
+    angular_velocity_in: wp.array[wp.vec3d],
+    angular_acceleration_in: wp.array[wp.vec3],
+    angular_acceleration_d1_in: wp.array[wp.vec3],
+    angular_acceleration_d2_in: wp.array[wp.vec3],
+    angular_acceleration_d3_in: wp.array[wp.vec3],
+    status_in: wp.array[wp.int32],
     # scalars
     dt: float,
-    periodic_axis: wp.vec3d,
-    periodic_length: wp.float64,
+    periodic: PeriodicBox,
     # outputs (the evaluation state; its position and displacement are read and written)
-    position_out: wp.array(dtype=wp.vec3d),
-    velocity_out: wp.array(dtype=wp.vec3),
-    angular_velocity_out: wp.array(dtype=wp.vec3),
-    displacement_since_build_out: wp.array(dtype=wp.vec3),
+    position_out: wp.array[wp.vec3d],
+    velocity_out: wp.array[wp.vec3],
+    angular_velocity_out: wp.array[wp.vec3],
+    displacement_since_build_out: wp.array[wp.vec3],
 ):
     """Predicted x (m), v (m/s) and omega (rad/s) at t + dt, where forces are evaluated, and the
     evaluation's displacement since the list build advanced by the move. The rows come as 1D
@@ -111,7 +112,7 @@ def gear5_predict(
     a3 = acceleration_d3_in[i]
     v = velocity_in[i]
     x_p = position_in[i] + position_step(v, a, a1, a2, a3, dt)
-    move_evaluation_to(i, x_p, periodic_axis, periodic_length, position_out, displacement_since_build_out)
+    move_evaluation_to(i, x_p, periodic, position_out, displacement_since_build_out)
     velocity_out[i] = wp.vec3(v + wp.vec3d(velocity_step(a, a1, a2, a3, dt)))
     b = angular_acceleration_in[i]
     b1 = angular_acceleration_d1_in[i]
@@ -123,43 +124,41 @@ def gear5_predict(
 @wp.kernel
 def gear5_correct(
     # model
-    particle_radius: wp.array(dtype=float),
-    particle_material: wp.array(dtype=wp.int32),
-    material_mass: wp.array(dtype=float),
+    particle_radius: wp.array[float],
+    particle_material: wp.array[wp.int32],
+    material_mass: wp.array[float],
     # inputs
-    force_in: wp.array(dtype=wp.vec3),
-    torque_in: wp.array(dtype=wp.vec3),
+    force_in: wp.array[wp.vec3],
+    torque_in: wp.array[wp.vec3],
     # scalars
     gravity: wp.vec3,
     dt: float,
     track_orientation: int,
     reuse_prediction: int,
-    periodic_origin: wp.vec3d,
-    periodic_axis: wp.vec3d,
-    periodic_length: wp.float64,
+    periodic: PeriodicBox,
     # outputs (read and written in place)
-    position: wp.array(dtype=wp.vec3d),
-    velocity: wp.array(dtype=wp.vec3d),
-    acceleration: wp.array(dtype=wp.vec3),
-    acceleration_d1: wp.array(dtype=wp.vec3),
-    acceleration_d2: wp.array(dtype=wp.vec3),
-    acceleration_d3: wp.array(dtype=wp.vec3),
-    angular_velocity: wp.array(dtype=wp.vec3d),
-    angular_acceleration: wp.array(dtype=wp.vec3),
-    angular_acceleration_d1: wp.array(dtype=wp.vec3),
-    angular_acceleration_d2: wp.array(dtype=wp.vec3),
-    angular_acceleration_d3: wp.array(dtype=wp.vec3),
-    orientation: wp.array(dtype=wp.quat),
-    predicted_position: wp.array(dtype=wp.vec3d),
-    predicted_velocity: wp.array(dtype=wp.vec3),
-    predicted_angular_velocity: wp.array(dtype=wp.vec3),
-    displacement_since_build: wp.array(dtype=wp.vec3),
-    prediction_stale: wp.array(dtype=wp.int32),
-    status: wp.array(dtype=wp.int32),
+    position_out: wp.array[wp.vec3d],
+    velocity_out: wp.array[wp.vec3d],
+    acceleration_out: wp.array[wp.vec3],
+    acceleration_d1_out: wp.array[wp.vec3],
+    acceleration_d2_out: wp.array[wp.vec3],
+    acceleration_d3_out: wp.array[wp.vec3],
+    angular_velocity_out: wp.array[wp.vec3d],
+    angular_acceleration_out: wp.array[wp.vec3],
+    angular_acceleration_d1_out: wp.array[wp.vec3],
+    angular_acceleration_d2_out: wp.array[wp.vec3],
+    angular_acceleration_d3_out: wp.array[wp.vec3],
+    orientation_out: wp.array[wp.quat],
+    predicted_position_out: wp.array[wp.vec3d],
+    predicted_velocity_out: wp.array[wp.vec3],
+    predicted_angular_velocity_out: wp.array[wp.vec3],
+    displacement_since_build_out: wp.array[wp.vec3],
+    prediction_stale_out: wp.array[wp.int32],
+    status_out: wp.array[wp.int32],
 ):
     """Corrected state at t + dt from the force (N) and torque (N m) at the predicted state, and
     the prediction for the next step (``gear5_predict``'s arithmetic on the values just stored,
-    so the next step needs no predictor pass; ``prediction_stale`` cleared), the evaluation's
+    so the next step needs no predictor pass; ``prediction_stale_out`` cleared), the evaluation's
     displacement since the list build advanced by the correction and the next prediction's step
     (float32 increments: a periodic wrap is no motion).
 
@@ -180,18 +179,18 @@ def gear5_correct(
     stride, which wraps for rows of more than 178,956,970 vec3 (a 2e8-grain drum). With
     ``track_orientation`` 0 the orientation quaternions are left as they are."""
     i = nonnegative(wp.tid())
-    if run_halted(status):
+    if run_halted(status_out):
         return
-    v = velocity[i]
-    a = acceleration[i]
-    a1 = acceleration_d1[i]
-    a2 = acceleration_d2[i]
-    a3 = acceleration_d3[i]
+    v = velocity_out[i]
+    a = acceleration_out[i]
+    a1 = acceleration_d1_out[i]
+    a2 = acceleration_d2_out[i]
+    a3 = acceleration_d3_out[i]
     x_p = wp.vec3d(wp.float64(0.0))
     if reuse_prediction != 0:
-        x_p = predicted_position[i]
+        x_p = predicted_position_out[i]
     else:
-        x_p = position[i] + position_step(v, a, a1, a2, a3, dt)
+        x_p = position_out[i] + position_step(v, a, a1, a2, a3, dt)
     v_p = v + wp.vec3d(velocity_step(a, a1, a2, a3, dt))
     a_p = taylor3(a, a1, a2, a3, dt)
     a1_p = taylor2(a1, a2, a3, dt)
@@ -207,27 +206,27 @@ def gear5_correct(
     correction = (GEAR_C0 * 0.5 * dt * dt) * delta
     x_new = advanced(x_p, correction)
     v_new = v_p + wp.vec3d((GEAR_C1 * 0.5 * dt) * delta)
-    x_stored = wrap_into_period(x_new, periodic_origin, periodic_axis, periodic_length)
+    x_stored = wrap_into_period(x_new, periodic)
     a_new = a_p + GEAR_C2 * delta
     a1_new = a1_p + c3 * delta
     a2_new = a2_p + c4 * delta
     a3_new = a3_p + c5 * delta
-    position[i] = x_stored
-    velocity[i] = v_new
-    acceleration[i] = a_new
-    acceleration_d1[i] = a1_new
-    acceleration_d2[i] = a2_new
-    acceleration_d3[i] = a3_new
+    position_out[i] = x_stored
+    velocity_out[i] = v_new
+    acceleration_out[i] = a_new
+    acceleration_d1_out[i] = a1_new
+    acceleration_d2_out[i] = a2_new
+    acceleration_d3_out[i] = a3_new
     next_step = position_step(v_new, a_new, a1_new, a2_new, a3_new, dt)
-    predicted_position[i] = x_stored + next_step
-    predicted_velocity[i] = wp.vec3(v_new + wp.vec3d(velocity_step(a_new, a1_new, a2_new, a3_new, dt)))
-    displacement_since_build[i] = displacement_since_build[i] + (correction + wp.vec3(next_step))
+    predicted_position_out[i] = x_stored + next_step
+    predicted_velocity_out[i] = wp.vec3(v_new + wp.vec3d(velocity_step(a_new, a1_new, a2_new, a3_new, dt)))
+    displacement_since_build_out[i] = displacement_since_build_out[i] + (correction + wp.vec3(next_step))
 
-    w = angular_velocity[i]
-    b = angular_acceleration[i]
-    b1 = angular_acceleration_d1[i]
-    b2 = angular_acceleration_d2[i]
-    b3 = angular_acceleration_d3[i]
+    w = angular_velocity_out[i]
+    b = angular_acceleration_out[i]
+    b1 = angular_acceleration_d1_out[i]
+    b2 = angular_acceleration_d2_out[i]
+    b3 = angular_acceleration_d3_out[i]
     w_p = w + wp.vec3d(velocity_step(b, b1, b2, b3, dt))
     b_p = taylor3(b, b1, b2, b3, dt)
     b1_p = taylor2(b1, b2, b3, dt)
@@ -238,37 +237,36 @@ def gear5_correct(
     b1_new = b1_p + c3 * angular_delta
     b2_new = b2_p + c4 * angular_delta
     b3_new = b3 + c5 * angular_delta
-    angular_velocity[i] = w_new
-    angular_acceleration[i] = b_new
-    angular_acceleration_d1[i] = b1_new
-    angular_acceleration_d2[i] = b2_new
-    angular_acceleration_d3[i] = b3_new
-    predicted_angular_velocity[i] = wp.vec3(w_new + wp.vec3d(velocity_step(b_new, b1_new, b2_new, b3_new, dt)))
+    angular_velocity_out[i] = w_new
+    angular_acceleration_out[i] = b_new
+    angular_acceleration_d1_out[i] = b1_new
+    angular_acceleration_d2_out[i] = b2_new
+    angular_acceleration_d3_out[i] = b3_new
+    predicted_angular_velocity_out[i] = wp.vec3(w_new + wp.vec3d(velocity_step(b_new, b1_new, b2_new, b3_new, dt)))
     if track_orientation != 0:
-        orientation[i] = rotate_orientation(orientation[i], wp.vec3(wp.float64(0.5) * (w + w_new)), dt)
+        orientation_out[i] = rotate_orientation(orientation_out[i], wp.vec3(wp.float64(0.5) * (w + w_new)), dt)
     if i == 0:
-        prediction_stale[0] = 0
+        prediction_stale_out[0] = 0
 
-    flag_non_finite(i, wp.vec3(x_new), wp.vec3(v_new), wp.vec3(w_new), status)
+    flag_non_finite(i, wp.vec3(x_new), wp.vec3(v_new), wp.vec3(w_new), status_out)
 
 
 @wp.kernel
 def taylor_start_state(
     # inputs
-    position_in: wp.array(dtype=wp.vec3d),
-    velocity_in: wp.array(dtype=wp.vec3d),
-    angular_velocity_in: wp.array(dtype=wp.vec3d),
-    acceleration_in: wp.array(dtype=wp.vec3),
-    angular_acceleration_in: wp.array(dtype=wp.vec3),
+    position_in: wp.array[wp.vec3d],
+    velocity_in: wp.array[wp.vec3d],
+    angular_velocity_in: wp.array[wp.vec3d],
+    acceleration_in: wp.array[wp.vec3],
+    angular_acceleration_in: wp.array[wp.vec3],
     # scalars
     h: float,
-    periodic_axis: wp.vec3d,
-    periodic_length: wp.float64,
+    periodic: PeriodicBox,
     # outputs (the evaluation state; its position and displacement are read and written)
-    position_out: wp.array(dtype=wp.vec3d),
-    velocity_out: wp.array(dtype=wp.vec3),
-    angular_velocity_out: wp.array(dtype=wp.vec3),
-    displacement_since_build_out: wp.array(dtype=wp.vec3),
+    position_out: wp.array[wp.vec3d],
+    velocity_out: wp.array[wp.vec3],
+    angular_velocity_out: wp.array[wp.vec3],
+    displacement_since_build_out: wp.array[wp.vec3],
 ):
     """State at t0 + h from the second-order Taylor series, for the Gear start-up (the
     evaluation's displacement since the list build advanced by the move)."""
@@ -276,7 +274,7 @@ def taylor_start_state(
     a = acceleration_in[i]
     v = velocity_in[i]
     x = position_in[i] + v * wp.float64(h) + wp.vec3d((0.5 * h * h) * a)
-    move_evaluation_to(i, x, periodic_axis, periodic_length, position_out, displacement_since_build_out)
+    move_evaluation_to(i, x, periodic, position_out, displacement_since_build_out)
     velocity_out[i] = wp.vec3(v + wp.vec3d(h * a))
     angular_velocity_out[i] = wp.vec3(angular_velocity_in[i] + wp.vec3d(h * angular_acceleration_in[i]))
 
@@ -284,17 +282,17 @@ def taylor_start_state(
 @wp.kernel
 def accelerations(
     # model
-    particle_radius: wp.array(dtype=float),
-    particle_material: wp.array(dtype=wp.int32),
-    material_mass: wp.array(dtype=float),
+    particle_radius: wp.array[float],
+    particle_material: wp.array[wp.int32],
+    material_mass: wp.array[float],
     # inputs
-    force_in: wp.array(dtype=wp.vec3),
-    torque_in: wp.array(dtype=wp.vec3),
+    force_in: wp.array[wp.vec3],
+    torque_in: wp.array[wp.vec3],
     # scalars
     gravity: wp.vec3,
     # outputs
-    acceleration_out: wp.array(dtype=wp.vec3),
-    angular_acceleration_out: wp.array(dtype=wp.vec3),
+    acceleration_out: wp.array[wp.vec3],
+    angular_acceleration_out: wp.array[wp.vec3],
 ):
     """a = F/m + g (m/s^2) and alpha = T/I (rad/s^2)."""
     i = nonnegative(wp.tid())
@@ -306,23 +304,23 @@ def accelerations(
 @wp.kernel
 def gear5_start_derivatives(
     # inputs: accelerations at t0 - h, t0, t0 + h along the Taylor trajectory
-    acceleration_before_in: wp.array(dtype=wp.vec3),
-    acceleration_in: wp.array(dtype=wp.vec3),
-    acceleration_after_in: wp.array(dtype=wp.vec3),
-    angular_acceleration_before_in: wp.array(dtype=wp.vec3),
-    angular_acceleration_in: wp.array(dtype=wp.vec3),
-    angular_acceleration_after_in: wp.array(dtype=wp.vec3),
+    acceleration_before_in: wp.array[wp.vec3],
+    acceleration_in: wp.array[wp.vec3],
+    acceleration_after_in: wp.array[wp.vec3],
+    angular_acceleration_before_in: wp.array[wp.vec3],
+    angular_acceleration_in: wp.array[wp.vec3],
+    angular_acceleration_after_in: wp.array[wp.vec3],
     # scalars
     h: float,
     # outputs (rows 0-3 of the state's derivative arrays, 1D views as in ``gear5_correct``)
-    acceleration_out: wp.array(dtype=wp.vec3),
-    acceleration_d1_out: wp.array(dtype=wp.vec3),
-    acceleration_d2_out: wp.array(dtype=wp.vec3),
-    acceleration_d3_out: wp.array(dtype=wp.vec3),
-    angular_acceleration_out: wp.array(dtype=wp.vec3),
-    angular_acceleration_d1_out: wp.array(dtype=wp.vec3),
-    angular_acceleration_d2_out: wp.array(dtype=wp.vec3),
-    angular_acceleration_d3_out: wp.array(dtype=wp.vec3),
+    acceleration_out: wp.array[wp.vec3],
+    acceleration_d1_out: wp.array[wp.vec3],
+    acceleration_d2_out: wp.array[wp.vec3],
+    acceleration_d3_out: wp.array[wp.vec3],
+    angular_acceleration_out: wp.array[wp.vec3],
+    angular_acceleration_d1_out: wp.array[wp.vec3],
+    angular_acceleration_d2_out: wp.array[wp.vec3],
+    angular_acceleration_d3_out: wp.array[wp.vec3],
 ):
     """Start-up rows from central differences of the acceleration with step h = dt.
 

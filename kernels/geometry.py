@@ -12,6 +12,8 @@ through c(t); the velocity of wall material at a point x is ``v + omega x (x - c
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 WALL_PLANE = wp.constant(0)
 """Infinite plane through ``point`` with unit ``direction`` pointing into the particles' side."""
 WALL_CYLINDER = wp.constant(1)

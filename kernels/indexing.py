@@ -12,6 +12,8 @@ index passes through unchanged (the GPU code stays as measured there).
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 _SNIPPET = """
 #if defined(__CUDA_ARCH__)
     return index;

@@ -9,6 +9,8 @@ stage.
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def sphere_mass(radius: float, mass_per_cubed_radius: float):

@@ -36,11 +36,12 @@ history, and the host keeps it (``stash_kept``) for the redo.
 import warp as wp
 
 from .contact_forces import NEAR_WALL_BITS, analytic_wall_contact
-from .periodic import periodic_image_shift
+from .periodic import periodic_image_shift, PeriodicBox
 from .geometry import WALL_CYLINDER, WALL_PLANE, WALL_SPHERES, wall_to_world, world_to_wall
 from .indexing import nonnegative
-from .wall_sphere_cells import WallSphereCells, cell_span, wrapped_cell
+from .wall_sphere_cells import WallSpheres, cell_span, wrapped_cell
 from .status import (
+
     HALT_NEIGHBOR_OVERFLOW,
     HALT_STASH_OVERFLOW,
     STATUS_HALT,
@@ -49,6 +50,8 @@ from .status import (
     STATUS_REQUIRED_STASH,
     run_halted,
 )
+
+wp.set_module_options({"enable_backward": False})
 
 
 MAX_CHECKS_BETWEEN_BUILDS = wp.constant(4096)
@@ -62,15 +65,26 @@ DISPLACEMENT_MARGIN = wp.constant(0.99)
 """The list rebuilds once a displacement since the build passes this fraction of half the skin."""
 
 
+@wp.struct
+class CellGrid:
+    """The particles' cell list of a build: cells ``1 / inverse_width`` wide (m), cell (cx, cy, cz)
+    in bucket (cx mod dims_x, cy mod dims_y, cz mod dims_z)."""
+
+    inverse_width: wp.float64
+    dims_x: int
+    dims_y: int
+    dims_z: int
+
+
 @wp.kernel
 def neighbors_moved(
     # inputs
-    displacement_since_build_in: wp.array(dtype=wp.vec3),
+    displacement_since_build_in: wp.array[wp.vec3],
     # scalars
     half_skin: float,
     # outputs
-    checks_since_build_out: wp.array(dtype=wp.int32),
-    rebuild_out: wp.array(dtype=wp.int32),
+    checks_since_build_out: wp.array[wp.int32],
+    rebuild_out: wp.array[wp.int32],
 ):
     """Raise ``rebuild_out[0]`` if a particle moved more than skin / 2 since the list was built
     (its evaluation position, ``kernels.evaluation``; a NaN displacement counts as moved), or
@@ -90,26 +104,25 @@ def neighbors_moved(
 @wp.kernel
 def wall_spheres_moved(
     # model
-    wall_center_initial: wp.array(dtype=wp.vec3d),
-    wall_sphere_position: wp.array(dtype=wp.vec3d),
-    wall_sphere_wall: wp.array(dtype=wp.int32),
+    wall_center_initial: wp.array[wp.vec3d],
+    wall_spheres: WallSpheres,
     # inputs
-    wall_center_in: wp.array(dtype=wp.vec3d),
-    wall_rotation_in: wp.array(dtype=wp.quatd),
-    reference_wall_center_in: wp.array(dtype=wp.vec3d),
-    reference_wall_rotation_in: wp.array(dtype=wp.quatd),
+    wall_center_in: wp.array[wp.vec3d],
+    wall_rotation_in: wp.array[wp.quatd],
+    reference_wall_center_in: wp.array[wp.vec3d],
+    reference_wall_rotation_in: wp.array[wp.quatd],
     # scalars
     half_skin: float,
     # outputs
-    rebuild_out: wp.array(dtype=wp.int32),
+    rebuild_out: wp.array[wp.int32],
 ):
     """Raise ``rebuild_out[0]`` if wall sphere s moved more than skin / 2 since the build (its
     position under the current pose against the pose at the build: exact for any motion, where
     a bound from the wall's size would grow with a long drum's length)."""
     s = wp.tid()
-    w = wall_sphere_wall[s]
+    w = wall_spheres.wall[s]
     center0 = wall_center_initial[w]
-    point = wall_sphere_position[s]
+    point = wall_spheres.position[s]
     moved = wall_to_world(center0, wall_center_in[w], wall_rotation_in[w], point) - wall_to_world(
         center0, reference_wall_center_in[w], reference_wall_rotation_in[w], point)
     if wp.dot(moved, moved) > wp.float64(half_skin * half_skin):
@@ -119,17 +132,17 @@ def wall_spheres_moved(
 @wp.kernel
 def analytic_walls_moved(
     # model
-    wall_kind: wp.array(dtype=wp.int32),
+    wall_kind: wp.array[wp.int32],
     # inputs
-    wall_point_in: wp.array(dtype=wp.vec3d),
-    wall_direction_in: wp.array(dtype=wp.vec3d),
-    reference_wall_point_in: wp.array(dtype=wp.vec3d),
-    reference_wall_direction_in: wp.array(dtype=wp.vec3d),
-    wall_reach_in: wp.array(dtype=float),
+    wall_point_in: wp.array[wp.vec3d],
+    wall_direction_in: wp.array[wp.vec3d],
+    reference_wall_point_in: wp.array[wp.vec3d],
+    reference_wall_direction_in: wp.array[wp.vec3d],
+    wall_reach_in: wp.array[float],
     # scalars
     skin: float,
     # outputs
-    rebuild_out: wp.array(dtype=wp.int32),
+    rebuild_out: wp.array[wp.int32],
 ):
     """Raise ``rebuild_out[0]`` if the surface of plane or cylinder wall w may have moved more than
     skin / 2, at any particle, since the build (``wall_near`` is valid until then). With d the
@@ -157,22 +170,22 @@ def analytic_walls_moved(
 @wp.kernel
 def mark_near_walls(
     # model
-    particle_radius: wp.array(dtype=float),
-    wall_kind: wp.array(dtype=wp.int32),
-    wall_radius: wp.array(dtype=wp.float64),
-    wall_side: wp.array(dtype=float),
-    wall_history_row: wp.array(dtype=wp.int32),
+    particle_radius: wp.array[float],
+    wall_kind: wp.array[wp.int32],
+    wall_radius: wp.array[wp.float64],
+    wall_side: wp.array[float],
+    wall_history_row: wp.array[wp.int32],
     # inputs
-    rebuild_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3d),
-    wall_point_in: wp.array(dtype=wp.vec3d),
-    wall_direction_in: wp.array(dtype=wp.vec3d),
-    wall_touching_in: wp.array2d(dtype=wp.uint8),
+    rebuild_in: wp.array[wp.int32],
+    position_in: wp.array[wp.vec3d],
+    wall_point_in: wp.array[wp.vec3d],
+    wall_direction_in: wp.array[wp.vec3d],
+    wall_touching_in: wp.array2d[wp.uint8],
     # scalars
     skin: float,
     # outputs
-    wall_near_out: wp.array(dtype=wp.uint8),
-    wall_reach_out: wp.array(dtype=float),
+    wall_near_out: wp.array[wp.uint8],
+    wall_reach_out: wp.array[float],
 ):
     """Bit r of ``wall_near_out[i]``: particle i's surface is within ``skin`` of the analytic wall
     of history row r (< NEAR_WALL_BITS), or it touched that wall at the last force evaluation
@@ -204,16 +217,16 @@ def mark_near_walls(
 @wp.kernel
 def store_wall_reference(
     # inputs
-    rebuild_in: wp.array(dtype=wp.int32),
-    wall_center_in: wp.array(dtype=wp.vec3d),
-    wall_rotation_in: wp.array(dtype=wp.quatd),
-    wall_point_in: wp.array(dtype=wp.vec3d),
-    wall_direction_in: wp.array(dtype=wp.vec3d),
+    rebuild_in: wp.array[wp.int32],
+    wall_center_in: wp.array[wp.vec3d],
+    wall_rotation_in: wp.array[wp.quatd],
+    wall_point_in: wp.array[wp.vec3d],
+    wall_direction_in: wp.array[wp.vec3d],
     # outputs
-    reference_wall_center_out: wp.array(dtype=wp.vec3d),
-    reference_wall_rotation_out: wp.array(dtype=wp.quatd),
-    reference_wall_point_out: wp.array(dtype=wp.vec3d),
-    reference_wall_direction_out: wp.array(dtype=wp.vec3d),
+    reference_wall_center_out: wp.array[wp.vec3d],
+    reference_wall_rotation_out: wp.array[wp.quatd],
+    reference_wall_point_out: wp.array[wp.vec3d],
+    reference_wall_direction_out: wp.array[wp.vec3d],
 ):
     """The wall poses the new lists are valid around."""
     if rebuild_in[0] == 0:
@@ -240,36 +253,36 @@ def next_wrapped(b: int, dims: int):
 
 
 @wp.func
-def cell_bucket(cx: int, cy: int, cz: int, dims_x: int, dims_y: int, dims_z: int):
+def cell_bucket(cx: int, cy: int, cz: int, grid: CellGrid):
     """Bucket of cell (cx, cy, cz): the cell coordinates modulo the table's dimensions (each at
     least 3, so that the 3 x 3 x 3 cells around a point are 27 distinct buckets)."""
-    bx = wrapped(cx, dims_x)
-    by = wrapped(cy, dims_y)
-    bz = wrapped(cz, dims_z)
-    return (bx * dims_y + by) * dims_z + bz
+    bx = wrapped(cx, grid.dims_x)
+    by = wrapped(cy, grid.dims_y)
+    bz = wrapped(cz, grid.dims_z)
+    return (bx * grid.dims_y + by) * grid.dims_z + bz
 
 
 @wp.func
-def position_bucket(x: wp.vec3d, inverse_cell_width: wp.float64, dims_x: int, dims_y: int, dims_z: int):
+def position_bucket(x: wp.vec3d, grid: CellGrid):
     """Bucket of the cell that holds position x (m)."""
-    c = x * inverse_cell_width
-    return cell_bucket(int(wp.floor(c[0])), int(wp.floor(c[1])), int(wp.floor(c[2])), dims_x, dims_y, dims_z)
+    c = x * grid.inverse_width
+    return cell_bucket(int(wp.floor(c[0])), int(wp.floor(c[1])), int(wp.floor(c[2])), grid)
 
 
 @wp.func
-def halt_for_entries(status: wp.array(dtype=wp.int32), required: int, particle: int):
+def halt_for_entries(status_out: wp.array[wp.int32], required: int, particle: int):
     """Halt the run: the pair list needs ``required`` entries in all (found at ``particle``'s row)."""
-    wp.atomic_max(status, STATUS_REQUIRED_NEIGHBORS, required)
-    wp.atomic_max(status, STATUS_PARTICLE, particle)
-    wp.atomic_max(status, STATUS_HALT, HALT_NEIGHBOR_OVERFLOW)
+    wp.atomic_max(status_out, STATUS_REQUIRED_NEIGHBORS, required)
+    wp.atomic_max(status_out, STATUS_PARTICLE, particle)
+    wp.atomic_max(status_out, STATUS_HALT, HALT_NEIGHBOR_OVERFLOW)
 
 
 @wp.kernel
 def reset_cells(
     # inputs
-    rebuild_in: wp.array(dtype=wp.int32),
+    rebuild_in: wp.array[wp.int32],
     # outputs
-    cell_head_out: wp.array(dtype=wp.int32),
+    cell_head_out: wp.array[wp.int32],
 ):
     """Empty every bucket of the cell list."""
     if rebuild_in[0] == 0:
@@ -280,38 +293,32 @@ def reset_cells(
 @wp.kernel
 def bin_particles(
     # inputs
-    rebuild_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3d),
+    rebuild_in: wp.array[wp.int32],
+    position_in: wp.array[wp.vec3d],
     # scalars
-    inverse_cell_width: wp.float64,
-    dims_x: int,
-    dims_y: int,
-    dims_z: int,
+    grid: CellGrid,
     # outputs
-    cell_head_out: wp.array(dtype=wp.int32),
-    cell_next_out: wp.array(dtype=wp.int32),
+    cell_head_out: wp.array[wp.int32],
+    cell_next_out: wp.array[wp.int32],
 ):
     """Link particle i into its cell's list (the order within a cell depends on the atomics, but
     the neighbour lists are sorted, so nothing downstream sees it)."""
     if rebuild_in[0] == 0:
         return
     i = nonnegative(wp.tid())
-    bucket = position_bucket(position_in[i], inverse_cell_width, dims_x, dims_y, dims_z)
+    bucket = position_bucket(position_in[i], grid)
     cell_next_out[i] = wp.atomic_exch(cell_head_out, bucket, i)
 
 
 @wp.kernel
 def sort_particles_serial(
     # inputs
-    position_in: wp.array(dtype=wp.vec3d),
+    position_in: wp.array[wp.vec3d],
     # scalars
-    inverse_cell_width: wp.float64,
-    dims_x: int,
-    dims_y: int,
-    dims_z: int,
+    grid: CellGrid,
     # outputs
-    cell_end_out: wp.array(dtype=wp.int32),
-    cell_particles_out: wp.array(dtype=wp.int32),
+    cell_end_out: wp.array[wp.int32],
+    cell_particles_out: wp.array[wp.int32],
 ):
     """The cell list as a counting sort, for a launch of ONE thread (the CPU): the particles of
     bucket b are ``cell_particles_out[cell_end_out[b - 1] : cell_end_out[b]]`` (from 0 for
@@ -322,7 +329,7 @@ def sort_particles_serial(
     for b in range(buckets):
         cell_end_out[b] = 0
     for i in range(position_in.shape[0]):
-        b = position_bucket(position_in[i], inverse_cell_width, dims_x, dims_y, dims_z)
+        b = position_bucket(position_in[i], grid)
         cell_end_out[b] = cell_end_out[b] + 1
     start = int(0)
     for b in range(buckets):  # each bucket's start, advanced to its end by the scatter below
@@ -330,7 +337,7 @@ def sort_particles_serial(
         cell_end_out[b] = start
         start = start + count
     for i in range(position_in.shape[0]):  # (the bucket found again: no scratch array for it)
-        b = position_bucket(position_in[i], inverse_cell_width, dims_x, dims_y, dims_z)
+        b = position_bucket(position_in[i], grid)
         cell_particles_out[cell_end_out[b]] = i
         cell_end_out[b] = cell_end_out[b] + 1
 
@@ -342,7 +349,7 @@ SORTED_CELLS = wp.constant(1)
 
 
 @wp.func
-def insert_sorted(first: int, count: int, room: int, key: int, pair_key_out: wp.array(dtype=wp.int32)):
+def insert_sorted(first: int, count: int, room: int, key: int, pair_key_out: wp.array[wp.int32]):
     """Put ``key`` into the row's first ``count`` entries (ascending) if the row has room; the new count."""
     if count < room:
         slot = first + count
@@ -373,9 +380,9 @@ def take_candidate(
     first: int,
     count: int,
     room: int,
-    particle_radius: wp.array(dtype=float),
-    position_in: wp.array(dtype=wp.vec3d),
-    pair_key_out: wp.array(dtype=wp.int32),
+    particle_radius: wp.array[float],
+    position_in: wp.array[wp.vec3d],
+    pair_key_out: wp.array[wp.int32],
 ):
     """Count particle j (and with ``fill`` insert it into the row) if its surface is within the
     skin of i's (at x_i moved by the periodic image's ``shift``). ``surely_listed`` repeats this
@@ -390,11 +397,11 @@ def take_candidate(
 
 
 @wp.func
-def periodic_images(x: wp.vec3d, periodic_origin: wp.vec3d, periodic_axis: wp.vec3d, periodic_length: wp.float64):
+def periodic_images(x: wp.vec3d, periodic: PeriodicBox):
     """How many images a search from x tries (1, or 3 where space is periodic: x itself and a
     period either way, see ``periodic_image_shift``) and x's coordinate along the periodic axis (m)."""
-    if periodic_length > wp.float64(0.0):
-        return int(3), wp.dot(x - periodic_origin, periodic_axis)
+    if periodic.length > wp.float64(0.0):
+        return int(3), wp.dot(x - periodic.origin, periodic.axis)
     return int(1), wp.float64(0.0)
 
 
@@ -404,29 +411,21 @@ def list_candidates(
     fill: int,
     first: int,
     room: int,
-    particle_radius: wp.array(dtype=float),
-    wall_kind: wp.array(dtype=wp.int32),
-    wall_center_initial: wp.array(dtype=wp.vec3d),
-    wall_sphere_cells: WallSphereCells,
-    wall_sphere_max_radius: wp.array(dtype=float),
-    wall_sphere_position: wp.array(dtype=wp.vec3d),
-    wall_sphere_radius: wp.array(dtype=float),
-    cell_head_in: wp.array(dtype=wp.int32),
-    cell_next_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3d),
-    wall_center_in: wp.array(dtype=wp.vec3d),
-    wall_rotation_in: wp.array(dtype=wp.quatd),
-    inverse_cell_width: wp.float64,
-    dims_x: int,
-    dims_y: int,
-    dims_z: int,
+    particle_radius: wp.array[float],
+    wall_kind: wp.array[wp.int32],
+    wall_center_initial: wp.array[wp.vec3d],
+    wall_spheres: WallSpheres,
+    cell_head_in: wp.array[wp.int32],
+    cell_next_in: wp.array[wp.int32],
+    position_in: wp.array[wp.vec3d],
+    wall_center_in: wp.array[wp.vec3d],
+    wall_rotation_in: wp.array[wp.quatd],
+    grid: CellGrid,
     max_particle_radius: float,
     skin: float,
-    periodic_origin: wp.vec3d,
-    periodic_axis: wp.vec3d,
-    periodic_length: wp.float64,
+    periodic: PeriodicBox,
     cell_layout: int,
-    pair_key_out: wp.array(dtype=wp.int32),
+    pair_key_out: wp.array[wp.int32],
 ):
     """The number of i's candidates: particles j > i and wall spheres s within R_i + R_j + skin
     (through one periodic image at most: the period is more than twice the reach). With ``fill``
@@ -435,32 +434,32 @@ def list_candidates(
     and next) or SORTED_CELLS (bucket ends and sorted particles)."""
     x_i = position_in[i]
     radius_i = particle_radius[i]
-    images, along = periodic_images(x_i, periodic_origin, periodic_axis, periodic_length)
+    images, along = periodic_images(x_i, periodic)
     count = int(0)
     reach = candidate_limit(radius_i, max_particle_radius, skin)
     for image in range(images):
-        shift = periodic_image_shift(image, along, reach, periodic_axis, periodic_length)
+        shift = periodic_image_shift(image, along, reach, periodic)
         if image > 0 and wp.dot(shift, shift) == wp.float64(0.0):
             continue
         # The cells the sphere of radius ``reach`` around x_i + shift overlaps (at most 3 per axis:
         # cells are as wide as the largest reach).
-        low = (x_i + shift - wp.vec3d(reach)) * inverse_cell_width
-        high = (x_i + shift + wp.vec3d(reach)) * inverse_cell_width
+        low = (x_i + shift - wp.vec3d(reach)) * grid.inverse_width
+        high = (x_i + shift + wp.vec3d(reach)) * grid.inverse_width
         low_x = int(wp.floor(low[0]))
         low_y = int(wp.floor(low[1]))
         low_z = int(wp.floor(low[2]))
         # Bucket coordinates stepped along with the cells: three integer divisions per search
         # instead of six per cell (``cell_bucket``), which were most of the CPU's build time.
-        by_low = wrapped(low_y, dims_y)
-        bz_low = wrapped(low_z, dims_z)
-        bx = wrapped(low_x, dims_x)
+        by_low = wrapped(low_y, grid.dims_y)
+        bz_low = wrapped(low_z, grid.dims_z)
+        bx = wrapped(low_x, grid.dims_x)
         for cx in range(low_x, int(wp.floor(high[0])) + 1):
             by = by_low
             for cy in range(low_y, int(wp.floor(high[1])) + 1):
                 bz = bz_low
                 for cz in range(low_z, int(wp.floor(high[2])) + 1):
-                    bucket = (bx * dims_y + by) * dims_z + bz
-                    bz = next_wrapped(bz, dims_z)
+                    bucket = (bx * grid.dims_y + by) * grid.dims_z + bz
+                    bz = next_wrapped(bz, grid.dims_z)
                     if cell_layout == SORTED_CELLS:
                         # Ascending ids: walk down from the bucket's end to the first j <= i.
                         k = cell_head_in[bucket] - 1
@@ -481,8 +480,8 @@ def list_candidates(
                                 count = take_candidate(j, x_i, shift, radius_i, skin, fill, first, count, room,
                                                        particle_radius, position_in, pair_key_out)
                             j = cell_next_in[j]
-                by = next_wrapped(by, dims_y)
-            bx = next_wrapped(bx, dims_x)
+                by = next_wrapped(by, grid.dims_y)
+            bx = next_wrapped(bx, grid.dims_x)
     # Wall spheres, through each sphere wall's cell table in its t = 0 frame (see contact_forces).
     wall_count = wall_kind.shape[0]
     for w in range(wall_count):
@@ -491,13 +490,13 @@ def list_candidates(
         center0 = wall_center_initial[w]
         center = wall_center_in[w]
         rotation = wall_rotation_in[w]
-        sphere_reach = candidate_limit(radius_i, wall_sphere_max_radius[w], skin)
-        origin = wall_sphere_cells.origin[w]
-        inverse_width = wall_sphere_cells.inverse_width[w]
-        dims = wall_sphere_cells.dims[w]
-        first_bucket = wall_sphere_cells.first_bucket[w]
+        sphere_reach = candidate_limit(radius_i, wall_spheres.max_radius[w], skin)
+        origin = wall_spheres.cells.origin[w]
+        inverse_width = wall_spheres.cells.inverse_width[w]
+        dims = wall_spheres.cells.dims[w]
+        first_bucket = wall_spheres.cells.first_bucket[w]
         for image in range(images):
-            shift = periodic_image_shift(image, along, sphere_reach, periodic_axis, periodic_length)
+            shift = periodic_image_shift(image, along, sphere_reach, periodic)
             if image > 0 and wp.dot(shift, shift) == wp.float64(0.0):
                 continue
             x_q = x_i + shift
@@ -511,10 +510,10 @@ def list_candidates(
                     by = wrapped_cell(cy, dims[1])
                     for cz in range(low_z, low_z + cells_z):
                         bucket = first_bucket + (bx * dims[1] + by) * dims[2] + wrapped_cell(cz, dims[2])
-                        for k in range(wall_sphere_cells.bucket_start[bucket], wall_sphere_cells.bucket_start[bucket + 1]):
-                            s = wall_sphere_cells.spheres[k]
-                            separation = x_q - wall_to_world(center0, center, rotation, wall_sphere_position[s])
-                            limit = candidate_limit(radius_i, wall_sphere_radius[s], skin)
+                        for k in range(wall_spheres.cells.bucket_start[bucket], wall_spheres.cells.bucket_start[bucket + 1]):
+                            s = wall_spheres.cells.spheres[k]
+                            separation = x_q - wall_to_world(center0, center, rotation, wall_spheres.position[s])
+                            limit = candidate_limit(radius_i, wall_spheres.radius[s], skin)
                             if wp.dot(separation, separation) < limit * limit:
                                 if fill != 0:
                                     count = insert_sorted(first, count, room, -(1 + wall_count + s), pair_key_out)
@@ -527,21 +526,16 @@ def list_candidates(
 def surely_listed(
     i: int,
     key: int,
-    particle_radius: wp.array(dtype=float),
-    wall_kind: wp.array(dtype=wp.int32),
-    wall_center_initial: wp.array(dtype=wp.vec3d),
-    wall_sphere_position: wp.array(dtype=wp.vec3d),
-    wall_sphere_radius: wp.array(dtype=float),
-    wall_sphere_wall: wp.array(dtype=wp.int32),
-    wall_sphere_max_radius: wp.array(dtype=float),
-    position_in: wp.array(dtype=wp.vec3d),
-    wall_center_in: wp.array(dtype=wp.vec3d),
-    wall_rotation_in: wp.array(dtype=wp.quatd),
+    particle_radius: wp.array[float],
+    wall_kind: wp.array[wp.int32],
+    wall_center_initial: wp.array[wp.vec3d],
+    wall_spheres: WallSpheres,
+    position_in: wp.array[wp.vec3d],
+    wall_center_in: wp.array[wp.vec3d],
+    wall_rotation_in: wp.array[wp.quatd],
     max_particle_radius: float,
     skin: float,
-    periodic_origin: wp.vec3d,
-    periodic_axis: wp.vec3d,
-    periodic_length: wp.float64,
+    periodic: PeriodicBox,
 ):
     """Whether ``list_candidates`` finds partner ``key`` of i, with a margin of 1e-6 of the
     distance limit (the same images and arithmetic; the margin leaves no round-off case where this
@@ -549,7 +543,7 @@ def surely_listed(
     its own, so that a contact that broke at this build still gets its switch-off corrected."""
     x_i = position_in[i]
     radius_i = particle_radius[i]
-    images, along = periodic_images(x_i, periodic_origin, periodic_axis, periodic_length)
+    images, along = periodic_images(x_i, periodic)
     wall_count = wall_kind.shape[0]
     partner = wp.vec3d(wp.float64(0.0))
     reach = wp.float64(0.0)
@@ -560,14 +554,14 @@ def surely_listed(
         limit = candidate_limit(radius_i, particle_radius[key], skin)
     else:
         s = -key - 1 - wall_count
-        w = wall_sphere_wall[s]
-        partner = wall_to_world(wall_center_initial[w], wall_center_in[w], wall_rotation_in[w], wall_sphere_position[s])
-        reach = candidate_limit(radius_i, wall_sphere_max_radius[w], skin)
-        limit = candidate_limit(radius_i, wall_sphere_radius[s], skin)
+        w = wall_spheres.wall[s]
+        partner = wall_to_world(wall_center_initial[w], wall_center_in[w], wall_rotation_in[w], wall_spheres.position[s])
+        reach = candidate_limit(radius_i, wall_spheres.max_radius[w], skin)
+        limit = candidate_limit(radius_i, wall_spheres.radius[s], skin)
     limit = limit * wp.float64(1.0 - 1.0e-6)
     found = bool(False)
     for image in range(images):
-        shift = periodic_image_shift(image, along, reach, periodic_axis, periodic_length)
+        shift = periodic_image_shift(image, along, reach, periodic)
         if image > 0 and wp.dot(shift, shift) == wp.float64(0.0):
             continue
         # (as the search writes it: far from the origin, another order would round differently)
@@ -588,11 +582,11 @@ def complete_row(
     count: int,
     stash_start: int,
     stash_count: int,
-    stash_key_in: wp.array(dtype=wp.int32),
-    stash_displacement_in: wp.array(dtype=wp.vec3),
-    pair_key_out: wp.array(dtype=wp.int32),
-    pair_displacement_out: wp.array(dtype=wp.vec3),
-    pair_touching_out: wp.array(dtype=wp.uint8),
+    stash_key_in: wp.array[wp.int32],
+    stash_displacement_in: wp.array[wp.vec3],
+    pair_key_out: wp.array[wp.int32],
+    pair_displacement_out: wp.array[wp.vec3],
+    pair_touching_out: wp.array[wp.uint8],
 ):
     """Finish a row whose ``count`` searched keys are sorted in its ``room`` entries from
     ``first``: add the stashed touching pairs the search did not find, then give every entry its
@@ -634,20 +628,20 @@ def complete_row(
 @wp.kernel
 def stash_contacts(
     # inputs
-    rebuild_in: wp.array(dtype=wp.int32),
-    pair_count_in: wp.array(dtype=wp.int32),
-    pair_first_in: wp.array(dtype=wp.int32),
-    pair_key_in: wp.array(dtype=wp.int32),
-    pair_displacement_in: wp.array(dtype=wp.vec3),
-    pair_touching_in: wp.array(dtype=wp.uint8),
-    stash_kept_in: wp.array(dtype=wp.int32),
+    rebuild_in: wp.array[wp.int32],
+    pair_count_in: wp.array[wp.int32],
+    pair_first_in: wp.array[wp.int32],
+    pair_key_in: wp.array[wp.int32],
+    pair_displacement_in: wp.array[wp.vec3],
+    pair_touching_in: wp.array[wp.uint8],
+    stash_kept_in: wp.array[wp.int32],
     # outputs
-    cursor_out: wp.array(dtype=wp.int32),
-    stash_count_out: wp.array(dtype=wp.int32),
-    stash_first_out: wp.array(dtype=wp.int32),
-    stash_key_out: wp.array(dtype=wp.int32),
-    stash_displacement_out: wp.array(dtype=wp.vec3),
-    status_out: wp.array(dtype=wp.int32),
+    cursor_out: wp.array[wp.int32],
+    stash_count_out: wp.array[wp.int32],
+    stash_first_out: wp.array[wp.int32],
+    stash_key_out: wp.array[wp.int32],
+    stash_displacement_out: wp.array[wp.vec3],
+    status_out: wp.array[wp.int32],
 ):
     """Copy row i's touching entries (key, spring), in order, into the stash (its place from
     ``cursor_out[1]``). Skipped while ``stash_kept_in[0]`` (the stash of a build that overflowed
@@ -683,41 +677,32 @@ def stash_contacts(
 @wp.kernel
 def count_neighbors(
     # model
-    particle_radius: wp.array(dtype=float),
-    wall_kind: wp.array(dtype=wp.int32),
-    wall_center_initial: wp.array(dtype=wp.vec3d),
-    wall_sphere_cells: WallSphereCells,
-    wall_sphere_max_radius: wp.array(dtype=float),
-    wall_sphere_position: wp.array(dtype=wp.vec3d),
-    wall_sphere_radius: wp.array(dtype=float),
-    wall_sphere_wall: wp.array(dtype=wp.int32),
+    particle_radius: wp.array[float],
+    wall_kind: wp.array[wp.int32],
+    wall_center_initial: wp.array[wp.vec3d],
+    wall_spheres: WallSpheres,
     # inputs
-    rebuild_in: wp.array(dtype=wp.int32),
-    cell_head_in: wp.array(dtype=wp.int32),
-    cell_next_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3d),
-    wall_center_in: wp.array(dtype=wp.vec3d),
-    wall_rotation_in: wp.array(dtype=wp.quatd),
-    stash_count_in: wp.array(dtype=wp.int32),
-    stash_first_in: wp.array(dtype=wp.int32),
-    stash_key_in: wp.array(dtype=wp.int32),
-    pair_key_in: wp.array(dtype=wp.int32),
+    rebuild_in: wp.array[wp.int32],
+    cell_head_in: wp.array[wp.int32],
+    cell_next_in: wp.array[wp.int32],
+    position_in: wp.array[wp.vec3d],
+    wall_center_in: wp.array[wp.vec3d],
+    wall_rotation_in: wp.array[wp.quatd],
+    stash_count_in: wp.array[wp.int32],
+    stash_first_in: wp.array[wp.int32],
+    stash_key_in: wp.array[wp.int32],
     # scalars
-    inverse_cell_width: wp.float64,
-    dims_x: int,
-    dims_y: int,
-    dims_z: int,
+    grid: CellGrid,
     max_particle_radius: float,
     skin: float,
-    periodic_origin: wp.vec3d,
-    periodic_axis: wp.vec3d,
-    periodic_length: wp.float64,
+    periodic: PeriodicBox,
     # outputs
-    cursor_out: wp.array(dtype=wp.int32),
-    pair_count_out: wp.array(dtype=wp.int32),
-    pair_first_out: wp.array(dtype=wp.int32),
-    displacement_since_build_out: wp.array(dtype=wp.vec3),
-    status_out: wp.array(dtype=wp.int32),
+    cursor_out: wp.array[wp.int32],
+    pair_count_out: wp.array[wp.int32],
+    pair_first_out: wp.array[wp.int32],
+    pair_key_out: wp.array[wp.int32],
+    displacement_since_build_out: wp.array[wp.vec3],
+    status_out: wp.array[wp.int32],
 ):
     """Row i's length and start (from ``cursor_out[0]``), and i's displacement since the build
     zeroed (the list is valid around ``position_in``). Runs only on a complete stash (it overwrites the live rows); too few entries halt with
@@ -728,19 +713,17 @@ def count_neighbors(
     code = status_out[STATUS_HALT]
     if code != 0 and code != HALT_NEIGHBOR_OVERFLOW:
         return
-    count = list_candidates(i, 0, 0, 0, particle_radius, wall_kind, wall_center_initial, wall_sphere_cells,
-                            wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
+    count = list_candidates(i, 0, 0, 0, particle_radius, wall_kind, wall_center_initial, wall_spheres,
                             cell_head_in, cell_next_in, position_in, wall_center_in, wall_rotation_in,
-                            inverse_cell_width, dims_x, dims_y, dims_z, max_particle_radius, skin, periodic_origin,
-                            periodic_axis, periodic_length, LINKED_CELLS, pair_key_in)
+                            grid, max_particle_radius, skin, periodic, LINKED_CELLS, pair_key_out)
     for stashed in range(stash_first_in[i], stash_first_in[i] + stash_count_in[i]):
         if not surely_listed(i, stash_key_in[stashed], particle_radius, wall_kind, wall_center_initial,
-                             wall_sphere_position, wall_sphere_radius, wall_sphere_wall, wall_sphere_max_radius,
+                             wall_spheres,
                              position_in, wall_center_in, wall_rotation_in, max_particle_radius, skin,
-                             periodic_origin, periodic_axis, periodic_length):
+                             periodic):
             count = count + 1  # room for a touching pair the search may not find
     first = wp.atomic_add(cursor_out, 0, count)
-    if first + count > pair_key_in.shape[0]:
+    if first + count > pair_key_out.shape[0]:
         halt_for_entries(status_out, first + count, i)
     pair_count_out[i] = count
     pair_first_out[i] = first
@@ -750,57 +733,46 @@ def count_neighbors(
 @wp.kernel
 def fill_neighbors(
     # model
-    particle_radius: wp.array(dtype=float),
-    wall_kind: wp.array(dtype=wp.int32),
-    wall_center_initial: wp.array(dtype=wp.vec3d),
-    wall_sphere_cells: WallSphereCells,
-    wall_sphere_max_radius: wp.array(dtype=float),
-    wall_sphere_position: wp.array(dtype=wp.vec3d),
-    wall_sphere_radius: wp.array(dtype=float),
-    wall_sphere_wall: wp.array(dtype=wp.int32),
+    particle_radius: wp.array[float],
+    wall_kind: wp.array[wp.int32],
+    wall_center_initial: wp.array[wp.vec3d],
+    wall_spheres: WallSpheres,
     # inputs
-    rebuild_in: wp.array(dtype=wp.int32),
-    cell_head_in: wp.array(dtype=wp.int32),
-    cell_next_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3d),
-    wall_center_in: wp.array(dtype=wp.vec3d),
-    wall_rotation_in: wp.array(dtype=wp.quatd),
-    pair_first_in: wp.array(dtype=wp.int32),
-    stash_count_in: wp.array(dtype=wp.int32),
-    stash_first_in: wp.array(dtype=wp.int32),
-    stash_key_in: wp.array(dtype=wp.int32),
-    stash_displacement_in: wp.array(dtype=wp.vec3),
+    rebuild_in: wp.array[wp.int32],
+    cell_head_in: wp.array[wp.int32],
+    cell_next_in: wp.array[wp.int32],
+    position_in: wp.array[wp.vec3d],
+    wall_center_in: wp.array[wp.vec3d],
+    wall_rotation_in: wp.array[wp.quatd],
+    pair_first_in: wp.array[wp.int32],
+    stash_count_in: wp.array[wp.int32],
+    stash_first_in: wp.array[wp.int32],
+    stash_key_in: wp.array[wp.int32],
+    stash_displacement_in: wp.array[wp.vec3],
+    status_in: wp.array[wp.int32],
     # scalars
-    inverse_cell_width: wp.float64,
-    dims_x: int,
-    dims_y: int,
-    dims_z: int,
+    grid: CellGrid,
     max_particle_radius: float,
     skin: float,
-    periodic_origin: wp.vec3d,
-    periodic_axis: wp.vec3d,
-    periodic_length: wp.float64,
-    # outputs (``pair_count_out`` holds the room ``count_neighbors`` gave each row on entry)
-    pair_count_out: wp.array(dtype=wp.int32),
-    pair_key_out: wp.array(dtype=wp.int32),
-    pair_displacement_out: wp.array(dtype=wp.vec3),
-    pair_touching_out: wp.array(dtype=wp.uint8),
-    status_out: wp.array(dtype=wp.int32),
+    periodic: PeriodicBox,
+    # outputs (``pair_count`` holds the room ``count_neighbors`` gave each row on entry)
+    pair_count_out: wp.array[wp.int32],
+    pair_key_out: wp.array[wp.int32],
+    pair_displacement_out: wp.array[wp.vec3],
+    pair_touching_out: wp.array[wp.uint8],
 ):
     """Row i's keys, sorted, each with its spring and touching flag from the stash
     (``complete_row``)."""
     if rebuild_in[0] == 0:
         return
     i = nonnegative(wp.tid())
-    if run_halted(status_out):
+    if run_halted(status_in):
         return
     first = pair_first_in[i]
     room = pair_count_out[i]
-    count = list_candidates(i, 1, first, room, particle_radius, wall_kind, wall_center_initial, wall_sphere_cells,
-                            wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
+    count = list_candidates(i, 1, first, room, particle_radius, wall_kind, wall_center_initial, wall_spheres,
                             cell_head_in, cell_next_in, position_in, wall_center_in, wall_rotation_in,
-                            inverse_cell_width, dims_x, dims_y, dims_z, max_particle_radius, skin, periodic_origin,
-                            periodic_axis, periodic_length, LINKED_CELLS, pair_key_out)
+                            grid, max_particle_radius, skin, periodic, LINKED_CELLS, pair_key_out)
     count = complete_row(first, room, count, stash_first_in[i], stash_count_in[i], stash_key_in,
                          stash_displacement_in, pair_key_out, pair_displacement_out, pair_touching_out)
     pair_count_out[i] = wp.min(count, room)
@@ -809,43 +781,34 @@ def fill_neighbors(
 @wp.kernel
 def build_neighbors_serial(
     # model
-    particle_radius: wp.array(dtype=float),
-    wall_kind: wp.array(dtype=wp.int32),
-    wall_center_initial: wp.array(dtype=wp.vec3d),
-    wall_sphere_cells: WallSphereCells,
-    wall_sphere_max_radius: wp.array(dtype=float),
-    wall_sphere_position: wp.array(dtype=wp.vec3d),
-    wall_sphere_radius: wp.array(dtype=float),
-    wall_sphere_wall: wp.array(dtype=wp.int32),
+    particle_radius: wp.array[float],
+    wall_kind: wp.array[wp.int32],
+    wall_center_initial: wp.array[wp.vec3d],
+    wall_spheres: WallSpheres,
     # inputs
-    cell_head_in: wp.array(dtype=wp.int32),
-    cell_next_in: wp.array(dtype=wp.int32),
-    position_in: wp.array(dtype=wp.vec3d),
-    wall_center_in: wp.array(dtype=wp.vec3d),
-    wall_rotation_in: wp.array(dtype=wp.quatd),
-    stash_count_in: wp.array(dtype=wp.int32),
-    stash_first_in: wp.array(dtype=wp.int32),
-    stash_key_in: wp.array(dtype=wp.int32),
-    stash_displacement_in: wp.array(dtype=wp.vec3),
+    cell_head_in: wp.array[wp.int32],
+    cell_next_in: wp.array[wp.int32],
+    position_in: wp.array[wp.vec3d],
+    wall_center_in: wp.array[wp.vec3d],
+    wall_rotation_in: wp.array[wp.quatd],
+    stash_count_in: wp.array[wp.int32],
+    stash_first_in: wp.array[wp.int32],
+    stash_key_in: wp.array[wp.int32],
+    stash_displacement_in: wp.array[wp.vec3],
     # scalars
-    inverse_cell_width: wp.float64,
-    dims_x: int,
-    dims_y: int,
-    dims_z: int,
+    grid: CellGrid,
     max_particle_radius: float,
     skin: float,
-    periodic_origin: wp.vec3d,
-    periodic_axis: wp.vec3d,
-    periodic_length: wp.float64,
+    periodic: PeriodicBox,
     # outputs
-    cursor_out: wp.array(dtype=wp.int32),
-    pair_count_out: wp.array(dtype=wp.int32),
-    pair_first_out: wp.array(dtype=wp.int32),
-    pair_key_out: wp.array(dtype=wp.int32),
-    pair_displacement_out: wp.array(dtype=wp.vec3),
-    pair_touching_out: wp.array(dtype=wp.uint8),
-    displacement_since_build_out: wp.array(dtype=wp.vec3),
-    status_out: wp.array(dtype=wp.int32),
+    cursor_out: wp.array[wp.int32],
+    pair_count_out: wp.array[wp.int32],
+    pair_first_out: wp.array[wp.int32],
+    pair_key_out: wp.array[wp.int32],
+    pair_displacement_out: wp.array[wp.vec3],
+    pair_touching_out: wp.array[wp.uint8],
+    displacement_since_build_out: wp.array[wp.vec3],
+    status_out: wp.array[wp.int32],
 ):
     """``count_neighbors`` and ``fill_neighbors`` in one pass over the cells of
     ``sort_particles_serial`` (``cell_head_in``: bucket ends, ``cell_next_in``: sorted
@@ -860,11 +823,10 @@ def build_neighbors_serial(
     first = int(0)
     for i in range(position_in.shape[0]):
         room = wp.max(capacity - first, 0)
-        count = list_candidates(i, 1, first, room, particle_radius, wall_kind, wall_center_initial, wall_sphere_cells,
-                                wall_sphere_max_radius, wall_sphere_position, wall_sphere_radius,
+        count = list_candidates(i, 1, first, room, particle_radius, wall_kind, wall_center_initial, wall_spheres,
                                 cell_head_in, cell_next_in, position_in, wall_center_in, wall_rotation_in,
-                                inverse_cell_width, dims_x, dims_y, dims_z, max_particle_radius, skin,
-                                periodic_origin, periodic_axis, periodic_length, SORTED_CELLS, pair_key_out)
+                                grid, max_particle_radius, skin,
+                                periodic, SORTED_CELLS, pair_key_out)
         count = complete_row(first, room, count, stash_first_in[i], stash_count_in[i], stash_key_in,
                              stash_displacement_in, pair_key_out, pair_displacement_out, pair_touching_out)
         if count > room:
@@ -879,10 +841,10 @@ def build_neighbors_serial(
 @wp.kernel
 def begin_build(
     # inputs
-    rebuild_in: wp.array(dtype=wp.int32),
+    rebuild_in: wp.array[wp.int32],
     # outputs
-    cursor_out: wp.array(dtype=wp.int32),
-    wall_reach_out: wp.array(dtype=float),
+    cursor_out: wp.array[wp.int32],
+    wall_reach_out: wp.array[float],
 ):
     """Zero the build's entry cursors and the walls' reach (``mark_near_walls`` raises them)."""
     if rebuild_in[0] == 0:
@@ -897,10 +859,10 @@ def begin_build(
 @wp.kernel
 def end_build(
     # outputs
-    rebuild_out: wp.array(dtype=wp.int32),
-    stash_kept_out: wp.array(dtype=wp.int32),
-    builds_out: wp.array(dtype=wp.int32),
-    checks_since_build_out: wp.array(dtype=wp.int32),
+    rebuild_out: wp.array[wp.int32],
+    stash_kept_out: wp.array[wp.int32],
+    builds_out: wp.array[wp.int32],
+    checks_since_build_out: wp.array[wp.int32],
 ):
     """Count a build (a statistic for the host: steps per build) and lower the flags. (A build
     that halted is redone from the start: the host raises ``rebuild`` again.)"""

@@ -2,6 +2,8 @@
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def rotate_orientation(orientation: wp.quat, angular_velocity: wp.vec3, dt: float):

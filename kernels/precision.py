@@ -45,6 +45,8 @@ up to 6e-11 m at 1 mm.
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def advanced(x: wp.vec3d, increment: wp.vec3):

@@ -7,6 +7,8 @@ camera, plus ambient light, and darkened when a shadow ray towards the light hit
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def ray_sphere(origin: wp.vec3, direction: wp.vec3, center: wp.vec3, radius: float):
@@ -28,8 +30,8 @@ def ray_sphere(origin: wp.vec3, direction: wp.vec3, center: wp.vec3, radius: flo
 
 
 @wp.func
-def nearest_hit(bvh: wp.uint64, origin: wp.vec3, direction: wp.vec3, center: wp.array(dtype=wp.vec3),
-                radius: wp.array(dtype=float), skip: int):
+def nearest_hit(bvh: wp.uint64, origin: wp.vec3, direction: wp.vec3, center: wp.array[wp.vec3],
+                radius: wp.array[float], skip: int):
     """(sphere index or -1, distance) of the nearest sphere the ray hits."""
     query = wp.bvh_query_ray(bvh, origin, direction)
     k = int(0)
@@ -49,9 +51,9 @@ def nearest_hit(bvh: wp.uint64, origin: wp.vec3, direction: wp.vec3, center: wp.
 def render_spheres(
     # scene
     bvh: wp.uint64,
-    center: wp.array(dtype=wp.vec3),
-    radius: wp.array(dtype=float),
-    color: wp.array(dtype=wp.vec3),
+    center: wp.array[wp.vec3],
+    radius: wp.array[float],
+    color: wp.array[wp.vec3],
     # scalars
     eye: wp.vec3,
     forward: wp.vec3,
@@ -67,8 +69,8 @@ def render_spheres(
     width: int,
     height: int,
     # outputs
-    image_out: wp.array(dtype=wp.vec3),
-    sphere_out: wp.array(dtype=wp.int32),
+    image_out: wp.array[wp.vec3],
+    sphere_out: wp.array[wp.int32],
 ):
     """Pixel (row 0 at the top) colour in 0..1, and which sphere it shows (-1: background).
 

@@ -21,6 +21,8 @@ build expects them.
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def interleaved_bits(bx: int, by: int, bz: int, bits_x: int, bits_y: int, bits_z: int):
@@ -52,7 +54,7 @@ def cell_coordinate(x: wp.float64, origin: wp.float64, inverse_cell_width: wp.fl
 @wp.kernel
 def cell_sort_keys(
     # inputs
-    position_in: wp.array(dtype=wp.vec3d),
+    position_in: wp.array[wp.vec3d],
     # scalars
     origin: wp.vec3d,
     inverse_cell_width: wp.float64,
@@ -65,8 +67,8 @@ def cell_sort_keys(
     bits_y: int,
     bits_z: int,
     # outputs
-    key_out: wp.array(dtype=wp.int32),
-    index_out: wp.array(dtype=wp.int32),
+    key_out: wp.array[wp.int32],
+    index_out: wp.array[wp.int32],
 ):
     """Particle i's sort key and its index (the sort's value). The key: its cell in the sort's
     box (``cells_*`` per axis from ``origin``; coordinates shifted right by ``coarsen`` bits
@@ -89,9 +91,9 @@ def cell_sort_keys(
 @wp.kernel
 def invert_order(
     # inputs
-    order_in: wp.array(dtype=wp.int32),
+    order_in: wp.array[wp.int32],
     # outputs
-    new_index_out: wp.array(dtype=wp.int32),
+    new_index_out: wp.array[wp.int32],
 ):
     """New index of each old index: ``new_index_out[order_in[n]] = n``."""
     n = wp.tid()
@@ -101,14 +103,14 @@ def invert_order(
 @wp.kernel
 def gather_words(
     # inputs
-    source_in: wp.array(dtype=wp.int32),
-    order_in: wp.array(dtype=wp.int32),
+    source_in: wp.array[wp.int32],
+    order_in: wp.array[wp.int32],
     # scalars
     words_per_item: int,
     first_word: int,
     word_count: int,
     # outputs
-    gathered_out: wp.array(dtype=wp.int32),
+    gathered_out: wp.array[wp.int32],
 ):
     """Words [first_word, first_word + word_count) of item ``order_in[n]`` of ``source_in`` (an
     array of ``words_per_item`` words per item) into slot n of ``gathered_out`` (``word_count``
@@ -122,13 +124,13 @@ def gather_words(
 @wp.kernel
 def put_words(
     # inputs
-    gathered_in: wp.array(dtype=wp.int32),
+    gathered_in: wp.array[wp.int32],
     # scalars
     words_per_item: int,
     first_word: int,
     word_count: int,
     # outputs
-    target_out: wp.array(dtype=wp.int32),
+    target_out: wp.array[wp.int32],
 ):
     """Slot n of ``gathered_in`` back into words [first_word, first_word + word_count) of item n."""
     n = wp.tid()
@@ -140,10 +142,10 @@ def put_words(
 @wp.kernel
 def gather_bytes(
     # inputs
-    source_in: wp.array(dtype=wp.uint8),
-    order_in: wp.array(dtype=wp.int32),
+    source_in: wp.array[wp.uint8],
+    order_in: wp.array[wp.int32],
     # outputs
-    gathered_out: wp.array(dtype=wp.uint8),
+    gathered_out: wp.array[wp.uint8],
 ):
     """Byte ``order_in[n]`` of ``source_in`` into byte n of ``gathered_out``."""
     n = wp.tid()
@@ -151,7 +153,7 @@ def gather_bytes(
 
 
 @wp.func
-def relabelled_contact(owner: int, key: int, new_index: wp.array(dtype=wp.int32)):
+def relabelled_contact(owner: int, key: int, new_index: wp.array[wp.int32]):
     """The new (owner, key) of a stashed contact of old row ``owner``, and +1 or -1: whether its
     spring keeps its sign (the owner stays the lower index of a pair) or is negated."""
     new_owner = new_index[owner]
@@ -166,12 +168,12 @@ def relabelled_contact(owner: int, key: int, new_index: wp.array(dtype=wp.int32)
 @wp.kernel
 def count_relabelled_contacts(
     # inputs
-    stash_count_in: wp.array(dtype=wp.int32),
-    stash_first_in: wp.array(dtype=wp.int32),
-    stash_key_in: wp.array(dtype=wp.int32),
-    new_index_in: wp.array(dtype=wp.int32),
+    stash_count_in: wp.array[wp.int32],
+    stash_first_in: wp.array[wp.int32],
+    stash_key_in: wp.array[wp.int32],
+    new_index_in: wp.array[wp.int32],
     # outputs
-    new_count_out: wp.array(dtype=wp.int32),
+    new_count_out: wp.array[wp.int32],
 ):
     """Stashed contacts of old row i counted into their new owner's row (zeroed before)."""
     i = wp.tid()
@@ -184,16 +186,16 @@ def count_relabelled_contacts(
 @wp.kernel
 def scatter_relabelled_contacts(
     # inputs
-    stash_count_in: wp.array(dtype=wp.int32),
-    stash_first_in: wp.array(dtype=wp.int32),
-    stash_key_in: wp.array(dtype=wp.int32),
-    stash_displacement_in: wp.array(dtype=wp.vec3),
-    new_index_in: wp.array(dtype=wp.int32),
-    new_first_in: wp.array(dtype=wp.int32),
-    # outputs (``new_fill_out`` zeroed before: it ends as each new row's count)
-    new_fill_out: wp.array(dtype=wp.int32),
-    new_key_out: wp.array(dtype=wp.int32),
-    new_displacement_out: wp.array(dtype=wp.vec3),
+    stash_count_in: wp.array[wp.int32],
+    stash_first_in: wp.array[wp.int32],
+    stash_key_in: wp.array[wp.int32],
+    stash_displacement_in: wp.array[wp.vec3],
+    new_index_in: wp.array[wp.int32],
+    new_first_in: wp.array[wp.int32],
+    # outputs (``new_fill`` zeroed before: it ends as each new row's count)
+    new_fill_out: wp.array[wp.int32],
+    new_key_out: wp.array[wp.int32],
+    new_displacement_out: wp.array[wp.vec3],
 ):
     """Stashed contacts of old row i into their new rows (in an order the atomics decide; the
     rows are sorted next)."""
@@ -209,11 +211,11 @@ def scatter_relabelled_contacts(
 @wp.kernel
 def sort_contact_rows(
     # inputs
-    row_count_in: wp.array(dtype=wp.int32),
-    row_first_in: wp.array(dtype=wp.int32),
+    row_count_in: wp.array[wp.int32],
+    row_first_in: wp.array[wp.int32],
     # outputs
-    key_out: wp.array(dtype=wp.int32),
-    displacement_out: wp.array(dtype=wp.vec3),
+    key_out: wp.array[wp.int32],
+    displacement_out: wp.array[wp.vec3],
 ):
     """Row n's (key, spring) pairs sorted by key, ascending (insertion sort: a row holds the few
     contacts one grain owns; keys within a row are distinct)."""

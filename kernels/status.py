@@ -7,6 +7,8 @@ the dynamic state only in their ``correct`` kernel, after all contacts of the st
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 # Index of each entry in the status array.
 STATUS_HALT = wp.constant(0)
 """Halt code (0: running). Set with atomic_max so the most severe reason wins."""
@@ -28,7 +30,7 @@ HALT_NON_FINITE = wp.constant(3)
 
 
 @wp.func
-def run_halted(status: wp.array(dtype=wp.int32)):
+def run_halted(status: wp.array[wp.int32]):
     return status[STATUS_HALT] != HALT_NONE
 
 
@@ -47,8 +49,8 @@ def state_is_finite(x: wp.vec3, v: wp.vec3, w: wp.vec3):
 
 
 @wp.func
-def flag_non_finite(i: int, x: wp.vec3, v: wp.vec3, w: wp.vec3, status: wp.array(dtype=wp.int32)):
+def flag_non_finite(i: int, x: wp.vec3, v: wp.vec3, w: wp.vec3, status_out: wp.array[wp.int32]):
     """Halt the run (HALT_NON_FINITE, naming particle i) if its new state is NaN or infinite."""
     if not state_is_finite(x, v, w):
-        wp.atomic_max(status, STATUS_PARTICLE, i)
-        wp.atomic_max(status, STATUS_HALT, HALT_NON_FINITE)
+        wp.atomic_max(status_out, STATUS_PARTICLE, i)
+        wp.atomic_max(status_out, STATUS_HALT, HALT_NON_FINITE)

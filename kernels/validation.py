@@ -2,25 +2,27 @@
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.kernel
 def largest_initial_overlap(
     # model
     grid: wp.uint64,
-    other_position: wp.array(dtype=wp.vec3d),
-    other_radius: wp.array(dtype=wp.float64),
+    other_position: wp.array[wp.vec3d],
+    other_radius: wp.array[wp.float64],
     # inputs
-    position_in: wp.array(dtype=wp.vec3),
-    position_exact_in: wp.array(dtype=wp.vec3d),
-    radius_in: wp.array(dtype=wp.float64),
+    position_in: wp.array[wp.vec3],
+    position_exact_in: wp.array[wp.vec3d],
+    radius_in: wp.array[wp.float64],
     # scalars
     search_radius: float,
     same_set: int,
     touching_fraction: wp.float64,
     # outputs
-    partner_out: wp.array(dtype=wp.int32),
-    overlap_out: wp.array(dtype=wp.float64),
-    count_out: wp.array(dtype=wp.int32),
+    partner_out: wp.array[wp.int32],
+    overlap_out: wp.array[wp.float64],
+    count_out: wp.array[wp.int32],
 ):
     """For each sphere: the partner (index into ``other_*``) it overlaps by the largest fraction
     of the smaller radius, or -1; that overlap (m); and how many partners it overlaps by more

@@ -17,8 +17,10 @@ from .evaluation import move_evaluation_to
 from .indexing import nonnegative
 from .mass import inverse_mass_and_inertia
 from .orientation import rotate_orientation
-from .periodic import wrap_into_period
+from .periodic import wrap_into_period, PeriodicBox
 from .status import flag_non_finite, run_halted
+
+wp.set_module_options({"enable_backward": False})
 
 
 @wp.func
@@ -31,21 +33,20 @@ def verlet_step(v: wp.vec3d, a: wp.vec3, dt: float):
 @wp.kernel
 def verlet_predict(
     # inputs
-    position_in: wp.array(dtype=wp.vec3d),
-    velocity_in: wp.array(dtype=wp.vec3d),
-    translational_derivatives_in: wp.array2d(dtype=wp.vec3),
-    angular_velocity_in: wp.array(dtype=wp.vec3d),
-    rotational_derivatives_in: wp.array2d(dtype=wp.vec3),
-    status_in: wp.array(dtype=wp.int32),
+    position_in: wp.array[wp.vec3d],
+    velocity_in: wp.array[wp.vec3d],
+    translational_derivatives_in: wp.array2d[wp.vec3],
+    angular_velocity_in: wp.array[wp.vec3d],
+    rotational_derivatives_in: wp.array2d[wp.vec3],
+    status_in: wp.array[wp.int32],
     # scalars
     dt: float,
-    periodic_axis: wp.vec3d,
-    periodic_length: wp.float64,
+    periodic: PeriodicBox,
     # outputs (the evaluation state; its position and displacement are read and written)
-    position_out: wp.array(dtype=wp.vec3d),
-    velocity_out: wp.array(dtype=wp.vec3),
-    angular_velocity_out: wp.array(dtype=wp.vec3),
-    displacement_since_build_out: wp.array(dtype=wp.vec3),
+    position_out: wp.array[wp.vec3d],
+    velocity_out: wp.array[wp.vec3],
+    angular_velocity_out: wp.array[wp.vec3],
+    displacement_since_build_out: wp.array[wp.vec3],
 ):
     i = nonnegative(wp.tid())
     if run_halted(status_in):
@@ -53,7 +54,7 @@ def verlet_predict(
     v = velocity_in[i]
     a = translational_derivatives_in[0, i]
     x_p = position_in[i] + verlet_step(v, a, dt)
-    move_evaluation_to(i, x_p, periodic_axis, periodic_length, position_out, displacement_since_build_out)
+    move_evaluation_to(i, x_p, periodic, position_out, displacement_since_build_out)
     velocity_out[i] = wp.vec3(v + wp.vec3d(dt * a))
     angular_velocity_out[i] = wp.vec3(angular_velocity_in[i] + wp.vec3d(dt * rotational_derivatives_in[0, i]))
 
@@ -61,63 +62,61 @@ def verlet_predict(
 @wp.kernel
 def verlet_correct(
     # model
-    particle_radius: wp.array(dtype=float),
-    particle_material: wp.array(dtype=wp.int32),
-    material_mass: wp.array(dtype=float),
+    particle_radius: wp.array[float],
+    particle_material: wp.array[wp.int32],
+    material_mass: wp.array[float],
     # inputs
-    force_in: wp.array(dtype=wp.vec3),
-    torque_in: wp.array(dtype=wp.vec3),
+    force_in: wp.array[wp.vec3],
+    torque_in: wp.array[wp.vec3],
     # scalars
     gravity: wp.vec3,
     dt: float,
     track_orientation: int,
-    periodic_origin: wp.vec3d,
-    periodic_axis: wp.vec3d,
-    periodic_length: wp.float64,
+    periodic: PeriodicBox,
     # outputs (read and written in place)
-    position: wp.array(dtype=wp.vec3d),
-    velocity: wp.array(dtype=wp.vec3d),
-    translational_derivatives: wp.array2d(dtype=wp.vec3),
-    angular_velocity: wp.array(dtype=wp.vec3d),
-    rotational_derivatives: wp.array2d(dtype=wp.vec3),
-    orientation: wp.array(dtype=wp.quat),
-    predicted_position: wp.array(dtype=wp.vec3d),
-    predicted_velocity: wp.array(dtype=wp.vec3),
-    predicted_angular_velocity: wp.array(dtype=wp.vec3),
-    displacement_since_build: wp.array(dtype=wp.vec3),
-    prediction_stale: wp.array(dtype=wp.int32),
-    status: wp.array(dtype=wp.int32),
+    position_out: wp.array[wp.vec3d],
+    velocity_out: wp.array[wp.vec3d],
+    translational_derivatives_out: wp.array2d[wp.vec3],
+    angular_velocity_out: wp.array[wp.vec3d],
+    rotational_derivatives_out: wp.array2d[wp.vec3],
+    orientation_out: wp.array[wp.quat],
+    predicted_position_out: wp.array[wp.vec3d],
+    predicted_velocity_out: wp.array[wp.vec3],
+    predicted_angular_velocity_out: wp.array[wp.vec3],
+    displacement_since_build_out: wp.array[wp.vec3],
+    prediction_stale_out: wp.array[wp.int32],
+    status_out: wp.array[wp.int32],
 ):
-    """The state at t + dt, and the next step's prediction (``prediction_stale`` cleared), the
+    """The state at t + dt, and the next step's prediction (``prediction_stale_out`` cleared), the
     evaluation's displacement since the list build advanced by its step. x, v and omega are
     float64 (see ``gear5.gear5_correct``). With ``track_orientation`` 0 the orientation
     quaternions are left as they are."""
     i = nonnegative(wp.tid())
-    if run_halted(status):
+    if run_halted(status_out):
         return
-    a = translational_derivatives[0, i]
+    a = translational_derivatives_out[0, i]
     inverse_mass, inverse_inertia = inverse_mass_and_inertia(particle_radius[i], material_mass[particle_material[i]])
     a_new = force_in[i] * inverse_mass + gravity
-    v = velocity[i]
-    x_new = predicted_position[i]  # x^p is the new position (the predictor's or the last corrector's)
+    v = velocity_out[i]
+    x_new = predicted_position_out[i]  # x^p is the new position (the predictor's or the last corrector's)
     v_new = v + wp.vec3d((0.5 * dt) * (a + a_new))
-    x_stored = wrap_into_period(x_new, periodic_origin, periodic_axis, periodic_length)
-    position[i] = x_stored
-    velocity[i] = v_new
-    translational_derivatives[0, i] = a_new
-    b = rotational_derivatives[0, i]
+    x_stored = wrap_into_period(x_new, periodic)
+    position_out[i] = x_stored
+    velocity_out[i] = v_new
+    translational_derivatives_out[0, i] = a_new
+    b = rotational_derivatives_out[0, i]
     b_new = torque_in[i] * inverse_inertia
-    w = angular_velocity[i]
+    w = angular_velocity_out[i]
     w_new = w + wp.vec3d((0.5 * dt) * (b + b_new))
-    angular_velocity[i] = w_new
-    rotational_derivatives[0, i] = b_new
+    angular_velocity_out[i] = w_new
+    rotational_derivatives_out[0, i] = b_new
     if track_orientation != 0:
-        orientation[i] = rotate_orientation(orientation[i], wp.vec3(wp.float64(0.5) * (w + w_new)), dt)
+        orientation_out[i] = rotate_orientation(orientation_out[i], wp.vec3(wp.float64(0.5) * (w + w_new)), dt)
     next_step = verlet_step(v_new, a_new, dt)
-    predicted_position[i] = x_stored + next_step
-    predicted_velocity[i] = wp.vec3(v_new + wp.vec3d(dt * a_new))
-    predicted_angular_velocity[i] = wp.vec3(w_new + wp.vec3d(dt * b_new))
-    displacement_since_build[i] = displacement_since_build[i] + wp.vec3(next_step)
+    predicted_position_out[i] = x_stored + next_step
+    predicted_velocity_out[i] = wp.vec3(v_new + wp.vec3d(dt * a_new))
+    predicted_angular_velocity_out[i] = wp.vec3(w_new + wp.vec3d(dt * b_new))
+    displacement_since_build_out[i] = displacement_since_build_out[i] + wp.vec3(next_step)
     if i == 0:
-        prediction_stale[0] = 0
-    flag_non_finite(i, wp.vec3(x_new), wp.vec3(v_new), wp.vec3(w_new), status)
+        prediction_stale_out[0] = 0
+    flag_non_finite(i, wp.vec3(x_new), wp.vec3(v_new), wp.vec3(w_new), status_out)

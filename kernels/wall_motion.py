@@ -12,6 +12,9 @@ quaternion, would sit 1e-8 m off, the size of a stiff contact's overlap.
 import warp as wp
 
 from .geometry import wall_to_world
+from .wall_sphere_cells import WallSpheres
+
+wp.set_module_options({"enable_backward": False})
 
 
 @wp.func
@@ -65,23 +68,23 @@ def wall_pose(
 @wp.kernel
 def update_wall_poses(
     # model
-    wall_center_initial: wp.array(dtype=wp.vec3d),
-    wall_point: wp.array(dtype=wp.vec3d),
-    wall_direction: wp.array(dtype=wp.vec3d),
+    wall_center_initial: wp.array[wp.vec3d],
+    wall_point: wp.array[wp.vec3d],
+    wall_direction: wp.array[wp.vec3d],
     # inputs
-    wall_velocity_in: wp.array(dtype=wp.vec3),
-    wall_angular_velocity_in: wp.array(dtype=wp.vec3),
-    wall_start_time_in: wp.array(dtype=wp.float64),
-    wall_start_center_in: wp.array(dtype=wp.vec3d),
-    wall_start_rotation_in: wp.array(dtype=wp.vec4d),
-    time_in: wp.array(dtype=wp.float64),
+    wall_velocity_in: wp.array[wp.vec3],
+    wall_angular_velocity_in: wp.array[wp.vec3],
+    wall_start_time_in: wp.array[wp.float64],
+    wall_start_center_in: wp.array[wp.vec3d],
+    wall_start_rotation_in: wp.array[wp.vec4d],
+    time_in: wp.array[wp.float64],
     # scalars
     time_offset: wp.float64,
     # outputs
-    wall_center_out: wp.array(dtype=wp.vec3d),
-    wall_rotation_out: wp.array(dtype=wp.quatd),
-    wall_point_out: wp.array(dtype=wp.vec3d),
-    wall_direction_out: wp.array(dtype=wp.vec3d),
+    wall_center_out: wp.array[wp.vec3d],
+    wall_rotation_out: wp.array[wp.quatd],
+    wall_point_out: wp.array[wp.vec3d],
+    wall_direction_out: wp.array[wp.vec3d],
 ):
     """Pose of wall w at time ``time_in[0] + time_offset`` (s): centre c(t) (m), rotation q(t),
     and where that pose puts the wall's point (m) and direction (a plane's normal, a cylinder's
@@ -99,43 +102,42 @@ def update_wall_poses(
 @wp.kernel
 def change_wall_motion(
     # inputs
-    time_in: wp.array(dtype=wp.float64),
+    time_in: wp.array[wp.float64],
     # scalars
     wall: int,
     velocity: wp.vec3,
     angular_velocity: wp.vec3,
     # outputs (read and written)
-    wall_velocity: wp.array(dtype=wp.vec3),
-    wall_angular_velocity: wp.array(dtype=wp.vec3),
-    wall_start_time: wp.array(dtype=wp.float64),
-    wall_start_center: wp.array(dtype=wp.vec3d),
-    wall_start_rotation: wp.array(dtype=wp.vec4d),
+    wall_velocity_out: wp.array[wp.vec3],
+    wall_angular_velocity_out: wp.array[wp.vec3],
+    wall_start_time_out: wp.array[wp.float64],
+    wall_start_center_out: wp.array[wp.vec3d],
+    wall_start_rotation_out: wp.array[wp.vec4d],
 ):
     """From now on (t = time_in[0]) wall ``wall`` moves with (velocity, angular_velocity), starting
     from the pose its old motion has reached, so that its path is continuous."""
     t = time_in[0]
-    center, rotation = wall_pose(wall_velocity[wall], wall_angular_velocity[wall], wall_start_time[wall],
-                                 wall_start_center[wall], wall_start_rotation[wall], t)
-    wall_start_time[wall] = t
-    wall_start_center[wall] = center
-    wall_start_rotation[wall] = rotation
-    wall_velocity[wall] = velocity
-    wall_angular_velocity[wall] = angular_velocity
+    center, rotation = wall_pose(wall_velocity_out[wall], wall_angular_velocity_out[wall], wall_start_time_out[wall],
+                                 wall_start_center_out[wall], wall_start_rotation_out[wall], t)
+    wall_start_time_out[wall] = t
+    wall_start_center_out[wall] = center
+    wall_start_rotation_out[wall] = rotation
+    wall_velocity_out[wall] = velocity
+    wall_angular_velocity_out[wall] = angular_velocity
 
 
 @wp.kernel
 def wall_sphere_world_positions(
     # model
-    wall_sphere_position: wp.array(dtype=wp.vec3d),
-    wall_sphere_wall: wp.array(dtype=wp.int32),
-    wall_center_initial: wp.array(dtype=wp.vec3d),
+    wall_spheres: WallSpheres,
+    wall_center_initial: wp.array[wp.vec3d],
     # inputs
-    wall_center_in: wp.array(dtype=wp.vec3d),
-    wall_rotation_in: wp.array(dtype=wp.quatd),
+    wall_center_in: wp.array[wp.vec3d],
+    wall_rotation_in: wp.array[wp.quatd],
     # outputs
-    position_out: wp.array(dtype=wp.vec3d),
+    position_out: wp.array[wp.vec3d],
 ):
     """Current world positions (m) of all wall spheres (for output; forces query in the wall frame)."""
     s = wp.tid()
-    w = wall_sphere_wall[s]
-    position_out[s] = wall_to_world(wall_center_initial[w], wall_center_in[w], wall_rotation_in[w], wall_sphere_position[s])
+    w = wall_spheres.wall[s]
+    position_out[s] = wall_to_world(wall_center_initial[w], wall_center_in[w], wall_rotation_in[w], wall_spheres.position[s])

@@ -11,25 +11,44 @@ grid, used before, held float32 points and 56 bytes per sphere.
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.struct
 class WallSphereCells:
     """The cell tables of all sphere walls (arrays per wall: W; per bucket; per sphere: S)."""
 
-    origin: wp.array(dtype=wp.vec3d)
+    origin: wp.array[wp.vec3d]
     """Corner of each wall's cell (0, 0, 0) in its t = 0 frame, m (W,)."""
-    inverse_width: wp.array(dtype=wp.float64)
+    inverse_width: wp.array[wp.float64]
     """1 / cell width of each wall's table, 1/m (W,)."""
-    dims: wp.array(dtype=wp.vec3i)
+    dims: wp.array[wp.vec3i]
     """Buckets of each wall's table per axis (W,)."""
-    first_bucket: wp.array(dtype=wp.int32)
+    first_bucket: wp.array[wp.int32]
     """Each wall's first entry in ``bucket_start`` (W,)."""
-    bucket_start: wp.array(dtype=wp.int32)
+    bucket_start: wp.array[wp.int32]
     """Where each bucket's spheres begin in ``spheres``; each wall's block of buckets is followed
     by one entry holding its end (buckets + W,)."""
-    spheres: wp.array(dtype=wp.int32)
+    spheres: wp.array[wp.int32]
     """Wall-sphere indices (global, as in the model's wall-sphere arrays), by wall, then by
     bucket (S,)."""
+
+
+@wp.struct
+class WallSpheres:
+    """The wall spheres of all sphere walls (``Model.wall_spheres``), in each wall's t = 0 frame:
+    centres, radii and wall of each sphere (S,), each wall's largest sphere radius (W,), and the
+    walls' cell tables."""
+
+    position: wp.array[wp.vec3d]
+    """Centre at t = 0, m (S,)."""
+    radius: wp.array[float]
+    """Radius, m (S,)."""
+    wall: wp.array[wp.int32]
+    """The wall each sphere belongs to (S,)."""
+    max_radius: wp.array[float]
+    """Largest sphere radius of each wall, m (W; 0 for other walls)."""
+    cells: WallSphereCells
 
 
 @wp.func

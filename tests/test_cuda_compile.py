@@ -39,7 +39,7 @@ def test_contact_kernel_keeps_two_blocks_per_multiprocessor(tmp_path):
     wp.compile_aot_module(contact_forces, arch=90, module_dir=tmp_path, use_ptx=False)
     (cubin,) = tmp_path.rglob("*.cubin")
     registers = _register_counts(cubin.read_bytes())
-    forward = [count for name, count in registers.items() if name.startswith("particle_contact_forces")
+    forward = [count for name, count in registers.items() if "particle_contact_forces" in name
                and name.endswith("_cuda_kernel_forward")]
     assert len(forward) == 2, registers  # with and without the wall-sphere loop
     assert max(forward) <= 65536 // (256 * contact_forces.CONTACT_BLOCKS_PER_SM), registers

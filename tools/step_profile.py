@@ -42,7 +42,7 @@ def _timed_cpu(sim, steps: int) -> dict[str, float]:
     def timed_launch(kernel, *args, **kwargs):
         start = time.perf_counter()
         result = launch(kernel, *args, **kwargs)
-        totals[kernel.key] += time.perf_counter() - start
+        totals[kernel_name(kernel.key)] += time.perf_counter() - start
         return result
 
     def timed_build(grid, *args, **kwargs):
@@ -59,12 +59,21 @@ def _timed_cpu(sim, steps: int) -> dict[str, float]:
     return totals
 
 
+def kernel_name(name: str) -> str:
+    """A kernel's name as its module defines it: a factory's kernel (``make_X__locals__name``)
+    by its own name; CUDA's activity names without their hash and ``_cuda_kernel_forward``."""
+    name = name.split("__locals__")[-1]
+    if name.endswith("_cuda_kernel_forward"):
+        name = name[: -len("_cuda_kernel_forward")].rsplit("_", 1)[0]
+    return name
+
+
 def _timed_cuda(sim, steps: int) -> dict[str, float]:
     totals: dict[str, float] = defaultdict(float)
     wp.timing_begin(cuda_filter=wp.TIMING_ALL)
     sim.step(steps)
     for result in wp.timing_end():
-        totals[result.name] += result.elapsed * 1e-3
+        totals[kernel_name(result.name)] += result.elapsed * 1e-3
     return totals
 
 

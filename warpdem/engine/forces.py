@@ -87,23 +87,21 @@ class ContactForces:
         totals_out = self._no_totals if totals is None else totals
         flags = [history_dt, transition_weight, 1 if store_history else 0, 0 if totals is None else 1]
         pair_arrays = [lists.pair_count, lists.pair_first, lists.pair_key, position, velocity, angular_velocity]
-        pair_outputs = [lists.pair_displacement, lists.pair_touching, self.force, self.torque, totals_out, status]
-        particles = [state.radius, state.material, m.material_mass, m.material_count, m.pair_parameters]
-        scalars = [*m.periodic_box()[1:], *flags]
-        if self.pair_kernel_walks_wall_spheres:
-            wp.launch(particle_contact_forces, m.particle_count,
-                      inputs=[*particles, m.wall_kind, m.wall_material, m.wall_center_initial, m.wall_sphere_position,
-                              m.wall_sphere_radius, m.wall_sphere_wall, *pair_arrays, self.wall_center,
-                              self.wall_rotation, state.wall_velocity, state.wall_angular_velocity, *scalars],
-                      outputs=pair_outputs, device=m.device)
-        else:  # the same arithmetic without the wall-sphere loop (see the kernel)
-            wp.launch(particle_contact_forces_without_wall_spheres, m.particle_count,
-                      inputs=[*particles, *pair_arrays, *scalars], outputs=pair_outputs, device=m.device)
+        pair_outputs = [lists.pair_displacement, lists.pair_touching, self.force, self.torque, totals_out]
+        particles = [state.radius, state.material, m.pairs]
+        scalars = [m.periodic, *flags]
+        pair_kernel = particle_contact_forces if self.pair_kernel_walks_wall_spheres else \
+            particle_contact_forces_without_wall_spheres
+        wp.launch(pair_kernel, m.particle_count,
+                  inputs=[*particles, m.wall_kind, m.wall_material, m.wall_center_initial, m.wall_spheres, *pair_arrays,
+                          self.wall_center, self.wall_rotation, state.wall_velocity, state.wall_angular_velocity,
+                          status, *scalars],
+                  outputs=pair_outputs, device=m.device)
         if lists.wall_displacement.shape[0]:  # planes or cylinders
             wp.launch(analytic_wall_contact_forces, m.particle_count,
                       inputs=[*particles, m.wall_kind, m.wall_material, m.wall_radius, m.wall_side,
                               lists.wall_history_row, lists.wall_near, position, velocity, angular_velocity,
                               self.wall_center, self.wall_point, self.wall_direction, state.wall_velocity,
-                              state.wall_angular_velocity, *flags],
-                      outputs=[lists.wall_displacement, lists.wall_touching, self.force, self.torque, totals_out,
-                               status], device=m.device)
+                              state.wall_angular_velocity, status, *flags],
+                      outputs=[lists.wall_displacement, lists.wall_touching, self.force, self.torque, totals_out],
+                      device=m.device)

@@ -70,7 +70,7 @@ class Integrator:
         wp.launch(self.predict_kernel, state.particle_count,
                   inputs=[state.position, state.velocity, *self.derivative_arguments(state.translational_derivatives),
                           state.angular_velocity, *self.derivative_arguments(state.rotational_derivatives), status, dt,
-                          *model.periodic_box()[1:]],
+                          model.periodic],
                   outputs=[evaluation.position, evaluation.velocity, evaluation.angular_velocity,
                            evaluation.displacement_since_build],
                   device=state.position.device)
@@ -82,7 +82,7 @@ class Integrator:
         device = state.position.device
         wp.launch(self.correct_kernel, state.particle_count,
                   inputs=[*state.inertia_arrays(model), force, torque, wp.vec3(*model.gravity), dt,
-                          int(self.track_orientation), *self.corrector_scalars(device), *model.periodic_box()],
+                          int(self.track_orientation), *self.corrector_scalars(device), model.periodic],
                   outputs=[state.position, state.velocity, *self.derivative_arguments(state.translational_derivatives),
                            state.angular_velocity, *self.derivative_arguments(state.rotational_derivatives),
                            state.orientation, evaluation.position, evaluation.velocity, evaluation.angular_velocity,
@@ -147,7 +147,7 @@ class Gear5Integrator(Integrator):
         for index, h in ((0, -dt), (2, dt)):
             wp.launch(gear5.taylor_start_state, n,
                       inputs=[state.position, state.velocity, state.angular_velocity, acc[1], ang[1], h,
-                              *model.periodic_box()[1:]],
+                              model.periodic],
                       outputs=[evaluation.position, evaluation.velocity, evaluation.angular_velocity,
                                evaluation.displacement_since_build],
                       device=model.device)

@@ -14,10 +14,11 @@ import warp as wp
 
 from warpdem.engine.device import resolve_device
 from warpdem.errors import SceneError
-from warpdem.kernels.contact_law import PairParameters
+from warpdem.kernels.contact_law import PairParameters, PairTable
 from warpdem.kernels.geometry import WALL_CYLINDER, WALL_PLANE, WALL_SPHERES
 from warpdem.kernels.validation import largest_initial_overlap
-from warpdem.kernels.wall_sphere_cells import WallSphereCells
+from warpdem.kernels.periodic import PeriodicBox
+from warpdem.kernels.wall_sphere_cells import WallSphereCells, WallSpheres
 from warpdem.scene.materials import PairProperties, pair_table
 
 DEFAULT_MAX_INITIAL_OVERLAP = 0.05
@@ -190,6 +191,8 @@ class Model:
         n = host["radius"].shape[0]
         self.particle_count = n
         self._set_periodic(builder.periodic, host, builder.walls)
+        self.periodic = self._periodic_struct()
+        """The periodic boundary as the kernels take it (``kernels.periodic.PeriodicBox``)."""
         self.initial = host
         density = np.array([materials[k].density for k in host["material"]], dtype=np.float64)
         mass = density * (4.0 / 3.0) * math.pi * host["radius"] ** 3
@@ -202,6 +205,10 @@ class Model:
             self.material_mass = wp.array([(4.0 / 3.0) * math.pi * m.density for m in materials], dtype=float)
             self.pair_parameters = wp.array([_device_pair(p) for p in self.pair_table], dtype=PairParameters)
             self._build_walls(builder.walls)
+        self.pairs = PairTable()
+        """The pair table and the materials' (4/3) pi rho as the kernels take them."""
+        self.pairs.material_mass, self.pairs.parameters = self.material_mass, self.pair_parameters
+        self.pairs.material_count = self.material_count
         self.initial_contacts = self._checked_contacts(builder.initial_contacts)
         """Tangential springs the first contacts start with (``SceneBuilder.set_initial_contacts``:
         pairs by stable id or wall key, springs), or None."""
@@ -253,10 +260,12 @@ class Model:
     def is_periodic(self) -> bool:
         return self.periodic_length > 0.0
 
-    def periodic_box(self) -> tuple:
-        """The kernels' periodic-boundary scalars, float64: the cell's start (m), the unit axis and
-        the period (m; 0: no periodic boundary)."""
-        return wp.vec3d(*self.periodic_origin), wp.vec3d(*self.periodic_axis), wp.float64(self.periodic_length)
+    def _periodic_struct(self) -> PeriodicBox:
+        """The kernels' periodic boundary (float64): the cell's start (m), unit axis, period (m; 0: none)."""
+        box = PeriodicBox()
+        box.origin, box.axis = wp.vec3d(*self.periodic_origin), wp.vec3d(*self.periodic_axis)
+        box.length = wp.float64(self.periodic_length)
+        return box
 
     @property
     def material_count(self) -> int:
@@ -303,6 +312,11 @@ class Model:
         self.wall_sphere_cells, self.wall_sphere_cell_bytes = wall_sphere_cells(
             walls, sphere_first, [self.max_particle_radius + r for r in sphere_max], self.device)
         """The sphere walls' cell tables (``kernels.wall_sphere_cells``) and their bytes."""
+        self.wall_spheres = WallSpheres()
+        """The wall spheres as the kernels take them (``kernels.wall_sphere_cells.WallSpheres``)."""
+        self.wall_spheres.position, self.wall_spheres.radius = self.wall_sphere_position, self.wall_sphere_radius
+        self.wall_spheres.wall, self.wall_spheres.max_radius = self.wall_sphere_wall, self.wall_sphere_max_radius
+        self.wall_spheres.cells = self.wall_sphere_cells
 
     def particle_label(self, index: int) -> str:
         """Which scene entry the particle of stable id ``index`` came from (for error messages)."""

@@ -15,7 +15,7 @@ import warp as wp
 
 from warpdem.engine.device import word_view
 from warpdem.errors import SimulationError
-from warpdem.kernels.neighbor_list import (analytic_walls_moved, bin_particles, begin_build, build_neighbors_serial, end_build,
+from warpdem.kernels.neighbor_list import (CellGrid, analytic_walls_moved, bin_particles, begin_build, build_neighbors_serial, end_build,
                                     count_neighbors, fill_neighbors, mark_near_walls, neighbors_moved, reset_cells,
                                     sort_particles_serial, stash_contacts, store_wall_reference, wall_spheres_moved)
 from warpdem.engine.model import INDEX_LIMIT, Model, hash_grid_shape
@@ -180,6 +180,10 @@ class NeighborList:
         self.cell_width = 2.0 * model.max_particle_radius + self.skin
         self.cell_dims = cell_table_shape(model, self.cell_width)
         """Buckets of the cell list per axis (cells wrap onto them modulo these)."""
+        self.grid = CellGrid()
+        """The cell list's grid as the kernels take it (``kernels.neighbor_list.CellGrid``)."""
+        self.grid.inverse_width = wp.float64(1.0 / self.cell_width)
+        self.grid.dims_x, self.grid.dims_y, self.grid.dims_z = (int(d) for d in self.cell_dims)
         rows = np.full(model.wall_count, -1, dtype=np.int32)
         analytic = [w for w, wall in enumerate(model.walls) if wall.kind != "spheres"]
         if len(analytic) > 1 and n * 12 > INDEX_LIMIT:
@@ -288,7 +292,7 @@ class NeighborList:
                   outputs=[self.checks_since_build, self.rebuild], device=m.device)
         if m.wall_sphere_count:
             wp.launch(wall_spheres_moved, m.wall_sphere_count,
-                      inputs=[m.wall_center_initial, m.wall_sphere_position, m.wall_sphere_wall, wall_center,
+                      inputs=[m.wall_center_initial, m.wall_spheres, wall_center,
                               wall_rotation, self.reference_wall_center, self.reference_wall_rotation, half_skin],
                       outputs=[self.rebuild], device=m.device)
         if self.wall_displacement.shape[0]:
@@ -306,10 +310,8 @@ class NeighborList:
     def _build(self, position: wp.array, displacement_since_build: wp.array, wall_center: wp.array,
                wall_rotation: wp.array, wall_point: wp.array, wall_direction: wp.array, status: wp.array) -> None:
         m, n = self.model, self.model.particle_count
-        cells = (wp.float64(1.0 / self.cell_width), *self.cell_dims)
-        geometry = [self.particles.radius, m.wall_kind, m.wall_center_initial, m.wall_sphere_cells,
-                    m.wall_sphere_max_radius, m.wall_sphere_position, m.wall_sphere_radius, m.wall_sphere_wall]
-        search = [*cells, m.max_particle_radius, self.skin, *m.periodic_box()]
+        geometry = [self.particles.radius, m.wall_kind, m.wall_center_initial, m.wall_spheres]
+        search = [self.grid, m.max_particle_radius, self.skin, m.periodic]
         gate = self.rebuild
         wp.launch(begin_build, max(self.cursor.shape[0], self.wall_reach.shape[0]), inputs=[gate],
                   outputs=[self.cursor, self.wall_reach], device=m.device)
@@ -323,7 +325,7 @@ class NeighborList:
         if self.serial_build:
             # The CPU backend runs threads one after another: one thread sorts the particles by
             # cell and searches each row once (see the kernels). (Only inside ``wp.capture_if``.)
-            wp.launch(sort_particles_serial, 1, inputs=[position, *cells], outputs=[self.cell_head, self.cell_next],
+            wp.launch(sort_particles_serial, 1, inputs=[position, self.grid], outputs=[self.cell_head, self.cell_next],
                       device=m.device)
             wp.launch(build_neighbors_serial, 1, inputs=[*geometry, *cells_and_poses, *stash, self.stash_displacement,
                                                          *search],
@@ -331,15 +333,15 @@ class NeighborList:
                                self.pair_touching, displacement_since_build, status], device=m.device)
         else:
             wp.launch(reset_cells, self.cell_head.shape[0], inputs=[gate], outputs=[self.cell_head], device=m.device)
-            wp.launch(bin_particles, n, inputs=[gate, position, *cells], outputs=[self.cell_head, self.cell_next],
+            wp.launch(bin_particles, n, inputs=[gate, position, self.grid], outputs=[self.cell_head, self.cell_next],
                       device=m.device)
-            wp.launch(count_neighbors, n, inputs=[*geometry, gate, *cells_and_poses, *stash, self.pair_key, *search],
-                      outputs=[self.cursor, self.pair_count, self.pair_first, displacement_since_build, status],
-                      device=m.device)
+            wp.launch(count_neighbors, n, inputs=[*geometry, gate, *cells_and_poses, *stash, *search],
+                      outputs=[self.cursor, self.pair_count, self.pair_first, self.pair_key, displacement_since_build,
+                               status], device=m.device)
             wp.launch(fill_neighbors, n,
                       inputs=[*geometry, gate, *cells_and_poses, self.pair_first, *stash, self.stash_displacement,
-                              *search],
-                      outputs=[self.pair_count, self.pair_key, self.pair_displacement, self.pair_touching, status],
+                              status, *search],
+                      outputs=[self.pair_count, self.pair_key, self.pair_displacement, self.pair_touching],
                       device=m.device)
         if self.wall_displacement.shape[0]:
             wp.launch(mark_near_walls, n,

@@ -414,7 +414,7 @@ class Simulation:
         predicts afresh. Launches only."""
         s, e = self.state, self.evaluation
         wp.launch(evaluation_kernels.load_state, self.model.particle_count,
-                  inputs=[s.position, s.velocity, s.angular_velocity, *self.model.periodic_box()[1:]],
+                  inputs=[s.position, s.velocity, s.angular_velocity, self.model.periodic],
                   outputs=[e.position, e.velocity, e.angular_velocity, e.displacement_since_build], device=self.device)
 
     def evaluate_now(self, time_offset: float, history_dt: float, totals: wp.array | None = None) -> None:
@@ -491,7 +491,7 @@ class Simulation:
         if m.wall_sphere_count:
             self.forces.update_walls(self.state, 0.0)
             wp.launch(wall_motion.wall_sphere_world_positions, m.wall_sphere_count,
-                      inputs=[m.wall_sphere_position, m.wall_sphere_wall, m.wall_center_initial, self.forces.wall_center,
+                      inputs=[m.wall_spheres, m.wall_center_initial, self.forces.wall_center,
                               self.forces.wall_rotation], outputs=[out], device=self.device)
         return out.numpy()
 
