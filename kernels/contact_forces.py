@@ -1,6 +1,6 @@
 """Contact forces and torques with persistent tangential history: one thread per particle.
 
-Each particle walks its row of the half pair list (``kernels/neighbor_list.py``): each pair
+Each particle walks its row of the half pair list (``kernels/pair_list.py``): each pair
 is met once, by its lower id, which adds the pair force to itself and subtracts it from the
 partner with atomics (Newton's third law; half the pair work of full lists). Wall spheres are
 list entries too. Analytic walls (planes, cylinders) have their own kernel,
@@ -32,14 +32,12 @@ import warp as wp
 
 from .contact_law import PairParameters, contact_spring_energy, spring_dashpot_contact, PairTable
 from .geometry import (
-    WALL_CYLINDER,
-    WALL_PLANE,
+    analytic_wall_apart,
+    analytic_wall_contact,
+    pair_contact_velocity,
+    wall_contact_velocity,
     WALL_SPHERES,
     arm_length,
-    cylinder_contact,
-    lever_arm,
-    plane_contact,
-    rigid_point_velocity,
     wall_to_world,
 )
 from .diagnostics import TOTAL_ELASTIC, TOTAL_PARTICLE_CONTACTS, TOTAL_WALL_CONTACTS
@@ -55,59 +53,8 @@ wp.set_module_options({"enable_backward": False})
 
 NEAR_WALL_BITS = wp.constant(8)
 """Analytic walls (by history row) whose nearness each particle records in its ``wall_near``
-byte at a list build (``neighbor_list.mark_near_walls``); walls of later rows are tried by
+byte at a list build (``pair_list.mark_near_walls``); walls of later rows are tried by
 every particle at every force evaluation."""
-
-
-@wp.func
-def pair_contact_velocity(normal: wp.vec3, overlap: float, radius_i: float, radius_j: float,
-                          v_i: wp.vec3, w_i: wp.vec3, v_j: wp.vec3, w_j: wp.vec3):
-    """Contact-point relative velocity v_ci - v_cj (m/s) of two spheres along the normal n_ij.
-
-    Both lever arms lie along n (d_i = -a_i n, d_j = a_j n with a = R - h/2), so
-    v_ci - v_cj = v_i - v_j - (a_i w_i + a_j w_j) x n: one cross product instead of two."""
-    arm_i = arm_length(radius_i, overlap)
-    arm_j = arm_length(radius_j, overlap)
-    return (v_i - v_j) - wp.cross(arm_i * w_i + arm_j * w_j, normal)
-
-
-@wp.func
-def wall_contact_velocity(normal: wp.vec3, overlap: float, radius_i: float, arm_from_wall_center: wp.vec3,
-                          v_i: wp.vec3, w_i: wp.vec3, wall_v: wp.vec3, wall_omega: wp.vec3):
-    """Contact-point velocity of particle i relative to the wall material there (m/s);
-    ``arm_from_wall_center``: i's centre less the wall's centre (m, formed in float64)."""
-    d_i = lever_arm(normal, radius_i, overlap)
-    return (v_i + wp.cross(w_i, d_i)) - rigid_point_velocity(wall_v, wall_omega, arm_from_wall_center + d_i)
-
-
-@wp.func
-def analytic_wall_contact(kind: int, point: wp.vec3d, direction: wp.vec3d, cylinder_radius: wp.float64, side: float,
-                          x: wp.vec3d, radius: float):
-    """Overlap (m) and normal of a sphere against a plane or cylinder wall posed at (point, direction)."""
-    if kind == WALL_PLANE:
-        return plane_contact(point, direction, x, radius)
-    if kind == WALL_CYLINDER:
-        return cylinder_contact(point, direction, cylinder_radius, side, x, radius)
-    return float(-1.0e30), wp.vec3(0.0)
-
-
-
-@wp.func
-def analytic_wall_apart(kind: int, point: wp.vec3d, direction: wp.vec3d, cylinder_radius: wp.float64, side: float,
-                        x: wp.vec3d, radius: float):
-    """Whether a sphere is surely apart from a cylinder wall, by squared distances only (most
-    grains of a drum are far from its wall; the exact test needs a square root and divisions).
-    Planes are cheap anyway: False, the exact test decides."""
-    if kind != WALL_CYLINDER:
-        return False
-    offset = x - point
-    radial = offset - wp.dot(offset, direction) * direction
-    rho_squared = wp.dot(radial, radial)
-    if side > 0.0:  # inside: apart while rho < R - r
-        free = cylinder_radius - wp.float64(radius)
-        return free > wp.float64(0.0) and rho_squared < free * free
-    reach = cylinder_radius + wp.float64(radius)  # outside a rod: apart while rho > R + r
-    return rho_squared > reach * reach
 
 
 @wp.func

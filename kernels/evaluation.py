@@ -4,7 +4,7 @@ neighbour lists were built.
 Every kernel that writes the evaluation's positions (the integrators' predictors and
 correctors, the Gear start-up, ``load_state`` here) adds what it moved them by to
 ``displacement_since_build`` (float32; a periodic wrap is no motion), and every list build sets
-it to zero: the lists' check (``neighbor_list.neighbors_moved``) then reads 12 bytes per grain,
+it to zero: the lists' check (``list_check.neighbors_moved``) then reads 12 bytes per grain,
 where comparing float64 positions with float64 reference positions read 48 and kept 24 bytes
 per grain more (``warpdem.engine.integrators.EvaluationState``).
 """

@@ -80,3 +80,53 @@ def cylinder_contact(axis_point: wp.vec3d, unit_axis: wp.vec3d, cylinder_radius:
     else:
         overlap = float(-1.0)  # on the axis the normal is undefined; no cylinder that small
     return overlap, normal
+
+
+@wp.func
+def pair_contact_velocity(normal: wp.vec3, overlap: float, radius_i: float, radius_j: float,
+                          v_i: wp.vec3, w_i: wp.vec3, v_j: wp.vec3, w_j: wp.vec3):
+    """Contact-point relative velocity v_ci - v_cj (m/s) of two spheres along the normal n_ij.
+
+    Both lever arms lie along n (d_i = -a_i n, d_j = a_j n with a = R - h/2), so
+    v_ci - v_cj = v_i - v_j - (a_i w_i + a_j w_j) x n: one cross product instead of two."""
+    arm_i = arm_length(radius_i, overlap)
+    arm_j = arm_length(radius_j, overlap)
+    return (v_i - v_j) - wp.cross(arm_i * w_i + arm_j * w_j, normal)
+
+
+@wp.func
+def wall_contact_velocity(normal: wp.vec3, overlap: float, radius_i: float, arm_from_wall_center: wp.vec3,
+                          v_i: wp.vec3, w_i: wp.vec3, wall_v: wp.vec3, wall_omega: wp.vec3):
+    """Contact-point velocity of particle i relative to the wall material there (m/s);
+    ``arm_from_wall_center``: i's centre less the wall's centre (m, formed in float64)."""
+    d_i = lever_arm(normal, radius_i, overlap)
+    return (v_i + wp.cross(w_i, d_i)) - rigid_point_velocity(wall_v, wall_omega, arm_from_wall_center + d_i)
+
+
+@wp.func
+def analytic_wall_contact(kind: int, point: wp.vec3d, direction: wp.vec3d, cylinder_radius: wp.float64, side: float,
+                          x: wp.vec3d, radius: float):
+    """Overlap (m) and normal of a sphere against a plane or cylinder wall posed at (point, direction)."""
+    if kind == WALL_PLANE:
+        return plane_contact(point, direction, x, radius)
+    if kind == WALL_CYLINDER:
+        return cylinder_contact(point, direction, cylinder_radius, side, x, radius)
+    return float(-1.0e30), wp.vec3(0.0)
+
+
+@wp.func
+def analytic_wall_apart(kind: int, point: wp.vec3d, direction: wp.vec3d, cylinder_radius: wp.float64, side: float,
+                        x: wp.vec3d, radius: float):
+    """Whether a sphere is surely apart from a cylinder wall, by squared distances only (most
+    grains of a drum are far from its wall; the exact test needs a square root and divisions).
+    Planes are cheap anyway: False, the exact test decides."""
+    if kind != WALL_CYLINDER:
+        return False
+    offset = x - point
+    radial = offset - wp.dot(offset, direction) * direction
+    rho_squared = wp.dot(radial, radial)
+    if side > 0.0:  # inside: apart while rho < R - r
+        free = cylinder_radius - wp.float64(radius)
+        return free > wp.float64(0.0) and rho_squared < free * free
+    reach = cylinder_radius + wp.float64(radius)  # outside a rod: apart while rho > R + r
+    return rho_squared > reach * reach

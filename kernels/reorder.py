@@ -12,7 +12,7 @@ arrays are gathered through a scratch buffer as 32-bit words (a float, an int, a
 quaternion as 4, a float64 centre as 6; in parts of at most the scratch's words per particle) or bytes, then put back
 into the same arrays (captured graphs hold their addresses).
 
-The contact history is carried in the stash (``kernels/neighbor_list.py``), re-keyed: a pair
+The contact history is carried in the stash (``kernels/history_stash.py``), re-keyed: a pair
 (i, j) listed by i = min(i, j) with spring xi seen from i becomes the pair (i', j') of the new
 indices, listed by min(i', j') and seen from it (xi negated where the owner changes); wall
 keys (< 0) stay. The rows are then re-bucketed by their new owner and sorted by key, as the

@@ -2,7 +2,7 @@
 
 A sphere wall moves rigidly, so its spheres never change cells in the wall's own frame: the
 model bins them once (``warpdem.engine.model.wall_sphere_cells``) and the list build queries the table
-around a grain mapped into that frame (``neighbor_list.list_candidates``). Cells are as wide as
+around a grain mapped into that frame (``pair_list.list_candidates``). Cells are as wide as
 a grain's and a wall sphere's largest radii together; cell (cx, cy, cz) lies in bucket
 (cx mod dx, cy mod dy, cz mod dz) of the wall's ``dims``, as the particles' cell list does. In
 float64 throughout (``kernels.precision``), and 4 bytes per bucket and per sphere: Warp's hash

@@ -262,8 +262,8 @@ def test_pair_kernels_with_and_without_the_wall_sphere_loop_give_the_same_bits()
 
 def test_a_bed_at_rest_rebuilds_its_lists_once_per_4096_checks():
     """Nothing moves, so only the cap on checks between builds (MAX_CHECKS_BETWEEN_BUILDS)
-    rebuilds: it bounds the float32 rounding of the displacement sums (kernels/neighbor_list.py)."""
-    from warpdem.kernels.neighbor_list import MAX_CHECKS_BETWEEN_BUILDS
+    rebuilds: it bounds the float32 rounding of the displacement sums (kernels/list_check.py)."""
+    from warpdem.kernels.list_check import MAX_CHECKS_BETWEEN_BUILDS
 
     b = SceneBuilder(gravity=(0.0, 0.0, 0.0))
     b.add_material("m", density=2500.0, normal_stiffness=1e4, restitution=0.6, friction=0.5)

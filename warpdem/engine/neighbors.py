@@ -1,6 +1,6 @@
 """Half Verlet lists with the contacts' history, on the host side: arrays, sizes, when to rebuild.
 
-Device code: ``warpdem.kernels.neighbor_list`` (the build) and ``warpdem.kernels.contact_forces``
+Device code: ``warpdem.kernels.pair_list`` (the build; its cells, history stash and list check in ``cells``, ``history_stash``, ``list_check``) and ``warpdem.kernels.contact_forces``
 (which updates the history in place). The list is rebuilt on the device (under
 ``wp.capture_if``) when some particle or wall sphere has moved more than half the skin since the
 last build, so a captured frame of steps never waits for the host.
@@ -15,9 +15,11 @@ import warp as wp
 
 from warpdem.engine.device import word_view
 from warpdem.errors import SimulationError
-from warpdem.kernels.neighbor_list import (CellGrid, analytic_walls_moved, bin_particles, begin_build, build_neighbors_serial, end_build,
-                                    count_neighbors, fill_neighbors, mark_near_walls, neighbors_moved, reset_cells,
-                                    sort_particles_serial, stash_contacts, store_wall_reference, wall_spheres_moved)
+from warpdem.kernels.cells import CellGrid, bin_particles, reset_cells, sort_particles_serial
+from warpdem.kernels.history_stash import stash_contacts
+from warpdem.kernels.list_check import analytic_walls_moved, neighbors_moved, wall_spheres_moved
+from warpdem.kernels.pair_list import (begin_build, build_neighbors_serial, count_neighbors, end_build, fill_neighbors,
+                                       mark_near_walls, store_wall_reference)
 from warpdem.engine.model import INDEX_LIMIT, Model, hash_grid_shape
 
 DEFAULT_SKIN_FRACTION = 0.2
@@ -122,7 +124,7 @@ class NeighborList:
     """Number of builds so far, int32 (1,) (a statistic: steps per build = steps / builds)."""
     checks_since_build: wp.array
     """Displacement checks since the last build, int32 (1,): a build comes at least every
-    ``kernels.neighbor_list.MAX_CHECKS_BETWEEN_BUILDS`` of them."""
+    ``kernels.list_check.MAX_CHECKS_BETWEEN_BUILDS`` of them."""
     reference_wall_center: wp.array
     """Wall rotation centres at the last build, m, vec3d (W,)."""
     reference_wall_rotation: wp.array
@@ -137,10 +139,10 @@ class NeighborList:
     wall_near: wp.array
     """Bit r set: the particle was within the skin of the analytic wall of history row r (r < 8)
     at the last build, or touched it, uint8 (N,), or (0,) in a scene without plane or cylinder
-    walls (``kernels.neighbor_list.mark_near_walls``)."""
+    walls (``kernels.pair_list.mark_near_walls``)."""
     cell_head: wp.array
     """CUDA: first particle of each bucket's list (-1: empty); CPU: where each bucket's particles
-    end in ``cell_next`` (``kernels.neighbor_list.SORTED_CELLS``), int32 (buckets,). Scratch of a
+    end in ``cell_next`` (``kernels.pair_list.SORTED_CELLS``), int32 (buckets,). Scratch of a
     build (``cells_borrowed``)."""
     cell_next: wp.array
     """CUDA: next particle in the same bucket (-1: last); CPU: the particles sorted by bucket,
@@ -181,7 +183,7 @@ class NeighborList:
         self.cell_dims = cell_table_shape(model, self.cell_width)
         """Buckets of the cell list per axis (cells wrap onto them modulo these)."""
         self.grid = CellGrid()
-        """The cell list's grid as the kernels take it (``kernels.neighbor_list.CellGrid``)."""
+        """The cell list's grid as the kernels take it (``kernels.cells.CellGrid``)."""
         self.grid.inverse_width = wp.float64(1.0 / self.cell_width)
         self.grid.dims_x, self.grid.dims_y, self.grid.dims_z = (int(d) for d in self.cell_dims)
         rows = np.full(model.wall_count, -1, dtype=np.int32)

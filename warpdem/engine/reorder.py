@@ -34,7 +34,7 @@ import warp as wp
 
 from warpdem.engine.device import word_view
 from warpdem.kernels import reorder as kernels
-from warpdem.kernels.neighbor_list import stash_contacts
+from warpdem.kernels.history_stash import stash_contacts
 from warpdem.kernels.status import STATUS_HALT
 
 KEY_BITS = 31

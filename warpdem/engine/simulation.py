@@ -36,7 +36,8 @@ from warpdem.errors import SimulationError
 from warpdem.engine.forces import ContactForces
 from warpdem.engine.neighbors import DEFAULT_SKIN_FRACTION, seen_from_lower
 from warpdem.engine.integrators import EvaluationState, make_integrator
-from warpdem.kernels import clock, contact_forces, diagnostics, float_mode, neighbor_list, reorder, wall_motion
+from warpdem.kernels import cells, clock, contact_forces, diagnostics, float_mode, history_stash, list_check, pair_list, \
+    reorder, wall_motion
 from warpdem.kernels import evaluation as evaluation_kernels
 from warpdem.kernels.status import HALT_NEIGHBOR_OVERFLOW, HALT_NON_FINITE, HALT_STASH_OVERFLOW, STATUS_HALT, \
     STATUS_PARTICLE, STATUS_REQUIRED_NEIGHBORS, STATUS_REQUIRED_STASH, STATUS_SIZE
@@ -328,7 +329,8 @@ class Simulation:
         self._sorted_at = self.step_count
 
     def _load_modules(self) -> None:
-        modules = (*self.integrator.modules, contact_forces, neighbor_list, wall_motion, clock, evaluation_kernels)
+        modules = (*self.integrator.modules, contact_forces, cells, history_stash, list_check, pair_list, wall_motion, clock,
+                   evaluation_kernels)
         modules += (float_mode,) if self.flush_subnormals else ()
         for module in modules + ((reorder,) if self.sort_interval else ()):
             wp.load_module(module, device=self.device)

@@ -17,15 +17,15 @@ A rebuild, all kernels (no sort, no allocation, no host decision): each takes th
 (``rebuild_in``) and returns at once while it is down, so a step launches the build's kernels
 every time and a CUDA graph needs no conditional node for it (``NeighborList.gated_build``;
 on the CPU they run in ``wp.capture_if``'s branch instead). ``begin_build`` zeroes the
-cursors; ``stash_contacts`` copies the touching entries (key, xi) into a
-compact stash; particles are binned into a linked cell list (``reset_cells``,
+cursors; ``kernels.history_stash.stash_contacts`` copies the touching entries (key, xi) into a
+compact stash; particles are binned into a linked cell list (``kernels.cells``: ``reset_cells``,
 ``bin_particles``); ``count_neighbors`` counts each row and takes its place;
 ``fill_neighbors`` writes the sorted keys and takes each key's spring back from the stash. On
-the CPU one thread sorts the particles by cell (``sort_particles_serial``) and builds the rows
+the CPU one thread sorts the particles by cell (``kernels.cells.sort_particles_serial``) and builds the rows
 in one pass (``build_neighbors_serial``); ``end_build`` counts the build and lowers the flag.
 Wall spheres are found through each sphere wall's static hash grid. Each particle also records
-which plane and cylinder walls are within the skin (``mark_near_walls``). ``neighbors_moved``,
-``wall_spheres_moved`` and ``analytic_walls_moved`` raise the rebuild flag.
+which plane and cylinder walls are within the skin (``mark_near_walls``). The list check
+(``kernels.list_check``) raises the rebuild flag.
 
 Overflow. If the stash or the entries run out, the build halts the run (``status``) with the
 total it needed; the host grows the arrays and redoes the step. The live list is untouched
@@ -35,238 +35,15 @@ history, and the host keeps it (``stash_kept``) for the redo.
 
 import warp as wp
 
-from .contact_forces import NEAR_WALL_BITS, analytic_wall_contact
-from .periodic import periodic_image_shift, PeriodicBox
-from .geometry import WALL_CYLINDER, WALL_PLANE, WALL_SPHERES, wall_to_world, world_to_wall
+from .cells import CellGrid, next_wrapped, wrapped
+from .contact_forces import NEAR_WALL_BITS
+from .geometry import WALL_CYLINDER, WALL_PLANE, WALL_SPHERES, analytic_wall_contact, wall_to_world, world_to_wall
 from .indexing import nonnegative
+from .periodic import PeriodicBox, periodic_image_shift
+from .status import HALT_NEIGHBOR_OVERFLOW, STATUS_HALT, STATUS_PARTICLE, STATUS_REQUIRED_NEIGHBORS, run_halted
 from .wall_sphere_cells import WallSpheres, cell_span, wrapped_cell
-from .status import (
-
-    HALT_NEIGHBOR_OVERFLOW,
-    HALT_STASH_OVERFLOW,
-    STATUS_HALT,
-    STATUS_PARTICLE,
-    STATUS_REQUIRED_NEIGHBORS,
-    STATUS_REQUIRED_STASH,
-    run_halted,
-)
 
 wp.set_module_options({"enable_backward": False})
-
-
-MAX_CHECKS_BETWEEN_BUILDS = wp.constant(4096)
-"""A list build at least every this many checks (evaluations), whatever moved: the float32
-displacements since the build (``kernels.evaluation``) then carry at most 2 x 4096 sums' rounding
-(a corrector's, and a predictor's or ``load_state``'s, per evaluation; each at most 2 sqrt(3)
-2^-24 of half the skin while below it, increment included): under 0.2 % of half the skin, which
-``DISPLACEMENT_MARGIN`` covers. (A creeping grain's step, below float32's resolution of its sum,
-could otherwise go unsummed for ever.) A bed at rest rebuilds once per 4096 steps for it."""
-DISPLACEMENT_MARGIN = wp.constant(0.99)
-"""The list rebuilds once a displacement since the build passes this fraction of half the skin."""
-
-
-@wp.struct
-class CellGrid:
-    """The particles' cell list of a build: cells ``1 / inverse_width`` wide (m), cell (cx, cy, cz)
-    in bucket (cx mod dims_x, cy mod dims_y, cz mod dims_z)."""
-
-    inverse_width: wp.float64
-    dims_x: int
-    dims_y: int
-    dims_z: int
-
-
-@wp.kernel
-def neighbors_moved(
-    # inputs
-    displacement_since_build_in: wp.array[wp.vec3],
-    # scalars
-    half_skin: float,
-    # outputs
-    checks_since_build_out: wp.array[wp.int32],
-    rebuild_out: wp.array[wp.int32],
-):
-    """Raise ``rebuild_out[0]`` if a particle moved more than skin / 2 since the list was built
-    (its evaluation position, ``kernels.evaluation``; a NaN displacement counts as moved), or
-    after ``MAX_CHECKS_BETWEEN_BUILDS`` checks (counted in ``checks_since_build_out``)."""
-    i = nonnegative(wp.tid())
-    if i == 0:
-        checks = checks_since_build_out[0] + 1
-        checks_since_build_out[0] = checks
-        if checks >= MAX_CHECKS_BETWEEN_BUILDS:
-            rebuild_out[0] = 1
-    moved = displacement_since_build_in[i]
-    limit = DISPLACEMENT_MARGIN * half_skin
-    if not (wp.dot(moved, moved) <= limit * limit):
-        rebuild_out[0] = 1
-
-
-@wp.kernel
-def wall_spheres_moved(
-    # model
-    wall_center_initial: wp.array[wp.vec3d],
-    wall_spheres: WallSpheres,
-    # inputs
-    wall_center_in: wp.array[wp.vec3d],
-    wall_rotation_in: wp.array[wp.quatd],
-    reference_wall_center_in: wp.array[wp.vec3d],
-    reference_wall_rotation_in: wp.array[wp.quatd],
-    # scalars
-    half_skin: float,
-    # outputs
-    rebuild_out: wp.array[wp.int32],
-):
-    """Raise ``rebuild_out[0]`` if wall sphere s moved more than skin / 2 since the build (its
-    position under the current pose against the pose at the build: exact for any motion, where
-    a bound from the wall's size would grow with a long drum's length)."""
-    s = wp.tid()
-    w = wall_spheres.wall[s]
-    center0 = wall_center_initial[w]
-    point = wall_spheres.position[s]
-    moved = wall_to_world(center0, wall_center_in[w], wall_rotation_in[w], point) - wall_to_world(
-        center0, reference_wall_center_in[w], reference_wall_rotation_in[w], point)
-    if wp.dot(moved, moved) > wp.float64(half_skin * half_skin):
-        rebuild_out[0] = 1
-
-
-@wp.kernel
-def analytic_walls_moved(
-    # model
-    wall_kind: wp.array[wp.int32],
-    # inputs
-    wall_point_in: wp.array[wp.vec3d],
-    wall_direction_in: wp.array[wp.vec3d],
-    reference_wall_point_in: wp.array[wp.vec3d],
-    reference_wall_direction_in: wp.array[wp.vec3d],
-    wall_reach_in: wp.array[float],
-    # scalars
-    skin: float,
-    # outputs
-    rebuild_out: wp.array[wp.int32],
-):
-    """Raise ``rebuild_out[0]`` if the surface of plane or cylinder wall w may have moved more than
-    skin / 2, at any particle, since the build (``wall_near`` is valid until then). With d the
-    point's shift, delta the direction's change and D the farthest particle from the point at
-    the build (``wall_reach_in``, plus the skin it may move): a plane's gap changes by at most
-    |d . n| + D |delta|, a cylinder's by |d across the axis| + 2 D |delta|. A drum turning about
-    its own axis moves neither (round-off only)."""
-    w = wp.tid()
-    kind = wall_kind[w]
-    if kind != WALL_PLANE and kind != WALL_CYLINDER:
-        return
-    direction = wall_direction_in[w]
-    shift = wall_point_in[w] - reference_wall_point_in[w]
-    tilt = wp.length(direction - reference_wall_direction_in[w])
-    reach = wp.float64(wall_reach_in[w] + skin)
-    bound = wp.float64(0.0)
-    if kind == WALL_PLANE:
-        bound = wp.abs(wp.dot(shift, direction)) + reach * tilt
-    else:
-        bound = wp.length(shift - wp.dot(shift, direction) * direction) + wp.float64(2.0) * reach * tilt
-    if bound > wp.float64(0.5 * skin):
-        rebuild_out[0] = 1
-
-
-@wp.kernel
-def mark_near_walls(
-    # model
-    particle_radius: wp.array[float],
-    wall_kind: wp.array[wp.int32],
-    wall_radius: wp.array[wp.float64],
-    wall_side: wp.array[float],
-    wall_history_row: wp.array[wp.int32],
-    # inputs
-    rebuild_in: wp.array[wp.int32],
-    position_in: wp.array[wp.vec3d],
-    wall_point_in: wp.array[wp.vec3d],
-    wall_direction_in: wp.array[wp.vec3d],
-    wall_touching_in: wp.array2d[wp.uint8],
-    # scalars
-    skin: float,
-    # outputs
-    wall_near_out: wp.array[wp.uint8],
-    wall_reach_out: wp.array[float],
-):
-    """Bit r of ``wall_near_out[i]``: particle i's surface is within ``skin`` of the analytic wall
-    of history row r (< NEAR_WALL_BITS), or it touched that wall at the last force evaluation
-    (so that a contact that broke gets its switch-off corrected). The contact stage tries only
-    those walls (and every wall of a later row); most grains of a drum are far from its wall.
-    Also the farthest particle from each wall's point (``wall_reach_out``, zeroed before)."""
-    if rebuild_in[0] == 0:
-        return
-    i = nonnegative(wp.tid())
-    x = position_in[i]
-    radius = particle_radius[i]
-    near = int(0)
-    for w in range(wall_kind.shape[0]):
-        kind = wall_kind[w]
-        if kind != WALL_PLANE and kind != WALL_CYLINDER:
-            continue
-        point = wall_point_in[w]
-        wp.atomic_max(wall_reach_out, w, wp.float32(wp.length(x - point)))
-        row = wall_history_row[w]
-        if row >= NEAR_WALL_BITS:
-            continue
-        overlap, normal = analytic_wall_contact(kind, point, wall_direction_in[w], wall_radius[w], wall_side[w], x,
-                                                radius)
-        if overlap > -skin or wall_touching_in[row, i] != wp.uint8(0):
-            near = near | (1 << row)
-    wall_near_out[i] = wp.uint8(near)
-
-
-@wp.kernel
-def store_wall_reference(
-    # inputs
-    rebuild_in: wp.array[wp.int32],
-    wall_center_in: wp.array[wp.vec3d],
-    wall_rotation_in: wp.array[wp.quatd],
-    wall_point_in: wp.array[wp.vec3d],
-    wall_direction_in: wp.array[wp.vec3d],
-    # outputs
-    reference_wall_center_out: wp.array[wp.vec3d],
-    reference_wall_rotation_out: wp.array[wp.quatd],
-    reference_wall_point_out: wp.array[wp.vec3d],
-    reference_wall_direction_out: wp.array[wp.vec3d],
-):
-    """The wall poses the new lists are valid around."""
-    if rebuild_in[0] == 0:
-        return
-    w = wp.tid()
-    reference_wall_center_out[w] = wall_center_in[w]
-    reference_wall_rotation_out[w] = wall_rotation_in[w]
-    reference_wall_point_out[w] = wall_point_in[w]
-    reference_wall_direction_out[w] = wall_direction_in[w]
-
-
-@wp.func
-def wrapped(c: int, dims: int):
-    """Cell coordinate c modulo the table's dimension along its axis, in [0, dims)."""
-    return ((c % dims) + dims) % dims
-
-
-@wp.func
-def next_wrapped(b: int, dims: int):
-    """The next bucket coordinate along an axis (b + 1 modulo dims, without a division)."""
-    if b + 1 == dims:
-        return 0
-    return b + 1
-
-
-@wp.func
-def cell_bucket(cx: int, cy: int, cz: int, grid: CellGrid):
-    """Bucket of cell (cx, cy, cz): the cell coordinates modulo the table's dimensions (each at
-    least 3, so that the 3 x 3 x 3 cells around a point are 27 distinct buckets)."""
-    bx = wrapped(cx, grid.dims_x)
-    by = wrapped(cy, grid.dims_y)
-    bz = wrapped(cz, grid.dims_z)
-    return (bx * grid.dims_y + by) * grid.dims_z + bz
-
-
-@wp.func
-def position_bucket(x: wp.vec3d, grid: CellGrid):
-    """Bucket of the cell that holds position x (m)."""
-    c = x * grid.inverse_width
-    return cell_bucket(int(wp.floor(c[0])), int(wp.floor(c[1])), int(wp.floor(c[2])), grid)
 
 
 @wp.func
@@ -277,73 +54,10 @@ def halt_for_entries(status_out: wp.array[wp.int32], required: int, particle: in
     wp.atomic_max(status_out, STATUS_HALT, HALT_NEIGHBOR_OVERFLOW)
 
 
-@wp.kernel
-def reset_cells(
-    # inputs
-    rebuild_in: wp.array[wp.int32],
-    # outputs
-    cell_head_out: wp.array[wp.int32],
-):
-    """Empty every bucket of the cell list."""
-    if rebuild_in[0] == 0:
-        return
-    cell_head_out[wp.tid()] = -1
-
-
-@wp.kernel
-def bin_particles(
-    # inputs
-    rebuild_in: wp.array[wp.int32],
-    position_in: wp.array[wp.vec3d],
-    # scalars
-    grid: CellGrid,
-    # outputs
-    cell_head_out: wp.array[wp.int32],
-    cell_next_out: wp.array[wp.int32],
-):
-    """Link particle i into its cell's list (the order within a cell depends on the atomics, but
-    the neighbour lists are sorted, so nothing downstream sees it)."""
-    if rebuild_in[0] == 0:
-        return
-    i = nonnegative(wp.tid())
-    bucket = position_bucket(position_in[i], grid)
-    cell_next_out[i] = wp.atomic_exch(cell_head_out, bucket, i)
-
-
-@wp.kernel
-def sort_particles_serial(
-    # inputs
-    position_in: wp.array[wp.vec3d],
-    # scalars
-    grid: CellGrid,
-    # outputs
-    cell_end_out: wp.array[wp.int32],
-    cell_particles_out: wp.array[wp.int32],
-):
-    """The cell list as a counting sort, for a launch of ONE thread (the CPU): the particles of
-    bucket b are ``cell_particles_out[cell_end_out[b - 1] : cell_end_out[b]]`` (from 0 for
-    b = 0), in ascending id. Against the linked list of ``bin_particles`` (whose pointer chasing
-    bounds the CPU's search) a bucket is read in order, and the search stops at the first id
-    below its own (``SORTED_CELLS``)."""
-    buckets = cell_end_out.shape[0]
-    for b in range(buckets):
-        cell_end_out[b] = 0
-    for i in range(position_in.shape[0]):
-        b = position_bucket(position_in[i], grid)
-        cell_end_out[b] = cell_end_out[b] + 1
-    start = int(0)
-    for b in range(buckets):  # each bucket's start, advanced to its end by the scatter below
-        count = cell_end_out[b]
-        cell_end_out[b] = start
-        start = start + count
-    for i in range(position_in.shape[0]):  # (the bucket found again: no scratch array for it)
-        b = position_bucket(position_in[i], grid)
-        cell_particles_out[cell_end_out[b]] = i
-        cell_end_out[b] = cell_end_out[b] + 1
-
-
 LINKED_CELLS = wp.constant(0)
 """Cell list layout of ``reset_cells`` + ``bin_particles``: head and next, per bucket a linked list."""
+
+
 SORTED_CELLS = wp.constant(1)
 """Cell list layout of ``sort_particles_serial``: bucket ends and the particles sorted by bucket."""
 
@@ -626,55 +340,6 @@ def complete_row(
 
 
 @wp.kernel
-def stash_contacts(
-    # inputs
-    rebuild_in: wp.array[wp.int32],
-    pair_count_in: wp.array[wp.int32],
-    pair_first_in: wp.array[wp.int32],
-    pair_key_in: wp.array[wp.int32],
-    pair_displacement_in: wp.array[wp.vec3],
-    pair_touching_in: wp.array[wp.uint8],
-    stash_kept_in: wp.array[wp.int32],
-    # outputs
-    cursor_out: wp.array[wp.int32],
-    stash_count_out: wp.array[wp.int32],
-    stash_first_out: wp.array[wp.int32],
-    stash_key_out: wp.array[wp.int32],
-    stash_displacement_out: wp.array[wp.vec3],
-    status_out: wp.array[wp.int32],
-):
-    """Copy row i's touching entries (key, spring), in order, into the stash (its place from
-    ``cursor_out[1]``). Skipped while ``stash_kept_in[0]`` (the stash of a build that overflowed
-    and is being redone). A full stash halts with the total it needed; the kernel still runs after
-    its own halt (HALT_STASH_OVERFLOW) so that every row adds to that total."""
-    if rebuild_in[0] == 0:
-        return
-    i = nonnegative(wp.tid())
-    code = status_out[STATUS_HALT]
-    if (code != 0 and code != HALT_STASH_OVERFLOW) or stash_kept_in[0] != 0:
-        return
-    first = pair_first_in[i]
-    end = first + pair_count_in[i]
-    touching = int(0)
-    for e in range(first, end):
-        if pair_touching_in[e] != wp.uint8(0):
-            touching = touching + 1
-    start = wp.atomic_add(cursor_out, 1, touching)
-    stash_first_out[i] = start
-    stash_count_out[i] = touching
-    if start + touching > stash_key_out.shape[0]:
-        wp.atomic_max(status_out, STATUS_REQUIRED_STASH, start + touching)
-        wp.atomic_max(status_out, STATUS_HALT, HALT_STASH_OVERFLOW)
-        return
-    slot = start
-    for e in range(first, end):
-        if pair_touching_in[e] != wp.uint8(0):
-            stash_key_out[slot] = pair_key_in[e]
-            stash_displacement_out[slot] = pair_displacement_in[e]
-            slot = slot + 1
-
-
-@wp.kernel
 def count_neighbors(
     # model
     particle_radius: wp.array[float],
@@ -871,3 +536,74 @@ def end_build(
         rebuild_out[0] = 0
         stash_kept_out[0] = 0
         checks_since_build_out[0] = 0
+
+
+@wp.kernel
+def mark_near_walls(
+    # model
+    particle_radius: wp.array[float],
+    wall_kind: wp.array[wp.int32],
+    wall_radius: wp.array[wp.float64],
+    wall_side: wp.array[float],
+    wall_history_row: wp.array[wp.int32],
+    # inputs
+    rebuild_in: wp.array[wp.int32],
+    position_in: wp.array[wp.vec3d],
+    wall_point_in: wp.array[wp.vec3d],
+    wall_direction_in: wp.array[wp.vec3d],
+    wall_touching_in: wp.array2d[wp.uint8],
+    # scalars
+    skin: float,
+    # outputs
+    wall_near_out: wp.array[wp.uint8],
+    wall_reach_out: wp.array[float],
+):
+    """Bit r of ``wall_near_out[i]``: particle i's surface is within ``skin`` of the analytic wall
+    of history row r (< NEAR_WALL_BITS), or it touched that wall at the last force evaluation
+    (so that a contact that broke gets its switch-off corrected). The contact stage tries only
+    those walls (and every wall of a later row); most grains of a drum are far from its wall.
+    Also the farthest particle from each wall's point (``wall_reach_out``, zeroed before)."""
+    if rebuild_in[0] == 0:
+        return
+    i = nonnegative(wp.tid())
+    x = position_in[i]
+    radius = particle_radius[i]
+    near = int(0)
+    for w in range(wall_kind.shape[0]):
+        kind = wall_kind[w]
+        if kind != WALL_PLANE and kind != WALL_CYLINDER:
+            continue
+        point = wall_point_in[w]
+        wp.atomic_max(wall_reach_out, w, wp.float32(wp.length(x - point)))
+        row = wall_history_row[w]
+        if row >= NEAR_WALL_BITS:
+            continue
+        overlap, normal = analytic_wall_contact(kind, point, wall_direction_in[w], wall_radius[w], wall_side[w], x,
+                                                radius)
+        if overlap > -skin or wall_touching_in[row, i] != wp.uint8(0):
+            near = near | (1 << row)
+    wall_near_out[i] = wp.uint8(near)
+
+
+@wp.kernel
+def store_wall_reference(
+    # inputs
+    rebuild_in: wp.array[wp.int32],
+    wall_center_in: wp.array[wp.vec3d],
+    wall_rotation_in: wp.array[wp.quatd],
+    wall_point_in: wp.array[wp.vec3d],
+    wall_direction_in: wp.array[wp.vec3d],
+    # outputs
+    reference_wall_center_out: wp.array[wp.vec3d],
+    reference_wall_rotation_out: wp.array[wp.quatd],
+    reference_wall_point_out: wp.array[wp.vec3d],
+    reference_wall_direction_out: wp.array[wp.vec3d],
+):
+    """The wall poses the new lists are valid around."""
+    if rebuild_in[0] == 0:
+        return
+    w = wp.tid()
+    reference_wall_center_out[w] = wall_center_in[w]
+    reference_wall_rotation_out[w] = wall_rotation_in[w]
+    reference_wall_point_out[w] = wall_point_in[w]
+    reference_wall_direction_out[w] = wall_direction_in[w]
