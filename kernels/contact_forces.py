@@ -217,9 +217,8 @@ def clear_forces(
 CONTACT_BLOCKS_PER_SM = 2
 """CUDA blocks of 256 threads each multiprocessor must hold of ``particle_contact_forces``
 (``__launch_bounds__(256, 2)``: at most 128 registers per thread). The kernel is bound by its
-gathers of the partners' state, so it needs the threads to hide their latency: at 132 registers
-(one block per multiprocessor) the 1M-grain drum's contact stage took 0.53 ms on an H100
-against 0.34 ms at 127-128 registers (two blocks)."""
+gathers of the partners' state, so it needs the threads to hide their latency: one block per
+multiprocessor was 1.6 times slower on an H100 (docs/performance.md, "Measured design choices": contact kernel occupancy)."""
 
 
 @wp.func
@@ -286,7 +285,7 @@ def add_pair_row(
         if touched != 0:
             xi_in = pair_displacement_out[entry]
         # A distance rounded up to the reach. (Tested here rather than right after the overlap,
-        # as the analytic walls do: there, CPU steps measured 0.3-0.6 % slower, same bits.)
+        # as the analytic walls do: there, CPU steps measured slower, same bits; docs/performance.md, "Measured design choices".)
         if overlap <= 0.0 and touched == 0:
             continue
         f, t, t_j, xi, touching, e = listed_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
@@ -349,8 +348,8 @@ def make_particle_contact_forces(walk_wall_spheres: bool):
         the analytic walls' follow in ``analytic_wall_contact_forces``. Made by
         ``make_particle_contact_forces``: without ``walk_wall_spheres`` the wall-sphere loop is not
         compiled at all (a scene without wall spheres, whose rows hold particles only), the same
-        arithmetic in the same order, so the same bits, and faster (docs/performance.md, "pair
-        kernel without the wall-sphere loop").
+        arithmetic in the same order, so the same bits, and faster (docs/performance.md, "Measured
+        design choices": pair kernel without the wall-sphere loop).
 
         ``history_dt`` (s) advances the tangential springs; ``transition_weight`` is the integrator's W
         of the event correction (< 0: none, see ``resolve_contact``); with ``store_history`` 0 the
@@ -487,9 +486,8 @@ def analytic_wall_contact_forces(
     """Adds the contact forces (N) and torques (N m) of the analytic walls (planes, cylinders)
     at the given state into ``force_out`` and ``torque_out``, after ``particle_contact_forces``
     (same arguments' meaning). Its own kernel: inside the pair kernel this loop, though run by
-    the few grains near a wall, made the whole kernel 0.09 ms slower on a 10,080-grain CPU drum
-    (0.649 against 0.555 ms with no grain near a wall: the compiled pair loop's cost, not the
-    walls' work)."""
+    the few grains near a wall, slowed the whole kernel (the compiled pair loop's cost, not the
+    walls' work; docs/performance.md, "Measured design choices": analytic walls' own kernel)."""
     i = nonnegative(wp.tid())
     if run_halted(status_in):
         return

@@ -125,7 +125,7 @@ def spring_dashpot_contact(
     # The length factor |xi_in| / |projected| = 1 / sqrt(1 - t), t = sin^2 of the spring's tilt
     # out of the plane; a contact's normal turns little per step (t ~ 1e-6), and there the
     # series to t^2 (error below 5 t^3 / 16 < 4e-10, under float32's resolution) replaces the
-    # square root (6 % of the contact stage on the CPU).
+    # square root (docs/performance.md, "Measured design choices": spring rotation series).
     along_normal = wp.dot(displacement_in, normal)
     xi = displacement_in - along_normal * normal
     length_squared = wp.dot(displacement_in, displacement_in)
@@ -159,7 +159,7 @@ def spring_dashpot_contact(
 def contact_spring_energy(params: PairParameters, effective_radius: float, overlap: float, displacement: wp.vec3):
     """Elastic energy stored in a contact's springs, ``k_n h^2 / 2 + k_t |xi|^2 / 2`` (J).
 
-    Apart from the force so that only evaluations that report energies pay for it (3.5 % of the
-    contact stage on the CPU when it was computed for every contact)."""
+    Apart from the force so that only evaluations that report energies pay for it
+    (docs/performance.md, "Measured design choices": spring energy apart)."""
     k_n, k_t = contact_stiffnesses(params, effective_radius)
     return 0.5 * k_n * overlap * overlap + 0.5 * k_t * wp.dot(displacement, displacement)

@@ -174,7 +174,7 @@ def gear5_correct(
     arithmetic). The predicted v and omega are always recomputed (the prediction arrays hold
     them rounded to float32). The Gear rows come as one 1D view each (rows 0-3 of
     ``State.translational_derivatives`` / ``rotational_derivatives``): simpler addressing than
-    the 2D arrays, 6-8 % of this kernel on the CPU; and a row view's address is computed on the
+    the 2D arrays (docs/performance.md, "Measured design choices": Gear row views); and a row view's address is computed on the
     host in 64 bits, where a kernel's 2D indexing multiplies the row by Warp's 32-bit byte
     stride, which wraps for rows of more than 178,956,970 vec3 (a 2e8-grain drum). With
     ``track_orientation`` 0 the orientation quaternions are left as they are."""

@@ -2,9 +2,8 @@
 
 m = rho (4/3) pi R^3 and I = (2/5) m R^2 (a solid sphere). The model keeps (4/3) pi rho per
 material (``Model.material_mass``); kernels form m and I from the radius and the material they
-read anyway. Per-particle mass and inertia arrays cost 8 bytes per grain (2 % of a grain's
-memory, which float64 positions needed back) and one more gather per partner in the contact
-stage.
+read anyway: per-particle mass and inertia arrays would cost memory per grain and one more
+gather per partner in the contact stage (docs/performance.md, "Measured design choices": masses from radii).
 """
 
 import warp as wp

@@ -6,6 +6,7 @@ import csv
 import json
 import re
 import shutil
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -193,3 +194,18 @@ def test_drum_spec_refuses_what_the_scene_file_refuses(change, key, tmp_path):
         load_scene(ROOT / "scenes" / "rotating_drum.toml", [f"drum.{name}={json.dumps(value)}"])
     assert python.value.key.removeprefix("drum.") == key and file.value.key == f"drum.{key}"
     assert python.value.message == file.value.message
+
+
+def test_drum_module_docstring_example_runs():
+    # warpdem/scene/drum.py's example (rpm= once raised a TypeError)
+    import warpdem.scene.drum as drum_module
+
+    example = drum_module.__doc__.split("\n\n")[1]
+    assert "DrumSpec(" in example and "rpm=10" in example
+    builder = wd.SceneBuilder()
+    builder.add_material("glass", density=2500.0, normal_stiffness=1e3, restitution=0.7, friction=0.5)
+    builder.add_material("steel", density=7800.0, normal_stiffness=1e3, restitution=0.7, friction=0.6)
+    namespace = dict(DrumSpec=wd.DrumSpec, Species=wd.Species, builder=builder)
+    exec(textwrap.dedent(example), namespace)
+    assert namespace["layout"].spec.angular_speed == pytest.approx(2 * 3.141592653589793 * 10 / 60)
+    assert builder.drum is namespace["layout"] and sum(namespace["layout"].counts) > 0

@@ -34,8 +34,9 @@ QUANTITIES = {"stack": ("wall overlap", "pair overlap"), "oblique": ("restitutio
 
 
 def measure(args) -> dict:
-    sys.path.insert(0, str(Path(args.code).resolve()) if args.code else str(ROOT))
-    sys.path.insert(1, str(ROOT / "tests"))
+    if args.code:  # (else the installed package)
+        sys.path.insert(0, str(Path(args.code).resolve()))
+    sys.path.insert(1 if args.code else 0, str(ROOT / "tests"))
     import warpdem  # noqa: F401  (the chosen tree's, imported before the tests' modules)
     from test_anywhere import CASES, DISTANCES, G, incline_run, oblique_rebound, sliding_stop, stack_overlaps
 
@@ -125,7 +126,6 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     out = Path(args.out)
     if args.report:
-        sys.path.insert(0, str(ROOT))
         report(args.report, out)
         return 0
     result = measure(args)

@@ -42,7 +42,6 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from warpdem.engine.device import describe_device  # noqa: E402
 from warpdem.analysis.surface import surface_angle  # noqa: E402

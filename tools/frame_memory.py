@@ -34,20 +34,23 @@ if code:
     sys.path.insert(0, code)
 tracemalloc.start()
 start = time.perf_counter()
-try:
-    from warpdem.run.scene_runs import run_scene
-except ImportError:  # a checkout before the runner
+import os
+if code and os.path.exists(code + "/warpdem/staged.py"):  # a checkout before the runner of stages and writers
     from warpdem.staged import run_staged as run_scene
-try:
-    from warpdem.scene.file import load_scene
-except ImportError:
     from warpdem.scene_file import load_scene
+else:
+    from warpdem.run.scene_runs import run_scene
+    from warpdem.scene.file import load_scene
 result = run_scene(load_scene(scene), out, device="cpu", progress=False, log=lambda s: None)
 traced = tracemalloc.get_traced_memory()[1]
 status = open("/proc/self/status").read()
 hwm = int([l for l in status.splitlines() if l.startswith("VmHWM")][0].split()[1]) * 1024
+import pathlib
+latest = pathlib.Path(out) / "checkpoints" / "latest.ckpt.npz"
+checkpoint = latest.stat().st_size if latest.exists() else None
 print(json.dumps(dict(particles=result.simulation.model.particle_count, steps=result.simulation.step_count,
                       frames=result.summary.get("frames"), peak_rss_bytes=hwm, tracemalloc_peak_bytes=traced,
+                      checkpoint_bytes=checkpoint,
                       wall_seconds=time.perf_counter() - start, warpdem=sys.modules["warpdem"].__file__)))
 """
 
@@ -67,7 +70,6 @@ def scene_text(particles: int, frames: int, dt: float) -> str:
 
 
 def time_step() -> float:
-    sys.path.insert(0, str(ROOT))
     from warpdem.run.scene_runs import model_for, simulation_for
     from warpdem.scene.file import load_scene
 
@@ -98,7 +100,8 @@ def main() -> None:
                 results.append(row)
                 print(f"{row['code']}: {row['particles']} grains, {row['frames']} frames: peak RSS "
                       f"{row['peak_rss_bytes'] / 2**30:.2f} GiB, tracemalloc peak "
-                      f"{row['tracemalloc_peak_bytes'] / 2**30:.2f} GiB ({row['wall_seconds']:.0f} s)", flush=True)
+                      f"{row['tracemalloc_peak_bytes'] / 2**30:.2f} GiB, latest checkpoint "
+                      f"{(row['checkpoint_bytes'] or 0) / 2**20:.0f} MiB ({row['wall_seconds']:.0f} s)", flush=True)
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "frame_memory.json").write_text(json.dumps(dict(dt=dt, results=results), indent=2) + "\n")

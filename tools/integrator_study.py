@@ -32,7 +32,6 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from warpdem import SceneBuilder, Simulation  # noqa: E402
 from warpdem.engine.device import describe_device  # noqa: E402

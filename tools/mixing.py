@@ -23,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from warpdem.errors import WarpdemError  # noqa: E402
 from warpdem.io.files import write_atomic, write_csv  # noqa: E402

@@ -44,7 +44,6 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from warpdem.engine.device import describe_device  # noqa: E402
 from warpdem.io.files import write_json  # noqa: E402

@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import warpdem  # noqa: E402,F401
 from warpdem.engine.device import describe_device, resolve_device  # noqa: E402

@@ -5,8 +5,9 @@
 Candidates (all write what ParaView reads in one go; same arrays as ``warpdem.io.vtk``: float64
 points, radius, velocity, angular_velocity, orientation, species, material, id, contacts):
 
-* ``vtk``: the vtk package's vtkXMLPolyDataWriter, .vtp, raw binary appended, zlib (what
+* ``vtk-lz4``: the vtk package's vtkXMLPolyDataWriter, .vtp, raw binary appended, LZ4 (what
   warpdem uses: ``warpdem.io.vtk.VtkSeriesFile``, timed through it, atomic rename included);
+* ``vtk-zlib``: the same with zlib (level 5, vtk's default);
 * ``meshio``: meshio's VTU writer (PolyData it does not write), binary, zlib;
 * ``pyevtk``: pyevtk's ``pointsToVTK`` (.vtu), raw binary, uncompressed (it has no compression).
 
@@ -48,12 +49,16 @@ class _Model:
         self.drum, self.walls = None, []
 
 
-def write_vtk(folder: Path, state: dict) -> Path:
+def write_vtk(folder: Path, state: dict, compressor: str = "lz4") -> Path:
     from warpdem.io.vtk import VtkSeriesFile
 
-    series = VtkSeriesFile(folder / "t.pvd", _Model(state))
+    series = VtkSeriesFile(folder / "t.pvd", _Model(state), compressor=compressor)
     series.append(0.0, state, state["contacts"], (np.zeros((0, 3)), np.zeros((0, 4))), None)
     return folder / "vtk" / "grains_000000.vtp"
+
+
+def write_vtk_zlib(folder: Path, state: dict) -> Path:
+    return write_vtk(folder, state, compressor="zlib")
 
 
 def write_meshio(folder: Path, state: dict) -> Path:
@@ -81,7 +86,7 @@ def write_pyevtk(folder: Path, state: dict) -> Path:
     return base.with_suffix(".vtu")
 
 
-WRITERS = {"vtk": write_vtk, "meshio": write_meshio, "pyevtk": write_pyevtk}
+WRITERS = {"vtk-lz4": write_vtk, "vtk-zlib": write_vtk_zlib, "meshio": write_meshio, "pyevtk": write_pyevtk}
 
 
 def main() -> None:
@@ -92,6 +97,9 @@ def main() -> None:
     args = parser.parse_args()
     state = grains(args.particles)
     results = {}
+    for write in WRITERS.values():  # (imports and first calls outside the clock)
+        with tempfile.TemporaryDirectory() as folder:
+            write(Path(folder), grains(1000))
     for name, write in WRITERS.items():
         times = []
         for _ in range(args.repeat):

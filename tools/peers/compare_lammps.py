@@ -16,6 +16,11 @@ round in the reverse order), and takes each ratio against the LAMMPS run of its 
 shared or throttled machine both codes' speeds drift by tens of percent within a minute, and a
 ratio of two runs minutes apart measures the drift. The summary gives each code's median ratio
 and range over the rounds.
+
+``--code DIR`` (repeatable) adds, in every round, the same three warpdem runs of another
+checkout (its tree first on sys.path, in a process of its own; e.g. the commit before a change),
+so that a change is measured before and after in one invocation, each against the same LAMMPS
+run: ``--code /path/to/old/checkout --repeat 5``.
 """
 
 from __future__ import annotations
@@ -32,13 +37,35 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tools"))
+sys.path.insert(0, str(ROOT / "tools"))  # (timing.py, a sibling tool)
 
 from warpdem.io.files import write_json  # noqa: E402
 from warpdem.scene.file import load_scene  # noqa: E402
 from timing import timed_steps  # noqa: E402
 from warpdem.engine.simulation import Simulation  # noqa: E402
+
+OTHER_CODE = r"""
+import json, sys
+code, length, integrator, warmup, steps, track, dt = sys.argv[1:8]
+sys.path[:0] = [code, code + "/tools"]
+import os
+import warpdem
+from warpdem import Simulation
+if os.path.exists(code + "/warpdem/scene_file.py"):  # a checkout before the package's layers
+    from warpdem.scene_file import load_scene
+else:
+    from warpdem.scene.file import load_scene
+from timing import timed_steps
+sc = load_scene(code + "/scenes/rotating_drum.toml", [f"drum.length={length}", 'drum.wall="cylinder"',
+                                                      'simulation.device="cpu"'])
+sim = Simulation(sc.builder.finalize("cpu"), integrator=integrator, dt=float(dt), track_orientation=track == "1")
+for wall in sc.drum.rotating_walls:
+    sim.set_wall_motion(wall, (0, 0, 0), sc.drum.spec.axis * sc.drum.spec.angular_speed)
+seconds = timed_steps(sim, int(warmup), int(steps))
+n = sim.model.particle_count
+print(json.dumps(dict(particles=n, steps=int(steps), seconds=seconds, particle_steps_per_second=n * int(steps) / seconds,
+                      contacts=sim.measure().contacts, warpdem=warpdem.__file__)))
+"""
 
 
 def scene(length: float):
@@ -67,6 +94,16 @@ def reference_dt(length):
     if length not in _DT:
         _DT[length] = Simulation(scene(length).builder.finalize("cpu")).dt
     return _DT[length]
+
+
+def other_rate(code: str, length, integrator, warmup, steps, track_orientation=True) -> dict:
+    """``warpdem_rate`` of another checkout, in a process of its own."""
+    run = subprocess.run([sys.executable, "-c", OTHER_CODE, code, str(length), integrator, str(warmup), str(steps),
+                          "1" if track_orientation else "0", repr(reference_dt(length))], capture_output=True, text=True)
+    if run.returncode != 0:
+        raise RuntimeError(f"warpdem of {code} failed:\n{run.stderr[-3000:]}")
+    label = f"{code}: warpdem {integrator}" + ("" if track_orientation else " (orientations untracked, as LAMMPS)")
+    return dict(json.loads(run.stdout.strip().splitlines()[-1]), code=label)
 
 
 def lammps_rate(length, warmup, steps, workdir: Path) -> dict:
@@ -114,6 +151,7 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--repeat", type=int, default=1, help="rounds of all runs, ratios taken within each round")
     parser.add_argument("--out", default=".")
+    parser.add_argument("--code", action="append", default=[], help="another checkout to time in every round too")
     args = parser.parse_args(argv)
     if args.repeat < 1:
         parser.error("--repeat must be at least 1")
@@ -121,15 +159,21 @@ def main(argv=None) -> int:
         print("compare_lammps: no lmp on PATH (Debian: apt-get install lammps)", file=sys.stderr)
         return 1
     codes = [("gear5", True), ("verlet", True), ("gear5", False)]  # (False: orientations untracked, as LAMMPS)
+    codes = [(None, *c) for c in codes] + [(other, *c) for other in args.code for c in codes]
     rows, summary = [], {}
     with tempfile.TemporaryDirectory() as work:
         for round_ in range(args.repeat):
             runs = [None] + codes if round_ % 2 == 0 else codes[::-1] + [None]
             results = {}
             for code in runs:
-                results[code] = (lammps_rate(args.length, args.warmup, args.steps, Path(work)) if code is None
-                                 else warpdem_rate(args.length, code[0], args.warmup, args.steps,
-                                                   track_orientation=code[1])[0])
+                if code is None:
+                    results[code] = lammps_rate(args.length, args.warmup, args.steps, Path(work))
+                elif code[0] is None:
+                    results[code] = warpdem_rate(args.length, code[1], args.warmup, args.steps,
+                                                 track_orientation=code[2])[0]
+                else:
+                    results[code] = other_rate(code[0], args.length, code[1], args.warmup, args.steps,
+                                               track_orientation=code[2])
             base = results[None]["particle_steps_per_second"]
             for code in [None] + codes:
                 row = dict(results[code], round=round_, ratio_to_lammps=results[code]["particle_steps_per_second"] / base)

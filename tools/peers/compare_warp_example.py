@@ -24,7 +24,6 @@ from pathlib import Path
 import warp as wp
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
 from warpdem.engine.device import graphs_supported  # noqa: E402

@@ -169,11 +169,7 @@ class NeighborList:
         self.gated_build = not self.serial_build
         """Launch the build's kernels every step, each returning at once while the rebuild flag
         is down (CUDA), instead of inside ``wp.capture_if``'s branch (the CPU, whose serial
-        build has no gate). Measured on an H100, both ways on one settled drum bed per size
-        (``docs/performance.md``): 10k grains 0.144 against 0.163 ms per step, 100k 0.189
-        against 0.204, 1M 0.779 against 0.786, 20M 12.76 against 13.17 (the spread there is
-        +-3 %). Launching one wave of threads that stride over the rows, instead of one thread
-        per particle that returns at once, changed nothing measurable (tried, not kept)."""
+        build has no gate): faster on an H100 at every size measured (docs/performance.md, "Measured design choices": gated list build)."""
         self.allocations = 0
         """How many times the entries or the stash were (re)allocated: captured graphs of steps
         hold these arrays' addresses, so a graph recorded before the last allocation is stale."""

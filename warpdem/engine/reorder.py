@@ -74,10 +74,9 @@ class ParticleSorter:
         """Bits of each (coarsened) cell coordinate in a Morton key: x, y, z."""
         self.curve = curve
         """The order of the cells: ``"rows"`` (along z, then y, then x) or ``"morton"`` (Z-order: a
-        run of indices is a compact block of space). Rows measured faster on the CPU (a mixed
-        bed of 40,004 grains: 16.32 ms per step sorted in rows, 17.19 / 16.82 in Morton order,
-        17.71 / 18.11 unsorted; a row's partners then sit at nearly constant index offsets,
-        streams the prefetcher follows); ``docs/performance.md``."""
+        run of indices is a compact block of space). Rows measured faster on the CPU (a row's
+        partners then sit at nearly constant index offsets, streams the prefetcher follows;
+        docs/performance.md, "Measured design choices": sort curve)."""
 
     def word_arrays(self) -> list[wp.array]:
         """Every per-particle array whose values survive a step (32-bit words per item)."""

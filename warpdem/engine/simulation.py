@@ -9,7 +9,7 @@ A step launches, in order: wall poses, ``predict``, the neighbour-list check (an
 decided on the device), contact forces, ``correct``, and the clock. None of them waits for the
 device, so a run of steps is captured once as a graph and replayed: a CUDA graph on a GPU, and
 on the CPU Warp's CPU capture, which replays the launches from C++ without Python's per-launch
-cost (9 % of a 10,080-grain drum's step). Kernels record
+cost (docs/performance.md, "Measured design choices": CPU graph capture). Kernels record
 problems in a device-side status array and every later kernel returns at once; ``step`` reads
 it once at the end. A list rebuild that ran out of entries then grows the list and redoes the
 halted step (its state was left untouched); a non-finite state stops the run with a clear message.
@@ -155,7 +155,7 @@ class Simulation:
         self.graph_steps = max(1, int(graph_steps))
         self.flush_subnormals = self.device.is_cpu
         """On the CPU, run steps with subnormal floats flushed to zero (``kernels.float_mode``:
-        a drum's Gear-5 corrector ran 25 % slower on decaying subnormal Gear rows); the
+        decaying subnormal Gear rows slowed a drum's corrector, docs/performance.md, "Measured design choices": subnormals); the
         caller's mode is put back after each ``step``. No effect on a GPU."""
         self._float_mode = wp.zeros(1, dtype=wp.int32, device=self.device)
         self._graphs: dict[tuple[int, int], object] = {}
@@ -247,9 +247,7 @@ class Simulation:
     def _launch_step(self, first: bool) -> None:
         """Launch one step. No sync. Only the ``first`` step of a run of launches (or of a
         graph) asks for the predictor (under the device's stale flag): the later ones find the
-        prediction the corrector before them wrote. (With the predictor's conditional in every
-        step, an H100's graph step took 0.330 ms at 10k grains and 0.814 ms at 1M; with one per
-        graph 0.216 and 0.728. On the CPU it makes no difference.)"""
+        prediction the corrector before them wrote (docs/performance.md, "Measured design choices": one predictor per graph)."""
         state, evaluation, dt = self.state, self.evaluation, self.dt
         if first:
             self.integrator.predict(self.model, state, evaluation, dt, self.status)
@@ -402,6 +400,12 @@ class Simulation:
                   inputs=[s.time, int(wall), wp.vec3(*map(float, velocity)), wp.vec3(*map(float, angular_velocity))],
                   outputs=[s.wall_velocity, s.wall_angular_velocity, s.wall_start_time, s.wall_start_center,
                            s.wall_start_rotation], device=self.device)
+
+    def wall_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every wall's pose now, host copies: centres (W, 3, m, float64) and rotations from its
+        t = 0 frame (W, 4, quaternion x, y, z, w)."""
+        self.forces.update_walls(self.state, 0.0)
+        return self.forces.wall_center.numpy(), self.forces.wall_rotation.numpy()
 
     def wall_angle(self, wall: int) -> float:
         """Total rotation angle of a wall since t = 0 (rad, from its quaternion; in [0, 2 pi))."""

@@ -78,15 +78,6 @@ def write_energy_csv(path, rows: list[dict]) -> None:
     write_csv(path, columns, rows, exact_floats=True)
 
 
-def read_energy_csv(path) -> dict[str, np.ndarray]:
-    """Columns of an energy.csv as float64 arrays."""
-    with open(path, newline="") as file:
-        rows = list(csv.DictReader(file))
-    columns = rows[0].keys() if rows else ENERGY_COLUMNS
-    return {key: (np.array([r[key] for r in rows]) if key == "stage" else np.array([float(r[key]) for r in rows]))
-            for key in columns}
-
-
 def write_state_npz(path, arrays: dict[str, np.ndarray]) -> None:
     buffer = io.BytesIO()
     np.savez(buffer, **{k: arrays[k] for k in STATE_ARRAYS if k in arrays})

@@ -8,8 +8,9 @@
                                    (cell array ``wall``: the wall's index), where the scene has them
     vtk/wall_spheres_KKKKKK.vtp    the wall spheres' centres at their pose, with radius and wall
 
-Binary, zlib-compressed, written with the ``vtk`` package's XML writer (``pip install
-warpdem[vtk]``; tools/vtk_benchmark.py measured it against meshio and pyevtk, docs/performance.md).
+Binary, LZ4-compressed (ParaView reads it since 5.5), written with the ``vtk`` package's XML
+writer (``pip install warpdem[vtk]``; tools/vtk_benchmark.py measured it against its zlib
+compression, meshio and pyevtk: docs/performance.md, "ParaView output").
 Each file is written atomically and the .pvd rewritten after it, so a run killed at any moment
 leaves a readable series of the frames before. In ParaView: File > Open trajectory.pvd, Apply;
 on the grains block a Glyph filter (Glyph Type Sphere, Scale Array radius, Scale Factor 2, since
@@ -54,8 +55,10 @@ def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 class VtkSeriesFile:
     """The series of one run: ``append`` a frame, ``frames`` (time and files of each) to resume."""
 
-    def __init__(self, path, model, frames=()):
+    def __init__(self, path, model, frames=(), compressor: str = "lz4"):
         self.path = Path(path)
+        self.compressor = compressor
+        """"lz4" (default) or "zlib" (10 % smaller, 30 times slower to write: tools/vtk_benchmark.py)."""
         self.folder = self.path.parent / "vtk"
         self.folder.mkdir(parents=True, exist_ok=True)
         self.model = model
@@ -93,7 +96,10 @@ class VtkSeriesFile:
             writer.SetInputData(polydata)
             writer.SetDataModeToAppended()
             writer.EncodeAppendedDataOff()  # raw binary
-            writer.SetCompressorTypeToZLib()
+            if self.compressor == "zlib":
+                writer.SetCompressorTypeToZLib()
+            else:
+                writer.SetCompressorTypeToLZ4()
             writer.SetHeaderTypeToUInt64()
             if not writer.Write():
                 raise OSError(f"vtkXMLPolyDataWriter could not write {path}")

@@ -157,17 +157,14 @@ class Run:
 
     def drum_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """(centre (3,), rotation (4, x y z w)) of the drum's wall now."""
-        forces = self.sim.forces
-        forces.update_walls(self.sim.state, 0.0)
-        return forces.wall_center.numpy()[self.drum.drum_wall], forces.wall_rotation.numpy()[self.drum.drum_wall]
+        centers, rotations = self.sim.wall_poses()
+        return centers[self.drum.drum_wall], rotations[self.drum.drum_wall]
 
     def wall_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """(centres (W, 3), rotations (W, 4)) of every wall now."""
         if not self.sim.model.wall_count:
             return np.zeros((0, 3)), np.zeros((0, 4))
-        forces = self.sim.forces
-        forces.update_walls(self.sim.state, 0.0)
-        return forces.wall_center.numpy(), forces.wall_rotation.numpy()
+        return self.sim.wall_poses()
 
     def drum_angle(self) -> float:
         return self.sim.wall_angle(self.drum.drum_wall) if self.drum is not None else 0.0

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from warpdem.scene import validate as schema
-from warpdem.scene.builder import CYLINDER_SIDES, WALL_TYPES, SceneBuilder
+from warpdem.scene.builder import WALL_TYPES, SceneBuilder
 from warpdem.errors import SceneError
 from warpdem.scene.materials import MATERIAL_KEYS, PAIR_KEYS
 from warpdem.scene.settings import BY_NAME, RunSettings
@@ -398,12 +398,6 @@ def _add_wall(builder: SceneBuilder, entry: dict, where: str, base_dir: Path) ->
             if radius is None:
                 raise SceneError("missing (required): wall-sphere radius, m", key=f"{where}.radius")
         _located(where, lambda: builder.add_wall_spheres(positions, radius, entry["material"], **motion))
-
-
-def describe_keys() -> dict:
-    """The allowed keys of each table (for documentation and error messages)."""
-    return dict(top=TOP_LEVEL_KEYS, simulation=SIMULATION_KEYS, materials=MATERIAL_KEYS, material_pairs=PAIR_KEYS,
-                particles=PARTICLE_KEYS, lattices=LATTICE_KEYS, walls=WALL_KEYS, cylinder_sides=CYLINDER_SIDES)
 
 
 __all__ = ["Scene", "RunSettings", "load_scene", "scene_from_table", "apply_overrides", "parse_override"]
