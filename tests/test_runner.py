@@ -209,3 +209,16 @@ def test_drum_module_docstring_example_runs():
     exec(textwrap.dedent(example), namespace)
     assert namespace["layout"].spec.angular_speed == pytest.approx(2 * 3.141592653589793 * 10 / 60)
     assert builder.drum is namespace["layout"] and sum(namespace["layout"].counts) > 0
+
+
+def test_a_checkpoint_of_the_runner_before_is_refused_clearly(tmp_path, capsys):
+    # Format 3 (frames inside, no writers' progress) cannot be resumed by this runner: one clear line.
+    import io
+
+    meta = dict(format="warpdem-checkpoint", version=3, warpdem_version="0.1.0")
+    buffer = io.BytesIO()
+    np.savez(buffer, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
+    (tmp_path / "old.ckpt.npz").write_bytes(buffer.getvalue())
+    assert main(["resume", str(tmp_path / "old.ckpt.npz"), "--quiet"]) == 2
+    message = capsys.readouterr().err
+    assert "format version 3" in message and "before its runner" in message and "Traceback" not in message

@@ -80,9 +80,10 @@ def _custom_data(parameters: dict) -> dict:
 class TrajectoryFile:
     """A USD trajectory written frame by frame: nothing but the current frame is held in memory.
 
-    ``trajectory.usdc`` holds what does not change (prototypes, radii, ids, species, the wall
-    spheres in the drum's frame, the scene's parameters) and value clips: frame k's time-varying
-    values (grain positions and orientations, the drum's pose) live in
+    ``trajectory.usdc`` holds the stage's metadata, the scene's parameters, the frames' times and
+    value clips; what does not change (prototypes, radii, ids, species, the wall spheres in the
+    drum's frame) is written once into ``trajectory.frames/static.usdc``, its sublayer; frame k's
+    time-varying values (grain positions and orientations, the drum's pose) live in
     ``trajectory.frames/frame_KKKKKK.usdc``. Each frame's file is written atomically, then the top
     layer (its clip list and ``warpdem:frameTimes``) is rewritten atomically: a run killed at any
     moment leaves every frame written before readable. ``reopen`` continues a trajectory after a
@@ -110,6 +111,9 @@ class TrajectoryFile:
         self._manifest = self.folder / "manifest.usda"
         if not self.times and self._manifest.exists():  # (a fresh trajectory: its manifest comes from frame 0)
             self._manifest.unlink()
+        self._static_layer = self.folder / "static.usdc"
+        if not self.times or not self._static_layer.exists():
+            self._write_static()
 
     @property
     def frame_count(self) -> int:
@@ -149,22 +153,16 @@ class TrajectoryFile:
         self.times.append(float(time))
         self._write_top()
 
-    def _write_top(self) -> None:
+    def _write_static(self) -> None:
+        """What never changes (prototypes, radii, ids, species, the wall spheres in the drum's
+        frame), once, into ``trajectory.frames/static.usdc``, which the top layer sublayers."""
         Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
         s = self.static
-        frames = len(self.times)
 
-        def write_top(temporary):
-            stage = Usd.Stage.CreateNew(str(temporary))
-            UsdGeom.SetStageUpAxis(stage, up_axis(self.gravity))
-            UsdGeom.SetStageMetersPerUnit(stage, 1.0)
-            stage.SetTimeCodesPerSecond(self.fps)
-            stage.SetFramesPerSecond(self.fps)
-            stage.SetStartTimeCode(0.0)
-            stage.SetEndTimeCode(float(max(frames - 1, 0)))
-            world = UsdGeom.Xform.Define(stage, "/World")
-            stage.SetDefaultPrim(world.GetPrim())
-            stage.GetRootLayer().customLayerData = {"warpdem": _custom_data(self.parameters)}
+        def write_static(temporary):
+            layer = Sdf.Layer.CreateNew(str(temporary))
+            stage = Usd.Stage.Open(layer)
+            UsdGeom.Xform.Define(stage, "/World")
             grains = UsdGeom.PointInstancer.Define(stage, "/World/Grains")
             grains.AddTranslateOp().Set(Gf.Vec3d(*map(float, self.origin)))
             prototypes = []
@@ -176,14 +174,12 @@ class TrajectoryFile:
                 sphere.GetPrim().SetCustomDataByKey("warpdem:species", str(name))
                 prototypes.append(sphere.GetPath())
             grains.CreatePrototypesRel().SetTargets(prototypes)
-            grains.CreateProtoIndicesAttr(Vt.IntArray([int(v) for v in s["species_index"]]))
-            grains.CreateIdsAttr(Vt.Int64Array([int(i) for i in s["ids"]]))
+            grains.CreateProtoIndicesAttr(Vt.IntArray.FromNumpy(np.asarray(s["species_index"], np.int32)))
+            grains.CreateIdsAttr(Vt.Int64Array.FromNumpy(np.asarray(s["ids"], np.int64)))
             radii = np.asarray(s["radii"], np.float32)
             grains.CreateScalesAttr(Vt.Vec3fArray.FromNumpy(np.repeat(radii[:, None], 3, axis=1)))
             grains.GetPrim().CreateAttribute("warpdem:speciesNames", Sdf.ValueTypeNames.StringArray).Set(
                 Vt.StringArray([str(n) for n in s["species_names"]]))
-            grains.GetPrim().CreateAttribute("warpdem:frameTimes", Sdf.ValueTypeNames.DoubleArray).Set(
-                Vt.DoubleArray(self.times))
             grains.CreatePositionsAttr()
             grains.CreateOrientationsAttr()
             if self.has_drum:
@@ -199,9 +195,35 @@ class TrajectoryFile:
                 local = np.asarray(self.wall_sphere_positions, np.float64) - np.asarray(self.wall_center_initial,
                                                                                          np.float64)
                 spheres.CreatePositionsAttr(Vt.Vec3fArray.FromNumpy(local.astype(np.float32)))
-                spheres.CreateProtoIndicesAttr(Vt.IntArray([0] * len(local)))
+                spheres.CreateProtoIndicesAttr(Vt.IntArray.FromNumpy(np.zeros(len(local), np.int32)))
                 spheres.CreateScalesAttr(Vt.Vec3fArray.FromNumpy(
                     np.repeat(np.asarray(self.wall_sphere_radii, np.float32)[:, None], 3, axis=1)))
+            layer.Save()
+
+        _atomic_layer(self._static_layer, write_static)
+
+    def _write_top(self) -> None:
+        """The small layer a reader opens: stage metadata, the static layer as a sublayer, the
+        frames' clip list and times (rewritten after every frame; O(frames), not O(grains))."""
+        Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
+        frames = len(self.times)
+
+        def write_top(temporary):
+            stage = Usd.Stage.CreateNew(str(temporary))
+            root = stage.GetRootLayer()
+            root.subLayerPaths.append(f"./{self.folder.name}/{self._static_layer.name}")
+            UsdGeom.SetStageUpAxis(stage, up_axis(self.gravity))
+            UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+            stage.SetTimeCodesPerSecond(self.fps)
+            stage.SetFramesPerSecond(self.fps)
+            stage.SetStartTimeCode(0.0)
+            stage.SetEndTimeCode(float(max(frames - 1, 0)))
+            world = UsdGeom.Xform.Define(stage, "/World")
+            stage.SetDefaultPrim(world.GetPrim())
+            root.customLayerData = {"warpdem": _custom_data(self.parameters)}
+            grains = stage.OverridePrim("/World/Grains")
+            grains.CreateAttribute("warpdem:frameTimes", Sdf.ValueTypeNames.DoubleArray).Set(
+                Vt.DoubleArray(self.times))
             if frames:
                 clips = Usd.ClipsAPI(world.GetPrim())
                 relative = f"./{self.folder.name}/"
@@ -210,7 +232,7 @@ class TrajectoryFile:
                 clips.SetClipManifestAssetPath(Sdf.AssetPath(relative + self._manifest.name))
                 clips.SetClipActive([(float(k), float(k)) for k in range(frames)])
                 clips.SetClipTimes([(float(k), float(k)) for k in range(frames)])
-            stage.GetRootLayer().Save()
+            root.Save()
 
         _atomic_layer(self.path, write_top)
 
