@@ -27,6 +27,7 @@ touched. ``State.particle_order`` (host) records the order.
 
 from __future__ import annotations
 
+import inspect
 import math
 
 import numpy as np
@@ -37,6 +38,8 @@ from warpdem.kernels import reorder as kernels
 from warpdem.kernels.history_stash import stash_contacts
 from warpdem.kernels.status import STATUS_HALT
 
+RADIX_SORT_TAKES_END_BIT = "end_bit" in inspect.signature(wp.utils.radix_sort_pairs).parameters
+"""Whether this Warp's radix sort can stop at the keys' highest bit (1.12 sorts all 32)."""
 KEY_BITS = 31
 """Bits of a sort key (a non-negative int32)."""
 SORT_CURVES = ("rows", "morton")
@@ -109,7 +112,10 @@ class ParticleSorter:
                   device=device)
         rows = int(np.prod([((c - 1) >> self.coarsen) + 1 for c in self.cells]))
         bits = sum(self.key_bits) if morton else int(rows - 1).bit_length()
-        wp.utils.radix_sort_pairs(keys, values, n, end_bit=max(1, bits))
+        if RADIX_SORT_TAKES_END_BIT:
+            wp.utils.radix_sort_pairs(keys, values, n, end_bit=max(1, bits))
+        else:  # (Warp before 1.13: all 32 bits; the keys' upper bits are zero, so the same order)
+            wp.utils.radix_sort_pairs(keys, values, n)
         order = word_view(evaluation.angular_velocity, wp.int32, n)  # new index -> old index
         new_index = word_view(evaluation.velocity, wp.int32, n)  # old index -> new index (the keys are done)
         wp.launch(kernels.invert_order, n, inputs=[order], outputs=[new_index], device=device)
