@@ -7,7 +7,7 @@
 # 5.08 m) new / old / new / old on the same warm GPU.
 set -u
 source .devwarp2/install.sh || exit 3
-python3 -m pip install -q --no-deps --no-index --target /tmp/site /tmp/devusd/*.whl 2>/dev/null
+[ -d /tmp/devusd ] && python3 -m pip install -q --no-deps --no-index --target /tmp/site /tmp/devusd/*.whl  # (optional)
 python3 -m pip install -q --no-deps --no-index --target /tmp/site --upgrade .devwheel/*.whl
 export PYTHONPATH=/tmp/site
 ln -sfn ../kernels warpdem/kernels   # (tools may put their tree on sys.path; its warpdem/ has no kernels)
