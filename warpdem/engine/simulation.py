@@ -109,9 +109,9 @@ class Simulation:
         if check_time_step:
             options.update(dt=dt, min_steps_per_contact=min_steps_per_contact)
         checked = check_simulation_options(options)
-        integrator, neighbor_skin, neighbor_capacity = checked["integrator"], checked["neighbor_skin"], \
-            checked["neighbor_capacity"]
-        max_neighbors, track_orientation = checked["max_neighbors"], checked["track_orientation"]
+        integrator, neighbor_skin, neighbor_capacity, max_neighbors, track_orientation, sort_interval, sort_curve = (
+            checked[name] for name in ("integrator", "neighbor_skin", "neighbor_capacity", "max_neighbors",
+                                       "track_orientation", "sort_interval", "sort_curve"))
         self.model = model
         self.device = model.device
         self.sort_interval = _sort_interval(sort_interval, model.particle_count)

@@ -43,22 +43,34 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
-def write_atomic(path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that readers only ever see a complete file."""
+def replace_atomically(path, write, suffix: str = ".tmp") -> None:
+    """Make ``path`` with ``write(temporary)``, which creates the file at ``temporary`` (a free
+    name beside ``path``, ending in ``suffix``: writers that pick the format by the name, as USD,
+    get it), then rename it onto ``path``: readers only ever see a complete file, and a failed
+    write leaves no temporary behind."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    os.close(handle)
+    os.unlink(temporary)  # (the writer creates the file itself)
     try:
-        with os.fdopen(handle, "wb") as file:
+        write(temporary)
+        os.chmod(temporary, 0o666 & ~_UMASK)  # outputs get the usual mode
+        os.replace(temporary, path)
+    finally:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+
+
+def write_atomic(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that readers only ever see a complete file."""
+    def write(temporary):
+        with open(temporary, "xb") as file:
             file.write(data)
             file.flush()
             os.fsync(file.fileno())
-        os.chmod(temporary, 0o666 & ~_UMASK)  # mkstemp makes 0600; outputs get the usual mode
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
+
+    replace_atomically(path, write)
 
 
 def write_csv(path, columns, rows: list[dict], exact_floats: bool = False) -> None:

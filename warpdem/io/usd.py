@@ -28,11 +28,11 @@ dt, integrator, ...; flat keys, and all of it as JSON under "json"), and ``/Worl
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from warpdem.io.files import replace_atomically
 
 
 def _pxr():
@@ -146,10 +146,11 @@ class TrajectoryFile:
                 drum.AddOrientOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Quatd(w, x, y, z), code)
             layer.Save()
 
-        _atomic_layer(final, write_frame)
+        replace_atomically(final, write_frame, suffix=final.suffix)
         if not self._manifest.exists():
             manifest = Usd.ClipsAPI.GenerateClipManifestFromLayers([Sdf.Layer.FindOrOpen(str(final))], "/World")
-            _atomic_layer(self._manifest, lambda temporary: manifest.Export(str(temporary)))
+            replace_atomically(self._manifest, lambda temporary: manifest.Export(str(temporary)),
+                               suffix=self._manifest.suffix)
         self.times.append(float(time))
         self._write_top()
 
@@ -200,7 +201,7 @@ class TrajectoryFile:
                     np.repeat(np.asarray(self.wall_sphere_radii, np.float32)[:, None], 3, axis=1)))
             layer.Save()
 
-        _atomic_layer(self._static_layer, write_static)
+        replace_atomically(self._static_layer, write_static, suffix=self._static_layer.suffix)
 
     def _write_top(self) -> None:
         """The small layer a reader opens: stage metadata, the static layer as a sublayer, the
@@ -234,22 +235,7 @@ class TrajectoryFile:
                 clips.SetClipTimes([(float(k), float(k)) for k in range(frames)])
             root.Save()
 
-        _atomic_layer(self.path, write_top)
-
-
-def _atomic_layer(path: Path, write) -> None:
-    """Call ``write(temporary)`` to make a USD file beside ``path``, then rename it onto ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(handle)
-    os.unlink(temporary)  # USD creates the layer itself
-    try:
-        write(temporary)
-        os.chmod(temporary, 0o644)
-        os.replace(temporary, path)
-    finally:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
+        replace_atomically(self.path, write_top, suffix=self.path.suffix)
 
 
 def write_trajectory(path, *, frame_times, positions, orientations, radii, ids, species_index, species_names,

@@ -19,15 +19,13 @@ the unit sphere source has radius 0.5), coloured by any array.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
 from warpdem.errors import SceneError
-from warpdem.io.files import write_atomic
+from warpdem.io.files import replace_atomically, write_atomic
 
 PLANE_HALF_SIZE_FACTOR = 0.6
 """A plane is drawn as a square of half-size this times the scene's extent (it is infinite)."""
@@ -88,9 +86,8 @@ class VtkSeriesFile:
     def _write(self, name: str, polydata) -> str:
         vtk, _ = _vtk()
         path = self.folder / name
-        handle, temporary = tempfile.mkstemp(dir=self.folder, prefix=f".{name}.", suffix=".tmp")
-        os.close(handle)
-        try:
+
+        def write(temporary):
             writer = vtk.vtkXMLPolyDataWriter()
             writer.SetFileName(temporary)
             writer.SetInputData(polydata)
@@ -103,11 +100,8 @@ class VtkSeriesFile:
             writer.SetHeaderTypeToUInt64()
             if not writer.Write():
                 raise OSError(f"vtkXMLPolyDataWriter could not write {path}")
-            os.chmod(temporary, 0o644)
-            os.replace(temporary, path)
-        finally:
-            if os.path.exists(temporary):
-                os.unlink(temporary)
+
+        replace_atomically(path, write)
         return f"vtk/{name}"
 
     @staticmethod

@@ -145,6 +145,13 @@ class Run:
             self._host = (self.sim.step_count, self.sim.particle_state())
         return self._host[1]
 
+    def host_positions(self):
+        """Grain centres of the current step (m, float64, by stable id): from ``host_state`` when
+        this step was copied already, else the positions alone (a check needs no more)."""
+        if self._host is not None and self._host[0] == self.sim.step_count:
+            return self._host[1]["position"]
+        return self.sim.particle_array("position")
+
     @property
     def stage_name(self) -> str:
         return self.stages[min(self.stage_index, len(self.stages) - 1)].name
@@ -367,7 +374,7 @@ class Run:
         if drum is None:
             return
         spec = drum.spec
-        offset = self.host_state()["position"] - np.asarray(spec.center, np.float64)
+        offset = self.host_positions() - np.asarray(spec.center, np.float64)
         along = offset @ spec.axis
         radial = np.linalg.norm(offset - np.outer(along, spec.axis), axis=1)
         outside = radial > spec.radius * (1.0 + ESCAPE_TOLERANCE)

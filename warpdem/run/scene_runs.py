@@ -33,6 +33,11 @@ def simulation_for(scene, model) -> Simulation:
     return Simulation(model, **scene.settings.simulation_options())
 
 
+def _simulation(scene, device: str | None) -> Simulation:
+    """The scene on ``device`` (default: its own), with its settings."""
+    return simulation_for(scene, model_for(scene, resolve_device(device or scene.settings.device)))
+
+
 def scene_writers(scene) -> list:
     """The writers a scene file's ``[simulation]`` table asks for (module docstring)."""
     s = scene.settings
@@ -56,8 +61,8 @@ def scene_run(scene, sim: Simulation, device_request=None, progress: bool = True
 def run_scene(scene, out_dir, device: str | None = None, progress: bool = True, log=None,
               interrupt_after_step: int | None = None) -> RunResult:
     """Run a scene from its initial state and write its outputs into ``out_dir``."""
-    sim = simulation_for(scene, model_for(scene, resolve_device(device or scene.settings.device)))
-    return scene_run(scene, sim, device, progress, log).execute(out_dir, interrupt_after_step=interrupt_after_step)
+    return scene_run(scene, _simulation(scene, device), device, progress, log).execute(
+        out_dir, interrupt_after_step=interrupt_after_step)
 
 
 def resume_run(checkpoint, out_dir=None, device: str | None = None, overrides=(), progress: bool = True, log=None,
@@ -79,6 +84,5 @@ def resume_run(checkpoint, out_dir=None, device: str | None = None, overrides=()
         raise error.located(file=meta["scene_path"]) from None
     scene.text, scene.overrides = meta["scene_text"], tuple(all_overrides)
     device = device or meta.get("device")
-    sim = simulation_for(scene, model_for(scene, resolve_device(device or scene.settings.device)))
-    run = scene_run(scene, sim, device, progress, log)
+    run = scene_run(scene, _simulation(scene, device), device, progress, log)
     return run.execute(out_dir or meta["out_dir"], resume_from=checkpoint, interrupt_after_step=interrupt_after_step)

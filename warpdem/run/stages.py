@@ -79,9 +79,6 @@ class Settle(Stage):
     def begin(self, run) -> None:
         run.turn_drum(False)
 
-    def end_step(self, run) -> int | None:
-        return None
-
     def finished(self, run, kinetic_total: float) -> bool:
         elapsed = run.sim.time - run.stage_start_time
         threshold = self.threshold(run.stage_peak)

@@ -25,7 +25,7 @@ Every problem is one :class:`~warpdem.errors.SceneError` naming the file, the ke
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -47,12 +47,6 @@ SIMULATION_KEYS = tuple(BY_NAME)
 DRUM_KEYS = ("radius", "length", "center", "axis", "rpm", "froude", "material", "wall", "wall_sphere_radius", "ends",
              "end_caps_rotate", "fill_fraction", "packing_fraction", "fraction_basis", "initial_speed", "species")
 SPECIES_KEYS = ("name", "diameter", "fraction", "material", "color")
-STAGE_KEYS = {
-    "settle": ("type", "name", "kinetic_energy_below", "relative_kinetic_energy_below", "max_duration",
-               "min_duration"),
-    "rotate": ("type", "name", "revolutions", "duration"),
-    "run": ("type", "name", "duration"),
-}
 PARTICLE_KEYS = ("material", "radius", "position", "velocity", "angular_velocity", "label", "file")
 PARTICLE_FILE_KEYS = ("file", "material", "velocity", "angular_velocity", "label")
 LATTICE_KEYS = ("material", "radius", "origin", "counts", "spacing", "velocity", "random_speed", "label")
@@ -243,9 +237,11 @@ def _stage(entry: dict, where: str, drum):
     from warpdem.run.stages import STAGE_TYPES
 
     if not isinstance(entry, dict) or "type" not in entry:
-        raise SceneError(f"missing (required): one of {', '.join(STAGE_KEYS)}", key=f"{where}.type")
-    kind = schema.string(entry["type"], f"{where}.type", STAGE_KEYS)
-    schema.check_keys(entry, STAGE_KEYS[kind], where=where)
+        raise SceneError(f"missing (required): one of {', '.join(STAGE_TYPES)}", key=f"{where}.type")
+    kind = schema.string(entry["type"], f"{where}.type", STAGE_TYPES)
+    # A stage's keys are its class's fields (declared once, there).
+    keys = ("type", "name") + tuple(f.name for f in fields(STAGE_TYPES[kind]) if f.name != "name")
+    schema.check_keys(entry, keys, where=where)
     options = {k: v for k, v in entry.items() if k != "type"}
     stage = _located(where, lambda: STAGE_TYPES[kind](**options))
     if kind != "run" and drum is None:
