@@ -72,4 +72,5 @@ def load_state(
 ):
     """The evaluation state set to the state itself (x m, v m/s, omega rad/s; velocities rounded
     to float32), its displacement since the build advanced by the move."""
-    evaluate_at_state(nonnegative(wp.tid()), position_in, velocity_in, angular_velocity_in, periodic, position_out, velocity_out, angular_velocity_out, displacement_since_build_out)
+    evaluate_at_state(nonnegative(wp.tid()), position_in, velocity_in, angular_velocity_in, periodic, position_out,
+                      velocity_out, angular_velocity_out, displacement_since_build_out)

@@ -4,8 +4,9 @@ x86 CPUs take a slow path (tens to hundreds of cycles) for every operation with 
 float32 operand or result (|x| < 1.2e-38). A free grain's higher Gear rows decay geometrically
 through that range along every axis without a force (the corrector's own error propagation,
 for thousands of steps); in a drum half the grains carried subnormal jerk rows and the Gear-5
-corrector ran slower for it (docs/performance.md, "Measured design choices": subnormals). With the MXCSR's flush-to-zero and denormals-are-zero bits
-set, such values count as zero, which is what they are for the physics. GPUs handle subnormals
+corrector ran slower for it (docs/performance.md, "Measured design choices": subnormals). With the
+MXCSR's flush-to-zero and denormals-are-zero bits set, such values count as zero, which is what
+they are for the physics. GPUs handle subnormals
 at full speed, and other CPUs keep their mode (the snippet does nothing there).
 
 The mode belongs to the calling thread (Warp's CPU kernels run on it), so ``Simulation.step``

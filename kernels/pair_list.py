@@ -1,8 +1,9 @@
 """Half Verlet lists with the contacts' history: which pairs may touch, and their springs.
 
 Pair list. Particle i owns an entry for every particle j > i (by index; a reorder by cell
-re-keys the entries, ``kernels/reorder.py``) and every wall sphere s whose surface lies within ``skin`` of i's at the build (distance
-< R_i + R_j + skin, periodic images included), so each pair is listed once. An entry holds the
+re-keys the entries, ``kernels/reorder.py``) and every wall sphere s whose surface lies within
+``skin`` of i's at the build (distance < R_i + R_j + skin, periodic images included), so each
+pair is listed once. An entry holds the
 partner's contact key (``kernels/contact_forces.py``), the pair's tangential spring xi (seen
 from i) and whether it touched at the last force evaluation; the contact stage updates both in
 place. While no particle and no wall sphere has moved more than skin / 2 from where it was at

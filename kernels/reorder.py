@@ -3,7 +3,8 @@
 Particles that are close in space are then close in memory, so the pair list's rows, the
 partner reads of the contact stage and the atomics of Newton's third law touch few cache lines
 (a mixed bed, e.g. a drum that has turned for a while, costs more per step on the CPU without
-it: docs/performance.md, "Measured design choices": sort curve). Host side and order of the launches: ``warpdem/engine/reorder.py``.
+it: docs/performance.md, "Measured design choices": sort curve). Host side and order of the
+launches: ``warpdem/engine/reorder.py``.
 
 The permutation ``order`` maps a new index n to the old index ``order[n]`` of the particle put
 there (a stable radix sort of the cell keys: particles of a cell keep their order). Per-particle

@@ -9,8 +9,8 @@ import warp as wp
 from helpers import nvrtc_available
 
 # The modules with kernels (the wp.func-only ones compile into these).
-MODULES = ["contact_forces", "cells", "history_stash", "list_check", "pair_list", "gear5", "verlet", "euler", "clock", "wall_motion", "diagnostics",
-           "validation", "raycast", "float_mode", "reorder"]
+MODULES = ["contact_forces", "cells", "history_stash", "list_check", "pair_list", "gear5", "verlet", "euler", "clock",
+           "wall_motion", "diagnostics", "validation", "raycast", "float_mode", "reorder"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -1,6 +1,7 @@
 """Half Verlet lists with the contacts' history, on the host side: arrays, sizes, when to rebuild.
 
-Device code: ``warpdem.kernels.pair_list`` (the build; its cells, history stash and list check in ``cells``, ``history_stash``, ``list_check``) and ``warpdem.kernels.contact_forces``
+Device code: ``warpdem.kernels.pair_list`` (the build; its cells, history stash and list check in
+``cells``, ``history_stash``, ``list_check``) and ``warpdem.kernels.contact_forces``
 (which updates the history in place). The list is rebuilt on the device (under
 ``wp.capture_if``) when some particle or wall sphere has moved more than half the skin since the
 last build, so a captured frame of steps never waits for the host.
