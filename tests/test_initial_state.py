@@ -116,7 +116,7 @@ def test_grains_from_a_csv_file(tmp_path):
     (b"0,0,0\n", "expected 4 (x, y, z, radius)"),
     (b"0,0,0,0.002\n0,0,0.01,zero\n", "radius of line 2 must be a number"),
     (b"0,0,0,-0.002\n", "line 1: radius must be > 0 m"),
-    (b"\x89PNG\r\n\x1a\n\x00\x00", "not UTF-8 text"),
+    (b"\x89PNG\r\n\x1a\n\x00\x00", "is a PNG image, not a particle file"),
     (b"# nothing\n", "holds no grains"),
 ])
 def test_bad_grain_files_get_one_clear_error(tmp_path, content, message):

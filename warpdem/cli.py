@@ -72,21 +72,26 @@ def main(argv=None) -> int:
 
     try:
         if args.command == "run":
+            from warpdem.io.files import prepare_output_folder
             from warpdem.run.scene_runs import run_scene
             from warpdem.scene.file import load_scene
 
             overrides = list(args.overrides) + (["simulation.vtk=true"] if args.vtk else [])
-            scene = load_scene(args.scene, overrides)
             if args.device is not None:
                 _check_device(args.device)
-            out = Path(args.out) if args.out else Path("runs") / Path(args.scene).stem
+            scene = load_scene(args.scene, overrides, device=args.device)
+            out = prepare_output_folder(Path(args.out) if args.out else Path("runs") / Path(args.scene).stem,
+                                        key="--out")
             run_scene(scene, out, device=args.device, progress=not args.quiet)
         elif args.command == "render":
             from warpdem.io.render import render_trajectory
 
             if args.device is not None:
                 _check_device(args.device)
-            out = Path(args.out) if args.out else Path(args.trajectory).parent / "frames"
+            from warpdem.io.files import prepare_output_folder
+
+            out = prepare_output_folder(Path(args.out) if args.out else Path(args.trajectory).parent / "frames",
+                                        key="--out")
 
             def show(done, total, path):
                 if not args.quiet:
@@ -107,7 +112,7 @@ def main(argv=None) -> int:
                        progress=not args.quiet)
         return 0
     except SceneError as error:
-        if error.file is None and args.command == "run" and error.key not in ("--device", "--set"):
+        if error.file is None and args.command == "run" and error.key not in ("--device", "--set", "--out"):
             error = error.located(file=args.scene)
         print(f"warpdem: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT

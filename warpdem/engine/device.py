@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import re
+import sys
+import tempfile
 
 import warp as wp
 
@@ -18,8 +21,47 @@ def quiet_warp() -> None:
         wp.config.log_level = wp.LOG_WARNING
 
 
+NO_DRIVER_WARNING = b"Could not find or load the NVIDIA CUDA driver"
+"""Warp's native start-up line on a machine without a GPU driver (its wording since Warp 1.0)."""
+
+
+_WARP_STARTED = False
+
+
+def start_warp() -> None:
+    """Initialise Warp once, quietly: on a machine without a CUDA driver Warp's native code
+    prints a warning line on stderr, which would come before every message of a CPU run (bad
+    input included, which is to be one line); it is left out, and every other line passes. A
+    run that asks for CUDA where there is none says so itself (``resolve_device``)."""
+    global _WARP_STARTED
+    if _WARP_STARTED:
+        return
+    _WARP_STARTED = True
+    quiet_warp()
+    try:
+        saved = os.dup(2)
+    except OSError:  # (no stderr descriptor: nothing to filter)
+        wp.init()
+        return
+    with tempfile.TemporaryFile() as captured:
+        sys.stderr.flush()
+        os.dup2(captured.fileno(), 2)
+        try:
+            wp.init()
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        captured.seek(0)
+        lines = [line for line in captured.read().splitlines(keepends=True) if NO_DRIVER_WARNING not in line]
+    if lines:
+        sys.stderr.buffer.write(b"".join(lines)) if hasattr(sys.stderr, "buffer") else sys.stderr.write(
+            b"".join(lines).decode(errors="replace"))
+        sys.stderr.flush()
+
+
 def resolve_device(device=None):
     """A Warp device from a user choice; None means "auto"."""
+    start_warp()
     if device is None or device == "auto":
         return wp.get_device("cuda:0") if wp.get_cuda_device_count() > 0 else wp.get_device("cpu")
     if hasattr(device, "is_cuda") and hasattr(device, "alias"):  # already a warp Device

@@ -49,6 +49,43 @@ MAX_GRID_CELLS = INDEX_LIMIT
 """Warp's hash grid indexes its table with a 32-bit integer."""
 
 
+FLOAT32_SAFE = (1e-30, 1e30)
+"""Range that a particle's float32 mass, moment of inertia and their inverses must stay in."""
+MAX_COORDINATE_RADII = 1e8
+"""Centres at most this many smallest radii from the origin: float64 coordinates then resolve
+2e-8 of a radius, so a contact's overlap and a slow grain's step do not depend on where the scene
+sits (``kernels.precision``)."""
+
+
+def _check_representable(model, builder, materials, host) -> None:
+    """Refuse grains whose float32 mass or inertia (the kernels form them from R and (4/3) pi rho)
+    fall outside FLOAT32_SAFE, and scenes placed so far from the origin that float64 centres
+    would not resolve their contacts."""
+    radius = host["radius"]
+    mass32 = (np.array([(4.0 / 3.0) * math.pi * m.density for m in materials], np.float32)[host["material"]]
+              .astype(np.float64) * radius**3)
+    inertia = 0.4 * mass32 * radius**2
+    low, high = FLOAT32_SAFE
+    for name, values in (("mass", mass32), ("moment of inertia", inertia)):
+        bad = np.flatnonzero(~((values >= low) & (values <= high)))
+        if bad.size:
+            i = int(bad[0])
+            name_of = model.material_names[int(host["material"][i])]
+            raise SceneError(f"{builder.particle_label(i)} (radius {radius[i]:g} m, material '{name_of}', density "
+                             f"{materials[int(host['material'][i])].density:g} kg/m^3) has a {name} of "
+                             f"{values[i]:.3g} (SI), outside the {low:g} ... {high:g} the float32 kernels compute "
+                             "with: its density or radius is too small or too large",
+                             key=f"materials.{name_of}.density")
+    reach = MAX_COORDINATE_RADII * model.min_particle_radius
+    far = np.flatnonzero(np.abs(host["position"]).max(axis=1) > reach)
+    if far.size:
+        i = int(far[0])
+        raise SceneError(f"{builder.particle_label(i)} sits at {host['position'][i].tolist()} m, more than "
+                         f"{MAX_COORDINATE_RADII:g} x the smallest radius ({reach:g} m) from the origin, where float64 "
+                         "centres no longer resolve a contact's overlap: move the scene nearer the origin",
+                         key="particles")
+
+
 def hash_grid_shape(points: np.ndarray, cell: float, cells_per_point: float = MAX_GRID_CELLS_PER_POINT) -> tuple[int, int, int]:
     """Cells per axis of a hash grid (``wp.HashGrid`` maps cell (i, j, k) to (i mod dx, j mod dy,
     k mod dz)): as many as the points' box spans, plus a margin, so that cells far apart do not
@@ -64,6 +101,14 @@ def hash_grid_shape(points: np.ndarray, cell: float, cells_per_point: float = MA
     total = float(np.prod(dims))
     if total > limit:
         dims = np.maximum(1.0, np.floor(dims * (limit / total) ** (1.0 / 3.0)))
+    if float(np.prod(dims)) > limit:
+        # (a scene far longer along one axis than across, e.g. grains 1e6 cells apart): each axis
+        # in turn, shortest first, keeps its cells or its share of what the limit leaves
+        left = limit
+        for k, axis in enumerate(np.argsort(dims)):
+            share = max(1.0, math.floor(left ** (1.0 / (3 - k)) * (1.0 + 1e-12)))
+            dims[axis] = min(dims[axis], share)
+            left = max(1.0, left / dims[axis])
     return tuple(int(d) for d in dims)
 
 
@@ -200,6 +245,7 @@ class Model:
         self.particle_inertia_host = 0.4 * mass * host["radius"] ** 2
         self.max_particle_radius = float(host["radius"].max())
         self.min_particle_radius = float(host["radius"].min())
+        _check_representable(self, builder, materials, host)
         self.particle_id = np.arange(n, dtype=np.int32)
         with wp.ScopedDevice(self.device):
             self.material_mass = wp.array([(4.0 / 3.0) * math.pi * m.density for m in materials], dtype=float)

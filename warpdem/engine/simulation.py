@@ -32,9 +32,12 @@ import numpy as np
 import warp as wp
 
 from warpdem.engine.device import graphs_supported
-from warpdem.errors import SimulationError
+from warpdem.errors import SceneError, SimulationError
 from warpdem.engine.forces import ContactForces
-from warpdem.engine.neighbors import DEFAULT_SKIN_FRACTION, seen_from_lower
+from warpdem.engine.limits import BYTES_PER_LIST_ENTRY, BYTES_PER_STASH_ENTRY, BYTES_PER_WALL_SPHERE, \
+    DEVICE_BYTES_PER_PARTICLE, HOST_BYTES_PER_PARTICLE, INDEX_LIMIT, Limits
+from warpdem.engine.neighbors import DEFAULT_SKIN_FRACTION, DEFAULT_STASH_PER_PARTICLE, default_entries_per_particle, \
+    fit_skin, seen_from_lower
 from warpdem.engine.integrators import EvaluationState, make_integrator
 from warpdem.kernels import cells, clock, contact_forces, diagnostics, float_mode, history_stash, list_check, pair_list, \
     reorder, wall_motion
@@ -97,7 +100,7 @@ class Simulation:
                  neighbor_skin=default("neighbor_skin"), neighbor_capacity: float | None = default("neighbor_capacity"),
                  max_neighbors: float = default("max_neighbors"), track_orientation: bool = default("track_orientation"),
                  sort_interval=default("sort_interval"), sort_curve: str = default("sort_curve"),
-                 use_graph: bool = True, graph_steps: int = GRAPH_STEPS, event_correction: bool = True,
+                 max_memory=default("max_memory"), use_graph: bool = True, graph_steps: int = GRAPH_STEPS, event_correction: bool = True,
                  check_time_step: bool = True):
         """The settings' defaults, units and checks are those of the scene file's ``[simulation]``
         table (``warpdem.scene.settings``: declared once; bad values get the file's messages).
@@ -105,7 +108,7 @@ class Simulation:
         studies and benchmarks."""
         options = dict(integrator=integrator, neighbor_skin=neighbor_skin, neighbor_capacity=neighbor_capacity,
                        max_neighbors=max_neighbors, track_orientation=track_orientation, sort_interval=sort_interval,
-                       sort_curve=sort_curve)
+                       sort_curve=sort_curve, max_memory=max_memory)
         if check_time_step:
             options.update(dt=dt, min_steps_per_contact=min_steps_per_contact)
         checked = check_simulation_options(options)
@@ -135,10 +138,11 @@ class Simulation:
         self.contact_time = self.time_step.contact
         self.steps_per_contact = self.contact_time.seconds / self.dt
         n = model.particle_count
-        self.state = State(model, self.integrator.derivative_rows)
-        self.evaluation = EvaluationState(n, self.device)
         if neighbor_skin == "auto":
             neighbor_skin = DEFAULT_SKIN_FRACTION * model.min_particle_radius
+        self._check_memory(checked["max_memory"], neighbor_skin, neighbor_capacity, float(max_neighbors))
+        self.state = State(model, self.integrator.derivative_rows)
+        self.evaluation = EvaluationState(n, self.device)
         self.forces = ContactForces(model, self.state, neighbor_skin, neighbor_capacity)
         self.neighbors = self.forces.neighbors
         """The Verlet lists (skin, capacity, builds so far)."""
@@ -365,7 +369,8 @@ class Simulation:
         label = self.particle_label(particle)
         if code == HALT_NON_FINITE:
             raise SimulationError(
-                f"{label} got a non-finite position or velocity at step {self.step_count + 1} "
+                f"{label} (grain id {int(self.state.particle_order[particle])}) got a non-finite position or velocity "
+                f"at step {self.step_count + 1} "
                 f"(t = {self.time:.6g} s): the time step ({self.dt:.3g} s, {self.steps_per_contact:.1f} steps per "
                 f"contact) is too large for the contact stiffness, or particles started far inside each other or a wall")
         lists = self.neighbors
@@ -455,6 +460,27 @@ class Simulation:
                       elastic=float(t[3]), particle_contacts=int(round(t[4])), wall_contacts=int(round(t[5])))
 
     # --- memory ----------------------------------------------------------------------------------
+    def _check_memory(self, max_memory, skin: float, entries_per_particle, max_neighbors: float) -> None:
+        """Refuse, before anything is allocated, lists or a scene the device cannot hold
+        (``warpdem.engine.limits``)."""
+        model, n = self.model, self.model.particle_count
+        if entries_per_particle is not None and entries_per_particle > max_neighbors:
+            raise SceneError(f"{entries_per_particle:g} entries per particle is more than simulation.max_neighbors = "
+                             f"{max_neighbors:g}, past which the lists stop the run; a dense bed needs ~10",
+                             key="simulation.neighbor_capacity")
+        per_particle = default_entries_per_particle(model, fit_skin(model, skin)) if entries_per_particle is None \
+            else float(entries_per_particle)
+        entries = per_particle * n
+        if entries > INDEX_LIMIT:
+            raise SceneError(f"{entries:.4g} neighbour-list entries ({per_particle:g} per particle x {n:,}) are more "
+                             f"than the {INDEX_LIMIT:,} a Warp kernel indexes (32-bit): fewer particles or entries",
+                             key="simulation.neighbor_capacity")
+        limits = Limits(max_memory=None if max_memory in (None, "auto") else int(max_memory))
+        limits.check_device_memory(self.device, dict(
+            particles=n * DEVICE_BYTES_PER_PARTICLE, neighbour_lists=entries * BYTES_PER_LIST_ENTRY,
+            contact_stash=n * DEFAULT_STASH_PER_PARTICLE * BYTES_PER_STASH_ENTRY,
+            wall_spheres=model.wall_sphere_count * BYTES_PER_WALL_SPHERE, _host=n * HOST_BYTES_PER_PARTICLE))
+
     def memory_report(self) -> dict:
         """Bytes of the device arrays by component, and per particle.
 

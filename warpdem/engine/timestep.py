@@ -96,9 +96,19 @@ def contact_kinds(model) -> list[ContactTime]:
                 candidates.append((ra, mass_a, pair, f"particle '{names[ma]}' R={ra:g} m against {wall.label}"))
     kinds = []
     for effective_radius, effective_mass, pair, description in candidates:
-        k = pair.normal_stiffness_at(effective_radius)
-        gamma = pair.normal_damping_at(effective_radius, effective_mass)
-        t = contact_duration(k, gamma, effective_mass)
+        try:
+            k = pair.normal_stiffness_at(effective_radius)
+            gamma = pair.normal_damping_at(effective_radius, effective_mass)
+            t = contact_duration(k, gamma, effective_mass)
+            k_t = pair.tangential_stiffness_at(effective_radius)
+            gamma_t = pair.tangential_damping_at(effective_radius, effective_mass)
+            derived = (k, gamma, k / effective_mass, k_t / effective_mass, gamma_t, t if t is not None else 1.0)
+        except (ZeroDivisionError, OverflowError, ValueError):
+            derived = (math.nan,)
+        if not all(math.isfinite(v) and abs(v) < 1e30 for v in derived):
+            raise SceneError(f"the contact {description} has a stiffness, damping or contact time beyond the range "
+                             f"float arithmetic holds (m_eff = {effective_mass:.3g} kg): its materials' density, "
+                             "radius, stiffness or modulus are too extreme", key="materials")
         if t is None:
             critical = 2.0 * math.sqrt(k / effective_mass)
             raise SceneError(
@@ -131,6 +141,14 @@ class TimeStep:
     a settled bed would not settle at it, and the limit; "" otherwise."""
 
 
+def floor_digits(value: float, digits: int = 4) -> str:
+    """``value`` to ``digits`` significant digits, rounded down: a limit printed this way is itself accepted."""
+    if not (value > 0 and math.isfinite(value)):
+        return f"{value:g}"
+    scale = 10.0 ** (math.floor(math.log10(value)) - digits + 1)
+    return f"{math.floor(value / scale) * scale:.{digits}g}"
+
+
 def choose_time_step(dt, min_steps_per_contact, kinds: list[ContactTime], integrator: str = "gear5") -> TimeStep:
     """The time step from the scene's ``dt`` ("auto" or seconds) and ``min_steps_per_contact``."""
     from warpdem.engine.stability import PACKING_FACTOR, STABILITY_MARGIN, is_stable, largest_stable_dt
@@ -156,22 +174,25 @@ def choose_time_step(dt, min_steps_per_contact, kinds: list[ContactTime], integr
         raise SceneError(f"{dt!r} is not allowed: must be \"auto\" or a time step > 0 s (at most {limit:.4g} s here)",
                          key="simulation.dt")
     if dt > limit * (1.0 + 1e-12):
+        accepted = min([limit] + [largest_stable_dt(integrator, kind, limit) for kind in kinds])
+        why = "" if accepted >= limit else f": the {integrator} integrator's stability on one contact sets that limit"
         raise SceneError(
-            f"dt = {dt:g} s leaves {contact.seconds / dt:.2f} steps per contact, fewer than {MIN_STEPS_PER_CONTACT}: "
-            f"the limit is dt <= {limit:.4g} s (shortest contact T_c = {contact.seconds:.4g} s, {contact.description})",
-            key="simulation.dt")
+            f"dt = {dt:g} s leaves {contact.seconds / dt:.2f} steps per contact, fewer than {MIN_STEPS_PER_CONTACT} "
+            f"(shortest contact T_c = {contact.seconds:.4g} s, {contact.description}): use dt <= "
+            f"{floor_digits(accepted)} s or dt = \"auto\"{why}", key="simulation.dt")
     warning = ""
     for kind in kinds:
         if not is_stable(integrator, kind, dt):
             stable = largest_stable_dt(integrator, kind, dt)
             raise SceneError(
                 f"dt = {dt:g} s is unstable for the {integrator} integrator on the contact {kind.description} "
-                f"(its normal or sticking tangential mode, with their damping): use dt <= {stable:.4g} s, or "
+                f"(its normal or sticking tangential mode, with their damping): use dt <= "
+                f"{floor_digits(min([stable] + [largest_stable_dt(integrator, other, dt) for other in kinds]))} s, or "
                 f"dt = \"auto\"", key="simulation.dt")
         if not warning and not is_stable(integrator, kind, dt, PACKING_FACTOR):
             stable = largest_stable_dt(integrator, kind, dt, PACKING_FACTOR)
             warning = (f"dt = {dt:g} s is unstable for a dense bed's collective modes with the {integrator} integrator "
                        f"({kind.description}): a settled bed will not settle (it heats up); fine for impacts and "
-                       f"dilute flows. The limit is dt <= {stable:.4g} s (dt = \"auto\" takes "
+                       f"dilute flows. The limit is dt <= {floor_digits(stable)} s (dt = \"auto\" takes "
                        f"{STABILITY_MARGIN:g} of it)")
     return TimeStep(float(dt), contact, "given", warning)

@@ -12,6 +12,7 @@ import csv
 import io
 import json
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -39,6 +40,14 @@ or a wall's key) and their tangential springs (K, 3, m); ``simulation.initial_st
 all back)."""
 
 
+PARTIAL_MARK = ".partial"
+"""Temporary files of ``replace_atomically`` are named ``.NAME.XXXXXXXX.partial.EXT``: a run
+killed while writing leaves one behind, which the next run or resume in that folder removes
+(``prepare_output_folder``)."""
+_PARTIAL = re.compile(r"^\..+\.[a-z0-9_]{8}(\.partial)?(\.[A-Za-z0-9]+)$")
+_OUTPUT_SUBFOLDERS = ("checkpoints", "vtk", "frames")
+"""Folders of a run's outputs (besides ``*.frames``) searched for partial files."""
+
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
@@ -50,7 +59,7 @@ def replace_atomically(path, write, suffix: str = ".tmp") -> None:
     write leaves no temporary behind."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=PARTIAL_MARK + suffix)
     os.close(handle)
     os.unlink(temporary)  # (the writer creates the file itself)
     try:
@@ -99,3 +108,46 @@ def write_state_npz(path, arrays: dict[str, np.ndarray]) -> None:
 def write_json(path, document) -> None:
     """A JSON document (dict or list), written atomically (its folder made if needed)."""
     write_atomic(path, (json.dumps(document, indent=2, sort_keys=False) + "\n").encode())
+
+
+def remove_partial_files(folder) -> list[Path]:
+    """Delete the temporary files that runs killed while writing left in an output folder (and
+    its checkpoints/, vtk/, frames/ and *.frames/ folders); returns them."""
+    folder = Path(folder)
+    places = [folder] + [p for p in folder.iterdir() if p.is_dir() and (p.name in _OUTPUT_SUBFOLDERS
+                                                                         or p.name.endswith(".frames"))]
+    removed = []
+    for place in places:
+        for candidate in place.iterdir():
+            if candidate.name.startswith(".") and candidate.is_file() and _PARTIAL.match(candidate.name) \
+                    and (PARTIAL_MARK + "." in candidate.name or candidate.suffix == ".tmp"):
+                try:
+                    candidate.unlink()
+                    removed.append(candidate)
+                except OSError:
+                    pass
+    return removed
+
+
+def prepare_output_folder(path, key: str = "--out") -> Path:
+    """The output folder made (with its parents) and checked writable before a run starts, with
+    the partial files of killed runs removed; a SceneError naming ``key`` otherwise."""
+    from warpdem.errors import SceneError
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise SceneError(f"{path} is a file, not a folder: give a new or existing folder for the outputs", key=key)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise SceneError(f"cannot make the output folder {path}: a part of that path is a file", key=key) from None
+    except OSError as error:
+        raise SceneError(f"cannot make the output folder {path}: {error.strerror}", key=key) from None
+    try:
+        handle, probe = tempfile.mkstemp(dir=path, prefix=".warpdem-write-test.", suffix=PARTIAL_MARK + ".tmp")
+        os.close(handle)
+        os.unlink(probe)
+    except OSError as error:
+        raise SceneError(f"cannot write in the output folder {path}: {error.strerror}", key=key) from None
+    remove_partial_files(path)
+    return path

@@ -105,15 +105,22 @@ class TrajectoryFile:
         self.wall_sphere_positions, self.wall_sphere_radii = wall_sphere_positions, wall_sphere_radii
         self.wall_center_initial = wall_center_initial
         self.times = [float(t) for t in times][:frames]
-        for stale in sorted(self.folder.glob("frame_*.usdc")):  # beyond the frames kept (a resume)
-            if int(stale.stem.split("_")[1]) >= len(self.times):
-                stale.unlink()
         self._manifest = self.folder / "manifest.usda"
-        if not self.times and self._manifest.exists():  # (a fresh trajectory: its manifest comes from frame 0)
-            self._manifest.unlink()
         self._static_layer = self.folder / "static.usdc"
+        stale = [f for f in sorted(self.folder.glob("frame_*.usdc"))  # beyond the frames kept (a resume)
+                 if not f.stem.split("_")[1].isdigit() or int(f.stem.split("_")[1]) >= len(self.times)]
+        # The top layer must never name a frame file that is gone (a run killed in between would
+        # leave it unreadable): a fresh trajectory removes an old top layer first, a resumed one
+        # rewrites it with the frames it keeps first; then the frames past them go.
+        if not self.times:
+            self.path.unlink(missing_ok=True)
+            self._manifest.unlink(missing_ok=True)  # (a fresh trajectory: its manifest comes from frame 0)
         if not self.times or not self._static_layer.exists():
             self._write_static()
+        if self.times and stale:
+            self._write_top()
+        for path in stale:
+            path.unlink()
 
     @property
     def frame_count(self) -> int:

@@ -135,7 +135,8 @@ class VtkSeriesFile:
         polydata.SetPoints(self._points(state["position"]))
         polydata.SetVerts(self._vertices(n))
         data = polydata.GetPointData()
-        species = self.model.drum.species_index if self.model.drum is not None else state["material"]
+        drum = self.model.drum
+        species = drum.grain_species(self.model.particle_count) if drum is not None else state["material"]
         for name, values in (("radius", state["radius"]), ("velocity", state["velocity"]),
                              ("angular_velocity", state["angular_velocity"]), ("orientation", state["orientation"]),
                              ("species", np.asarray(species, np.int32)), ("material", state["material"]),

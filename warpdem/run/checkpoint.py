@@ -29,8 +29,9 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from warpdem.errors import SceneError
+from warpdem.errors import SceneError, SimulationError
 from warpdem.io.files import write_atomic
+from warpdem.io.inputs import read_npz
 
 CHECKPOINT_FORMAT = "warpdem-checkpoint"
 CHECKPOINT_VERSION = 4
@@ -39,10 +40,30 @@ READABLE_VERSIONS = (4,)
 writers' progress: refused with a message."""
 
 
+META_KEYS = {"step_count": (int,), "stage_index": (int,), "stage_started": (bool,), "stage_start_time": (float, int),
+             "stage_start_step": (int,), "stage_peak": (float, int), "stage_log": (list,), "stages": (list,),
+             "writers": (list,), "out_dir": (str,), "wall_seconds": (float, int)}
+"""The meta record's keys a resume reads, and their JSON kinds (a damaged record is refused)."""
+REQUIRED_ARRAYS = ("state.particle_order", "state.position", "state.velocity", "state.time", "state.step")
+
+
+def check_meta(meta: dict, path, keys=tuple(META_KEYS)) -> None:
+    """Refuse a meta record whose ``keys`` (those a resume reads) are missing or of the wrong kind."""
+    for key in keys:
+        kinds = META_KEYS[key]
+        if not isinstance(meta.get(key), kinds) or isinstance(meta.get(key), bool) and bool not in kinds:
+            raise SceneError(f"damaged checkpoint: its meta record's {key!r} is missing or of the wrong kind",
+                             file=str(path))
+
+
 def save_checkpoint(path, simulation, meta: dict) -> None:
     from warpdem import __version__
 
     arrays = {f"state.{name}": array.numpy() for name, array in simulation.state.arrays().items()}
+    for name in ("position", "velocity", "angular_velocity"):
+        if not np.all(np.isfinite(arrays[f"state.{name}"])):
+            raise SimulationError(f"the state's {name} is not finite at step {simulation.step_count}: no checkpoint "
+                                  f"of it is written ({path} stays the last good one)")
     arrays.update({f"lists.{name}": array.numpy() for name, array in simulation.neighbors.arrays().items()})
     arrays["state.particle_order"] = simulation.state.particle_order.copy()
     header = dict(meta, format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION, warpdem_version=__version__,
@@ -58,13 +79,15 @@ def save_checkpoint(path, simulation, meta: dict) -> None:
 def load_checkpoint(path) -> tuple[dict, dict]:
     """(meta, arrays) of a checkpoint file; a clear SceneError for anything else."""
     path = Path(path)
+    arrays = read_npz(path, what="warpdem checkpoint")
+    if "meta" not in arrays:
+        raise SceneError("not a warpdem checkpoint (no meta record)", file=str(path))
     try:
-        data = np.load(path, allow_pickle=False)
-        meta = json.loads(bytes(data["meta"]).decode())
-    except FileNotFoundError:
-        raise SceneError("no such checkpoint file", file=str(path)) from None
-    except Exception:
-        raise SceneError("not a warpdem checkpoint (unreadable or damaged)", file=str(path)) from None
+        meta = json.loads(bytes(arrays.pop("meta")).decode())
+    except (ValueError, TypeError):
+        raise SceneError("damaged checkpoint: its meta record is not JSON", file=str(path)) from None
+    if not isinstance(meta, dict):
+        raise SceneError("damaged checkpoint: its meta record is not a JSON object", file=str(path))
     if meta.get("format") != CHECKPOINT_FORMAT:
         raise SceneError("not a warpdem checkpoint", file=str(path))
     if meta.get("version") in (2, 3):
@@ -74,7 +97,10 @@ def load_checkpoint(path) -> tuple[dict, dict]:
     if meta.get("version") not in READABLE_VERSIONS:
         raise SceneError(f"checkpoint format version {meta.get('version')} is not supported by this warpdem "
                          f"(reads versions {', '.join(map(str, READABLE_VERSIONS))})", file=str(path))
-    arrays = {key: data[key] for key in data.files if key != "meta"}
+    check_meta(meta, path, ("step_count",))
+    missing = [name for name in REQUIRED_ARRAYS if name not in arrays]
+    if missing:
+        raise SceneError(f"damaged checkpoint: it has no {missing[0]!r} array", file=str(path))
     return meta, arrays
 
 

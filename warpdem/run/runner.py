@@ -32,6 +32,8 @@ from warpdem import __version__
 from warpdem.engine.device import describe_device, device_choice_note
 from warpdem.engine.simulation import Simulation
 from warpdem.errors import SceneError, SimulationError
+from warpdem.engine.limits import Limits
+from warpdem.io.files import prepare_output_folder
 from warpdem.run import checkpoint as checkpoints
 from warpdem.run.stages import Stage
 from warpdem.run.writers import Checkpoints, EnergyCsv, Writer
@@ -88,7 +90,8 @@ class Run:
     """Stages and writers around one Simulation (module docstring)."""
 
     def __init__(self, simulation: Simulation, stages, writers=(), *, check_every: float | None = None,
-                 title: str = "run", scene=None, device_request: str | None = None, progress: bool = True, log=None):
+                 title: str = "run", scene=None, device_request: str | None = None, progress: bool = True, log=None,
+                 limits: Limits | None = None):
         self.sim = simulation
         self.stages: list[Stage] = list(stages)
         if not self.stages or not all(isinstance(s, Stage) for s in self.stages):
@@ -109,6 +112,11 @@ class Run:
         """Steps between checks (stage ends, the drum's inside, progress, wall-clock writers)."""
         for writer in self.writers:
             writer.bind(self)
+        self.limits = limits or Limits()
+        """Steps and frames the run may take (``warpdem.engine.limits``), checked here, before it starts."""
+        self.planned_steps = self._check_course()
+        """The most steps the stages can take (each to its longest course)."""
+        self._check_starts_inside()
         self.title, self.scene, self.device_request = title, scene, device_request
         self.log = log or (lambda text: print(text, file=sys.stderr))
         self.bar = Progress(enabled=progress)
@@ -131,6 +139,53 @@ class Run:
         there when this run writes elsewhere)."""
         self._totals = None
         self._host = None
+        self._stopped = False
+        self.writer_failures: list[str] = []
+        self.stop_reason: str | None = None
+        """Why the run stopped early (summary.json's ``stopped``), or None."""
+
+    # --- checks before the run -------------------------------------------------------------------
+    def _check_course(self) -> int:
+        """Refuse stages whose longest course needs more than ``max_steps`` steps, or writers that
+        would write more than ``max_frames`` frames or rows (before anything runs)."""
+        sim, limits = self.sim, self.limits
+        seconds = [s for s in (stage.longest_seconds(self) for stage in self.stages) if s is not None]
+        steps = sum(s / sim.dt for s in seconds)
+        spans = " + ".join(f"{s:.4g}" for s in seconds)
+        limits.check_count("steps", steps, limits.max_steps, "simulation.max_steps",
+                           f"the stages last up to {spans} s, at dt = {sim.dt:.4g} s ({sim.time_step.limited_by}) "
+                           f"that is")
+        for writer in self.writers:
+            if writer.period:
+                frames = steps / writer.period + len(self.stages) + 1
+                limits.check_count(f"{writer.unit} ({type(writer).__name__})", frames, limits.max_frames,
+                                   "simulation.max_frames", f"{steps:.4g} steps with one every {writer.period} steps is")
+        return int(math.ceil(steps))
+
+    def _check_disk(self) -> None:
+        """Refuse a run whose trajectories would not fit on the disk of its output folder."""
+        from warpdem.engine.limits import BYTES_PER_FRAME_GRAIN, human_bytes
+        from warpdem.io.inputs import free_bytes
+
+        n = self.sim.model.particle_count
+        need = sum((self.planned_steps / w.period + len(self.stages) + 1) * n * BYTES_PER_FRAME_GRAIN * w.disk_factor
+                   for w in self.writers if w.period and w.disk_factor)
+        free = free_bytes(self.out_dir)
+        if free is not None and need > free:
+            raise SceneError(f"the trajectory frames would take up to {human_bytes(need)} and {self.out_dir} has "
+                             f"{human_bytes(free)} free: a lower fps (or output_interval), fewer grains, or another "
+                             "disk", key="simulation.fps")
+
+    def _check_starts_inside(self) -> None:
+        """A grain outside the drum at the start is bad input (exit 2), not a run stop."""
+        outside, radial = self._outside(self.sim.model.initial["position"])
+        if outside.any():
+            i = int(np.flatnonzero(outside)[0])
+            spec = self.drum.spec
+            raise SceneError(f"{self.sim.model.particle_label(i)} starts outside the drum: its centre is "
+                             f"{radial[i]:.4g} m from the axis (drum radius {spec.radius:g} m"
+                             f"{', length ' + format(spec.length, 'g') + ' m' if spec.ends == 'walls' else ''}); "
+                             f"{int(outside.sum())} grains start outside", key="particles")
 
     # --- what writers and stages read (cached per step) ------------------------------------------
     def totals(self):
@@ -189,7 +244,7 @@ class Run:
         extra = dict(material_names=np.array(self.sim.model.material_names), contact_pairs=pairs,
                      contact_springs=springs)
         if self.drum is not None:
-            extra["species"] = np.asarray(self.drum.species_index, dtype=np.int32)
+            extra["species"] = self.drum.grain_species(self.sim.model.particle_count)
         return dict(self.host_state(), **extra)
 
     def parameters(self) -> dict:
@@ -221,7 +276,8 @@ class Run:
             neighbor_list_builds=int(sim.neighbors.builds.numpy()[0]), reorders=sim.sorter.reorders,
             time_step_warning=sim.time_step.warning or None,
             initial_overlaps=model.initial_overlaps.summary() if model.initial_overlaps is not None else None,
-            stages=self.stage_log, complete=complete, drum_angle=self.drum_angle())
+            stages=self.stage_log, complete=complete, stopped=self.stop_reason,
+            writer_failures=list(self.writer_failures) or None, drum_angle=self.drum_angle())
         if self.drum is not None:
             out["drum"] = drum_summary(self.drum)
         if self.scene is not None:
@@ -256,10 +312,35 @@ class Run:
         """The run stops early: the writers finish (partial outputs) and a checkpoint is written."""
         self.finish(complete=False)
         keeper = self.checkpointer()
+        self._stopped = True
         return keeper.save(self) if keeper is not None else None
+
+    def _stop_without_checkpoint(self, reason: str) -> None:
+        """The state went bad (non-finite): energy.csv and summary.json say how far the run got
+        and why it stopped; no state.npz, trajectory frame or checkpoint of the bad state is
+        written, so the last good checkpoint stays the one to resume from."""
+        self._stopped = True
+        self.stop_reason = reason
+        for writer in self.writers:
+            if writer.keeps_bad_state:
+                try:
+                    writer.finish(self, complete=False)
+                except Exception as error:  # noqa: BLE001 - the run's own error is the one to report
+                    self.log(f"warning: {type(writer).__name__} could not finish: {error}")
 
     def _resume(self, path) -> None:
         meta, arrays = checkpoints.load_checkpoint(path)
+        checkpoints.check_meta(meta, path)
+        try:
+            self._restore(path, meta, arrays)
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as error:
+            if isinstance(error, SceneError):
+                raise
+            raise SceneError(f"damaged checkpoint: a record of it is missing or of the wrong kind ({type(error).__name__}: "
+                             f"{error}); resume from an earlier one (checkpoints/stage-*.ckpt.npz)",
+                             file=str(path)) from None
+
+    def _restore(self, path, meta: dict, arrays: dict) -> None:
         checkpoints.restore(self.sim, meta, arrays)
         saved = [w["type"] for w in meta["writers"]]
         if saved != [type(w).__name__ for w in self.writers]:
@@ -281,8 +362,8 @@ class Run:
         """Run every stage (from a checkpoint of this same run with ``resume_from``) and write the
         outputs into ``out_dir``."""
         sim = self.sim
-        self.out_dir = Path(out_dir)
-        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.out_dir = prepare_output_folder(out_dir, key="out_dir")
+        self._check_disk()
         self.wall_start = time.perf_counter()
         if resume_from is not None:
             self._resume(resume_from)
@@ -290,8 +371,18 @@ class Run:
             self._start_lines()
             for writer in self.writers:
                 writer.start(self)
-        while self.stage_index < len(self.stages):
-            self._run_stage(self.stages[self.stage_index], interrupt_after_step)
+        try:
+            while self.stage_index < len(self.stages):
+                self._run_stage(self.stages[self.stage_index], interrupt_after_step)
+        except SimulationError as error:
+            if not self._stopped:
+                self._stop_without_checkpoint(str(error))
+            raise
+        except KeyboardInterrupt:
+            latest = None if self._stopped else self.stop_with_checkpoint()
+            if latest is not None:
+                self.log(f"interrupted at t = {sim.time:.6g} s; to go on: warpdem resume {latest}")
+            raise
         self.finish(complete=True)
         self.log(f"done: {sim.step_count} steps, t = {sim.time:.6g} s in {self.wall_seconds():.1f} s of wall time "
                  f"({sim.model.particle_count * sim.step_count / max(self.wall_seconds(), 1e-12):.3g} "
@@ -335,6 +426,7 @@ class Run:
             if step % self.check_steps and step != end:
                 continue
             kinetic = self.totals().kinetic_total
+            self._check_finite()
             self.stage_peak = max(self.stage_peak, kinetic)
             self._check_inside()
             done = stage.finished(self, kinetic)
@@ -343,8 +435,10 @@ class Run:
             self.bar.update(f"[{stage.name} {self.stage_index + 1}/{len(self.stages)}] t = {sim.time:.4g} s "
                             f"({sim.time - self.stage_start_time:.3g} s in stage)  {rate:,.0f} steps/s  "
                             f"KE = {kinetic:.3g} J  contacts = {self.totals().contacts}", force=done)
-            for writer in self.writers:
-                writer.poll(self, now)
+            if not done:  # (at the stage's last step its end writes come next: a checkpoint now would
+                # resume into one more step of a finished stage)
+                for writer in self.writers:
+                    writer.poll(self, now)
             if interrupt_after_step is not None and step >= interrupt_after_step and not done:
                 keeper = self.checkpointer()
                 if keeper is None:
@@ -365,21 +459,50 @@ class Run:
             writer.stage_end(self, stage)
 
     def finish(self, complete: bool) -> None:
+        """Every writer finishes; one that fails does not keep the others from writing theirs
+        (the failures are in summary.json's ``writer_failures`` and stop the run with exit 1)."""
         wp.synchronize_device(self.sim.device)
         for writer in self.writers:
-            writer.finish(self, complete)
+            try:
+                writer.finish(self, complete)
+            except Exception as error:  # noqa: BLE001 - a failing writer must not lose the others' outputs
+                self.writer_failures.append(f"{type(writer).__name__}: {type(error).__name__}: {error}")
+        if self.writer_failures and complete:
+            raise SimulationError("the run finished but a writer failed (the other outputs are written): "
+                                  + "; ".join(self.writer_failures))
 
-    def _check_inside(self) -> None:
-        drum = self.drum
-        if drum is None:
+    def _check_finite(self) -> None:
+        """Totals that are not finite (the state is, the device checks that at every step, but
+        its energies overflowed): the run stops, naming the grain with the largest speed."""
+        row = self.totals().row()
+        bad = [k for k, v in row.items() if isinstance(v, float) and not math.isfinite(v)]
+        if not bad:
             return
-        spec = drum.spec
-        offset = self.host_positions() - np.asarray(spec.center, np.float64)
+        speed = np.linalg.norm(self.sim.particle_array("velocity"), axis=1)
+        i = int(np.nanargmax(np.where(np.isfinite(speed), speed, np.inf)))
+        raise SimulationError(
+            f"the run's totals ({', '.join(bad)}) are not finite at step {self.sim.step_count} (t = "
+            f"{self.sim.time:.6g} s): {self.sim.model.particle_label(i)} moves at {speed[i]:.3g} m/s; the scene's "
+            "forces or speeds are beyond what float arithmetic holds (gravity, stiffness, initial speeds)")
+
+    def _outside(self, positions) -> tuple[np.ndarray, np.ndarray]:
+        """(outside (N,) bool, distance from the axis (N,), m) of grain centres against the drum."""
+        if self.drum is None:
+            return np.zeros(len(positions), bool), np.zeros(len(positions))
+        spec = self.drum.spec
+        offset = np.asarray(positions, np.float64) - np.asarray(spec.center, np.float64)
         along = offset @ spec.axis
         radial = np.linalg.norm(offset - np.outer(along, spec.axis), axis=1)
         outside = radial > spec.radius * (1.0 + ESCAPE_TOLERANCE)
         if spec.ends == "walls":
             outside |= np.abs(along) > 0.5 * spec.length * (1.0 + ESCAPE_TOLERANCE)
+        return outside, radial
+
+    def _check_inside(self) -> None:
+        if self.drum is None:
+            return
+        spec = self.drum.spec
+        outside, radial = self._outside(self.host_positions())
         if outside.any():
             i = int(np.flatnonzero(outside)[0])
             latest = self.stop_with_checkpoint()

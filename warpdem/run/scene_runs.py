@@ -16,8 +16,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from warpdem.engine.device import resolve_device
+from warpdem.engine.limits import Limits
 from warpdem.engine.simulation import Simulation
 from warpdem.errors import SceneError
+from warpdem.io.files import prepare_output_folder
 from warpdem.run.checkpoint import load_checkpoint
 from warpdem.run.runner import Run, RunResult
 from warpdem.run.writers import Checkpoints, EnergyCsv, Plots, StateFile, Summary, UsdTrajectory, VtkSeries
@@ -55,7 +57,8 @@ def scene_run(scene, sim: Simulation, device_request=None, progress: bool = True
     """The Run of a scene file: its stages and writers around ``sim``."""
     title = Path(scene.path).stem if scene.path else "run"
     return Run(sim, scene.stages, scene_writers(scene), check_every=scene.settings.output_interval, title=title,
-               scene=scene, device_request=device_request or scene.settings.device, progress=progress, log=log)
+               scene=scene, device_request=device_request or scene.settings.device, progress=progress, log=log,
+               limits=Limits.from_settings(scene.settings))
 
 
 def run_scene(scene, out_dir, device: str | None = None, progress: bool = True, log=None,
@@ -65,24 +68,55 @@ def run_scene(scene, out_dir, device: str | None = None, progress: bool = True, 
         out_dir, interrupt_after_step=interrupt_after_step)
 
 
+RESUME_SETTABLE = ("stages.N.KEY (any stage setting but its type)", "simulation.checkpoint_interval")
+"""What ``warpdem resume --set`` may change: how the run goes on, never the scene it runs."""
+
+
+def check_resume_override(text: str) -> None:
+    """Refuse a resume's ``--set`` that would change the scene (its grains, materials, walls, dt)."""
+    from warpdem.scene.file import parse_override
+
+    path, _ = parse_override(text)
+    if path == ["simulation", "checkpoint_interval"]:
+        return
+    if len(path) == 3 and path[0] == "stages" and isinstance(path[1], int) and isinstance(path[2], str) \
+            and path[2] != "type":
+        return
+    raise SceneError(f"--set {text}: a resume continues the same scene, so only {' and '.join(RESUME_SETTABLE)} can "
+                     "change; to change the physics, start a new run from the checkpoint's state (its run's "
+                     "state.npz) with simulation.initial_state", key="--set")
+
+
 def resume_run(checkpoint, out_dir=None, device: str | None = None, overrides=(), progress: bool = True, log=None,
                interrupt_after_step: int | None = None) -> RunResult:
     """Continue a scene file's run from a checkpoint (bit-identical to an uninterrupted run on the CPU)."""
-    from warpdem.scene.file import apply_overrides, scene_from_table, tomllib
+    from warpdem.io.inputs import parse_toml
+    from warpdem.scene.file import apply_overrides, scene_from_table
 
     meta, _ = load_checkpoint(checkpoint)
     if not meta.get("scene_text"):
         raise SceneError("this checkpoint comes from a run built in Python, not read from a scene file, so "
                          "`warpdem resume` cannot rebuild it: rebuild the same simulation, stages and writers "
                          "in Python and call Run.execute(out_dir, resume_from=checkpoint)", file=str(checkpoint))
-    table = tomllib.loads(meta["scene_text"])
+    for text in overrides or ():
+        check_resume_override(text)
+    if not isinstance(meta.get("scene_path"), str) or not isinstance(meta.get("scene_dir"), str) or not all(
+            isinstance(o, str) for o in meta.get("overrides", [])):
+        raise SceneError("damaged checkpoint: its scene record is missing or of the wrong kind", file=str(checkpoint))
+    try:
+        table = parse_toml(meta["scene_text"], file=str(checkpoint))
+    except SceneError as error:
+        raise SceneError(f"damaged checkpoint: the scene text it holds does not parse ({error.message})",
+                         file=str(checkpoint)) from None
     all_overrides = list(meta.get("overrides", [])) + list(overrides or [])
     try:
         apply_overrides(table, all_overrides)
-        scene = scene_from_table(table, base_dir=Path(meta["scene_dir"]), path=Path(meta["scene_path"]))
+        scene = scene_from_table(table, base_dir=Path(meta["scene_dir"]), path=Path(meta["scene_path"]),
+                                 device=device or meta.get("device"))
     except SceneError as error:
         raise error.located(file=meta["scene_path"]) from None
     scene.text, scene.overrides = meta["scene_text"], tuple(all_overrides)
+    out = prepare_output_folder(out_dir or meta["out_dir"], key="--out")
     device = device or meta.get("device")
     run = scene_run(scene, _simulation(scene, device), device, progress, log)
-    return run.execute(out_dir or meta["out_dir"], resume_from=checkpoint, interrupt_after_step=interrupt_after_step)
+    return run.execute(out, resume_from=checkpoint, interrupt_after_step=interrupt_after_step)

@@ -35,6 +35,11 @@ class Stage:
         """At a check of the run: True when the stage is done (it may stop the run instead)."""
         return run.sim.step_count >= self.end_step(run)
 
+    def longest_seconds(self, run) -> float | None:
+        """The longest simulated time this stage can take, s (``max_duration`` for a settle
+        stage); None when it cannot be told in advance (the run's step limit then leaves it out)."""
+        return None
+
     def describe(self) -> dict:
         return dict(type=self.kind, name=self.name)
 
@@ -78,6 +83,9 @@ class Settle(Stage):
 
     def begin(self, run) -> None:
         run.turn_drum(False)
+
+    def longest_seconds(self, run) -> float:
+        return self.max_duration
 
     def finished(self, run, kinetic_total: float) -> bool:
         elapsed = run.sim.time - run.stage_start_time
@@ -132,6 +140,9 @@ class Rotate(Stage):
     def end_step(self, run) -> int:
         return run.stage_start_step + run.sim.steps_for(self.seconds(run.drum.spec.angular_speed))
 
+    def longest_seconds(self, run) -> float:
+        return self.seconds(run.drum.spec.angular_speed)
+
     def describe(self) -> dict:
         return dict(super().describe(), revolutions=self.revolutions, duration=self.duration)
 
@@ -150,6 +161,9 @@ class RunFor(Stage):
 
     def end_step(self, run) -> int:
         return run.stage_start_step + run.sim.steps_for(self.duration)
+
+    def longest_seconds(self, run) -> float:
+        return self.duration
 
     def describe(self) -> dict:
         return dict(super().describe(), duration=self.duration)

@@ -37,6 +37,13 @@ class Writer:
 
     order = 0
     """Writers run in this order at one step (checkpoints last, so that they see the others' progress)."""
+    unit = "writes"
+    """What one trigger writes, for messages (frames, rows)."""
+    disk_factor = 0.0
+    """Bytes on disk per trigger and grain, in units of ``limits.BYTES_PER_FRAME_GRAIN`` (0: no per-grain output)."""
+    keeps_bad_state = False
+    """Whether ``finish`` runs when the state went bad (energy.csv and summary.json do; the state,
+    the plots, trajectories and checkpoints do not)."""
 
     def __init__(self, every: float | None = None, every_steps: int | None = None, fps: float | None = None,
                  at_stage_end: bool = False):
@@ -96,6 +103,9 @@ class Writer:
 class EnergyCsv(Writer):
     """energy.csv: one row of ``Totals`` per trigger (default: the run's check interval), the
     stage's name last; rewritten atomically every CSV_FLUSH_SECONDS and at each stage's end."""
+
+    unit = "energy rows"
+    keeps_bad_state = True
 
     def __init__(self, every: float | None = None, every_steps: int | None = None, file: str = "energy.csv"):
         super().__init__(every=every, every_steps=every_steps, at_stage_end=True)
@@ -157,6 +167,7 @@ class Summary(Writer):
     """summary.json at the end (``complete`` false when the run stopped early)."""
 
     order = 1
+    keeps_bad_state = True
 
     def __init__(self, file: str = "summary.json"):
         super().__init__()
@@ -187,8 +198,9 @@ class Plots(Writer):
         sim, spec = run.sim, drum.spec
         state = run.host_state()
         up, _ = drum_frame(spec.axis, np.asarray(sim.model.gravity))
-        bed_snapshot(run.out_dir / "snapshot.png", state["position"], state["radius"], drum.species_index, drum.colors,
-                     [s.name for s in spec.species], spec.center, spec.axis, up, spec.radius,
+        n = sim.model.particle_count
+        bed_snapshot(run.out_dir / "snapshot.png", state["position"], state["radius"], drum.grain_species(n),
+                     drum.species_colors(n), drum.species_names(n), spec.center, spec.axis, up, spec.radius,
                      sim.wall_sphere_positions() if sim.model.wall_sphere_count else None,
                      spec.wall_sphere_radius if spec.wall == "spheres" else 0.0,
                      title=f"{run.title} at t = {sim.time:.3g} s")
@@ -197,6 +209,9 @@ class Plots(Writer):
 class UsdTrajectory(Writer):
     """trajectory.usdc, appended frame by frame (default: one frame per check of the run) and at
     each stage's end; positions relative to the drum's centre (or the bed's centre)."""
+
+    unit = "frames"
+    disk_factor = 1.0
 
     def __init__(self, fps: float | None = None, every: float | None = None, every_steps: int | None = None,
                  file: str = "trajectory.usdc"):
@@ -213,7 +228,8 @@ class UsdTrajectory(Writer):
         sim, model, drum = run.sim, run.sim.model, run.drum
         state = run.host_state()
         if drum is not None:
-            species, names, colors = drum.species_index, [s.name for s in drum.spec.species], drum.colors
+            n = model.particle_count
+            species, names, colors = drum.grain_species(n), drum.species_names(n), drum.species_colors(n)
         else:
             species, names = state["material"], model.material_names
             colors = [parse_color(DEFAULT_COLORS[k % len(DEFAULT_COLORS)], "color") for k in range(len(names))]
@@ -257,6 +273,10 @@ class UsdTrajectory(Writer):
 class VtkSeries(Writer):
     """ParaView: trajectory.pvd (a collection of the frames with their times) and one compressed
     binary .vtp per frame and dataset under vtk/ (``warpdem.io.vtk``), at each trigger and stage end."""
+
+    unit = "frames"
+    disk_factor = 5.0
+    """A ParaView frame holds float64 points and more fields: ~100 B per grain (docs/performance.md)."""
 
     def __init__(self, fps: float | None = None, every: float | None = None, every_steps: int | None = None,
                  file: str = "trajectory.pvd"):

@@ -12,12 +12,15 @@ checks its arguments and raises :class:`~warpdem.errors.SceneError` naming the a
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from warpdem.scene import validate as schema
+from warpdem.engine.limits import Limits
 from warpdem.errors import SceneError
+from warpdem.scene import validate as schema
+from warpdem.scene.settings import check_gravity
 from warpdem.scene.materials import Material, make_material, validate_pair_overrides
 
 WALL_TYPES = ("plane", "cylinder", "spheres")
@@ -33,7 +36,7 @@ def float32_values(radii: np.ndarray, key: str = "radius") -> np.ndarray:
     low, high = FLOAT32_NORMAL_RANGE
     bad = np.flatnonzero(~((radii >= low) & (radii <= high)))
     if bad.size:
-        raise SceneError(f"{radii[bad[0]]!r} m is not allowed: radii are stored in float32, so they must lie "
+        raise SceneError(f"{radii[bad[0]]:g} m is not allowed: radii are stored in float32, so they must lie "
                          f"between {low:.3g} and {high:.3g} m", key=key)
     return radii.astype(np.float32).astype(np.float64)
 CYLINDER_SIDES = ("inside", "outside")
@@ -101,12 +104,14 @@ class ParticleBlock:
 class SceneBuilder:
     """Collects materials, material-pair overrides, particles, walls and gravity."""
 
-    def __init__(self, gravity=(0.0, 0.0, -9.81)):
+    def __init__(self, gravity=(0.0, 0.0, -9.81), limits: Limits | None = None):
+        self.limits = limits or Limits()
+        """What the scene may hold (``warpdem.engine.limits``): checked as grains and wall spheres are added."""
         self.materials: dict[str, Material] = {}
         self.pair_overrides: dict[frozenset, dict] = {}
         self.walls: list[WallSpec] = []
         self.blocks: list[ParticleBlock] = []
-        self.gravity = schema.vec3(gravity, "gravity", "m/s^2")
+        self.gravity = np.asarray(check_gravity(schema.vec3(gravity, "gravity", "m/s^2"), "gravity"))
         self.periodic: PeriodicSpec | None = None
         self._radius: list[np.ndarray] = []
         self._material: list[np.ndarray] = []
@@ -154,6 +159,10 @@ class SceneBuilder:
     def particle_count(self) -> int:
         return self._count
 
+    @property
+    def wall_sphere_count(self) -> int:
+        return sum(len(w.sphere_positions) for w in self.walls if w.kind == "spheres")
+
     def add_particle(self, material: str, radius: float, position, velocity=(0.0, 0.0, 0.0),
                      angular_velocity=(0.0, 0.0, 0.0), label: str | None = None) -> int:
         """Add one sphere; returns its stable id."""
@@ -170,6 +179,7 @@ class SceneBuilder:
         self._check_material(material)
         position = schema.points(positions, "position")
         count = position.shape[0]
+        self.limits.check_particles(self._count + count, key="position")
         if np.ndim(radius) == 0:
             radii = np.full(count, schema.positive(radius, "radius", "m"))
         else:
@@ -280,6 +290,7 @@ class SceneBuilder:
         centers = schema.points(positions, "positions")
         if centers.shape[0] == 0:
             raise SceneError("must hold at least one wall sphere", key="positions")
+        self.limits.check_wall_spheres(self.wall_sphere_count + centers.shape[0], key="positions")
         if np.ndim(radius) == 0:
             radii = np.full(centers.shape[0], schema.positive(radius, "radius", "m"))
         else:
@@ -320,6 +331,9 @@ class SceneBuilder:
             raise SceneError(f"must be three integers >= 1 [nx, ny, nz], got {counts!r}", key="counts")
         spacing = schema.number(2.0 * radius * 1.05 if spacing is None else spacing, "spacing", low=2.0 * radius,
                                 allowed=f"a number >= 2 radius = {2 * radius:g} m (no overlaps)")
+        count = math.prod(int(c) for c in counts)
+        self.limits.check_particles(self._count + count, key="counts",
+                                    asked=f"counts {[int(c) for c in counts]} are {count:,} grains:")
         axes = [origin[a] + spacing * np.arange(int(counts[a])) for a in range(3)]
         grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
         velocities = np.repeat(schema.vec3(velocity, "velocity", "m/s")[None], grid.shape[0], axis=0)

@@ -186,6 +186,31 @@ class DrumLayout:
     def colors(self) -> list:
         return [s.color for s in self.spec.species]
 
+    def grain_species(self, particle_count: int) -> np.ndarray:
+        """The species of every grain of the scene (N,), int32: the fill's from ``species_index``;
+        grains added besides the fill (a scene's [[particles]] or [[lattices]]) are one more
+        species, ``OTHER_GRAINS`` (index len(spec.species))."""
+        out = np.full(particle_count, len(self.spec.species), dtype=np.int32)
+        fill = np.asarray(self.species_index, dtype=np.int32)
+        out[self.first_particle:self.first_particle + len(fill)] = fill[: max(0, particle_count - self.first_particle)]
+        return out
+
+    def has_other_grains(self, particle_count: int) -> bool:
+        return particle_count != len(self.species_index)
+
+    def species_names(self, particle_count: int) -> list[str]:
+        names = [s.name for s in self.spec.species]
+        return names + [OTHER_GRAINS] if self.has_other_grains(particle_count) else names
+
+    def species_colors(self, particle_count: int) -> list:
+        colors = self.colors
+        return colors + [OTHER_GRAINS_COLOR] if self.has_other_grains(particle_count) else colors
+
+
+OTHER_GRAINS = "other grains"
+"""The species name of a drum scene's grains that are not from its fill."""
+OTHER_GRAINS_COLOR = (0.55, 0.55, 0.55)
+
 
 def drum_frame(axis: np.ndarray, gravity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(up, side): unit vectors across the axis, ``up`` as close to -gravity as the axis allows."""
@@ -242,20 +267,30 @@ def grid_cells(spec: DrumSpec, gravity: np.ndarray) -> np.ndarray:
     return cells.reshape(-1, 3)
 
 
+def wall_sphere_counts(spec: DrumSpec) -> tuple[int, int]:
+    """(spheres per ring, rings) of a drum's sphere wall: touching neighbours around and along."""
+    r_w = spec.wall_sphere_radius
+    per_ring = int(math.ceil(2.0 * math.pi * (spec.radius + r_w) / (2.0 * r_w)))
+    rings = int(math.ceil(spec.length / (2.0 * r_w))) + (0 if spec.ends == "periodic" else 1)
+    return per_ring, rings
+
+
+def placement_cells(spec: DrumSpec) -> int:
+    """Cells of the placement grid's square cross-section times its rows (what ``grid_cells``
+    allocates before keeping the cells inside the drum)."""
+    pitch = max(s.diameter for s in spec.species) * (1.0 + 1e-6)
+    across = 2 * int(math.floor(spec.radius / pitch)) + 1
+    return across * across * (int(spec.length / pitch) + 1)
+
+
 def wall_sphere_rings(spec: DrumSpec, up: np.ndarray, side: np.ndarray) -> tuple[np.ndarray, tuple, float]:
     """Centres (m) of the wall spheres, the two pitches (m) and the widest gap's passing radius (m)."""
     r_w = spec.wall_sphere_radius
     ring_radius = spec.radius + r_w
-    per_ring = int(math.ceil(2.0 * math.pi * ring_radius / (2.0 * r_w)))
+    per_ring, rings = wall_sphere_counts(spec)
     around = 2.0 * ring_radius * math.sin(math.pi / per_ring)  # chord between neighbours
-    if spec.ends == "periodic":
-        rings = int(math.ceil(spec.length / (2.0 * r_w)))
-        pitch = spec.length / rings
-        along = -spec.length / 2.0 + pitch * np.arange(rings)
-    else:
-        rings = int(math.ceil(spec.length / (2.0 * r_w))) + 1
-        pitch = spec.length / (rings - 1)
-        along = -spec.length / 2.0 + pitch * np.arange(rings)
+    pitch = spec.length / (rings if spec.ends == "periodic" else rings - 1)
+    along = -spec.length / 2.0 + pitch * np.arange(rings)
     angles = 2.0 * math.pi * np.arange(per_ring) / per_ring
     ring = ring_radius * (np.cos(angles)[:, None] * up + np.sin(angles)[:, None] * side)
     centers = (spec.center + ring[None, :, :] + along[:, None, None] * spec.axis).reshape(-1, 3)
@@ -284,6 +319,11 @@ def build_drum(builder, spec: DrumSpec, bed=None) -> DrumLayout:
     rotating = []
     pitch, gap = (0.0, 0.0), 0.0
     if spec.wall == "spheres":
+        per_ring, rings = wall_sphere_counts(spec)
+        builder.limits.check_wall_spheres(
+            builder.wall_sphere_count + per_ring * rings, key="drum.wall_sphere_radius",
+            asked=f"a drum wall of radius {spec.radius:g} m and length {spec.length:g} m lined with spheres of radius "
+                  f"{spec.wall_sphere_radius:g} m is {rings:,} rings of {per_ring:,} spheres:")
         centers, pitch, gap = wall_sphere_rings(spec, up, side)
         if gap >= r_min:
             raise SceneError(
@@ -299,9 +339,11 @@ def build_drum(builder, spec: DrumSpec, bed=None) -> DrumLayout:
     if spec.ends == "periodic":
         longest = r_max + max(r_max, spec.wall_sphere_radius if spec.wall == "spheres" else 0.0)
         if spec.length <= 2.0 * longest:  # (the model's periodic check, said in the drum's words)
-            raise SceneError(f"{spec.length:g} m is too short for periodic ends: must exceed {2 * longest:.4g} m "
-                             "(twice the largest contact distance), so that no grain touches another and its image",
-                             key="drum.length")
+            wall_part = (f" and the wall spheres' radius {spec.wall_sphere_radius:g} m (drum.wall_sphere_radius)"
+                         if spec.wall == "spheres" and spec.wall_sphere_radius > r_max else "")
+            raise SceneError(f"{spec.length:g} m is too short for periodic ends: must exceed {2 * longest:.4g} m, "
+                             f"twice the largest contact distance (the largest grain's radius {r_max:g} m{wall_part}), "
+                             "so that no grain touches another and its image", key="drum.length")
         builder.set_periodic(axis, spec.length, origin=spec.center - 0.5 * spec.length * axis)
     else:
         for sign in (-1.0, 1.0):
@@ -317,8 +359,17 @@ def build_drum(builder, spec: DrumSpec, bed=None) -> DrumLayout:
                           wall_sphere_pitch=pitch, wall_gap_radius=gap)
     densities = [builder.materials[s.material].density for s in spec.species]
     counts = particle_counts(spec, densities)
-    cells = grid_cells(spec, gravity)
     total = sum(counts)
+    builder.limits.check_particles(
+        builder.particle_count + total, key="drum",
+        asked=f"the drum's fill (radius {spec.radius:g} m, length {spec.length:g} m, fill_fraction "
+              f"{spec.fill_fraction:g}) is {total:,} grains:")
+    builder.limits.check_particles(
+        builder.particle_count + placement_cells(spec) // 8, key="drum",
+        asked=f"the drum's placement grid (radius {spec.radius:g} m, length {spec.length:g} m, pitch "
+              f"{max(s.diameter for s in spec.species):g} m) is {placement_cells(spec):,} cells (8 cells count as "
+              "a grain here):")
+    cells = grid_cells(spec, gravity)
     if total > cells.shape[0]:
         raise SceneError(
             f"{total} grains do not fit the placement grid ({cells.shape[0]} cells of pitch "

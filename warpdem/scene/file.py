@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from warpdem.engine.limits import Limits
+from warpdem.io.inputs import check_nesting, read_csv_rows, read_toml
 from warpdem.scene import validate as schema
 from warpdem.scene.builder import WALL_TYPES, SceneBuilder
 from warpdem.errors import SceneError
@@ -90,6 +92,9 @@ def parse_override(text: str) -> tuple[list, object]:
         value = tomllib.loads(f"v = {value_text.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         value = value_text.strip()
+    except RecursionError:
+        raise SceneError(f"--set {path_text.strip()}=...: arrays or tables nested too deep", key="--set") from None
+    check_nesting(value, key=path_text.strip())
     return path, value
 
 
@@ -121,16 +126,7 @@ def read_scene_table(path, overrides=()) -> tuple[dict, str]:
     built yet); errors name the file."""
     path = Path(path)
     file = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SceneError("no such scene file", file=file) from None
-    except OSError as error:
-        raise SceneError(f"cannot read the scene file: {error.strerror}", file=file) from None
-    try:
-        table = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as error:
-        raise SceneError(f"not valid TOML: {error}", file=file) from None
+    table, text = read_toml(path, what="scene file")
     try:
         apply_overrides(table, overrides)
     except SceneError as error:
@@ -138,25 +134,27 @@ def read_scene_table(path, overrides=()) -> tuple[dict, str]:
     return table, text
 
 
-def load_scene(path, overrides=()) -> Scene:
-    """Read a scene file (plus ``--set`` overrides) into a :class:`Scene`."""
+def load_scene(path, overrides=(), device=None) -> Scene:
+    """Read a scene file (plus ``--set`` overrides) into a :class:`Scene`; ``device`` (the run's,
+    when it overrides ``simulation.device``) sets the memory the scene may fill."""
     path = Path(path)
     table, text = read_scene_table(path, overrides)
     try:
-        scene = scene_from_table(table, base_dir=path.parent.resolve(), path=path)
+        scene = scene_from_table(table, base_dir=path.parent.resolve(), path=path, device=device)
     except SceneError as error:
         raise error.located(file=str(path)) from None
     scene.text, scene.overrides = text, tuple(overrides or ())
     return scene
 
 
-def scene_from_table(table: dict, base_dir: Path | None = None, path: Path | None = None) -> Scene:
-    """Build a :class:`Scene` from a parsed TOML document (a dict)."""
+def scene_from_table(table: dict, base_dir: Path | None = None, path: Path | None = None, device=None) -> Scene:
+    """Build a :class:`Scene` from a parsed TOML document (a dict) for a run on ``device``
+    (default: ``simulation.device``)."""
     base_dir = Path(base_dir or ".")
     schema.check_keys(table, TOP_LEVEL_KEYS, required=("materials",))
     staged = "stages" in table or "drum" in table
     settings = _settings(table.get("simulation", {}), staged)
-    builder = SceneBuilder(gravity=settings.gravity)
+    builder = SceneBuilder(gravity=settings.gravity, limits=Limits.from_settings(settings, device))
     materials = table["materials"]
     if not isinstance(materials, dict) or not materials:
         raise SceneError("must hold at least one [materials.NAME] table", key="materials")
@@ -334,20 +332,14 @@ def _add_lattice(builder: SceneBuilder, entry: dict, where: str, rng: np.random.
 
 def _read_sphere_csv(file: Path, where: str) -> tuple[np.ndarray, np.ndarray | None]:
     """Rows ``x,y,z`` or ``x,y,z,radius`` (m); lines starting with '#' and a header row are skipped."""
-    try:
-        lines = file.read_text(encoding="utf-8").splitlines()
-    except OSError as error:
-        raise SceneError(f"cannot read wall-sphere file {str(file)!r}: {error.strerror}", key=f"{where}.file") from None
-    rows = []
-    for number, line in enumerate(lines, start=1):
-        text = line.strip()
-        if not text or text.startswith("#"):
-            continue
-        cells = [c.strip() for c in text.split(",")]
+    rows, header_skipped = [], False
+    for number, cells in read_csv_rows(file, what="wall-sphere file (CSV text)", key=f"{where}.file"):
+        text = ", ".join(cells)
         try:
             values = [float(c) for c in cells]
         except ValueError:
-            if not rows and number == 1:
+            if not rows and not header_skipped:
+                header_skipped = True
                 continue  # a header row
             raise SceneError(f"{file.name} line {number}: expected numbers x,y,z[,radius], got {text!r}",
                              key=f"{where}.file") from None

@@ -61,6 +61,7 @@ import math
 from dataclasses import dataclass
 
 from warpdem.errors import SceneError
+from warpdem.scene import validate
 
 DEFAULT_TANGENTIAL_STIFFNESS_RATIO = 2.0 / 7.0
 """k_t / k_n when a material gives neither tangential_stiffness nor poisson_ratio."""
@@ -103,16 +104,8 @@ def mindlin_ratio(poisson_ratio: float) -> float:
 
 
 def _check_range(key: str, value, low=None, high=None, low_open=False, high_open=False, allowed: str = ""):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise SceneError(f"must be a number ({allowed}), got {value!r}", key=key)
-    value = float(value)
-    if not math.isfinite(value):
-        raise SceneError(f"must be a finite number ({allowed}), got {value!r}", key=key)
-    bad_low = low is not None and (value <= low if low_open else value < low)
-    bad_high = high is not None and (value >= high if high_open else value > high)
-    if bad_low or bad_high:
-        raise SceneError(f"{value:g} is not allowed: must be {allowed}", key=key)
-    return value
+    return validate.number(value, key, low=low, high=high, low_open=low_open, high_open=high_open,
+                           allowed=f"a number {allowed}")
 
 
 _VALUE_RULES = {

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from warpdem.io.inputs import read_csv_rows, read_npz
 from warpdem.scene import validate as schema
 from warpdem.errors import SceneError
 
@@ -53,20 +54,6 @@ class Grains:
         return len(self.radius)
 
 
-def _text(path: Path, key: str) -> str:
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise SceneError(f"no such file {str(path)!r}", key=key) from None
-    except OSError as error:
-        raise SceneError(f"cannot read {str(path)!r}: {error.strerror}", key=key) from None
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as error:
-        raise SceneError(f"{path.name} is not UTF-8 text (byte {error.start}): a particle file is CSV text",
-                         key=key) from None
-
-
 def _number(cell: str, name: str, line: int, key: str) -> float:
     try:
         value = float(cell)
@@ -82,11 +69,7 @@ def read_particle_csv(path, key: str) -> Grains:
     path = Path(path)
     rows = []
     header = None
-    for number, line in enumerate(_text(path, key).splitlines(), start=1):
-        text = line.strip()
-        if not text or text.startswith("#"):
-            continue
-        cells = [c.strip() for c in text.split(",")]
+    for number, cells in read_csv_rows(path, what="particle file (CSV text)", key=key):
         if header is None and not rows:
             try:
                 [float(c) for c in cells]
@@ -142,12 +125,16 @@ def read_state(path, key: str, material_names: list[str]) -> Grains:
     """Grains of an earlier run's state.npz, their materials mapped onto the scene's by name."""
     path = Path(path)
     try:
-        data = np.load(path, allow_pickle=False)
-        arrays = {name: data[name] for name in data.files}
-    except FileNotFoundError:
-        raise SceneError(f"no such file {str(path)!r}", key=key) from None
-    except Exception:  # noqa: BLE001 - any unreadable file is bad input
-        raise SceneError(f"{str(path)!r} is not a state file (a NumPy .npz written by warpdem run)", key=key) from None
+        return _read_state(path, key, material_names)
+    except (ValueError, TypeError, IndexError) as error:
+        if isinstance(error, SceneError):
+            raise
+        raise SceneError(f"{path}: arrays of the wrong kind or shape for a warpdem state.npz ({error})",
+                         key=key) from None
+
+
+def _read_state(path: Path, key: str, material_names: list[str]) -> Grains:
+    arrays = read_npz(path, what="state file (a state.npz written by warpdem run)", key=key)
     for name in ("position", "radius", "material"):
         if name not in arrays:
             raise SceneError(f"{path.name} has no {name!r} array: not a warpdem state.npz", key=key)

@@ -58,6 +58,25 @@ def _sort_curve(value, key):
     return validate.string(value, key, SORT_CURVES)
 
 
+MAX_GRAVITY = 1e6
+"""m/s^2 (1e5 g, beyond any centrifuge): a stronger field drives float32 forces and energies past
+their range within a few steps."""
+
+
+def check_gravity(vector, key):
+    magnitude = float((vector**2).sum() ** 0.5)
+    if magnitude > MAX_GRAVITY:
+        raise SceneError(f"|g| = {magnitude:g} m/s^2 is not allowed: at most {MAX_GRAVITY:g} m/s^2 (1e5 g)", key=key)
+    return tuple(float(c) for c in vector)
+
+
+def _whole(value):
+    """1e6 (a TOML float with no fraction) as the integer it is; other values unchanged."""
+    if isinstance(value, float) and value.is_integer() and abs(value) < 2**63:
+        return int(value)
+    return value
+
+
 def _optional(check):
     return lambda value, key: None if value is None else check(value, key)
 
@@ -75,7 +94,7 @@ SETTINGS: tuple[Setting, ...] = (
                                          allowed="a number >= 10 (steps that resolve the shortest contact)"),
             simulation=True),
     Setting("gravity", (0.0, 0.0, -9.81), "`[0, 0, -9.81]`", "m/s²",
-            lambda v, k: tuple(float(c) for c in validate.vec3(v, k, "m/s^2"))),
+            lambda v, k: check_gravity(validate.vec3(v, k, "m/s^2"), k)),
     Setting("output_interval", None, "duration/100",
             "simulated time between `energy.csv` rows and between the run's checks (stage ends, progress), s; "
             "required with `[[stages]]`", _optional(lambda v, k: validate.positive(v, k, "s"))),
@@ -122,6 +141,22 @@ SETTINGS: tuple[Setting, ...] = (
             "refused, naming the pair (exit 2)",
             lambda v, k: validate.number(v, k, low=0.0, high=1.0, high_open=True,
                                          allowed="a fraction of the smaller radius in [0, 1)")),
+    Setting("max_particles", "auto", '`"auto"`',
+            "the most grains the scene may hold: a lattice, a drum fill or a file past it is refused before its arrays "
+            'are made; `"auto"`: what the host memory available holds (600 B per grain while built)',
+            _auto_or(lambda v, k: validate.integer(_whole(v), k, low=1, allowed='"auto" or a whole number >= 1'))),
+    Setting("max_memory", "auto", '`"auto"`',
+            "bytes of device memory the run's arrays may take (checked before they are made, from the counts); "
+            '`"auto"`: 90 % of a GPU\'s memory, 80 % of the host memory available on the CPU',
+            _auto_or(lambda v, k: validate.number(v, k, low=0.0, low_open=True, allowed='"auto" or a number of bytes > 0')),
+            simulation=True),
+    Setting("max_steps", 1e9, "1e9",
+            "the most time steps the stages may take (their longest course: settle to max_duration); a run past it "
+            "is refused before it starts, naming the steps it would take",
+            lambda v, k: validate.number(v, k, low=1.0, allowed="a number of steps >= 1")),
+    Setting("max_frames", 100000, "100000",
+            "the most trajectory frames, and energy rows, a run may write (refused before it starts)",
+            lambda v, k: validate.integer(_whole(v), k, low=1, allowed="a whole number >= 1")),
     Setting("initial_state", None, "none",
             "an earlier run's `state.npz` (path relative to the scene file): its grains (positions, velocities, "
             "spins, orientations, radii, materials by name, ids) and the tangential springs of their contacts, so "

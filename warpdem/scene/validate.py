@@ -43,12 +43,31 @@ def _is_number(value) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
 
 
+MAX_MAGNITUDE = 1e30
+"""Largest magnitude of a scene's numbers (SI): the kernels compute in float32 (to 3.4e38), and
+products of two values (a stiffness times an overlap, a mass times a speed squared) must stay finite."""
+MIN_MAGNITUDE = 1e-30
+"""Smallest non-zero magnitude: below it float32 loses precision (subnormals below 1.2e-38) and
+quotients (k / m, 1 / m) overflow."""
+
+
+def _short(value) -> str:
+    """A value for a message: numbers as written, other things by their repr, cut short."""
+    text = f"{value:g}" if _is_number(value) else repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def number(value, key: str, *, low=None, high=None, low_open=False, high_open=False, allowed="a number") -> float:
     if not _is_number(value):
-        raise SceneError(f"must be {allowed}, got {value!r}", key=key)
+        raise SceneError(f"must be {allowed}, got {_short(value)}", key=key)
+    if isinstance(value, (int, np.integer)) and abs(int(value)) > 10**300:
+        raise SceneError(f"must be {allowed}, got an integer of {len(str(abs(int(value))))} digits", key=key)
     value = float(value)
     if not math.isfinite(value):
         raise SceneError(f"must be {allowed}, got {value!r}", key=key)
+    if value != 0.0 and not MIN_MAGNITUDE <= abs(value) <= MAX_MAGNITUDE:
+        raise SceneError(f"{value:g} is beyond the range warpdem computes in: a non-zero value must lie between "
+                         f"{MIN_MAGNITUDE:g} and {MAX_MAGNITUDE:g} in magnitude (SI units; must be {allowed})", key=key)
     if low is not None and (value <= low if low_open else value < low):
         raise SceneError(f"{value:g} is not allowed: must be {allowed}", key=key)
     if high is not None and (value >= high if high_open else value > high):
@@ -66,7 +85,7 @@ def non_negative(value, key: str, unit: str = "") -> float:
 
 def integer(value, key: str, *, low=None, allowed="an integer") -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-        raise SceneError(f"must be {allowed}, got {value!r}", key=key)
+        raise SceneError(f"must be {allowed}, got {_short(value)}", key=key)
     if low is not None and value < low:
         raise SceneError(f"{value} is not allowed: must be {allowed}", key=key)
     return int(value)
@@ -74,13 +93,13 @@ def integer(value, key: str, *, low=None, allowed="an integer") -> int:
 
 def boolean(value, key: str) -> bool:
     if not isinstance(value, (bool, np.bool_)):
-        raise SceneError(f"must be true or false, got {value!r}", key=key)
+        raise SceneError(f"must be true or false, got {_short(value)}", key=key)
     return bool(value)
 
 
 def string(value, key: str, choices: Iterable[str] | None = None) -> str:
     if not isinstance(value, str):
-        raise SceneError(f"must be a string, got {value!r}", key=key)
+        raise SceneError(f"must be a string, got {_short(value)}", key=key)
     if choices is not None:
         choices = list(choices)
         if value not in choices:
@@ -94,10 +113,16 @@ def vec3(value, key: str, unit: str = "") -> np.ndarray:
     if isinstance(value, np.ndarray):
         value = value.tolist()
     if not isinstance(value, (list, tuple)) or len(value) != 3 or not all(_is_number(v) for v in value):
-        raise SceneError(f"must be {what}, got {value!r}", key=key)
-    out = np.asarray(value, dtype=np.float64)
+        raise SceneError(f"must be {what}, got {_short(value)}", key=key)
+    try:
+        out = np.asarray(value, dtype=np.float64)
+    except OverflowError:
+        raise SceneError(f"must be {what}, got an integer too large for a float", key=key) from None
     if not np.all(np.isfinite(out)):
-        raise SceneError(f"must be {what} (finite), got {value!r}", key=key)
+        raise SceneError(f"must be {what} (finite), got {_short(value)}", key=key)
+    if np.any(np.abs(out) > MAX_MAGNITUDE):
+        raise SceneError(f"{_short(value)} is beyond the range warpdem computes in: components of at most "
+                         f"{MAX_MAGNITUDE:g} in magnitude (SI units)", key=key)
     return out
 
 
@@ -111,10 +136,10 @@ def unit_vector(value, key: str) -> np.ndarray:
 
 def points(value, key: str, unit: str = "m") -> np.ndarray:
     """An (N, 3) array of finite coordinates."""
-    array = np.asarray(value, dtype=object)
     try:
+        array = np.asarray(value, dtype=object)
         out = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise SceneError(f"must be a list of [x, y, z] points ({unit})", key=key) from None
     if out.ndim == 1 and out.size == 3:
         out = out.reshape(1, 3)
@@ -123,4 +148,8 @@ def points(value, key: str, unit: str = "m") -> np.ndarray:
     bad = np.flatnonzero(~np.all(np.isfinite(out), axis=1))
     if bad.size:
         raise SceneError(f"point {int(bad[0])} is not finite: {out[bad[0]].tolist()}", key=key)
+    bad = np.flatnonzero(np.any(np.abs(out) > MAX_MAGNITUDE, axis=1))
+    if bad.size:
+        raise SceneError(f"point {int(bad[0])} is beyond the range warpdem computes in (components of at most "
+                         f"{MAX_MAGNITUDE:g} m): {out[bad[0]].tolist()}", key=key)
     return out
