@@ -205,6 +205,27 @@ def test_runs_killed_at_random_moments_resume_to_the_same_bits(tmp_path):
     assert kills >= 4
 
 
+def test_ctrl_c_stops_between_steps_with_a_checkpoint_that_resumes_bitwise(tmp_path):
+    # SIGINT while the run steps: it finishes the steps under way, writes a checkpoint of that
+    # consistent state, exits 130; the resume ends with the bits of the run never interrupted.
+    sets = [a for o in BOX + ["simulation.duration=0.15", "lattices.0.counts=[8,8,8]"] for a in ("--set", o)]
+    scene = str(SCENES / "box_fill.toml")
+    assert main(["run", scene, "--out", str(tmp_path / "whole"), "--quiet", *sets]) == 0
+    out = tmp_path / "cut"
+    process = subprocess.Popen([sys.executable, "-m", "warpdem.cli", "run", scene, "--out", str(out), "--quiet",
+                                *sets], stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (out / "trajectory.frames" / "frame_000002.usdc").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    process.send_signal(signal.SIGINT)
+    stderr = process.communicate(timeout=120)[1]
+    if process.returncode == 0:
+        pytest.skip("the run ended before the signal came")
+    assert process.returncode == 130 and "to go on: warpdem resume" in stderr, stderr
+    assert main(["resume", str(out / "checkpoints" / "latest.ckpt.npz"), "--quiet"]) == 0
+    assert_same_run(tmp_path / "whole", out)
+
+
 def test_damaged_checkpoints_are_refused_in_one_line(tmp_path):
     out = tmp_path / "run"
     assert main(["run", str(SCENES / "pair_impact.toml"), "--out", str(out), "--quiet", "--device", "cpu",

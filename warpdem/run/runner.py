@@ -18,9 +18,12 @@ equivalent Python script give bitwise the same state on the CPU.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import platform
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -140,6 +143,7 @@ class Run:
         self._totals = None
         self._host = None
         self._stopped = False
+        self._stop_requested = False
         self.writer_failures: list[str] = []
         self.stop_reason: str | None = None
         """Why the run stopped early (summary.json's ``stopped``), or None."""
@@ -372,16 +376,12 @@ class Run:
             for writer in self.writers:
                 writer.start(self)
         try:
-            while self.stage_index < len(self.stages):
-                self._run_stage(self.stages[self.stage_index], interrupt_after_step)
+            with self._ctrl_c_stops_between_steps():
+                while self.stage_index < len(self.stages):
+                    self._run_stage(self.stages[self.stage_index], interrupt_after_step)
         except SimulationError as error:
             if not self._stopped:
                 self._stop_without_checkpoint(str(error))
-            raise
-        except KeyboardInterrupt:
-            latest = None if self._stopped else self.stop_with_checkpoint()
-            if latest is not None:
-                self.log(f"interrupted at t = {sim.time:.6g} s; to go on: warpdem resume {latest}")
             raise
         self.finish(complete=True)
         self.log(f"done: {sim.step_count} steps, t = {sim.time:.6g} s in {self.wall_seconds():.1f} s of wall time "
@@ -423,6 +423,7 @@ class Run:
             for writer in self.writers:
                 if writer.period and step % writer.period == 0:
                     writer.write(self)
+            self._stop_if_asked()
             if step % self.check_steps and step != end:
                 continue
             kinetic = self.totals().kinetic_total
@@ -470,6 +471,35 @@ class Run:
         if self.writer_failures and complete:
             raise SimulationError("the run finished but a writer failed (the other outputs are written): "
                                   + "; ".join(self.writer_failures))
+
+    @contextlib.contextmanager
+    def _ctrl_c_stops_between_steps(self):
+        """Ctrl-C (SIGINT) asks the run to stop after the steps under way: it writes a checkpoint
+        of a consistent state and raises KeyboardInterrupt (a second Ctrl-C stops at once, with no
+        checkpoint). Only where Python's own handler is in place (the main thread, not ignored)."""
+        self._stop_requested = False
+        if threading.current_thread() is not threading.main_thread() or \
+                signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+            yield
+            return
+
+        def request_stop(signum, frame):
+            if self._stop_requested:
+                raise KeyboardInterrupt
+            self._stop_requested = True
+
+        signal.signal(signal.SIGINT, request_stop)
+        try:
+            yield
+        finally:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    def _stop_if_asked(self) -> None:
+        if self._stop_requested:
+            latest = self.stop_with_checkpoint()
+            if latest is not None:
+                self.log(f"interrupted at t = {self.sim.time:.6g} s; to go on: warpdem resume {latest}")
+            raise KeyboardInterrupt
 
     def _check_finite(self) -> None:
         """Totals that are not finite (the state is, the device checks that at every step, but

@@ -68,7 +68,8 @@ def run_scene(scene, out_dir, device: str | None = None, progress: bool = True, 
         out_dir, interrupt_after_step=interrupt_after_step)
 
 
-RESUME_SETTABLE = ("stages.N.KEY (any stage setting but its type)", "simulation.checkpoint_interval")
+RESUME_SETTABLE = ("stages.N.KEY (any stage setting but its type)", "simulation.duration (a plain scene's one stage)",
+                   "simulation.checkpoint_interval")
 """What ``warpdem resume --set`` may change: how the run goes on, never the scene it runs."""
 
 
@@ -77,12 +78,12 @@ def check_resume_override(text: str) -> None:
     from warpdem.scene.file import parse_override
 
     path, _ = parse_override(text)
-    if path == ["simulation", "checkpoint_interval"]:
+    if path in (["simulation", "checkpoint_interval"], ["simulation", "duration"]):
         return
     if len(path) == 3 and path[0] == "stages" and isinstance(path[1], int) and isinstance(path[2], str) \
             and path[2] != "type":
         return
-    raise SceneError(f"--set {text}: a resume continues the same scene, so only {' and '.join(RESUME_SETTABLE)} can "
+    raise SceneError(f"--set {text}: a resume continues the same scene, so only {', '.join(RESUME_SETTABLE)} can "
                      "change; to change the physics, start a new run from the checkpoint's state (its run's "
                      "state.npz) with simulation.initial_state", key="--set")
 
