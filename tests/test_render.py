@@ -101,7 +101,7 @@ def test_bad_input_gives_a_clear_error(case, tmp_path, capsys):
     assert main(["render", str(path), "--out", str(tmp_path / "o"), "--quiet", *args]) == 2
     message = capsys.readouterr().err.strip().splitlines()[-1]
     assert message.startswith("warpdem: error:") and "Traceback" not in message
-    expected = {"missing": "no such USD file", "garbage": "not a USD file", "no grains": "/World/Grains",
+    expected = {"missing": "no such USD trajectory", "garbage": "not a USD file", "no grains": "/World/Grains",
                 "bad frames": "--frames", "bad camera": "--camera"}[case]
     assert expected in message, message
 

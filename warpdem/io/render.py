@@ -22,6 +22,7 @@ import numpy as np
 import warp as wp
 
 from warpdem.errors import SceneError
+from warpdem.io.inputs import read_bytes
 from warpdem.io.files import write_atomic
 from warpdem.kernels.raycast import render_spheres
 
@@ -61,8 +62,7 @@ class Trajectory:
 
     def __init__(self, path):
         self.path = Path(path)
-        if not self.path.is_file():
-            raise SceneError("no such USD file", file=str(self.path))
+        read_bytes(self.path, what="USD trajectory", limit=0)  # (exists, a regular file, readable)
         try:
             from pxr import Tf, Usd, UsdGeom
         except ImportError:  # pragma: no cover - usd-core is a dependency

@@ -397,7 +397,8 @@ class Run:
         self.log(f"warpdem {__version__}: device {describe_device(sim.device)}{note}; {model.particle_count} particles, "
                  f"{model.wall_count} walls, {model.wall_sphere_count} wall spheres; {sim.integrator.name}, dt = "
                  f"{sim.dt:.4g} s ({sim.steps_per_contact:.1f} steps per contact, limited by "
-                 f"{sim.time_step.limited_by}); stages: " + ", ".join(s.name for s in self.stages))
+                 f"{sim.time_step.limited_by}); stages: " + ", ".join(s.name for s in self.stages)
+                 + f" (up to {self.planned_steps:,} steps, {self.planned_steps * model.particle_count:.3g} particle-steps)")
         if model.initial_overlaps is not None:
             self.log(model.initial_overlaps.line())
         if sim.time_step.warning:
@@ -433,8 +434,10 @@ class Run:
             done = stage.finished(self, kinetic)
             now = time.perf_counter()
             rate = (step - rate_steps) / max(now - rate_start, 1e-9)
+            left = (f"  ~{_duration_text((end - step) / rate)} left in stage" if end is not None and rate > 0 and not done
+                    else "")
             self.bar.update(f"[{stage.name} {self.stage_index + 1}/{len(self.stages)}] t = {sim.time:.4g} s "
-                            f"({sim.time - self.stage_start_time:.3g} s in stage)  {rate:,.0f} steps/s  "
+                            f"({sim.time - self.stage_start_time:.3g} s in stage)  {rate:,.0f} steps/s{left}  "
                             f"KE = {kinetic:.3g} J  contacts = {self.totals().contacts}", force=done)
             if not done:  # (at the stage's last step its end writes come next: a checkpoint now would
                 # resume into one more step of a finished stage)
@@ -540,6 +543,14 @@ class Run:
                 f"{self.sim.model.particle_label(i)} left the drum at t = {self.sim.time:.6g} s (centre "
                 f"{radial[i]:.4g} m from the axis, drum radius {spec.radius:g} m; {int(outside.sum())} grains outside): "
                 f"the wall let it through (time step, stiffness or wall-sphere gaps); state saved in {latest}")
+
+
+def _duration_text(seconds: float) -> str:
+    """Wall time for a progress line: 45 s, 12 min, 3.5 h, 2.1 days."""
+    for unit, size in (("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if seconds >= 2 * size:
+            return f"{seconds / size:.2g} {unit}"
+    return f"{seconds:.0f} s"
 
 
 def drum_summary(drum) -> dict:

@@ -13,6 +13,7 @@ series with ``vtk = true`` (or ``warpdem run --vtk``), checkpoints every
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from warpdem.engine.device import resolve_device
@@ -35,9 +36,17 @@ def simulation_for(scene, model) -> Simulation:
     return Simulation(model, **scene.settings.simulation_options())
 
 
-def _simulation(scene, device: str | None) -> Simulation:
+BUILD_NOTICE_PARTICLES = 1_000_000
+"""Scenes of this many grains or more say so before the model is built (a minute per ~1e7 on a CPU)."""
+
+
+def _simulation(scene, device: str | None, log=None) -> Simulation:
     """The scene on ``device`` (default: its own), with its settings."""
-    return simulation_for(scene, model_for(scene, resolve_device(device or scene.settings.device)))
+    device = resolve_device(device or scene.settings.device)
+    if log is not None and scene.builder.particle_count >= BUILD_NOTICE_PARTICLES:
+        log(f"building {scene.builder.particle_count:,} grains and {scene.builder.wall_sphere_count:,} wall spheres "
+            f"on {device.alias} (initial overlaps, cell tables; Ctrl-C stops)")
+    return simulation_for(scene, model_for(scene, device))
 
 
 def scene_writers(scene) -> list:
@@ -64,7 +73,8 @@ def scene_run(scene, sim: Simulation, device_request=None, progress: bool = True
 def run_scene(scene, out_dir, device: str | None = None, progress: bool = True, log=None,
               interrupt_after_step: int | None = None) -> RunResult:
     """Run a scene from its initial state and write its outputs into ``out_dir``."""
-    return scene_run(scene, _simulation(scene, device), device, progress, log).execute(
+    notice = (log or (lambda text: print(text, file=sys.stderr))) if progress else None
+    return scene_run(scene, _simulation(scene, device, notice), device, progress, log).execute(
         out_dir, interrupt_after_step=interrupt_after_step)
 
 
@@ -119,5 +129,6 @@ def resume_run(checkpoint, out_dir=None, device: str | None = None, overrides=()
     scene.text, scene.overrides = meta["scene_text"], tuple(all_overrides)
     out = prepare_output_folder(out_dir or meta["out_dir"], key="--out")
     device = device or meta.get("device")
-    run = scene_run(scene, _simulation(scene, device), device, progress, log)
+    notice = (log or (lambda text: print(text, file=sys.stderr))) if progress else None
+    run = scene_run(scene, _simulation(scene, device, notice), device, progress, log)
     return run.execute(out, resume_from=checkpoint, interrupt_after_step=interrupt_after_step)

@@ -13,6 +13,7 @@ import re
 from dataclasses import dataclass
 from typing import Callable
 
+from warpdem.engine.limits import DEFAULT_MAX_FRAMES, DEFAULT_MAX_STEPS
 from warpdem.errors import SceneError
 from warpdem.scene import validate
 
@@ -150,11 +151,11 @@ SETTINGS: tuple[Setting, ...] = (
             '`"auto"`: 90 % of a GPU\'s memory, 80 % of the host memory available on the CPU',
             _auto_or(lambda v, k: validate.number(v, k, low=0.0, low_open=True, allowed='"auto" or a number of bytes > 0')),
             simulation=True),
-    Setting("max_steps", 1e9, "1e9",
+    Setting("max_steps", float(DEFAULT_MAX_STEPS), f"{DEFAULT_MAX_STEPS:.0e}".replace("+0", ""),
             "the most time steps the stages may take (their longest course: settle to max_duration); a run past it "
             "is refused before it starts, naming the steps it would take",
             lambda v, k: validate.number(v, k, low=1.0, allowed="a number of steps >= 1")),
-    Setting("max_frames", 100000, "100000",
+    Setting("max_frames", DEFAULT_MAX_FRAMES, str(DEFAULT_MAX_FRAMES),
             "the most trajectory frames, and energy rows, a run may write (refused before it starts)",
             lambda v, k: validate.integer(_whole(v), k, low=1, allowed="a whole number >= 1")),
     Setting("initial_state", None, "none",
