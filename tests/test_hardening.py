@@ -365,3 +365,28 @@ def test_a_failing_writer_does_not_lose_the_others(tmp_path, monkeypatch):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert "a plot failed" in summary["writer_failures"][0]
     assert (tmp_path / "state.npz").is_file() and (tmp_path / "trajectory.usdc").is_file()
+
+
+def test_device_memory_counts_the_host_copies_only_where_they_share_the_memory():
+    # A GPU's budget holds its arrays alone; on the CPU the host's own copies sit in the same
+    # memory and count once (8,000 B of arrays + 5,000 B of host copies against 10,000 B).
+    from types import SimpleNamespace
+
+    from warpdem.engine.limits import check_device_memory
+    from warpdem.errors import SceneError
+
+    parts = dict(particles=6000.0, neighbour_lists=2000.0)
+    gpu = SimpleNamespace(is_cpu=False, is_cuda=True, alias="cuda:0", total_memory=10_000)
+    check_device_memory(gpu, parts, host_bytes=5000.0)  # 8,000 <= 90 % of 10,000
+    check_device_memory(SimpleNamespace(is_cpu=True, is_cuda=False), parts, 13_000, host_bytes=5000.0)
+    with pytest.raises(SceneError) as error:
+        check_device_memory(SimpleNamespace(is_cpu=True, is_cuda=False), parts, 12_999, host_bytes=5000.0)
+    assert "12.7 KiB" in str(error.value) and "host's own copies" in str(error.value)
+    with pytest.raises(SceneError):
+        check_device_memory(gpu, dict(parts, particles=7001.0), host_bytes=0.0)
+
+
+def test_a_max_memory_below_the_arrays_is_refused_before_they_are_made(capsys, tmp_path):
+    code = main(["run", str(SCENES / "box_fill.toml"), "--device", "cpu", "--quiet", "--out", str(tmp_path),
+                 "--set", "simulation.max_memory=1e5"])
+    assert code == 2 and "simulation.max_memory" in capsys.readouterr().err

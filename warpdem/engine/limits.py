@@ -80,6 +80,28 @@ def device_memory_budget(device) -> tuple[int, str]:
     return int(0.8 * available), f"80 % of the host memory available ({available / 2**30:.1f} GiB)"
 
 
+def check_device_memory(device, parts: dict[str, float], max_memory=None, host_bytes: float = 0.0,
+                        key: str = "simulation.max_memory") -> None:
+    """Refuse a simulation whose device arrays (``parts``: bytes by what they hold) pass
+    ``max_memory`` (bytes; None or "auto": ``device_memory_budget``). On the CPU the device
+    arrays live in the host memory beside the host's own copies (``host_bytes``), so those count
+    too; a GPU's budget holds its arrays alone."""
+    total = sum(parts.values()) + (host_bytes if device.is_cpu else 0.0)
+    if max_memory in (None, "auto"):
+        budget, origin = device_memory_budget(device)
+    else:
+        budget, origin = int(max_memory), "given"
+    if total <= budget:
+        return
+    listed = ", ".join(f"{name} {human_bytes(size)}" for name, size in sorted(parts.items(), key=lambda p: -p[1])
+                       if size > 0)
+    if device.is_cpu and host_bytes:
+        listed += f", the host's own copies {human_bytes(host_bytes)}"
+    raise SceneError(f"the simulation's arrays would take {human_bytes(total)} ({listed}), more than "
+                     f"simulation.max_memory = {human_bytes(budget)} ({origin}): fewer grains or list entries, or "
+                     "a device with more memory", key=key)
+
+
 def human_bytes(count: float) -> str:
     for unit, size in (("PiB", 2**50), ("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
         if count >= size:
@@ -94,8 +116,6 @@ class Limits:
     max_particles: int | None = None
     """None: ``default_max_particles()``, read once when the limits are made (the memory
     available changes as a scene is built: the limit must not)."""
-    max_memory: int | None = None
-    """Bytes on the device; None: ``device_memory_budget``."""
     max_steps: int = DEFAULT_MAX_STEPS
     max_frames: int = DEFAULT_MAX_FRAMES
     host_bytes_per_particle: int = HOST_BYTES_PER_PARTICLE
@@ -110,8 +130,7 @@ class Limits:
             return None if value in (None, "auto") else int(value)
 
         on_cpu = resolve_device(device or settings.device).is_cpu
-        return cls(max_particles=given(settings.max_particles), max_memory=given(settings.max_memory),
-                   max_steps=int(settings.max_steps), max_frames=int(settings.max_frames),
+        return cls(max_particles=given(settings.max_particles), max_steps=int(settings.max_steps), max_frames=int(settings.max_frames),
                    host_bytes_per_particle=HOST_BYTES_PER_PARTICLE_CPU if on_cpu else HOST_BYTES_PER_PARTICLE)
 
     def __post_init__(self):
@@ -147,26 +166,6 @@ class Limits:
                          f"{human_bytes(total * BYTES_PER_WALL_SPHERE)} of memory: more than the {limit:,} this "
                          "machine takes (4 x simulation.max_particles); use larger wall spheres, a cylinder wall "
                          "(drum.wall = \"cylinder\"), or raise simulation.max_particles", key=key)
-
-    def memory(self, device) -> tuple[int, str]:
-        if self.max_memory is not None:
-            return self.max_memory, "given"
-        return device_memory_budget(device)
-
-    def check_device_memory(self, device, parts: dict[str, float], key: str = "simulation.max_memory") -> None:
-        """Refuse a simulation whose arrays (``parts``: bytes by what they hold) pass ``max_memory``."""
-        total = sum(parts.values())
-        if getattr(device, "is_cpu", True):
-            # the device arrays live in the host memory beside the host's own copies
-            total += parts.get("_host", 0.0)
-        budget, origin = self.memory(device)
-        if total <= budget:
-            return
-        listed = ", ".join(f"{name} {human_bytes(size)}" for name, size in sorted(parts.items(), key=lambda p: -p[1])
-                           if not name.startswith("_") and size > 0)
-        raise SceneError(f"the simulation's arrays would take {human_bytes(total)} ({listed}), more than "
-                         f"simulation.max_memory = {human_bytes(budget)} ({origin}): fewer grains or list entries, or "
-                         "a device with more memory", key=key)
 
     def check_count(self, name: str, count: float, limit: float, key: str, detail: str) -> None:
         if count > limit:

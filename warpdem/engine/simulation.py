@@ -35,7 +35,7 @@ from warpdem.engine.device import graphs_supported
 from warpdem.errors import SceneError, SimulationError
 from warpdem.engine.forces import ContactForces
 from warpdem.engine.limits import BYTES_PER_LIST_ENTRY, BYTES_PER_STASH_ENTRY, BYTES_PER_WALL_SPHERE, \
-    DEVICE_BYTES_PER_PARTICLE, HOST_BYTES_PER_PARTICLE, INDEX_LIMIT, Limits
+    DEVICE_BYTES_PER_PARTICLE, HOST_BYTES_PER_PARTICLE, INDEX_LIMIT, check_device_memory
 from warpdem.engine.neighbors import DEFAULT_SKIN_FRACTION, DEFAULT_STASH_PER_PARTICLE, default_entries_per_particle, \
     fit_skin, seen_from_lower
 from warpdem.engine.integrators import EvaluationState, make_integrator
@@ -475,11 +475,11 @@ class Simulation:
             raise SceneError(f"{entries:.4g} neighbour-list entries ({per_particle:g} per particle x {n:,}) are more "
                              f"than the {INDEX_LIMIT:,} a Warp kernel indexes (32-bit): fewer particles or entries",
                              key="simulation.neighbor_capacity")
-        limits = Limits(max_memory=None if max_memory in (None, "auto") else int(max_memory))
-        limits.check_device_memory(self.device, dict(
+        check_device_memory(self.device, dict(
             particles=n * DEVICE_BYTES_PER_PARTICLE, neighbour_lists=entries * BYTES_PER_LIST_ENTRY,
             contact_stash=n * DEFAULT_STASH_PER_PARTICLE * BYTES_PER_STASH_ENTRY,
-            wall_spheres=model.wall_sphere_count * BYTES_PER_WALL_SPHERE, _host=n * HOST_BYTES_PER_PARTICLE))
+            wall_spheres=model.wall_sphere_count * BYTES_PER_WALL_SPHERE),
+            max_memory, host_bytes=n * HOST_BYTES_PER_PARTICLE)
 
     def memory_report(self) -> dict:
         """Bytes of the device arrays by component, and per particle.
