@@ -377,13 +377,13 @@ def test_device_memory_counts_the_host_copies_only_where_they_share_the_memory()
 
     parts = dict(particles=6000.0, neighbour_lists=2000.0)
     gpu = SimpleNamespace(is_cpu=False, is_cuda=True, alias="cuda:0", total_memory=10_000)
-    check_device_memory(gpu, parts, host_bytes=5000.0)  # 8,000 <= 90 % of 10,000
+    check_device_memory(gpu, parts, host_bytes=5000.0)  # 8,000 <= 95 % of 10,000
     check_device_memory(SimpleNamespace(is_cpu=True, is_cuda=False), parts, 13_000, host_bytes=5000.0)
     with pytest.raises(SceneError) as error:
         check_device_memory(SimpleNamespace(is_cpu=True, is_cuda=False), parts, 12_999, host_bytes=5000.0)
     assert "12.7 KiB" in str(error.value) and "host's own copies" in str(error.value)
     with pytest.raises(SceneError):
-        check_device_memory(gpu, dict(parts, particles=7001.0), host_bytes=0.0)
+        check_device_memory(gpu, dict(parts, particles=7501.0), host_bytes=0.0)
 
 
 def test_a_max_memory_below_the_arrays_is_refused_before_they_are_made(capsys, tmp_path):

@@ -9,7 +9,7 @@ refused when it is made, naming what was asked, what it needs and the key that c
   2^31 - 1 a Warp kernel indexes) before it makes their arrays;
 * memory: a Simulation refuses a model whose arrays (the state, the lists at their starting
   capacity, the cell tables, DEVICE_BYTES_PER_PARTICLE and the entry sizes below) would pass
-  ``max_memory`` (``"auto"``: 90 % of a GPU's memory; on the CPU 80 % of the host memory
+  ``max_memory`` (``"auto"``: 95 % of a GPU's memory; on the CPU 80 % of the host memory
   available, less the host's own copies);
 * steps and frames: a Run refuses stages whose longest course passes ``max_steps`` steps, or
   writers whose frames or energy rows pass ``max_frames``, and a trajectory that would not fit
@@ -35,10 +35,14 @@ drum fill)."""
 HOST_BYTES_PER_PARTICLE_CPU = 1600
 """The same on the CPU, where the device arrays are host memory too: the peak measured at 1e6
 grains is 1.42 GiB (``tools/frame_memory.py``, docs/performance.md), 1,525 B per grain."""
-DEVICE_BYTES_PER_PARTICLE = 320
-"""Device memory of a grain besides its list entries: the state with Gear-5 rows (192 B), the
-force and evaluation arrays (84 B), the model's and the cell tables' share (~40 B);
-``Simulation.memory_report`` of a drum: 311 B plus 118 B of lists (docs/performance.md)."""
+DEVICE_BYTES_PER_PARTICLE = 284
+"""Device memory of a grain besides its list entries and wall spheres: the state with Gear-5
+rows (192 B), the force and evaluation arrays (84 B), the lists' per-row arrays (8 B)
+(``Simulation.memory_report`` of a 19,688-grain drum: 282.6 B, plus 118 B of entries)."""
+CUDA_MEMORY_FRACTION = 0.95
+"""``max_memory = "auto"`` on a GPU: this fraction of its memory (the CUDA context takes ~0.5 GB
+of an 80 GB card; the 2e8-grain drum of docs/performance.md held 79.7e9 B of arrays there, and
+its estimate here, 80.4e9 B, fits the 81.2e9 B this leaves)."""
 BYTES_PER_LIST_ENTRY = 17
 """A neighbour-list entry: partner key (4 B), tangential spring (12 B), touching flag (1 B)."""
 BYTES_PER_STASH_ENTRY = 16
@@ -75,7 +79,8 @@ def default_max_particles(bytes_per_particle: int = HOST_BYTES_PER_PARTICLE) -> 
 def device_memory_budget(device) -> tuple[int, str]:
     """``max_memory = "auto"`` on ``device``: (bytes, where they come from)."""
     if getattr(device, "is_cuda", False):
-        return int(0.9 * device.total_memory), f"90 % of {device.alias}'s {device.total_memory / 2**30:.1f} GiB"
+        return (int(CUDA_MEMORY_FRACTION * device.total_memory),
+                f"{CUDA_MEMORY_FRACTION:.0%} of {device.alias}'s {device.total_memory / 2**30:.1f} GiB")
     available = host_memory_available()
     return int(0.8 * available), f"80 % of the host memory available ({available / 2**30:.1f} GiB)"
 
