@@ -100,7 +100,7 @@ def _toml(value) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):
-        return repr(value).replace("inf", "inf").replace("nan", "nan")
+        return repr(value)
     if isinstance(value, list):
         return "[" + ", ".join(_toml(v) for v in value) + "]"
     if isinstance(value, str):
@@ -172,11 +172,9 @@ def make_cases(seed: int = 20, count: int = 300) -> list[Case]:
         "fps 1e9 for 1e4 s": _scene_args("pair_impact", ["simulation.fps=1e9", "simulation.duration=1e4"]),
         "output_interval 1e-9 for 10 s": _scene_args("pair_impact", ["simulation.output_interval=1e-9",
                                                                      "simulation.duration=10.0"]),
-        "resume --set of the scene": None,
     }.items():
-        if args is not None:
-            args = args + ([] if "--out" in args or args[0] == "render" else ["--out", "{tmp}/out"])
-            cases.append(Case(name, args + ([] if "--quiet" in args else ["--quiet"]), "bad"))
+        args = args + ([] if "--out" in args or args[0] == "render" else ["--out", "{tmp}/out"])
+        cases.append(Case(name, args + ([] if "--quiet" in args else ["--quiet"]), "bad"))
     scenes = list(BASES)
     while len(cases) < count:
         scene = rng.choice(scenes)
@@ -222,7 +220,7 @@ def make_cases(seed: int = 20, count: int = 300) -> list[Case]:
             cases.append(Case(f"{scene}: {what} #{len(cases)}",
                               _scene_args(scene, [])[:1] + ["{tmp}/scene.toml"] + _scene_args(scene, [])[2:],
                               "either", files={"scene.toml": bytes(data)}, copy_data=scene == "sphere_bed"))
-    return cases[:max(count, 0)] if count < len(cases) else cases
+    return cases[:count]
 
 
 class CaseTimeout(BaseException):

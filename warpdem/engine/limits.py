@@ -22,12 +22,14 @@ The limits are ``[simulation]`` settings (``max_particles``, ``max_memory``, ``m
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from warpdem.errors import SceneError
 
 INDEX_LIMIT = 2**31 - 1
-"""Warp kernels index arrays with 32-bit integers."""
+"""Warp's kernels index with 32-bit integers: an array's length and each of its byte strides
+must stay below this (a 2D array's row stride wraps beyond it, silently misaddressing rows
+past the first)."""
 HOST_BYTES_PER_PARTICLE = 600
 """Host memory a grain takes while a scene is built and run on a GPU (the builder's float64
 arrays, the model's copy, the outputs' copies: ~116 B each, and the transients of a lattice or a
@@ -114,7 +116,7 @@ def human_bytes(count: float) -> str:
     return f"{count:.0f} B"
 
 
-@dataclass(frozen=True)
+@dataclass
 class Limits:
     """The resolved limits of one run (module docstring)."""
 
@@ -125,6 +127,8 @@ class Limits:
     max_frames: int = DEFAULT_MAX_FRAMES
     host_bytes_per_particle: int = HOST_BYTES_PER_PARTICLE
     """HOST_BYTES_PER_PARTICLE, or HOST_BYTES_PER_PARTICLE_CPU for a run on the CPU."""
+    auto_particles: bool = field(init=False, default=False)
+    """Whether ``max_particles`` came from the memory available (for messages)."""
 
     @classmethod
     def from_settings(cls, settings, device=None) -> "Limits":
@@ -135,20 +139,18 @@ class Limits:
             return None if value in (None, "auto") else int(value)
 
         on_cpu = resolve_device(device or settings.device).is_cpu
-        return cls(max_particles=given(settings.max_particles), max_steps=int(settings.max_steps), max_frames=int(settings.max_frames),
+        return cls(max_particles=given(settings.max_particles), max_steps=int(settings.max_steps),
+                   max_frames=int(settings.max_frames),
                    host_bytes_per_particle=HOST_BYTES_PER_PARTICLE_CPU if on_cpu else HOST_BYTES_PER_PARTICLE)
 
     def __post_init__(self):
-        object.__setattr__(self, "auto_particles", self.max_particles is None)
         if self.max_particles is None:
-            object.__setattr__(self, "max_particles", default_max_particles(self.host_bytes_per_particle))
-
-    def particles(self) -> int:
-        return self.max_particles
+            self.auto_particles = True
+            self.max_particles = default_max_particles(self.host_bytes_per_particle)
 
     def check_particles(self, total: int, key: str, asked: str = "") -> None:
         """Refuse ``total`` grains (the scene's count once this request is added) past the limit."""
-        limit = self.particles()
+        limit = self.max_particles
         if total <= limit:
             return
         need = human_bytes(total * self.host_bytes_per_particle)
@@ -164,7 +166,7 @@ class Limits:
 
     def check_wall_spheres(self, total: int, key: str, asked: str = "") -> None:
         """Refuse ``total`` wall spheres past the limit (a wall sphere takes about a quarter of a grain's bytes)."""
-        limit = min(INDEX_LIMIT, 4 * self.particles())
+        limit = min(INDEX_LIMIT, 4 * self.max_particles)
         if total <= limit:
             return
         raise SceneError(f"{asked + ' ' if asked else ''}the scene would hold {total:.4g} wall spheres, which need "

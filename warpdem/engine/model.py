@@ -13,6 +13,7 @@ import numpy as np
 import warp as wp
 
 from warpdem.engine.device import resolve_device
+from warpdem.engine.limits import INDEX_LIMIT
 from warpdem.errors import SceneError
 from warpdem.kernels.contact_law import PairParameters, PairTable
 from warpdem.kernels.geometry import WALL_CYLINDER, WALL_PLANE, WALL_SPHERES
@@ -41,10 +42,6 @@ WALL_GRID_CELLS_PER_SPHERE = 4
 """Cap on a sphere wall's cell-table buckets per wall sphere (4 bytes each). A drum's wall
 spheres line the surface of their box, so most of its cells stay empty; fewer buckets alias
 cells far apart into one (more candidates for the list build's one query per grain)."""
-INDEX_LIMIT = 2**31 - 1
-"""Warp's kernels index with 32-bit integers: an array's length and each of its byte strides
-must stay below this (a 2D array's row stride wraps beyond it, silently misaddressing rows
-past the first)."""
 MAX_GRID_CELLS = INDEX_LIMIT
 """Warp's hash grid indexes its table with a 32-bit integer."""
 
@@ -57,13 +54,12 @@ MAX_COORDINATE_RADII = 1e8
 sits (``kernels.precision``)."""
 
 
-def _check_representable(model, builder, materials, host) -> None:
+def _check_representable(model, builder, materials, material_mass: np.ndarray, host) -> None:
     """Refuse grains whose float32 mass or inertia (the kernels form them from R and (4/3) pi rho)
     fall outside FLOAT32_SAFE, and scenes placed so far from the origin that float64 centres
     would not resolve their contacts."""
     radius = host["radius"]
-    mass32 = (np.array([(4.0 / 3.0) * math.pi * m.density for m in materials], np.float32)[host["material"]]
-              .astype(np.float64) * radius**3)
+    mass32 = material_mass.astype(np.float64)[host["material"]] * radius**3
     inertia = 0.4 * mass32 * radius**2
     low, high = FLOAT32_SAFE
     for name, values in (("mass", mass32), ("moment of inertia", inertia)):
@@ -245,10 +241,12 @@ class Model:
         self.particle_inertia_host = 0.4 * mass * host["radius"] ** 2
         self.max_particle_radius = float(host["radius"].max())
         self.min_particle_radius = float(host["radius"].min())
-        _check_representable(self, builder, materials, host)
+        # (4/3) pi rho of each material as the kernels hold it (float32): checked, then copied over
+        material_mass = np.array([(4.0 / 3.0) * math.pi * m.density for m in materials], dtype=np.float32)
+        _check_representable(self, builder, materials, material_mass, host)
         self.particle_id = np.arange(n, dtype=np.int32)
         with wp.ScopedDevice(self.device):
-            self.material_mass = wp.array([(4.0 / 3.0) * math.pi * m.density for m in materials], dtype=float)
+            self.material_mass = wp.array(material_mass, dtype=float)
             self.pair_parameters = wp.array([_device_pair(p) for p in self.pair_table], dtype=PairParameters)
             self._build_walls(builder.walls)
         self.pairs = PairTable()

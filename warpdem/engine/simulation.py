@@ -100,8 +100,8 @@ class Simulation:
                  neighbor_skin=default("neighbor_skin"), neighbor_capacity: float | None = default("neighbor_capacity"),
                  max_neighbors: float = default("max_neighbors"), track_orientation: bool = default("track_orientation"),
                  sort_interval=default("sort_interval"), sort_curve: str = default("sort_curve"),
-                 max_memory=default("max_memory"), use_graph: bool = True, graph_steps: int = GRAPH_STEPS, event_correction: bool = True,
-                 check_time_step: bool = True):
+                 max_memory=default("max_memory"), use_graph: bool = True, graph_steps: int = GRAPH_STEPS,
+                 event_correction: bool = True, check_time_step: bool = True):
         """The settings' defaults, units and checks are those of the scene file's ``[simulation]``
         table (``warpdem.scene.settings``: declared once; bad values get the file's messages).
         ``use_graph``, ``graph_steps``, ``event_correction`` and ``check_time_step=False`` serve

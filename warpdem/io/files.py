@@ -44,7 +44,7 @@ PARTIAL_MARK = ".partial"
 """Temporary files of ``replace_atomically`` are named ``.NAME.XXXXXXXX.partial.EXT``: a run
 killed while writing leaves one behind, which the next run or resume in that folder removes
 (``prepare_output_folder``)."""
-_PARTIAL = re.compile(r"^\..+\.[a-z0-9_]{8}(\.partial)?(\.[A-Za-z0-9]+)$")
+_PARTIAL = re.compile(r"^\..+\.[a-z0-9_]{8}(\.partial\.[A-Za-z0-9]+|\.tmp)$")
 _OUTPUT_SUBFOLDERS = ("checkpoints", "vtk", "frames")
 """Folders of a run's outputs (besides ``*.frames``) searched for partial files."""
 
@@ -119,8 +119,7 @@ def remove_partial_files(folder) -> list[Path]:
     removed = []
     for place in places:
         for candidate in place.iterdir():
-            if candidate.name.startswith(".") and candidate.is_file() and _PARTIAL.match(candidate.name) \
-                    and (PARTIAL_MARK + "." in candidate.name or candidate.suffix == ".tmp"):
+            if _PARTIAL.match(candidate.name) and candidate.is_file():
                 try:
                     candidate.unlink()
                     removed.append(candidate)
@@ -151,3 +150,15 @@ def prepare_output_folder(path, key: str = "--out") -> Path:
         raise SceneError(f"cannot write in the output folder {path}: {error.strerror}", key=key) from None
     remove_partial_files(path)
     return path
+
+
+def free_bytes(folder) -> int | None:
+    """Free disk space where ``folder`` is (or would be made), bytes; None when unknown."""
+    folder = Path(folder).absolute()
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    try:
+        usage = os.statvfs(folder)
+    except (OSError, AttributeError):
+        return None
+    return usage.f_bavail * usage.f_frsize

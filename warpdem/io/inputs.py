@@ -14,7 +14,6 @@ that the fix is plain: "save it as UTF-8", "this is not a scene file".
 
 from __future__ import annotations
 
-import os
 import sys
 import zipfile
 from pathlib import Path
@@ -177,14 +176,3 @@ def read_npz(path, *, what: str, key: str | None = None, hint: str = "") -> dict
     except Exception as error:  # noqa: BLE001 - zlib errors and others of a damaged archive
         raise _error(f"is not a readable {what} (damaged: {type(error).__name__}){hint}", path, key) from None
 
-
-def free_bytes(folder) -> int | None:
-    """Free disk space where ``folder`` is (or would be made), bytes; None when unknown."""
-    folder = Path(folder).absolute()
-    while not folder.exists() and folder != folder.parent:
-        folder = folder.parent
-    try:
-        usage = os.statvfs(folder)
-    except (OSError, AttributeError):
-        return None
-    return usage.f_bavail * usage.f_frsize

@@ -49,6 +49,11 @@ ESCAPE_TOLERANCE = 1e-6
 """Relative slack of the inside-the-drum check (a grain pressed into the wall overlaps it a little)."""
 
 
+def log_to_stderr(text: str) -> None:
+    """The runs' default log: a line on stderr."""
+    print(text, file=sys.stderr)
+
+
 @dataclass
 class RunResult:
     simulation: Simulation
@@ -121,7 +126,7 @@ class Run:
         """The most steps the stages can take (each to its longest course)."""
         self._check_starts_inside()
         self.title, self.scene, self.device_request = title, scene, device_request
-        self.log = log or (lambda text: print(text, file=sys.stderr))
+        self.log = log or log_to_stderr
         self.bar = Progress(enabled=progress)
         self.out_dir = Path(".")
         self.frame_origin = self._frame_origin()
@@ -163,13 +168,14 @@ class Run:
             if writer.period:
                 frames = steps / writer.period + len(self.stages) + 1
                 limits.check_count(f"{writer.unit} ({type(writer).__name__})", frames, limits.max_frames,
-                                   "simulation.max_frames", f"{steps:.4g} steps with one every {writer.period} steps is")
+                                   "simulation.max_frames",
+                                   f"{steps:.4g} steps with one every {writer.period} steps is")
         return int(math.ceil(steps))
 
     def _check_disk(self) -> None:
         """Refuse a run whose trajectories would not fit on the disk of its output folder."""
         from warpdem.engine.limits import BYTES_PER_FRAME_GRAIN, human_bytes
-        from warpdem.io.inputs import free_bytes
+        from warpdem.io.files import free_bytes
 
         n = self.sim.model.particle_count
         need = sum((self.planned_steps / w.period + len(self.stages) + 1) * n * BYTES_PER_FRAME_GRAIN * w.disk_factor
@@ -340,9 +346,9 @@ class Run:
         except (KeyError, TypeError, ValueError, IndexError, AttributeError) as error:
             if isinstance(error, SceneError):
                 raise
-            raise SceneError(f"damaged checkpoint: a record of it is missing or of the wrong kind ({type(error).__name__}: "
-                             f"{error}); resume from an earlier one (checkpoints/stage-*.ckpt.npz)",
-                             file=str(path)) from None
+            raise SceneError(f"damaged checkpoint: a record of it is missing or of the wrong kind "
+                             f"({type(error).__name__}: {error}); resume from an earlier one "
+                             "(checkpoints/stage-*.ckpt.npz)", file=str(path)) from None
 
     def _restore(self, path, meta: dict, arrays: dict) -> None:
         checkpoints.restore(self.sim, meta, arrays)
@@ -398,7 +404,8 @@ class Run:
                  f"{model.wall_count} walls, {model.wall_sphere_count} wall spheres; {sim.integrator.name}, dt = "
                  f"{sim.dt:.4g} s ({sim.steps_per_contact:.1f} steps per contact, limited by "
                  f"{sim.time_step.limited_by}); stages: " + ", ".join(s.name for s in self.stages)
-                 + f" (up to {self.planned_steps:,} steps, {self.planned_steps * model.particle_count:.3g} particle-steps)")
+                 + f" (up to {self.planned_steps:,} steps, "
+                   f"{self.planned_steps * model.particle_count:.3g} particle-steps)")
         if model.initial_overlaps is not None:
             self.log(model.initial_overlaps.line())
         if sim.time_step.warning:
@@ -434,8 +441,8 @@ class Run:
             done = stage.finished(self, kinetic)
             now = time.perf_counter()
             rate = (step - rate_steps) / max(now - rate_start, 1e-9)
-            left = (f"  ~{_duration_text((end - step) / rate)} left in stage" if end is not None and rate > 0 and not done
-                    else "")
+            timed = end is not None and rate > 0 and not done
+            left = f"  ~{_duration_text((end - step) / rate)} left in stage" if timed else ""
             self.bar.update(f"[{stage.name} {self.stage_index + 1}/{len(self.stages)}] t = {sim.time:.4g} s "
                             f"({sim.time - self.stage_start_time:.3g} s in stage)  {rate:,.0f} steps/s{left}  "
                             f"KE = {kinetic:.3g} J  contacts = {self.totals().contacts}", force=done)

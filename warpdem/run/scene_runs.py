@@ -13,16 +13,14 @@ series with ``vtk = true`` (or ``warpdem run --vtk``), checkpoints every
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from warpdem.engine.device import resolve_device
-from warpdem.engine.limits import Limits
 from warpdem.engine.simulation import Simulation
 from warpdem.errors import SceneError
 from warpdem.io.files import prepare_output_folder
 from warpdem.run.checkpoint import load_checkpoint
-from warpdem.run.runner import Run, RunResult
+from warpdem.run.runner import Run, RunResult, log_to_stderr
 from warpdem.run.writers import Checkpoints, EnergyCsv, Plots, StateFile, Summary, UsdTrajectory, VtkSeries
 
 
@@ -67,14 +65,14 @@ def scene_run(scene, sim: Simulation, device_request=None, progress: bool = True
     title = Path(scene.path).stem if scene.path else "run"
     return Run(sim, scene.stages, scene_writers(scene), check_every=scene.settings.output_interval, title=title,
                scene=scene, device_request=device_request or scene.settings.device, progress=progress, log=log,
-               limits=Limits.from_settings(scene.settings))
+               limits=scene.builder.limits)
 
 
 def run_scene(scene, out_dir, device: str | None = None, progress: bool = True, log=None,
               interrupt_after_step: int | None = None) -> RunResult:
     """Run a scene from its initial state and write its outputs into ``out_dir``."""
-    notice = (log or (lambda text: print(text, file=sys.stderr))) if progress else None
-    return scene_run(scene, _simulation(scene, device, notice), device, progress, log).execute(
+    return scene_run(scene, _simulation(scene, device, (log or log_to_stderr) if progress else None), device,
+                     progress, log).execute(
         out_dir, interrupt_after_step=interrupt_after_step)
 
 
@@ -120,15 +118,15 @@ def resume_run(checkpoint, out_dir=None, device: str | None = None, overrides=()
         raise SceneError(f"damaged checkpoint: the scene text it holds does not parse ({error.message})",
                          file=str(checkpoint)) from None
     all_overrides = list(meta.get("overrides", [])) + list(overrides or [])
+    device = device or meta.get("device")
     try:
         apply_overrides(table, all_overrides)
         scene = scene_from_table(table, base_dir=Path(meta["scene_dir"]), path=Path(meta["scene_path"]),
-                                 device=device or meta.get("device"))
+                                 device=device)
     except SceneError as error:
         raise error.located(file=meta["scene_path"]) from None
     scene.text, scene.overrides = meta["scene_text"], tuple(all_overrides)
     out = prepare_output_folder(out_dir or meta["out_dir"], key="--out")
-    device = device or meta.get("device")
-    notice = (log or (lambda text: print(text, file=sys.stderr))) if progress else None
-    run = scene_run(scene, _simulation(scene, device, notice), device, progress, log)
+    run = scene_run(scene, _simulation(scene, device, (log or log_to_stderr) if progress else None), device,
+                    progress, log)
     return run.execute(out, resume_from=checkpoint, interrupt_after_step=interrupt_after_step)

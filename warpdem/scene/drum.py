@@ -244,9 +244,8 @@ def particle_counts(spec: DrumSpec, densities: list[float]) -> list[int]:
 
 def grid_cells(spec: DrumSpec, gravity: np.ndarray) -> np.ndarray:
     """Centres (m) of the orthogonal grid's cells inside the drum, lowest (against gravity) first."""
-    d_max = max(s.diameter for s in spec.species)
-    pitch = d_max * (1.0 + 1e-6)  # the seed's pitch, a hair wider so that float64 rounding never overlaps
-    r_max = d_max / 2.0
+    pitch = placement_pitch(spec)
+    r_max = max(s.diameter for s in spec.species) / 2.0
     up, side = drum_frame(spec.axis, gravity)
     reach = spec.radius - r_max * (1.0 + 1e-6)
     count = int(math.floor(reach / pitch))
@@ -275,10 +274,16 @@ def wall_sphere_counts(spec: DrumSpec) -> tuple[int, int]:
     return per_ring, rings
 
 
+def placement_pitch(spec: DrumSpec) -> float:
+    """The placement grid's pitch, m: the seed's (the largest diameter), a hair wider so that
+    float64 rounding never overlaps."""
+    return max(s.diameter for s in spec.species) * (1.0 + 1e-6)
+
+
 def placement_cells(spec: DrumSpec) -> int:
     """Cells of the placement grid's square cross-section times its rows (what ``grid_cells``
     allocates before keeping the cells inside the drum)."""
-    pitch = max(s.diameter for s in spec.species) * (1.0 + 1e-6)
+    pitch = placement_pitch(spec)
     across = 2 * int(math.floor(spec.radius / pitch)) + 1
     return across * across * (int(spec.length / pitch) + 1)
 
@@ -364,11 +369,11 @@ def build_drum(builder, spec: DrumSpec, bed=None) -> DrumLayout:
         builder.particle_count + total, key="drum",
         asked=f"the drum's fill (radius {spec.radius:g} m, length {spec.length:g} m, fill_fraction "
               f"{spec.fill_fraction:g}) is {total:,} grains:")
+    grid = placement_cells(spec)
     builder.limits.check_particles(
-        builder.particle_count + placement_cells(spec) // 8, key="drum",
+        builder.particle_count + grid // 8, key="drum",
         asked=f"the drum's placement grid (radius {spec.radius:g} m, length {spec.length:g} m, pitch "
-              f"{max(s.diameter for s in spec.species):g} m) is {placement_cells(spec):,} cells (8 cells count as "
-              "a grain here):")
+              f"{max(s.diameter for s in spec.species):g} m) is {grid:,} cells (8 cells count as a grain here):")
     cells = grid_cells(spec, gravity)
     if total > cells.shape[0]:
         raise SceneError(

@@ -149,7 +149,8 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("max_memory", "auto", '`"auto"`',
             "bytes of device memory the run's arrays may take (checked before they are made, from the counts); "
             '`"auto"`: 95 % of a GPU\'s memory, 80 % of the host memory available on the CPU',
-            _auto_or(lambda v, k: validate.number(v, k, low=0.0, low_open=True, allowed='"auto" or a number of bytes > 0')),
+            _auto_or(lambda v, k: validate.number(v, k, low=0.0, low_open=True,
+                                                  allowed='"auto" or a number of bytes > 0')),
             simulation=True),
     Setting("max_steps", float(DEFAULT_MAX_STEPS), f"{DEFAULT_MAX_STEPS:.0e}".replace("+0", ""),
             "the most time steps the stages may take (their longest course: settle to max_duration); a run past it "
