@@ -165,6 +165,13 @@ def relabelled_contact(owner: int, key: int, new_index: wp.array[wp.int32]):
     return new_owner, new_partner, 1.0
 
 
+@wp.func
+def kept_contact(owner: int, key: int, kept: int):
+    """Whether a relabelled contact stays: both partners among the ``kept`` first new indices (a
+    grain that leaves takes its springs with it, from its partners' rows too)."""
+    return owner < kept and key < kept
+
+
 @wp.kernel
 def count_relabelled_contacts(
     # inputs
@@ -172,15 +179,19 @@ def count_relabelled_contacts(
     stash_first_in: wp.array[wp.int32],
     stash_key_in: wp.array[wp.int32],
     new_index_in: wp.array[wp.int32],
+    # scalars
+    kept: int,
     # outputs
     new_count_out: wp.array[wp.int32],
 ):
-    """Stashed contacts of old row i counted into their new owner's row (zeroed before)."""
+    """Stashed contacts of old row i counted into their new owner's row (zeroed before); those
+    of grains past the ``kept`` first new indices (grains that leave) are dropped."""
     i = wp.tid()
     first = stash_first_in[i]
     for stashed in range(first, first + stash_count_in[i]):
         owner, key, sign = relabelled_contact(i, stash_key_in[stashed], new_index_in)
-        wp.atomic_add(new_count_out, owner, 1)
+        if kept_contact(owner, key, kept):
+            wp.atomic_add(new_count_out, owner, 1)
 
 
 @wp.kernel
@@ -192,17 +203,21 @@ def scatter_relabelled_contacts(
     stash_displacement_in: wp.array[wp.vec3],
     new_index_in: wp.array[wp.int32],
     new_first_in: wp.array[wp.int32],
+    # scalars
+    kept: int,
     # outputs (``new_fill`` zeroed before: it ends as each new row's count)
     new_fill_out: wp.array[wp.int32],
     new_key_out: wp.array[wp.int32],
     new_displacement_out: wp.array[wp.vec3],
 ):
     """Stashed contacts of old row i into their new rows (in an order the atomics decide; the
-    rows are sorted next)."""
+    rows are sorted next); those of grains that leave (``kept``) are dropped."""
     i = wp.tid()
     first = stash_first_in[i]
     for stashed in range(first, first + stash_count_in[i]):
         owner, key, sign = relabelled_contact(i, stash_key_in[stashed], new_index_in)
+        if not kept_contact(owner, key, kept):
+            continue
         slot = new_first_in[owner] + wp.atomic_add(new_fill_out, owner, 1)
         new_key_out[slot] = key
         new_displacement_out[slot] = sign * stash_displacement_in[stashed]

@@ -22,7 +22,12 @@ SHORTER = {"box_fill": ["--set", "simulation.duration=0.05"], "rotating_drum": Q
            # a slice two grains long (1,796 grains) at 68 steps per contact, settled past the first impact (0.1 s)
            "lammps_drum": ["--set", "drum.length=0.0084", "--set", "stages.0.relative_kinetic_energy_below=0.5",
                            "--set", "stages.0.min_duration=0.1", "--set", "stages.0.max_duration=0.15",
-                           "--set", "stages.1.revolutions=0.002"]}
+                           "--set", "stages.1.revolutions=0.002"],
+           # the fill settles for 0.1 s, the feed starts at 0.05 s, the kiln turns 0.15 s (grains fed and discharged)
+           "rotary_kiln": ["--set", "stages.0.duration=0.1", "--set", "stages.1.duration=0.15",
+                           "--set", "inflows.0.start=0.05", "--set", "inflows.0.mass_rate=0.1"]}
+NO_USD = {"rotary_kiln"}
+"""Scenes whose grains change (fed and discharged): no USD trajectory (its grains are fixed)."""
 
 
 @pytest.mark.parametrize("scene", SCENES, ids=[s.stem for s in SCENES])
@@ -48,9 +53,13 @@ def test_scene_runs_and_writes_outputs(scene, tmp_path):
     # checkpoints, plots; and resumes from the end of its first stage to the same state, bitwise
     from warpdem.io.usd import read_frames
 
-    frames = read_frames(out / "trajectory.usdc")
-    assert len(frames["times"]) == summary["frames"] >= 2
-    assert frames["times"][-1] == pytest.approx(float(state["time"]), abs=1e-12)
+    if scene.stem not in NO_USD:
+        frames = read_frames(out / "trajectory.usdc")
+        assert len(frames["times"]) == summary["frames"] >= 2
+        assert frames["times"][-1] == pytest.approx(float(state["time"]), abs=1e-12)
+    else:
+        assert not (out / "trajectory.usdc").exists()
+        _check_books(out)
     assert (out / "energy.png").is_file() and (out / "checkpoints" / "latest.ckpt.npz").is_file()
     first_stage = sorted((out / "checkpoints").glob("stage-1-*.ckpt.npz"))[0]
     copy = tmp_path / "resumed"
@@ -59,7 +68,25 @@ def test_scene_runs_and_writes_outputs(scene, tmp_path):
     for key in ("position", "velocity", "angular_velocity", "orientation", "time"):
         assert np.array_equal(state[key], again[key]), key
     assert (copy / "energy.csv").read_text() == (out / "energy.csv").read_text()
-    assert len(read_frames(copy / "trajectory.usdc")["times"]) == summary["frames"]
+    if scene.stem not in NO_USD:
+        assert len(read_frames(copy / "trajectory.usdc")["times"]) == summary["frames"]
+    else:
+        assert np.array_equal(state["id"], again["id"])
+        for name in ("mass.csv", "exits.csv"):
+            assert (copy / name).read_text() == (out / name).read_text(), name
+
+
+def _check_books(out):
+    """mass.csv: at every row the grains at the start plus those fed equal those inside plus those
+    discharged, exactly (integers); some were fed and some discharged."""
+    with open(out / "mass.csv") as file:
+        rows = list(csv.DictReader(file))
+    assert len(rows) >= 3
+    for r in rows:
+        assert int(r["initial"]) + int(r["inserted"]) == int(r["inside"]) + int(r["removed"])
+    assert int(rows[-1]["inserted"]) > 0 and int(rows[-1]["removed"]) > 0
+    state = np.load(out / "state.npz")
+    assert len(state["id"]) == int(rows[-1]["inside"]) and len(np.unique(state["id"])) == len(state["id"])
 
 
 def test_pair_impact_scene_rebounds_with_its_restitution(tmp_path):

@@ -124,3 +124,16 @@ def word_view(array: wp.array, dtype, count: int, offset: int = 0) -> wp.array:
         raise ValueError(f"a view of {count} {dtype} from item {offset} needs {item * (offset + count)} bytes, the "
                          f"array holds {array.capacity}")
     return wp.array(ptr=array.ptr + item * offset, dtype=dtype, shape=(count,), device=array.device)
+
+
+def first_columns(storage: wp.array, count: int) -> wp.array:
+    """A view of the first ``count`` items of each row of a (rows, capacity) array (an empty
+    array of shape (0, count) where it has no rows: Warp cannot slice an axis of length 0)."""
+    if storage.shape[0] == 0:
+        return wp.zeros((0, count), dtype=storage.dtype, device=storage.device)
+    return storage[:, :count]
+
+
+def first_items(storage: wp.array, count: int) -> wp.array:
+    """A view of the first ``count`` items of a 1-D array (itself where it is empty)."""
+    return storage[:count] if storage.shape[0] else storage

@@ -37,11 +37,12 @@ class ContactForces:
         self.particles = state
         """The State whose per-particle radii and materials the kernels read (a reorder permutes
         them in place, so the captured graphs stay valid)."""
-        n = model.particle_count
         with wp.ScopedDevice(model.device):
-            self.force = wp.zeros(n, dtype=wp.vec3)
-            self.torque = wp.zeros(n, dtype=wp.vec3)
-        self.neighbors = NeighborList(model, state, neighbor_skin, neighbor_capacity, lent=(self.force, self.torque))
+            self._force_storage = wp.zeros(state.capacity, dtype=wp.vec3)
+            self._torque_storage = wp.zeros(state.capacity, dtype=wp.vec3)
+        self._views(state.particle_count)
+        self.neighbors = NeighborList(model, state, neighbor_skin, neighbor_capacity,
+                                      lent=(self._force_storage, self._torque_storage))
         """Half Verlet lists of candidate partners (particles and wall spheres) with the history;
         a build's scratch (the cell list, the stash's row index) lives in the force and torque
         arrays, which every evaluation writes only after its build."""
@@ -54,6 +55,26 @@ class ContactForces:
             self.wall_point = wp.zeros(model.wall_count, dtype=wp.vec3d)
             self.wall_direction = wp.zeros(model.wall_count, dtype=wp.vec3d)
             self._no_totals = wp.zeros(1, dtype=wp.float64)
+
+    def _views(self, count: int) -> None:
+        self.force = self._force_storage[:count]
+        self.torque = self._torque_storage[:count]
+
+    def resize(self, count: int) -> None:
+        """Arrays of ``count`` particles (the State's count; storage at its capacity, the lists'
+        per-particle arrays with them). A grown State gets new storage, lent to the lists again."""
+        if self._force_storage.shape[0] != self.particles.capacity:
+            with wp.ScopedDevice(self.model.device):
+                self._force_storage = wp.zeros(self.particles.capacity, dtype=wp.vec3)
+                self._torque_storage = wp.zeros(self.particles.capacity, dtype=wp.vec3)
+            self.neighbors._lent = (self._force_storage, self._torque_storage)  # (lent again as the lists grow)
+        self._views(count)
+        self.neighbors.resize(count)
+
+    def nbytes(self) -> int:
+        """Bytes of the force stage's own arrays (the lists count theirs)."""
+        walls = (self.wall_center, self.wall_rotation, self.wall_point, self.wall_direction, self._no_totals)
+        return self._force_storage.capacity + self._torque_storage.capacity + sum(a.capacity for a in walls)
 
     def update_walls(self, state, time_offset: float) -> None:
         """Wall poses at ``state.time[0] + time_offset`` (s) from the walls' motion in ``state``."""
@@ -83,7 +104,7 @@ class ContactForces:
         lists = self.neighbors
         lists.update(position, evaluation.displacement_since_build, self.wall_center, self.wall_rotation,
                      self.wall_point, self.wall_direction, status)
-        wp.launch(clear_forces, m.particle_count, inputs=[status], outputs=[self.force, self.torque], device=m.device)
+        wp.launch(clear_forces, self.particles.particle_count, inputs=[status], outputs=[self.force, self.torque], device=m.device)
         totals_out = self._no_totals if totals is None else totals
         flags = [history_dt, transition_weight, 1 if store_history else 0, 0 if totals is None else 1]
         pair_arrays = [lists.pair_count, lists.pair_first, lists.pair_key, position, velocity, angular_velocity]
@@ -92,13 +113,13 @@ class ContactForces:
         scalars = [m.periodic, *flags]
         pair_kernel = particle_contact_forces if self.pair_kernel_walks_wall_spheres else \
             particle_contact_forces_without_wall_spheres
-        wp.launch(pair_kernel, m.particle_count,
+        wp.launch(pair_kernel, self.particles.particle_count,
                   inputs=[*particles, m.wall_kind, m.wall_material, m.wall_center_initial, m.wall_spheres, *pair_arrays,
                           self.wall_center, self.wall_rotation, state.wall_velocity, state.wall_angular_velocity,
                           status, *scalars],
                   outputs=pair_outputs, device=m.device)
         if lists.wall_displacement.shape[0]:  # planes or cylinders
-            wp.launch(analytic_wall_contact_forces, m.particle_count,
+            wp.launch(analytic_wall_contact_forces, self.particles.particle_count,
                       inputs=[*particles, m.wall_kind, m.wall_material, m.wall_radius, m.wall_side,
                               lists.wall_history_row, lists.wall_near, position, velocity, angular_velocity,
                               self.wall_center, self.wall_point, self.wall_direction, state.wall_velocity,

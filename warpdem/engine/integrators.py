@@ -16,6 +16,10 @@ import warp as wp
 from warpdem.kernels import euler, gear5, verlet
 
 
+EVALUATION_DTYPES = dict(position=wp.vec3d, velocity=wp.vec3, angular_velocity=wp.vec3,
+                         displacement_since_build=wp.vec3)
+
+
 class EvaluationState:
     """Where the forces of a step are evaluated (written by ``predict``, or by
     ``Simulation.load_state`` for an evaluation at the state itself)."""
@@ -35,13 +39,28 @@ class EvaluationState:
     """1 unless the arrays hold the prediction from the current state (which every corrector
     writes for the next step; ``Simulation.step`` sets it before each run of steps), int32 (1,)."""
 
-    def __init__(self, particle_count: int, device):
+    def __init__(self, particle_count: int, device, capacity: int | None = None):
+        self.capacity = max(int(particle_count), int(capacity or particle_count))
         with wp.ScopedDevice(device):
-            self.position = wp.zeros(particle_count, dtype=wp.vec3d)
-            self.velocity = wp.zeros(particle_count, dtype=wp.vec3)
-            self.angular_velocity = wp.zeros(particle_count, dtype=wp.vec3)
-            self.displacement_since_build = wp.zeros(particle_count, dtype=wp.vec3)
+            self._storage = {name: wp.zeros(self.capacity, dtype=dtype) for name, dtype in EVALUATION_DTYPES.items()}
             self.stale = wp.ones(1, dtype=wp.int32)
+        self.resize(particle_count)
+
+    def reserve(self, capacity: int) -> None:
+        """Storage for ``capacity`` particles (contents dropped: the next prediction rewrites them)."""
+        device = self.stale.device
+        self.capacity = int(capacity)
+        self._storage = {name: wp.zeros(self.capacity, dtype=dtype, device=device)
+                         for name, dtype in EVALUATION_DTYPES.items()}
+        self.resize(min(self.position.shape[0], self.capacity))
+
+    def resize(self, count: int) -> None:
+        """Views of the first ``count`` rows (the contents are rewritten by the next prediction)."""
+        for name, storage in self._storage.items():
+            setattr(self, name, storage[:count])
+
+    def nbytes(self) -> int:
+        return sum(a.capacity for a in self._storage.values()) + self.stale.capacity
 
 
 class Integrator:
@@ -106,7 +125,7 @@ class Integrator:
 
 def _accelerations(simulation, acceleration: wp.array, angular_acceleration: wp.array) -> None:
     model = simulation.model
-    wp.launch(gear5.accelerations, model.particle_count,
+    wp.launch(gear5.accelerations, simulation.state.particle_count,
               inputs=[*simulation.state.inertia_arrays(model), simulation.forces.force, simulation.forces.torque,
                       wp.vec3(*model.gravity)],
               outputs=[acceleration, angular_acceleration], device=model.device)
@@ -135,7 +154,7 @@ class Gear5Integrator(Integrator):
     def start(self, simulation) -> None:
         """Rows from forces at t0 - dt, t0, t0 + dt along the Taylor trajectory (see ``gear5``)."""
         model, state, dt = simulation.model, simulation.state, simulation.dt
-        n = model.particle_count
+        n = state.particle_count
         # The three accelerations wait in rows 1-3, which the last kernel reads before it writes
         # the rows (no scratch: the start-up would otherwise set the run's peak memory).
         acc = [state.translational_derivatives[k] for k in (1, 2, 3)]
@@ -172,7 +191,7 @@ class VelocityVerletIntegrator(Integrator):
         state = simulation.state
         simulation.load_state()
         simulation.evaluate_now(0.0, 0.0)
-        _accelerations(simulation, state.translational_derivatives.flatten(), state.rotational_derivatives.flatten())
+        _accelerations(simulation, state.translational_derivatives[0], state.rotational_derivatives[0])
 
 
 class SemiImplicitEulerIntegrator(Integrator):

@@ -225,6 +225,10 @@ class Model:
         self.particle_blocks = tuple((block.first, block.count, block.label) for block in builder.blocks)
         """(first particle, count, label) of each scene entry the particles came from (messages)."""
         self.drum = copy.deepcopy(builder.drum)
+        self.inflows = copy.deepcopy(getattr(builder, "inflows", []))
+        """Inflows (``warpdem.scene.flows.InflowSpec``): a Simulation of this model feeds them."""
+        self.outflows = copy.deepcopy(getattr(builder, "outflows", []))
+        """Outlets (``warpdem.scene.flows.OutflowSpec``)."""
         """The drum (``warpdem.scene.drum.DrumLayout``: its walls that turn, speed, species) or None."""
         self.pair_table = pair_table(materials, builder.pair_overrides)
         self.gravity = np.asarray(builder.gravity, dtype=np.float64)
@@ -301,6 +305,11 @@ class Model:
                                                        periodic.axis)
 
     @property
+    def has_flows(self) -> bool:
+        """Whether grains enter or leave (inflows or outflows)."""
+        return bool(self.inflows or self.outflows)
+
+    @property
     def is_periodic(self) -> bool:
         return self.periodic_length > 0.0
 
@@ -367,6 +376,8 @@ class Model:
         for first, count, label in self.particle_blocks:
             if first <= index < first + count:
                 return label if count == 1 else f"{label}, particle {index - first}"
+        if index >= self.particle_count:
+            return f"grain {index} (fed in)"
         return f"particle {index}"
 
     # --- checks ------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ import math
 import numpy as np
 import warp as wp
 
-from warpdem.engine.device import word_view
+from warpdem.engine.device import first_columns, first_items, word_view
 from warpdem.errors import SimulationError
 from warpdem.kernels.cells import CellGrid, bin_particles, reset_cells, sort_particles_serial
 from warpdem.kernels.history_stash import stash_contacts
@@ -192,7 +192,7 @@ class NeighborList:
                 f"with more than one such wall at most {INDEX_LIMIT // 12} particles (one such wall, or walls "
                 f"of wall spheres, have no such limit)")
         rows[analytic] = np.arange(len(analytic), dtype=np.int32)
-        buckets = int(np.prod(self.cell_dims))
+        self.buckets = int(np.prod(self.cell_dims))
         self.lent = lent is not None
         """Whether the build's scratch lives in ``lent`` (the contact forces' force and torque
         arrays, 20 bytes per grain): the cell list in the first (``cells_borrowed``), the stash's
@@ -200,28 +200,9 @@ class NeighborList:
         every evaluation runs before it writes the forces; a halted step leaves the forces
         alone (``kernels.contact_forces.clear_forces``), so a stash kept for a redone build
         survives in the torque array."""
-        self.cells_borrowed = self.lent and 4 * (buckets + n) <= lent[0].capacity
-        """Whether the cell list lives in the force array (a scene too small for its table has
-        arrays of its own)."""
         with wp.ScopedDevice(model.device):
-            if self.cells_borrowed:
-                self.cell_head = word_view(lent[0], wp.int32, buckets)
-                self.cell_next = word_view(lent[0], wp.int32, n, offset=buckets)
-            else:
-                self.cell_head = wp.zeros(buckets, dtype=wp.int32)
-                self.cell_next = wp.zeros(n, dtype=wp.int32)
-            self.pair_count = wp.zeros(n, dtype=wp.int32)
-            self.pair_first = wp.zeros(n, dtype=wp.int32)
-            self._allocate_entries(self.capacity)
             self.wall_history_row = wp.array(rows, dtype=wp.int32)
-            self.wall_displacement = wp.zeros((len(analytic), n), dtype=wp.vec3)
-            self.wall_touching = wp.zeros((len(analytic), n), dtype=wp.uint8)
-            if self.lent:
-                self.stash_count = word_view(lent[1], wp.int32, n)
-                self.stash_first = word_view(lent[1], wp.int32, n, offset=n)
-            else:
-                self.stash_count = wp.zeros(n, dtype=wp.int32)
-                self.stash_first = wp.zeros(n, dtype=wp.int32)
+            self._allocate_entries(self.capacity)
             self._allocate_stash(self.stash_capacity)
             self.stash_kept = wp.zeros(1, dtype=wp.int32)
             self.cursor = wp.zeros(2, dtype=wp.int32)
@@ -233,7 +214,72 @@ class NeighborList:
             self.reference_wall_point = wp.zeros(model.wall_count, dtype=wp.vec3d)
             self.reference_wall_direction = wp.zeros(model.wall_count, dtype=wp.vec3d)
             self.wall_reach = wp.zeros(model.wall_count, dtype=float)
-            self.wall_near = wp.zeros(n if analytic else 0, dtype=wp.uint8)
+        self._analytic_walls = len(analytic)
+        self._allocate_particles(state.capacity)
+        self._lent = lent
+        self.lend(*lent) if lent is not None else self._own_scratch()
+        self.resize(n)
+
+    def _allocate_particles(self, capacity: int) -> None:
+        """The per-particle arrays' storage for ``capacity`` particles (zeroed)."""
+        self.particle_capacity = int(capacity)
+        a = self._analytic_walls
+        with wp.ScopedDevice(self.model.device):
+            self._storage = dict(pair_count=wp.zeros(capacity, dtype=wp.int32),
+                                 pair_first=wp.zeros(capacity, dtype=wp.int32),
+                                 wall_displacement=wp.zeros((a, capacity), dtype=wp.vec3),
+                                 wall_touching=wp.zeros((a, capacity), dtype=wp.uint8),
+                                 wall_near=wp.zeros(capacity if a else 0, dtype=wp.uint8))
+
+    def _own_scratch(self) -> None:
+        c = self.particle_capacity
+        with wp.ScopedDevice(self.model.device):
+            self._cell_head = wp.zeros(self.buckets, dtype=wp.int32)
+            self._cell_next = wp.zeros(c, dtype=wp.int32)
+            self._stash_rows = wp.zeros(2 * c, dtype=wp.int32)
+        self.cells_borrowed = False
+
+    def lend(self, force: wp.array, torque: wp.array) -> None:
+        """Put the build's scratch into the contact forces' arrays (at the particle capacity)."""
+        c = self.particle_capacity
+        self._lent = (force, torque)
+        self.cells_borrowed = 4 * (self.buckets + c) <= force.capacity
+        """Whether the cell list lives in the force array (a scene too small for its table has
+        arrays of its own)."""
+        if self.cells_borrowed:
+            self._cell_head = word_view(force, wp.int32, self.buckets)
+            self._cell_next = word_view(force, wp.int32, c, offset=self.buckets)
+        else:
+            with wp.ScopedDevice(self.model.device):
+                self._cell_head = wp.zeros(self.buckets, dtype=wp.int32)
+                self._cell_next = wp.zeros(c, dtype=wp.int32)
+        self._stash_rows = word_view(torque, wp.int32, 2 * c)
+
+    def resize(self, count: int) -> None:
+        """The per-particle arrays as views of their first ``count`` rows; storage grown to the
+        State's capacity where it grew (``ContactForces.resize`` lends the scratch again)."""
+        state = self.particles
+        if state.capacity != self.particle_capacity:
+            old, n_old = self._storage, self.pair_count.shape[0]
+            self._allocate_particles(state.capacity)
+            for name, storage in old.items():
+                if storage.ndim == 2:
+                    for r in range(storage.shape[0]):
+                        wp.copy(self._storage[name][r], storage[r], count=n_old)
+                elif storage.shape[0]:
+                    wp.copy(self._storage[name], storage, count=n_old)
+            if self.lent:
+                self.lend(*self._lent)
+            else:
+                self._own_scratch()
+        c = self.particle_capacity
+        for name, storage in self._storage.items():
+            setattr(self, name, first_columns(storage, count) if storage.ndim == 2 else first_items(storage, count))
+        self.cell_head = self._cell_head
+        self.cell_next = self._cell_next[:count]
+        self.stash_count = self._stash_rows[:count]
+        self.stash_first = self._stash_rows[c:c + count]
+        self.particle_count = int(count)
 
     def _allocate_entries(self, capacity: int) -> None:
         self.capacity = _addressable(capacity, "neighbour-list entries")
@@ -252,7 +298,7 @@ class NeighborList:
 
     @property
     def entries_per_particle(self) -> float:
-        return self.capacity / max(1, self.model.particle_count)
+        return self.capacity / max(1, self.particle_count)
 
     def grow_entries(self, required: int) -> None:
         """After a build that ran out of entries: more entries; the stash (which holds all the
@@ -287,7 +333,7 @@ class NeighborList:
         skin / 2 since the last build (decided on the device). Launches only."""
         m = self.model
         half_skin = 0.5 * self.skin
-        wp.launch(neighbors_moved, m.particle_count, inputs=[displacement_since_build, half_skin],
+        wp.launch(neighbors_moved, self.particle_count, inputs=[displacement_since_build, half_skin],
                   outputs=[self.checks_since_build, self.rebuild], device=m.device)
         if m.wall_sphere_count:
             wp.launch(wall_spheres_moved, m.wall_sphere_count,
@@ -308,7 +354,7 @@ class NeighborList:
 
     def _build(self, position: wp.array, displacement_since_build: wp.array, wall_center: wp.array,
                wall_rotation: wp.array, wall_point: wp.array, wall_direction: wp.array, status: wp.array) -> None:
-        m, n = self.model, self.model.particle_count
+        m, n = self.model, self.particle_count
         geometry = [self.particles.radius, m.wall_kind, m.wall_center_initial, m.wall_spheres]
         search = [self.grid, m.max_particle_radius, self.skin, m.periodic]
         gate = self.rebuild
@@ -385,7 +431,7 @@ class NeighborList:
     def contact_counts(self) -> np.ndarray:
         """Contacts (particles and walls) each particle touched at the last force evaluation, (N,),
         by index (``Simulation.contact_counts``: by stable id)."""
-        n = self.model.particle_count
+        n = self.particle_count
         key, touching = self.pair_key.numpy(), self.pair_touching.numpy().astype(bool)
         owner, entries = self._entries()
         touched = entries[touching[entries]]
@@ -408,9 +454,10 @@ class NeighborList:
         partner's, or a wall's key < 0) with springs (K, 3, m) seen from the first: pairs and
         wall-sphere contacts go into the stash, kept for the next build (which takes the history
         from it, as after an overflow), the analytic walls' into their rows."""
-        m, n = self.model, self.model.particle_count
-        index_of = np.empty(n, dtype=np.int64)
-        index_of[self.particles.particle_order] = np.arange(n)
+        m, n = self.model, self.particle_count
+        order = self.particles.particle_order
+        index_of = np.full(int(order.max(initial=-1)) + 1, -1, dtype=np.int64)
+        index_of[order] = np.arange(n)
         first, second = index_of[pairs[:, 0]], pairs[:, 1]
         analytic = (second < 0) & (second >= -m.wall_count)
         if analytic.any():
@@ -454,16 +501,15 @@ class NeighborList:
         self.request_rebuild()
 
     def nbytes(self) -> int:
-        arrays = (self.pair_count, self.pair_first, self.pair_key, self.pair_displacement, self.pair_touching,
-                  self.wall_displacement, self.wall_touching, self.wall_history_row, self.stash_key,
+        arrays = (self.pair_key, self.pair_displacement, self.pair_touching, self.wall_history_row, self.stash_key,
                   self.stash_displacement, self.stash_kept, self.cursor,
                   self.rebuild, self.builds, self.checks_since_build, self.reference_wall_center,
                   self.reference_wall_rotation, self.reference_wall_point, self.reference_wall_direction,
-                  self.wall_reach, self.wall_near)
+                  self.wall_reach, *self._storage.values())
         if not self.cells_borrowed:
-            arrays += (self.cell_head, self.cell_next)
+            arrays += (self._cell_head, self._cell_next)
         if not self.lent:
-            arrays += (self.stash_count, self.stash_first)
+            arrays += (self._stash_rows,)
         return int(sum(a.capacity for a in arrays))
 
 

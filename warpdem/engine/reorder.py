@@ -97,21 +97,37 @@ class ParticleSorter:
         """Put the particles in the order of their cells. One wait for the device (whether the
         stash held every contact); the rest is launched."""
         sim = self.simulation
-        n, device = sim.model.particle_count, sim.device
+        n = sim.state.particle_count
         if n < 2:
             return
+        morton = self.curve == "morton"
+        box = (wp.vec3d(*self.origin), wp.float64(1.0 / self.cell_width), *self.cells, self.coarsen, int(morton),
+               *self.key_bits)
+        rows = int(np.prod([((c - 1) >> self.coarsen) + 1 for c in self.cells]))
+        bits = sum(self.key_bits) if morton else int(rows - 1).bit_length()
+
+        def cell_keys(keys, values):
+            wp.launch(kernels.cell_sort_keys, n, inputs=[sim.state.position, *box], outputs=[keys, values],
+                      device=sim.device)
+
+        self.permute(cell_keys, bits, n)
+        self.reorders += 1
+        self.rebuild_lists()
+
+    def permute(self, sort_keys, bits: int, kept: int) -> None:
+        """Sort the particles by the keys ``sort_keys(keys, values)`` writes (``bits`` of them, a
+        stable sort) and keep the first ``kept``: every per-particle array gathered, the history
+        re-keyed (the springs of grains past ``kept`` dropped, from their partners' rows too),
+        ``State.particle_order`` gathered. The caller resizes to ``kept`` (where fewer) and
+        rebuilds the lists (``rebuild_lists``)."""
+        sim = self.simulation
+        n, device = sim.state.particle_count, sim.device
         self._stash_history()
         lists, forces = sim.neighbors, sim.forces
         evaluation = sim.evaluation  # (free: the first step after a reorder predicts afresh)
         keys = word_view(evaluation.velocity, wp.int32, 2 * n)  # (the radix sort's double buffers: 2 N each)
         values = word_view(evaluation.angular_velocity, wp.int32, 2 * n)
-        morton = self.curve == "morton"
-        box = (wp.vec3d(*self.origin), wp.float64(1.0 / self.cell_width), *self.cells, self.coarsen, int(morton),
-               *self.key_bits)
-        wp.launch(kernels.cell_sort_keys, n, inputs=[sim.state.position, *box], outputs=[keys, values],
-                  device=device)
-        rows = int(np.prod([((c - 1) >> self.coarsen) + 1 for c in self.cells]))
-        bits = sum(self.key_bits) if morton else int(rows - 1).bit_length()
+        sort_keys(keys, values)
         if RADIX_SORT_TAKES_END_BIT:
             wp.utils.radix_sort_pairs(keys, values, n, end_bit=max(1, bits))
         else:  # (Warp before 1.13: all 32 bits; the keys' upper bits are zero, so the same order)
@@ -119,20 +135,21 @@ class ParticleSorter:
         order = word_view(evaluation.angular_velocity, wp.int32, n)  # new index -> old index
         new_index = word_view(evaluation.velocity, wp.int32, n)  # old index -> new index (the keys are done)
         wp.launch(kernels.invert_order, n, inputs=[order], outputs=[new_index], device=device)
+        kept_order = order[:kept]
         scratch = word_view(evaluation.position, wp.int32, GATHER_WORDS * n)
         for array in self.word_arrays():
-            self._gather_words(array, order, scratch)
+            self._gather_words(array, kept_order, scratch)
         byte_scratch = word_view(forces.force, wp.uint8, n)  # (and the cell list it lends: both rebuilt next)
         for array in self.byte_arrays():
-            wp.launch(kernels.gather_bytes, n, inputs=[array, order], outputs=[byte_scratch], device=device)
-            wp.copy(array, byte_scratch, count=n)
-        self._relabel_history(new_index)
-        sim.state.particle_order = self._order_after(order)
+            if kept:
+                wp.launch(kernels.gather_bytes, kept, inputs=[array, kept_order], outputs=[byte_scratch],
+                          device=device)
+                wp.copy(array, byte_scratch, count=kept)
+        self._relabel_history(new_index, kept)
+        sim.state.particle_order = self._order_after(kept_order)
         lists.stash_kept.fill_(1)  # the build takes the history from the stash, as after an overflow
         lists.request_rebuild()
         sim.evaluation.stale.fill_(1)
-        self.reorders += 1
-        self._rebuild_lists()
 
     def _order_after(self, order: wp.array) -> np.ndarray:
         """``State.particle_order`` (index -> stable id) in the new order, gathered on the device:
@@ -142,15 +159,16 @@ class ParticleSorter:
         by the next evaluation), the new ones in the evaluation's position (the gathers'
         scratch, free again)."""
         sim = self.simulation
-        n = sim.model.particle_count
+        n, kept = sim.state.particle_count, order.shape[0]
         ids = word_view(sim.forces.force, wp.int32, n)
         ids.assign(sim.state.particle_order)
-        gathered = word_view(sim.evaluation.position, wp.int32, n)
-        wp.launch(kernels.gather_words, n, inputs=[ids, order, 1, 0, 1], outputs=[gathered], device=sim.device)
+        gathered = word_view(sim.evaluation.position, wp.int32, kept)
+        if kept:
+            wp.launch(kernels.gather_words, kept, inputs=[ids, order, 1, 0, 1], outputs=[gathered], device=sim.device)
         host = gathered.numpy()
         return host.copy() if sim.device.is_cpu else host  # (on the CPU, a view of the scratch)
 
-    def _rebuild_lists(self) -> None:
+    def rebuild_lists(self) -> None:
         """The lists built now, around the current positions, so that they (and the host views
         of the contacts) are valid at once; more entries where they ran out."""
         sim = self.simulation
@@ -166,9 +184,12 @@ class ParticleSorter:
             sim._recover(status)
 
     def _gather_words(self, array: wp.array, order: wp.array, scratch: wp.array) -> None:
+        """Item ``order[k]`` of ``array`` (all its items) into item k, for the ``order``'s items."""
         n, device = order.shape[0], order.device
+        if not n:
+            return
         words = wp.types.type_size_in_bytes(array.dtype) // 4
-        source = word_view(array, wp.int32, words * n)
+        source = word_view(array, wp.int32, words * array.shape[0])
         for first in range(0, words, GATHER_WORDS):
             count = min(GATHER_WORDS, words - first)
             wp.launch(kernels.gather_words, n, inputs=[source, order, words, first, count], outputs=[scratch],
@@ -183,7 +204,7 @@ class ParticleSorter:
         lists = sim.neighbors
         while True:
             lists.cursor.zero_()
-            wp.launch(stash_contacts, sim.model.particle_count,
+            wp.launch(stash_contacts, sim.state.particle_count,
                       inputs=[self._one, lists.pair_count, lists.pair_first, lists.pair_key, lists.pair_displacement,
                               lists.pair_touching, lists.stash_kept],
                       outputs=[lists.cursor, lists.stash_count, lists.stash_first, lists.stash_key,
@@ -193,19 +214,21 @@ class ParticleSorter:
                 return
             sim._recover(status)  # (a larger stash, as after a build whose stash ran out)
 
-    def _relabel_history(self, new_index: wp.array) -> None:
+    def _relabel_history(self, new_index: wp.array, kept: int) -> None:
         """The stash re-keyed to the new indices, bucketed by new owner and sorted by key (the pair
-        list's arrays, rebuilt next, serve as the new rows; then copied back into the stash)."""
+        list's arrays, rebuilt next, serve as the new rows; then copied back into the stash);
+        contacts of grains past the ``kept`` first new indices dropped."""
         sim = self.simulation
-        lists, n, device = sim.neighbors, sim.model.particle_count, sim.device
+        lists, n, device = sim.neighbors, sim.state.particle_count, sim.device
         new_count, new_first = lists.pair_count, lists.pair_first
         stash = [lists.stash_count, lists.stash_first, lists.stash_key]
         new_count.zero_()
-        wp.launch(kernels.count_relabelled_contacts, n, inputs=[*stash, new_index], outputs=[new_count], device=device)
+        wp.launch(kernels.count_relabelled_contacts, n, inputs=[*stash, new_index, kept], outputs=[new_count],
+                  device=device)
         wp.utils.array_scan(new_count, new_first, inclusive=False)
         new_count.zero_()
         wp.launch(kernels.scatter_relabelled_contacts, n,
-                  inputs=[*stash, lists.stash_displacement, new_index, new_first],
+                  inputs=[*stash, lists.stash_displacement, new_index, new_first, kept],
                   outputs=[new_count, lists.pair_key, lists.pair_displacement], device=device)
         wp.launch(kernels.sort_contact_rows, n, inputs=[new_count, new_first],
                   outputs=[lists.pair_key, lists.pair_displacement], device=device)

@@ -45,6 +45,8 @@ from warpdem.kernels import evaluation as evaluation_kernels
 from warpdem.kernels.status import HALT_NEIGHBOR_OVERFLOW, HALT_NON_FINITE, HALT_STASH_OVERFLOW, STATUS_HALT, \
     STATUS_PARTICLE, STATUS_REQUIRED_NEIGHBORS, STATUS_REQUIRED_STASH, STATUS_SIZE
 from warpdem.engine.model import Model
+from warpdem.engine.flows import DEFAULT_INTERVAL as DEFAULT_FLOW_INTERVAL, flows_for
+from warpdem.engine.population import Population
 from warpdem.engine.reorder import ParticleSorter
 from warpdem.engine.state import State
 from warpdem.scene.settings import check_simulation_options, default
@@ -54,6 +56,8 @@ GRAPH_STEPS = 500
 """Steps per captured graph; longer runs replay it."""
 AUTO_SORT_INTERVAL = 1000
 """Steps between reorders by cell with ``sort_interval = "auto"`` (LAMMPS's default sort period)."""
+FLOW_CAPACITY = 1.5
+"""Particle storage of a scene with inflows, relative to its grains at the start (it grows when needed)."""
 AUTO_SORT_MIN_PARTICLES = 4096
 """``sort_interval = "auto"`` reorders only scenes of at least this many particles."""
 
@@ -100,7 +104,8 @@ class Simulation:
                  neighbor_skin=default("neighbor_skin"), neighbor_capacity: float | None = default("neighbor_capacity"),
                  max_neighbors: float = default("max_neighbors"), track_orientation: bool = default("track_orientation"),
                  sort_interval=default("sort_interval"), sort_curve: str = default("sort_curve"),
-                 max_memory=default("max_memory"), use_graph: bool = True, graph_steps: int = GRAPH_STEPS,
+                 max_memory=default("max_memory"), particle_capacity: int | None = None,
+                 max_particles: int | None = None, flow_interval: int = DEFAULT_FLOW_INTERVAL, use_graph: bool = True, graph_steps: int = GRAPH_STEPS,
                  event_correction: bool = True, check_time_step: bool = True):
         """The settings' defaults, units and checks are those of the scene file's ``[simulation]``
         table (``warpdem.scene.settings``: declared once; bad values get the file's messages).
@@ -141,8 +146,10 @@ class Simulation:
         if neighbor_skin == "auto":
             neighbor_skin = DEFAULT_SKIN_FRACTION * model.min_particle_radius
         self._check_memory(checked["max_memory"], neighbor_skin, neighbor_capacity, float(max_neighbors))
-        self.state = State(model, self.integrator.derivative_rows)
-        self.evaluation = EvaluationState(n, self.device)
+        if particle_capacity is None and model.has_flows:
+            particle_capacity = math.ceil(FLOW_CAPACITY * n)
+        self.state = State(model, self.integrator.derivative_rows, particle_capacity)
+        self.evaluation = EvaluationState(n, self.device, self.state.capacity)
         self.forces = ContactForces(model, self.state, neighbor_skin, neighbor_capacity)
         self.neighbors = self.forces.neighbors
         """The Verlet lists (skin, capacity, builds so far)."""
@@ -153,7 +160,10 @@ class Simulation:
         """Completed steps (host copy of ``state.step``)."""
         self.capacity_growths: list[tuple[int, str, int, int]] = []
         """(step, "entries" or "stash", old capacity, new capacity) of each growth of the lists."""
-        self.use_graph = bool(use_graph) and graphs_supported(self.device)
+        self.use_graph = bool(use_graph) and graphs_supported(self.device) and not model.has_flows
+        # (With flows the count changes at nearly every pass, and a graph captured again after each
+        # change cost 16x the steps it replays on the CPU: docs/performance.md, "Grains that enter
+        # and leave". Kernels gated by a count on the device would keep one graph: not built yet.)
         """Replay captured graphs of steps (CUDA graphs, or Warp's CPU capture where this Warp has
         it); False: launch each kernel from Python (tools/step_profile.py times them one by one)."""
         self.graph_steps = max(1, int(graph_steps))
@@ -168,11 +178,22 @@ class Simulation:
         """Reorders the particles by cell (``sorter.reorders``: how many times so far)."""
         self._sorted_at = -1
         """Step count at the last reorder (-1: none yet)."""
+        self.population = Population(self, max_particles)
+        """The grains inside now: insertion and removal between runs of steps, stable ids
+        (``warpdem.engine.population``)."""
+        self.flows = flows_for(self, flow_interval) if model.has_flows else None
+        """The inflows and outflows (``warpdem.engine.flows.Flows``) that ``step`` applies every
+        ``flows.interval`` steps, or None (a closed batch)."""
         if model.initial_contacts is not None:
             self.neighbors.seed_history(*model.initial_contacts)
         self.integrator.start(self)
 
     # --- properties ----------------------------------------------------------------------------
+    @property
+    def particle_count(self) -> int:
+        """Particles now (grains enter and leave: ``warpdem.engine.population``)."""
+        return self.state.particle_count
+
     @property
     def time(self) -> float:
         """Simulated time, s (reads the device)."""
@@ -183,9 +204,11 @@ class Simulation:
         stable id) touched at the last step, seen from it (keys: a partner particle's stable id,
         or a wall's key of ``warpdem.kernels.contact_forces``)."""
         order = self.state.particle_order
-        if not 0 <= int(particle) < len(order):
-            raise SimulationError(f"no particle {particle}: the scene has {len(order)} (ids 0 ... {len(order) - 1})")
-        index = int(np.flatnonzero(order == int(particle))[0])
+        found_at = np.flatnonzero(order == int(particle))
+        if not found_at.size:
+            raise SimulationError(f"no particle {particle}: the scene has {len(order)} now (ids "
+                                  f"{int(order.min(initial=0))} ... {int(order.max(initial=0))})")
+        index = int(found_at[0])
         found = self.neighbors.contacts(index)
         return dict(sorted((int(order[key]) if key >= 0 else key, xi) for key, xi in found.items()))
 
@@ -220,11 +243,23 @@ class Simulation:
         return self.in_id_order(self.neighbors.contact_counts())
 
     def in_id_order(self, values: np.ndarray) -> np.ndarray:
-        """A host copy of a per-particle array (device order, first axis) in stable-id order."""
+        """A host copy of a per-particle array (device order, first axis) in stable-id order
+        (ascending ids: ``particle_ids``)."""
         order = self.state.particle_order
-        out = np.empty_like(values)
-        out[order] = values
-        return out
+        if self._ids_are_dense():
+            out = np.empty_like(values)
+            out[order] = values
+            return out
+        return values[np.argsort(order, kind="stable")]
+
+    def _ids_are_dense(self) -> bool:
+        """Whether the ids now are 0 ... N-1 (no grain entered or left)."""
+        order = self.state.particle_order
+        return self.population.removed == 0
+
+    def particle_ids(self) -> np.ndarray:
+        """Stable ids of the particles now, ascending (the order of every host view), int64 (N,)."""
+        return np.sort(self.state.particle_order.astype(np.int64))
 
     def particle_label(self, index: int) -> str:
         """Which scene entry the particle at device index ``index`` came from (error messages)."""
@@ -292,9 +327,9 @@ class Simulation:
     def _graph(self, chunk: int):
         """The captured graph of ``chunk`` steps (captured once per allocation of the lists, whose
         arrays it holds)."""
-        key = (chunk, self.neighbors.allocations)
+        key = (chunk, self.neighbors.allocations, self.population.layout)
         if key not in self._graphs:
-            self._graphs = {k: g for k, g in self._graphs.items() if k[1] == key[1]}
+            self._graphs = {k: g for k, g in self._graphs.items() if k[1:] == key[1:]}
             self._load_modules()
             with wp.ScopedCapture(device=self.device) as capture:
                 for k in range(chunk):
@@ -313,14 +348,16 @@ class Simulation:
 
     def _runs(self, steps: int):
         """(reorder first, steps) of each run of launches that ``step(steps)`` makes from now:
-        runs end where a reorder is due (at every multiple of ``sort_interval`` steps)."""
+        runs end where a reorder is due (at every multiple of ``sort_interval`` steps) and where
+        the flows' pass is due (every ``flows.interval`` steps)."""
         count, end, interval = self.step_count, self.step_count + steps, self.sort_interval
+        flow_interval = self.flows.interval if self.flows is not None else 0
         while count < end:
-            if not interval:
-                yield False, end - count
-                return
-            due = count % interval == 0 and count != self._sorted_at
-            run = min(end - count, interval - count % interval)
+            due = bool(interval) and count % interval == 0 and count != self._sorted_at
+            run = end - count
+            for every in (interval, flow_interval):
+                if every:
+                    run = min(run, every - count % every)
             yield due, run
             count += run
 
@@ -344,6 +381,8 @@ class Simulation:
             if due:
                 self.reorder()
             self._step_run(run)
+            if self.flows is not None and self.step_count % self.flows.interval == 0:
+                self.flows.apply(self)
 
     def _step_run(self, steps: int) -> None:
         remaining = int(steps)
@@ -376,9 +415,9 @@ class Simulation:
         lists = self.neighbors
         if code == HALT_NEIGHBOR_OVERFLOW:
             required = int(status[STATUS_REQUIRED_NEIGHBORS])
-            if required > self.max_neighbors * self.model.particle_count:
+            if required > self.max_neighbors * max(1, self.particle_count):
                 raise SimulationError(
-                    f"the neighbour lists need {required} entries ({required / self.model.particle_count:.1f} per "
+                    f"the neighbour lists need {required} entries ({required / max(1, self.particle_count):.1f} per "
                     f"particle, {label} among them) at step {self.step_count + 1}, more than max_neighbors = "
                     f"{self.max_neighbors:g} per particle: spheres are packed far closer than contacts allow (time "
                     f"step too large, stiffness too low) or the skin ({lists.skin:.3g} m) is far larger than the "
@@ -424,7 +463,7 @@ class Simulation:
         state, for an evaluation at the current time (``evaluate_now``); the next run of steps
         predicts afresh. Launches only."""
         s, e = self.state, self.evaluation
-        wp.launch(evaluation_kernels.load_state, self.model.particle_count,
+        wp.launch(evaluation_kernels.load_state, self.particle_count,
                   inputs=[s.position, s.velocity, s.angular_velocity, self.model.periodic],
                   outputs=[e.position, e.velocity, e.angular_velocity, e.displacement_since_build], device=self.device)
 
@@ -450,7 +489,7 @@ class Simulation:
         self._totals.zero_()
         self.load_state()
         self.evaluate_now(0.0, 0.0, totals=self._totals)
-        wp.launch(diagnostics.accumulate_totals, m.particle_count,
+        wp.launch(diagnostics.accumulate_totals, self.particle_count,
                   inputs=[*state.inertia_arrays(m), state.position, state.velocity, state.angular_velocity,
                           wp.vec3(*m.gravity)],
                   outputs=[self._totals], device=self.device)
@@ -491,11 +530,11 @@ class Simulation:
         def size(objects) -> int:
             return int(sum(getattr(o, "capacity", 0) for o in objects if isinstance(o, wp.array)))
 
-        m, n = self.model, self.model.particle_count
+        m, n = self.model, self.particle_count
         model = size(vars(m).values())
         state = self.state.nbytes()
-        forces = size(vars(self.forces).values())
-        evaluation = size(vars(self.evaluation).values())
+        forces = self.forces.nbytes()
+        evaluation = self.evaluation.nbytes()
         parts = dict(model=model, state=state, forces=forces, evaluation_state=evaluation,
                      neighbor_lists=self.neighbors.nbytes(), wall_sphere_cells=m.wall_sphere_cell_bytes)
         total = sum(parts.values())
@@ -509,7 +548,7 @@ class Simulation:
         arrays = dict(position=s.position, velocity=s.velocity, angular_velocity=s.angular_velocity,
                       orientation=s.orientation, radius=s.radius, material=s.material)
         host = {name: self.in_id_order(array.numpy()) for name, array in arrays.items()}
-        return dict(time=np.float64(self.time), **host, id=m.particle_id.copy())
+        return dict(time=np.float64(self.time), **host, id=self.particle_ids().astype(np.int32))
 
     def particle_array(self, name: str) -> np.ndarray:
         """A host copy of one per-particle state array (``"position"``, ``"velocity"``,

@@ -5,9 +5,14 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from warpdem.engine.device import first_columns, first_items
 
-PARTICLE_ARRAYS = ("position", "velocity", "angular_velocity", "orientation", "radius", "material")
+
+PARTICLE_DTYPES = dict(position=wp.vec3d, velocity=wp.vec3d, angular_velocity=wp.vec3d, orientation=wp.quat,
+                       radius=wp.float32, material=wp.int32)
+PARTICLE_ARRAYS = tuple(PARTICLE_DTYPES)
 """The state's arrays of one item per particle (the derivative rows, (K, N), come beside them)."""
+DERIVATIVE_ARRAYS = ("translational_derivatives", "rotational_derivatives")
 
 
 class State:
@@ -58,22 +63,24 @@ class State:
     """Wall centre at t_s, m, vec3d (W,)."""
     wall_start_rotation: wp.array
     """Wall rotation at t_s (from its t = 0 frame), quaternion (x, y, z, w), vec4d (W,)."""
+    particle_count: int
+    """Particles now (the active count N: the arrays above are views of the first N rows)."""
+    capacity: int
+    """Particles the storage holds (C >= N): grains that enter take its free rows
+    (``warpdem.engine.population``); past it the storage grows."""
 
-    def __init__(self, model, derivative_rows: int):
+    def __init__(self, model, derivative_rows: int, capacity: int | None = None):
         n = model.particle_count
         init = model.initial
         self.particle_order = model.particle_id.copy()
-        self.particle_count = n
         self.derivative_rows = derivative_rows
+        self.device = model.device
+        self._storage: dict[str, wp.array] = {}
+        self._allocate(max(n, int(capacity or n)))
+        self.resize(n)
+        for name, dtype in PARTICLE_DTYPES.items():
+            getattr(self, name).assign(wp.array(np.asarray(init[name]), dtype=dtype, device=self.device))
         with wp.ScopedDevice(model.device):
-            self.position = wp.array(init["position"], dtype=wp.vec3d)
-            self.velocity = wp.array(init["velocity"], dtype=wp.vec3d)
-            self.angular_velocity = wp.array(init["angular_velocity"], dtype=wp.vec3d)
-            self.orientation = wp.array(init["orientation"], dtype=wp.quat)
-            self.radius = wp.array(init["radius"], dtype=float)
-            self.material = wp.array(init["material"], dtype=wp.int32)
-            self.translational_derivatives = wp.zeros((derivative_rows, n), dtype=wp.vec3)
-            self.rotational_derivatives = wp.zeros((derivative_rows, n), dtype=wp.vec3)
             self.time = wp.zeros(1, dtype=wp.float64)
             self.step = wp.zeros(1, dtype=wp.int64)
             walls = model.walls
@@ -84,6 +91,37 @@ class State:
             self.wall_start_time = wp.zeros(w, dtype=wp.float64)
             self.wall_start_center = wp.array(np.array([x.rotation_center for x in walls]).reshape(w, 3), dtype=wp.vec3d)
             self.wall_start_rotation = wp.array(np.tile([0.0, 0.0, 0.0, 1.0], (w, 1)), dtype=wp.vec4d)
+
+    def _allocate(self, capacity: int) -> None:
+        """Storage for ``capacity`` particles (zeroed)."""
+        self.capacity = int(capacity)
+        k = self.derivative_rows
+        with wp.ScopedDevice(self.device):
+            self._storage = {name: wp.zeros(self.capacity, dtype=dtype) for name, dtype in PARTICLE_DTYPES.items()}
+            for name in DERIVATIVE_ARRAYS:
+                self._storage[name] = wp.zeros((k, self.capacity), dtype=wp.vec3)
+
+    def resize(self, count: int) -> None:
+        """Make the arrays views of the first ``count`` rows (within the capacity; rows beyond
+        the old count hold whatever was there: ``population`` writes them)."""
+        if not 0 <= count <= self.capacity:
+            raise ValueError(f"{count} particles do not fit a capacity of {self.capacity}")
+        self.particle_count = int(count)
+        for name, storage in self._storage.items():
+            setattr(self, name, first_columns(storage, count) if storage.ndim == 2 else first_items(storage, count))
+
+    def grow(self, capacity: int) -> None:
+        """Storage for ``capacity`` particles, the active rows copied over (new addresses: the
+        Simulation recaptures its graphs)."""
+        old, n = self._storage, self.particle_count
+        self._allocate(max(int(capacity), n))
+        for name, storage in old.items():
+            if storage.ndim == 2:
+                for k in range(storage.shape[0]):
+                    wp.copy(self._storage[name][k], storage[k], count=n)
+            else:
+                wp.copy(self._storage[name], storage, count=n)
+        self.resize(n)
 
     def particle_arrays(self) -> list[wp.array]:
         """Every per-particle array (one item per particle; the derivative rows one by one): what
@@ -105,4 +143,6 @@ class State:
             "wall_angular_velocity", "wall_start_time", "wall_start_center", "wall_start_rotation")}
 
     def nbytes(self) -> int:
-        return sum(a.capacity for a in self.arrays().values())
+        """Bytes of the device arrays (the per-particle storage at its capacity)."""
+        others = [a for name, a in self.arrays().items() if name not in self._storage]
+        return sum(a.capacity for a in others) + sum(a.capacity for a in self._storage.values())

@@ -91,3 +91,38 @@ def bed_snapshot(path, positions, radii, species_index, colors, names, center, a
     axes.legend(handles=[Patch(color=c, label=n) for c, n in zip(colors, names)], loc="upper right", fontsize=8)
     figure.tight_layout()
     save_figure(figure, path)
+
+
+def plot_mass(rows: list[dict], path) -> None:
+    """A kiln's books over time: hold-up (kg) and the feed and discharge rates (kg/s)."""
+    plt = pyplot()
+    figure, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    time = np.array([r["time"] for r in rows])
+    top.plot(time, [r["inside_kg"] for r in rows], color="k")
+    top.set_ylabel("hold-up (kg)")
+    bottom.plot(time, [r["feed_rate_kg_s"] for r in rows], label="feed")
+    bottom.plot(time, [r["discharge_rate_kg_s"] for r in rows], label="discharge")
+    bottom.set_ylabel("rate (kg/s)")
+    bottom.set_xlabel("time (s)")
+    bottom.legend()
+    top.set_title("inside, fed and discharged (mass.csv)")
+    figure.tight_layout()
+    save_figure(figure, path)
+
+
+def plot_rtd(rtd, path) -> None:
+    """The residence time distribution E(t) of the grains that passed through, with its mean."""
+    plt = pyplot()
+    figure, axes = plt.subplots(figsize=(8, 4.5))
+    rows = rtd.histogram()
+    centers = [(r[0] + r[1]) / 2 for r in rows]
+    axes.bar(centers, [r[3] for r in rows], width=[r[1] - r[0] for r in rows], color="tab:orange", alpha=0.8)
+    summary = rtd.summary()
+    axes.axvline(summary["mean"], color="k", linestyle="--",
+                 label=f"mean {summary['mean']:.3g} s, sigma^2/tau^2 = {summary['dimensionless_variance']:.3g}")
+    axes.set_xlabel("residence time (s)")
+    axes.set_ylabel("E(t) (1/s)")
+    axes.set_title(f"residence time distribution ({summary['count']} grains)")
+    axes.legend()
+    figure.tight_layout()
+    save_figure(figure, path)

@@ -65,11 +65,14 @@ def save_checkpoint(path, simulation, meta: dict) -> None:
             raise SimulationError(f"the state's {name} is not finite at step {simulation.step_count}: no checkpoint "
                                   f"of it is written ({path} stays the last good one)")
     arrays.update({f"lists.{name}": array.numpy() for name, array in simulation.neighbors.arrays().items()})
+    if simulation.flows is not None:
+        arrays.update(simulation.flows.arrays())
     arrays["state.particle_order"] = simulation.state.particle_order.copy()
     header = dict(meta, format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION, warpdem_version=__version__,
                   warp_version=wp.config.version, step_count=simulation.step_count,
                   capacity_growths=[list(g) for g in simulation.capacity_growths],
-                  reorders=simulation.sorter.reorders)
+                  reorders=simulation.sorter.reorders, population=simulation.population.meta(),
+                  flows=simulation.flows.meta() if simulation.flows is not None else None)
     arrays["meta"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
@@ -109,9 +112,22 @@ def restore(simulation, meta: dict, arrays: dict) -> None:
     simulation of the same scene."""
     model = simulation.model
     order = arrays["state.particle_order"]
-    if order.shape != model.particle_id.shape or not np.array_equal(np.sort(order), model.particle_id):
-        raise SceneError(f"the checkpoint's particle order holds {order.shape[0]} particles, the scene has "
-                         f"{model.particle_count}: it belongs to another scene", key="checkpoint")
+    population = meta.get("population") or {}
+    flows = meta.get("flows")
+    if (flows is None) != (simulation.flows is None):
+        raise SceneError("the checkpoint's scene and this one differ in their inflows and outflows: it belongs to "
+                         "another scene", key="checkpoint")
+    if flows is None:
+        if order.shape != model.particle_id.shape or not np.array_equal(np.sort(order), model.particle_id):
+            raise SceneError(f"the checkpoint's particle order holds {order.shape[0]} particles, the scene has "
+                             f"{model.particle_count}: it belongs to another scene", key="checkpoint")
+    else:
+        next_id = population.get("next_id")
+        if order.ndim != 1 or not isinstance(next_id, int) or len(np.unique(order)) != len(order) or \
+                (len(order) and (order.min() < 0 or order.max() >= next_id)):
+            raise SceneError("damaged checkpoint: its particle ids are not distinct ids below its next id",
+                             key="checkpoint")
+    simulation.population.restore(population, len(order))
     for name, array in simulation.state.arrays().items():
         saved = arrays[f"state.{name}"]
         if tuple(saved.shape[: array.ndim]) != tuple(array.shape):
@@ -123,3 +139,5 @@ def restore(simulation, meta: dict, arrays: dict) -> None:
     simulation.step_count = int(meta["step_count"])
     simulation.capacity_growths = [tuple(g) for g in meta.get("capacity_growths", [])]
     simulation.sorter.reorders = int(meta.get("reorders", 0))
+    if simulation.flows is not None:
+        simulation.flows.restore(flows, arrays)

@@ -253,9 +253,13 @@ class Run:
         pairs, springs = self.sim.contact_springs()
         extra = dict(material_names=np.array(self.sim.model.material_names), contact_pairs=pairs,
                      contact_springs=springs)
-        if self.drum is not None:
+        state = self.host_state()
+        if self.drum is not None and self.sim.flows is not None:
+            extra["species"] = self.drum.species_by_size(self.sim.model.material_names, state["material"],
+                                                         state["radius"])
+        elif self.drum is not None:
             extra["species"] = self.drum.grain_species(self.sim.model.particle_count)
-        return dict(self.host_state(), **extra)
+        return dict(state, **extra)
 
     def parameters(self) -> dict:
         """The run's parameters for a trajectory's metadata."""
@@ -275,7 +279,8 @@ class Run:
         out = dict(
             warpdem_version=__version__, warp_version=wp.config.version, python=platform.python_version(),
             scene=str(self.scene.path) if self.scene is not None and self.scene.path else None,
-            particles=model.particle_count, walls=model.wall_count, wall_spheres=model.wall_sphere_count,
+            particles=sim.particle_count, particles_at_start=model.particle_count, walls=model.wall_count,
+            wall_spheres=model.wall_sphere_count,
             **sim.settings_summary(), steps=sim.step_count, dt=sim.dt, steps_per_contact=sim.steps_per_contact,
             contact_time=sim.contact_time.seconds, contact_time_pair=sim.contact_time.description,
             time_step_limited_by=sim.time_step.limited_by, simulated_time=sim.time,

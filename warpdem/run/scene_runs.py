@@ -31,7 +31,7 @@ def model_for(scene, device):
 
 def simulation_for(scene, model) -> Simulation:
     """The scene's ``[simulation]`` settings applied to a finalized model."""
-    return Simulation(model, **scene.settings.simulation_options())
+    return Simulation(model, **scene.settings.simulation_options(), max_particles=scene.builder.limits.max_particles)
 
 
 BUILD_NOTICE_PARTICLES = 1_000_000
@@ -56,6 +56,10 @@ def scene_writers(scene) -> list:
         writers.append(UsdTrajectory(**frames))
     if s.vtk:
         writers.append(VtkSeries(**frames))
+    if scene.builder.inflows or scene.builder.outflows:
+        from warpdem.run.flow_writers import FlowBooks
+
+        writers.append(FlowBooks(every=s.output_interval))
     writers.append(Checkpoints(every_seconds=s.checkpoint_interval))
     return writers
 

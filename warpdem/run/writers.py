@@ -199,7 +199,10 @@ class Plots(Writer):
         state = run.host_state()
         up, _ = drum_frame(spec.axis, np.asarray(sim.model.gravity))
         n = sim.model.particle_count
-        bed_snapshot(run.out_dir / "snapshot.png", state["position"], state["radius"], drum.grain_species(n),
+        species = drum.grain_species(n)
+        if sim.flows is not None:  # (ids past the scene's: the species from each grain's material and size)
+            species = drum.species_by_size(sim.model.material_names, state["material"], state["radius"])
+        bed_snapshot(run.out_dir / "snapshot.png", state["position"], state["radius"], species,
                      drum.species_colors(n), drum.species_names(n), spec.center, spec.axis, up, spec.radius,
                      sim.wall_sphere_positions() if sim.model.wall_sphere_count else None,
                      spec.wall_sphere_radius if spec.wall == "spheres" else 0.0,
@@ -226,6 +229,10 @@ class UsdTrajectory(Writer):
         from warpdem.io.usd import TrajectoryFile
 
         sim, model, drum = run.sim, run.sim.model, run.drum
+        if sim.flows is not None:
+            raise SceneError("the USD trajectory keeps one set of grains for all its frames, and this scene feeds and "
+                             "discharges grains: set simulation.usd = false (the ParaView series, simulation.vtk, "
+                             "and exits.csv follow every grain)", key="simulation.usd")
         state = run.host_state()
         if drum is not None:
             n = model.particle_count

@@ -122,6 +122,10 @@ class SceneBuilder:
         self.initial_contacts: tuple[np.ndarray, np.ndarray] | None = None
         """Tangential springs the first contacts start with (``set_initial_contacts``), or None."""
         self.drum = None
+        self.inflows: list = []
+        """``warpdem.scene.flows.InflowSpec`` of each inflow (grains fed in)."""
+        self.outflows: list = []
+        """``warpdem.scene.flows.OutflowSpec`` of each outlet (grains removed)."""
         """The drum ``add_drum`` built (``warpdem.scene.drum.DrumLayout``), or None."""
         self._count = 0
 
@@ -356,6 +360,29 @@ class SceneBuilder:
                                      origin=schema.vec3(origin, "periodic.origin", "m"))
 
     # --- finalize ----------------------------------------------------------------------------
+    def add_inflow(self, **options):
+        """An inflow (the keys of a scene file's [[inflows]]: ``warpdem.scene.flows``); needs the [drum]."""
+        from warpdem.scene.flows import check_flows, parse_inflow
+
+        if self.drum is None:
+            raise SceneError("an inflow feeds the species of a [drum]: add the drum first", key="inflows")
+        names = [s.name for s in self.drum.spec.species]
+        where = f"inflows[{len(self.inflows)}]"
+        self.inflows.append(parse_inflow(options, where, names, self.drum.spec.seed + 1 + len(self.inflows)))
+        try:
+            check_flows(self, [where] * len(self.inflows), [])
+        except SceneError:
+            self.inflows.pop()
+            raise
+        return self.inflows[-1]
+
+    def add_outflow(self, **options):
+        """An outlet (the keys of a scene file's [[outflows]]: ``warpdem.scene.flows``)."""
+        from warpdem.scene.flows import parse_outflow
+
+        self.outflows.append(parse_outflow(options, f"outflows[{len(self.outflows)}]", np.asarray(self.gravity)))
+        return self.outflows[-1]
+
     def finalize(self, device=None, check_overlaps: bool = True, max_initial_overlap: float | None = None):
         """Copy the scene onto ``device`` as a static :class:`~warpdem.engine.model.Model`. Initial overlaps
         deeper than ``max_initial_overlap`` of the smaller radius are refused (default

@@ -48,7 +48,9 @@ from warpdem.scene import validate as schema
 from warpdem.errors import SceneError
 
 WALL_KINDS = ("spheres", "cylinder")
-END_KINDS = ("periodic", "walls")
+END_KINDS = ("periodic", "walls", "open")
+"""``open``: a kiln's ends, the feed end (at center - L/2 axis) closed by a plane, the discharge
+end (center + L/2 axis) open, its plane the outlet."""
 FRACTION_BASES = ("number", "volume", "mass")
 DEFAULT_PACKING_FRACTION = 0.6
 """Solid fraction of a settled random bed of spheres (random loose to close packing: 0.55-0.64)."""
@@ -129,6 +131,9 @@ class DrumSpec:
     initial_speed: float = 0.05
     """Magnitude of the random initial velocities, m/s."""
     seed: int = 0
+    inclination: float = 0.0
+    """Slope of the axis, degrees: the axis is tilted so that its feed end (center - L/2 axis)
+    is higher; gravity stays as given."""
 
     def __post_init__(self):
         self.radius = schema.positive(self.radius, "radius", "m")
@@ -163,6 +168,11 @@ class DrumSpec:
         self.fraction_basis = schema.string(self.fraction_basis, "fraction_basis", FRACTION_BASES)
         self.initial_speed = schema.non_negative(self.initial_speed, "initial_speed", "m/s")
         self.seed = schema.integer(self.seed, "seed", low=0, allowed="an integer >= 0")
+        self.inclination = schema.number(self.inclination, "inclination", low=0.0, high=45.0, high_open=True,
+                                         allowed="degrees in [0, 45)")
+        if self.inclination > 0.0 and self.ends == "periodic":
+            raise SceneError("an inclined drum needs ends (\"walls\" or \"open\"): a periodic slice has no slope "
+                             "along its axis", key="inclination")
 
 
 @dataclass
@@ -193,6 +203,16 @@ class DrumLayout:
         out = np.full(particle_count, len(self.spec.species), dtype=np.int32)
         fill = np.asarray(self.species_index, dtype=np.int32)
         out[self.first_particle:self.first_particle + len(fill)] = fill[: max(0, particle_count - self.first_particle)]
+        return out
+
+    def species_by_size(self, material_names: list[str], material: np.ndarray, radius: np.ndarray) -> np.ndarray:
+        """The species of grains by their material and (float32) radius (grains fed in carry no
+        build index); a grain of no species is ``OTHER_GRAINS`` (index len(spec.species))."""
+        out = np.full(len(material), len(self.spec.species), dtype=np.int32)
+        radius32 = np.asarray(radius, dtype=np.float32)
+        for k, s in enumerate(self.spec.species):
+            match = (np.asarray(material) == material_names.index(s.material)) & (radius32 == np.float32(s.diameter / 2))
+            out[match & (out == len(self.spec.species))] = k
         return out
 
     def has_other_grains(self, particle_count: int) -> bool:
@@ -303,14 +323,34 @@ def wall_sphere_rings(spec: DrumSpec, up: np.ndarray, side: np.ndarray) -> tuple
     return centers, (around, pitch), gap
 
 
+def _check_slope(builder, spec: DrumSpec) -> None:
+    """Refuse a slope at or past the grains' friction angle (atan mu, the steepest a bed of them
+    can rest on: past it the bed slides down the kiln instead of being turned over)."""
+    if spec.inclination <= 0.0:
+        return
+    for k, species in enumerate(spec.species):
+        friction = builder.materials[species.material].friction
+        angle = math.degrees(math.atan(friction))
+        if spec.inclination >= angle:
+            raise SceneError(f"{spec.inclination:g} degrees is at or past the friction angle of species "
+                             f"'{species.name}' (atan {friction:g} = {angle:.3g} degrees), about the angle of repose: "
+                             "the bed would slide down the kiln rather than be turned over", key="drum.inclination")
+
+
 def build_drum(builder, spec: DrumSpec, bed=None) -> DrumLayout:
     """Add the drum's walls and grains to ``builder`` (a ``SceneBuilder`` with the materials).
     With ``bed`` (the species index of each grain the builder already holds, e.g. from an earlier
     run's state: ``bed_species``) the drum builds its walls only, around those grains."""
     gravity = np.asarray(builder.gravity, dtype=np.float64)
     axis = spec.axis / np.linalg.norm(spec.axis)
+    if spec.inclination > 0.0:
+        slope = math.radians(spec.inclination)
+        level_up, _ = drum_frame(axis, gravity)
+        axis = math.cos(slope) * axis - math.sin(slope) * level_up  # (down along +axis: the feed end is higher)
+        axis /= np.linalg.norm(axis)
     spec.axis = axis
     up, side = drum_frame(axis, gravity)
+    _check_slope(builder, spec)
     builder._check_material(spec.material, key="drum.material")
     for k, species in enumerate(spec.species):
         builder._check_material(species.material, key=f"drum.species[{k}].material")
@@ -350,6 +390,14 @@ def build_drum(builder, spec: DrumSpec, bed=None) -> DrumLayout:
                              f"twice the largest contact distance (the largest grain's radius {r_max:g} m{wall_part}), "
                              "so that no grain touches another and its image", key="drum.length")
         builder.set_periodic(axis, spec.length, origin=spec.center - 0.5 * spec.length * axis)
+    elif spec.ends == "open":
+        feed = builder.add_plane(spec.center - 0.5 * spec.length * axis, axis, spec.material,
+                                 rotation_center=spec.center, label="drum feed end")
+        if spec.end_caps_rotate:
+            rotating.append(feed)
+        from warpdem.scene.flows import OutflowSpec
+
+        builder.outflows.append(OutflowSpec("discharge", "plane", spec.center + 0.5 * spec.length * axis, axis))
     else:
         for sign in (-1.0, 1.0):
             cap = builder.add_plane(spec.center + sign * 0.5 * spec.length * axis, -sign * axis, spec.material,

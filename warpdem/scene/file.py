@@ -44,10 +44,12 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-TOP_LEVEL_KEYS = ("simulation", "materials", "material_pairs", "particles", "lattices", "walls", "drum", "stages")
+TOP_LEVEL_KEYS = ("simulation", "materials", "material_pairs", "particles", "lattices", "walls", "drum", "stages",
+                  "inflows", "outflows")
 SIMULATION_KEYS = tuple(BY_NAME)
 DRUM_KEYS = ("radius", "length", "center", "axis", "rpm", "froude", "material", "wall", "wall_sphere_radius", "ends",
-             "end_caps_rotate", "fill_fraction", "packing_fraction", "fraction_basis", "initial_speed", "species")
+             "end_caps_rotate", "fill_fraction", "packing_fraction", "fraction_basis", "initial_speed", "species",
+             "inclination")
 SPECIES_KEYS = ("name", "diameter", "fraction", "material", "color")
 PARTICLE_KEYS = ("material", "radius", "position", "velocity", "angular_velocity", "label", "file")
 PARTICLE_FILE_KEYS = ("file", "material", "velocity", "angular_velocity", "label")
@@ -190,6 +192,7 @@ def scene_from_table(table: dict, base_dir: Path | None = None, path: Path | Non
     for index, entry in enumerate(_array_of_tables(table, "walls")):
         _add_wall(builder, entry, f"walls[{index}]", base_dir)
     drum = _add_drum(builder, table["drum"], settings, bed) if "drum" in table else None
+    _add_flows(builder, table, settings)
     stages = [_stage(entry, f"stages[{k}]", drum) for k, entry in enumerate(_array_of_tables(table, "stages"))]
     if "drum" in table and not stages:
         raise SceneError("a [drum] scene needs [[stages]] (e.g. a settle stage, then a rotate stage)", key="stages")
@@ -228,6 +231,21 @@ def _add_drum(builder: SceneBuilder, table: dict, settings: RunSettings, bed=Non
         layout = build_drum(builder, spec)
     builder.drum = layout
     return layout
+
+
+def _add_flows(builder: SceneBuilder, table: dict, settings: RunSettings) -> None:
+    """[[inflows]] and [[outflows]] (``warpdem.scene.flows``)."""
+    from warpdem.scene.flows import check_flows, parse_inflow, parse_outflow
+
+    inflows, outflows = _array_of_tables(table, "inflows"), _array_of_tables(table, "outflows")
+    if inflows and builder.drum is None:
+        raise SceneError("an inflow feeds the species of a [drum], and this scene has none", key="inflows")
+    for k, entry in enumerate(outflows):
+        builder.outflows.append(parse_outflow(entry, f"outflows[{k}]", np.asarray(settings.gravity)))
+    names = [s.name for s in builder.drum.spec.species] if builder.drum is not None else []
+    for k, entry in enumerate(inflows):
+        builder.inflows.append(parse_inflow(entry, f"inflows[{k}]", names, settings.seed + 1 + k))
+    check_flows(builder, [f"inflows[{k}]" for k in range(len(inflows))], [])
 
 
 def _stage(entry: dict, where: str, drum):
