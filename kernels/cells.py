@@ -9,6 +9,7 @@ that the serial build (``kernels.pair_list.build_neighbors_serial``) searches ea
 import warp as wp
 
 from .indexing import nonnegative
+from .status import STATUS_COUNT, beyond_count
 
 wp.set_module_options({"enable_backward": False})
 
@@ -73,6 +74,7 @@ def bin_particles(
     # inputs
     rebuild_in: wp.array[wp.int32],
     position_in: wp.array[wp.vec3d],
+    status_in: wp.array[wp.int32],
     # scalars
     grid: CellGrid,
     # outputs
@@ -84,6 +86,8 @@ def bin_particles(
     if rebuild_in[0] == 0:
         return
     i = nonnegative(wp.tid())
+    if beyond_count(i, status_in):
+        return
     bucket = position_bucket(position_in[i], grid)
     cell_next_out[i] = wp.atomic_exch(cell_head_out, bucket, i)
 
@@ -92,6 +96,7 @@ def bin_particles(
 def sort_particles_serial(
     # inputs
     position_in: wp.array[wp.vec3d],
+    status_in: wp.array[wp.int32],
     # scalars
     grid: CellGrid,
     # outputs
@@ -106,15 +111,16 @@ def sort_particles_serial(
     buckets = cell_end_out.shape[0]
     for b in range(buckets):
         cell_end_out[b] = 0
-    for i in range(position_in.shape[0]):
+    count = status_in[STATUS_COUNT]  # (the particles now: rows past them are free capacity)
+    for i in range(count):
         b = position_bucket(position_in[i], grid)
         cell_end_out[b] = cell_end_out[b] + 1
     start = int(0)
     for b in range(buckets):  # each bucket's start, advanced to its end by the scatter below
-        count = cell_end_out[b]
+        in_bucket = cell_end_out[b]
         cell_end_out[b] = start
-        start = start + count
-    for i in range(position_in.shape[0]):  # (the bucket found again: no scratch array for it)
+        start = start + in_bucket
+    for i in range(count):  # (the bucket found again: no scratch array for it)
         b = position_bucket(position_in[i], grid)
         cell_particles_out[cell_end_out[b]] = i
         cell_end_out[b] = cell_end_out[b] + 1

@@ -45,7 +45,7 @@ from .indexing import nonnegative
 from .mass import sphere_mass
 from .periodic import minimum_image, PeriodicBox
 from .precision import contact_reach, overlap_and_normal
-from .status import run_halted
+from .status import run_halted, beyond_count
 from .wall_sphere_cells import WallSpheres
 
 wp.set_module_options({"enable_backward": False})
@@ -208,6 +208,8 @@ def clear_forces(
     build's scratch, and a build that ran out of entries keeps its stash there for the redo
     (``warpdem.engine.neighbors.NeighborList.lent``)."""
     i = nonnegative(wp.tid())
+    if beyond_count(i, status_in):
+        return
     if run_halted(status_in):
         return
     force_out[i] = wp.vec3(0.0)
@@ -357,6 +359,8 @@ def make_particle_contact_forces(walk_wall_spheres: bool):
         (J) and the contact counts (each pair once) are added into ``totals_out``.
         """
         i = nonnegative(wp.tid())
+        if beyond_count(i, status_in):
+            return
         if run_halted(status_in):
             return
 
@@ -489,6 +493,8 @@ def analytic_wall_contact_forces(
     the few grains near a wall, slowed the whole kernel (the compiled pair loop's cost, not the
     walls' work; docs/performance.md, "Measured design choices": analytic walls' own kernel)."""
     i = nonnegative(wp.tid())
+    if beyond_count(i, status_in):
+        return
     if run_halted(status_in):
         return
     # Only the walls the list build found near i (or touching): a grain far from every wall

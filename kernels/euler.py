@@ -12,7 +12,7 @@ from .indexing import nonnegative
 from .mass import inverse_mass_and_inertia
 from .orientation import rotate_orientation
 from .periodic import wrap_into_period, PeriodicBox
-from .status import flag_non_finite, run_halted
+from .status import flag_non_finite, run_halted, beyond_count
 
 wp.set_module_options({"enable_backward": False})
 
@@ -36,6 +36,8 @@ def euler_predict(
     displacement_since_build_out: wp.array[wp.vec3],
 ):
     i = nonnegative(wp.tid())
+    if beyond_count(i, status_in):
+        return
     if run_halted(status_in):
         return
     evaluate_at_state(i, position_in, velocity_in, angular_velocity_in, periodic, position_out,
@@ -75,6 +77,8 @@ def euler_correct(
     build advanced by the step. x, v and omega are float64 (see ``gear5.gear5_correct``). With
     ``track_orientation`` 0 the orientation quaternions are left as they are."""
     i = nonnegative(wp.tid())
+    if beyond_count(i, status_out):
+        return
     if run_halted(status_out):
         return
     inverse_mass, inverse_inertia = inverse_mass_and_inertia(particle_radius[i], material_mass[particle_material[i]])

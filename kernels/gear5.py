@@ -35,7 +35,7 @@ from .mass import inverse_mass_and_inertia
 from .orientation import rotate_orientation
 from .periodic import wrap_into_period, PeriodicBox
 from .precision import advanced
-from .status import flag_non_finite, run_halted
+from .status import flag_non_finite, run_halted, beyond_count
 
 wp.set_module_options({"enable_backward": False})
 
@@ -104,6 +104,8 @@ def gear5_predict(
     evaluation's displacement since the list build advanced by the move. The rows come as 1D
     views, as in ``gear5_correct``."""
     i = nonnegative(wp.tid())
+    if beyond_count(i, status_in):
+        return
     if run_halted(status_in):
         return
     a = acceleration_in[i]
@@ -179,6 +181,8 @@ def gear5_correct(
     stride, which wraps for rows of more than 178,956,970 vec3 (a 2e8-grain drum). With
     ``track_orientation`` 0 the orientation quaternions are left as they are."""
     i = nonnegative(wp.tid())
+    if beyond_count(i, status_out):
+        return
     if run_halted(status_out):
         return
     v = velocity_out[i]

@@ -10,7 +10,7 @@ holds all history, so the host keeps it (``stash_kept``) for the redo.
 import warp as wp
 
 from .indexing import nonnegative
-from .status import HALT_STASH_OVERFLOW, STATUS_HALT, STATUS_REQUIRED_STASH
+from .status import HALT_STASH_OVERFLOW, STATUS_HALT, STATUS_REQUIRED_STASH, beyond_count
 
 wp.set_module_options({"enable_backward": False})
 
@@ -40,6 +40,8 @@ def stash_contacts(
     if rebuild_in[0] == 0:
         return
     i = nonnegative(wp.tid())
+    if beyond_count(i, status_out):
+        return
     code = status_out[STATUS_HALT]
     if (code != 0 and code != HALT_STASH_OVERFLOW) or stash_kept_in[0] != 0:
         return

@@ -8,6 +8,8 @@ outside the list can touch. ``neighbors_moved``, ``wall_spheres_moved`` and
 
 import warp as wp
 
+from .status import beyond_count
+
 from .geometry import WALL_CYLINDER, WALL_PLANE, wall_to_world
 from .indexing import nonnegative
 from .wall_sphere_cells import WallSpheres
@@ -32,6 +34,7 @@ DISPLACEMENT_MARGIN = wp.constant(0.99)
 def neighbors_moved(
     # inputs
     displacement_since_build_in: wp.array[wp.vec3],
+    status_in: wp.array[wp.int32],
     # scalars
     half_skin: float,
     # outputs
@@ -42,6 +45,8 @@ def neighbors_moved(
     (its evaluation position, ``kernels.evaluation``; a NaN displacement counts as moved), or
     after ``MAX_CHECKS_BETWEEN_BUILDS`` checks (counted in ``checks_since_build_out``)."""
     i = nonnegative(wp.tid())
+    if beyond_count(i, status_in):
+        return
     if i == 0:
         checks = checks_since_build_out[0] + 1
         checks_since_build_out[0] = checks

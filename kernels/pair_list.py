@@ -41,7 +41,8 @@ from .contact_forces import NEAR_WALL_BITS
 from .geometry import WALL_CYLINDER, WALL_PLANE, WALL_SPHERES, analytic_wall_contact, wall_to_world, world_to_wall
 from .indexing import nonnegative
 from .periodic import PeriodicBox, periodic_image_shift
-from .status import HALT_NEIGHBOR_OVERFLOW, STATUS_HALT, STATUS_PARTICLE, STATUS_REQUIRED_NEIGHBORS, run_halted
+from .status import HALT_NEIGHBOR_OVERFLOW, STATUS_HALT, STATUS_PARTICLE, STATUS_REQUIRED_NEIGHBORS, run_halted, \
+    beyond_count, STATUS_COUNT
 from .wall_sphere_cells import WallSpheres, cell_span, wrapped_cell
 
 wp.set_module_options({"enable_backward": False})
@@ -376,6 +377,8 @@ def count_neighbors(
     if rebuild_in[0] == 0:
         return
     i = nonnegative(wp.tid())
+    if beyond_count(i, status_out):
+        return
     code = status_out[STATUS_HALT]
     if code != 0 and code != HALT_NEIGHBOR_OVERFLOW:
         return
@@ -432,6 +435,8 @@ def fill_neighbors(
     if rebuild_in[0] == 0:
         return
     i = nonnegative(wp.tid())
+    if beyond_count(i, status_in):
+        return
     if run_halted(status_in):
         return
     first = pair_first_in[i]
@@ -487,7 +492,7 @@ def build_neighbors_serial(
         return
     capacity = pair_key_out.shape[0]
     first = int(0)
-    for i in range(position_in.shape[0]):
+    for i in range(status_out[STATUS_COUNT]):  # (the particles now: rows past them are free capacity)
         room = wp.max(capacity - first, 0)
         count = list_candidates(i, 1, first, room, particle_radius, wall_kind, wall_center_initial, wall_spheres,
                                 cell_head_in, cell_next_in, position_in, wall_center_in, wall_rotation_in,
@@ -553,6 +558,7 @@ def mark_near_walls(
     wall_point_in: wp.array[wp.vec3d],
     wall_direction_in: wp.array[wp.vec3d],
     wall_touching_in: wp.array2d[wp.uint8],
+    status_in: wp.array[wp.int32],
     # scalars
     skin: float,
     # outputs
@@ -567,6 +573,8 @@ def mark_near_walls(
     if rebuild_in[0] == 0:
         return
     i = nonnegative(wp.tid())
+    if beyond_count(i, status_in):
+        return
     x = position_in[i]
     radius = particle_radius[i]
     near = int(0)

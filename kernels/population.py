@@ -67,10 +67,14 @@ def gather_leaving(
     position_in: wp.array[wp.vec3d],
     velocity_in: wp.array[wp.vec3d],
     angular_velocity_in: wp.array[wp.vec3d],
+    radius_in: wp.array[wp.float32],
+    material_in: wp.array[wp.int32],
     # outputs
     position_out: wp.array[wp.vec3d],
     velocity_out: wp.array[wp.vec3d],
     angular_velocity_out: wp.array[wp.vec3d],
+    radius_out: wp.array[wp.float32],
+    material_out: wp.array[wp.int32],
 ):
     """Row ``index_in[k]`` of the state into slot k (the record of the grains that leave)."""
     k = wp.tid()
@@ -78,6 +82,8 @@ def gather_leaving(
     position_out[k] = position_in[i]
     velocity_out[k] = velocity_in[i]
     angular_velocity_out[k] = angular_velocity_in[i]
+    radius_out[k] = radius_in[i]
+    material_out[k] = material_in[i]
 
 
 @wp.kernel
@@ -89,17 +95,26 @@ def blocked_candidates(
     candidate_radius_in: wp.array[wp.float64],
     # scalars
     clearance: wp.float64,
+    region_center: wp.vec3d,
+    region_reach: wp.float64,
     periodic: PeriodicBox,
     # outputs
     blocked_out: wp.array[wp.int32],
 ):
     """Grain i against every candidate position: a candidate closer to it than the two radii
-    plus ``clearance`` is blocked (its insertion waits). Brute force over the few candidates of
-    one insertion (tens), so O(N x candidates), no cell list (the lists' cells are a build's
-    scratch)."""
+    plus ``clearance`` is blocked (its insertion waits). Only grains within ``region_reach`` of
+    ``region_center`` (the candidates' bounding sphere, grown by the radii and the clearance)
+    loop over the candidates; the rest of the bed returns after one distance (no cell list: the
+    lists' cells are a build's scratch)."""
     i = wp.tid()
     x = position_in[i]
     r = wp.float64(radius_in[i])
+    near = x - region_center
+    if periodic.length > wp.float64(0.0):
+        along_near = wp.dot(near, periodic.axis)
+        near = near - periodic.axis * (periodic.length * wp.round(along_near / periodic.length))
+    if wp.dot(near, near) > (region_reach + r) * (region_reach + r):
+        return
     for c in range(candidate_in.shape[0]):
         d = candidate_in[c] - x
         if periodic.length > wp.float64(0.0):
@@ -133,17 +148,64 @@ def row_numbers(
 
 
 @wp.kernel
-def gather_sizes(
+def write_entering(
     # inputs
-    index_in: wp.array[wp.int32],
-    radius_in: wp.array[wp.float32],
-    material_in: wp.array[wp.int32],
+    rows_in: wp.array2d[wp.float64],
+    # scalars
+    first: int,
+    gravity: wp.vec3,
     # outputs
+    position_out: wp.array[wp.vec3d],
+    velocity_out: wp.array[wp.vec3d],
+    angular_velocity_out: wp.array[wp.vec3d],
+    orientation_out: wp.array[wp.quat],
     radius_out: wp.array[wp.float32],
     material_out: wp.array[wp.int32],
+    translational_derivatives_out: wp.array2d[wp.vec3],
+    rotational_derivatives_out: wp.array2d[wp.vec3],
+    pair_count_out: wp.array[wp.int32],
+    stash_count_out: wp.array[wp.int32],
+    wall_displacement_out: wp.array2d[wp.vec3],
+    wall_touching_out: wp.array2d[wp.uint8],
+    wall_near_out: wp.array[wp.uint8],
 ):
-    """Radius and material of row ``index_in[k]`` into slot k (the record of the grains that leave)."""
+    """Row ``first`` + k of every per-particle array for entering grain k (``rows_in[k]``: centre
+    x y z, velocity, angular velocity, radius, material): identity orientation, the Gear rows
+    zero but the acceleration (row 0: gravity, a grain enters without contact), no history: an
+    empty list row, and an empty stash row (a removal in the same pass left the stash holding
+    the history for the next build, which reads every row of it)."""
     k = wp.tid()
-    i = index_in[k]
-    radius_out[k] = radius_in[i]
-    material_out[k] = material_in[i]
+    i = first + k
+    r = rows_in[k]
+    position_out[i] = wp.vec3d(r[0], r[1], r[2])
+    velocity_out[i] = wp.vec3d(r[3], r[4], r[5])
+    angular_velocity_out[i] = wp.vec3d(r[6], r[7], r[8])
+    orientation_out[i] = wp.quat(0.0, 0.0, 0.0, 1.0)
+    radius_out[i] = wp.float32(r[9])
+    material_out[i] = int(r[10])
+    for row in range(translational_derivatives_out.shape[0]):
+        translational_derivatives_out[row, i] = wp.vec3(0.0)
+        rotational_derivatives_out[row, i] = wp.vec3(0.0)
+    if translational_derivatives_out.shape[0] > 0:
+        translational_derivatives_out[0, i] = gravity
+    pair_count_out[i] = 0
+    stash_count_out[i] = 0
+    for row in range(wall_displacement_out.shape[0]):
+        wall_displacement_out[row, i] = wp.vec3(0.0)
+        wall_touching_out[row, i] = wp.uint8(0)
+    if wall_near_out.shape[0] > 0:
+        wall_near_out[i] = wp.uint8(0)
+
+
+@wp.kernel
+def list_leaving(
+    # inputs
+    leaving_in: wp.array[wp.int32],
+    rank_in: wp.array[wp.int32],
+    # outputs
+    index_out: wp.array[wp.int32],
+):
+    """The rows flagged to leave, in row order (``rank_in``: the flags' exclusive scan)."""
+    i = wp.tid()
+    if leaving_in[i] != 0:
+        index_out[rank_in[i]] = i

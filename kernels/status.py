@@ -18,7 +18,10 @@ STATUS_PARTICLE = wp.constant(2)
 """Index of a particle involved in the halt (atomic_max), for the error message."""
 STATUS_REQUIRED_NEIGHBORS = wp.constant(3)
 """Entries the pair list needed in all (atomic_max)."""
-STATUS_SIZE = 4
+STATUS_COUNT = wp.constant(4)
+"""Particles now (the active count N, written by the host at each change): kernels launched over
+the capacity (a captured graph's) skip the rows past it (``beyond_count``)."""
+STATUS_SIZE = 5
 
 HALT_NONE = wp.constant(0)
 HALT_STASH_OVERFLOW = wp.constant(1)
@@ -32,6 +35,13 @@ HALT_NON_FINITE = wp.constant(3)
 @wp.func
 def run_halted(status: wp.array[wp.int32]):
     return status[STATUS_HALT] != HALT_NONE
+
+
+@wp.func
+def beyond_count(i: int, status: wp.array[wp.int32]):
+    """Whether row i is past the particles now (a free row of the capacity: grains that enter take
+    them, ``warpdem.engine.population``)."""
+    return i >= status[STATUS_COUNT]
 
 
 LARGEST_FINITE = wp.constant(3.0e38)

@@ -18,7 +18,7 @@ from .indexing import nonnegative
 from .mass import inverse_mass_and_inertia
 from .orientation import rotate_orientation
 from .periodic import wrap_into_period, PeriodicBox
-from .status import flag_non_finite, run_halted
+from .status import flag_non_finite, run_halted, beyond_count
 
 wp.set_module_options({"enable_backward": False})
 
@@ -49,6 +49,8 @@ def verlet_predict(
     displacement_since_build_out: wp.array[wp.vec3],
 ):
     i = nonnegative(wp.tid())
+    if beyond_count(i, status_in):
+        return
     if run_halted(status_in):
         return
     v = velocity_in[i]
@@ -92,6 +94,8 @@ def verlet_correct(
     float64 (see ``gear5.gear5_correct``). With ``track_orientation`` 0 the orientation
     quaternions are left as they are."""
     i = nonnegative(wp.tid())
+    if beyond_count(i, status_out):
+        return
     if run_halted(status_out):
         return
     a = translational_derivatives_out[0, i]

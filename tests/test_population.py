@@ -114,3 +114,138 @@ def test_an_outlet_over_the_feed_is_refused(tmp_path, capsys):
     path.write_text(scene)
     assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
     assert "overlaps outflow" in capsys.readouterr().err
+
+
+def _kiln_run(tmp_path, *overrides):
+    out = tmp_path / "kiln"
+    quick = ["stages.0.duration=0.1", "inflows.0.start=0.05", "stages.1.window=0.15", "stages.1.min_duration=0.15",
+             "stages.1.tolerance=0.9", "stages.1.max_duration=0.4"]
+    assert main(["run", str(KILN), "--out", str(out), "--device", "cpu", "--quiet",
+                 *sum((["--set", o] for o in quick + list(overrides)), [])]) == 0
+    import csv
+
+    with open(out / "mass.csv") as file:
+        return out, list(csv.DictReader(file))
+
+
+def test_a_dam_holds_the_bed_back_and_a_step_in_feed_changes_the_rate(tmp_path):
+    out, rows = _kiln_run(tmp_path, "drum.dam_height=0.015", "stages.2.duration=0.2",
+                          "stages.2.feed_rate={ feed = 0.05 }")
+    assert int(rows[-1]["removed"]) == 0  # nothing over a 15 mm dam (grains reach ~10 mm at the end)
+    rotate = [r for r in rows if r["stage"] == "rotate"]
+    span = float(rotate[-1]["time"]) - float(rotate[0]["time"])
+    # grains owed at the new rate (0.05 kg/s, 3x the scene's): those fed plus those still waiting for
+    # room in the chute (reported, never dropped), within one grain at each end of the span
+    owed = sum(int(rotate[-1][k]) - int(rotate[0][k]) for k in ("inserted", "waiting"))
+    grain = float(np.float32(2500.0 * 4.0 / 3.0 * np.pi)) * float(np.float32(0.0025)) ** 3
+    assert abs(owed - 0.05 * span / grain) <= 2.0 and int(rotate[-1]["waiting"]) > 0
+    for r in rows:
+        assert int(r["initial"]) + int(r["inserted"]) == int(r["inside"]) + int(r["removed"])
+
+
+def test_a_grain_that_escapes_the_drum_stops_the_run_with_its_id(tmp_path):
+    from warpdem.run.scene_runs import _simulation
+    from warpdem.scene.file import load_scene
+
+    sim = _simulation(load_scene(KILN), "cpu")
+    ids = sim.population.insert([[0.0, 0.0, 0.2]], [[0.0, 0.0, 0.0]], [0.0025], [0])  # far outside the drum wall
+    with pytest.raises(wd.SimulationError, match=f"grain {int(ids[0])} left the drum"):
+        sim.step(sim.flows.interval)
+
+
+def test_steady_stage_ends_when_the_hold_up_is_within_its_tolerance():
+    from types import SimpleNamespace
+
+    from warpdem.run.flow_writers import FlowBooks
+    from warpdem.run.stages import Steady
+
+    books = FlowBooks()
+    stage = Steady(window=1.0, tolerance=0.02, max_duration=10.0)
+    run = SimpleNamespace(writers=[books], sim=SimpleNamespace(time=0.0), stage_start_time=0.0)
+
+    def at(time, masses):
+        books.rows = [dict(time=t, inside_kg=m) for t, m in masses]
+        run.sim.time = time
+        return stage.finished(run, 0.0)
+
+    assert not at(0.5, [(0.0, 1.0), (0.25, 1.0), (0.5, 1.0)])  # younger than its window
+    assert not at(2.0, [(1.0, 1.0), (1.25, 1.0), (1.5, 1.05), (2.0, 1.0)])  # 3.5 % off the mean
+    assert not at(2.0, [(1.0, 0.99), (1.25, 0.995), (1.5, 1.005), (2.0, 1.01)])  # within 1 %, creeping up 1.5 %
+    assert at(2.0, [(1.0, 1.0), (1.25, 1.005), (1.5, 1.01), (2.0, 1.0)])  # within 2 %, no drift to speak of
+
+
+@pytest.mark.parametrize("override, message", [
+    ("drum.dam_height=0.05", "not below the drum's radius"),
+    ("drum.feed_opening=-0.01", "drum.feed_opening"),
+    ("stages.2.feed_rate={ chute = 0.1 }", "no inflow"),
+    ("stages.2.feed_rate={ feed = 0 }", "feed_rate.feed"),
+])
+def test_bad_kiln_settings_get_one_line_and_exit_2(tmp_path, capsys, override, message):
+    assert main(["run", str(KILN), "--out", str(tmp_path), "--quiet", "--set", override]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_grains_removed_and_fed_in_one_pass_keep_every_spring(tmp_path):
+    """A removal leaves the lists' build (from the stash) to the next step; grains fed in the same
+    pass get empty stash rows, so the next build hands no spring to them and keeps every other."""
+    sim = _pile()
+    pairs, springs = sim.contact_springs()
+    victim = 40
+    sim.population.remove([victim])  # (the API's removal rebuilds at once)
+    where = np.flatnonzero(sim.state.particle_order == 41)
+    sim.population._leaving[int(where[0]):int(where[0]) + 1].fill_(1)
+    sim.population._count.fill_(1)
+    sim.population.remove_marked(rebuild=False)
+    n = sim.particle_count
+    sim.neighbors._stash_rows[n:n + 2].fill_(3)  # (the scratch rows past the count as earlier builds may leave them)
+    ids = sim.population.insert([[0.2, 0.2, 0.2], [0.3, 0.3, 0.3]], np.zeros((2, 3)), [0.002, 0.002], [0, 0])
+    kept = ~np.isin(pairs, [victim, 41]).any(axis=1)
+    after_pairs, after_springs = sim.contact_springs()  # (the host view builds the lists first)
+    assert np.array_equal(after_pairs, pairs[kept]) and np.array_equal(after_springs, springs[kept])
+    assert not np.isin(after_pairs, ids).any()
+
+
+def test_the_paraview_series_follows_the_grains_in_and_out(tmp_path):
+    vtk = pytest.importorskip("vtk")
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    out, rows = _kiln_run(tmp_path, "simulation.vtk=true", "stages.2.duration=0.1", "inflows.0.mass_rate=0.1")
+    frames = sorted((out / "vtk").glob("grains_*.vtp"))
+
+    def ids(path):
+        reader = vtk.vtkXMLPolyDataReader()
+        reader.SetFileName(str(path))
+        reader.Update()
+        return vtk_to_numpy(reader.GetOutput().GetPointData().GetArray("id"))
+
+    first, last = ids(frames[0]), ids(frames[-1])
+    assert len(first) == int(rows[0]["inside"]) and np.array_equal(last, np.load(out / "state.npz")["id"])
+    assert last.max() >= int(rows[0]["initial"]) and len(set(first) - set(last)) > 0  # some fed in, some left
+
+
+def test_fed_grains_enter_clear_of_every_grain_and_wall():
+    """At each pass the grains just fed overlap no grain (gap >= 0 to every other centre; the
+    clearance asked is 2 % of a radius) and lie inside the drum (its wall at R, with the grains'
+    radius to spare)."""
+    from warpdem.run.scene_runs import _simulation
+    from warpdem.scene.file import load_scene
+
+    sim = _simulation(load_scene(KILN, overrides=["inflows.0.start=0.0", "inflows.0.mass_rate=0.2"]), "cpu")
+    spec = sim.model.drum.spec
+    fed = 0
+    for _ in range(15):
+        before = sim.population.next_id
+        sim.step(sim.flows.interval)
+        state = sim.particle_state()
+        new = state["id"] >= before
+        fed += int(new.sum())
+        x, r = state["position"], state["radius"]
+        for i in np.flatnonzero(new):
+            gap = np.linalg.norm(x - x[i], axis=1) - r - r[i]
+            gap[i] = np.inf
+            assert gap.min() >= 0.0, (int(state["id"][i]), float(gap.min()))
+            offset = x[i] - spec.center
+            radial = np.linalg.norm(offset - (offset @ spec.axis) * spec.axis)
+            assert radial <= spec.radius - r[i]
+    assert fed >= 10 and sim.flows.books(sim)["waiting"] > 0  # a saturated chute: some had to wait

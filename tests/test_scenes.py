@@ -17,16 +17,23 @@ SCENES = sorted((Path(__file__).resolve().parents[1] / "scenes").glob("*.toml"))
 # Shortened where the full scene takes longer than a CI test should (it still runs every stage).
 QUICK_STAGES = ["--set", "stages.0.relative_kinetic_energy_below=0.5", "--set", "stages.0.min_duration=0.02",
                 "--set", "stages.1.revolutions=0.02"]
+QUICK_STEADY = ["--set", "stages.1.window=0.15", "--set", "stages.1.min_duration=0.15", "--set",
+                "stages.1.tolerance=0.9", "--set", "stages.1.max_duration=0.4"]
 SHORTER = {"box_fill": ["--set", "simulation.duration=0.05"], "rotating_drum": QUICK_STAGES,
            "bidisperse_drum": QUICK_STAGES,
            # a slice two grains long (1,796 grains) at 68 steps per contact, settled past the first impact (0.1 s)
            "lammps_drum": ["--set", "drum.length=0.0084", "--set", "stages.0.relative_kinetic_energy_below=0.5",
                            "--set", "stages.0.min_duration=0.1", "--set", "stages.0.max_duration=0.15",
                            "--set", "stages.1.revolutions=0.002"],
-           # the fill settles for 0.1 s, the feed starts at 0.05 s, the kiln turns 0.15 s (grains fed and discharged)
-           "rotary_kiln": ["--set", "stages.0.duration=0.1", "--set", "stages.1.duration=0.15",
-                           "--set", "inflows.0.start=0.05", "--set", "inflows.0.mass_rate=0.1"]}
-NO_USD = {"rotary_kiln"}
+           # the fill settles for 0.1 s, the feed starts at 0.05 s, the kiln turns 0.05 s to a "steady" state (a
+           # loose tolerance) over 0.1 s and 0.1 s more (grains fed and discharged)
+           "rotary_kiln": ["--set", "stages.0.duration=0.1", "--set", "inflows.0.start=0.05",
+                           "--set", "inflows.0.mass_rate=0.1", *QUICK_STEADY, "--set", "stages.2.duration=0.1"],
+           # a 6 cm slice of the GPU kiln (~7,600 grains), its chute moved into it, no dam (grains leave at once)
+           "rotary_kiln_gpu": ["--set", "drum.length=0.06", "--set", "inflows.0.center=[0.0, -0.0126, -0.0494]",
+                               "--set", "drum.dam_height=0.0", "--set", "simulation.output_interval=0.02",
+                               "--set", "stages.0.duration=0.02", *QUICK_STEADY, "--set", "stages.2.duration=0.02"]}
+NO_USD = {"rotary_kiln", "rotary_kiln_gpu"}
 """Scenes whose grains change (fed and discharged): no USD trajectory (its grains are fixed)."""
 
 

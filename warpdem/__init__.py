@@ -20,13 +20,15 @@ from warpdem.engine.model import Model  # noqa: E402
 from warpdem.engine.simulation import Simulation, Totals  # noqa: E402
 from warpdem.errors import SceneError, SimulationError, WarpdemError  # noqa: E402
 from warpdem.run.runner import Run, RunInterrupted, RunResult  # noqa: E402
-from warpdem.run.stages import Rotate, RunFor, Settle, Stage  # noqa: E402
+from warpdem.run.flow_writers import FlowBooks  # noqa: E402
+from warpdem.run.stages import Rotate, RunFor, Settle, Stage, Steady  # noqa: E402
 from warpdem.run.writers import (Checkpoints, EnergyCsv, Plots, StateFile, Summary, UsdTrajectory,  # noqa: E402
                                  VtkSeries, Writer)
 from warpdem.scene.builder import SceneBuilder  # noqa: E402
 from warpdem.scene.drum import DrumSpec, Species  # noqa: E402
 from warpdem.scene.file import load_scene  # noqa: E402
 
-__all__ = ["Checkpoints", "DrumSpec", "EnergyCsv", "Model", "Plots", "Rotate", "Run", "RunFor", "RunInterrupted",
-           "RunResult", "SceneBuilder", "SceneError", "Settle", "Simulation", "SimulationError", "Species", "Stage",
-           "StateFile", "Summary", "Totals", "UsdTrajectory", "VtkSeries", "WarpdemError", "Writer", "load_scene"]
+__all__ = ["Checkpoints", "DrumSpec", "EnergyCsv", "FlowBooks", "Model", "Plots", "Rotate", "Run", "RunFor",
+           "RunInterrupted", "RunResult", "SceneBuilder", "SceneError", "Settle", "Simulation", "SimulationError",
+           "Species", "Stage", "StateFile", "Steady", "Summary", "Totals", "UsdTrajectory", "VtkSeries", "WarpdemError",
+           "Writer", "load_scene"]

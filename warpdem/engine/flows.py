@@ -36,8 +36,8 @@ from warpdem.kernels.population import OUTLET_BELOW, OUTLET_BOX, OUTLET_PLANE, O
 OUTLET_KINDS = {"plane": OUTLET_PLANE, "box": OUTLET_BOX, "below": OUTLET_BELOW}
 DEFAULT_INTERVAL = 100
 """Steps between two passes of the flows (a pass per 100 steps: docs/performance.md)."""
-PLACEMENT_TRIES = 30
-"""Random positions tried per grain and pass before it waits for the next pass."""
+PLACEMENT_TRIES = 8
+"""Random positions tried per grain and pass (all in one launch) before it waits for the next pass."""
 CLEARANCE = 0.02
 """Gap kept between an inserted grain and its neighbours, as a fraction of its radius."""
 
@@ -110,6 +110,17 @@ class Inflow:
         due, self.waiting = self.waiting + drawn, []
         return due
 
+    def room(self) -> int:
+        """Grains the region holds side by side (its area, a box's largest face, over the largest
+        grain's (2 R)^2): the most one pass tries to place."""
+        d = 2.0 * max(c.radius for c in self.classes)
+        if self.shape == "box":
+            e = np.sort(self.high - self.low)
+            area = e[1] * e[2]
+        else:
+            area = math.pi * self.radius**2
+        return max(1, int(area / (d * d)))
+
     def sample(self, count: int, radius: np.ndarray) -> np.ndarray:
         """``count`` random centres in the region, each its radius inside its edge."""
         if self.shape == "box":
@@ -164,6 +175,8 @@ class Flows:
         """``classes``: every GrainClass of the scene (the initial grains' and the feed's)."""
         self.escape = escape
         """(axis point, unit axis, radius m) beyond which a grain has escaped the drum, or None."""
+        self.escape_planes: list[tuple] = []
+        """(point, outward normal) of planes past which a grain has escaped (a drum's closed ends)."""
         self.initial = self._inside_counts(simulation)
         self.inserted = np.zeros(len(self.classes), dtype=np.int64)
         self.removed = np.zeros(len(self.classes), dtype=np.int64)
@@ -179,15 +192,17 @@ class Flows:
         for k, outflow in enumerate(self.outflows):
             population.mark(OUTLET_KINDS[outflow.kind], outflow.point, outflow.direction, outflow.high)
         if self.outflows:
-            self._record(population.remove_marked(), time, sim)
+            self._record(population.remove_marked(rebuild=False), time, sim)
         if self.escape is not None:
             point, axis, radius = self.escape
             population.mark(OUTSIDE_CYLINDER, point, axis, (radius, 0.0, 0.0))
-            escaped = population.remove_marked()
+            for point, normal in self.escape_planes:
+                population.mark(OUTLET_PLANE, point, normal)
+            escaped = population.remove_marked(rebuild=False)
             if escaped is not None:
                 g = int(escaped.ids[0])
                 raise SimulationError(
-                    f"grain {g} left the drum through its wall at t = {time:.6g} s (at {escaped.position[0].tolist()} "
+                    f"grain {g} left the drum through a wall at t = {time:.6g} s (at {escaped.position[0].tolist()} "
                     f"m, {len(escaped.ids)} grain(s) in all): the time step is too large for the wall's stiffness or "
                     "the wall spheres leave gaps; the books of the kiln would no longer add up")
         for inflow in self.inflows:
@@ -197,32 +212,34 @@ class Flows:
         due = inflow.due(time)
         if not due:
             return
-        classes = [inflow.classes[c] for c in due]
+        # At most as many grains per pass as the region holds side by side; the rest wait.
+        trying, waiting = due[:inflow.room()], due[inflow.room():]
+        classes = [inflow.classes[c] for c in trying]
         radius = np.array([c.radius for c in classes], dtype=np.float64)
-        placed = np.zeros(len(due), dtype=bool)
-        position = np.zeros((len(due), 3))
-        for _ in range(PLACEMENT_TRIES):
-            todo = np.flatnonzero(~placed)
-            if not todo.size:
-                break
-            trial = inflow.sample(todo.size, radius[todo])
-            clear = ~sim.population.blocked(trial, radius[todo], CLEARANCE * float(radius.min()))
-            for j, index in enumerate(todo):  # clear of the grains placed in this pass
-                if not clear[j]:
+        k = len(trying)
+        # Every grain's PLACEMENT_TRIES random positions, tested against the bed in one launch.
+        trial = inflow.sample(k * PLACEMENT_TRIES, np.repeat(radius, PLACEMENT_TRIES)).reshape(k, PLACEMENT_TRIES, 3)
+        gap = CLEARANCE * float(radius.min())
+        clear = ~sim.population.blocked(trial.reshape(-1, 3), np.repeat(radius, PLACEMENT_TRIES), gap)
+        clear = clear.reshape(k, PLACEMENT_TRIES)
+        placed = np.zeros(k, dtype=bool)
+        position = np.zeros((k, 3))
+        for index in np.flatnonzero(clear.any(axis=1)):  # the first clear try clear of those placed before
+            options = trial[index, clear[index]]
+            done = np.flatnonzero(placed)
+            if done.size:
+                gaps = np.linalg.norm(options[:, None, :] - position[done][None, :, :], axis=2) - radius[done][None, :]
+                fits = np.all(gaps - radius[index] >= CLEARANCE * radius[index], axis=1)
+                if not fits.any():
                     continue
-                done = np.flatnonzero(placed)
-                if done.size:
-                    gap = np.linalg.norm(position[done] - trial[j], axis=1) - radius[done] - radius[index]
-                    if np.any(gap < CLEARANCE * radius[index]):
-                        continue
-                position[index] = trial[j]
-                placed[index] = True
-        inflow.waiting = [due[k] for k in np.flatnonzero(~placed)]
+                options = options[fits]
+            position[index], placed[index] = options[0], True
+        inflow.waiting = [trying[j] for j in np.flatnonzero(~placed)] + waiting
         inflow.deferred += len(inflow.waiting)
         chosen = np.flatnonzero(placed)
         if not chosen.size:
             return
-        cls = [classes[k] for k in chosen]
+        cls = [classes[j] for j in chosen]
         ids = sim.population.insert(position[chosen], np.tile(inflow.velocity, (chosen.size, 1)),
                                     np.array([c.radius for c in cls], dtype=np.float32),
                                     np.array([c.material for c in cls], dtype=np.int32))
@@ -359,6 +376,12 @@ def flows_for(simulation, interval: int = DEFAULT_INTERVAL) -> Flows:
         wall = 2.0 * spec.wall_sphere_radius if spec.wall == "spheres" else 0.0
         escape = (spec.center, spec.axis, spec.radius + wall + 2.0 * r_max)
     flows = Flows(simulation, inflows, outflows, classes, interval, escape)
+    if drum is not None and drum.spec.ends != "periodic":  # (past either end but through an outlet)
+        spec = drum.spec
+        reach = 0.5 * spec.length + 2.0 * spec.wall_sphere_radius + 2.0 * r_max
+        flows.escape_planes = [(spec.center - reach * spec.axis, -spec.axis)]
+        if spec.ends == "walls":
+            flows.escape_planes.append((spec.center + reach * spec.axis, spec.axis))
     for inflow in flows.inflows:  # the same class objects as the books'
         inflow.classes = [next(c for c in classes if c.material == f.material and c.radius == f.radius)
                           for f in inflow.classes]

@@ -333,7 +333,7 @@ class NeighborList:
         skin / 2 since the last build (decided on the device). Launches only."""
         m = self.model
         half_skin = 0.5 * self.skin
-        wp.launch(neighbors_moved, self.particle_count, inputs=[displacement_since_build, half_skin],
+        wp.launch(neighbors_moved, self.particle_count, inputs=[displacement_since_build, status, half_skin],
                   outputs=[self.checks_since_build, self.rebuild], device=m.device)
         if m.wall_sphere_count:
             wp.launch(wall_spheres_moved, m.wall_sphere_count,
@@ -370,7 +370,8 @@ class NeighborList:
         if self.serial_build:
             # The CPU backend runs threads one after another: one thread sorts the particles by
             # cell and searches each row once (see the kernels). (Only inside ``wp.capture_if``.)
-            wp.launch(sort_particles_serial, 1, inputs=[position, self.grid], outputs=[self.cell_head, self.cell_next],
+            wp.launch(sort_particles_serial, 1, inputs=[position, status, self.grid],
+                      outputs=[self.cell_head, self.cell_next],
                       device=m.device)
             wp.launch(build_neighbors_serial, 1, inputs=[*geometry, *cells_and_poses, *stash, self.stash_displacement,
                                                          *search],
@@ -378,7 +379,8 @@ class NeighborList:
                                self.pair_touching, displacement_since_build, status], device=m.device)
         else:
             wp.launch(reset_cells, self.cell_head.shape[0], inputs=[gate], outputs=[self.cell_head], device=m.device)
-            wp.launch(bin_particles, n, inputs=[gate, position, self.grid], outputs=[self.cell_head, self.cell_next],
+            wp.launch(bin_particles, n, inputs=[gate, position, status, self.grid],
+                      outputs=[self.cell_head, self.cell_next],
                       device=m.device)
             wp.launch(count_neighbors, n, inputs=[*geometry, gate, *cells_and_poses, *stash, *search],
                       outputs=[self.cursor, self.pair_count, self.pair_first, self.pair_key, displacement_since_build,
@@ -391,7 +393,7 @@ class NeighborList:
         if self.wall_displacement.shape[0]:
             wp.launch(mark_near_walls, n,
                       inputs=[self.particles.radius, m.wall_kind, m.wall_radius, m.wall_side, self.wall_history_row, gate,
-                              position, wall_point, wall_direction, self.wall_touching, self.skin],
+                              position, wall_point, wall_direction, self.wall_touching, status, self.skin],
                       outputs=[self.wall_near, self.wall_reach], device=m.device)
         if m.wall_count:
             wp.launch(store_wall_reference, m.wall_count,

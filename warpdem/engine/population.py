@@ -42,6 +42,7 @@ import warp as wp
 
 from warpdem.errors import SimulationError
 from warpdem.kernels import population as kernels
+from warpdem.kernels.status import STATUS_COUNT
 
 GROWTH = 1.5
 """Factor by which the particle storage grows when insertions need more rows."""
@@ -75,15 +76,26 @@ class Population:
         self.max_particles = int(max_particles) if max_particles else None
         """Grains at most at one time (``simulation.max_particles``); None: no limit but memory."""
         self.layout = 0
-        """Changes of the count or the storage so far (captured graphs of another layout are stale)."""
+        """Reallocations of the storage so far (captured graphs of another layout are stale; a
+        change of the count alone keeps them: the kernels read it from the status)."""
+        self.count = int(simulation.state.particle_count)
+        """Grains inside now (the arrays' views have this many rows, but while a graph is captured)."""
         device = simulation.device
         self._count = wp.zeros(1, dtype=wp.int32, device=device)
         self._leaving = wp.zeros(max(1, simulation.state.capacity), dtype=wp.int32, device=device)
 
     # --- the arrays ------------------------------------------------------------------------------
+    def views(self, count: int) -> None:
+        """Every per-particle array of the simulation as views of its first ``count`` rows (the
+        count itself unchanged: ``Simulation._graph`` captures over the capacity)."""
+        sim = self.simulation
+        sim.state.resize(count)
+        sim.evaluation.resize(count)
+        sim.forces.resize(count)
+
     def resize(self, count: int) -> None:
-        """Every per-particle array of the simulation as views of ``count`` rows, the storage
-        grown where ``count`` passes the capacity."""
+        """``count`` grains inside: the arrays' views and the status's count (what the kernels of a
+        captured graph read), the storage grown where ``count`` passes the capacity."""
         sim = self.simulation
         state = sim.state
         if count > state.capacity:
@@ -98,10 +110,10 @@ class Population:
             state.grow(capacity)
             sim.evaluation.reserve(state.capacity)
             self._leaving = wp.zeros(state.capacity, dtype=wp.int32, device=sim.device)
-        state.resize(count)
-        sim.evaluation.resize(count)
-        sim.forces.resize(count)
-        self.layout += 1
+            self.layout += 1
+        self.count = int(count)
+        self.views(count)
+        sim.status[STATUS_COUNT:STATUS_COUNT + 1].fill_(int(count))
 
     # --- insertion -------------------------------------------------------------------------------
     def insert(self, position: np.ndarray, velocity: np.ndarray, radius: np.ndarray, material: np.ndarray,
@@ -125,27 +137,20 @@ class Population:
         self.resize(first + k)
         state, device = sim.state, sim.device
         spin = np.zeros((k, 3)) if angular_velocity is None else np.asarray(angular_velocity, dtype=np.float64)
-        rows = dict(position=(position, wp.vec3d), velocity=(np.asarray(velocity, dtype=np.float64), wp.vec3d),
-                    angular_velocity=(spin, wp.vec3d),
-                    orientation=(np.tile([0.0, 0.0, 0.0, 1.0], (k, 1)), wp.quat),
-                    radius=(np.asarray(radius, dtype=np.float32), wp.float32),
-                    material=(np.asarray(material, dtype=np.int32), wp.int32))
-        for name, (values, dtype) in rows.items():
-            target = getattr(state, name)[first:first + k]
-            target.assign(wp.array(values, dtype=dtype, device=device))
-        gravity = wp.vec3(*sim.model.gravity)
-        for derivatives in (state.translational_derivatives, state.rotational_derivatives):
-            for r in range(derivatives.shape[0]):
-                derivatives[r][first:first + k].zero_()
-        if state.derivative_rows:  # row 0 is the acceleration (Gear-5 and Verlet alike)
-            state.translational_derivatives[0][first:first + k].fill_(gravity)
+        rows = np.empty((k, 11), dtype=np.float64)  # (one copy to the device, one launch)
+        rows[:, 0:3] = position
+        rows[:, 3:6] = np.asarray(velocity, dtype=np.float64).reshape(k, 3)
+        rows[:, 6:9] = spin.reshape(k, 3)
+        rows[:, 9] = np.asarray(radius, dtype=np.float32)
+        rows[:, 10] = np.asarray(material, dtype=np.int32)
         lists = sim.neighbors
-        wp.launch(kernels.clear_rows, k, inputs=[first], outputs=[lists.pair_count], device=device)
-        for r in range(lists.wall_displacement.shape[0]):
-            lists.wall_displacement[r][first:first + k].zero_()
-            lists.wall_touching[r][first:first + k].zero_()
-        if lists.wall_near.shape[0]:
-            lists.wall_near[first:first + k].zero_()
+        wp.launch(kernels.write_entering, k, inputs=[wp.array(rows, dtype=wp.float64, device=device), first,
+                                                     wp.vec3(*sim.model.gravity)],
+                  outputs=[state.position, state.velocity, state.angular_velocity, state.orientation, state.radius,
+                           state.material, state.translational_derivatives, state.rotational_derivatives,
+                           lists.pair_count, lists.stash_count, lists.wall_displacement, lists.wall_touching,
+                           lists.wall_near],
+                  device=device)
         state.particle_order = np.concatenate([state.particle_order, ids.astype(np.int32)])
         self.inserted += k
         lists.request_rebuild()
@@ -160,12 +165,16 @@ class Population:
         if k == 0 or n == 0:
             return np.zeros(k, dtype=bool)
         device = sim.device
-        points = wp.array(np.asarray(candidates, dtype=np.float64).reshape(-1, 3), dtype=wp.vec3d, device=device)
-        sizes = wp.array(np.asarray(radii, dtype=np.float64), dtype=wp.float64, device=device)
+        host = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
+        sizes_host = np.asarray(radii, dtype=np.float64).reshape(-1)
+        center = 0.5 * (host.min(axis=0) + host.max(axis=0))
+        reach = float(np.linalg.norm(host - center, axis=1).max() + sizes_host.max() + clearance) * (1.0 + 1e-9)
+        points = wp.array(host, dtype=wp.vec3d, device=device)
+        sizes = wp.array(sizes_host, dtype=wp.float64, device=device)
         blocked = wp.zeros(k, dtype=wp.int32, device=device)
         wp.launch(kernels.blocked_candidates, n,
                   inputs=[sim.state.position, sim.state.radius, points, sizes, wp.float64(clearance),
-                          sim.model.periodic], outputs=[blocked], device=device)
+                          wp.vec3d(*center), wp.float64(reach), sim.model.periodic], outputs=[blocked], device=device)
         return blocked.numpy().astype(bool)
 
     # --- removal ---------------------------------------------------------------------------------
@@ -178,16 +187,22 @@ class Population:
                       inputs=[sim.state.position, int(kind), wp.vec3d(*point), wp.vec3d(*direction), wp.vec3d(*high)],
                       outputs=[self._leaving, self._count], device=sim.device)
 
-    def remove_marked(self) -> LeftGrains | None:
+    def remove_marked(self, rebuild: bool = True) -> LeftGrains | None:
         """Remove the flagged grains (``mark``): one read of their count, then their rows gathered
-        for the record and the arrays compacted; None where none was flagged."""
+        for the record and the arrays compacted; None where none was flagged. ``rebuild=False``
+        leaves the lists' build to the next step (between graph replays: the flows' pass); the
+        host views of the contacts rebuild them first (``Simulation.lists_stale``)."""
         sim = self.simulation
         count = int(self._count.numpy()[0])
         n = sim.state.particle_count
         leaving = self._leaving[:n]
         if count == 0:
             return None
-        index = np.flatnonzero(leaving.numpy()).astype(np.int32)
+        rank = wp.empty(n, dtype=wp.int32, device=sim.device)
+        wp.utils.array_scan(leaving, rank, inclusive=False)
+        rows = wp.empty(count, dtype=wp.int32, device=sim.device)
+        wp.launch(kernels.list_leaving, n, inputs=[leaving, rank], outputs=[rows], device=sim.device)
+        index = rows.numpy()
         left = self._record(index)
         kept = n - count
         device = sim.device
@@ -201,7 +216,10 @@ class Population:
         self._leaving.zero_()
         self._count.zero_()
         self.removed += count
-        sim.sorter.rebuild_lists()
+        if rebuild:
+            sim.sorter.rebuild_lists()
+        else:
+            sim.lists_stale = True
         return left
 
     def remove(self, ids) -> LeftGrains | None:
@@ -223,12 +241,11 @@ class Population:
         state, device, k = sim.state, sim.device, len(index)
         rows = wp.array(index, dtype=wp.int32, device=device)
         out = [wp.zeros(k, dtype=wp.vec3d, device=device) for _ in range(3)]
-        wp.launch(kernels.gather_leaving, k, inputs=[rows, state.position, state.velocity, state.angular_velocity],
-                  outputs=out, device=device)
         radius = wp.zeros(k, dtype=wp.float32, device=device)
         material = wp.zeros(k, dtype=wp.int32, device=device)
-        wp.launch(kernels.gather_sizes, k, inputs=[rows, state.radius, state.material], outputs=[radius, material],
-                  device=device)
+        wp.launch(kernels.gather_leaving, k,
+                  inputs=[rows, state.position, state.velocity, state.angular_velocity, state.radius, state.material],
+                  outputs=[*out, radius, material], device=device)
         return LeftGrains(ids=state.particle_order[index].astype(np.int64), position=out[0].numpy(),
                           velocity=out[1].numpy(), angular_velocity=out[2].numpy(),
                           radius=radius.numpy().astype(np.float64), material=material.numpy())

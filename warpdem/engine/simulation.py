@@ -43,9 +43,9 @@ from warpdem.kernels import cells, clock, contact_forces, diagnostics, float_mod
     reorder, wall_motion
 from warpdem.kernels import evaluation as evaluation_kernels
 from warpdem.kernels.status import HALT_NEIGHBOR_OVERFLOW, HALT_NON_FINITE, HALT_STASH_OVERFLOW, STATUS_HALT, \
-    STATUS_PARTICLE, STATUS_REQUIRED_NEIGHBORS, STATUS_REQUIRED_STASH, STATUS_SIZE
+    STATUS_COUNT, STATUS_PARTICLE, STATUS_REQUIRED_NEIGHBORS, STATUS_REQUIRED_STASH, STATUS_SIZE
 from warpdem.engine.model import Model
-from warpdem.engine.flows import DEFAULT_INTERVAL as DEFAULT_FLOW_INTERVAL, flows_for
+from warpdem.engine.flows import flows_for
 from warpdem.engine.population import Population
 from warpdem.engine.reorder import ParticleSorter
 from warpdem.engine.state import State
@@ -105,7 +105,8 @@ class Simulation:
                  max_neighbors: float = default("max_neighbors"), track_orientation: bool = default("track_orientation"),
                  sort_interval=default("sort_interval"), sort_curve: str = default("sort_curve"),
                  max_memory=default("max_memory"), particle_capacity: int | None = None,
-                 max_particles: int | None = None, flow_interval: int = DEFAULT_FLOW_INTERVAL, use_graph: bool = True, graph_steps: int = GRAPH_STEPS,
+                 max_particles: int | None = None, flow_interval: int = default("flow_interval"),
+                 use_graph: bool = True, graph_steps: int = GRAPH_STEPS,
                  event_correction: bool = True, check_time_step: bool = True):
         """The settings' defaults, units and checks are those of the scene file's ``[simulation]``
         table (``warpdem.scene.settings``: declared once; bad values get the file's messages).
@@ -113,7 +114,7 @@ class Simulation:
         studies and benchmarks."""
         options = dict(integrator=integrator, neighbor_skin=neighbor_skin, neighbor_capacity=neighbor_capacity,
                        max_neighbors=max_neighbors, track_orientation=track_orientation, sort_interval=sort_interval,
-                       sort_curve=sort_curve, max_memory=max_memory)
+                       sort_curve=sort_curve, max_memory=max_memory, flow_interval=flow_interval)
         if check_time_step:
             options.update(dt=dt, min_steps_per_contact=min_steps_per_contact)
         checked = check_simulation_options(options)
@@ -156,14 +157,13 @@ class Simulation:
         self.max_neighbors = float(max_neighbors)
         """Mean list entries per particle past which a growing list stops the run instead."""
         self.status = wp.zeros(STATUS_SIZE, dtype=wp.int32, device=self.device)
+        """The run's status on the device (``kernels.status``): halt codes, and the particle count."""
+        self.status.assign(np.array([0] * STATUS_COUNT + [n], dtype=np.int32))
         self.step_count = 0
         """Completed steps (host copy of ``state.step``)."""
         self.capacity_growths: list[tuple[int, str, int, int]] = []
         """(step, "entries" or "stash", old capacity, new capacity) of each growth of the lists."""
-        self.use_graph = bool(use_graph) and graphs_supported(self.device) and not model.has_flows
-        # (With flows the count changes at nearly every pass, and a graph captured again after each
-        # change cost 16x the steps it replays on the CPU: docs/performance.md, "Grains that enter
-        # and leave". Kernels gated by a count on the device would keep one graph: not built yet.)
+        self.use_graph = bool(use_graph) and graphs_supported(self.device)
         """Replay captured graphs of steps (CUDA graphs, or Warp's CPU capture where this Warp has
         it); False: launch each kernel from Python (tools/step_profile.py times them one by one)."""
         self.graph_steps = max(1, int(graph_steps))
@@ -181,7 +181,10 @@ class Simulation:
         self.population = Population(self, max_particles)
         """The grains inside now: insertion and removal between runs of steps, stable ids
         (``warpdem.engine.population``)."""
-        self.flows = flows_for(self, flow_interval) if model.has_flows else None
+        self.lists_stale = False
+        """True after a removal left the lists' build to the next step: the host views of the
+        contacts rebuild them first."""
+        self.flows = flows_for(self, checked["flow_interval"]) if model.has_flows else None
         """The inflows and outflows (``warpdem.engine.flows.Flows``) that ``step`` applies every
         ``flows.interval`` steps, or None (a closed batch)."""
         if model.initial_contacts is not None:
@@ -203,6 +206,7 @@ class Simulation:
         """{partner key: tangential spring xi (m)} of the contacts particle ``particle`` (a
         stable id) touched at the last step, seen from it (keys: a partner particle's stable id,
         or a wall's key of ``warpdem.kernels.contact_forces``)."""
+        self._fresh_lists()
         order = self.state.particle_order
         found_at = np.flatnonzero(order == int(particle))
         if not found_at.size:
@@ -217,6 +221,7 @@ class Simulation:
         id and its partner's (a higher stable id, or a wall's key < 0) and their springs xi (K, 3,
         m, float64) seen from the first (``state.npz``'s ``contact_pairs`` / ``contact_springs``;
         ``SceneBuilder.set_initial_contacts`` takes them back)."""
+        self._fresh_lists()
         lists, order = self.neighbors, self.state.particle_order.astype(np.int64)
         owner, entries = lists._entries()
         touching = lists.pair_touching.numpy()[entries].astype(bool)
@@ -240,6 +245,7 @@ class Simulation:
 
     def contact_counts(self) -> np.ndarray:
         """Contacts (with particles and walls) of each particle at the last step, int (N,), by stable id."""
+        self._fresh_lists()
         return self.in_id_order(self.neighbors.contact_counts())
 
     def in_id_order(self, values: np.ndarray) -> np.ndarray:
@@ -253,8 +259,7 @@ class Simulation:
         return values[np.argsort(order, kind="stable")]
 
     def _ids_are_dense(self) -> bool:
-        """Whether the ids now are 0 ... N-1 (no grain entered or left)."""
-        order = self.state.particle_order
+        """Whether the ids now are 0 ... N-1 (no grain left: those that entered took the next ids)."""
         return self.population.removed == 0
 
     def particle_ids(self) -> np.ndarray:
@@ -331,9 +336,16 @@ class Simulation:
         if key not in self._graphs:
             self._graphs = {k: g for k, g in self._graphs.items() if k[1:] == key[1:]}
             self._load_modules()
-            with wp.ScopedCapture(device=self.device) as capture:
-                for k in range(chunk):
-                    self._launch_step(first=k == 0)
+            # Captured over the whole capacity: the kernels skip the rows past the particle count
+            # the status holds, so that grains entering and leaving keep the graph (a graph
+            # captured again after each change cost 16x the steps it replays on the CPU).
+            self.population.views(self.state.capacity)
+            try:
+                with wp.ScopedCapture(device=self.device) as capture:
+                    for k in range(chunk):
+                        self._launch_step(first=k == 0)
+            finally:
+                self.population.views(self.population.count)
             self._graphs[key] = capture.graph
         return self._graphs[key]
 
@@ -400,6 +412,14 @@ class Simulation:
 
     def _completed(self, steps: int) -> None:
         self.step_count += steps
+        if steps:
+            self.lists_stale = False
+
+    def _fresh_lists(self) -> None:
+        """The lists built now if a removal left them to the next step (host views read them)."""
+        if self.lists_stale:
+            self.sorter.rebuild_lists()
+            self.lists_stale = False
 
     def _recover(self, status: np.ndarray) -> None:
         """Grow the neighbour lists or their stash after an overflow (the step is then redone), or stop."""
@@ -431,7 +451,11 @@ class Simulation:
             self.capacity_growths.append((self.step_count, "stash", old, lists.stash_capacity))
         else:
             raise SimulationError(f"the device reported an unknown halt code {code}")
-        self.status.zero_()
+        self.clear_status()
+
+    def clear_status(self) -> None:
+        """No halt recorded; the particle count kept."""
+        self.status.assign(np.array([0] * STATUS_COUNT + [self.particle_count], dtype=np.int32))
 
     # --- wall motion -----------------------------------------------------------------------------
     def set_wall_motion(self, wall: int, velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0)) -> None:
@@ -479,6 +503,7 @@ class Simulation:
                                  store_history=False, totals=totals)
             status = self.status.numpy()
             if status[STATUS_HALT] == 0:
+                self.lists_stale = False  # (its update built any list a removal left to be built)
                 return
             self._recover(status)
 
@@ -544,7 +569,7 @@ class Simulation:
     # --- host copies ---------------------------------------------------------------------------
     def particle_state(self) -> dict[str, np.ndarray]:
         """Host copies (SI units) of the particles' state, in stable-id order."""
-        s, m = self.state, self.model
+        s = self.state
         arrays = dict(position=s.position, velocity=s.velocity, angular_velocity=s.angular_velocity,
                       orientation=s.orientation, radius=s.radius, material=s.material)
         host = {name: self.in_id_order(array.numpy()) for name, array in arrays.items()}

@@ -104,6 +104,12 @@ def plot_mass(rows: list[dict], path) -> None:
     bottom.plot(time, [r["discharge_rate_kg_s"] for r in rows], label="discharge")
     bottom.set_ylabel("rate (kg/s)")
     bottom.set_xlabel("time (s)")
+    for k in range(1, len(rows)):  # the stages' starts (a step in feed begins with one)
+        if rows[k].get("stage") != rows[k - 1].get("stage"):
+            for axes in (top, bottom):
+                axes.axvline(rows[k - 1]["time"], color="gray", linestyle=":")
+            top.annotate(str(rows[k].get("stage", "")), (rows[k - 1]["time"], top.get_ylim()[1]), fontsize=8,
+                         va="top", ha="left", color="gray")
     bottom.legend()
     top.set_title("inside, fed and discharged (mass.csv)")
     figure.tight_layout()

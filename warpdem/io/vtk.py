@@ -136,7 +136,8 @@ class VtkSeriesFile:
         polydata.SetVerts(self._vertices(n))
         data = polydata.GetPointData()
         drum = self.model.drum
-        species = drum.grain_species(self.model.particle_count) if drum is not None else state["material"]
+        species = drum.species_of(state, self.model.material_names, self.model.has_flows) if drum is not None \
+            else state["material"]
         for name, values in (("radius", state["radius"]), ("velocity", state["velocity"]),
                              ("angular_velocity", state["angular_velocity"]), ("orientation", state["orientation"]),
                              ("species", np.asarray(species, np.int32)), ("material", state["material"]),

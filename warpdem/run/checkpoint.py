@@ -64,6 +64,7 @@ def save_checkpoint(path, simulation, meta: dict) -> None:
         if not np.all(np.isfinite(arrays[f"state.{name}"])):
             raise SimulationError(f"the state's {name} is not finite at step {simulation.step_count}: no checkpoint "
                                   f"of it is written ({path} stays the last good one)")
+    simulation._fresh_lists()  # (a removal between replays leaves the build to the next step)
     arrays.update({f"lists.{name}": array.numpy() for name, array in simulation.neighbors.arrays().items()})
     if simulation.flows is not None:
         arrays.update(simulation.flows.arrays())

@@ -254,11 +254,8 @@ class Run:
         extra = dict(material_names=np.array(self.sim.model.material_names), contact_pairs=pairs,
                      contact_springs=springs)
         state = self.host_state()
-        if self.drum is not None and self.sim.flows is not None:
-            extra["species"] = self.drum.species_by_size(self.sim.model.material_names, state["material"],
-                                                         state["radius"])
-        elif self.drum is not None:
-            extra["species"] = self.drum.grain_species(self.sim.model.particle_count)
+        if self.drum is not None:
+            extra["species"] = self.drum.species_of(state, self.sim.model.material_names, self.sim.model.has_flows)
         return dict(state, **extra)
 
     def parameters(self) -> dict:

@@ -3,6 +3,7 @@
     Settle(relative_kinetic_energy_below=1e-3, max_duration=2.0)   # the drum at rest until the bed is still
     Rotate(revolutions=2)                                          # the drum turns at its speed
     RunFor(duration=0.5)                                           # walls keep their motion (a plain scene)
+    Steady(window=2.0, tolerance=0.03)                             # a kiln turns until its hold-up is steady
 
 A stage is asked ``begin`` once (not again when a run resumes inside it), ``end_step`` (a fixed
 last step, or None), and at every check of the run ``finished`` with the totals of that step. A
@@ -114,6 +115,8 @@ class Rotate(Stage):
 
     revolutions: float | None = None
     duration: float | None = None
+    feed_rate: dict | None = None
+    """{inflow name: rate}: the inflows' new rates from this stage on (a step change in feed)."""
     name: str = "rotate"
     kind = "rotate"
 
@@ -124,6 +127,7 @@ class Rotate(Stage):
             self.revolutions = validate.positive(self.revolutions, "revolutions", "turns")
         else:
             self.duration = validate.positive(self.duration, "duration", "s")
+        self.feed_rate = _checked_feed_rate(self.feed_rate)
         self.name = validate.string(self.name, "name")
 
     def seconds(self, angular_speed: float) -> float:
@@ -136,6 +140,7 @@ class Rotate(Stage):
 
     def begin(self, run) -> None:
         run.turn_drum(True)
+        apply_feed_rate(run, self.feed_rate)
 
     def end_step(self, run) -> int:
         return run.stage_start_step + run.sim.steps_for(self.seconds(run.drum.spec.angular_speed))
@@ -144,7 +149,117 @@ class Rotate(Stage):
         return self.seconds(run.drum.spec.angular_speed)
 
     def describe(self) -> dict:
-        return dict(super().describe(), revolutions=self.revolutions, duration=self.duration)
+        return dict(super().describe(), revolutions=self.revolutions, duration=self.duration,
+                    feed_rate=self.feed_rate)
+
+
+def _checked_feed_rate(value, key: str = "feed_rate") -> dict | None:
+    """A stage's ``feed_rate``: {inflow name: rate in the inflow's own unit (kg/s or grains/s)}."""
+    if value is None:
+        return None
+    if not isinstance(value, dict) or not value:
+        raise SceneError("must be a table of inflow names and rates, e.g. { feed = 0.02 } (kg/s for an inflow given "
+                         "by mass_rate, grains/s for one given by number_rate)", key=key)
+    return {validate.string(name, key): validate.number(rate, f"{key}.{name}", low=0.0, low_open=True,
+                                                        allowed="a rate > 0") for name, rate in value.items()}
+
+
+def apply_feed_rate(run, rates: dict | None) -> None:
+    """From now on, the named inflows feed at these rates (a step change in feed)."""
+    if not rates:
+        return
+    flows = run.sim.flows
+    by_name = {inflow.name: inflow for inflow in flows.inflows} if flows is not None else {}
+    for name, rate in rates.items():
+        inflow = by_name.get(name)
+        if inflow is None:
+            raise SceneError(f"{name!r} is no inflow of this scene (it has {', '.join(map(repr, by_name)) or 'none'})",
+                             key="feed_rate")
+        if inflow.number_rate is not None:
+            inflow.set_rate(number_rate=rate)
+        else:
+            inflow.set_rate(mass_rate=rate)
+
+
+@dataclass
+class Steady(Stage):
+    """The drum turns until the kiln's hold-up is steady: over the last ``window`` s, every mass
+    row (``FlowBooks``) within ``tolerance`` (a fraction) of their mean, and the means of the
+    window's two halves within a third of it (a hold-up still creeping up by a grain a row passes
+    the first test but not the second), after ``min_duration`` (s); past ``max_duration`` (s)
+    the run stops with a message and a checkpoint to go on from. ``feed_rate`` changes the
+    inflows' rates as it begins."""
+
+    window: float = 2.0
+    tolerance: float = 0.03
+    min_duration: float = 0.0
+    max_duration: float = 60.0
+    feed_rate: dict | None = None
+    name: str = "steady"
+    kind = "steady"
+
+    def __post_init__(self):
+        self.window = validate.positive(self.window, "window", "s")
+        self.tolerance = validate.number(self.tolerance, "tolerance", low=0.0, high=1.0, low_open=True,
+                                         allowed="a fraction in (0, 1)")
+        self.min_duration = validate.non_negative(self.min_duration, "min_duration", "s")
+        self.max_duration = validate.positive(self.max_duration, "max_duration", "s")
+        if max(self.min_duration, self.window) > self.max_duration:
+            raise SceneError(f"max_duration ({self.max_duration:g} s) is shorter than the window or min_duration",
+                             key="max_duration")
+        self.feed_rate = _checked_feed_rate(self.feed_rate)
+        self.name = validate.string(self.name, "name")
+
+    def begin(self, run) -> None:
+        run.turn_drum(True)
+        apply_feed_rate(run, self.feed_rate)
+
+    def longest_seconds(self, run) -> float:
+        return self.max_duration
+
+    def spread(self, run) -> float | None:
+        """How far the hold-up is from steady over the last window, relative: its largest deviation
+        from the window's mean, or three times the drift between the window's halves, the larger
+        (None: the stage is younger than its window, or the window holds fewer than 4 rows)."""
+        from warpdem.run.flow_writers import FlowBooks
+
+        books = next((w for w in run.writers if isinstance(w, FlowBooks)), None)
+        if books is None:
+            raise SimulationError(f"stage '{self.name}' waits for a steady hold-up, and this run keeps no books (a "
+                                  "FlowBooks writer, which a scene with inflows or outflows has)")
+        now = run.sim.time
+        if now - run.stage_start_time < self.window - 1e-12:
+            return None
+        rows = [r["inside_kg"] for r in books.rows if r["time"] >= now - self.window - 1e-12 and
+                r["time"] >= run.stage_start_time - 1e-12]
+        if len(rows) < 4:
+            return None
+        mean = sum(rows) / len(rows)
+        if mean <= 0:
+            return 0.0
+        half = len(rows) // 2
+        drift = abs(sum(rows[half:]) / (len(rows) - half) - sum(rows[:half]) / half) / mean
+        return max(max(abs(r - mean) for r in rows) / mean, 3.0 * drift)
+
+    def finished(self, run, kinetic_total: float) -> bool:
+        elapsed = run.sim.time - run.stage_start_time
+        spread = self.spread(run)
+        if elapsed >= self.min_duration and spread is not None and spread <= self.tolerance:
+            return True
+        if elapsed >= self.max_duration:
+            latest = run.stop_with_checkpoint()
+            found = "too few mass rows in its window (one per output_interval)" if spread is None else \
+                f"it varied by {100 * spread:.3g} % over the last {self.window:g} s"
+            raise SimulationError(
+                f"stage '{self.name}' found no steady hold-up: {found} after max_duration = {self.max_duration:g} s "
+                f"(tolerance {100 * self.tolerance:g} %). "
+                f"Outputs so far are in {run.out_dir}; to go on: warpdem resume {latest} --set "
+                f"stages.{run.stage_index}.max_duration=<longer>")
+        return False
+
+    def describe(self) -> dict:
+        return dict(super().describe(), window=self.window, tolerance=self.tolerance, min_duration=self.min_duration,
+                    max_duration=self.max_duration, feed_rate=self.feed_rate)
 
 
 @dataclass
@@ -152,12 +267,17 @@ class RunFor(Stage):
     """``duration`` (s) of simulated time with the walls as they move (what a plain scene does)."""
 
     duration: float = 0.0
+    feed_rate: dict | None = None
     name: str = "run"
     kind = "run"
 
     def __post_init__(self):
         self.duration = validate.positive(self.duration, "duration", "s")
+        self.feed_rate = _checked_feed_rate(self.feed_rate)
         self.name = validate.string(self.name, "name")
+
+    def begin(self, run) -> None:
+        apply_feed_rate(run, self.feed_rate)
 
     def end_step(self, run) -> int:
         return run.stage_start_step + run.sim.steps_for(self.duration)
@@ -166,8 +286,8 @@ class RunFor(Stage):
         return self.duration
 
     def describe(self) -> dict:
-        return dict(super().describe(), duration=self.duration)
+        return dict(super().describe(), duration=self.duration, feed_rate=self.feed_rate)
 
 
-STAGE_TYPES = {"settle": Settle, "rotate": Rotate, "run": RunFor}
+STAGE_TYPES = {"settle": Settle, "rotate": Rotate, "run": RunFor, "steady": Steady}
 """Stage classes by their scene-file ``type``."""

@@ -199,9 +199,7 @@ class Plots(Writer):
         state = run.host_state()
         up, _ = drum_frame(spec.axis, np.asarray(sim.model.gravity))
         n = sim.model.particle_count
-        species = drum.grain_species(n)
-        if sim.flows is not None:  # (ids past the scene's: the species from each grain's material and size)
-            species = drum.species_by_size(sim.model.material_names, state["material"], state["radius"])
+        species = drum.species_of(state, sim.model.material_names, sim.model.has_flows)
         bed_snapshot(run.out_dir / "snapshot.png", state["position"], state["radius"], species,
                      drum.species_colors(n), drum.species_names(n), spec.center, spec.axis, up, spec.radius,
                      sim.wall_sphere_positions() if sim.model.wall_sphere_count else None,

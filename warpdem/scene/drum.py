@@ -134,6 +134,12 @@ class DrumSpec:
     inclination: float = 0.0
     """Slope of the axis, degrees: the axis is tilted so that its feed end (center - L/2 axis)
     is higher; gravity stays as given."""
+    dam_height: float = 0.0
+    """m: with ``ends = "open"``, an annular dam at the discharge end, from the wall inwards by
+    this height (a ring of wall spheres turning with the drum); 0: none."""
+    feed_opening: float = 0.0
+    """m: with ``ends = "open"``, the feed end is a ring wall (of wall spheres) with a central hole
+    of this radius for the feed chute; 0: a plane."""
 
     def __post_init__(self):
         self.radius = schema.positive(self.radius, "radius", "m")
@@ -170,6 +176,14 @@ class DrumSpec:
         self.seed = schema.integer(self.seed, "seed", low=0, allowed="an integer >= 0")
         self.inclination = schema.number(self.inclination, "inclination", low=0.0, high=45.0, high_open=True,
                                          allowed="degrees in [0, 45)")
+        self.dam_height = schema.non_negative(self.dam_height, "dam_height", "m")
+        self.feed_opening = schema.non_negative(self.feed_opening, "feed_opening", "m")
+        for key in ("dam_height", "feed_opening"):
+            value = getattr(self, key)
+            if value > 0.0 and self.ends != "open":
+                raise SceneError(f"a {key.replace('_', ' ')} needs ends = \"open\" (a kiln's ends)", key=key)
+            if value >= self.radius:
+                raise SceneError(f"{value:g} m is not below the drum's radius {self.radius:g} m", key=key)
         if self.inclination > 0.0 and self.ends == "periodic":
             raise SceneError("an inclined drum needs ends (\"walls\" or \"open\"): a periodic slice has no slope "
                              "along its axis", key="inclination")
@@ -214,6 +228,13 @@ class DrumLayout:
             match = (np.asarray(material) == material_names.index(s.material)) & (radius32 == np.float32(s.diameter / 2))
             out[match & (out == len(self.spec.species))] = k
         return out
+
+    def species_of(self, state: dict, material_names: list[str], fed: bool) -> np.ndarray:
+        """The species of the grains of a host state (``Simulation.particle_state``): by build
+        order, or by material and size where grains are fed in (``fed``: their ids follow no block)."""
+        if fed:
+            return self.species_by_size(material_names, state["material"], state["radius"])
+        return self.grain_species(len(state["radius"]))
 
     def has_other_grains(self, particle_count: int) -> bool:
         return particle_count != len(self.species_index)
@@ -323,6 +344,25 @@ def wall_sphere_rings(spec: DrumSpec, up: np.ndarray, side: np.ndarray) -> tuple
     return centers, (around, pitch), gap
 
 
+def ring_wall(spec: DrumSpec, inner: float, along: float, up: np.ndarray, side: np.ndarray,
+              r_w: float) -> np.ndarray:
+    """Centres (m) of wall spheres of radius r_w filling the annulus from radius ``inner`` to the
+    drum's wall in the cross-section at ``along`` (m from the centre along the axis): rings
+    1.8 r_w apart, spheres 1.8 r_w apart around each (the gaps a grain of radius 0.27 r_w
+    passes, smaller than any grain the drum wall lets through)."""
+    pitch = 1.8 * r_w
+    radii = np.arange(inner + r_w, spec.radius + 1e-12, pitch)
+    if radii.size == 0 or radii[-1] < spec.radius - pitch:
+        radii = np.append(radii, spec.radius)
+    centres = []
+    for rho in radii:
+        count = max(6, int(math.ceil(2.0 * math.pi * rho / pitch)))
+        angles = 2.0 * math.pi * np.arange(count) / count
+        ring = rho * (np.cos(angles)[:, None] * up + np.sin(angles)[:, None] * side)
+        centres.append(spec.center + along * spec.axis + ring)
+    return np.concatenate(centres)
+
+
 def _check_slope(builder, spec: DrumSpec) -> None:
     """Refuse a slope at or past the grains' friction angle (atan mu, the steepest a bed of them
     can rest on: past it the bed slides down the kiln instead of being turned over)."""
@@ -391,13 +431,28 @@ def build_drum(builder, spec: DrumSpec, bed=None) -> DrumLayout:
                              "so that no grain touches another and its image", key="drum.length")
         builder.set_periodic(axis, spec.length, origin=spec.center - 0.5 * spec.length * axis)
     elif spec.ends == "open":
-        feed = builder.add_plane(spec.center - 0.5 * spec.length * axis, axis, spec.material,
-                                 rotation_center=spec.center, label="drum feed end")
-        if spec.end_caps_rotate:
-            rotating.append(feed)
+        r_w = spec.wall_sphere_radius
+        if spec.feed_opening > 0.0:
+            ring = ring_wall(spec, spec.feed_opening, -0.5 * spec.length - r_w, up, side, r_w)  # (its face at the end)
+            rotating.append(builder.add_wall_spheres(ring, r_w, spec.material, rotation_center=spec.center,
+                                                     label="drum feed end (ring)"))
+        else:
+            feed = builder.add_plane(spec.center - 0.5 * spec.length * axis, axis, spec.material,
+                                     rotation_center=spec.center, label="drum feed end")
+            if spec.end_caps_rotate:
+                rotating.append(feed)
+        outlet = 0.5 * spec.length
+        if spec.dam_height > 0.0:
+            if spec.dam_height < 2.0 * r_w:
+                raise SceneError(f"{spec.dam_height:g} m is lower than one wall sphere ({2 * r_w:g} m): a dam is "
+                                 "a ring of them", key="drum.dam_height")
+            ring = ring_wall(spec, spec.radius - spec.dam_height, 0.5 * spec.length + r_w, up, side, r_w)
+            rotating.append(builder.add_wall_spheres(ring, r_w, spec.material, rotation_center=spec.center,
+                                                     label="discharge dam"))
+            outlet += 2.0 * r_w + max(s.diameter for s in spec.species) / 2.0  # (past the dam)
         from warpdem.scene.flows import OutflowSpec
 
-        builder.outflows.append(OutflowSpec("discharge", "plane", spec.center + 0.5 * spec.length * axis, axis))
+        builder.outflows.append(OutflowSpec("discharge", "plane", spec.center + outlet * axis, axis))
     else:
         for sign in (-1.0, 1.0):
             cap = builder.add_plane(spec.center + sign * 0.5 * spec.length * axis, -sign * axis, spec.material,

@@ -49,7 +49,7 @@ TOP_LEVEL_KEYS = ("simulation", "materials", "material_pairs", "particles", "lat
 SIMULATION_KEYS = tuple(BY_NAME)
 DRUM_KEYS = ("radius", "length", "center", "axis", "rpm", "froude", "material", "wall", "wall_sphere_radius", "ends",
              "end_caps_rotate", "fill_fraction", "packing_fraction", "fraction_basis", "initial_speed", "species",
-             "inclination")
+             "inclination", "dam_height", "feed_opening")
 SPECIES_KEYS = ("name", "diameter", "fraction", "material", "color")
 PARTICLE_KEYS = ("material", "radius", "position", "velocity", "angular_velocity", "label", "file")
 PARTICLE_FILE_KEYS = ("file", "material", "velocity", "angular_velocity", "label")
@@ -193,7 +193,8 @@ def scene_from_table(table: dict, base_dir: Path | None = None, path: Path | Non
         _add_wall(builder, entry, f"walls[{index}]", base_dir)
     drum = _add_drum(builder, table["drum"], settings, bed) if "drum" in table else None
     _add_flows(builder, table, settings)
-    stages = [_stage(entry, f"stages[{k}]", drum) for k, entry in enumerate(_array_of_tables(table, "stages"))]
+    flows = (builder.inflows, builder.outflows)
+    stages = [_stage(entry, f"stages[{k}]", drum, flows) for k, entry in enumerate(_array_of_tables(table, "stages"))]
     if "drum" in table and not stages:
         raise SceneError("a [drum] scene needs [[stages]] (e.g. a settle stage, then a rotate stage)", key="stages")
     if builder.particle_count == 0:
@@ -248,7 +249,7 @@ def _add_flows(builder: SceneBuilder, table: dict, settings: RunSettings) -> Non
     check_flows(builder, [f"inflows[{k}]" for k in range(len(inflows))], [])
 
 
-def _stage(entry: dict, where: str, drum):
+def _stage(entry: dict, where: str, drum, flows=((), ())):
     """A [[stages]] table as a ``warpdem.run.stages`` stage (which checks its own values)."""
     from warpdem.run.stages import STAGE_TYPES
 
@@ -263,6 +264,15 @@ def _stage(entry: dict, where: str, drum):
     if kind != "run" and drum is None:
         raise SceneError(f"a {kind} stage turns or stops a [drum], and this scene has none (use type = \"run\")",
                          key=f"{where}.type")
+    inflows, outflows = flows
+    if kind == "steady" and not (inflows or outflows):
+        raise SceneError("a steady stage waits for a steady hold-up, and this scene feeds and discharges no grains "
+                         "(add [[inflows]] and an outlet)", key=f"{where}.type")
+    names = [f.name for f in inflows]
+    for name in (getattr(stage, "feed_rate", None) or {}):
+        if name not in names:
+            raise SceneError(f"{name!r} is no inflow of this scene (it has {', '.join(map(repr, names)) or 'none'})",
+                             key=f"{where}.feed_rate")
     if kind == "rotate" and stage.revolutions is not None and drum.spec.angular_speed == 0.0:
         raise SceneError("revolutions need a turning [drum] (rpm or froude != 0); give duration instead",
                          key=f"{where}.revolutions")

@@ -1,0 +1,227 @@
+"""A rotary kiln at steady state against the models: hold-up, bed depth h(z) (Saeman), mean
+residence time (Little's law, Sullivan), for a sweep over speed, slope, feed rate and dam.
+
+    python tools/kiln_study.py [scenes/rotary_kiln.toml] [--point rpm=40,inclination=5,mass_rate=0.0164]
+        [--point ...] [--duration 12] [--entered 0.4] [--set KEY=VALUE ...] [--device cpu] [--out DIR] [--quick]
+
+Each point runs the scene (its settle stage, its steady stage: the kiln turns until its hold-up
+is steady, then its rotate stage for ``--duration`` s at steady state) with the point's drum.rpm,
+drum.inclination, inflows.0.mass_rate and drum.dam_height. During the rotate stage it samples,
+every ``--every`` s: the hold-up, the bed depth profile h(z)
+(``warpdem.analysis.kiln.bed_depth_profile``), the dynamic angle of repose of the bed's middle
+third along the axis (``warpdem.analysis.surface``). Then:
+
+* Little's law: the mean residence time of the grains that entered in the first ``--entered``
+  fraction of the rotate stage (all but a few of them have left by its end: the share still
+  inside is reported) against the mean hold-up / feed rate of the stage;
+* Saeman: dh/dz integrated from the measured outlet depth h(0) with the measured angle, its
+  h(z) against the measured one away from both ends (the middle of the kiln: ``--ends`` grain
+  diameters cut at each end), and its hold-up against the measured one;
+* Sullivan's mean residence time with the measured angle, against the measured one.
+
+Writes kiln_study.json (every number), kiln_study.md (the table), profiles.png (h(z) measured
+and modelled at each point), holdup.png (hold-up over time at each point) into --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from warpdem.analysis.kiln import bed_depth_profile, normal_depth, saeman_profile, segment_area, sullivan_minutes
+from warpdem.analysis.surface import surface_angle
+from warpdem.engine.device import describe_device
+from warpdem.io.files import write_atomic, write_json
+from warpdem.io.plots import pyplot, save_figure
+from warpdem.run.runner import Run
+from warpdem.run.scene_runs import _simulation, scene_writers
+from warpdem.run.writers import Writer
+from warpdem.scene.file import load_scene
+
+DEFAULT_SCENE = Path(__file__).resolve().parents[1] / "scenes" / "rotary_kiln.toml"
+KEYS = {"rpm": "drum.rpm", "inclination": "drum.inclination", "mass_rate": "inflows.0.mass_rate",
+        "dam_height": "drum.dam_height"}
+SOLID_FRACTION = 0.6
+"""phi of the bed (the scene's packing_fraction default): h(z) and the model's q take the same."""
+
+
+class Sampler(Writer):
+    """Samples the bed from ``start`` s on: hold-up, h(z), angle."""
+
+    def __init__(self, every: float, bins: int):
+        super().__init__(every=every)
+        self.bins = bins
+        self.samples: list[dict] = []
+        self.holdup: list[tuple] = []
+
+    def write(self, run) -> None:
+        sim = run.sim
+        books = sim.flows.books(sim)
+        self.holdup.append((sim.time, books["inside_kg"], books["inside"]))
+        if run.stage_name != "rotate":
+            return
+        spec = sim.model.drum.spec
+        state = run.host_state()
+        profile = bed_depth_profile(state["position"], state["radius"], spec.center, spec.axis, spec.radius,
+                                    spec.length, self.bins, SOLID_FRACTION)
+        z = profile["z"]
+        middle = (z > spec.length / 3) & (z < 2 * spec.length / 3)
+        along = (state["position"] - spec.center) @ spec.axis
+        third = np.abs(along) < spec.length / 6
+        try:
+            angle = abs(surface_angle(state["position"][third], state["radius"][third], spec.axis, sim.model.gravity,
+                                      spec.center)["angle"])
+        except ValueError:
+            angle = math.nan
+        self.samples.append(dict(time=sim.time, h=profile["h"], z=z, middle=middle, angle=angle,
+                                 inside_kg=books["inside_kg"]))
+
+
+def run_point(scene_path: Path, point: dict, duration: float, entered: float, every: float, bins: int, device,
+              out: Path, log, extra=()) -> dict:
+    overrides = [f"{KEYS[k]}={v}" for k, v in point.items()] + [f"stages.2.duration={duration}", *extra]
+    scene = load_scene(scene_path, overrides=overrides)
+    sim = _simulation(scene, device)
+    spec = sim.model.drum.spec
+    sampler = Sampler(every, bins)
+    run = Run(sim, scene.stages, [*scene_writers(scene), sampler], check_every=scene.settings.output_interval,
+              title="kiln", scene=scene, progress=False)
+    started = time.perf_counter()
+    run.execute(out)
+    wall = time.perf_counter() - started
+    flows = sim.flows
+    inflow = sim.model.inflows[0]
+    mass_rate = inflow.mass_rate
+    rho = sim.model.materials[sim.model.material_names.index(spec.species[0].material)].density
+    q = mass_rate / (rho * SOLID_FRACTION)
+    n = abs(spec.angular_speed) / (2.0 * math.pi)
+    beta = math.radians(float(point.get("inclination", 0.0)) or _scene_inclination(scene))
+    samples = sampler.samples
+    h = np.mean([s["h"] for s in samples], axis=0)
+    z = samples[0]["z"]
+    theta_deg = float(np.nanmean([s["angle"] for s in samples]))
+    theta = math.radians(theta_deg)
+    holdup_kg = float(np.mean([s["inside_kg"] for s in samples]))
+    holdup_spread = float(np.std([s["inside_kg"] for s in samples]))
+    # Saeman from the outlet: h(0) extrapolated from the first bin (the bin's centre is dz/2 in)
+    h0 = float(h[0])
+    zm, hm = saeman_profile(q, n, spec.radius, theta, beta, h0, spec.length)
+    model_h = np.interp(z, zm, hm)
+    cut = 3 * max(s.diameter for s in spec.species)
+    inner = (z > cut) & (z < spec.length - cut)
+    deviation = (h[inner] - model_h[inner]) / model_h[inner]
+    model_holdup = rho * SOLID_FRACTION * float(np.trapezoid(segment_area(hm, spec.radius), zm))
+    # Little's law: the grains that entered early in the steady span, nearly all gone by its end
+    steady_start = samples[0]["time"]
+    end = sim.time
+    cutoff = steady_start + entered * (end - steady_start)
+    exits = np.array([e for e in flows.exits if np.isfinite(e[3])], dtype=np.float64).reshape(-1, 12)
+    recent = exits[(exits[:, 3] >= steady_start) & (exits[:, 3] < cutoff)] if len(exits) else exits
+    still_inside = sum(1 for t in flows.entry_time.values() if steady_start <= t < cutoff)
+    tau_rtd = float(np.mean(recent[:, 4] - recent[:, 3])) if len(recent) else math.nan
+    tau_little = holdup_kg / mass_rate
+    tau_sullivan = 60.0 * sullivan_minutes(spec.length, 2 * spec.radius, theta_deg, math.degrees(beta),
+                                           abs(spec.angular_speed) * 60 / (2 * math.pi))
+    log(f"  {point}: hold-up {holdup_kg:.4g} kg (Saeman {model_holdup:.4g}), tau RTD {tau_rtd:.3g} s, "
+        f"Little {tau_little:.3g} s, Sullivan {tau_sullivan:.3g} s, theta {theta_deg:.3g} deg, wall {wall:.0f} s")
+    return dict(point=point, theta_deg=theta_deg, holdup_kg=holdup_kg, holdup_spread_kg=holdup_spread,
+                saeman_holdup_kg=model_holdup, h0=h0, normal_depth=normal_depth(q, n, spec.radius, theta, beta),
+                z=z.tolist(), h=h.tolist(), saeman_h=model_h.tolist(), inner=inner.tolist(),
+                max_depth_deviation=float(np.max(np.abs(deviation))) if deviation.size else math.nan,
+                mean_depth_deviation=float(np.mean(deviation)) if deviation.size else math.nan,
+                tau_rtd=tau_rtd, tau_little=tau_little, tau_sullivan=tau_sullivan,
+                little_ratio=tau_rtd / tau_little, sullivan_ratio=tau_rtd / tau_sullivan, rtd_grains=len(recent),
+                rtd_still_inside=still_inside, steady_start=steady_start,
+                rtd_dimensionless_variance=float(np.var(recent[:, 4] - recent[:, 3]) / tau_rtd**2) if len(recent) else
+                math.nan,
+                samples=len(samples), holdup_series=sampler.holdup, wall_seconds=wall, steps=sim.step_count,
+                particles=sim.particle_count)
+
+
+def _scene_inclination(scene) -> float:
+    return float(scene.table["drum"].get("inclination", 0.0))
+
+
+def parse_point(text: str) -> dict:
+    point = {}
+    for part in text.split(","):
+        key, _, value = part.partition("=")
+        if key not in KEYS:
+            raise SystemExit(f"--point {text}: {key!r} is none of {', '.join(KEYS)}")
+        point[key] = float(value)
+    return point
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("scene", nargs="?", default=str(DEFAULT_SCENE))
+    parser.add_argument("--point", action="append", default=[], help="rpm=..,inclination=..,mass_rate=..,dam_height=..")
+    parser.add_argument("--duration", type=float, default=12.0, help="s of rotation at steady state per point")
+    parser.add_argument("--entered", type=float, default=0.4,
+                        help="fraction of the steady span whose fed grains make the RTD")
+    parser.add_argument("--every", type=float, default=0.1, help="s between samples")
+    parser.add_argument("--bins", type=int, default=10, help="axial bins of h(z)")
+    parser.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE",
+                        help="scene overrides for every point (a larger kiln, another chute)")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--out", default="kiln_study")
+    parser.add_argument("--quick", action="store_true", help="one short point (a smoke test, not a steady state)")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    points = [parse_point(p) for p in args.point] or [dict(rpm=40.0, inclination=5.0, mass_rate=0.0164)]
+    extra = list(args.overrides)
+    if args.quick:  # (a smoke test: a loose steady stage, 0.3 s at "steady state")
+        points, args.duration = points[:1], 0.3
+        extra += ["stages.1.window=0.2", "stages.1.min_duration=0.2", "stages.1.tolerance=0.9", "inflows.0.start=0.05"]
+
+    def log(text):
+        print(text, file=sys.stderr, flush=True)
+
+    results = []
+    for k, point in enumerate(points):
+        log(f"point {k + 1}/{len(points)}: {point}")
+        results.append(run_point(Path(args.scene), point, args.duration, args.entered, args.every, args.bins,
+                                 args.device, out / f"point-{k + 1}", log, extra))
+    device = describe_device(args.device)
+    write_json(out / "kiln_study.json", dict(scene=args.scene, device=device, duration=args.duration,
+                                             entered=args.entered, results=results))
+    rows = ["| point | theta (deg) | hold-up kg (Saeman) | h(z) max dev. | tau RTD s | Little s | ratio | "
+            "Sullivan s | ratio |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        rows.append(f"| {r['point']} | {r['theta_deg']:.1f} | {r['holdup_kg']:.4g} ({r['saeman_holdup_kg']:.4g}) | "
+                    f"{100 * r['max_depth_deviation']:.0f} % | {r['tau_rtd']:.3g} | {r['tau_little']:.3g} | "
+                    f"{r['little_ratio']:.3f} | {r['tau_sullivan']:.3g} | {r['sullivan_ratio']:.2f} |")
+    write_atomic(out / "kiln_study.md", ("\n".join([f"Kiln study on {device}: {args.scene}, {args.duration} s at "
+                                                    "steady state per point.", ""] + rows) + "\n")
+                 .encode())
+    plt = pyplot()
+    figure, axes = plt.subplots(figsize=(8, 4.5))
+    for k, r in enumerate(results):
+        line, = axes.plot(r["z"], np.array(r["h"]) * 1000, "o", label=f"{r['point']} measured")
+        axes.plot(r["z"], np.array(r["saeman_h"]) * 1000, "-", color=line.get_color(), label="Saeman")
+    axes.set_xlabel("z from the discharge end (m)")
+    axes.set_ylabel("bed depth h (mm)")
+    axes.legend(fontsize=7)
+    figure.tight_layout()
+    save_figure(figure, out / "profiles.png")
+    figure, axes = plt.subplots(figsize=(8, 4.5))
+    for r in results:
+        series = np.array(r["holdup_series"])
+        axes.plot(series[:, 0], series[:, 1], label=str(r["point"]))
+    axes.set_xlabel("time (s)")
+    axes.set_ylabel("hold-up (kg)")
+    axes.legend(fontsize=7)
+    figure.tight_layout()
+    save_figure(figure, out / "holdup.png")
+    print((out / "kiln_study.md").read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
