@@ -286,3 +286,17 @@ def test_anywhere_study_report_takes_the_largest_deviation_per_distance(tmp_path
     anywhere_study.report(files, tmp_path)
     lines = (tmp_path / "anywhere.md").read_text().splitlines()
     assert "| 10 | 3.0e-08 | 9.0e-01 |" in lines and "| 10000 | 2.0e-06 | 1.1e+02 |" in lines
+
+
+def test_kiln_study_and_flow_cost_quick_modes_write_their_reports(tmp_path):
+    import flow_cost
+    import kiln_study
+
+    assert kiln_study.main(["--quick", "--out", str(tmp_path / "study")]) == 0
+    result = json.loads((tmp_path / "study" / "kiln_study.json").read_text())["results"][0]
+    assert result["holdup_kg"] > 0 and result["saeman_holdup_kg"] > 0 and result["tau_little"] > 0
+    assert len(result["along_kiln"]["filling_degree"]) == len(result["h"]) == 10
+    assert (tmp_path / "study" / "profiles.png").stat().st_size > 0 and (tmp_path / "study" / "kiln_study.md").is_file()
+    assert flow_cost.main(["--warm", "200", "--steps", "200", "--rounds", "1", "--out", str(tmp_path / "cost")]) == 0
+    cost = json.loads((tmp_path / "cost" / "flow_cost.json").read_text())
+    assert cost["passes"] == 2 and cost["layout_changes"] == 0 and cost["graphs"]

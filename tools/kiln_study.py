@@ -9,7 +9,9 @@ is steady, then its rotate stage for ``--duration`` s at steady state) with the 
 drum.inclination, inflows.0.mass_rate and drum.dam_height. During the rotate stage it samples,
 every ``--every`` s: the hold-up, the bed depth profile h(z)
 (``warpdem.analysis.kiln.bed_depth_profile``), the dynamic angle of repose of the bed's middle
-third along the axis (``warpdem.analysis.surface``). Then:
+third along the axis (``warpdem.analysis.surface``; also in each third: ``angle_by_third``),
+the filling degree A(z) / (pi R^2) and the bed's mean axial velocity per bin (``along_kiln``
+in the JSON). Then:
 
 * Little's law: the mean residence time of the grains that entered in the first ``--entered``
   fraction of the rotate stage (all but a few of them have left by its end: the share still
@@ -51,7 +53,8 @@ SOLID_FRACTION = 0.6
 
 
 class Sampler(Writer):
-    """Samples the bed from ``start`` s on: hold-up, h(z), angle."""
+    """Samples the bed during the rotate stage: hold-up, h(z), filling degree, axial bed velocity
+    per axial bin, the dynamic angle in the kiln's three thirds."""
 
     def __init__(self, every: float, bins: int):
         super().__init__(every=every)
@@ -72,14 +75,23 @@ class Sampler(Writer):
         z = profile["z"]
         middle = (z > spec.length / 3) & (z < 2 * spec.length / 3)
         along = (state["position"] - spec.center) @ spec.axis
-        third = np.abs(along) < spec.length / 6
-        try:
-            angle = abs(surface_angle(state["position"][third], state["radius"][third], spec.axis, sim.model.gravity,
-                                      spec.center)["angle"])
-        except ValueError:
-            angle = math.nan
-        self.samples.append(dict(time=sim.time, h=profile["h"], z=z, middle=middle, angle=angle,
-                                 inside_kg=books["inside_kg"]))
+        angles = []
+        for k in range(3):  # discharge third, middle, feed third
+            third = np.abs(along - (1 - k) * spec.length / 3) < spec.length / 6
+            try:
+                angles.append(abs(surface_angle(state["position"][third], state["radius"][third], spec.axis,
+                                                sim.model.gravity, spec.center)["angle"]))
+            except ValueError:
+                angles.append(math.nan)
+        # axial velocity of the bed towards the discharge end, per bin (mean over its grains)
+        zg = 0.5 * spec.length - along
+        bin_of = np.clip(np.digitize(zg, profile["edges"]) - 1, 0, self.bins - 1)
+        towards = state["velocity"] @ spec.axis
+        counts = np.bincount(bin_of, minlength=self.bins)
+        speed = np.bincount(bin_of, weights=towards, minlength=self.bins) / np.maximum(counts, 1)
+        filling = profile["area"] / (math.pi * spec.radius**2)
+        self.samples.append(dict(time=sim.time, h=profile["h"], z=z, middle=middle, angle=angles[1],
+                                 angles=angles, filling=filling, axial_speed=speed, inside_kg=books["inside_kg"]))
 
 
 def run_point(scene_path: Path, point: dict, duration: float, entered: float, every: float, bins: int, device,
@@ -129,7 +141,11 @@ def run_point(scene_path: Path, point: dict, duration: float, entered: float, ev
                                            abs(spec.angular_speed) * 60 / (2 * math.pi))
     log(f"  {point}: hold-up {holdup_kg:.4g} kg (Saeman {model_holdup:.4g}), tau RTD {tau_rtd:.3g} s, "
         f"Little {tau_little:.3g} s, Sullivan {tau_sullivan:.3g} s, theta {theta_deg:.3g} deg, wall {wall:.0f} s")
+    along_kiln = dict(filling_degree=np.mean([s_["filling"] for s_ in samples], axis=0).tolist(),
+                      axial_speed=np.mean([s_["axial_speed"] for s_ in samples], axis=0).tolist(),
+                      angle_by_third=np.nanmean([s_["angles"] for s_ in samples], axis=0).tolist())
     return dict(point=point, theta_deg=theta_deg, holdup_kg=holdup_kg, holdup_spread_kg=holdup_spread,
+                along_kiln=along_kiln,
                 saeman_holdup_kg=model_holdup, h0=h0, normal_depth=normal_depth(q, n, spec.radius, theta, beta),
                 z=z.tolist(), h=h.tolist(), saeman_h=model_h.tolist(), inner=inner.tolist(),
                 max_depth_deviation=float(np.max(np.abs(deviation))) if deviation.size else math.nan,
