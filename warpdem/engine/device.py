@@ -137,3 +137,14 @@ def first_columns(storage: wp.array, count: int) -> wp.array:
 def first_items(storage: wp.array, count: int) -> wp.array:
     """A view of the first ``count`` items of a 1-D array (itself where it is empty)."""
     return storage[:count] if storage.shape[0] else storage
+
+
+def copy_first_rows(target: dict, source: dict, count: int) -> None:
+    """The first ``count`` items of each array of ``source`` (1-D, or (rows, capacity)) into the
+    array of the same name in ``target`` (storage that grew)."""
+    for name, array in source.items():
+        if array.ndim == 2:
+            for r in range(array.shape[0]):
+                wp.copy(target[name][r], array[r], count=count)
+        elif array.shape[0] and count:
+            wp.copy(target[name], array, count=count)

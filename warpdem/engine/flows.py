@@ -3,7 +3,8 @@
 Every ``interval`` steps (between graph replays: ``Simulation.step`` ends its runs there) the
 ``Flows`` pass
 
-1. flags the grains whose centre crossed an outlet (a plane, a box, a level: ``Outflow``),
+1. flags the grains whose centre crossed an outlet (a plane, a box, a level:
+   ``warpdem.scene.flows.OutflowSpec``),
    records each (id, species, mass, time, position, velocity) and removes them
    (``Population.remove_marked``: their springs go with them);
 2. checks that no grain left any other way: a grain farther from the drum axis than the wall
@@ -32,6 +33,7 @@ import numpy as np
 
 from warpdem.errors import SimulationError
 from warpdem.kernels.population import OUTLET_BELOW, OUTLET_BOX, OUTLET_PLANE, OUTSIDE_CYLINDER
+from warpdem.scene.flows import disc_axes
 
 OUTLET_KINDS = {"plane": OUTLET_PLANE, "box": OUTLET_BOX, "below": OUTLET_BELOW}
 DEFAULT_INTERVAL = 100
@@ -127,11 +129,7 @@ class Inflow:
             low = self.low + radius[:, None]
             high = self.high - radius[:, None]
             return low + (high - low) * self.rng.random((count, 3))
-        normal = self.normal
-        helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        u = np.cross(normal, helper)
-        u /= np.linalg.norm(u)
-        v = np.cross(normal, u)
+        u, v = disc_axes(self.normal)
         reach = np.maximum(self.radius - radius, 0.0)
         r = reach * np.sqrt(self.rng.random(count))
         angle = 2.0 * math.pi * self.rng.random(count)
@@ -150,18 +148,6 @@ class Inflow:
         self.rng.bit_generator.state = meta["rng"]
 
 
-@dataclass
-class Outflow:
-    name: str
-    kind: str
-    """``"plane"`` (``point``, ``normal`` pointing out), ``"box"`` (``low``, ``high``) or
-    ``"below"`` (``point``: grains whose centre falls below its level along -gravity)."""
-    point: np.ndarray
-    direction: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    high: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    removed: int = 0
-
-
 EXIT_COLUMNS = ("id", "class", "mass", "entry_time", "exit_time", "outlet", "x", "y", "z", "vx", "vy", "vz")
 
 
@@ -172,6 +158,8 @@ class Flows:
                  escape: tuple | None = None):
         self.interval = int(interval)
         self.inflows, self.outflows, self.classes = list(inflows), list(outflows), list(classes)
+        self.outflow_removed = [0] * len(self.outflows)
+        """Grains each outlet (``warpdem.scene.flows.OutflowSpec``) took so far."""
         """``classes``: every GrainClass of the scene (the initial grains' and the feed's)."""
         self.escape = escape
         """(axis point, unit axis, radius m) beyond which a grain has escaped the drum, or None."""
@@ -256,17 +244,13 @@ class Flows:
             g = int(left.ids[k])
             c = int(index[k])
             outlet = self._outlet_of(left.position[k])
-            self.outflows[outlet].removed += 1
+            self.outflow_removed[outlet] += 1
             self.removed[c] += 1
             self.exits.append((g, c, self.classes[c].mass, self.entry_time.pop(g, math.nan), time, outlet,
                                *left.position[k].tolist(), *left.velocity[k].tolist()))
 
     def _outlet_of(self, x: np.ndarray) -> int:
-        for k, o in enumerate(self.outflows):
-            if o.kind == "plane" and (x - o.point) @ o.direction > 0 or o.kind == "below" and \
-                    (x - o.point) @ o.direction < 0 or o.kind == "box" and np.all(x >= o.point) and np.all(x <= o.high):
-                return k
-        return 0
+        return next((k for k, outflow in enumerate(self.outflows) if outflow.beyond(x)[0]), 0)
 
     # --- the books -------------------------------------------------------------------------------
     def _class_of(self, material: np.ndarray, radius: np.ndarray) -> np.ndarray:
@@ -308,7 +292,7 @@ class Flows:
 
     # --- checkpoints -----------------------------------------------------------------------------
     def meta(self) -> dict:
-        return dict(inflows=[f.meta() for f in self.inflows], outflow_removed=[o.removed for o in self.outflows],
+        return dict(inflows=[f.meta() for f in self.inflows], outflow_removed=list(self.outflow_removed),
                     initial=self.initial.tolist(), inserted=self.inserted.tolist(), removed=self.removed.tolist())
 
     def arrays(self) -> dict:
@@ -319,8 +303,7 @@ class Flows:
     def restore(self, meta: dict, arrays: dict) -> None:
         for inflow, saved in zip(self.inflows, meta["inflows"]):
             inflow.restore(saved)
-        for outflow, removed in zip(self.outflows, meta["outflow_removed"]):
-            outflow.removed = int(removed)
+        self.outflow_removed = [int(removed) for removed in meta["outflow_removed"]]
         self.initial = np.array(meta["initial"], dtype=np.int64)
         self.inserted = np.array(meta["inserted"], dtype=np.int64)
         self.removed = np.array(meta["removed"], dtype=np.int64)
@@ -368,7 +351,7 @@ def flows_for(simulation, interval: int = DEFAULT_INTERVAL) -> Flows:
                               mass_rate=spec.mass_rate, number_rate=spec.number_rate, velocity=spec.velocity,
                               start=spec.start, stop=spec.stop, seed=spec.seed, low=spec.low, high=spec.high,
                               center=spec.center, normal=spec.normal, radius=spec.radius))
-    outflows = [Outflow(o.name, o.kind, o.point, o.direction, o.high) for o in model.outflows]
+    outflows = list(model.outflows)
     escape = None
     if drum is not None:
         spec = drum.spec

@@ -104,7 +104,8 @@ class ContactForces:
         lists = self.neighbors
         lists.update(position, evaluation.displacement_since_build, self.wall_center, self.wall_rotation,
                      self.wall_point, self.wall_direction, status)
-        wp.launch(clear_forces, self.particles.particle_count, inputs=[status], outputs=[self.force, self.torque], device=m.device)
+        wp.launch(clear_forces, self.particles.particle_count, inputs=[status], outputs=[self.force, self.torque],
+                  device=m.device)
         totals_out = self._no_totals if totals is None else totals
         flags = [history_dt, transition_weight, 1 if store_history else 0, 0 if totals is None else 1]
         pair_arrays = [lists.pair_count, lists.pair_first, lists.pair_key, position, velocity, angular_velocity]

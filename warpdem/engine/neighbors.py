@@ -14,7 +14,7 @@ import math
 import numpy as np
 import warp as wp
 
-from warpdem.engine.device import first_columns, first_items, word_view
+from warpdem.engine.device import copy_first_rows, first_columns, first_items, word_view
 from warpdem.errors import SimulationError
 from warpdem.kernels.cells import CellGrid, bin_particles, reset_cells, sort_particles_serial
 from warpdem.kernels.history_stash import stash_contacts
@@ -262,12 +262,7 @@ class NeighborList:
         if state.capacity != self.particle_capacity:
             old, n_old = self._storage, self.pair_count.shape[0]
             self._allocate_particles(state.capacity)
-            for name, storage in old.items():
-                if storage.ndim == 2:
-                    for r in range(storage.shape[0]):
-                        wp.copy(self._storage[name][r], storage[r], count=n_old)
-                elif storage.shape[0]:
-                    wp.copy(self._storage[name], storage, count=n_old)
+            copy_first_rows(self._storage, old, n_old)
             if self.lent:
                 self.lend(*self._lent)
             else:

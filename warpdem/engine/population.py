@@ -202,8 +202,7 @@ class Population:
         wp.utils.array_scan(leaving, rank, inclusive=False)
         rows = wp.empty(count, dtype=wp.int32, device=sim.device)
         wp.launch(kernels.list_leaving, n, inputs=[leaving, rank], outputs=[rows], device=sim.device)
-        index = rows.numpy()
-        left = self._record(index)
+        left = self._record(rows)
         kept = n - count
         device = sim.device
 
@@ -236,10 +235,11 @@ class Population:
         self._count.fill_(int(where.sum()))
         return self.remove_marked()
 
-    def _record(self, index: np.ndarray) -> LeftGrains:
+    def _record(self, rows: wp.array) -> LeftGrains:
+        """The leaving grains' rows (device indices ``rows``) gathered for the record."""
         sim = self.simulation
-        state, device, k = sim.state, sim.device, len(index)
-        rows = wp.array(index, dtype=wp.int32, device=device)
+        state, device, k = sim.state, sim.device, rows.shape[0]
+        index = rows.numpy()
         out = [wp.zeros(k, dtype=wp.vec3d, device=device) for _ in range(3)]
         radius = wp.zeros(k, dtype=wp.float32, device=device)
         material = wp.zeros(k, dtype=wp.int32, device=device)

@@ -158,7 +158,7 @@ class Simulation:
         """Mean list entries per particle past which a growing list stops the run instead."""
         self.status = wp.zeros(STATUS_SIZE, dtype=wp.int32, device=self.device)
         """The run's status on the device (``kernels.status``): halt codes, and the particle count."""
-        self.status.assign(np.array([0] * STATUS_COUNT + [n], dtype=np.int32))
+        self.clear_status()
         self.step_count = 0
         """Completed steps (host copy of ``state.step``)."""
         self.capacity_growths: list[tuple[int, str, int, int]] = []

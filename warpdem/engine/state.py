@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from warpdem.engine.device import first_columns, first_items
+from warpdem.engine.device import copy_first_rows, first_columns, first_items
 
 
 PARTICLE_DTYPES = dict(position=wp.vec3d, velocity=wp.vec3d, angular_velocity=wp.vec3d, orientation=wp.quat,
@@ -115,12 +115,7 @@ class State:
         Simulation recaptures its graphs)."""
         old, n = self._storage, self.particle_count
         self._allocate(max(int(capacity), n))
-        for name, storage in old.items():
-            if storage.ndim == 2:
-                for k in range(storage.shape[0]):
-                    wp.copy(self._storage[name][k], storage[k], count=n)
-            else:
-                wp.copy(self._storage[name], storage, count=n)
+        copy_first_rows(self._storage, old, n)
         self.resize(n)
 
     def particle_arrays(self) -> list[wp.array]:

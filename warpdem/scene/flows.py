@@ -38,6 +38,14 @@ INFLOW_SHAPES = ("box", "disc")
 OUTFLOW_TYPES = ("plane", "box", "below")
 
 
+def disc_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors spanning the plane of a disc with this unit normal."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(normal, helper)
+    u /= np.linalg.norm(u)
+    return u, np.cross(normal, u)
+
+
 @dataclass
 class InflowSpec:
     name: str
@@ -61,10 +69,7 @@ class InflowSpec:
         if self.shape == "box":
             return np.array([[x, y, z] for x in (self.low[0], self.high[0]) for y in (self.low[1], self.high[1])
                              for z in (self.low[2], self.high[2])])
-        helper = np.array([1.0, 0.0, 0.0]) if abs(self.normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        u = np.cross(self.normal, helper)
-        u /= np.linalg.norm(u)
-        v = np.cross(self.normal, u)
+        u, v = disc_axes(self.normal)
         angles = np.linspace(0.0, 2.0 * math.pi, 64, endpoint=False)
         return self.center + self.radius * (np.cos(angles)[:, None] * u + np.sin(angles)[:, None] * v)
 
