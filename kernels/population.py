@@ -21,43 +21,57 @@ OUTLET_BELOW = wp.constant(2)
 OUTSIDE_CYLINDER = wp.constant(3)
 """Flagged once the centre is farther than ``high[0]`` from the axis (``point``, ``direction``):
 a grain that escaped the drum's wall (the run stops)."""
+LEFT_BY_OUTLET = 0
+"""``count_out`` slot of the grains an outlet took (``mark_leaving``)."""
+LEFT_BY_ESCAPE = 1
+"""``count_out`` slot of the grains that escaped the drum (the run stops)."""
+
+
+@wp.func
+def crossed_outlet(x: wp.vec3d, kind: int, point: wp.vec3d, direction: wp.vec3d, high: wp.vec3d):
+    """Whether a centre ``x`` is past one outlet (``OUTLET_*``: plane point and normal, box low =
+    ``point`` and ``high``, level point and up direction, cylinder axis and radius ``high[0]``)."""
+    if kind == OUTLET_PLANE:
+        return wp.dot(x - point, direction) > wp.float64(0.0)
+    if kind == OUTLET_BOX:
+        return x[0] >= point[0] and x[1] >= point[1] and x[2] >= point[2] and x[0] <= high[0] and \
+            x[1] <= high[1] and x[2] <= high[2]
+    if kind == OUTLET_BELOW:
+        return wp.dot(x - point, direction) < wp.float64(0.0)
+    offset = x - point
+    radial = offset - direction * wp.dot(offset, direction)
+    return wp.dot(radial, radial) > high[0] * high[0]
 
 
 @wp.kernel
 def mark_leaving(
     # inputs
     position_in: wp.array[wp.vec3d],
-    # scalars
-    kind: int,
-    point: wp.vec3d,
-    direction: wp.vec3d,
-    high: wp.vec3d,
+    outlet_kind_in: wp.array[wp.int32],
+    outlet_point_in: wp.array[wp.vec3d],
+    outlet_direction_in: wp.array[wp.vec3d],
+    outlet_high_in: wp.array[wp.vec3d],
+    outlet_escape_in: wp.array[wp.int32],
     # outputs
     leaving_out: wp.array[wp.int32],
     count_out: wp.array[wp.int32],
 ):
-    """Flag grain i (``leaving_out[i] = 1``, counted once in ``count_out[0]``) if its centre crossed
-    this outlet (``OUTLET_*``: plane point and normal, box low = ``point`` and ``high``, level
-    point and up direction). A grain already flagged by another outlet keeps its flag and count."""
+    """Flag grain i with 1 + the first entry of the outlet table its centre is past
+    (``leaving_out[i]``), counted in ``count_out[0]`` (an outlet) or ``count_out[1]`` (an entry
+    that marks an escape from the drum: ``outlet_escape_in``). One launch for every outlet and
+    every escape check of a pass, read back in one copy."""
     i = wp.tid()
-    if leaving_out[i] != 0:
-        return
     x = position_in[i]
-    crossed = False
-    if kind == OUTLET_PLANE:
-        crossed = wp.dot(x - point, direction) > wp.float64(0.0)
-    elif kind == OUTLET_BOX:
-        crossed = x[0] >= point[0] and x[1] >= point[1] and x[2] >= point[2] and x[0] <= high[0] and \
-            x[1] <= high[1] and x[2] <= high[2]
-    elif kind == OUTLET_BELOW:
-        crossed = wp.dot(x - point, direction) < wp.float64(0.0)
-    else:
-        offset = x - point
-        radial = offset - direction * wp.dot(offset, direction)
-        crossed = wp.dot(radial, radial) > high[0] * high[0]
-    if crossed:
-        leaving_out[i] = 1
-        wp.atomic_add(count_out, 0, 1)
+    for e in range(outlet_kind_in.shape[0]):
+        if crossed_outlet(x, outlet_kind_in[e], outlet_point_in[e], outlet_direction_in[e], outlet_high_in[e]):
+            leaving_out[i] = e + 1
+            wp.atomic_add(count_out, outlet_escape_in[e], 1)
+            return
+
+
+LEFT_COLUMNS = 12
+"""Columns of a leaving grain's record row (``gather_leaving``): centre (3), velocity (3), spin
+(3), radius, material, outlet entry."""
 
 
 @wp.kernel
@@ -69,21 +83,24 @@ def gather_leaving(
     angular_velocity_in: wp.array[wp.vec3d],
     radius_in: wp.array[wp.float32],
     material_in: wp.array[wp.int32],
+    leaving_in: wp.array[wp.int32],
     # outputs
-    position_out: wp.array[wp.vec3d],
-    velocity_out: wp.array[wp.vec3d],
-    angular_velocity_out: wp.array[wp.vec3d],
-    radius_out: wp.array[wp.float32],
-    material_out: wp.array[wp.int32],
+    record_out: wp.array2d[wp.float64],
 ):
-    """Row ``index_in[k]`` of the state into slot k (the record of the grains that leave)."""
+    """Row ``index_in[k]`` of the state into record row k (the grains that leave: one copy to the
+    host), with the outlet table's entry that took it (``LEFT_COLUMNS``)."""
     k = wp.tid()
     i = index_in[k]
-    position_out[k] = position_in[i]
-    velocity_out[k] = velocity_in[i]
-    angular_velocity_out[k] = angular_velocity_in[i]
-    radius_out[k] = radius_in[i]
-    material_out[k] = material_in[i]
+    x = position_in[i]
+    v = velocity_in[i]
+    w = angular_velocity_in[i]
+    for c in range(3):
+        record_out[k, c] = x[c]
+        record_out[k, 3 + c] = v[c]
+        record_out[k, 6 + c] = w[c]
+    record_out[k, 9] = wp.float64(radius_in[i])
+    record_out[k, 10] = wp.float64(material_in[i])
+    record_out[k, 11] = wp.float64(leaving_in[i] - 1)
 
 
 @wp.kernel
@@ -91,8 +108,7 @@ def blocked_candidates(
     # inputs
     position_in: wp.array[wp.vec3d],
     radius_in: wp.array[wp.float32],
-    candidate_in: wp.array[wp.vec3d],
-    candidate_radius_in: wp.array[wp.float64],
+    candidate_in: wp.array[wp.vec4d],
     # scalars
     clearance: wp.float64,
     region_center: wp.vec3d,
@@ -116,35 +132,14 @@ def blocked_candidates(
     if wp.dot(near, near) > (region_reach + r) * (region_reach + r):
         return
     for c in range(candidate_in.shape[0]):
-        d = candidate_in[c] - x
+        candidate = candidate_in[c]  # (centre, radius: one copy to the device)
+        d = wp.vec3d(candidate[0], candidate[1], candidate[2]) - x
         if periodic.length > wp.float64(0.0):
             along = wp.dot(d, periodic.axis)
             d = d - periodic.axis * (periodic.length * wp.round(along / periodic.length))
-        reach = r + candidate_radius_in[c] + clearance
+        reach = r + candidate[3] + clearance
         if wp.dot(d, d) < reach * reach:
             blocked_out[c] = 1
-
-
-@wp.kernel
-def clear_rows(
-    # scalars
-    first: int,
-    # outputs
-    pair_count_out: wp.array[wp.int32],
-):
-    """Empty list rows for the grains that enter at ``first`` + i (they have no history)."""
-    i = wp.tid()
-    pair_count_out[first + i] = 0
-
-
-@wp.kernel
-def row_numbers(
-    # outputs
-    index_out: wp.array[wp.int32],
-):
-    """``index_out[i] = i`` (the sort's values: a removal's permutation)."""
-    i = wp.tid()
-    index_out[i] = i
 
 
 @wp.kernel
@@ -195,6 +190,18 @@ def write_entering(
         wall_touching_out[row, i] = wp.uint8(0)
     if wall_near_out.shape[0] > 0:
         wall_near_out[i] = wp.uint8(0)
+
+
+@wp.kernel
+def leaving_indicator(
+    # inputs
+    leaving_in: wp.array[wp.int32],
+    # outputs
+    indicator_out: wp.array[wp.int32],
+):
+    """1 where a grain is flagged to leave (whichever outlet), else 0: what the rows' scan counts."""
+    i = wp.tid()
+    indicator_out[i] = wp.where(leaving_in[i] != 0, 1, 0)
 
 
 @wp.kernel

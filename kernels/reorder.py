@@ -12,6 +12,10 @@ arrays are gathered through a scratch buffer as 32-bit words (a float, an int, a
 quaternion as 4, a float64 centre as 6; in parts of at most the scratch's words per particle) or bytes, then put back
 into the same arrays (captured graphs hold their addresses).
 
+A removal (grains leaving a kiln) moves only the rows that change: the last rows, past the
+count that stays, fill the holes the leaving grains make (``move_words``), so a pass that
+removes k grains of N moves at most k rows, not N; the history is re-keyed the same way.
+
 The contact history is carried in the stash (``kernels/history_stash.py``), re-keyed: a pair
 (i, j) listed by i = min(i, j) with spring xi seen from i becomes the pair (i', j') of the new
 indices, listed by min(i', j') and seen from it (xi negated where the owner changes); wall
@@ -150,6 +154,78 @@ def gather_bytes(
     """Byte ``order_in[n]`` of ``source_in`` into byte n of ``gathered_out``."""
     n = wp.tid()
     gathered_out[n] = source_in[order_in[n]]
+
+
+@wp.kernel
+def move_words(
+    # inputs
+    hole_in: wp.array[wp.int32],
+    mover_in: wp.array[wp.int32],
+    # scalars
+    words_per_item: int,
+    rows: int,
+    row_words: int,
+    # outputs
+    target_out: wp.array[wp.int32],
+):
+    """Item ``mover_in[k]`` of ``target_out`` into item ``hole_in[k]``, in place, in each of its
+    ``rows`` rows (``row_words`` words apart; an array of one item per particle is one row) of
+    items of ``words_per_item`` words. The holes (rows of grains that leave) and the movers (rows
+    past the kept count) are disjoint, so no item is read after it is written."""
+    k = wp.tid()
+    for r in range(rows):
+        source = r * row_words + mover_in[k] * words_per_item
+        target = r * row_words + hole_in[k] * words_per_item
+        for w in range(words_per_item):
+            target_out[target + w] = target_out[source + w]
+
+
+@wp.kernel
+def move_bytes(
+    # inputs
+    hole_in: wp.array[wp.int32],
+    mover_in: wp.array[wp.int32],
+    # scalars
+    rows: int,
+    row_bytes: int,
+    # outputs
+    target_out: wp.array[wp.uint8],
+):
+    """Byte ``mover_in[k]`` of each row of ``target_out`` into byte ``hole_in[k]`` (as ``move_words``)."""
+    k = wp.tid()
+    for r in range(rows):
+        target_out[r * row_bytes + hole_in[k]] = target_out[r * row_bytes + mover_in[k]]
+
+
+@wp.kernel
+def hole_filling_index(
+    # inputs
+    leaving_in: wp.array[wp.int32],
+    # scalars
+    kept: int,
+    # outputs
+    new_index_out: wp.array[wp.int32],
+):
+    """New index of row i where the rows past ``kept`` fill the holes: i itself, or ``kept`` (past
+    the kept rows: dropped) for a grain that leaves; ``moved_index`` then sets the movers'."""
+    i = wp.tid()
+    if leaving_in[i] != 0:
+        new_index_out[i] = kept
+    else:
+        new_index_out[i] = i
+
+
+@wp.kernel
+def moved_index(
+    # inputs
+    hole_in: wp.array[wp.int32],
+    mover_in: wp.array[wp.int32],
+    # outputs
+    new_index_out: wp.array[wp.int32],
+):
+    """The new index of each mover: the hole it fills."""
+    k = wp.tid()
+    new_index_out[mover_in[k]] = hole_in[k]
 
 
 @wp.func

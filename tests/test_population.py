@@ -1,5 +1,6 @@
 """Grains that enter and leave (warpdem.engine.population, engine.flows, scene.flows)."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -93,10 +94,19 @@ def test_capacity_grows_and_max_particles_stops_the_run_with_a_message():
                               np.zeros((many, 3)), np.full(many, 0.002), np.zeros(many, int))
 
 
+def test_a_growth_past_the_device_memory_stops_the_run_with_a_message():
+    sim = _pile()
+    sim.max_memory = sim.memory_report()["total"] + 1000  # (room for the run as it is, not for a grown storage)
+    many = sim.state.capacity
+    with pytest.raises(wd.SimulationError, match="room for .* grains .*max_memory"):
+        sim.population.insert(np.array([[0.05, 0.3, 0.3]]) + np.arange(many)[:, None] * [0.0, 0.0, 0.005],
+                              np.zeros((many, 3)), np.full(many, 0.002), np.zeros(many, int))
+
+
 @pytest.mark.parametrize("override, message", [
     ("inflows.0.mass_rate=-1", "inflows[0].mass_rate"),
     ("inflows.0.mass_rate=nan", "inflows[0].mass_rate"),
-    ("inflows.0.center=[0.0, -0.03, -0.03]", "reaches outside the drum"),
+    ("inflows.0.center=[0.0, -0.03, -0.05]", "reaches outside the drum"),
     ("inflows.0.center=[0.0, 0.2, 0.0]", "outside the drum"),
     ("drum.inclination=30", "friction angle"),
     ("drum.inclination=50", "drum.inclination"),
@@ -129,16 +139,19 @@ def _kiln_run(tmp_path, *overrides):
 
 
 def test_a_dam_holds_the_bed_back_and_a_step_in_feed_changes_the_rate(tmp_path):
-    out, rows = _kiln_run(tmp_path, "drum.dam_height=0.015", "stages.2.duration=0.2",
-                          "stages.2.feed_rate={ feed = 0.05 }")
-    assert int(rows[-1]["removed"]) == 0  # nothing over a 15 mm dam (grains reach ~10 mm at the end)
+    # a narrow chute (room for 5 grains a pass) and a feed of 12 grains a pass: grains wait
+    out, rows = _kiln_run(tmp_path, "drum.dam_height=0.025", "inflows.0.radius=0.006", "stages.2.duration=0.2",
+                          "stages.2.feed_rate={ feed = 0.5 }")
+    assert int(rows[-1]["removed"]) == 0  # nothing over a 25 mm dam (the fill's bed is ~12 mm deep)
     rotate = [r for r in rows if r["stage"] == "rotate"]
     span = float(rotate[-1]["time"]) - float(rotate[0]["time"])
-    # grains owed at the new rate (0.05 kg/s, 3x the scene's): those fed plus those still waiting for
-    # room in the chute (reported, never dropped), within one grain at each end of the span
+    # grains owed at the new rate (0.5 kg/s, 7x the scene's): those fed plus those still waiting for
+    # room in the chute (reported, never dropped), within a pass's grains at each end of the span
+    # (the rows fall between passes: 100 steps, ~7 grains at this rate)
     owed = sum(int(rotate[-1][k]) - int(rotate[0][k]) for k in ("inserted", "waiting"))
     grain = float(np.float32(2500.0 * 4.0 / 3.0 * np.pi)) * float(np.float32(0.0025)) ** 3
-    assert abs(owed - 0.05 * span / grain) <= 2.0 and int(rotate[-1]["waiting"]) > 0
+    per_pass = 0.5 * 100 * json.loads((out / "summary.json").read_text())["dt"] / grain
+    assert abs(owed - 0.5 * span / grain) <= 2.0 * per_pass + 1.0 and int(rotate[-1]["waiting"]) > 0
     for r in rows:
         assert int(r["initial"]) + int(r["inserted"]) == int(r["inside"]) + int(r["removed"])
 
@@ -175,7 +188,7 @@ def test_steady_stage_ends_when_the_hold_up_is_within_its_tolerance():
 
 
 @pytest.mark.parametrize("override, message", [
-    ("drum.dam_height=0.05", "not below the drum's radius"),
+    ("drum.dam_height=0.07", "not below the drum's radius"),
     ("drum.feed_opening=-0.01", "drum.feed_opening"),
     ("stages.2.feed_rate={ chute = 0.1 }", "no inflow"),
     ("stages.2.feed_rate={ feed = 0 }", "feed_rate.feed"),
@@ -184,6 +197,48 @@ def test_bad_kiln_settings_get_one_line_and_exit_2(tmp_path, capsys, override, m
     assert main(["run", str(KILN), "--out", str(tmp_path), "--quiet", "--set", override]) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
+
+
+def _gear_rows(sim):
+    state = sim.state
+    return [derivatives[k].numpy().copy() for derivatives in (state.translational_derivatives,
+                                                              state.rotational_derivatives)
+            for k in range(state.derivative_rows)]
+
+
+def test_removing_grains_of_the_last_rows_and_of_the_middle_moves_only_the_tail_and_keeps_every_state():
+    """The last rows that stay fill the holes (``ParticleSorter.fill_holes``): grains flagged in the
+    middle of memory and among the last rows (holes and flagged movers mixed) leave every other
+    grain's state and springs exact, keyed by stable id, and the rows below the holes in place."""
+    sim = _pile()
+    lists = sim.neighbors  # (a pile at rest has near-zero floor springs: give each its own value)
+    marks = np.arange(3 * lists.wall_displacement.size, dtype=np.float32).reshape(lists.wall_displacement.shape + (3,))
+    lists.wall_displacement.assign(1e-6 * (1.0 + marks))
+    pairs, springs = sim.contact_springs()
+    assert (pairs[:, 1] < 0).sum() >= 16 and len(np.unique(springs[pairs[:, 1] < 0], axis=0)) >= 16
+    before = sim.particle_state()
+    gear_before = _gear_rows(sim)
+    order = sim.state.particle_order.copy()
+    n = len(order)
+    rows = [3, 17, 40, n - 5, n - 2, n - 1]  # (the last two rows leave: a mover is not simply row n - 1)
+    victims = order[rows]
+    sim.population.remove(victims)
+    kept = n - len(rows)
+    assert np.array_equal(sim.state.particle_order[:3], order[:3])  # (rows below the first hole stay put)
+    assert np.array_equal(np.sort(sim.state.particle_order), np.sort(np.setdiff1d(order, victims)))
+    assert sim.state.particle_order[3] == order[n - 6] and len(sim.state.particle_order) == kept
+    after = sim.particle_state()
+    others = ~np.isin(before["id"], victims)
+    for key in ("id", "position", "velocity", "angular_velocity"):
+        assert np.array_equal(after[key], before[key][others]), key
+    for rows_before, rows_after in zip(gear_before, _gear_rows(sim)):  # (the Gear rows moved with their grains)
+        by_id = dict(zip(order.tolist(), rows_before[:n].tolist()))
+        assert rows_after[:kept].tolist() == [by_id[g] for g in sim.state.particle_order.tolist()]
+    keep = ~np.isin(pairs, victims).any(axis=1)
+    after_pairs, after_springs = sim.contact_springs()
+    assert np.array_equal(after_pairs, pairs[keep]) and np.array_equal(after_springs, springs[keep])
+    sim.step(300)
+    assert sim.particle_count == kept and np.all(np.isfinite(sim.particle_array("position")))
 
 
 def test_grains_removed_and_fed_in_one_pass_keep_every_spring(tmp_path):
@@ -195,7 +250,7 @@ def test_grains_removed_and_fed_in_one_pass_keep_every_spring(tmp_path):
     sim.population.remove([victim])  # (the API's removal rebuilds at once)
     where = np.flatnonzero(sim.state.particle_order == 41)
     sim.population._leaving[int(where[0]):int(where[0]) + 1].fill_(1)
-    sim.population._count.fill_(1)
+    sim.population._count.assign(np.array([1, 0], dtype=np.int32))
     sim.population.remove_marked(rebuild=False)
     n = sim.particle_count
     sim.neighbors._stash_rows[n:n + 2].fill_(3)  # (the scratch rows past the count as earlier builds may leave them)

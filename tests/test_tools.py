@@ -288,15 +288,56 @@ def test_anywhere_study_report_takes_the_largest_deviation_per_distance(tmp_path
     assert "| 10 | 3.0e-08 | 9.0e-01 |" in lines and "| 10000 | 2.0e-06 | 1.1e+02 |" in lines
 
 
-def test_kiln_study_and_flow_cost_quick_modes_write_their_reports(tmp_path):
-    import flow_cost
+@pytest.fixture(scope="module")
+def quick_kiln_study(tmp_path_factory):
+    """tools/kiln_study.py --quick, once for the tests that read its files."""
     import kiln_study
 
-    assert kiln_study.main(["--quick", "--out", str(tmp_path / "study")]) == 0
-    result = json.loads((tmp_path / "study" / "kiln_study.json").read_text())["results"][0]
+    out = tmp_path_factory.mktemp("kiln") / "study"
+    assert kiln_study.main(["--quick", "--out", str(out)]) == 0
+    return out
+
+
+def test_kiln_study_and_flow_cost_quick_modes_write_their_reports(tmp_path, quick_kiln_study):
+    import flow_cost
+
+    result = json.loads((quick_kiln_study / "kiln_study.json").read_text())["results"][0]
     assert result["holdup_kg"] > 0 and result["saeman_holdup_kg"] > 0 and result["tau_little"] > 0
     assert len(result["along_kiln"]["filling_degree"]) == len(result["h"]) == 10
-    assert (tmp_path / "study" / "profiles.png").stat().st_size > 0 and (tmp_path / "study" / "kiln_study.md").is_file()
-    assert flow_cost.main(["--warm", "200", "--steps", "200", "--rounds", "1", "--out", str(tmp_path / "cost")]) == 0
+    # 40 rpm in a 6 cm drum: omega^2 R / g = 0.107, past the rolling regime Saeman's model takes
+    assert abs(result["bed_motion"]["froude"] - (40 * np.pi / 30) ** 2 * 0.06 / 9.81) < 1e-9
+    assert len(result["bed_motion"]["speed_over_drum_by_layer"]) == 4
+    assert (quick_kiln_study / "profiles.png").stat().st_size > 0 and (quick_kiln_study / "kiln_study.md").is_file()
+    assert flow_cost.main(["--warm", "200", "--steps", "200", "--rounds", "1", "--parts", "--out",
+                           str(tmp_path / "cost")]) == 0
     cost = json.loads((tmp_path / "cost" / "flow_cost.json").read_text())
     assert cost["passes"] == 2 and cost["layout_changes"] == 0 and cost["graphs"]
+    assert cost["parts"]["Population.mark"]["calls"] == 2 and cost["pass_over_interval_steps"] > 0
+
+
+def test_kiln_rtd_reads_the_grains_inside_or_finds_their_entry_times_from_the_ids(tmp_path, quick_kiln_study):
+    import shutil
+
+    import kiln_rtd
+
+    run = tmp_path / "point-1"
+    shutil.copytree(quick_kiln_study / "point-1", run, ignore=shutil.ignore_patterns("checkpoints"))
+    state = np.load(run / "state.npz")
+    initial = json.loads((run / "summary.json").read_text())["particles_at_start"]
+    inside = np.loadtxt(run / "inside.csv", delimiter=",", skiprows=1).reshape(-1, 2)
+    fed = np.sort(state["id"][state["id"] >= initial])
+    assert fed.size > 0 and np.array_equal(inside[:, 0].astype(np.int64), fed)  # every fed grain inside, by id
+    assert kiln_rtd.main([str(run), "--from", "0", "--json", str(tmp_path / "a.json")]) == 0
+    a = json.loads((tmp_path / "a.json").read_text())
+    assert a["inside_from"] == "inside.csv" and a["cohort"]["censored"] == inside.shape[0]
+    assert a["holdup_kg"] > 0 and a["tau_little"] > 0
+    # A run written before inside.csv: the entry times of the grains inside come from their ids
+    # (fed grains take ids in entry order): from half the fed grains, the others' within one pass.
+    ids, times = inside[:, 0], inside[:, 1]
+    known = np.arange(ids.size) % 2 == 0
+    found = kiln_rtd.entry_times_by_id(ids[~known], ids[known], times[known])
+    interval = np.diff(np.unique(times)).max() if np.unique(times).size > 1 else 0.0
+    assert np.all(np.abs(found - times[~known]) <= interval + 1e-12)
+    (run / "inside.csv").rename(run / "inside.kept")
+    with pytest.raises(SystemExit, match="no inside.csv and no fed grain has left"):
+        kiln_rtd.main([str(run)])

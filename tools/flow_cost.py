@@ -9,7 +9,9 @@ inflow starts at once: ``inflows.0.start`` is set to 0), so the bed is mixed and
 and out, then ``--steps`` without (capturing the graphs those spans replay). Then each round times ``--steps`` steps with the flows, then ``--steps`` without them
 (``sim.flows = None``: a closed kiln for that span), after the device is synchronised. Every
 round's ratio (with / without) and their median go to flow_cost.json with the device, grains
-and the passes' own time.
+and the passes' own time, also as a share of the ``interval`` steps it comes once in
+(``pass_over_interval_steps``: a pass's time over ``interval`` times the median time of a step
+without flows, the issue's measure).
 
 This is a physical run (the kiln keeps turning), but the spans without flows feed and discharge
 nothing: the hold-up is not that of a continuous kiln while they run. The graphs of both kinds
@@ -42,6 +44,35 @@ def timed(sim, steps: int) -> float:
     return time.perf_counter() - start
 
 
+PARTS = (("Population", "mark"), ("Population", "marked"), ("Population", "remove_marked"),
+         ("ParticleSorter", "fill_holes"), ("Population", "blocked"), ("Population", "insert"),
+         ("Population", "resize"), ("Inflow", "due"), ("Inflow", "sample"))
+"""The parts of a pass ``--parts`` times (class, method), nested ones counted in their callers too."""
+
+
+def _time_parts(sim) -> dict:
+    """Wrap the parts of a pass (``PARTS``) of this simulation's objects so that each is timed
+    between two synchronisations; (calls, seconds) by name, counted from the timed rounds on."""
+    times: dict = {}
+    owners = dict(Population=[sim.population], ParticleSorter=[sim.sorter], Inflow=list(sim.flows.inflows))
+    for cls, name in PARTS:
+        for owner in owners[cls]:
+            method = getattr(owner, name)
+
+            def timed(*args, _method=method, _key=f"{cls}.{name}", **kwargs):
+                wp.synchronize_device(sim.device)
+                start = time.perf_counter()
+                try:
+                    return _method(*args, **kwargs)
+                finally:
+                    wp.synchronize_device(sim.device)
+                    calls, seconds = times.get(_key, (0, 0.0))
+                    times[_key] = (calls + 1, seconds + time.perf_counter() - start)
+
+            setattr(owner, name, timed)
+    return times
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("scene", nargs="?", default=str(DEFAULT_SCENE))
@@ -52,6 +83,9 @@ def main(argv=None) -> int:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--out", default="flow_cost")
     parser.add_argument("--profile", action="store_true", help="cProfile the passes of the timed rounds (profile.txt)")
+    parser.add_argument("--parts", action="store_true",
+                        help="time the parts of a pass, each between two synchronisations (parts in the JSON; the "
+                             "added waits make the passes slower: time them without it)")
     args = parser.parse_args(argv)
     scene = load_scene(args.scene, overrides=["inflows.0.start=0.0", *args.overrides])
     started = time.perf_counter()
@@ -73,6 +107,7 @@ def main(argv=None) -> int:
         passes["seconds"] += time.perf_counter() - start
 
     flows.apply = timed_apply
+    parts = _time_parts(sim) if args.parts else {}
     profiler = None
     if args.profile:
         import cProfile
@@ -92,6 +127,7 @@ def main(argv=None) -> int:
     sim.step(args.steps)  # (the spans without flows replay graphs of their own length: captured here)
     sim.flows = flows
     passes.update(count=0, seconds=0.0)
+    parts.clear()
     passes_before = sim.population.inserted + sim.population.removed
     rows = []
     for k in range(args.rounds):
@@ -114,7 +150,12 @@ def main(argv=None) -> int:
                   median_ratio=statistics.median(r["ratio"] for r in rows), rounds=rows, build_seconds=built,
                   passes=passes["count"], seconds_per_pass=passes["seconds"] / max(1, passes["count"]),
                   pass_share_of_flow_steps=passes["seconds"] / sum(r["with_flows"] for r in rows),
-                  books=flows.books(sim))
+                  pass_over_interval_steps=passes["seconds"] / max(1, passes["count"]) / (
+                      flows.interval * statistics.median(r["without"] for r in rows) / args.steps),
+                  books=flows.books(sim),
+                  parts={name: dict(calls=calls, ms_per_call=1e3 * seconds / max(1, calls),
+                                    ms_per_pass=1e3 * seconds / max(1, passes["count"]))
+                         for name, (calls, seconds) in parts.items()})
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "flow_cost.json").write_text(json.dumps(report, indent=2) + "\n")
@@ -125,7 +166,8 @@ def main(argv=None) -> int:
         text = io.StringIO()
         pstats.Stats(profiler, stream=text).sort_stats("cumulative").print_stats(40)
         (out / "profile.txt").write_text(text.getvalue())
-    print(json.dumps({k: report[k] for k in ("device", "grains", "median_ratio", "grains_moved")}))
+    print(json.dumps({k: report[k] for k in ("device", "grains", "median_ratio", "grains_moved", "seconds_per_pass",
+                                             "pass_over_interval_steps")}))
     return 0
 
 

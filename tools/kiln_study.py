@@ -1,8 +1,8 @@
 """A rotary kiln at steady state against the models: hold-up, bed depth h(z) (Saeman), mean
 residence time (Little's law, Sullivan), for a sweep over speed, slope, feed rate and dam.
 
-    python tools/kiln_study.py [scenes/rotary_kiln.toml] [--point rpm=40,inclination=5,mass_rate=0.0164]
-        [--point ...] [--duration 12] [--entered 0.4] [--set KEY=VALUE ...] [--device cpu] [--out DIR] [--quick]
+    python tools/kiln_study.py [scenes/rotary_kiln.toml] [--point rpm=40,inclination=5,mass_rate=0.07]
+        [--point ...] [--duration 12] [--entered 1.0] [--set KEY=VALUE ...] [--device cpu] [--out DIR] [--quick]
 
 Each point runs the scene (its settle stage, its steady stage: the kiln turns until its hold-up
 is steady, then its rotate stage for ``--duration`` s at steady state) with the point's drum.rpm,
@@ -14,8 +14,14 @@ the filling degree A(z) / (pi R^2) and the bed's mean axial velocity per bin (``
 in the JSON). Then:
 
 * Little's law: the mean residence time of the grains that entered in the first ``--entered``
-  fraction of the rotate stage (all but a few of them have left by its end: the share still
-  inside is reported) against the mean hold-up / feed rate of the stage;
+  fraction of the rotate stage (all of it by default), followed to its end, those still inside
+  counted (``warpdem.analysis.kiln.cohort_residence``: censored grains by Kaplan-Meier, the
+  last exits' tail taken as exponential; the mean of the exits alone and the lower bound
+  beside it), against the mean hold-up / feed rate of the stage; where the slow grains are at the end
+  (``lingering``: the cohort's and the initial bed's grains still inside, by position);
+* how the bed turns (``bed_motion``): the Froude number, the grains' speed along the drum's
+  rotation over the drum's by layer from the wall, the angular speed of those moving with it:
+  Saeman's model takes a rolling bed whose lower part turns with the drum;
 * Saeman: dh/dz integrated from the measured outlet depth h(0) with the measured angle, its
   h(z) against the measured one away from both ends (the middle of the kiln: ``--ends`` grain
   diameters cut at each end), and its hold-up against the measured one;
@@ -35,7 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
-from warpdem.analysis.kiln import bed_depth_profile, normal_depth, saeman_profile, segment_area, sullivan_minutes
+from warpdem.analysis.kiln import bed_depth_profile, cohort_residence, normal_depth, saeman_profile, segment_area, \
+    sullivan_minutes
 from warpdem.analysis.surface import surface_angle
 from warpdem.engine.device import describe_device
 from warpdem.io.files import write_atomic, write_json
@@ -91,7 +98,8 @@ class Sampler(Writer):
         speed = np.bincount(bin_of, weights=towards, minlength=self.bins) / np.maximum(counts, 1)
         filling = profile["area"] / (math.pi * spec.radius**2)
         self.samples.append(dict(time=sim.time, h=profile["h"], z=z, middle=middle, angle=angles[1],
-                                 angles=angles, filling=filling, axial_speed=speed, inside_kg=books["inside_kg"]))
+                                 angles=angles, filling=filling, axial_speed=speed, inside_kg=books["inside_kg"],
+                                 inserted_kg=books["inserted_kg"]))
 
 
 def run_point(scene_path: Path, point: dict, duration: float, entered: float, every: float, bins: int, device,
@@ -110,10 +118,14 @@ def run_point(scene_path: Path, point: dict, duration: float, entered: float, ev
     inflow = sim.model.inflows[0]
     mass_rate = inflow.mass_rate
     rho = sim.model.materials[sim.model.material_names.index(spec.species[0].material)].density
-    q = mass_rate / (rho * SOLID_FRACTION)
     n = abs(spec.angular_speed) / (2.0 * math.pi)
     beta = math.radians(float(point.get("inclination", 0.0)) or _scene_inclination(scene))
     samples = sampler.samples
+    # the feed the chute passed over the span (grains that wait for room enter later: at a saturated
+    # chute it falls short of the inflow's rate, and Little's law holds for what entered)
+    span = samples[-1]["time"] - samples[0]["time"]
+    fed_rate = (samples[-1]["inserted_kg"] - samples[0]["inserted_kg"]) / span if span > 0 else mass_rate
+    q = fed_rate / (rho * SOLID_FRACTION)
     h = np.mean([s["h"] for s in samples], axis=0)
     z = samples[0]["z"]
     theta_deg = float(np.nanmean([s["angle"] for s in samples]))
@@ -128,15 +140,22 @@ def run_point(scene_path: Path, point: dict, duration: float, entered: float, ev
     inner = (z > cut) & (z < spec.length - cut)
     deviation = (h[inner] - model_h[inner]) / model_h[inner]
     model_holdup = rho * SOLID_FRACTION * float(np.trapezoid(segment_area(hm, spec.radius), zm))
-    # Little's law: the grains that entered early in the steady span, nearly all gone by its end
+    # Little's law: the grains that entered early in the steady span, followed to its end; those
+    # still inside then counted (censored, the tail past the last age all were watched to taken
+    # as exponential: warpdem.analysis.kiln.cohort_residence), not dropped
     steady_start = samples[0]["time"]
     end = sim.time
     cutoff = steady_start + entered * (end - steady_start)
     exits = np.array([e for e in flows.exits if np.isfinite(e[3])], dtype=np.float64).reshape(-1, 12)
     recent = exits[(exits[:, 3] >= steady_start) & (exits[:, 3] < cutoff)] if len(exits) else exits
-    still_inside = sum(1 for t in flows.entry_time.values() if steady_start <= t < cutoff)
-    tau_rtd = float(np.mean(recent[:, 4] - recent[:, 3])) if len(recent) else math.nan
-    tau_little = holdup_kg / mass_rate
+    inside_cohort = {g: t for g, t in flows.entry_time.items() if steady_start <= t < cutoff}
+    still_inside = len(inside_cohort)
+    cohort = cohort_residence(np.concatenate([recent[:, 3], list(inside_cohort.values())]),
+                              np.concatenate([recent[:, 4], np.full(still_inside, np.nan)]), end)
+    tau_rtd = cohort["mean"]
+    lingering = _lingering(sim, spec, inside_cohort, flows)
+    bed_motion = _bed_motion(sim, spec)
+    tau_little = holdup_kg / fed_rate
     tau_sullivan = 60.0 * sullivan_minutes(spec.length, 2 * spec.radius, theta_deg, math.degrees(beta),
                                            abs(spec.angular_speed) * 60 / (2 * math.pi))
     log(f"  {point}: hold-up {holdup_kg:.4g} kg (Saeman {model_holdup:.4g}), tau RTD {tau_rtd:.3g} s, "
@@ -150,13 +169,71 @@ def run_point(scene_path: Path, point: dict, duration: float, entered: float, ev
                 z=z.tolist(), h=h.tolist(), saeman_h=model_h.tolist(), inner=inner.tolist(),
                 max_depth_deviation=float(np.max(np.abs(deviation))) if deviation.size else math.nan,
                 mean_depth_deviation=float(np.mean(deviation)) if deviation.size else math.nan,
-                tau_rtd=tau_rtd, tau_little=tau_little, tau_sullivan=tau_sullivan,
+                tau_rtd=tau_rtd, tau_rtd_exits_only=cohort["mean_of_exits"], tau_rtd_lower_bound=cohort["lower_bound"],
+                rtd_cohort=cohort, lingering=lingering, tau_little=tau_little, tau_sullivan=tau_sullivan,
+                mass_rate=mass_rate, fed_rate=fed_rate, bed_motion=bed_motion,
                 little_ratio=tau_rtd / tau_little, sullivan_ratio=tau_rtd / tau_sullivan, rtd_grains=len(recent),
                 rtd_still_inside=still_inside, steady_start=steady_start,
-                rtd_dimensionless_variance=float(np.var(recent[:, 4] - recent[:, 3]) / tau_rtd**2) if len(recent) else
+                rtd_dimensionless_variance=float(np.var(recent[:, 4] - recent[:, 3]) / cohort["mean_of_exits"]**2)
+                if len(recent) else
                 math.nan,
                 samples=len(samples), holdup_series=sampler.holdup, wall_seconds=wall, steps=sim.step_count,
                 particles=sim.particle_count)
+
+
+def _lingering(sim, spec, cohort_inside: dict, flows) -> dict:
+    """Where the slow grains are at the end: the cohort's grains still inside and the grains of
+    the initial bed still inside (no entry time), by axial position from the discharge end and
+    distance from the wall (m): what a dead zone would show."""
+    state = sim.particle_state()
+    ids = state["id"]
+    along = (state["position"] - spec.center) @ spec.axis
+    z = 0.5 * spec.length - along
+    radial = np.linalg.norm(state["position"] - spec.center - np.outer(along, spec.axis), axis=1)
+    from_wall = spec.radius - radial
+    fed = np.isin(ids, np.fromiter(flows.entry_time.keys(), dtype=np.int64, count=len(flows.entry_time)))
+    groups = dict(cohort_still_inside=np.isin(ids, np.fromiter(cohort_inside.keys(), dtype=np.int64,
+                                                                count=len(cohort_inside))),
+                  initial_still_inside=~fed)
+    out = {}
+    for name, where in groups.items():
+        count = int(where.sum())
+        out[name] = dict(count=count, share_of_grains_inside=count / max(1, len(ids)))
+        if count:
+            out[name].update(z_quartiles=np.quantile(z[where], [0.25, 0.5, 0.75]).tolist(),
+                             from_wall_quartiles=np.quantile(from_wall[where], [0.25, 0.5, 0.75]).tolist())
+    out["all_inside"] = dict(count=len(ids), z_quartiles=np.quantile(z, [0.25, 0.5, 0.75]).tolist(),
+                             from_wall_quartiles=np.quantile(from_wall, [0.25, 0.5, 0.75]).tolist())
+    return out
+
+
+def _bed_motion(sim, spec) -> dict:
+    """How the bed turns with the drum at the end, away from both ends: the Froude number
+    omega^2 R / g (Saeman's model assumes the rolling regime, Fr below ~1e-2; Mellmann 2001,
+    Powder Technol. 118, 251), each grain's speed along the drum's rotation over the drum's own
+    there, v_t / (omega r), by layer from the wall (1 in a passive bed turning with the drum), and
+    the angular speed of the grains that move with the drum over the drum's."""
+    state = sim.particle_state()
+    x, v, r = state["position"], state["velocity"], state["radius"]
+    rel = x - spec.center
+    along = rel @ spec.axis
+    radial = rel - np.outer(along, spec.axis)
+    dist = np.linalg.norm(radial, axis=1)
+    rigid = np.cross(spec.angular_speed * spec.axis, radial)
+    rigid_speed = np.linalg.norm(rigid, axis=1)
+    moving = np.sum(v * rigid, axis=1) / np.maximum(rigid_speed, 1e-300)
+    d = 2.0 * float(r.max())
+    middle = np.abs(along) < 0.5 * spec.length - 3.0 * d
+    layers = []
+    for k in range(4):
+        layer = middle & (spec.radius - dist >= k * d) & (spec.radius - dist < (k + 1) * d)
+        layers.append(float(np.median(moving[layer] / rigid_speed[layer])) if layer.any() else math.nan)
+    with_drum = middle & (moving > 0)
+    turning = float(np.sum(moving[with_drum] * dist[with_drum]) / np.sum(rigid_speed[with_drum] * dist[with_drum])) \
+        if with_drum.any() else math.nan
+    g = float(np.linalg.norm(sim.model.gravity))
+    return dict(froude=spec.angular_speed**2 * spec.radius / g, speed_over_drum_by_layer=layers,
+                turning_with_drum=turning)
 
 
 def _scene_inclination(scene) -> float:
@@ -178,8 +255,9 @@ def main(argv=None) -> int:
     parser.add_argument("scene", nargs="?", default=str(DEFAULT_SCENE))
     parser.add_argument("--point", action="append", default=[], help="rpm=..,inclination=..,mass_rate=..,dam_height=..")
     parser.add_argument("--duration", type=float, default=12.0, help="s of rotation at steady state per point")
-    parser.add_argument("--entered", type=float, default=0.4,
-                        help="fraction of the steady span whose fed grains make the RTD")
+    parser.add_argument("--entered", type=float, default=1.0,
+                        help="fraction of the steady span (from its start) whose fed grains make the RTD (those "
+                             "still inside at its end counted: Kaplan-Meier)")
     parser.add_argument("--every", type=float, default=0.1, help="s between samples")
     parser.add_argument("--bins", type=int, default=10, help="axial bins of h(z)")
     parser.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE",
@@ -190,7 +268,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    points = [parse_point(p) for p in args.point] or [dict(rpm=40.0, inclination=5.0, mass_rate=0.0164)]
+    points = [parse_point(p) for p in args.point] or [dict(rpm=40.0, inclination=5.0, mass_rate=0.07)]
     extra = list(args.overrides)
     if args.quick:  # (a smoke test: a loose steady stage, 0.3 s at "steady state")
         points, args.duration = points[:1], 0.3
@@ -207,11 +285,13 @@ def main(argv=None) -> int:
     device = describe_device(args.device)
     write_json(out / "kiln_study.json", dict(scene=args.scene, device=device, duration=args.duration,
                                              entered=args.entered, results=results))
-    rows = ["| point | theta (deg) | hold-up kg (Saeman) | h(z) max dev. | tau RTD s | Little s | ratio | "
-            "Sullivan s | ratio |", "|---|---|---|---|---|---|---|---|---|"]
+    rows = ["| point | theta (deg) | hold-up kg (Saeman) | h(z) max dev. | tau RTD s (exits only; still inside / "
+            "cohort; tail share) | Little s | ratio | Sullivan s | ratio |", "|---|---|---|---|---|---|---|---|---|"]
     for r in results:
+        c = r["rtd_cohort"]
         rows.append(f"| {r['point']} | {r['theta_deg']:.1f} | {r['holdup_kg']:.4g} ({r['saeman_holdup_kg']:.4g}) | "
-                    f"{100 * r['max_depth_deviation']:.0f} % | {r['tau_rtd']:.3g} | {r['tau_little']:.3g} | "
+                    f"{100 * r['max_depth_deviation']:.0f} % | {r['tau_rtd']:.4g} ({c['mean_of_exits']:.4g}; "
+                    f"{c['censored']} / {c['grains']}; {100 * c.get('tail_share', 0.0):.1f} %) | {r['tau_little']:.4g} | "
                     f"{r['little_ratio']:.3f} | {r['tau_sullivan']:.3g} | {r['sullivan_ratio']:.2f} |")
     write_atomic(out / "kiln_study.md", ("\n".join([f"Kiln study on {device}: {args.scene}, {args.duration} s at "
                                                     "steady state per point.", ""] + rows) + "\n")

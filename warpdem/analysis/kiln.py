@@ -16,6 +16,9 @@ n the speed in revolutions per second; q the volumetric flow of bulk solids (mas
   integrated from z = 0 with the outlet's depth h(0) (RK4, fixed steps).
 * ``sullivan_minutes``: Sullivan, Maier & Ralston (1927),
   tau [min] = 1.77 L sqrt(theta_deg) F / (S_deg D N).
+* ``cohort_residence``: the mean residence time of the grains fed over a span, those still
+  inside counted (censored: Kaplan-Meier), the last exits' tail taken as exponential: what
+  Little's law compares with hold-up / feed rate.
 """
 
 from __future__ import annotations
@@ -101,3 +104,59 @@ def sullivan_minutes(length: float, diameter: float, theta_deg: float, slope_deg
                      constriction: float = 1.0) -> float:
     """Mean residence time (min) of Sullivan's correlation (L and D in the same unit)."""
     return 1.77 * length * math.sqrt(theta_deg) * constriction / (slope_deg * diameter * rpm)
+
+
+TAIL_EXITS = 20
+"""Exits past the start of a residence-time tail taken as exponential (``cohort_residence``): its
+rate then has a standard error of ~1 / sqrt(20), on a small share of the mean."""
+
+
+def cohort_residence(entry, exit_time, horizon: float, tail_exits: int = TAIL_EXITS) -> dict:
+    """Mean residence time of the grains fed over a span (entry times ``entry``, s; ``exit_time``
+    NaN for a grain still inside at the time ``horizon``), the slow ones not dropped.
+
+    A grain still inside is censored: it has stayed at least ``horizon - entry``. Grains fed late
+    are watched for less time than those fed early, so the survival S(a) (the share of the fed
+    grains still inside at age a) is the Kaplan-Meier product over the exit ages a_i,
+    S = prod (1 - d_i / n_i), n_i the grains watched to age a_i and still inside (Kaplan & Meier
+    1958, J. Am. Stat. Assoc. 53, 457); where every grain was watched to an age, S is the plain
+    share up to it. Past the age a0 beyond which ``tail_exits`` exits remain, S is taken as
+    exponential, S(a0) exp(-lambda (a - a0)), lambda the exits past a0 over the time the grains
+    spent inside past a0 (censored time counted): the tail extrapolation of tracer RTDs
+    (Levenspiel, Chemical Reaction Engineering, 3rd ed., ch. 11). The mean is
+    integral_0^a0 S(a) da + S(a0) / lambda. Also: the mean of the grains that left (biased low
+    where slow grains are still inside: an RTD of the exits alone) and the lower bound that
+    counts each censored grain at its age so far."""
+    entry = np.asarray(entry, dtype=np.float64)
+    exit_time = np.asarray(exit_time, dtype=np.float64)
+    n = entry.size
+    if n == 0:
+        return dict(grains=0, censored=0, mean=math.nan, mean_of_exits=math.nan, lower_bound=math.nan)
+    left = np.isfinite(exit_time)
+    age = np.where(left, exit_time - entry, horizon - entry)
+    censored = int((~left).sum())
+    exits = np.sort(age[left])
+    if exits.size == 0:
+        return dict(grains=n, censored=censored, mean=math.nan, mean_of_exits=math.nan,
+                    lower_bound=float(np.mean(age)))
+    a0 = float(exits[max(0, exits.size - tail_exits - 1)]) if exits.size > tail_exits else 0.0
+    # Kaplan-Meier over the exit ages up to a0 (ties taken one by one: the same product)
+    order = np.lexsort((~left, age))  # by age, an exit before a censoring at the same age
+    ages, exited = age[order], left[order]
+    at_risk = n - np.arange(n)
+    factors = np.where(exited, 1.0 - 1.0 / at_risk, 1.0)
+    survival = np.cumprod(factors)  # S just after each age in ``ages``
+    within = ages <= a0
+    steps = np.diff(np.concatenate([[0.0], ages[within], [a0]]))
+    levels = np.concatenate([[1.0], survival[within]])
+    body = float(np.sum(levels * steps))
+    survival_a0 = float(levels[-1])
+    beyond = age > a0
+    exposure = float(np.sum(age[beyond] - a0))
+    exits_beyond = int(np.sum(beyond & left))
+    rate = exits_beyond / exposure if exposure > 0 else math.inf
+    tail = survival_a0 / rate if exits_beyond else (0.0 if survival_a0 == 0 else math.nan)
+    mean = body + tail
+    return dict(grains=n, censored=censored, mean=mean, mean_of_exits=float(np.mean(exits)),
+                lower_bound=float(np.mean(age)), tail_start=a0, survival_at_tail_start=survival_a0, tail_rate=rate,
+                tail_share=tail / mean if mean > 0 else 0.0, tail_exits=exits_beyond)

@@ -77,6 +77,13 @@ class Inflow:
     radius: float = 0.0
 
     def __post_init__(self):
+        weights = np.array([c.fraction for c in self.classes], dtype=np.float64)
+        self.probabilities = weights / weights.sum()
+        """Number fraction of each class in the feed (what a drawn grain's class follows)."""
+        self.mean_mass = float(self.probabilities @ np.array([c.mass for c in self.classes]))
+        """Mean mass of a fed grain, kg (a mass rate's grains per second)."""
+        self.disc_axes = disc_axes(self.normal) if self.shape == "disc" else None
+        """Two unit vectors spanning a disc's plane (None for a box)."""
         self.rng = np.random.default_rng(self.seed)
         self.owed = 0.0
         """Grains owed by the rate and not yet drawn (a fraction carried over)."""
@@ -90,9 +97,8 @@ class Inflow:
     def grains_per_second(self) -> float:
         if self.number_rate is not None:
             return self.number_rate
-        weights = np.array([c.fraction for c in self.classes])
-        mean_mass = float(weights @ np.array([c.mass for c in self.classes]) / weights.sum())
-        return self.mass_rate / mean_mass
+        return self.mass_rate / self.mean_mass
+
 
     def set_rate(self, mass_rate: float | None = None, number_rate: float | None = None) -> None:
         self.mass_rate, self.number_rate = mass_rate, number_rate
@@ -107,8 +113,12 @@ class Inflow:
             self.owed += self.grains_per_second() * (end - begin)
         count = int(math.floor(self.owed + 1e-9))
         self.owed -= count
-        weights = np.array([c.fraction for c in self.classes], dtype=np.float64)
-        drawn = self.rng.choice(len(self.classes), size=count, p=weights / weights.sum()).tolist() if count else []
+        if not count and not self.waiting:
+            return []
+        if len(self.classes) == 1:
+            drawn = [0] * count
+        else:
+            drawn = self.rng.choice(len(self.classes), size=count, p=self.probabilities).tolist() if count else []
         due, self.waiting = self.waiting + drawn, []
         return due
 
@@ -129,7 +139,7 @@ class Inflow:
             low = self.low + radius[:, None]
             high = self.high - radius[:, None]
             return low + (high - low) * self.rng.random((count, 3))
-        u, v = disc_axes(self.normal)
+        u, v = self.disc_axes
         reach = np.maximum(self.radius - radius, 0.0)
         r = reach * np.sqrt(self.rng.random(count))
         angle = 2.0 * math.pi * self.rng.random(count)
@@ -155,7 +165,7 @@ class Flows:
     """The inflows and outflows of one Simulation, and their books (see the module docstring)."""
 
     def __init__(self, simulation, inflows: list, outflows: list, classes: list, interval: int = DEFAULT_INTERVAL,
-                 escape: tuple | None = None):
+                 escape: tuple | None = None, escape_planes: tuple = ()):
         self.interval = int(interval)
         self.inflows, self.outflows, self.classes = list(inflows), list(outflows), list(classes)
         self.outflow_removed = [0] * len(self.outflows)
@@ -163,8 +173,16 @@ class Flows:
         """``classes``: every GrainClass of the scene (the initial grains' and the feed's)."""
         self.escape = escape
         """(axis point, unit axis, radius m) beyond which a grain has escaped the drum, or None."""
-        self.escape_planes: list[tuple] = []
+        self.escape_planes = list(escape_planes)
         """(point, outward normal) of planes past which a grain has escaped (a drum's closed ends)."""
+        outlets = [(OUTLET_KINDS[o.kind], o.point, o.direction, o.high, False) for o in self.outflows]
+        if escape is not None:
+            point, axis, radius = escape
+            outlets.append((OUTSIDE_CYLINDER, point, axis, (radius, 0.0, 0.0), True))
+        outlets += [(OUTLET_PLANE, point, normal, (0.0, 0.0, 0.0), True) for point, normal in self.escape_planes]
+        self.outlets = simulation.population.outlet_table(outlets)
+        self.outlets_escape = np.array([row[4] for row in outlets], dtype=bool)
+        """The device table every pass tests each grain against (outlets first: one launch)."""
         self.initial = self._inside_counts(simulation)
         self.inserted = np.zeros(len(self.classes), dtype=np.int64)
         self.removed = np.zeros(len(self.classes), dtype=np.int64)
@@ -177,22 +195,18 @@ class Flows:
     def apply(self, sim) -> None:
         time = sim.time
         population = sim.population
-        for k, outflow in enumerate(self.outflows):
-            population.mark(OUTLET_KINDS[outflow.kind], outflow.point, outflow.direction, outflow.high)
-        if self.outflows:
+        population.mark(self.outlets)
+        leaving, escaped = population.marked()  # (every outlet and escape check: one launch, one read)
+        if escaped:
+            grains = population.marked_grains()
+            away = np.flatnonzero(self.outlets_escape[grains.outlet])
+            g = int(grains.ids[away[0]])
+            raise SimulationError(
+                f"grain {g} left the drum through a wall at t = {time:.6g} s (at {grains.position[away[0]].tolist()} "
+                f"m, {escaped} grain(s) in all): the time step is too large for the wall's stiffness or the wall "
+                "spheres leave gaps; the books of the kiln would no longer add up")
+        if leaving:
             self._record(population.remove_marked(rebuild=False), time, sim)
-        if self.escape is not None:
-            point, axis, radius = self.escape
-            population.mark(OUTSIDE_CYLINDER, point, axis, (radius, 0.0, 0.0))
-            for point, normal in self.escape_planes:
-                population.mark(OUTLET_PLANE, point, normal)
-            escaped = population.remove_marked(rebuild=False)
-            if escaped is not None:
-                g = int(escaped.ids[0])
-                raise SimulationError(
-                    f"grain {g} left the drum through a wall at t = {time:.6g} s (at {escaped.position[0].tolist()} "
-                    f"m, {len(escaped.ids)} grain(s) in all): the time step is too large for the wall's stiffness or "
-                    "the wall spheres leave gaps; the books of the kiln would no longer add up")
         for inflow in self.inflows:
             self._feed(sim, inflow, time)
 
@@ -243,14 +257,11 @@ class Flows:
         for k in range(len(left.ids)):
             g = int(left.ids[k])
             c = int(index[k])
-            outlet = self._outlet_of(left.position[k])
+            outlet = int(left.outlet[k])
             self.outflow_removed[outlet] += 1
             self.removed[c] += 1
             self.exits.append((g, c, self.classes[c].mass, self.entry_time.pop(g, math.nan), time, outlet,
                                *left.position[k].tolist(), *left.velocity[k].tolist()))
-
-    def _outlet_of(self, x: np.ndarray) -> int:
-        return next((k for k, outflow in enumerate(self.outflows) if outflow.beyond(x)[0]), 0)
 
     # --- the books -------------------------------------------------------------------------------
     def _class_of(self, material: np.ndarray, radius: np.ndarray) -> np.ndarray:
@@ -346,8 +357,7 @@ def flows_for(simulation, interval: int = DEFAULT_INTERVAL) -> Flows:
     inflows = []
     for spec in model.inflows:
         fed = [species_classes[k] for k in spec.species]
-        inflows.append(Inflow(name=spec.name, shape=spec.shape,
-                              classes=[GrainClass(c.material, c.radius, c.fraction, c.mass, c.name) for c in fed],
+        inflows.append(Inflow(name=spec.name, shape=spec.shape, classes=fed,  # (the books' own class objects)
                               mass_rate=spec.mass_rate, number_rate=spec.number_rate, velocity=spec.velocity,
                               start=spec.start, stop=spec.stop, seed=spec.seed, low=spec.low, high=spec.high,
                               center=spec.center, normal=spec.normal, radius=spec.radius))
@@ -358,14 +368,12 @@ def flows_for(simulation, interval: int = DEFAULT_INTERVAL) -> Flows:
         r_max = max(s.diameter for s in spec.species) / 2.0
         wall = 2.0 * spec.wall_sphere_radius if spec.wall == "spheres" else 0.0
         escape = (spec.center, spec.axis, spec.radius + wall + 2.0 * r_max)
-    flows = Flows(simulation, inflows, outflows, classes, interval, escape)
+    escape_planes = []
     if drum is not None and drum.spec.ends != "periodic":  # (past either end but through an outlet)
         spec = drum.spec
         reach = 0.5 * spec.length + 2.0 * spec.wall_sphere_radius + 2.0 * r_max
-        flows.escape_planes = [(spec.center - reach * spec.axis, -spec.axis)]
+        escape_planes = [(spec.center - reach * spec.axis, -spec.axis)]
         if spec.ends == "walls":
-            flows.escape_planes.append((spec.center + reach * spec.axis, spec.axis))
-    for inflow in flows.inflows:  # the same class objects as the books'
-        inflow.classes = [next(c for c in classes if c.material == f.material and c.radius == f.radius)
-                          for f in inflow.classes]
+            escape_planes.append((spec.center + reach * spec.axis, spec.axis))
+    flows = Flows(simulation, inflows, outflows, classes, interval, escape, escape_planes)
     return flows

@@ -11,10 +11,11 @@ always the first N rows; between runs of steps (never inside a captured graph) `
   contact), empty list rows, the lists rebuilt. Past the capacity the storage grows by
   ``GROWTH`` (new addresses: graphs are captured again), never past ``max_particles``, where
   the run stops with a message;
-* **removes** the grains a device flag marks: a stable sort of the flags is the reorder's
-  permutation (``ParticleSorter.permute``), so the grains that stay keep their order and
-  every per-particle array, the analytic walls' springs and the pair history follow them;
-  the history is re-keyed and every spring of a grain that leaves is dropped, from its
+* **removes** the grains a device flag marks: the last rows that stay move into the holes the
+  leaving grains make (``ParticleSorter.fill_holes``: k removals move at most k rows of every
+  per-particle array, the analytic walls' springs with them; a full permutation of all N rows,
+  as a reorder makes, cost a pass at 1e6 grains most of its time: docs/performance.md); the
+  pair history is re-keyed and every spring of a grain that leaves is dropped, from its
   partners' rows too. The leaving grains' rows are gathered first for the record.
 
 Stable ids: the scene's grains are 0 ... N0-1; every inserted grain takes ``next_id`` and ids
@@ -23,9 +24,9 @@ same number all its life. ``State.particle_order`` holds the id of each row.
 
 A distributed run (grains moving between the processes of a domain decomposition) uses the
 same two operations: a grain leaving a subdomain is *removed* with its rows gathered (the
-record ``LeftGrains`` carries centre, velocity, spin, radius, material; the Gear rows and the
-springs it takes along are gathered the same way, by the permutation's tail, before the
-truncation) and *inserted* on the neighbour with its id kept (``insert(ids=...)``) and its
+record ``LeftGrains`` carries centre, velocity, spin, radius, material; its Gear rows and the
+springs it takes along would be gathered the same way, from its row and the stash, before the
+hole is filled) and *inserted* on the neighbour with its id kept (``insert(ids=...)``) and its
 springs seeded into the stash as ``Simulation.contact_springs`` / ``seed_history`` already
 do for a checkpoint; the lower stable id owns a pair on both sides. What is not built yet for
 that: carrying the Gear rows and springs over in ``insert`` (a kiln's entering grains have
@@ -40,8 +41,10 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from warpdem.errors import SimulationError
+from warpdem.engine.limits import DEVICE_BYTES_PER_PARTICLE, check_device_memory
+from warpdem.errors import SceneError, SimulationError
 from warpdem.kernels import population as kernels
+from warpdem.kernels.population import LEFT_BY_ESCAPE, LEFT_BY_OUTLET
 from warpdem.kernels.status import STATUS_COUNT
 
 GROWTH = 1.5
@@ -60,6 +63,21 @@ class LeftGrains:
     radius: np.ndarray
     material: np.ndarray
     """Material index, int32 (k,)."""
+    outlet: np.ndarray
+    """Entry of the outlet table that took each (``Population.outlet_table``; 0 for ``remove``)."""
+
+
+@dataclass
+class OutletTable:
+    """The outlets one ``Population.mark`` launch tests (device arrays, (E,) each): kind
+    (``kernels.population.OUTLET_*``), point m, direction (unit), high m (a box's upper corner, a
+    cylinder's radius in x), escape (1: a grain past it escaped the drum)."""
+
+    kind: wp.array
+    point: wp.array
+    direction: wp.array
+    high: wp.array
+    escape: wp.array
 
 
 class Population:
@@ -81,7 +99,8 @@ class Population:
         self.count = int(simulation.state.particle_count)
         """Grains inside now (the arrays' views have this many rows, but while a graph is captured)."""
         device = simulation.device
-        self._count = wp.zeros(1, dtype=wp.int32, device=device)
+        self._count = wp.zeros(2, dtype=wp.int32, device=device)
+        """Grains flagged by outlets, and as escaped (``kernels.population.LEFT_BY_*``)."""
         self._leaving = wp.zeros(max(1, simulation.state.capacity), dtype=wp.int32, device=device)
 
     # --- the arrays ------------------------------------------------------------------------------
@@ -107,6 +126,7 @@ class Population:
             capacity = max(count, math.ceil(GROWTH * state.capacity))
             if self.max_particles is not None:
                 capacity = min(capacity, self.max_particles)
+            self._check_growth(capacity)
             state.grow(capacity)
             sim.evaluation.reserve(state.capacity)
             self._leaving = wp.zeros(state.capacity, dtype=wp.int32, device=sim.device)
@@ -114,6 +134,22 @@ class Population:
         self.count = int(count)
         self.views(count)
         sim.status[STATUS_COUNT:STATUS_COUNT + 1].fill_(int(count))
+
+    def _check_growth(self, capacity: int) -> None:
+        """Stop the run with a message, not an allocation error, where the storage for ``capacity``
+        grains would pass the device's memory: while it grows, the new storage (the state's, the
+        evaluation state's, the lists' per-particle rows: ``DEVICE_BYTES_PER_PARTICLE`` a grain)
+        is there beside everything the run holds now."""
+        sim = self.simulation
+        now = sim.memory_report()["total"]
+        try:
+            check_device_memory(sim.device, dict(run_now=now, grown_particles=capacity * DEVICE_BYTES_PER_PARTICLE),
+                                sim.max_memory)
+        except SceneError as error:
+            raise SimulationError(
+                f"the feed needs room for {capacity:,} grains at t = {sim.time:.6g} s: {error.message}; the kiln's "
+                "hold-up outgrows this device (a lower feed rate, a shorter kiln, or simulation.max_particles to stop "
+                "earlier)") from None
 
     # --- insertion -------------------------------------------------------------------------------
     def insert(self, position: np.ndarray, velocity: np.ndarray, radius: np.ndarray, material: np.ndarray,
@@ -151,7 +187,7 @@ class Population:
                            lists.pair_count, lists.stash_count, lists.wall_displacement, lists.wall_touching,
                            lists.wall_near],
                   device=device)
-        state.particle_order = np.concatenate([state.particle_order, ids.astype(np.int32)])
+        state.particle_order[first:first + k] = ids  # (the view of the host order's capacity: no copy of all N)
         self.inserted += k
         lists.request_rebuild()
         sim.evaluation.stale.fill_(1)
@@ -169,48 +205,83 @@ class Population:
         sizes_host = np.asarray(radii, dtype=np.float64).reshape(-1)
         center = 0.5 * (host.min(axis=0) + host.max(axis=0))
         reach = float(np.linalg.norm(host - center, axis=1).max() + sizes_host.max() + clearance) * (1.0 + 1e-9)
-        points = wp.array(host, dtype=wp.vec3d, device=device)
-        sizes = wp.array(sizes_host, dtype=wp.float64, device=device)
+        candidates = wp.array(np.column_stack([host, sizes_host]), dtype=wp.vec4d, device=device)
         blocked = wp.zeros(k, dtype=wp.int32, device=device)
         wp.launch(kernels.blocked_candidates, n,
-                  inputs=[sim.state.position, sim.state.radius, points, sizes, wp.float64(clearance),
+                  inputs=[sim.state.position, sim.state.radius, candidates, wp.float64(clearance),
                           wp.vec3d(*center), wp.float64(reach), sim.model.periodic], outputs=[blocked], device=device)
         return blocked.numpy().astype(bool)
 
     # --- removal ---------------------------------------------------------------------------------
-    def mark(self, kind: int, point, direction, high=(0.0, 0.0, 0.0)) -> None:
-        """Flag the grains an outlet takes (``kernels.population.OUTLET_*``); launches only."""
+    def outlet_table(self, outlets: list) -> "OutletTable":
+        """The device table of the outlets ``mark`` tests, in order (the first a grain is past takes
+        it): (kind ``kernels.population.OUTLET_*``, point, direction, high, escape) each; an escape
+        entry (a grain past a drum's wall) is counted apart: the run stops."""
+        device = self.simulation.device
+        rows = list(outlets)
+        kinds = np.array([int(r[0]) for r in rows], dtype=np.int32)
+        vectors = [np.array([np.asarray(r[k], dtype=np.float64).reshape(3) for r in rows]).reshape(-1, 3)
+                   for k in (1, 2, 3)]
+        escape = np.array([int(bool(r[4])) for r in rows], dtype=np.int32)
+        return OutletTable(kind=wp.array(kinds, dtype=wp.int32, device=device),
+                           point=wp.array(vectors[0], dtype=wp.vec3d, device=device),
+                           direction=wp.array(vectors[1], dtype=wp.vec3d, device=device),
+                           high=wp.array(vectors[2], dtype=wp.vec3d, device=device),
+                           escape=wp.array(escape, dtype=wp.int32, device=device))
+
+    def mark(self, table: "OutletTable") -> None:
+        """Flag the grains past an outlet of the table (one launch for all; ``marked`` reads the
+        counts)."""
         sim = self.simulation
         n = sim.state.particle_count
-        if n:
+        if n and table.kind.shape[0]:
             wp.launch(kernels.mark_leaving, n,
-                      inputs=[sim.state.position, int(kind), wp.vec3d(*point), wp.vec3d(*direction), wp.vec3d(*high)],
+                      inputs=[sim.state.position, table.kind, table.point, table.direction, table.high, table.escape],
                       outputs=[self._leaving, self._count], device=sim.device)
 
-    def remove_marked(self, rebuild: bool = True) -> LeftGrains | None:
-        """Remove the flagged grains (``mark``): one read of their count, then their rows gathered
-        for the record and the arrays compacted; None where none was flagged. ``rebuild=False``
-        leaves the lists' build to the next step (between graph replays: the flows' pass); the
-        host views of the contacts rebuild them first (``Simulation.lists_stale``)."""
+    def marked(self) -> tuple[int, int]:
+        """(grains flagged by outlets, grains flagged as escaped): one read."""
+        counts = self._count.numpy()
+        return int(counts[LEFT_BY_OUTLET]), int(counts[LEFT_BY_ESCAPE])
+
+    def marked_grains(self) -> LeftGrains:
+        """The flagged grains' record, left inside (the run stops: a grain escaped)."""
         sim = self.simulation
-        count = int(self._count.numpy()[0])
         n = sim.state.particle_count
-        leaving = self._leaving[:n]
+        rows, index = self._flagged_rows(n, sum(self.marked()))
+        return self._record(rows, index)
+
+    def _flagged_rows(self, n: int, count: int) -> tuple[wp.array, np.ndarray]:
+        """The flagged rows, ascending, on the device and the host."""
+        device = self.simulation.device
+        indicator = wp.empty(n, dtype=wp.int32, device=device)
+        wp.launch(kernels.leaving_indicator, n, inputs=[self._leaving[:n]], outputs=[indicator], device=device)
+        rank = wp.empty(n, dtype=wp.int32, device=device)
+        wp.utils.array_scan(indicator, rank, inclusive=False)
+        rows = wp.empty(count, dtype=wp.int32, device=device)
+        wp.launch(kernels.list_leaving, n, inputs=[self._leaving[:n], rank], outputs=[rows], device=device)
+        return rows, rows.numpy()
+
+    def remove_marked(self, rebuild: bool = True) -> LeftGrains | None:
+        """Remove the grains flagged (``mark``) by outlets: one read of their count, then their rows
+        gathered for the record and the last rows moved into their holes; None where none was
+        flagged. ``rebuild=False`` leaves the lists' build to the next step (between graph
+        replays: the flows' pass); the host views of the contacts rebuild them first
+        (``Simulation.lists_stale``). Escaped grains are the caller's to report (``marked``)."""
+        sim = self.simulation
+        count, escaped = self.marked()
+        if escaped:
+            raise SimulationError(f"{escaped} grain(s) flagged as escaped: read them with marked_grains()")
+        n = sim.state.particle_count
         if count == 0:
             return None
-        rank = wp.empty(n, dtype=wp.int32, device=sim.device)
-        wp.utils.array_scan(leaving, rank, inclusive=False)
-        rows = wp.empty(count, dtype=wp.int32, device=sim.device)
-        wp.launch(kernels.list_leaving, n, inputs=[leaving, rank], outputs=[rows], device=sim.device)
-        left = self._record(rows)
+        rows, index = self._flagged_rows(n, count)
+        left = self._record(rows, index)
         kept = n - count
-        device = sim.device
-
-        def flag_keys(keys, values):
-            wp.copy(keys, leaving, count=n)
-            wp.launch(kernels.row_numbers, n, outputs=[values], device=device)
-
-        sim.sorter.permute(flag_keys, 1, kept)
+        # The rows past the kept count that stay fill the holes below it (a few rows move, not N).
+        holes = index[index < kept]
+        movers = np.setdiff1d(np.arange(kept, n, dtype=np.int64), index, assume_unique=True)
+        sim.sorter.fill_holes(self._leaving[:n], holes, movers, kept)
         self.resize(kept)
         self._leaving.zero_()
         self._count.zero_()
@@ -232,23 +303,24 @@ class Population:
         flags = np.zeros(self._leaving.shape[0], dtype=np.int32)
         flags[np.flatnonzero(where)] = 1
         self._leaving.assign(flags)
-        self._count.fill_(int(where.sum()))
+        self._count.assign(np.array([int(where.sum()), 0], dtype=np.int32))
         return self.remove_marked()
 
-    def _record(self, rows: wp.array) -> LeftGrains:
-        """The leaving grains' rows (device indices ``rows``) gathered for the record."""
+    def _record(self, rows: wp.array, index: np.ndarray) -> LeftGrains:
+        """The leaving grains' rows (device indices ``rows``, on the host ``index``) gathered for
+        the record."""
         sim = self.simulation
         state, device, k = sim.state, sim.device, rows.shape[0]
-        index = rows.numpy()
-        out = [wp.zeros(k, dtype=wp.vec3d, device=device) for _ in range(3)]
-        radius = wp.zeros(k, dtype=wp.float32, device=device)
-        material = wp.zeros(k, dtype=wp.int32, device=device)
+        record = wp.empty((k, kernels.LEFT_COLUMNS), dtype=wp.float64, device=device)
         wp.launch(kernels.gather_leaving, k,
-                  inputs=[rows, state.position, state.velocity, state.angular_velocity, state.radius, state.material],
-                  outputs=[*out, radius, material], device=device)
-        return LeftGrains(ids=state.particle_order[index].astype(np.int64), position=out[0].numpy(),
-                          velocity=out[1].numpy(), angular_velocity=out[2].numpy(),
-                          radius=radius.numpy().astype(np.float64), material=material.numpy())
+                  inputs=[rows, state.position, state.velocity, state.angular_velocity, state.radius, state.material,
+                          self._leaving],
+                  outputs=[record], device=device)
+        host = record.numpy()  # (one copy back)
+        return LeftGrains(ids=state.particle_order[index].astype(np.int64), position=host[:, 0:3].copy(),
+                          velocity=host[:, 3:6].copy(), angular_velocity=host[:, 6:9].copy(),
+                          radius=host[:, 9].copy(), material=host[:, 10].astype(np.int32),
+                          outlet=host[:, 11].astype(np.int32))
 
     # --- checkpoints -----------------------------------------------------------------------------
     def meta(self) -> dict:

@@ -34,6 +34,7 @@ import numpy as np
 import warp as wp
 
 from warpdem.engine.device import word_view
+from warpdem.engine.state import PARTICLE_ARRAYS
 from warpdem.kernels import reorder as kernels
 from warpdem.kernels.history_stash import stash_contacts
 from warpdem.kernels.status import STATUS_HALT
@@ -88,6 +89,13 @@ class ParticleSorter:
         arrays = s.particle_arrays()
         arrays += [lists.wall_displacement[r] for r in range(lists.wall_displacement.shape[0])]
         return arrays
+
+    def moved_arrays(self) -> list[wp.array]:
+        """``word_arrays`` with the 2-D ones whole (derivative rows, the analytic walls' springs)."""
+        sim = self.simulation
+        s = sim.state
+        return [getattr(s, name) for name in PARTICLE_ARRAYS] + [s.translational_derivatives, s.rotational_derivatives,
+                                                                 sim.neighbors.wall_displacement]
 
     def byte_arrays(self) -> list[wp.array]:
         lists = self.simulation.neighbors
@@ -151,6 +159,40 @@ class ParticleSorter:
         lists.request_rebuild()
         sim.evaluation.stale.fill_(1)
 
+    def fill_holes(self, leaving: wp.array, holes: np.ndarray, movers: np.ndarray, kept: int) -> None:
+        """Drop the rows ``leaving`` flags (non-zero) by moving the rows past ``kept`` that stay
+        (``movers``, ascending) into the flagged rows below ``kept`` (``holes``, ascending, as
+        many): a removal of k grains moves at most k rows of every per-particle array where a
+        permutation (``permute``) gathers all N. The history is re-keyed (a leaving grain's springs
+        dropped, from its partners' rows too), ``State.particle_order`` follows; the caller
+        resizes to ``kept`` and has the lists rebuilt (``rebuild_lists``, or by the next step)."""
+        sim = self.simulation
+        n, device = sim.state.particle_count, sim.device
+        self._stash_history()
+        m = len(holes)
+        new_index = word_view(sim.evaluation.velocity, wp.int32, n)  # (free: the next step predicts afresh)
+        wp.launch(kernels.hole_filling_index, n, inputs=[leaving, kept], outputs=[new_index], device=device)
+        if m:
+            pairs = wp.array(np.concatenate([holes, movers]).astype(np.int32), dtype=wp.int32, device=device)
+            hole, mover = pairs[:m], pairs[m:]
+            wp.launch(kernels.moved_index, m, inputs=[hole, mover], outputs=[new_index], device=device)
+            for array in self.moved_arrays():  # (a 2-D array, rows of the capacity, in one launch)
+                words = wp.types.type_size_in_bytes(array.dtype) // 4
+                rows, row_words = (array.shape[0], array.strides[0] // 4) if array.ndim == 2 else (1, 0)
+                if rows:
+                    wp.launch(kernels.move_words, m, inputs=[hole, mover, words, rows, row_words],
+                              outputs=[word_view(array, wp.int32, array.capacity // 4)], device=device)
+            touching = sim.neighbors.wall_touching
+            if touching.shape[0]:
+                wp.launch(kernels.move_bytes, m, inputs=[hole, mover, touching.shape[0], touching.strides[0]],
+                          outputs=[word_view(touching, wp.uint8, touching.capacity)], device=device)
+        self._relabel_history(new_index, kept)
+        order = sim.state.particle_order  # (a view: moved in place; the caller's resize shortens it)
+        order[holes] = order[movers]
+        sim.neighbors.stash_kept.fill_(1)  # the build takes the history from the stash, as after an overflow
+        sim.neighbors.request_rebuild()
+        sim.evaluation.stale.fill_(1)
+
     def _order_after(self, order: wp.array) -> np.ndarray:
         """``State.particle_order`` (index -> stable id) in the new order, gathered on the device:
         a host gather (NumPy) of a 2e8-grain order took 2.0 s for a mostly local permutation, as
@@ -165,8 +207,7 @@ class ParticleSorter:
         gathered = word_view(sim.evaluation.position, wp.int32, kept)
         if kept:
             wp.launch(kernels.gather_words, kept, inputs=[ids, order, 1, 0, 1], outputs=[gathered], device=sim.device)
-        host = gathered.numpy()
-        return host.copy() if sim.device.is_cpu else host  # (on the CPU, a view of the scratch)
+        return gathered.numpy()  # (on the CPU a view of the scratch: the State's setter copies it at once)
 
     def rebuild_lists(self) -> None:
         """The lists built now, around the current positions, so that they (and the host views

@@ -146,9 +146,10 @@ class Simulation:
         n = model.particle_count
         if neighbor_skin == "auto":
             neighbor_skin = DEFAULT_SKIN_FRACTION * model.min_particle_radius
-        self._check_memory(checked["max_memory"], neighbor_skin, neighbor_capacity, float(max_neighbors))
         if particle_capacity is None and model.has_flows:
             particle_capacity = math.ceil(FLOW_CAPACITY * n)
+        self._check_memory(checked["max_memory"], neighbor_skin, neighbor_capacity, float(max_neighbors),
+                           max(n, int(particle_capacity or n)))
         self.state = State(model, self.integrator.derivative_rows, particle_capacity)
         self.evaluation = EvaluationState(n, self.device, self.state.capacity)
         self.forces = ContactForces(model, self.state, neighbor_skin, neighbor_capacity)
@@ -524,9 +525,12 @@ class Simulation:
                       elastic=float(t[3]), particle_contacts=int(round(t[4])), wall_contacts=int(round(t[5])))
 
     # --- memory ----------------------------------------------------------------------------------
-    def _check_memory(self, max_memory, skin: float, entries_per_particle, max_neighbors: float) -> None:
+    def _check_memory(self, max_memory, skin: float, entries_per_particle, max_neighbors: float,
+                      capacity: int) -> None:
         """Refuse, before anything is allocated, lists or a scene the device cannot hold
-        (``warpdem.engine.limits``)."""
+        (``warpdem.engine.limits``): the per-particle storage at its ``capacity`` (a scene with
+        inflows holds room for more grains than it starts with), the lists for the grains at the
+        start."""
         model, n = self.model, self.model.particle_count
         if entries_per_particle is not None and entries_per_particle > max_neighbors:
             raise SceneError(f"{entries_per_particle:g} entries per particle is more than simulation.max_neighbors = "
@@ -540,10 +544,13 @@ class Simulation:
                              f"than the {INDEX_LIMIT:,} a Warp kernel indexes (32-bit): fewer particles or entries",
                              key="simulation.neighbor_capacity")
         check_device_memory(self.device, dict(
-            particles=n * DEVICE_BYTES_PER_PARTICLE, neighbour_lists=entries * BYTES_PER_LIST_ENTRY,
+            particles=capacity * DEVICE_BYTES_PER_PARTICLE, neighbour_lists=entries * BYTES_PER_LIST_ENTRY,
             contact_stash=n * DEFAULT_STASH_PER_PARTICLE * BYTES_PER_STASH_ENTRY,
             wall_spheres=model.wall_sphere_count * BYTES_PER_WALL_SPHERE),
-            max_memory, host_bytes=n * HOST_BYTES_PER_PARTICLE)
+            max_memory, host_bytes=capacity * HOST_BYTES_PER_PARTICLE)
+        self.max_memory = max_memory
+        """``simulation.max_memory`` as given (None or "auto": the device's budget); a growth of the
+        particle storage is checked against it too (``Population.resize``)."""
 
     def memory_report(self) -> dict:
         """Bytes of the device arrays by component, and per particle.

@@ -43,8 +43,6 @@ class State:
     the host's float64 copies in ``Model.initial`` are the same numbers)."""
     material: wp.array
     """Material index into ``Model.material_names``, int32 (N,)."""
-    particle_order: np.ndarray
-    """Stable id of the particle at each index of the per-particle arrays, int32 (N,), on the host."""
     translational_derivatives: wp.array
     """Row k: d^(k+2) x / dt^(k+2), m/s^(k+2), vec3 (K, N)."""
     rotational_derivatives: wp.array
@@ -72,12 +70,13 @@ class State:
     def __init__(self, model, derivative_rows: int, capacity: int | None = None):
         n = model.particle_count
         init = model.initial
-        self.particle_order = model.particle_id.copy()
         self.derivative_rows = derivative_rows
         self.device = model.device
         self._storage: dict[str, wp.array] = {}
         self._allocate(max(n, int(capacity or n)))
+        self._order = np.zeros(self.capacity, dtype=np.int32)
         self.resize(n)
+        self.particle_order = model.particle_id
         for name, dtype in PARTICLE_DTYPES.items():
             getattr(self, name).assign(wp.array(np.asarray(init[name]), dtype=dtype, device=self.device))
         with wp.ScopedDevice(model.device):
@@ -116,7 +115,24 @@ class State:
         old, n = self._storage, self.particle_count
         self._allocate(max(int(capacity), n))
         copy_first_rows(self._storage, old, n)
+        order, self._order = self._order, np.zeros(self.capacity, dtype=np.int32)
+        self._order[:n] = order[:n]
         self.resize(n)
+
+    @property
+    def particle_order(self) -> np.ndarray:
+        """Stable id of the particle at each index of the per-particle arrays, int32 (N,), on the
+        host: a view of the first N rows of a host array of the capacity, so that grains entering
+        write their rows and grains leaving move a few (a copy of all N at each pass cost a 1e6
+        grain kiln's pass ~1 ms each way: docs/performance.md). Assigning copies into it."""
+        return self._order[:self.particle_count]
+
+    @particle_order.setter
+    def particle_order(self, order) -> None:
+        order = np.asarray(order, dtype=np.int32).reshape(-1)
+        if order.size > self.capacity:
+            raise ValueError(f"an order of {order.size} particles does not fit a capacity of {self.capacity}")
+        self._order[:order.size] = order
 
     def particle_arrays(self) -> list[wp.array]:
         """Every per-particle array (one item per particle; the derivative rows one by one): what

@@ -4,7 +4,11 @@ residence time distribution.
     FlowBooks(every=0.05)   mass.csv (a row per trigger: counts and kg fed, discharged, inside,
                             waiting, feed and discharge rates), exits.csv (a row per grain
                             removed: id, class, mass, entry and exit time, residence time,
-                            outlet, position, velocity), rtd.csv and rtd.png / mass.png at the end
+                            outlet, position, velocity), inside.csv (id and entry time of each
+                            fed grain inside now: the RTD's censored grains), rtd.json (the mean
+                            of the exits, and counting the grains inside:
+                            ``warpdem.analysis.kiln.cohort_residence``), rtd.csv and rtd.png /
+                            mass.png at the end
 
 Each row checks the books (``warpdem.engine.flows.Flows.books``): a mismatch stops the run.
 """
@@ -17,6 +21,7 @@ import math
 
 import numpy as np
 
+from warpdem.analysis.kiln import cohort_residence
 from warpdem.engine.flows import EXIT_COLUMNS
 from warpdem.io.files import write_atomic, write_json
 from warpdem.run.writers import Writer
@@ -74,8 +79,16 @@ class FlowBooks(Writer):
         exits = [list(e[:5]) + [e[4] - e[3]] + list(e[5:]) for e in flows.exits]
         columns = EXIT_COLUMNS[:5] + ("residence_time",) + EXIT_COLUMNS[5:]
         write_atomic(run.out_dir / "exits.csv", _csv(columns, exits))
+        inside = sorted(flows.entry_time.items())
+        write_atomic(run.out_dir / "inside.csv", _csv(("id", "entry_time"), [[g, t] for g, t in inside]))
         rtd = residence_times(flows)
-        write_json(run.out_dir / "rtd.json", rtd.summary())
+        summary = rtd.summary()
+        # the fed grains still inside counted too (censored at now: warpdem.analysis.kiln.cohort_residence)
+        known = [e for e in flows.exits if np.isfinite(e[3])]
+        counted = cohort_residence([e[3] for e in known] + [t for _, t in inside],
+                                   [e[4] for e in known] + [math.nan] * len(inside), run.sim.time)
+        summary["counting_grains_inside"] = counted
+        write_json(run.out_dir / "rtd.json", summary)
         write_atomic(run.out_dir / "rtd.csv", _csv(("t_low", "t_high", "count", "E"), rtd.histogram()))
 
     def summary(self) -> dict:

@@ -154,8 +154,8 @@ SETTINGS: tuple[Setting, ...] = (
             simulation=True),
     Setting("flow_interval", 100, "100",
             "steps between two passes of the `[[inflows]]` and `[[outflows]]` (grains fed, discharged, the books "
-            "checked): an exit time is known to this many steps; a pass costs about 7 steps of a 1e6-grain kiln "
-            "on an H100 (docs/performance.md)",
+            "checked): an exit time is known to this many steps; a pass costs about the time of 5 steps of a "
+            "1e6-grain kiln on a GPU (docs/performance.md)",
             lambda v, k: validate.integer(_whole(v), k, low=1, allowed="a whole number of steps >= 1"), simulation=True),
     Setting("max_steps", float(DEFAULT_MAX_STEPS), f"{DEFAULT_MAX_STEPS:.0e}".replace("+0", ""),
             "the most time steps the stages may take (their longest course: settle to max_duration); a run past it "
