@@ -315,7 +315,7 @@ def test_kiln_study_and_flow_cost_quick_modes_write_their_reports(tmp_path, quic
     assert cost["parts"]["Population.mark"]["calls"] == 2 and cost["pass_over_interval_steps"] > 0
 
 
-def test_kiln_rtd_reads_the_grains_inside_or_finds_their_entry_times_from_the_ids(tmp_path, quick_kiln_study):
+def test_kiln_rtd_reads_the_grains_inside_or_finds_their_entry_times_from_the_ids(tmp_path, quick_kiln_study, capsys):
     import shutil
 
     import kiln_rtd
@@ -341,3 +341,6 @@ def test_kiln_rtd_reads_the_grains_inside_or_finds_their_entry_times_from_the_id
     (run / "inside.csv").rename(run / "inside.kept")
     with pytest.raises(SystemExit, match="no inside.csv and no fed grain has left"):
         kiln_rtd.main([str(run)])
+    assert kiln_rtd.main([str(tmp_path / "nowhere")]) == 2  # (not a run: one line, no traceback)
+    err = capsys.readouterr().err
+    assert "mass.csv" in err and "Traceback" not in err

@@ -57,20 +57,24 @@ def _time_parts(sim) -> dict:
     owners = dict(Population=[sim.population], ParticleSorter=[sim.sorter], Inflow=list(sim.flows.inflows))
     for cls, name in PARTS:
         for owner in owners[cls]:
-            method = getattr(owner, name)
-
-            def timed(*args, _method=method, _key=f"{cls}.{name}", **kwargs):
-                wp.synchronize_device(sim.device)
-                start = time.perf_counter()
-                try:
-                    return _method(*args, **kwargs)
-                finally:
-                    wp.synchronize_device(sim.device)
-                    calls, seconds = times.get(_key, (0, 0.0))
-                    times[_key] = (calls + 1, seconds + time.perf_counter() - start)
-
-            setattr(owner, name, timed)
+            setattr(owner, name, synchronised(getattr(owner, name), sim.device, times, f"{cls}.{name}"))
     return times
+
+
+def synchronised(method, device, times: dict, key: str):
+    """``method`` timed between two synchronisations of the device: (calls, seconds) in
+    ``times[key]``."""
+    def timed(*args, **kwargs):
+        wp.synchronize_device(device)
+        start = time.perf_counter()
+        try:
+            return method(*args, **kwargs)
+        finally:
+            wp.synchronize_device(device)
+            calls, seconds = times.get(key, (0, 0.0))
+            times[key] = (calls + 1, seconds + time.perf_counter() - start)
+
+    return timed
 
 
 def main(argv=None) -> int:
@@ -95,18 +99,9 @@ def main(argv=None) -> int:
         for wall in scene.drum.rotating_walls:
             sim.set_wall_motion(wall, angular_velocity=scene.drum.spec.axis * scene.drum.spec.angular_speed)
     flows = sim.flows
-    passes = dict(count=0, seconds=0.0)
-    apply = flows.apply
-
-    def timed_apply(simulation):  # (each pass timed between two synchronisations: the benchmark's only)
-        wp.synchronize_device(simulation.device)
-        start = time.perf_counter()
-        apply(simulation)
-        wp.synchronize_device(simulation.device)
-        passes["count"] += 1
-        passes["seconds"] += time.perf_counter() - start
-
-    flows.apply = timed_apply
+    pass_times: dict = {}
+    # (each pass timed between two synchronisations: the benchmark's only)
+    timed_apply = flows.apply = synchronised(flows.apply, sim.device, pass_times, "pass")
     parts = _time_parts(sim) if args.parts else {}
     profiler = None
     if args.profile:
@@ -126,7 +121,7 @@ def main(argv=None) -> int:
     sim.flows = None
     sim.step(args.steps)  # (the spans without flows replay graphs of their own length: captured here)
     sim.flows = flows
-    passes.update(count=0, seconds=0.0)
+    pass_times.clear()
     parts.clear()
     passes_before = sim.population.inserted + sim.population.removed
     rows = []
@@ -143,6 +138,7 @@ def main(argv=None) -> int:
               f"{1e3 * without / args.steps:.4g} without, ratio {with_flows / without:.4f} "
               f"({sim.particle_count} grains)", file=sys.stderr, flush=True)
     sim.flows = flows
+    passes = dict(zip(("count", "seconds"), pass_times.get("pass", (0, 0.0))))
     report = dict(scene=args.scene, overrides=args.overrides, device=describe_device(sim.device),
                   grains=sim.particle_count, capacity=sim.state.capacity, steps_per_round=args.steps,
                   pass_interval=flows.interval, graphs=sim.use_graph, layout_changes=sim.population.layout,

@@ -24,14 +24,23 @@ from pathlib import Path
 import numpy as np
 
 from warpdem.analysis.kiln import cohort_residence
+from warpdem.errors import SceneError
+from warpdem.io.inputs import read_csv_rows, read_npz, read_text
 
 
 def read_csv(path: Path) -> dict:
-    with open(path) as f:
-        header = f.readline().strip().split(",")
-    text = np.genfromtxt(path, delimiter=",", skip_header=1, dtype=str)
-    text = text.reshape(-1, len(header))
-    return {name: text[:, k] for k, name in enumerate(header)}
+    """The columns of one of a run's CSV files by header name (strings; a clear error where the file
+    is missing, unreadable or ragged)."""
+    rows = read_csv_rows(path, what="kiln run file", key=path.name)
+    if not rows:
+        raise SceneError("is empty: not a file of a kiln run", key=path.name, file=str(path))
+    (_, header), body = rows[0], rows[1:]
+    ragged = next((number for number, cells in body if len(cells) != len(header)), None)
+    if ragged is not None:
+        raise SceneError(f"line {ragged} has not the {len(header)} columns of its header", key=path.name,
+                         file=str(path))
+    cells = np.array([cells for _, cells in body], dtype=str).reshape(-1, len(header))
+    return {name: cells[:, k] for k, name in enumerate(header)}
 
 
 def inside_entries(run: Path, exits: dict) -> tuple[np.ndarray, str]:
@@ -39,8 +48,8 @@ def inside_entries(run: Path, exits: dict) -> tuple[np.ndarray, str]:
     if (run / "inside.csv").is_file():
         inside = read_csv(run / "inside.csv")
         return inside["entry_time"].astype(float), "inside.csv"
-    state = np.load(run / "state.npz")
-    summary = json.loads((run / "summary.json").read_text())
+    state = read_npz(run / "state.npz", what="kiln run's state", key="state.npz")
+    summary = json.loads(read_text(run / "summary.json", what="kiln run's summary", key="summary.json"))
     initial = int(summary["particles_at_start"])
     ids = exits["id"].astype(np.int64)
     entry = exits["entry_time"].astype(float)
@@ -63,6 +72,14 @@ def entry_times_by_id(ids, known_ids, known_entry) -> np.ndarray:
 
 
 def main(argv=None) -> int:
+    try:
+        return little(argv)
+    except SceneError as error:  # (a missing or damaged file of the run: one line)
+        print(f"kiln_rtd: {error}", file=sys.stderr)
+        return 2
+
+
+def little(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run")
     parser.add_argument("--from", dest="start", type=float)

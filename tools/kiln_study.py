@@ -41,8 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
-from warpdem.analysis.kiln import bed_depth_profile, cohort_residence, normal_depth, saeman_profile, segment_area, \
-    sullivan_minutes
+from warpdem.analysis.kiln import bed_depth_profile, bed_turning, cohort_residence, normal_depth, saeman_profile, \
+    segment_area, sullivan_minutes
 from warpdem.analysis.surface import surface_angle
 from warpdem.engine.device import describe_device
 from warpdem.io.files import write_atomic, write_json
@@ -146,14 +146,13 @@ def run_point(scene_path: Path, point: dict, duration: float, entered: float, ev
     steady_start = samples[0]["time"]
     end = sim.time
     cutoff = steady_start + entered * (end - steady_start)
-    exits = np.array([e for e in flows.exits if np.isfinite(e[3])], dtype=np.float64).reshape(-1, 12)
-    recent = exits[(exits[:, 3] >= steady_start) & (exits[:, 3] < cutoff)] if len(exits) else exits
-    inside_cohort = {g: t for g, t in flows.entry_time.items() if steady_start <= t < cutoff}
-    still_inside = len(inside_cohort)
-    cohort = cohort_residence(np.concatenate([recent[:, 3], list(inside_cohort.values())]),
-                              np.concatenate([recent[:, 4], np.full(still_inside, np.nan)]), end)
+    ids, entry, exit_time = flows.fed_grains(steady_start, cutoff)
+    left = np.isfinite(exit_time)
+    residence = exit_time[left] - entry[left]
+    still_inside = int((~left).sum())
+    cohort = cohort_residence(entry, exit_time, end)
     tau_rtd = cohort["mean"]
-    lingering = _lingering(sim, spec, inside_cohort, flows)
+    lingering = _lingering(sim, spec, ids[~left], flows)
     bed_motion = _bed_motion(sim, spec)
     tau_little = holdup_kg / fed_rate
     tau_sullivan = 60.0 * sullivan_minutes(spec.length, 2 * spec.radius, theta_deg, math.degrees(beta),
@@ -172,16 +171,15 @@ def run_point(scene_path: Path, point: dict, duration: float, entered: float, ev
                 tau_rtd=tau_rtd, tau_rtd_exits_only=cohort["mean_of_exits"], tau_rtd_lower_bound=cohort["lower_bound"],
                 rtd_cohort=cohort, lingering=lingering, tau_little=tau_little, tau_sullivan=tau_sullivan,
                 mass_rate=mass_rate, fed_rate=fed_rate, bed_motion=bed_motion,
-                little_ratio=tau_rtd / tau_little, sullivan_ratio=tau_rtd / tau_sullivan, rtd_grains=len(recent),
+                little_ratio=tau_rtd / tau_little, sullivan_ratio=tau_rtd / tau_sullivan, rtd_grains=int(left.sum()),
                 rtd_still_inside=still_inside, steady_start=steady_start,
-                rtd_dimensionless_variance=float(np.var(recent[:, 4] - recent[:, 3]) / cohort["mean_of_exits"]**2)
-                if len(recent) else
-                math.nan,
+                rtd_dimensionless_variance=float(np.var(residence) / cohort["mean_of_exits"]**2) if residence.size
+                else math.nan,
                 samples=len(samples), holdup_series=sampler.holdup, wall_seconds=wall, steps=sim.step_count,
                 particles=sim.particle_count)
 
 
-def _lingering(sim, spec, cohort_inside: dict, flows) -> dict:
+def _lingering(sim, spec, cohort_inside: np.ndarray, flows) -> dict:
     """Where the slow grains are at the end: the cohort's grains still inside and the grains of
     the initial bed still inside (no entry time), by axial position from the discharge end and
     distance from the wall (m): what a dead zone would show."""
@@ -192,8 +190,7 @@ def _lingering(sim, spec, cohort_inside: dict, flows) -> dict:
     radial = np.linalg.norm(state["position"] - spec.center - np.outer(along, spec.axis), axis=1)
     from_wall = spec.radius - radial
     fed = np.isin(ids, np.fromiter(flows.entry_time.keys(), dtype=np.int64, count=len(flows.entry_time)))
-    groups = dict(cohort_still_inside=np.isin(ids, np.fromiter(cohort_inside.keys(), dtype=np.int64,
-                                                                count=len(cohort_inside))),
+    groups = dict(cohort_still_inside=np.isin(ids, cohort_inside),
                   initial_still_inside=~fed)
     out = {}
     for name, where in groups.items():
@@ -208,32 +205,14 @@ def _lingering(sim, spec, cohort_inside: dict, flows) -> dict:
 
 
 def _bed_motion(sim, spec) -> dict:
-    """How the bed turns with the drum at the end, away from both ends: the Froude number
-    omega^2 R / g (Saeman's model assumes the rolling regime, Fr below ~1e-2; Mellmann 2001,
-    Powder Technol. 118, 251), each grain's speed along the drum's rotation over the drum's own
-    there, v_t / (omega r), by layer from the wall (1 in a passive bed turning with the drum), and
-    the angular speed of the grains that move with the drum over the drum's."""
+    """How the bed turns with the drum at the end (``warpdem.analysis.kiln.bed_turning``) and the
+    Froude number omega^2 R / g (Saeman's model assumes the rolling regime, Fr below ~1e-2;
+    Mellmann 2001, Powder Technol. 118, 251)."""
     state = sim.particle_state()
-    x, v, r = state["position"], state["velocity"], state["radius"]
-    rel = x - spec.center
-    along = rel @ spec.axis
-    radial = rel - np.outer(along, spec.axis)
-    dist = np.linalg.norm(radial, axis=1)
-    rigid = np.cross(spec.angular_speed * spec.axis, radial)
-    rigid_speed = np.linalg.norm(rigid, axis=1)
-    moving = np.sum(v * rigid, axis=1) / np.maximum(rigid_speed, 1e-300)
-    d = 2.0 * float(r.max())
-    middle = np.abs(along) < 0.5 * spec.length - 3.0 * d
-    layers = []
-    for k in range(4):
-        layer = middle & (spec.radius - dist >= k * d) & (spec.radius - dist < (k + 1) * d)
-        layers.append(float(np.median(moving[layer] / rigid_speed[layer])) if layer.any() else math.nan)
-    with_drum = middle & (moving > 0)
-    turning = float(np.sum(moving[with_drum] * dist[with_drum]) / np.sum(rigid_speed[with_drum] * dist[with_drum])) \
-        if with_drum.any() else math.nan
+    turning = bed_turning(state["position"], state["velocity"], state["radius"], spec.center, spec.axis, spec.radius,
+                          spec.length, spec.angular_speed)
     g = float(np.linalg.norm(sim.model.gravity))
-    return dict(froude=spec.angular_speed**2 * spec.radius / g, speed_over_drum_by_layer=layers,
-                turning_with_drum=turning)
+    return dict(froude=spec.angular_speed**2 * spec.radius / g, **turning)
 
 
 def _scene_inclination(scene) -> float:

@@ -16,6 +16,8 @@ n the speed in revolutions per second; q the volumetric flow of bulk solids (mas
   integrated from z = 0 with the outlet's depth h(0) (RK4, fixed steps).
 * ``sullivan_minutes``: Sullivan, Maier & Ralston (1927),
   tau [min] = 1.77 L sqrt(theta_deg) F / (S_deg D N).
+* ``bed_turning``: how the bed turns with the drum (v_t / (omega r) by layer from the wall),
+  the passive bed turning with the drum that Saeman's model assumes.
 * ``cohort_residence``: the mean residence time of the grains fed over a span, those still
   inside counted (censored: Kaplan-Meier), the last exits' tail taken as exponential: what
   Little's law compares with hold-up / feed rate.
@@ -104,6 +106,35 @@ def sullivan_minutes(length: float, diameter: float, theta_deg: float, slope_deg
                      constriction: float = 1.0) -> float:
     """Mean residence time (min) of Sullivan's correlation (L and D in the same unit)."""
     return 1.77 * length * math.sqrt(theta_deg) * constriction / (slope_deg * diameter * rpm)
+
+
+def bed_turning(position, velocity, radii, center, axis, radius: float, length: float, angular_speed: float,
+                layers: int = 4) -> dict:
+    """How a bed turns with its drum, away from both ends (three grain diameters): each grain's
+    speed along the drum's rotation over the drum's own at its centre, v_t / (omega r) (1 in a
+    passive bed turning with the drum, as Saeman's model takes it), as the median of each layer
+    one diameter thick from the wall (``speed_over_drum_by_layer``), and the angular speed of the
+    grains moving with the drum over the drum's (``turning_with_drum``, their moments r v_t over
+    omega r^2)."""
+    x, v = np.asarray(position, dtype=np.float64), np.asarray(velocity, dtype=np.float64)
+    axis = np.asarray(axis, dtype=np.float64)
+    rel = x - np.asarray(center, dtype=np.float64)
+    along = rel @ axis
+    radial = rel - np.outer(along, axis)
+    distance = np.linalg.norm(radial, axis=1)
+    rigid = np.cross(angular_speed * axis, radial)
+    rigid_speed = np.linalg.norm(rigid, axis=1)
+    moving = np.sum(v * rigid, axis=1) / np.maximum(rigid_speed, 1e-300)
+    d = 2.0 * float(np.max(radii))
+    middle = np.abs(along) < 0.5 * length - 3.0 * d
+    by_layer = []
+    for k in range(layers):
+        layer = middle & (radius - distance >= k * d) & (radius - distance < (k + 1) * d)
+        by_layer.append(float(np.median(moving[layer] / rigid_speed[layer])) if layer.any() else math.nan)
+    with_drum = middle & (moving > 0)
+    turning = float(np.sum(moving[with_drum] * distance[with_drum]) / np.sum(rigid_speed[with_drum] * distance[with_drum])) \
+        if with_drum.any() else math.nan
+    return dict(speed_over_drum_by_layer=by_layer, turning_with_drum=turning)
 
 
 TAIL_EXITS = 20

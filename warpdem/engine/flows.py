@@ -99,7 +99,6 @@ class Inflow:
             return self.number_rate
         return self.mass_rate / self.mean_mass
 
-
     def set_rate(self, mass_rate: float | None = None, number_rate: float | None = None) -> None:
         self.mass_rate, self.number_rate = mass_rate, number_rate
 
@@ -171,15 +170,13 @@ class Flows:
         self.outflow_removed = [0] * len(self.outflows)
         """Grains each outlet (``warpdem.scene.flows.OutflowSpec``) took so far."""
         """``classes``: every GrainClass of the scene (the initial grains' and the feed's)."""
-        self.escape = escape
-        """(axis point, unit axis, radius m) beyond which a grain has escaped the drum, or None."""
-        self.escape_planes = list(escape_planes)
-        """(point, outward normal) of planes past which a grain has escaped (a drum's closed ends)."""
+        # ``escape``: (axis point, unit axis, radius m) beyond which a grain has escaped the drum, or
+        # None; ``escape_planes``: (point, outward normal) of planes past which it has (closed ends)
         outlets = [(OUTLET_KINDS[o.kind], o.point, o.direction, o.high, False) for o in self.outflows]
         if escape is not None:
             point, axis, radius = escape
             outlets.append((OUTSIDE_CYLINDER, point, axis, (radius, 0.0, 0.0), True))
-        outlets += [(OUTLET_PLANE, point, normal, (0.0, 0.0, 0.0), True) for point, normal in self.escape_planes]
+        outlets += [(OUTLET_PLANE, point, normal, (0.0, 0.0, 0.0), True) for point, normal in escape_planes]
         self.outlets = simulation.population.outlet_table(outlets)
         self.outlets_escape = np.array([row[4] for row in outlets], dtype=bool)
         """The device table every pass tests each grain against (outlets first: one launch)."""
@@ -206,7 +203,7 @@ class Flows:
                 f"m, {escaped} grain(s) in all): the time step is too large for the wall's stiffness or the wall "
                 "spheres leave gaps; the books of the kiln would no longer add up")
         if leaving:
-            self._record(population.remove_marked(rebuild=False), time, sim)
+            self._record(population.remove_marked(rebuild=False, marked=(leaving, escaped)), time, sim)
         for inflow in self.inflows:
             self._feed(sim, inflow, time)
 
@@ -262,6 +259,17 @@ class Flows:
             self.removed[c] += 1
             self.exits.append((g, c, self.classes[c].mass, self.entry_time.pop(g, math.nan), time, outlet,
                                *left.position[k].tolist(), *left.velocity[k].tolist()))
+
+    def fed_grains(self, start: float = -math.inf, stop: float = math.inf) -> tuple:
+        """(ids int64, entry times s, exit times s: NaN for a grain still inside) of the grains fed
+        in [start, stop): those discharged, then those inside (what a residence time distribution
+        that counts the grains still inside takes: ``warpdem.analysis.kiln.cohort_residence``)."""
+        left = [e for e in self.exits if start <= e[3] < stop]  # (NaN entry: a grain of the initial bed)
+        inside = [(g, t) for g, t in sorted(self.entry_time.items()) if start <= t < stop]
+        ids = np.array([e[0] for e in left] + [g for g, _ in inside], dtype=np.int64)
+        entry = np.array([e[3] for e in left] + [t for _, t in inside], dtype=np.float64)
+        exit_time = np.array([e[4] for e in left] + [math.nan] * len(inside), dtype=np.float64)
+        return ids, entry, exit_time
 
     # --- the books -------------------------------------------------------------------------------
     def _class_of(self, material: np.ndarray, radius: np.ndarray) -> np.ndarray:

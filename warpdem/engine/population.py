@@ -262,14 +262,15 @@ class Population:
         wp.launch(kernels.list_leaving, n, inputs=[self._leaving[:n], rank], outputs=[rows], device=device)
         return rows, rows.numpy()
 
-    def remove_marked(self, rebuild: bool = True) -> LeftGrains | None:
+    def remove_marked(self, rebuild: bool = True, marked: tuple[int, int] | None = None) -> LeftGrains | None:
         """Remove the grains flagged (``mark``) by outlets: one read of their count, then their rows
         gathered for the record and the last rows moved into their holes; None where none was
         flagged. ``rebuild=False`` leaves the lists' build to the next step (between graph
         replays: the flows' pass); the host views of the contacts rebuild them first
-        (``Simulation.lists_stale``). Escaped grains are the caller's to report (``marked``)."""
+        (``Simulation.lists_stale``). Escaped grains are the caller's to report (``marked``; a caller
+        that read the counts already passes them as ``marked``)."""
         sim = self.simulation
-        count, escaped = self.marked()
+        count, escaped = self.marked() if marked is None else marked
         if escaped:
             raise SimulationError(f"{escaped} grain(s) flagged as escaped: read them with marked_grains()")
         n = sim.state.particle_count

@@ -34,7 +34,6 @@ import numpy as np
 import warp as wp
 
 from warpdem.engine.device import word_view
-from warpdem.engine.state import PARTICLE_ARRAYS
 from warpdem.kernels import reorder as kernels
 from warpdem.kernels.history_stash import stash_contacts
 from warpdem.kernels.status import STATUS_HALT
@@ -93,9 +92,7 @@ class ParticleSorter:
     def moved_arrays(self) -> list[wp.array]:
         """``word_arrays`` with the 2-D ones whole (derivative rows, the analytic walls' springs)."""
         sim = self.simulation
-        s = sim.state
-        return [getattr(s, name) for name in PARTICLE_ARRAYS] + [s.translational_derivatives, s.rotational_derivatives,
-                                                                 sim.neighbors.wall_displacement]
+        return sim.state.particle_blocks() + [sim.neighbors.wall_displacement]
 
     def byte_arrays(self) -> list[wp.array]:
         lists = self.simulation.neighbors

@@ -148,7 +148,10 @@ class Simulation:
             neighbor_skin = DEFAULT_SKIN_FRACTION * model.min_particle_radius
         if particle_capacity is None and model.has_flows:
             particle_capacity = math.ceil(FLOW_CAPACITY * n)
-        self._check_memory(checked["max_memory"], neighbor_skin, neighbor_capacity, float(max_neighbors),
+        self.max_memory = checked["max_memory"]
+        """``simulation.max_memory`` as given (None or "auto": the device's budget): checked before
+        the arrays are made, and again when the particle storage grows (``Population.resize``)."""
+        self._check_memory(self.max_memory, neighbor_skin, neighbor_capacity, float(max_neighbors),
                            max(n, int(particle_capacity or n)))
         self.state = State(model, self.integrator.derivative_rows, particle_capacity)
         self.evaluation = EvaluationState(n, self.device, self.state.capacity)
@@ -548,9 +551,6 @@ class Simulation:
             contact_stash=n * DEFAULT_STASH_PER_PARTICLE * BYTES_PER_STASH_ENTRY,
             wall_spheres=model.wall_sphere_count * BYTES_PER_WALL_SPHERE),
             max_memory, host_bytes=capacity * HOST_BYTES_PER_PARTICLE)
-        self.max_memory = max_memory
-        """``simulation.max_memory`` as given (None or "auto": the device's budget); a growth of the
-        particle storage is checked against it too (``Population.resize``)."""
 
     def memory_report(self) -> dict:
         """Bytes of the device arrays by component, and per particle.

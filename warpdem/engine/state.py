@@ -134,13 +134,17 @@ class State:
             raise ValueError(f"an order of {order.size} particles does not fit a capacity of {self.capacity}")
         self._order[:order.size] = order
 
+    def particle_blocks(self) -> list[wp.array]:
+        """Every per-particle array, the derivative rows as their (K, N) arrays: what a removal
+        moves rows of (a 2-D array in one launch)."""
+        return [getattr(self, name) for name in PARTICLE_ARRAYS] + [self.translational_derivatives,
+                                                                   self.rotational_derivatives]
+
     def particle_arrays(self) -> list[wp.array]:
         """Every per-particle array (one item per particle; the derivative rows one by one): what
         a reorder permutes."""
-        arrays = [getattr(self, name) for name in PARTICLE_ARRAYS]
-        arrays += [self.translational_derivatives[k] for k in range(self.derivative_rows)]
-        arrays += [self.rotational_derivatives[k] for k in range(self.derivative_rows)]
-        return arrays
+        return [row for block in self.particle_blocks()
+                for row in ([block[k] for k in range(block.shape[0])] if block.ndim == 2 else [block])]
 
     def inertia_arrays(self, model) -> tuple:
         """(radius, material, (4/3) pi rho of each material): what the kernels form a particle's

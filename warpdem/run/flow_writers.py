@@ -84,10 +84,8 @@ class FlowBooks(Writer):
         rtd = residence_times(flows)
         summary = rtd.summary()
         # the fed grains still inside counted too (censored at now: warpdem.analysis.kiln.cohort_residence)
-        known = [e for e in flows.exits if np.isfinite(e[3])]
-        counted = cohort_residence([e[3] for e in known] + [t for _, t in inside],
-                                   [e[4] for e in known] + [math.nan] * len(inside), run.sim.time)
-        summary["counting_grains_inside"] = counted
+        _, entry, exit_time = flows.fed_grains()
+        summary["counting_grains_inside"] = cohort_residence(entry, exit_time, run.sim.time)
         write_json(run.out_dir / "rtd.json", summary)
         write_atomic(run.out_dir / "rtd.csv", _csv(("t_low", "t_high", "count", "E"), rtd.histogram()))
 
