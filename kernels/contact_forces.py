@@ -30,7 +30,7 @@ order: results agree to float32 round-off, not bitwise, from run to run.
 
 import warp as wp
 
-from .contact_law import PairParameters, contact_spring_energy, spring_dashpot_contact, PairTable
+from .contact_law import PairParameters, contact_spring_energy, rolling_resistance, spring_dashpot_contact, PairTable
 from .geometry import (
     analytic_wall_apart,
     analytic_wall_contact,
@@ -90,12 +90,16 @@ def resolve_contact(
     relative_velocity: wp.vec3,
     touched_before: int,
     xi_in: wp.vec3,
+    angular_velocity_difference: wp.vec3,
+    rolling_inertia: float,
     history_dt: float,
     transition_weight: float,
 ):
     """Force (N) on i from a touching partner (overlap > 0), torques (N m) on i and on the
     partner j of radius ``radius_j`` (unused for walls), and the new xi (m).
     ``touched_before`` is 0 for a new contact; ``xi_in`` is the spring it carries.
+    ``angular_velocity_difference`` w_i - w_j (rad/s) and ``rolling_inertia`` I_r (kg m^2) serve
+    the rolling resistance (``contact_law.rolling_resistance``).
 
     Event correction (``transition_weight`` W >= 0). The dashpot makes the force jump at the
     instant of touching (0 -> -gamma_n m_eff v_n) and of separating (tensile -> 0). A fixed-step
@@ -123,6 +127,11 @@ def resolve_contact(
     turn = wp.cross(normal, f_t)
     torque_i = -arm_length(radius_i, overlap) * turn
     torque_j = -arm_length(radius_j, overlap) * turn
+    if params.rolling_model != 0:
+        rolling = rolling_resistance(params, normal, overlap, effective_radius, rolling_inertia,
+                                     angular_velocity_difference, history_dt * phi)
+        torque_i = torque_i + rolling
+        torque_j = torque_j - rolling
     if transition_weight >= 0.0 and touched_before == 0:
         # At the touching instant with the spring this step ends with: in gross sliding that is
         # the Coulomb force mu |F_n| of the missing normal impulse, as the seed's impacts need.
@@ -174,6 +183,8 @@ def listed_contact(
     relative_velocity: wp.vec3,
     touched: int,
     previous_displacement: wp.vec3,
+    angular_velocity_difference: wp.vec3,
+    rolling_inertia: float,
     history_dt: float,
     transition_weight: float,
     compute_totals: int,
@@ -185,7 +196,7 @@ def listed_contact(
     if overlap > 0.0:
         f, t, t_j, xi = resolve_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
                                         effective_mass, relative_velocity, touched, previous_displacement,
-                                        history_dt, transition_weight)
+                                        angular_velocity_difference, rolling_inertia, history_dt, transition_weight)
         energy = float(0.0)
         if compute_totals != 0:
             energy = contact_spring_energy(params, effective_radius, overlap, xi)
@@ -290,8 +301,11 @@ def add_pair_row(
         # as the analytic walls do: there, CPU steps measured slower, same bits; docs/performance.md, "Measured design choices".)
         if overlap <= 0.0 and touched == 0:
             continue
+        # Rolling inertia I_r = 1 / (1/(I_i + m_i R_i^2) + 1/(I_j + m_j R_j^2)), I = 2/5 m R^2 (Ai et al. 2011).
+        rolling_inertia = 1.4 / (1.0 / (mass_i * radius_i * radius_i) + 1.0 / (mass_j * radius_j * radius_j))
         f, t, t_j, xi, touching, e = listed_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
-                                                    effective_mass, relative_velocity, touched, xi_in, history_dt,
+                                                    effective_mass, relative_velocity, touched, xi_in,
+                                                    w_i - angular_velocity_in[j], rolling_inertia, history_dt,
                                                     transition_weight, compute_totals)
         energy = energy + e
         particle_contacts = particle_contacts + touching
@@ -422,7 +436,9 @@ def make_particle_contact_forces(walk_wall_spheres: bool):
                     continue
                 f, t, t_j, xi, touching, e = listed_contact(params, normal, overlap, radius_i, sphere_radius,
                                                             effective_radius, mass_i, relative_velocity, touched, xi_in,
-                                                            history_dt, transition_weight, compute_totals)
+                                                            w_i - wall_angular_velocity_in[w],
+                                                            1.4 * mass_i * radius_i * radius_i, history_dt,
+                                                            transition_weight, compute_totals)
                 force = force + f
                 torque = torque + t
                 energy = energy + e
@@ -537,7 +553,8 @@ def analytic_wall_contact_forces(
         if touched != 0:
             xi_in = wall_displacement_out[row, i]
         f, t, t_j, xi, touching, e = listed_contact(params, normal, overlap, radius_i, 0.0, radius_i, mass_i,
-                                                    relative_velocity, touched, xi_in, history_dt, transition_weight,
+                                                    relative_velocity, touched, xi_in, w_i - wall_angular_velocity_in[w],
+                                                    1.4 * mass_i * radius_i * radius_i, history_dt, transition_weight,
                                                     compute_totals)
         force = force + f
         torque = torque + t

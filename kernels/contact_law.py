@@ -35,11 +35,39 @@ restitution coefficient) are one formula with no branch:
 
 with ``normal_damping_ratio = -ln e / sqrt(pi^2 + ln^2 e)`` for a restitution e, which gives that
 restitution exactly for every pair whatever its m_eff.
+
+Hertz-Mindlin (``normal_model`` HERTZ_MINDLIN; LIGGGHTS' ``model hertz tangential history`` and
+EDEM's Hertz-Mindlin no-slip), from the same fields: ``normal_stiffness_per_radius`` = 2 E*,
+``tangential_stiffness_ratio`` = 4 G*/E*, ``normal_damping_ratio`` = zeta = -beta,
+``tangential_damping_ratio`` = sqrt(4 G*/E*):
+
+    S_n = 2 E* sqrt(R_eff h)                       (N/m, the normal tangent stiffness)
+    k_n = 2/3 S_n        F_n = k_n h = 4/3 E* sqrt(R_eff) h^(3/2)
+    k_t = S_t = 8 G* sqrt(R_eff h)
+    gamma_n m_eff = 2 sqrt(5/6) zeta sqrt(S_n m_eff),   gamma_t m_eff = 2 sqrt(5/6) zeta sqrt(S_t m_eff)
+
+and the tangential spring as above: xi integrates v_t over the contact's life and F_t = -k_t xi
+with the k_t of the current overlap (LIGGGHTS' ``tangential history`` variant, its docs), so the
+spring's force follows the normal load as k_t ~ sqrt(h) when that load changes, and xi is cut back
+to the Coulomb cap as in the linear law. This damping gives the restitution e exactly (its
+h^(1/4) dashpot makes e independent of the impact speed; the rebound ends at h = 0 with F_n = 0,
+checked against a float64 integration in tests/test_hertz.py).
 """
 
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})
+
+LINEAR = wp.constant(0)
+"""``PairParameters.normal_model``: the linear spring-dashpot."""
+HERTZ_MINDLIN = wp.constant(1)
+"""``PairParameters.normal_model``: Hertz normal, Mindlin tangential (module docstring)."""
+ROLLING_CONSTANT = wp.constant(1)
+"""``PairParameters.rolling_model``: Ai et al.'s model A (0: no rolling resistance)."""
+COHESION_SJKR = wp.constant(1)
+"""``PairParameters.cohesion_model``: LIGGGHTS' simplified JKR (0: no cohesion)."""
+HERTZ_DAMPING_FACTOR = wp.constant(0.9128709291752769)
+"""sqrt(5/6), the factor of the Hertz dashpot (Tsuji et al. 1992, as LIGGGHTS and EDEM use it)."""
 
 
 @wp.struct
@@ -66,6 +94,16 @@ class PairParameters:
     """Coulomb friction coefficient mu, dimensionless."""
     clip_normal_force: int
     """1: the normal force is never attractive (F_n . n >= 0); 0 (default): not clipped."""
+    normal_model: int
+    """LINEAR (0) or HERTZ_MINDLIN (1)."""
+    rolling_model: int
+    """0: none; ROLLING_CONSTANT (``rolling_resistance``)."""
+    rolling_friction: float
+    """Rolling friction coefficient mu_r, dimensionless."""
+    cohesion_model: int
+    """0: none; COHESION_SJKR."""
+    cohesion_energy_density: float
+    """k_c of the simplified JKR, J/m^3: an attraction k_c A, A = 2 pi R_eff h."""
 
 
 @wp.struct
@@ -81,11 +119,26 @@ class PairTable:
 
 
 @wp.func
-def contact_stiffnesses(params: PairParameters, effective_radius: float):
-    """k_n and k_t (N/m) of a contact of effective radius R_eff (m), from the pair's entry."""
+def contact_stiffnesses(params: PairParameters, effective_radius: float, overlap: float):
+    """k_n and k_t (N/m) of a contact of effective radius R_eff (m) at overlap h (m), from the
+    pair's entry, and S_n (N/m), the normal stiffness its dashpot uses (k_n for the linear law,
+    the tangent stiffness 3/2 k_n for Hertz; 0 at h <= 0)."""
+    if params.normal_model == HERTZ_MINDLIN:
+        normal_tangent = params.normal_stiffness_per_radius * wp.sqrt(wp.max(effective_radius * overlap, 0.0))
+        return (2.0 / 3.0) * normal_tangent, params.tangential_stiffness_ratio * normal_tangent, normal_tangent
     k_n = params.normal_stiffness + params.normal_stiffness_per_radius * effective_radius
     k_t = params.tangential_stiffness + params.tangential_stiffness_ratio * k_n
-    return k_n, k_t
+    return k_n, k_t, k_n
+
+
+@wp.func
+def normal_dashpot_coefficient(params: PairParameters, dashpot_stiffness: float, effective_mass: float):
+    """gamma_n m_eff (kg/s) of a contact whose dashpot stiffness (``contact_stiffnesses``) is given."""
+    if params.normal_model == HERTZ_MINDLIN:
+        return 2.0 * params.normal_damping_ratio * wp.sqrt(HERTZ_DAMPING_FACTOR * HERTZ_DAMPING_FACTOR
+                                                             * dashpot_stiffness * effective_mass)
+    return params.normal_damping * effective_mass + 2.0 * params.normal_damping_ratio * wp.sqrt(
+        dashpot_stiffness * effective_mass)
 
 
 @wp.func
@@ -108,9 +161,8 @@ def spring_dashpot_contact(
     """
     # (Arranged for few divisions and square roots, the costliest operations of this stage on
     # the CPU: gamma_n m_eff = c_n m_eff + 2 zeta_n sqrt(k_n m_eff); squared lengths compared.)
-    k_n, k_t = contact_stiffnesses(params, effective_radius)
-    normal_dashpot = params.normal_damping * effective_mass + 2.0 * params.normal_damping_ratio * wp.sqrt(
-        k_n * effective_mass)  # gamma_n m_eff, kg/s
+    k_n, k_t, dashpot_stiffness = contact_stiffnesses(params, effective_radius, overlap)
+    normal_dashpot = normal_dashpot_coefficient(params, dashpot_stiffness, effective_mass)  # gamma_n m_eff, kg/s
 
     normal_speed = wp.dot(relative_velocity, normal)
     tangential_velocity = relative_velocity - normal_speed * normal
@@ -118,7 +170,12 @@ def spring_dashpot_contact(
     normal_magnitude = k_n * overlap - normal_dashpot * normal_speed
     if params.clip_normal_force != 0:
         normal_magnitude = wp.max(normal_magnitude, 0.0)
-    normal_force = normal_magnitude * normal
+    # Cohesion pulls along -n; the Coulomb cap below sees the contact law's force alone (as
+    # LIGGGHTS' sjkr beside its tangential models).
+    cohesion = float(0.0)
+    if params.cohesion_model == COHESION_SJKR and overlap > 0.0:
+        cohesion = params.cohesion_energy_density * (2.0 * wp.pi) * effective_radius * overlap
+    normal_force = (normal_magnitude - cohesion) * normal
 
     # Carry the spring onto the current tangent plane: project out the normal part and restore
     # the length, so that a rotating contact neither loses nor gains stored tangential energy.
@@ -156,10 +213,47 @@ def spring_dashpot_contact(
 
 
 @wp.func
+def rolling_resistance(
+    params: PairParameters,
+    normal: wp.vec3,
+    overlap: float,
+    effective_radius: float,
+    rolling_inertia: float,
+    angular_velocity_difference: wp.vec3,
+    history_dt: float,
+):
+    """Rolling-resistance torque (N m) on particle i (its partner gets the opposite), Ai et al.'s
+    model A (LIGGGHTS ``rolling_friction cdt``): M_r = -mu_r R_eff k_n h w_r / |w_r| with w_r the
+    relative angular velocity w_i - w_j less its twist about n. Its magnitude is held to
+    I_r |w_r| / dt, the torque that stops the relative rolling within one step (I_r the rolling
+    inertia, ``warpdem.kernels.contact_forces``): the bare model A flips sign every step about
+    w_r = 0 and makes a grain at rest chatter, which this removes without changing a rolling
+    grain's torque. ``history_dt`` 0 (an evaluation outside the step loop) leaves it uncapped."""
+    rolling = angular_velocity_difference - wp.dot(angular_velocity_difference, normal) * normal
+    rolling_squared = wp.dot(rolling, rolling)
+    if params.rolling_model != ROLLING_CONSTANT or overlap <= 0.0 or rolling_squared <= 0.0:
+        return wp.vec3(0.0)
+    k_n, k_t, dashpot_stiffness = contact_stiffnesses(params, effective_radius, overlap)
+    rolling_speed = wp.sqrt(rolling_squared)
+    magnitude = params.rolling_friction * effective_radius * k_n * overlap
+    if history_dt > 0.0:
+        magnitude = wp.min(magnitude, rolling_inertia * rolling_speed / history_dt)
+    return rolling * (-magnitude / rolling_speed)
+
+
+@wp.func
 def contact_spring_energy(params: PairParameters, effective_radius: float, overlap: float, displacement: wp.vec3):
-    """Elastic energy stored in a contact's springs, ``k_n h^2 / 2 + k_t |xi|^2 / 2`` (J).
+    """Elastic energy stored in a contact's springs (J): ``k_n h^2 / 2 + k_t |xi|^2 / 2`` for the
+    linear law, ``2/5 k_n h^2 + k_t |xi|^2 / 2`` for Hertz (the work of F_n = k_n h ~ h^(3/2);
+    the tangential part at the current k_t).
 
     Apart from the force so that only evaluations that report energies pay for it
     (docs/performance.md, "Measured design choices": spring energy apart)."""
-    k_n, k_t = contact_stiffnesses(params, effective_radius)
-    return 0.5 * k_n * overlap * overlap + 0.5 * k_t * wp.dot(displacement, displacement)
+    k_n, k_t, dashpot_stiffness = contact_stiffnesses(params, effective_radius, overlap)
+    normal_share = float(0.5)
+    if params.normal_model == HERTZ_MINDLIN:
+        normal_share = 0.4
+    energy = normal_share * k_n * overlap * overlap + 0.5 * k_t * wp.dot(displacement, displacement)
+    if params.cohesion_model == COHESION_SJKR and overlap > 0.0:
+        energy = energy - params.cohesion_energy_density * wp.pi * effective_radius * overlap * overlap
+    return energy

@@ -344,3 +344,18 @@ def test_kiln_rtd_reads_the_grains_inside_or_finds_their_entry_times_from_the_id
     assert kiln_rtd.main([str(tmp_path / "nowhere")]) == 2  # (not a run: one line, no traceback)
     err = capsys.readouterr().err
     assert "mass.csv" in err and "Traceback" not in err
+
+
+def test_chung_ooi_quick_mode_meets_the_analytic_and_float64_references(tmp_path):
+    # Tests 1-3 against the analytic Hertz numbers within 0.5 % (measured below 0.06 %); the
+    # oblique tests 4-8 against the float64 law within 2 % of their scale (measured 1.3 %, the
+    # stick-slip regime's first-order step error at 200 steps a contact, tools/chung_ooi.py).
+    import chung_ooi
+
+    assert chung_ooi.main(["--quick", "--out", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "chung_ooi.json").read_text())
+    assert {r["test"] for r in rows} == set(range(1, 9))
+    assert max(r["deviation"] for r in rows if r["test"] <= 3) < 0.005
+    assert max(r["deviation"] for r in rows) < 0.02
+    assert (tmp_path / "chung_ooi.png").stat().st_size > 0
+    assert "worst deviation" in (tmp_path / "chung_ooi.md").read_text()

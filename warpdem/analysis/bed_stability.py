@@ -10,7 +10,8 @@ check a time step against their own settled bed:
     network.largest_stable_dt("gear5", upper=sim.dt * 2)
 
 Linearisation (about the current state): each touching contact is a normal spring-dashpot
-(k_n, c_n = gamma_n m_eff) along its normal n and a sticking tangential spring-dashpot (k_t,
+(k_n, c_n = gamma_n m_eff; a Hertz contact's at its overlap h: the tangent stiffness
+2 E* sqrt(R* h)) along its normal n and a sticking tangential spring-dashpot (k_t,
 c_t) whose spring xi the force stage sums from the predicted slip velocity, with the lever arms
 R - h/2 of both partners (walls and wall spheres fixed); the spheres' translations and spins are
 integrated as the kernels do (Gear-5's Nordsieck rows, velocity Verlet, semi-implicit Euler).
@@ -194,8 +195,9 @@ def _network_of(sim) -> BedNetwork:
     def record(i, j, normal, h, other_radius, other_material, r_eff, m_eff):
         pair = model.pair_table[material[i] * model.material_count + other_material]
         rows.append((i, j, normal, radius[i] - h / 2, other_radius - h / 2 if j >= 0 else 0.0,
-                     pair.normal_stiffness_at(r_eff), pair.tangential_stiffness_at(r_eff),
-                     pair.normal_damping_at(r_eff, m_eff) * m_eff, pair.tangential_damping_at(r_eff, m_eff) * m_eff))
+                     pair.normal_stiffness_at(r_eff, h), pair.tangential_stiffness_at(r_eff, h),
+                     pair.normal_damping_at(r_eff, m_eff, h) * m_eff,
+                     pair.tangential_damping_at(r_eff, m_eff, h) * m_eff))
 
     def sphere_contact(i, j, d, other_radius, other_material, other_mass):
         if period > 0:

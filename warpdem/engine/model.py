@@ -20,7 +20,7 @@ from warpdem.kernels.geometry import WALL_CYLINDER, WALL_PLANE, WALL_SPHERES
 from warpdem.kernels.validation import largest_initial_overlap
 from warpdem.kernels.periodic import PeriodicBox
 from warpdem.kernels.wall_sphere_cells import WallSphereCells, WallSpheres
-from warpdem.scene.materials import PairProperties, pair_table
+from warpdem.scene.materials import MODEL_CHOICES, PairProperties, pair_table
 
 DEFAULT_MAX_INITIAL_OVERLAP = 0.05
 """Initial overlaps up to this fraction of the smaller radius are accepted by default
@@ -535,4 +535,9 @@ def _device_pair(p: PairProperties) -> PairParameters:
     d.tangential_damping_ratio = p.tangential_damping_ratio
     d.friction = p.friction
     d.clip_normal_force = 1 if p.clip_normal_force else 0
+    d.normal_model = MODEL_CHOICES["normal_model"].index(p.normal_model)
+    d.rolling_model = MODEL_CHOICES["rolling_model"].index(p.rolling_model)
+    d.rolling_friction = p.rolling_friction
+    d.cohesion_model = MODEL_CHOICES["cohesion_model"].index(p.cohesion_model)
+    d.cohesion_energy_density = p.cohesion_energy_density
     return d

@@ -50,7 +50,7 @@ from warpdem.engine.population import Population
 from warpdem.engine.reorder import ParticleSorter
 from warpdem.engine.state import State
 from warpdem.scene.settings import check_simulation_options, default
-from warpdem.engine.timestep import TimeStep, choose_time_step, contact_kinds, shortest_contact
+from warpdem.engine.timestep import TimeStep, choose_time_step, contact_kinds, rayleigh_limit, shortest_contact
 
 GRAPH_STEPS = 500
 """Steps per captured graph; longer runs replay it."""
@@ -101,6 +101,7 @@ class Simulation:
 
     def __init__(self, model: Model, *, integrator: str = default("integrator"), dt=default("dt"),
                  min_steps_per_contact: float = default("min_steps_per_contact"),
+                 max_impact_speed=default("max_impact_speed"), rayleigh_fraction: float = default("rayleigh_fraction"),
                  neighbor_skin=default("neighbor_skin"), neighbor_capacity: float | None = default("neighbor_capacity"),
                  max_neighbors: float = default("max_neighbors"), track_orientation: bool = default("track_orientation"),
                  sort_interval=default("sort_interval"), sort_curve: str = default("sort_curve"),
@@ -116,7 +117,8 @@ class Simulation:
                        max_neighbors=max_neighbors, track_orientation=track_orientation, sort_interval=sort_interval,
                        sort_curve=sort_curve, max_memory=max_memory, flow_interval=flow_interval)
         if check_time_step:
-            options.update(dt=dt, min_steps_per_contact=min_steps_per_contact)
+            options.update(dt=dt, min_steps_per_contact=min_steps_per_contact, max_impact_speed=max_impact_speed,
+                           rayleigh_fraction=rayleigh_fraction)
         checked = check_simulation_options(options)
         integrator, neighbor_skin, neighbor_capacity, max_neighbors, track_orientation, sort_interval, sort_curve = (
             checked[name] for name in ("integrator", "neighbor_skin", "neighbor_capacity", "max_neighbors",
@@ -135,7 +137,8 @@ class Simulation:
         self.transition_weight = self.integrator.transition_weight if event_correction else -1.0
         """Weight of the contact-event correction passed to the force stage (< 0: off)."""
         if check_time_step or dt == "auto":
-            self.time_step = choose_time_step(dt, min_steps_per_contact, contact_kinds(model), self.integrator.name)
+            self.time_step = choose_time_step(dt, min_steps_per_contact, contact_kinds(model, max_impact_speed),
+                                              self.integrator.name, rayleigh_limit(model), rayleigh_fraction)
         else:
             # Studies of under-resolved or unstable steps only (tools/integrator_study.py): no
             # 10-steps-per-contact floor and no stability check.

@@ -13,6 +13,18 @@ sticking tangential mode with their dashpots, alone and as a dense bed's collect
 (``warpdem.engine.stability``): "auto" shrinks to stay stable in all of them; a given dt that a single
 contact cannot take is refused, one that only a dense bed cannot take is run with a warning.
 
+Hertz contacts (``normal_model = "hertz"``) stiffen with the overlap, so their duration depends
+on the impact speed v: T_c = 2.868 (m*^2 / (R* E*^2 v))^(1/5) (elastic; the damping lengthens
+it), with the largest overlap h_max = (15 m* v^2 / (16 E* sqrt(R*)))^(2/5). Each Hertz kind
+of contact is taken at ``simulation.max_impact_speed`` (``"auto"``: ``impact_speed_estimate``)
+and linearised at h_max, its stiffest point (tangent stiffness S_n = 2 E* sqrt(R* h_max)), for
+the same stability checks as a linear contact. A Hertz scene's "auto" step is also held to
+``simulation.rayleigh_fraction`` (default 0.2, EDEM's guidance) of the Rayleigh time
+T_R = pi R sqrt(rho / G) / (0.1631 nu + 0.8766) of its smallest grain of each Hertz material:
+the time a surface wave takes to cross a grain, which bounds how fast force travels through a
+packed bed of real moduli however slow the impacts are. ``TimeStep.limited_by`` (in
+summary.json) says which limit set dt.
+
 The shortest contact is found among the extreme particles of each material: k / m_eff grows
 as particles get lighter (for a constant stiffness, and for k = 2 E* R_eff, where
 m_eff / k ~ R^2), so the lightest particle of each material against the lightest of every
@@ -76,8 +88,65 @@ def _extreme_particles(model) -> list[tuple[int, float, float]]:
     return out
 
 
-def contact_kinds(model) -> list[ContactTime]:
-    """Every kind of contact the scene can have, among its extreme particles and its walls."""
+def impact_speed_estimate(model) -> float:
+    """The largest impact speed (m/s) a scene is expected to see when ``simulation.max_impact_speed``
+    is "auto": a grain at the fastest initial speed (its centre's, plus its spin at its surface, or
+    an inflow's), falling freely over the scene's height along gravity (its grains', its wall
+    spheres' and cylinders' extent), against a wall at the fastest wall speed; twice that for two
+    grains meeting head-on (the relative speed). At least 0.1 m/s (a scene at rest still settles)."""
+    velocity = model.initial["velocity"]
+    spin = np.linalg.norm(model.initial["angular_velocity"], axis=1) * model.initial["radius"]
+    speeds = [float(np.max(np.linalg.norm(velocity, axis=1) + spin, initial=0.0))]
+    speeds += [float(np.linalg.norm(inflow.velocity)) for inflow in model.inflows]
+    g = float(np.linalg.norm(model.gravity))
+    points = [model.initial["position"]]
+    wall_speed = 0.0
+    for wall in model.walls:
+        if wall.kind == "spheres":
+            points.append(wall.sphere_positions)
+            reach = float(np.max(np.linalg.norm(wall.sphere_positions - wall.rotation_center, axis=1), initial=0.0))
+        elif wall.kind == "cylinder":
+            points.append(np.array([wall.point - wall.radius, wall.point + wall.radius]))
+            reach = wall.radius + float(np.linalg.norm(wall.point - wall.rotation_center))
+        else:
+            reach = 0.0
+        wall_speed = max(wall_speed, float(np.linalg.norm(wall.motion.velocity))
+                         + float(np.linalg.norm(wall.motion.angular_velocity)) * reach)
+    height = 0.0
+    if g > 0.0:
+        along = np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1, 3) for p in points]) @ (model.gravity / g)
+        height = float(along.max() - along.min()) if along.size else 0.0
+    grain = math.sqrt(max(speeds) ** 2 + 2.0 * g * height)
+    return max(2.0 * grain, grain + wall_speed, 0.1)
+
+
+def rayleigh_time(material, radius: float) -> float:
+    """T_R = pi R sqrt(rho / G) / (0.1631 nu + 0.8766) (s) of a sphere of ``radius`` (m)."""
+    return (math.pi * radius * math.sqrt(material.density / material.shear_modulus)
+            / (0.1631 * material.poisson_ratio + 0.8766))
+
+
+def rayleigh_limit(model) -> tuple[float, str]:
+    """The shortest Rayleigh time (s) of the smallest grain of each material in a Hertz pair, and
+    which grain it is; (inf, "") for a scene without Hertz contacts."""
+    hertz = {m for m in range(model.material_count)
+             if any(model.pair_table[m * model.material_count + other].is_hertz for other in range(model.material_count))}
+    best = (math.inf, "")
+    for m in sorted(hertz):
+        members = np.flatnonzero(model.initial["material"] == m)
+        if members.size == 0:
+            continue
+        radius = float(model.initial["radius"][members].min())
+        material = model.materials[m]
+        best = min(best, (rayleigh_time(material, radius), f"particle '{material.name}' R={radius:g} m"))
+    return best
+
+
+def contact_kinds(model, impact_speed=None) -> list[ContactTime]:
+    """Every kind of contact the scene can have, among its extreme particles and its walls; Hertz
+    kinds at ``impact_speed`` (m/s; None: ``impact_speed_estimate``), see the module docstring."""
+    if impact_speed in (None, "auto"):
+        impact_speed = impact_speed_estimate(model)
     names = model.material_names
     reps = _extreme_particles(model)
     candidates = []  # (effective radius, effective mass, pair properties, description)
@@ -97,11 +166,17 @@ def contact_kinds(model) -> list[ContactTime]:
     kinds = []
     for effective_radius, effective_mass, pair, description in candidates:
         try:
-            k = pair.normal_stiffness_at(effective_radius)
-            gamma = pair.normal_damping_at(effective_radius, effective_mass)
+            overlap = None
+            if pair.is_hertz:
+                overlap = pair.hertz_overlap(effective_radius, effective_mass, impact_speed)
+                description = f"{description} (Hertz, at {impact_speed:.3g} m/s)"
+            k = pair.normal_stiffness_at(effective_radius, overlap)
+            gamma = pair.normal_damping_at(effective_radius, effective_mass, overlap)
             t = contact_duration(k, gamma, effective_mass)
-            k_t = pair.tangential_stiffness_at(effective_radius)
-            gamma_t = pair.tangential_damping_at(effective_radius, effective_mass)
+            if pair.is_hertz:
+                t = pair.hertz_contact_time(effective_radius, effective_mass, impact_speed)
+            k_t = pair.tangential_stiffness_at(effective_radius, overlap)
+            gamma_t = pair.tangential_damping_at(effective_radius, effective_mass, overlap)
             derived = (k, gamma, k / effective_mass, k_t / effective_mass, gamma_t, t if t is not None else 1.0)
         except (ZeroDivisionError, OverflowError, ValueError):
             derived = (math.nan,)
@@ -115,9 +190,7 @@ def contact_kinds(model) -> list[ContactTime]:
                 f"the contact {description} is overdamped (gamma_n = {gamma:g} 1/s >= 2 sqrt(k_n/m_eff) = {critical:g} 1/s) "
                 f"and could not rebound: lower normal_damping below {critical:g} 1/s or give a restitution",
                 key="materials")
-        kinds.append(ContactTime(t, description, k, effective_mass, gamma,
-                                 pair.tangential_stiffness_at(effective_radius),
-                                 pair.tangential_damping_at(effective_radius, effective_mass)))
+        kinds.append(ContactTime(t, description, k, effective_mass, gamma, k_t, gamma_t))
     return kinds
 
 
@@ -149,8 +222,15 @@ def floor_digits(value: float, digits: int = 4) -> str:
     return f"{math.floor(value / scale) * scale:.{digits}g}"
 
 
-def choose_time_step(dt, min_steps_per_contact, kinds: list[ContactTime], integrator: str = "gear5") -> TimeStep:
-    """The time step from the scene's ``dt`` ("auto" or seconds) and ``min_steps_per_contact``."""
+DEFAULT_RAYLEIGH_FRACTION = 0.2
+"""dt / T_R that ``dt = "auto"`` keeps to in a Hertz scene (module docstring)."""
+
+
+def choose_time_step(dt, min_steps_per_contact, kinds: list[ContactTime], integrator: str = "gear5",
+                     rayleigh: tuple[float, str] = (math.inf, ""),
+                     rayleigh_fraction: float = DEFAULT_RAYLEIGH_FRACTION) -> TimeStep:
+    """The time step from the scene's ``dt`` ("auto" or seconds) and ``min_steps_per_contact``;
+    ``rayleigh`` is ``rayleigh_limit``'s (T_R, which grain)."""
     from warpdem.engine.stability import PACKING_FACTOR, STABILITY_MARGIN, is_stable, largest_stable_dt
 
     contact = min(kinds, key=lambda c: c.seconds)
@@ -162,6 +242,9 @@ def choose_time_step(dt, min_steps_per_contact, kinds: list[ContactTime], integr
     if dt == "auto":
         chosen = contact.seconds / float(min_steps_per_contact)
         reason = "contact time"
+        if rayleigh_fraction * rayleigh[0] < chosen:
+            chosen = rayleigh_fraction * rayleigh[0]
+            reason = f"Rayleigh time ({rayleigh_fraction:g} T_R of {rayleigh[1]})"
         for kind in kinds:
             # Every mode of the contact alone and of a dense bed's equivalent contact (mass m_eff / c):
             # normal and tangential, with their dashpots; a margin below the largest stable step.
@@ -181,6 +264,10 @@ def choose_time_step(dt, min_steps_per_contact, kinds: list[ContactTime], integr
             f"(shortest contact T_c = {contact.seconds:.4g} s, {contact.description}): use dt <= "
             f"{floor_digits(accepted)} s or dt = \"auto\"{why}", key="simulation.dt")
     warning = ""
+    if dt > rayleigh_fraction * rayleigh[0] * (1.0 + 1e-12):
+        warning = (f"dt = {dt:g} s is {dt / rayleigh[0]:.3g} of the Rayleigh time T_R = {rayleigh[0]:.4g} s of "
+                   f"{rayleigh[1]}, more than simulation.rayleigh_fraction = {rayleigh_fraction:g}: a packed bed of "
+                   "these moduli may not transmit its forces stably")
     for kind in kinds:
         if not is_stable(integrator, kind, dt):
             stable = largest_stable_dt(integrator, kind, dt)

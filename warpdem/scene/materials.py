@@ -21,7 +21,23 @@ tangential_damping_ratio      -            ... or gamma_t = this times the pair'
                                            (LAMMPS gran/hooke/history's default: 0.5)
 friction                      -            Coulomb mu >= 0
 clip_normal_force             -            true: no attractive normal force (default false)
+normal_model                  -            "linear" (default) or "hertz" (needs youngs_modulus,
+                                           poisson_ratio and restitution)
+tangential_model              -            "linear" with a linear normal law, "mindlin" with
+                                           "hertz" (the default of each)
+rolling_model                 -            "none" (default) or "constant"
+rolling_friction              -            mu_r >= 0 (needs a rolling_model other than "none")
+cohesion_model                -            "none" (default) or "sjkr"
+cohesion_energy_density       J/m^3        k_c of "sjkr": an attraction k_c times the contact area
 ============================  ===========  =============================================
+
+Contact models (``warpdem.kernels.contact_law``, ``warpdem.kernels.contact_torques``):
+``normal_model = "hertz"`` is Hertz-Mindlin with the damping LIGGGHTS and EDEM derive from the
+restitution; the pair's E*, G* and restitution follow the mixing rules below. Rolling resistance
+(Ai et al. 2011, Powder Technol. 206, 269): "constant" is their model A (LIGGGHTS ``cdt``), a
+torque mu_r R_eff F_n against the relative rolling (their model C, the elastic-plastic
+spring-dashpot "epsd", needs a rolling history beside the tangential one: not built yet). Cohesion "sjkr" is
+LIGGGHTS' simplified JKR: an attraction k_c A with A = 2 pi R_eff h the contact area.
 
 Mixing rules for a pair (a, b), each reducing to the material's own value when a = b:
 
@@ -44,6 +60,12 @@ Mixing rules for a pair (a, b), each reducing to the material's own value when a
   material does not give it; gamma_t = their mean constant plus their mean ratio times gamma_n).
   ``friction``: mu = sqrt(mu_a mu_b).
 * ``clip_normal_force``: clipped if either material clips.
+* ``normal_model``: a Hertz pair needs both materials Hertz (or a ``[[material_pairs]]``
+  ``normal_model``; a pair set to "hertz" needs both materials' E and nu). Its tangential
+  damping is Mindlin's, gamma_t = sqrt(S_t / S_n) gamma_n (no tangential_damping keys).
+* ``rolling_model`` and ``cohesion_model``: the same on both materials, or the pair's;
+  ``rolling_friction``: sqrt(mu_r,a mu_r,b);
+  ``cohesion_energy_density``: sqrt(k_a k_b) (0 where a material has none).
 
 Two materials that give a quantity in different ways (a stiffness and a modulus, a restitution
 and a damping rate, a tangential stiffness and a ratio) have no mixing rule: the pair then
@@ -52,7 +74,8 @@ needs a ``[[material_pairs]]`` entry for that quantity.
 Pair properties that ``[[material_pairs]]`` may set: ``normal_stiffness`` (N/m),
 ``tangential_stiffness`` (N/m), ``tangential_stiffness_ratio`` (-), ``restitution`` (-),
 ``normal_damping`` (1/s), ``tangential_damping`` (1/s), ``tangential_damping_ratio`` (-),
-``friction`` (-), ``clip_normal_force``.
+``friction`` (-), ``clip_normal_force``, ``normal_model``, ``rolling_model``, ``rolling_friction``,
+``cohesion_model``, ``cohesion_energy_density``.
 """
 
 from __future__ import annotations
@@ -78,7 +101,21 @@ MATERIAL_KEYS = (
     "tangential_damping_ratio",
     "friction",
     "clip_normal_force",
+    "normal_model",
+    "tangential_model",
+    "rolling_model",
+    "rolling_friction",
+    "cohesion_model",
+    "cohesion_energy_density",
 )
+MODEL_CHOICES = {
+    "normal_model": ("linear", "hertz"),
+    "tangential_model": ("linear", "mindlin"),
+    "rolling_model": ("none", "constant"),
+    "cohesion_model": ("none", "sjkr"),
+}
+"""The allowed values of each model key; a model's index in its tuple is its number on the device
+(``PairParameters.normal_model``, ``rolling_model``, ``cohesion_model``)."""
 PAIR_KEYS = (
     "normal_stiffness",
     "tangential_stiffness",
@@ -89,6 +126,11 @@ PAIR_KEYS = (
     "tangential_damping_ratio",
     "friction",
     "clip_normal_force",
+    "normal_model",
+    "rolling_model",
+    "rolling_friction",
+    "cohesion_model",
+    "cohesion_energy_density",
 )
 
 
@@ -120,6 +162,8 @@ _VALUE_RULES = {
     "tangential_damping": dict(low=0.0, allowed=">= 0 1/s"),
     "tangential_damping_ratio": dict(low=0.0, allowed=">= 0 (gamma_t over the pair's gamma_n)"),
     "friction": dict(low=0.0, allowed=">= 0"),
+    "rolling_friction": dict(low=0.0, allowed=">= 0"),
+    "cohesion_energy_density": dict(low=0.0, allowed=">= 0 J/m^3"),
 }
 
 
@@ -127,6 +171,11 @@ def _check_value(key: str, value):
     if key == "clip_normal_force":
         if not isinstance(value, bool):
             raise SceneError(f"must be true or false, got {value!r}", key=key)
+        return value
+    if key in MODEL_CHOICES:
+        choices = MODEL_CHOICES[key]
+        if value not in choices:
+            raise SceneError(f"{value!r} is not allowed: must be one of " + ", ".join(f'"{c}"' for c in choices), key=key)
         return value
     return _check_range(key, value, **_VALUE_RULES[key])
 
@@ -147,6 +196,12 @@ class Material:
     tangential_damping: float = 0.0
     tangential_damping_ratio: float = 0.0
     clip_normal_force: bool = False
+    normal_model: str = "linear"
+    tangential_model: str = "linear"
+    rolling_model: str = "none"
+    rolling_friction: float = 0.0
+    cohesion_model: str = "none"
+    cohesion_energy_density: float = 0.0
 
     @property
     def tangential_stiffness_ratio(self) -> float:
@@ -186,12 +241,45 @@ def make_material(name: str, **props) -> Material:
     _exactly_one(values, ("tangential_damping", "tangential_damping_ratio"), required=False)
     if "youngs_modulus" in values and "poisson_ratio" not in values:
         raise SceneError("youngs_modulus needs poisson_ratio too (for E* and the tangential stiffness)", key="poisson_ratio")
+    _check_models(values)
     return Material(name=name, **values)
+
+
+def _check_models(values: dict) -> None:
+    """The model keys' combinations: what each model needs and what it cannot take."""
+    normal = values.get("normal_model", "linear")
+    tangential = values.setdefault("tangential_model", "mindlin" if normal == "hertz" else "linear")
+    if normal == "hertz":
+        for key in ("normal_stiffness", "normal_damping", "tangential_stiffness", "tangential_damping",
+                    "tangential_damping_ratio"):
+            if key in values:
+                raise SceneError("not allowed with normal_model = \"hertz\" (Hertz-Mindlin takes its stiffness and "
+                                 "damping from youngs_modulus, poisson_ratio and restitution)", key=key)
+        for key, why in (("youngs_modulus", "E* of the Hertz law"), ("restitution", "the Hertz dashpot")):
+            if key not in values:
+                raise SceneError(f"missing: normal_model = \"hertz\" needs {key} ({why})", key=key)
+    if (normal == "hertz") != (tangential == "mindlin"):
+        raise SceneError(f"tangential_model = \"{tangential}\" does not go with normal_model = \"{normal}\": "
+                         "\"mindlin\" goes with \"hertz\", \"linear\" with \"linear\"", key="tangential_model")
+    rolling = values.get("rolling_model", "none")
+    if rolling == "none":
+        if "rolling_friction" in values:
+            raise SceneError("needs rolling_model = \"constant\"", key="rolling_friction")
+    elif "rolling_friction" not in values:
+        raise SceneError(f"missing: rolling_model = \"{rolling}\" needs rolling_friction (mu_r)", key="rolling_friction")
+    cohesion = values.get("cohesion_model", "none")
+    if cohesion == "none" and "cohesion_energy_density" in values:
+        raise SceneError("needs cohesion_model = \"sjkr\"", key="cohesion_energy_density")
+    if cohesion == "sjkr" and "cohesion_energy_density" not in values:
+        raise SceneError("missing: cohesion_model = \"sjkr\" needs cohesion_energy_density (J/m^3)",
+                         key="cohesion_energy_density")
 
 
 @dataclass(frozen=True)
 class PairProperties:
-    """Host copy of one pair-table entry; fields as in ``warpdem.kernels.contact_law.PairParameters``."""
+    """Host copy of one pair-table entry; fields as in ``warpdem.kernels.contact_law.PairParameters``
+    (a Hertz pair keeps 2 E* in ``normal_stiffness_per_radius``, 4 G*/E* in
+    ``tangential_stiffness_ratio``, sqrt(4 G*/E*) in ``tangential_damping_ratio``)."""
 
     normal_stiffness: float = 0.0
     normal_stiffness_per_radius: float = 0.0
@@ -203,23 +291,58 @@ class PairProperties:
     tangential_damping_ratio: float = 0.0
     friction: float = 0.0
     clip_normal_force: bool = False
+    normal_model: str = "linear"
+    rolling_model: str = "none"
+    rolling_friction: float = 0.0
+    cohesion_model: str = "none"
+    cohesion_energy_density: float = 0.0
 
-    def normal_stiffness_at(self, effective_radius: float) -> float:
-        """k_n (N/m) of a contact with this effective radius (m)."""
-        return self.normal_stiffness + self.normal_stiffness_per_radius * effective_radius
+    @property
+    def is_hertz(self) -> bool:
+        return self.normal_model == "hertz"
 
-    def tangential_stiffness_at(self, effective_radius: float) -> float:
-        return self.tangential_stiffness + self.tangential_stiffness_ratio * self.normal_stiffness_at(effective_radius)
+    @property
+    def effective_modulus(self) -> float:
+        """E* (Pa) of a Hertz pair."""
+        return 0.5 * self.normal_stiffness_per_radius
 
-    def normal_damping_at(self, effective_radius: float, effective_mass: float) -> float:
-        """gamma_n (1/s) of a contact with this effective radius (m) and mass (kg)."""
-        k = self.normal_stiffness_at(effective_radius)
-        return self.normal_damping + 2.0 * self.normal_damping_ratio * math.sqrt(k / effective_mass)
+    def hertz_overlap(self, effective_radius: float, effective_mass: float, impact_speed: float) -> float:
+        """Largest overlap (m) of an elastic Hertz impact at ``impact_speed`` (m/s):
+        (15 m* v^2 / (16 E* sqrt(R*)))^(2/5)."""
+        return (15.0 * effective_mass * impact_speed**2
+                / (16.0 * self.effective_modulus * math.sqrt(effective_radius))) ** 0.4
 
-    def tangential_damping_at(self, effective_radius: float, effective_mass: float) -> float:
-        """gamma_t (1/s) of a contact with this effective radius (m) and mass (kg)."""
-        return self.tangential_damping + self.tangential_damping_ratio * self.normal_damping_at(effective_radius,
-                                                                                               effective_mass)
+    def hertz_contact_time(self, effective_radius: float, effective_mass: float, impact_speed: float) -> float:
+        """Duration (s) of an elastic Hertz impact: 2.868 (m*^2 / (R* E*^2 v))^(1/5)."""
+        return 2.868 * (effective_mass**2 / (effective_radius * self.effective_modulus**2 * impact_speed)) ** 0.2
+
+    def _dashpot_stiffness(self, effective_radius: float, overlap: float | None) -> float:
+        if not self.is_hertz:
+            return self.normal_stiffness + self.normal_stiffness_per_radius * effective_radius
+        if overlap is None:
+            raise ValueError("a Hertz contact's stiffness needs its overlap")
+        return self.normal_stiffness_per_radius * math.sqrt(effective_radius * max(overlap, 0.0))
+
+    def normal_stiffness_at(self, effective_radius: float, overlap: float | None = None) -> float:
+        """k_n (N/m) of a contact with this effective radius (m); for Hertz, its tangent stiffness
+        S_n = 2 E* sqrt(R* h) at ``overlap`` h (m), the stiffness of small oscillations there."""
+        return self._dashpot_stiffness(effective_radius, overlap)
+
+    def tangential_stiffness_at(self, effective_radius: float, overlap: float | None = None) -> float:
+        return self.tangential_stiffness + self.tangential_stiffness_ratio * self.normal_stiffness_at(effective_radius,
+                                                                                                     overlap)
+
+    def normal_damping_at(self, effective_radius: float, effective_mass: float, overlap: float | None = None) -> float:
+        """gamma_n (1/s) of a contact with this effective radius (m) and mass (kg) (for Hertz at ``overlap``)."""
+        k = self.normal_stiffness_at(effective_radius, overlap)
+        factor = 5.0 / 6.0 if self.is_hertz else 1.0
+        return self.normal_damping + 2.0 * self.normal_damping_ratio * math.sqrt(factor * k / effective_mass)
+
+    def tangential_damping_at(self, effective_radius: float, effective_mass: float,
+                              overlap: float | None = None) -> float:
+        """gamma_t (1/s) of a contact with this effective radius (m) and mass (kg) (for Hertz at ``overlap``)."""
+        return self.tangential_damping + self.tangential_damping_ratio * self.normal_damping_at(
+            effective_radius, effective_mass, overlap)
 
 
 def _mismatch(a: Material, b: Material, what: str, key: str) -> SceneError:
@@ -295,20 +418,72 @@ def _override_values(key: str, value) -> dict:
     return {key: value}
 
 
+def _common(a: Material, b: Material, key: str, overrides: dict):
+    """A model key both materials share, or the pair's override of it."""
+    if key in overrides:
+        return overrides[key]
+    if getattr(a, key) != getattr(b, key):
+        raise SceneError(
+            f"materials '{a.name}' and '{b.name}' have different {key} (\"{getattr(a, key)}\" and "
+            f"\"{getattr(b, key)}\"), which has no mixing rule: add a [[material_pairs]] entry with materials = "
+            f"[\"{a.name}\", \"{b.name}\"] and {key}", key=f"materials.{b.name}")
+    return getattr(a, key)
+
+
+def _mix_hertz(a: Material, b: Material, overrides: dict) -> dict:
+    """A Hertz-Mindlin pair's entry from the materials' E, nu and restitution (module docstring)."""
+    for m in (a, b):
+        if m.youngs_modulus is None or m.restitution is None and "restitution" not in overrides:
+            raise SceneError(f"a Hertz pair needs youngs_modulus, poisson_ratio and restitution on material "
+                             f"'{m.name}'", key=f"materials.{m.name}")
+    effective_shear = 1.0 / ((2 - a.poisson_ratio) / a.shear_modulus + (2 - b.poisson_ratio) / b.shear_modulus)
+    ratio = 4.0 * effective_shear / _effective_modulus(a, b)
+    restitution = overrides.get("restitution")
+    if restitution is None:
+        restitution = math.sqrt(a.restitution * b.restitution)
+    return dict(normal_stiffness_per_radius=2.0 * _effective_modulus(a, b), tangential_stiffness_ratio=ratio,
+                normal_damping_ratio=damping_ratio_from_restitution(restitution),
+                tangential_damping_ratio=math.sqrt(ratio))
+
+
+_HERTZ_OVERRIDABLE = ("restitution", "friction", "clip_normal_force", "normal_model", "rolling_model",
+                      "rolling_friction", "cohesion_model", "cohesion_energy_density")
+
+
 def mix(a: Material, b: Material, overrides: dict | None = None) -> PairProperties:
     """Pair-table entry of materials a and b: the mixing rules, then the pair's overrides."""
     overrides = overrides or {}
+    normal_model = _common(a, b, "normal_model", overrides)
     values: dict = {}
-    overridden = {_FAMILY_OF_KEY[k] for k in overrides if k in _FAMILY_OF_KEY}
-    for family, rule in _FAMILY_RULES.items():
-        if family not in overridden:
-            values.update(rule(a, b))
+    if normal_model == "hertz":
+        fixed = [k for k in overrides if k not in _HERTZ_OVERRIDABLE]
+        if fixed:
+            raise SceneError(f"not allowed for a Hertz pair (its stiffness and damping follow from E, nu and the "
+                             f"restitution); allowed: {', '.join(_HERTZ_OVERRIDABLE)}", key=fixed[0])
+        values.update(_mix_hertz(a, b, overrides))
+    else:
+        overridden = {_FAMILY_OF_KEY[k] for k in overrides if k in _FAMILY_OF_KEY}
+        for family, rule in _FAMILY_RULES.items():
+            if family not in overridden:
+                values.update(rule(a, b))
+    rolling_model = _common(a, b, "rolling_model", overrides)
+    cohesion_model = _common(a, b, "cohesion_model", overrides)
     values.update(
         friction=math.sqrt(a.friction * b.friction),
         clip_normal_force=a.clip_normal_force or b.clip_normal_force,
+        normal_model=normal_model,
+        rolling_model=rolling_model,
+        rolling_friction=math.sqrt(a.rolling_friction * b.rolling_friction),
+        cohesion_model=cohesion_model,
+        cohesion_energy_density=math.sqrt(a.cohesion_energy_density * b.cohesion_energy_density),
     )
     for key, value in overrides.items():
+        if normal_model == "hertz" and key == "restitution":
+            continue  # (in _mix_hertz)
         values.update(_override_values(key, value))
+    if rolling_model != "none" and values["rolling_friction"] <= 0.0 and "rolling_friction" not in overrides:
+        raise SceneError(f"the pair of '{a.name}' and '{b.name}' has rolling_model = \"{rolling_model}\" but no "
+                         "rolling_friction: give it in a [[material_pairs]] entry", key="rolling_friction")
     return PairProperties(**values)
 
 

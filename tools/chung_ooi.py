@@ -1,0 +1,438 @@
+"""Chung & Ooi (2011, Granular Matter 13, 643) benchmark tests 1-8 in the Hertz-Mindlin configuration.
+
+    python tools/chung_ooi.py [--out runs/chung_ooi] [--quick]
+
+Each test is run in warpdem (CPU or GPU, ``--device``) with ``normal_model = "hertz"`` and
+compared with
+
+* the analytic Hertz numbers (tests 1-2: maximum overlap, maximum force, contact time; test 3:
+  the restitution asked for, which the Hertz dashpot gives exactly, ``kernels.contact_law``);
+* for the oblique tests 4-8, an independent float64 integration of the same contact law
+  (``reference_impact``: 2-D, symplectic Euler at 20,000 steps a contact, no event
+  correction: what the law means, not how warpdem steps it; its own step error, against
+  80,000 steps, is below 0.1 %), and the rigid-body limit of gross sliding throughout the
+  contact (``sliding_limit``: the tangential impulse mu (1 + e) m v_n), which the curves must
+  meet at large incidence.
+
+warpdem runs at ``--steps-per-contact`` (default 200) steps of the elastic Hertz time. Where the
+contact sticks and slips within one impact (small incidence) its post-impact spin converges at
+first order in dt (the spring integrates the predicted slip over each step): measured for test 4,
+aluminium oxide at 10 deg, 2.3 % (100 steps), 1.2 % (200), 0.3 % (800) of the reference.
+
+The tests' inputs are those of the paper as the public implementations of the benchmark in
+Yade (its ``Test1.py``-``Test4.py``) and PySPH (``test_5``-``test_8``) give them: materials,
+radii, speeds, restitution, friction; walls 1000 times stiffer than the sphere, as they do.
+Test 6's inputs (steel and polyethylene against a plane, v_n = 5 m/s, mu = 0.3, e = 1, spin
+varied) are assumed equal to test 5's: no implementation read here states them. Chung & Ooi's
+own curves (their figures, FEM and several DEM codes) have no tabulated numbers we could read,
+so they are not overlaid: the float64 law and the analytic limits stand in for them.
+
+Writes ``chung_ooi.json`` (every point: inputs, warpdem's numbers, the reference's, the
+deviation), ``chung_ooi.md`` (the table of docs/validation.md) and ``chung_ooi.png`` (tests 4-8's
+curves, warpdem's points on the reference's lines).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+MATERIALS = {  # E (Pa), nu, rho (kg/m^3)
+    "glass": (4.8e10, 0.20, 2800.0),
+    "limestone": (2.0e10, 0.25, 2500.0),
+    "aluminium alloy": (7.0e10, 0.30, 2699.0),  # test 2 (tests 4, 7, 8: nu 0.33, rho 2700)
+    "magnesium alloy": (4.0e10, 0.35, 1800.0),
+    "aluminium oxide": (3.8e11, 0.23, 4000.0),
+    "cast iron": (1.0e11, 0.25, 7000.0),
+    "aluminium alloy (4, 7, 8)": (7.0e10, 0.33, 2700.0),
+    "steel": (2.08e11, 0.30, 7850.0),
+    "polyethylene": (1.0e9, 0.40, 1400.0),
+    "copper": (1.2e11, 0.35, 8900.0),
+    "nylon": (2.5e9, 0.40, 1000.0),
+}
+RIGID = 1000.0
+"""Walls (and test 8's large sphere) are this many times stiffer (denser) than the grain."""
+
+
+# --------------------------------------------------------------------------- the float64 law
+
+
+def pair_constants(a: tuple, b: tuple) -> tuple[float, float]:
+    """(E*, G*) of two materials (E, nu, rho)."""
+    (e_a, nu_a, _), (e_b, nu_b, _) = a, b
+    g_a, g_b = e_a / (2 * (1 + nu_a)), e_b / (2 * (1 + nu_b))
+    return (1.0 / ((1 - nu_a**2) / e_a + (1 - nu_b**2) / e_b),
+            1.0 / ((2 - nu_a) / g_a + (2 - nu_b) / g_b))
+
+
+def reference_impact(body_a: dict, body_b: dict | None, e_star: float, g_star: float, restitution: float,
+                     friction: float, steps_per_contact: int = 20000) -> dict:
+    """Two spheres (or sphere ``body_a`` and the plane y = 0 when ``body_b`` is None) in the x-y
+    plane, each a dict of radius, mass, position (2), velocity (2), spin (rad/s about z), under
+    the Hertz-Mindlin law of ``warpdem.kernels.contact_law`` in float64. Returns A's (and B's)
+    velocity and spin after the contact, and its peak overlap and force and its duration."""
+    ra, ma = body_a["radius"], body_a["mass"]
+    ia = 0.4 * ma * ra**2
+    xa, va, wa = np.array(body_a["position"], float), np.array(body_a["velocity"], float), float(body_a["spin"])
+    if body_b is not None:
+        rb, mb = body_b["radius"], body_b["mass"]
+        ib = 0.4 * mb * rb**2
+        xb, vb, wb = np.array(body_b["position"], float), np.array(body_b["velocity"], float), float(body_b["spin"])
+        r_star, m_star = ra * rb / (ra + rb), ma * mb / (ma + mb)
+    else:
+        rb = mb = ib = 0.0
+        xb, vb, wb = np.zeros(2), np.zeros(2), 0.0
+        r_star, m_star = ra, ma
+    zeta = -math.log(restitution) / math.sqrt(math.pi**2 + math.log(restitution) ** 2)
+    ratio = 4.0 * g_star / e_star
+    speed = abs(float((va - vb) @ (xa - xb) / np.linalg.norm(xa - xb))) if body_b is not None else abs(va[1])
+    duration = 2.868 * (m_star**2 / (r_star * e_star**2 * speed)) ** 0.2
+    dt = duration / steps_per_contact
+    xi = np.zeros(2)
+    touched = False
+    time = contact_start = contact_end = 0.0
+    h_max = f_max = 0.0
+    for _ in range(50 * steps_per_contact):
+        if body_b is not None:
+            separation = xa - xb
+            distance = math.hypot(*separation)
+            n = separation / distance
+            h = ra + rb - distance
+        else:
+            n = np.array([0.0, 1.0])
+            h = ra - xa[1]
+        force_a = np.zeros(2)
+        torque_a = torque_b = 0.0
+        if h > 0.0:
+            if not touched:
+                touched, contact_start = True, time
+            arm_a, arm_b = ra - 0.5 * h, rb - 0.5 * h
+            perp = np.array([-n[1], n[0]])  # z x n
+            v = (va - vb) - (arm_a * wa + arm_b * wb) * perp
+            v_n = float(v @ n)
+            v_t = v - v_n * n
+            s_n = 2.0 * e_star * math.sqrt(r_star * h)
+            k_n, k_t = 2.0 / 3.0 * s_n, ratio * s_n
+            dash_n = 2.0 * zeta * math.sqrt(5.0 / 6.0 * s_n * m_star)
+            dash_t = math.sqrt(ratio) * dash_n
+            f_n = k_n * h - dash_n * v_n
+            length = math.hypot(*xi)
+            xi = xi - float(xi @ n) * n
+            if math.hypot(*xi) > 0.0:
+                xi *= length / math.hypot(*xi)
+            xi = xi + v_t * dt
+            f_t = -k_t * xi - dash_t * v_t
+            limit = friction * abs(f_n)
+            if math.hypot(*f_t) > limit:
+                f_t *= limit / math.hypot(*f_t)
+                xi = (-dash_t * v_t - f_t) / k_t
+            force_a = f_n * n + f_t
+            turn = n[0] * f_t[1] - n[1] * f_t[0]  # (n x f_t) . z
+            torque_a, torque_b = -arm_a * turn, -arm_b * turn
+            h_max, f_max = max(h_max, h), max(f_max, abs(f_n))
+        elif touched:
+            contact_end = time
+            break
+        va = va + force_a / ma * dt
+        wa += torque_a / ia * dt
+        xa = xa + va * dt
+        if body_b is not None:
+            vb = vb - force_a / mb * dt
+            wb += torque_b / ib * dt
+            xb = xb + vb * dt
+        time += dt
+    return dict(velocity_a=va, spin_a=wa, velocity_b=vb, spin_b=wb, overlap=h_max, force=f_max,
+                duration=contact_end - contact_start)
+
+
+def sliding_limit(tangential: float, spin: float, normal: float, radius: float, restitution: float,
+                  friction: float) -> tuple[float, float] | None:
+    """Rigid-body result of a sphere (radius R, spin about z) hitting the plane y = 0 at
+    velocity (tangential, -normal) if it slides throughout: the tangential impulse is
+    mu (1 + e) m v_n against the contact point's slip. None if it would stop slipping (the slip
+    v_t - w R is at most 7/2 mu (1 + e) v_n). Returns (v_t', w')."""
+    slip = tangential + spin * radius  # (contact point at -R y: its x-velocity is v_t + w R)
+    impulse = friction * (1.0 + restitution) * normal  # per unit mass
+    if abs(slip) <= 3.5 * impulse:
+        return None
+    direction = math.copysign(1.0, slip)
+    return tangential - direction * impulse, spin - direction * 2.5 * impulse / radius
+
+
+# --------------------------------------------------------------------------- warpdem's run
+
+
+STEPS_PER_CONTACT = 200.3
+"""warpdem's steps per elastic Hertz contact time (not an integer: touching and leaving fall at
+different points of a step, as in the suite's impact tests)."""
+
+
+def warpdem_impact(body_a: dict, body_b: dict | None, materials: tuple, restitution: float, friction: float,
+                   device: str, steps_per_contact: float = STEPS_PER_CONTACT) -> dict:
+    """The same impact in warpdem (3-D, x-y plane): A's (B's) velocity and spin after it, the
+    peak overlap and normal force, and the duration (free flight extrapolated back to zero gap)."""
+    from warpdem import SceneBuilder, Simulation
+
+    b = SceneBuilder(gravity=(0.0, 0.0, 0.0))
+    mat_a, mat_b = materials
+    for name, (e, nu, rho) in (("a", mat_a), ("b", mat_b)):
+        b.add_material(name, density=rho, youngs_modulus=e, poisson_ratio=nu, restitution=restitution,
+                       friction=friction, normal_model="hertz")
+    ra = body_a["radius"]
+    b.add_particle("a", ra, (*body_a["position"], 0.0), velocity=(*body_a["velocity"], 0.0),
+                   angular_velocity=(0.0, 0.0, body_a["spin"]))
+    if body_b is None:
+        b.add_plane((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), "b")
+        speed = abs(body_a["velocity"][1])
+    else:
+        b.add_particle("b", body_b["radius"], (*body_b["position"], 0.0), velocity=(*body_b["velocity"], 0.0),
+                       angular_velocity=(0.0, 0.0, body_b["spin"]))
+        axis = np.subtract(body_a["position"], body_b["position"])
+        speed = abs(float(np.subtract(body_a["velocity"], body_b["velocity"]) @ axis / np.linalg.norm(axis)))
+    model = b.finalize(device)
+    e_star, _ = pair_constants(mat_a, mat_b)
+    if body_b is None:
+        r_star, m_star = ra, body_a["mass"]
+    else:
+        r_star = ra * body_b["radius"] / (ra + body_b["radius"])
+        m_star = body_a["mass"] * body_b["mass"] / (body_a["mass"] + body_b["mass"])
+    duration = analytic_hertz(e_star, r_star, m_star, speed)["duration"]
+    sim = Simulation(model, dt=duration / steps_per_contact)
+    h_max = f_max = 0.0
+    touched = False
+    start = None
+    for _ in range(int(60 * steps_per_contact)):
+        sim.step(1)
+        p = sim.state.position.numpy().astype(np.float64)
+        if body_b is None:
+            gap = p[0, 1] - ra
+        else:
+            gap = float(np.linalg.norm(p[0, :2] - p[1, :2])) - ra - body_b["radius"]
+        if gap < 0.0:
+            if not touched:
+                touched = True
+                v = sim.state.velocity.numpy().astype(np.float64)
+                closing = (-v[0, 1] if body_b is None else float(
+                    (v[1, :2] - v[0, :2]) @ (p[0, :2] - p[1, :2]) / np.linalg.norm(p[0, :2] - p[1, :2])))
+                start = sim.time - (-gap) / closing  # it touched this far back within the step
+            h_max = max(h_max, -gap)
+            f_max = max(f_max, float(np.linalg.norm(sim.forces.force.numpy()[0])))
+        elif touched:
+            v = sim.state.velocity.numpy().astype(np.float64)
+            if body_b is None:
+                opening = v[0, 1]
+            else:
+                opening = float((v[0, :2] - v[1, :2]) @ (p[0, :2] - p[1, :2]) / np.linalg.norm(p[0, :2] - p[1, :2]))
+            end = sim.time - gap / opening
+            w = sim.state.angular_velocity.numpy().astype(np.float64)
+            return dict(velocity_a=v[0, :2], spin_a=w[0, 2], velocity_b=v[1, :2] if body_b else np.zeros(2),
+                        spin_b=w[1, 2] if body_b else 0.0, overlap=h_max, force=f_max, duration=end - start)
+    raise RuntimeError("the contact did not end")
+
+
+# --------------------------------------------------------------------------- the tests
+
+
+def sphere(radius, material, position, velocity, spin=0.0, density_factor=1.0):
+    rho = MATERIALS[material][2] * density_factor
+    return dict(radius=radius, mass=rho * 4.0 / 3.0 * math.pi * radius**3, position=position, velocity=velocity,
+                spin=spin)
+
+
+def rigid(material: str) -> tuple:
+    e, nu, rho = MATERIALS[material]
+    return (RIGID * e, nu, rho)
+
+
+def deviation(value: float, reference: float, scale: float) -> float:
+    """|value - reference| over max(|reference|, scale): relative, but absolute near zero crossings."""
+    return abs(value - reference) / max(abs(reference), scale)
+
+
+def run_tests(device: str, quick: bool, steps_per_contact: float = STEPS_PER_CONTACT) -> list[dict]:
+    rows = []
+
+    def warpdem_impact(*args):  # (the tests' runs, at the chosen resolution)
+        return globals()["warpdem_impact"](*args, steps_per_contact=steps_per_contact)
+
+    def record(test, what, value, reference, scale, source, **inputs):
+        rows.append(dict(test=test, quantity=what, warpdem=float(value), reference=float(reference),
+                         deviation=deviation(value, reference, scale), reference_source=source, inputs=inputs))
+
+    # Test 1: two identical spheres, elastic, head-on at 10 m/s each (R = 0.01 m).
+    for name in ("glass", "limestone"):
+        r = 0.01
+        a = sphere(r, name, (-r - 1e-6, 0.0), (10.0, 0.0))
+        b = sphere(r, name, (r + 1e-6, 0.0), (-10.0, 0.0))
+        got = warpdem_impact(a, b, (MATERIALS[name], MATERIALS[name]), 1.0, 0.35, device)
+        e_star, _ = pair_constants(MATERIALS[name], MATERIALS[name])
+        analytic = analytic_hertz(e_star, r / 2, a["mass"] / 2, 20.0)
+        for key in ("overlap", "force", "duration"):
+            record(1, f"{name}: {key}", got[key], analytic[key], 0.0, "Hertz (analytic)")
+    # Test 2: a sphere against a rigid plane, elastic, 0.2 m/s (R = 0.1 m).
+    for name in ("aluminium alloy", "magnesium alloy"):
+        r = 0.1
+        a = sphere(r, name, (0.0, r + 1e-6), (0.0, -0.2))
+        got = warpdem_impact(a, None, (MATERIALS[name], rigid(name)), 1.0, 0.0, device)
+        e_star, _ = pair_constants(MATERIALS[name], rigid(name))
+        analytic = analytic_hertz(e_star, r, a["mass"], 0.2)
+        for key in ("overlap", "force", "duration"):
+            record(2, f"{name}: {key}", got[key], analytic[key], 0.0, "Hertz (analytic)")
+    # Test 3: restitution against a plane at 3.9 m/s (R = 2.5 mm).
+    for name in ("aluminium oxide", "cast iron"):
+        for e in ((0.5,) if quick else (0.2, 0.4, 0.6, 0.8, 1.0)):
+            r = 0.0025
+            a = sphere(r, name, (0.0, r + 1e-7), (0.0, -3.9))
+            got = warpdem_impact(a, None, (MATERIALS[name], rigid(name)), e, 0.0, device)
+            record(3, f"{name}: restitution at e = {e:g}", got["velocity_a"][1] / 3.9, e, 0.0, "input e")
+    # Test 4: oblique impact on a plane at 3.9 m/s, incident angle varied (e = 0.98, mu = 0.092).
+    angles = (10, 45) if quick else (5, 10, 15, 20, 25, 30, 40, 50, 60, 70, 80)
+    for name in ("aluminium oxide", "aluminium alloy (4, 7, 8)"):
+        for angle in angles:
+            r, e, mu = 0.0025, 0.98, 0.092
+            vt, vn = 3.9 * math.sin(math.radians(angle)), 3.9 * math.cos(math.radians(angle))
+            a = sphere(r, name, (0.0, r + 1e-7), (vt, -vn))
+            materials = (MATERIALS[name], rigid(name))
+            oblique_rows(record, 4, name, f"{angle} deg", a, None, materials, e, mu, device, vt, vn, r,
+                         dict(angle_deg=angle), steps_per_contact)
+    # Test 5: constant normal speed 5 m/s, tangential speed varied (e = 1, mu = 0.3, R = 0.01 m).
+    tangential = (0.5, 10.0) if quick else (0.1, 0.3, 0.5, 1.0, 2.0, 5.0, 10.0, 15.0, 20.0)
+    for name in ("steel", "polyethylene"):
+        for vt in tangential:
+            r = 0.01
+            a = sphere(r, name, (0.0, r + 1e-7), (vt, -5.0))
+            oblique_rows(record, 5, name, f"v_t = {vt:g} m/s", a, None, (MATERIALS[name], rigid(name)), 1.0, 0.3,
+                         device, vt, 5.0, r, dict(tangential_speed=vt), steps_per_contact)
+    # Test 6 (inputs assumed as test 5's): no tangential speed, spin varied.
+    spins = (50.0, 1000.0) if quick else (10.0, 50.0, 100.0, 200.0, 500.0, 1000.0, 2000.0)
+    for name in ("steel", "polyethylene"):
+        for w in spins:
+            r = 0.01
+            a = sphere(r, name, (0.0, r + 1e-7), (0.0, -5.0), spin=w)
+            oblique_rows(record, 6, name, f"w = {w:g} rad/s", a, None, (MATERIALS[name], rigid(name)), 1.0, 0.3,
+                         device, 0.0, 5.0, r, dict(spin=w), steps_per_contact)
+    # Test 7: two identical spheres head-on at 0.2 m/s each, both spinning at w (their contact
+    # points then slip at 2 w R; opposite spins would roll on each other), e = 0.5, mu = 0.4, R = 0.1 m.
+    spins = (0.5, 9.0) if quick else (0.175, 0.3, 0.5, 0.9, 1.3, 2.0, 4.0, 7.0, 12.0, 22.0)
+    for name in ("aluminium alloy (4, 7, 8)", "copper"):
+        for w in spins:
+            r = 0.1
+            a = sphere(r, name, (-r - 1e-7, 0.0), (0.2, 0.0), spin=w)
+            b = sphere(r, name, (r + 1e-7, 0.0), (-0.2, 0.0), spin=w)
+            oblique_rows(record, 7, name, f"w = {w:g} rad/s", a, b, (MATERIALS[name], MATERIALS[name]), 0.5, 0.4,
+                         device, None, None, r, dict(spin=w), steps_per_contact)
+    # Test 8: a sphere (R = 0.1 m) on a large heavy one (5 R, 1000 times as dense), 0.2 m/s, spin varied.
+    for name in ("aluminium alloy (4, 7, 8)", "nylon"):
+        for w in ((0.5, 9.0) if quick else (0.175, 0.3, 0.5, 0.9, 1.3, 2.0, 4.0, 7.0, 12.0)):
+            r = 0.1
+            a = sphere(r, name, (-r - 1e-7, 0.0), (0.2, 0.0), spin=w)
+            b = sphere(5 * r, name, (5 * r + 1e-7, 0.0), (0.0, 0.0), density_factor=1000.0)
+            e, nu, rho = MATERIALS[name]
+            oblique_rows(record, 8, name, f"w = {w:g} rad/s", a, b, (MATERIALS[name], (e, nu, 1000.0 * rho)), 0.5,
+                         0.4, device, None, None, r, dict(spin=w), steps_per_contact)
+    return rows
+
+
+def analytic_hertz(e_star, r_star, m_star, v) -> dict:
+    h = (15.0 * m_star * v**2 / (16.0 * e_star * math.sqrt(r_star))) ** 0.4
+    return dict(overlap=h, force=4.0 / 3.0 * e_star * math.sqrt(r_star) * h**1.5,
+                duration=2.868 * (m_star**2 / (r_star * e_star**2 * v)) ** 0.2)
+
+
+def oblique_rows(record, test, name, label, a, b, materials, e, mu, device, vt, vn, r, inputs,
+                 steps_per_contact=STEPS_PER_CONTACT):
+    """Post-impact tangential velocity and spin of A, warpdem against the float64 law (and, on a
+    plane in gross sliding, the rigid-body limit)."""
+    got = warpdem_impact(a, b, materials, e, mu, device, steps_per_contact)
+    e_star, g_star = pair_constants(*materials)
+    ref = reference_impact(a, b, e_star, g_star, e, mu)
+    # Normal along y on a plane, along x between spheres: A's tangential velocity is the other.
+    tangential_index = 0 if b is None else 1
+    scale_v = mu * (abs(a["velocity"][1 - tangential_index]) or 0.2)  # mu v_n: the tangential impulse's scale
+    scale_w = scale_v / r
+    record(test, f"{name}, {label}: v_t'", got["velocity_a"][tangential_index], ref["velocity_a"][tangential_index],
+           scale_v, "float64 law", **inputs)
+    record(test, f"{name}, {label}: w'", got["spin_a"], ref["spin_a"], scale_w, "float64 law", **inputs)
+    if b is None:
+        limit = sliding_limit(vt, a["spin"], vn, r, e, mu)
+        if limit is not None:
+            record(test, f"{name}, {label}: v_t' (rigid sliding)", got["velocity_a"][0], limit[0], scale_v,
+                   "rigid-body sliding", **inputs)
+            record(test, f"{name}, {label}: w' (rigid sliding)", got["spin_a"], limit[1], scale_w,
+                   "rigid-body sliding", **inputs)
+
+
+def table(rows: list[dict]) -> str:
+    lines = ["| test | quantity | warpdem | reference | deviation | reference from |", "|---|---|---|---|---|---|"]
+    for row in rows:
+        lines.append(f"| {row['test']} | {row['quantity']} | {row['warpdem']:.6g} | {row['reference']:.6g} | "
+                     f"{100 * row['deviation']:.3f} % | {row['reference_source']} |")
+    worst = {}
+    for row in rows:
+        worst[row["test"]] = max(worst.get(row["test"], 0.0), row["deviation"])
+    summary = ["| test | points | worst deviation |", "|---|---|---|"]
+    for test, value in sorted(worst.items()):
+        summary.append(f"| {test} | {sum(r['test'] == test for r in rows)} | {100 * value:.3f} % |")
+    return "\n".join(summary) + "\n\n" + "\n".join(lines) + "\n"
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tests = [4, 5, 6, 7, 8]
+    fig, axes = plt.subplots(2, len(tests), figsize=(4 * len(tests), 7))
+    for column, test in enumerate(tests):
+        for row_index, suffix in enumerate(("v_t'", "w'")):
+            ax = axes[row_index, column]
+            by_material = {}
+            for row in rows:
+                if row["test"] == test and row["quantity"].endswith(": " + suffix):
+                    material = row["quantity"].split(",")[0]
+                    x = next(iter(row["inputs"].values()))
+                    by_material.setdefault(material, []).append((x, row["warpdem"], row["reference"]))
+            for material, points in by_material.items():
+                points.sort()
+                x, got, ref = (np.array(c) for c in zip(*points))
+                line, = ax.plot(x, ref, "-", label=f"{material} (float64 law)")
+                ax.plot(x, got, "o", color=line.get_color(), label=f"{material} (warpdem)")
+            ax.set_title(f"test {test}: {suffix}")
+            ax.set_xlabel(next(iter(rows[[r["test"] for r in rows].index(test)]["inputs"])))
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    tmp.replace(path)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", default="runs/chung_ooi")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--quick", action="store_true", help="two points a test (the suite's check)")
+    parser.add_argument("--steps-per-contact", type=float, default=STEPS_PER_CONTACT)
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = run_tests(args.device, args.quick, args.steps_per_contact)
+    for name, text in (("chung_ooi.json", json.dumps(rows, indent=1)), ("chung_ooi.md", table(rows))):
+        tmp = out / (name + ".tmp")
+        tmp.write_text(text)
+        tmp.replace(out / name)
+    plot(rows, out / "chung_ooi.png")
+    worst = max(r["deviation"] for r in rows)
+    print(f"{len(rows)} quantities, worst deviation {100 * worst:.3f} %: {out / 'chung_ooi.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
