@@ -91,15 +91,18 @@ def resolve_contact(
     touched_before: int,
     xi_in: wp.vec3,
     angular_velocity_difference: wp.vec3,
-    rolling_inertia: float,
+    mass_i: float,
+    mass_j: float,
     history_dt: float,
     transition_weight: float,
 ):
     """Force (N) on i from a touching partner (overlap > 0), torques (N m) on i and on the
     partner j of radius ``radius_j`` (unused for walls), and the new xi (m).
     ``touched_before`` is 0 for a new contact; ``xi_in`` is the spring it carries.
-    ``angular_velocity_difference`` w_i - w_j (rad/s) and ``rolling_inertia`` I_r (kg m^2) serve
-    the rolling resistance (``contact_law.rolling_resistance``).
+    ``angular_velocity_difference`` w_i - w_j (rad/s) and the masses m_i, m_j (kg; m_j = 0 for a
+    wall, of infinite mass) serve the rolling resistance (``contact_law.rolling_resistance``), with
+    the rolling inertia I_r = 1 / (1/(I_i + m_i R_i^2) + 1/(I_j + m_j R_j^2)), I = 2/5 m R^2 (Ai et
+    al. 2011), formed only where a pair has rolling resistance (its divisions cost every pair else).
 
     Event correction (``transition_weight`` W >= 0). The dashpot makes the force jump at the
     instant of touching (0 -> -gamma_n m_eff v_n) and of separating (tensile -> 0). A fixed-step
@@ -128,6 +131,10 @@ def resolve_contact(
     torque_i = -arm_length(radius_i, overlap) * turn
     torque_j = -arm_length(radius_j, overlap) * turn
     if params.rolling_model != 0:
+        own = mass_i * radius_i * radius_i  # m R^2: I + m R^2 = 7/5 m R^2
+        rolling_inertia = 1.4 * own
+        if mass_j > 0.0:
+            rolling_inertia = 1.4 / (1.0 / own + 1.0 / (mass_j * radius_j * radius_j))
         rolling = rolling_resistance(params, normal, overlap, effective_radius, rolling_inertia,
                                      angular_velocity_difference, history_dt * phi)
         torque_i = torque_i + rolling
@@ -184,7 +191,8 @@ def listed_contact(
     touched: int,
     previous_displacement: wp.vec3,
     angular_velocity_difference: wp.vec3,
-    rolling_inertia: float,
+    mass_i: float,
+    mass_j: float,
     history_dt: float,
     transition_weight: float,
     compute_totals: int,
@@ -196,7 +204,7 @@ def listed_contact(
     if overlap > 0.0:
         f, t, t_j, xi = resolve_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
                                         effective_mass, relative_velocity, touched, previous_displacement,
-                                        angular_velocity_difference, rolling_inertia, history_dt, transition_weight)
+                                        angular_velocity_difference, mass_i, mass_j, history_dt, transition_weight)
         energy = float(0.0)
         if compute_totals != 0:
             energy = contact_spring_energy(params, effective_radius, overlap, xi)
@@ -287,8 +295,8 @@ def add_pair_row(
         if distance <= wp.float64(0.0):
             continue
         overlap, normal = overlap_and_normal(separation, distance, reach)
-        relative_velocity = pair_contact_velocity(normal, overlap, radius_i, radius_j, v_i, w_i, velocity_in[j],
-                                                  angular_velocity_in[j])
+        w_j = angular_velocity_in[j]
+        relative_velocity = pair_contact_velocity(normal, overlap, radius_i, radius_j, v_i, w_i, velocity_in[j], w_j)
         material_j = particle_material[j]
         params = pairs.parameters[material_i * pairs.material_count + material_j]
         mass_j = sphere_mass(radius_j, pairs.material_mass[material_j])
@@ -301,12 +309,9 @@ def add_pair_row(
         # as the analytic walls do: there, CPU steps measured slower, same bits; docs/performance.md, "Measured design choices".)
         if overlap <= 0.0 and touched == 0:
             continue
-        # Rolling inertia I_r = 1 / (1/(I_i + m_i R_i^2) + 1/(I_j + m_j R_j^2)), I = 2/5 m R^2 (Ai et al. 2011).
-        rolling_inertia = 1.4 / (1.0 / (mass_i * radius_i * radius_i) + 1.0 / (mass_j * radius_j * radius_j))
         f, t, t_j, xi, touching, e = listed_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
-                                                    effective_mass, relative_velocity, touched, xi_in,
-                                                    w_i - angular_velocity_in[j], rolling_inertia, history_dt,
-                                                    transition_weight, compute_totals)
+                                                    effective_mass, relative_velocity, touched, xi_in, w_i - w_j,
+                                                    mass_i, mass_j, history_dt, transition_weight, compute_totals)
         energy = energy + e
         particle_contacts = particle_contacts + touching
         if store_history != 0:
@@ -436,9 +441,8 @@ def make_particle_contact_forces(walk_wall_spheres: bool):
                     continue
                 f, t, t_j, xi, touching, e = listed_contact(params, normal, overlap, radius_i, sphere_radius,
                                                             effective_radius, mass_i, relative_velocity, touched, xi_in,
-                                                            w_i - wall_angular_velocity_in[w],
-                                                            1.4 * mass_i * radius_i * radius_i, history_dt,
-                                                            transition_weight, compute_totals)
+                                                            w_i - wall_angular_velocity_in[w], mass_i, 0.0,
+                                                            history_dt, transition_weight, compute_totals)
                 force = force + f
                 torque = torque + t
                 energy = energy + e
@@ -554,8 +558,7 @@ def analytic_wall_contact_forces(
             xi_in = wall_displacement_out[row, i]
         f, t, t_j, xi, touching, e = listed_contact(params, normal, overlap, radius_i, 0.0, radius_i, mass_i,
                                                     relative_velocity, touched, xi_in, w_i - wall_angular_velocity_in[w],
-                                                    1.4 * mass_i * radius_i * radius_i, history_dt, transition_weight,
-                                                    compute_totals)
+                                                    mass_i, 0.0, history_dt, transition_weight, compute_totals)
         force = force + f
         torque = torque + t
         energy = energy + e

@@ -133,15 +133,16 @@ def test_auto_time_step_of_a_hertz_scene_names_its_limit():
     model = b.finalize("cpu")
     shear = 6.3e10 / (2 * 1.22)
     rayleigh = math.pi * 0.002 * math.sqrt(2500.0 / shear) / (0.1631 * 0.22 + 0.8766)
-    # By default the Gear-5 stability of a dense bed at the stiffest point of a 2.8 m/s impact
-    # (T_c / 40) sets dt here, below 0.2 T_R; a smaller fraction makes the Rayleigh time the limit.
-    assert Simulation(model).dt < 0.2 * rayleigh
-    sim = Simulation(model, rayleigh_fraction=0.05)
-    assert sim.dt == pytest.approx(0.05 * rayleigh, rel=1e-9)
+    # Glass at its own modulus: 0.2 T_R (4.3e-7 s) is shorter than T_c / 20 of a 2.8 m/s impact
+    # (5.1e-7 s) and than what the impact's and a resting bed's stability allow.
+    sim = Simulation(model)
+    assert sim.dt == pytest.approx(0.2 * rayleigh, rel=1e-9)
     assert sim.time_step.limited_by.startswith("Rayleigh time")
+    assert Simulation(model, rayleigh_fraction=0.05).dt == pytest.approx(0.05 * rayleigh, rel=1e-9)
     # A given impact speed sets the Hertz contact kinds: far faster impacts are shorter, so they set dt.
     fast = Simulation(model, max_impact_speed=1e4, rayleigh_fraction=1.0)
-    assert "(Hertz, at 1e+04 m/s)" in fast.time_step.limited_by
+    assert fast.time_step.limited_by == "contact time"
+    assert fast.dt == pytest.approx(fast.contact_time.seconds / 20.0, rel=1e-12)
     assert "Hertz, at 1e+04 m/s" in fast.contact_time.description
     m = 2500.0 * 4 / 3 * math.pi * 0.002**3
     e_star = 6.3e10 / (2 * (1 - 0.22**2))

@@ -18,9 +18,13 @@ on the impact speed v: T_c = 2.868 (m*^2 / (R* E*^2 v))^(1/5) (elastic; the damp
 it), with the largest overlap h_max = (15 m* v^2 / (16 E* sqrt(R*)))^(2/5). Each Hertz kind
 of contact is taken at ``simulation.max_impact_speed`` (``"auto"``: ``impact_speed_estimate``)
 and linearised at h_max, its stiffest point (tangent stiffness S_n = 2 E* sqrt(R* h_max)), for
-the same stability checks as a linear contact. A Hertz scene's "auto" step is also held to
-``simulation.rayleigh_fraction`` (default 0.2, EDEM's guidance) of the Rayleigh time
-T_R = pi R sqrt(rho / G) / (0.1631 nu + 0.8766) of its smallest grain of each Hertz material:
+the stability checks of a single contact; a dense bed's collective modes are checked, as a
+linear bed's are, on a second kind linearised at the overlap of a resting contact that carries
+the weight of a column of grains as tall as the scene (m g H / (2 R); H as for the impact speed;
+at h_max where there is no gravity), since a bed's contacts are pressed, not struck. A Hertz
+scene's "auto" step is also held to ``simulation.rayleigh_fraction`` (default 0.2, EDEM's
+guidance) of the Rayleigh time T_R = pi R sqrt(rho / G) / (0.1631 nu + 0.8766) of its smallest
+grain of each Hertz material:
 the time a surface wave takes to cross a grain, which bounds how fast force travels through a
 packed bed of real moduli however slow the impacts are. ``TimeStep.limited_by`` (in
 summary.json) says which limit set dt.
@@ -64,6 +68,10 @@ class ContactTime:
     """k_t, N/m."""
     tangential_damping: float = 0.0
     """gamma_t, 1/s."""
+    collective: bool = True
+    """Whether this contact's stiffness also stands for a dense bed's collective modes (the
+    stability checks at ``PACKING_FACTOR``). False for a Hertz impact at its peak overlap: a
+    binary collision, whose stiffness no bed of resting contacts shares."""
 
 
 
@@ -88,6 +96,21 @@ def _extreme_particles(model) -> list[tuple[int, float, float]]:
     return out
 
 
+def scene_height(model) -> float:
+    """The scene's extent along gravity (m): its grains', wall spheres' and cylinders' (0 without gravity)."""
+    g = float(np.linalg.norm(model.gravity))
+    if g == 0.0:
+        return 0.0
+    points = [model.initial["position"]]
+    for wall in model.walls:
+        if wall.kind == "spheres":
+            points.append(wall.sphere_positions)
+        elif wall.kind == "cylinder":
+            points.append(np.array([wall.point - wall.radius, wall.point + wall.radius]))
+    along = np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1, 3) for p in points]) @ (model.gravity / g)
+    return float(along.max() - along.min()) if along.size else 0.0
+
+
 def impact_speed_estimate(model) -> float:
     """The largest impact speed (m/s) a scene is expected to see when ``simulation.max_impact_speed``
     is "auto": a grain at the fastest initial speed (its centre's, plus its spin at its surface, or
@@ -99,24 +122,17 @@ def impact_speed_estimate(model) -> float:
     speeds = [float(np.max(np.linalg.norm(velocity, axis=1) + spin, initial=0.0))]
     speeds += [float(np.linalg.norm(inflow.velocity)) for inflow in model.inflows]
     g = float(np.linalg.norm(model.gravity))
-    points = [model.initial["position"]]
     wall_speed = 0.0
     for wall in model.walls:
         if wall.kind == "spheres":
-            points.append(wall.sphere_positions)
             reach = float(np.max(np.linalg.norm(wall.sphere_positions - wall.rotation_center, axis=1), initial=0.0))
         elif wall.kind == "cylinder":
-            points.append(np.array([wall.point - wall.radius, wall.point + wall.radius]))
             reach = wall.radius + float(np.linalg.norm(wall.point - wall.rotation_center))
         else:
             reach = 0.0
         wall_speed = max(wall_speed, float(np.linalg.norm(wall.motion.velocity))
                          + float(np.linalg.norm(wall.motion.angular_velocity)) * reach)
-    height = 0.0
-    if g > 0.0:
-        along = np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1, 3) for p in points]) @ (model.gravity / g)
-        height = float(along.max() - along.min()) if along.size else 0.0
-    grain = math.sqrt(max(speeds) ** 2 + 2.0 * g * height)
+    grain = math.sqrt(max(speeds) ** 2 + 2.0 * g * scene_height(model))
     return max(2.0 * grain, grain + wall_speed, 0.1)
 
 
@@ -164,34 +180,50 @@ def contact_kinds(model, impact_speed=None) -> list[ContactTime]:
             else:
                 candidates.append((ra, mass_a, pair, f"particle '{names[ma]}' R={ra:g} m against {wall.label}"))
     kinds = []
+    bed_load_height = scene_height(model)
     for effective_radius, effective_mass, pair, description in candidates:
-        try:
-            overlap = None
-            if pair.is_hertz:
-                overlap = pair.hertz_overlap(effective_radius, effective_mass, impact_speed)
-                description = f"{description} (Hertz, at {impact_speed:.3g} m/s)"
-            k = pair.normal_stiffness_at(effective_radius, overlap)
-            gamma = pair.normal_damping_at(effective_radius, effective_mass, overlap)
-            t = contact_duration(k, gamma, effective_mass)
-            if pair.is_hertz:
-                t = pair.hertz_contact_time(effective_radius, effective_mass, impact_speed)
-            k_t = pair.tangential_stiffness_at(effective_radius, overlap)
-            gamma_t = pair.tangential_damping_at(effective_radius, effective_mass, overlap)
-            derived = (k, gamma, k / effective_mass, k_t / effective_mass, gamma_t, t if t is not None else 1.0)
-        except (ZeroDivisionError, OverflowError, ValueError):
-            derived = (math.nan,)
-        if not all(math.isfinite(v) and abs(v) < 1e30 for v in derived):
-            raise SceneError(f"the contact {description} has a stiffness, damping or contact time beyond the range "
-                             f"float arithmetic holds (m_eff = {effective_mass:.3g} kg): its materials' density, "
-                             "radius, stiffness or modulus are too extreme", key="materials")
-        if t is None:
-            critical = 2.0 * math.sqrt(k / effective_mass)
-            raise SceneError(
-                f"the contact {description} is overdamped (gamma_n = {gamma:g} 1/s >= 2 sqrt(k_n/m_eff) = {critical:g} 1/s) "
-                f"and could not rebound: lower normal_damping below {critical:g} 1/s or give a restitution",
-                key="materials")
-        kinds.append(ContactTime(t, description, k, effective_mass, gamma, k_t, gamma_t))
+        if pair.is_hertz:
+            impact = pair.hertz_overlap(effective_radius, effective_mass, impact_speed)
+            # m g H / (2 R): a grain's weight times the grains of a column the scene's height
+            # (m_eff / R_eff = m / R for two equal grains and for a grain on a wall)
+            load = effective_mass * float(np.linalg.norm(model.gravity)) * bed_load_height / (2.0 * effective_radius)
+            resting = (0.75 * load / (pair.effective_modulus * math.sqrt(effective_radius))) ** (2.0 / 3.0)
+            hertz = [(impact, f"{description} (Hertz, at {impact_speed:.3g} m/s)", False),
+                     (resting if load > 0.0 else impact, f"{description} (Hertz, resting under the scene's height)",
+                      True)]
+        else:
+            hertz = [(None, description, True)]
+        for overlap, described, collective in hertz:
+            kinds.append(_contact_kind(pair, effective_radius, effective_mass, overlap, described, collective,
+                                       impact_speed))
     return kinds
+
+
+def _contact_kind(pair, effective_radius: float, effective_mass: float, overlap, description: str,
+                  collective: bool, impact_speed: float) -> ContactTime:
+    """One ContactTime, checked for float range and overdamping."""
+    try:
+        k = pair.normal_stiffness_at(effective_radius, overlap)
+        gamma = pair.normal_damping_at(effective_radius, effective_mass, overlap)
+        t = contact_duration(k, gamma, effective_mass)
+        if pair.is_hertz and not collective:
+            t = pair.hertz_contact_time(effective_radius, effective_mass, impact_speed)
+        k_t = pair.tangential_stiffness_at(effective_radius, overlap)
+        gamma_t = pair.tangential_damping_at(effective_radius, effective_mass, overlap)
+        derived = (k, gamma, k / effective_mass, k_t / effective_mass, gamma_t, t if t is not None else 1.0)
+    except (ZeroDivisionError, OverflowError, ValueError):
+        derived = (math.nan,)
+    if not all(math.isfinite(v) and abs(v) < 1e30 for v in derived):
+        raise SceneError(f"the contact {description} has a stiffness, damping or contact time beyond the range "
+                         f"float arithmetic holds (m_eff = {effective_mass:.3g} kg): its materials' density, "
+                         "radius, stiffness or modulus are too extreme", key="materials")
+    if t is None:
+        critical = 2.0 * math.sqrt(k / effective_mass)
+        raise SceneError(
+            f"the contact {description} is overdamped (gamma_n = {gamma:g} 1/s >= 2 sqrt(k_n/m_eff) = {critical:g} 1/s) "
+            f"and could not rebound: lower normal_damping below {critical:g} 1/s or give a restitution",
+            key="materials")
+    return ContactTime(t, description, k, effective_mass, gamma, k_t, gamma_t, collective)
 
 
 def shortest_contact(model) -> ContactTime:
@@ -248,7 +280,8 @@ def choose_time_step(dt, min_steps_per_contact, kinds: list[ContactTime], integr
         for kind in kinds:
             # Every mode of the contact alone and of a dense bed's equivalent contact (mass m_eff / c):
             # normal and tangential, with their dashpots; a margin below the largest stable step.
-            for packing, what in ((1.0, "the contact"), (PACKING_FACTOR, "a dense bed's collective modes with")):
+            modes = ((1.0, "the contact"), (PACKING_FACTOR, "a dense bed's collective modes with"))
+            for packing, what in modes if kind.collective else modes[:1]:
                 stable = STABILITY_MARGIN * largest_stable_dt(integrator, kind, chosen / STABILITY_MARGIN, packing)
                 if stable < chosen:
                     chosen, reason = stable, f"{integrator} stability of {what} {kind.description}"
@@ -276,7 +309,7 @@ def choose_time_step(dt, min_steps_per_contact, kinds: list[ContactTime], integr
                 f"(its normal or sticking tangential mode, with their damping): use dt <= "
                 f"{floor_digits(min([stable] + [largest_stable_dt(integrator, other, dt) for other in kinds]))} s, or "
                 f"dt = \"auto\"", key="simulation.dt")
-        if not warning and not is_stable(integrator, kind, dt, PACKING_FACTOR):
+        if not warning and kind.collective and not is_stable(integrator, kind, dt, PACKING_FACTOR):
             stable = largest_stable_dt(integrator, kind, dt, PACKING_FACTOR)
             warning = (f"dt = {dt:g} s is unstable for a dense bed's collective modes with the {integrator} integrator "
                        f"({kind.description}): a settled bed will not settle (it heats up); fine for impacts and "

@@ -5,10 +5,13 @@ A scene file has these tables (units SI; see README "Scene-file reference"):
     [simulation]        device, integrator, dt, min_steps_per_contact, gravity, duration,
                         output_interval, seed, neighbor_skin, neighbor_capacity,
                         max_neighbors, fps, checkpoint_interval, usd, track_orientation,
-                        sort_interval, sort_curve, max_initial_overlap, initial_state
+                        sort_interval, sort_curve, max_initial_overlap, initial_state,
+                        max_impact_speed, rayleigh_fraction
     [materials.NAME]    density, normal_stiffness | youngs_modulus, tangential_stiffness |
                         poisson_ratio, restitution | normal_damping, tangential_damping,
-                        friction, clip_normal_force
+                        friction, clip_normal_force, normal_model, tangential_model,
+                        rolling_model, rolling_friction, cohesion_model,
+                        cohesion_energy_density (``warpdem.scene.materials``)
     [[material_pairs]]  materials = ["a", "b"], then any pair property to override
     [[particles]]       material, radius, position, velocity, angular_velocity; or file
                         (a CSV of grains, ``warpdem.scene.particle_files``) with material

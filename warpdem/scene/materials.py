@@ -174,6 +174,13 @@ def _check_value(key: str, value):
         return value
     if key in MODEL_CHOICES:
         choices = MODEL_CHOICES[key]
+        if key == "rolling_model" and value == "epsd":
+            raise SceneError("\"epsd\" (Ai et al.'s elastic-plastic spring-dashpot, model C) is not built yet: its "
+                             "rolling spring needs a history beside the tangential one; use \"constant\" (model A)",
+                             key=key)
+        if key == "cohesion_model" and value == "jkr":
+            raise SceneError("\"jkr\" (JKR with its pull-off and contact at negative overlap) is not built yet: use "
+                             "\"sjkr\" (the simplified JKR)", key=key)
         if value not in choices:
             raise SceneError(f"{value!r} is not allowed: must be one of " + ", ".join(f'"{c}"' for c in choices), key=key)
         return value
