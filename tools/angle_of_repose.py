@@ -12,7 +12,6 @@ the scene has none).
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
