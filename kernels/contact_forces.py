@@ -21,6 +21,9 @@ evaluation live in its list entry (analytic walls: in ``wall_displacement``/``wa
 one row per analytic wall) and are updated in place: a contact that persists carries its xi,
 a new one starts from 0, one that broke is corrected for its switch-off (``exit_correction``)
 and reset. Evaluations outside the step loop (``store_history`` 0) leave the history alone.
+A scene with EPSD rolling resistance keeps each contact's rolling spring torque beside xi, in
+``pair_rolling`` (and ``wall_rolling``) entry for entry, moved wherever xi moves (list builds,
+reorders, insertion and removal, checkpoints); elsewhere those arrays are empty and skipped.
 
 Order of sums. On the CPU (one thread after another) every particle receives its forces in
 the same order whatever the list holds beyond the touching pairs, so results do not depend on
@@ -30,7 +33,8 @@ order: results agree to float32 round-off, not bitwise, from run to run.
 
 import warp as wp
 
-from .contact_law import PairParameters, contact_spring_energy, rolling_resistance, spring_dashpot_contact, PairTable
+from .contact_law import (PairParameters, PairTable, ROLLING_EPSD, contact_spring_energy, rolling_resistance,
+                          rolling_spring, spring_dashpot_contact)
 from .geometry import (
     analytic_wall_apart,
     analytic_wall_contact,
@@ -90,6 +94,7 @@ def resolve_contact(
     relative_velocity: wp.vec3,
     touched_before: int,
     xi_in: wp.vec3,
+    rolling_in: wp.vec3,
     angular_velocity_difference: wp.vec3,
     mass_i: float,
     mass_j: float,
@@ -97,8 +102,9 @@ def resolve_contact(
     transition_weight: float,
 ):
     """Force (N) on i from a touching partner (overlap > 0), torques (N m) on i and on the
-    partner j of radius ``radius_j`` (unused for walls), and the new xi (m).
-    ``touched_before`` is 0 for a new contact; ``xi_in`` is the spring it carries.
+    partner j of radius ``radius_j`` (unused for walls), the new xi (m) and the new rolling
+    spring (N m, EPSD; zero otherwise). ``touched_before`` is 0 for a new contact; ``xi_in`` and
+    ``rolling_in`` are the springs it carries.
     ``angular_velocity_difference`` w_i - w_j (rad/s) and the masses m_i, m_j (kg; m_j = 0 for a
     wall, of infinite mass) serve the rolling resistance (``contact_law.rolling_resistance``), with
     the rolling inertia I_r = 1 / (1/(I_i + m_i R_i^2) + 1/(I_j + m_j R_j^2)), I = 2/5 m R^2 (Ai et
@@ -130,13 +136,19 @@ def resolve_contact(
     turn = wp.cross(normal, f_t)
     torque_i = -arm_length(radius_i, overlap) * turn
     torque_j = -arm_length(radius_j, overlap) * turn
+    rolling_out = wp.vec3(0.0)
     if params.rolling_model != 0:
         own = mass_i * radius_i * radius_i  # m R^2: I + m R^2 = 7/5 m R^2
         rolling_inertia = 1.4 * own
         if mass_j > 0.0:
             rolling_inertia = 1.4 / (1.0 / own + 1.0 / (mass_j * radius_j * radius_j))
-        rolling = rolling_resistance(params, normal, overlap, effective_radius, rolling_inertia,
-                                     angular_velocity_difference, history_dt * phi)
+        rolling = wp.vec3(0.0)
+        if params.rolling_model == ROLLING_EPSD:
+            rolling, rolling_out = rolling_spring(params, normal, overlap, effective_radius, rolling_inertia,
+                                                  angular_velocity_difference, rolling_in, history_dt * phi)
+        else:
+            rolling = rolling_resistance(params, normal, overlap, effective_radius, rolling_inertia,
+                                         angular_velocity_difference, history_dt * phi)
         torque_i = torque_i + rolling
         torque_j = torque_j - rolling
     if transition_weight >= 0.0 and touched_before == 0:
@@ -147,7 +159,7 @@ def resolve_contact(
         force = force + t_f
         torque_i = torque_i + t_i
         torque_j = torque_j + t_j
-    return force, torque_i, torque_j, xi
+    return force, torque_i, torque_j, xi, rolling_out
 
 
 @wp.func
@@ -190,6 +202,7 @@ def listed_contact(
     relative_velocity: wp.vec3,
     touched: int,
     previous_displacement: wp.vec3,
+    previous_rolling: wp.vec3,
     angular_velocity_difference: wp.vec3,
     mass_i: float,
     mass_j: float,
@@ -199,19 +212,21 @@ def listed_contact(
 ):
     """A contact that touches now (``overlap`` > 0) or touched at the previous evaluation (the
     caller skips the others), of any kind: force on i, torques on i and on the partner (N, N m),
-    the spring and touching flag to store, and its elastic energy (J, with ``compute_totals``).
-    One that broke within the step gets its switch-off corrected and its spring reset."""
+    the springs (tangential, m; rolling, N m) and touching flag to store, and its elastic energy
+    (J, with ``compute_totals``). One that broke within the step gets its switch-off corrected
+    and its springs reset."""
     if overlap > 0.0:
-        f, t, t_j, xi = resolve_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
-                                        effective_mass, relative_velocity, touched, previous_displacement,
-                                        angular_velocity_difference, mass_i, mass_j, history_dt, transition_weight)
+        f, t, t_j, xi, rolling = resolve_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
+                                                 effective_mass, relative_velocity, touched, previous_displacement,
+                                                 previous_rolling, angular_velocity_difference, mass_i, mass_j,
+                                                 history_dt, transition_weight)
         energy = float(0.0)
         if compute_totals != 0:
             energy = contact_spring_energy(params, effective_radius, overlap, xi)
-        return f, t, t_j, xi, int(1), energy
+        return f, t, t_j, xi, rolling, int(1), energy
     f, t, t_j = exit_correction(params, normal, overlap, radius_i, radius_j, effective_radius, effective_mass,
                                 relative_velocity, previous_displacement, history_dt, transition_weight)
-    return f, t, t_j, wp.vec3(0.0), int(0), float(0.0)
+    return f, t, t_j, wp.vec3(0.0), wp.vec3(0.0), int(0), float(0.0)
 
 
 @wp.kernel
@@ -257,6 +272,7 @@ def add_pair_row(
     store_history: int,
     compute_totals: int,
     pair_displacement_out: wp.array[wp.vec3],
+    pair_rolling_out: wp.array[wp.vec3],
     pair_touching_out: wp.array[wp.uint8],
     force_out: wp.array[wp.vec3],
     torque_out: wp.array[wp.vec3],
@@ -302,20 +318,25 @@ def add_pair_row(
         mass_j = sphere_mass(radius_j, pairs.material_mass[material_j])
         effective_radius = radius_i * radius_j / (radius_i + radius_j)
         effective_mass = mass_i * mass_j / (mass_i + mass_j)
-        xi_in = wp.vec3(0.0)  # a new contact's spring starts from zero
+        xi_in = wp.vec3(0.0)  # a new contact's springs start from zero
+        rolling_in = wp.vec3(0.0)
         if touched != 0:
             xi_in = pair_displacement_out[entry]
+            if pair_rolling_out.shape[0] > 0:
+                rolling_in = pair_rolling_out[entry]
         # A distance rounded up to the reach. (Tested here rather than right after the overlap,
         # as the analytic walls do: there, CPU steps measured slower, same bits; docs/performance.md, "Measured design choices".)
         if overlap <= 0.0 and touched == 0:
             continue
-        f, t, t_j, xi, touching, e = listed_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
-                                                    effective_mass, relative_velocity, touched, xi_in, w_i - w_j,
-                                                    mass_i, mass_j, history_dt, transition_weight, compute_totals)
+        f, t, t_j, xi, rolling, touching, e = listed_contact(
+            params, normal, overlap, radius_i, radius_j, effective_radius, effective_mass, relative_velocity, touched,
+            xi_in, rolling_in, w_i - w_j, mass_i, mass_j, history_dt, transition_weight, compute_totals)
         energy = energy + e
         particle_contacts = particle_contacts + touching
         if store_history != 0:
             pair_displacement_out[entry] = xi
+            if pair_rolling_out.shape[0] > 0:
+                pair_rolling_out[entry] = rolling
             pair_touching_out[entry] = wp.uint8(touching)
         force = force + f
         torque = torque + t
@@ -359,6 +380,7 @@ def make_particle_contact_forces(walk_wall_spheres: bool):
         compute_totals: int,
         # outputs (the history arrays are read and updated in place)
         pair_displacement_out: wp.array[wp.vec3],
+        pair_rolling_out: wp.array[wp.vec3],
         pair_touching_out: wp.array[wp.uint8],
         force_out: wp.array[wp.vec3],
         torque_out: wp.array[wp.vec3],
@@ -434,27 +456,33 @@ def make_particle_contact_forces(walk_wall_spheres: bool):
                                                           v_i, w_i, wall_velocity_in[w], wall_angular_velocity_in[w])
                 params = pairs.parameters[material_i * pairs.material_count + wall_material[w]]
                 effective_radius = radius_i * sphere_radius / (radius_i + sphere_radius)
-                xi_in = wp.vec3(0.0)  # a new contact's spring starts from zero
+                xi_in = wp.vec3(0.0)  # a new contact's springs start from zero
+                rolling_in = wp.vec3(0.0)
                 if touched != 0:
                     xi_in = pair_displacement_out[entry]
+                    if pair_rolling_out.shape[0] > 0:
+                        rolling_in = pair_rolling_out[entry]
                 if overlap <= 0.0 and touched == 0:
                     continue
-                f, t, t_j, xi, touching, e = listed_contact(params, normal, overlap, radius_i, sphere_radius,
-                                                            effective_radius, mass_i, relative_velocity, touched, xi_in,
-                                                            w_i - wall_angular_velocity_in[w], mass_i, 0.0,
-                                                            history_dt, transition_weight, compute_totals)
+                f, t, t_j, xi, rolling, touching, e = listed_contact(
+                    params, normal, overlap, radius_i, sphere_radius, effective_radius, mass_i, relative_velocity,
+                    touched, xi_in, rolling_in, w_i - wall_angular_velocity_in[w], mass_i, 0.0, history_dt,
+                    transition_weight, compute_totals)
                 force = force + f
                 torque = torque + t
                 energy = energy + e
                 wall_contacts = wall_contacts + touching
                 if store_history != 0:
                     pair_displacement_out[entry] = xi
+                    if pair_rolling_out.shape[0] > 0:
+                        pair_rolling_out[entry] = rolling
                     pair_touching_out[entry] = wp.uint8(touching)
 
         force, torque, energy, particle_contacts = add_pair_row(
             particle_radius, particle_material, pairs, pair_key_in, position_in,
             velocity_in, angular_velocity_in, periodic, history_dt, transition_weight, store_history,
-            compute_totals, pair_displacement_out, pair_touching_out, force_out, torque_out, first_particle, end, x_i, v_i,
+            compute_totals, pair_displacement_out, pair_rolling_out, pair_touching_out, force_out, torque_out,
+            first_particle, end, x_i, v_i,
             w_i, radius_i, mass_i, material_i, force, torque, energy)
 
         wp.atomic_add(force_out, i, force)
@@ -502,6 +530,7 @@ def analytic_wall_contact_forces(
     compute_totals: int,
     # outputs (the history arrays are read and updated in place)
     wall_displacement_out: wp.array2d[wp.vec3],
+    wall_rolling_out: wp.array2d[wp.vec3],
     wall_touching_out: wp.array2d[wp.uint8],
     force_out: wp.array[wp.vec3],
     torque_out: wp.array[wp.vec3],
@@ -554,17 +583,22 @@ def analytic_wall_contact_forces(
                                                   wall_velocity_in[w], wall_angular_velocity_in[w])
         params = pairs.parameters[material_i * pairs.material_count + wall_material[w]]
         xi_in = wp.vec3(0.0)
+        rolling_in = wp.vec3(0.0)
         if touched != 0:
             xi_in = wall_displacement_out[row, i]
-        f, t, t_j, xi, touching, e = listed_contact(params, normal, overlap, radius_i, 0.0, radius_i, mass_i,
-                                                    relative_velocity, touched, xi_in, w_i - wall_angular_velocity_in[w],
-                                                    mass_i, 0.0, history_dt, transition_weight, compute_totals)
+            if wall_rolling_out.shape[0] > 0:
+                rolling_in = wall_rolling_out[row, i]
+        f, t, t_j, xi, rolling, touching, e = listed_contact(
+            params, normal, overlap, radius_i, 0.0, radius_i, mass_i, relative_velocity, touched, xi_in, rolling_in,
+            w_i - wall_angular_velocity_in[w], mass_i, 0.0, history_dt, transition_weight, compute_totals)
         force = force + f
         torque = torque + t
         energy = energy + e
         wall_contacts = wall_contacts + touching
         if store_history != 0:
             wall_displacement_out[row, i] = xi
+            if wall_rolling_out.shape[0] > 0:
+                wall_rolling_out[row, i] = rolling
             wall_touching_out[row, i] = wp.uint8(touching)
 
     wp.atomic_add(force_out, i, force)

@@ -64,6 +64,11 @@ HERTZ_MINDLIN = wp.constant(1)
 """``PairParameters.normal_model``: Hertz normal, Mindlin tangential (module docstring)."""
 ROLLING_CONSTANT = wp.constant(1)
 """``PairParameters.rolling_model``: Ai et al.'s model A (0: no rolling resistance)."""
+ROLLING_EPSD = wp.constant(2)
+"""``PairParameters.rolling_model``: Ai et al.'s model C, the elastic-plastic spring-dashpot
+(``rolling_spring``), whose spring torque is kept per contact beside xi."""
+EPSD_STIFFNESS_FACTOR = wp.constant(2.25)
+"""k_r = 2.25 k_n mu_r^2 R_eff^2 (Ai et al. 2011, after Iwashita and Oda; LIGGGHTS' epsd)."""
 COHESION_SJKR = wp.constant(1)
 """``PairParameters.cohesion_model``: LIGGGHTS' simplified JKR (0: no cohesion)."""
 HERTZ_DAMPING_FACTOR = wp.constant(0.9128709291752769)
@@ -97,9 +102,11 @@ class PairParameters:
     normal_model: int
     """LINEAR (0) or HERTZ_MINDLIN (1)."""
     rolling_model: int
-    """0: none; ROLLING_CONSTANT (``rolling_resistance``)."""
+    """0: none; ROLLING_CONSTANT (``rolling_resistance``); ROLLING_EPSD (``rolling_spring``)."""
     rolling_friction: float
     """Rolling friction coefficient mu_r, dimensionless."""
+    rolling_damping: float
+    """eta_r of the EPSD rolling dashpot C_r = eta_r 2 sqrt(I_r k_r), dimensionless."""
     cohesion_model: int
     """0: none; COHESION_SJKR."""
     cohesion_energy_density: float
@@ -239,6 +246,52 @@ def rolling_resistance(
     if history_dt > 0.0:
         magnitude = wp.min(magnitude, rolling_inertia * rolling_speed / history_dt)
     return rolling * (-magnitude / rolling_speed)
+
+
+@wp.func
+def rolling_spring(
+    params: PairParameters,
+    normal: wp.vec3,
+    overlap: float,
+    effective_radius: float,
+    rolling_inertia: float,
+    angular_velocity_difference: wp.vec3,
+    spring_in: wp.vec3,
+    history_dt: float,
+):
+    """Ai et al.'s model C (LIGGGHTS ``rolling_friction epsd``): the rolling torque (N m) on
+    particle i (its partner gets the opposite) and the spring torque M_k (N m) to store.
+
+        M_k <- M_k rotated onto the current tangent plane (projected, its length kept)
+        M_k <- M_k - k_r w_r dt,    k_r = 2.25 k_n mu_r^2 R_eff^2,   w_r = w_i - w_j less its twist
+        |M_k| <= M_m = mu_r R_eff k_n h      (full mobilisation: cut back to M_m)
+        M_d  = -eta_r 2 sqrt(I_r k_r) w_r    (0 at full mobilisation: Ai's f = 0)
+
+    returning M_k + M_d. Unlike model A it holds a grain at rest on a slope below the rolling
+    angle exactly (the spring carries the torque), and it does not flip sign about w_r = 0.
+    ``history_dt`` 0 leaves the spring as it was (an evaluation outside the step loop)."""
+    rolling = angular_velocity_difference - wp.dot(angular_velocity_difference, normal) * normal
+    if overlap <= 0.0:
+        return wp.vec3(0.0), wp.vec3(0.0)
+    k_n, k_t, dashpot_stiffness = contact_stiffnesses(params, effective_radius, overlap)
+    lever = params.rolling_friction * effective_radius
+    k_r = EPSD_STIFFNESS_FACTOR * k_n * lever * lever
+    along_normal = wp.dot(spring_in, normal)
+    spring = spring_in - along_normal * normal
+    length_squared = wp.dot(spring_in, spring_in)
+    projected_squared = wp.dot(spring, spring)
+    if projected_squared > 0.0:
+        spring = spring * wp.sqrt(length_squared / projected_squared)
+    spring = spring - (k_r * history_dt) * rolling
+    limit = lever * k_n * overlap
+    spring_squared = wp.dot(spring, spring)
+    torque = spring
+    if spring_squared > limit * limit:
+        spring = spring * (limit / wp.sqrt(spring_squared))
+        torque = spring
+    else:
+        torque = spring - (params.rolling_damping * 2.0 * wp.sqrt(rolling_inertia * k_r)) * rolling
+    return torque, spring
 
 
 @wp.func

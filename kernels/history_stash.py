@@ -1,4 +1,4 @@
-"""The history stash of a list build: the touching entries (key, spring) kept while the rows are rebuilt.
+"""The history stash of a list build: the touching entries (key, springs) kept while the rows are rebuilt.
 
 ``stash_contacts`` copies every touching entry of the old rows into a compact stash (one block
 per particle); the build then takes each new entry's spring back from it
@@ -23,6 +23,7 @@ def stash_contacts(
     pair_first_in: wp.array[wp.int32],
     pair_key_in: wp.array[wp.int32],
     pair_displacement_in: wp.array[wp.vec3],
+    pair_rolling_in: wp.array[wp.vec3],
     pair_touching_in: wp.array[wp.uint8],
     stash_kept_in: wp.array[wp.int32],
     # outputs
@@ -31,6 +32,7 @@ def stash_contacts(
     stash_first_out: wp.array[wp.int32],
     stash_key_out: wp.array[wp.int32],
     stash_displacement_out: wp.array[wp.vec3],
+    stash_rolling_out: wp.array[wp.vec3],
     status_out: wp.array[wp.int32],
 ):
     """Copy row i's touching entries (key, spring), in order, into the stash (its place from
@@ -63,4 +65,6 @@ def stash_contacts(
         if pair_touching_in[e] != wp.uint8(0):
             stash_key_out[slot] = pair_key_in[e]
             stash_displacement_out[slot] = pair_displacement_in[e]
+            if stash_rolling_out.shape[0] > 0:
+                stash_rolling_out[slot] = pair_rolling_in[e]
             slot = slot + 1

@@ -300,8 +300,10 @@ def complete_row(
     stash_count: int,
     stash_key_in: wp.array[wp.int32],
     stash_displacement_in: wp.array[wp.vec3],
+    stash_rolling_in: wp.array[wp.vec3],
     pair_key_out: wp.array[wp.int32],
     pair_displacement_out: wp.array[wp.vec3],
+    pair_rolling_out: wp.array[wp.vec3],
     pair_touching_out: wp.array[wp.uint8],
 ):
     """Finish a row whose ``count`` searched keys are sorted in its ``room`` entries from
@@ -330,13 +332,18 @@ def complete_row(
                 break
             stashed = stashed + 1
         xi = wp.vec3(0.0)
+        rolling = wp.vec3(0.0)
         touching = wp.uint8(0)
         if stashed < stash_end:
             if stash_key_in[stashed] == key:
                 xi = stash_displacement_in[stashed]
+                if stash_rolling_in.shape[0] > 0:
+                    rolling = stash_rolling_in[stashed]
                 touching = wp.uint8(1)
                 stashed = stashed + 1
         pair_displacement_out[e] = xi
+        if pair_rolling_out.shape[0] > 0:
+            pair_rolling_out[e] = rolling
         pair_touching_out[e] = touching
     return count
 
@@ -418,6 +425,7 @@ def fill_neighbors(
     stash_first_in: wp.array[wp.int32],
     stash_key_in: wp.array[wp.int32],
     stash_displacement_in: wp.array[wp.vec3],
+    stash_rolling_in: wp.array[wp.vec3],
     status_in: wp.array[wp.int32],
     # scalars
     grid: CellGrid,
@@ -428,6 +436,7 @@ def fill_neighbors(
     pair_count_out: wp.array[wp.int32],
     pair_key_out: wp.array[wp.int32],
     pair_displacement_out: wp.array[wp.vec3],
+    pair_rolling_out: wp.array[wp.vec3],
     pair_touching_out: wp.array[wp.uint8],
 ):
     """Row i's keys, sorted, each with its spring and touching flag from the stash
@@ -445,7 +454,8 @@ def fill_neighbors(
                             cell_head_in, cell_next_in, position_in, wall_center_in, wall_rotation_in,
                             grid, max_particle_radius, skin, periodic, LINKED_CELLS, pair_key_out)
     count = complete_row(first, room, count, stash_first_in[i], stash_count_in[i], stash_key_in,
-                         stash_displacement_in, pair_key_out, pair_displacement_out, pair_touching_out)
+                         stash_displacement_in, stash_rolling_in, pair_key_out, pair_displacement_out,
+                         pair_rolling_out, pair_touching_out)
     pair_count_out[i] = wp.min(count, room)
 
 
@@ -466,6 +476,7 @@ def build_neighbors_serial(
     stash_first_in: wp.array[wp.int32],
     stash_key_in: wp.array[wp.int32],
     stash_displacement_in: wp.array[wp.vec3],
+    stash_rolling_in: wp.array[wp.vec3],
     # scalars
     grid: CellGrid,
     max_particle_radius: float,
@@ -477,6 +488,7 @@ def build_neighbors_serial(
     pair_first_out: wp.array[wp.int32],
     pair_key_out: wp.array[wp.int32],
     pair_displacement_out: wp.array[wp.vec3],
+    pair_rolling_out: wp.array[wp.vec3],
     pair_touching_out: wp.array[wp.uint8],
     displacement_since_build_out: wp.array[wp.vec3],
     status_out: wp.array[wp.int32],
@@ -499,7 +511,8 @@ def build_neighbors_serial(
                                 grid, max_particle_radius, skin,
                                 periodic, SORTED_CELLS, pair_key_out)
         count = complete_row(first, room, count, stash_first_in[i], stash_count_in[i], stash_key_in,
-                             stash_displacement_in, pair_key_out, pair_displacement_out, pair_touching_out)
+                             stash_displacement_in, stash_rolling_in, pair_key_out, pair_displacement_out,
+                             pair_rolling_out, pair_touching_out)
         if count > room:
             halt_for_entries(status_out, first + count, i)
         pair_count_out[i] = wp.min(count, room)

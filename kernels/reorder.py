@@ -277,6 +277,7 @@ def scatter_relabelled_contacts(
     stash_first_in: wp.array[wp.int32],
     stash_key_in: wp.array[wp.int32],
     stash_displacement_in: wp.array[wp.vec3],
+    stash_rolling_in: wp.array[wp.vec3],
     new_index_in: wp.array[wp.int32],
     new_first_in: wp.array[wp.int32],
     # scalars
@@ -285,6 +286,7 @@ def scatter_relabelled_contacts(
     new_fill_out: wp.array[wp.int32],
     new_key_out: wp.array[wp.int32],
     new_displacement_out: wp.array[wp.vec3],
+    new_rolling_out: wp.array[wp.vec3],
 ):
     """Stashed contacts of old row i into their new rows (in an order the atomics decide; the
     rows are sorted next); those of grains that leave (``kept``) are dropped."""
@@ -297,6 +299,8 @@ def scatter_relabelled_contacts(
         slot = new_first_in[owner] + wp.atomic_add(new_fill_out, owner, 1)
         new_key_out[slot] = key
         new_displacement_out[slot] = sign * stash_displacement_in[stashed]
+        if new_rolling_out.shape[0] > 0:
+            new_rolling_out[slot] = sign * stash_rolling_in[stashed]  # (the torque on the other grain)
 
 
 @wp.kernel
@@ -307,21 +311,30 @@ def sort_contact_rows(
     # outputs
     key_out: wp.array[wp.int32],
     displacement_out: wp.array[wp.vec3],
+    rolling_out: wp.array[wp.vec3],
 ):
-    """Row n's (key, spring) pairs sorted by key, ascending (insertion sort: a row holds the few
+    """Row n's (key, springs) sorted by key, ascending (insertion sort: a row holds the few
     contacts one grain owns; keys within a row are distinct)."""
     n = wp.tid()
     first = row_first_in[n]
     end = first + row_count_in[n]
+    rolls = rolling_out.shape[0] > 0
     for e in range(first + 1, end):
         key = key_out[e]
         xi = displacement_out[e]
+        rolling = wp.vec3(0.0)
+        if rolls:
+            rolling = rolling_out[e]
         slot = e
         while slot > first:
             if key_out[slot - 1] < key:
                 break
             key_out[slot] = key_out[slot - 1]
             displacement_out[slot] = displacement_out[slot - 1]
+            if rolls:
+                rolling_out[slot] = rolling_out[slot - 1]
             slot = slot - 1
         key_out[slot] = key
         displacement_out[slot] = xi
+        if rolls:
+            rolling_out[slot] = rolling

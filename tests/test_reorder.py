@@ -12,13 +12,14 @@ from warpdem.errors import SceneError, SimulationError
 RADIUS = 0.005
 
 
-def mixed_bed(side=8, device="cpu", seed=0, wall_spheres=True):
+def mixed_bed(side=8, device="cpu", seed=0, wall_spheres=True, **material):
     """Frictional spheres on a tight lattice, ids shuffled against space, random velocities,
     between planes, on a floor of wall spheres: contacts with particles, planes and wall spheres
-    within a few hundred steps."""
+    within a few hundred steps. ``material``: more material keys (a rolling model)."""
     rng = np.random.default_rng(seed)
     b = SceneBuilder(gravity=(0.0, 0.0, -300.0))  # (a bed pressed together within a few hundred steps)
-    b.add_material("m", density=2500.0, normal_stiffness=1e5, restitution=0.6, friction=0.5, poisson_ratio=0.3)
+    b.add_material("m", density=2500.0, normal_stiffness=1e5, restitution=0.6, friction=0.5, poisson_ratio=0.3,
+                   **material)
     spacing = 2.01 * RADIUS
     axis = spacing * np.arange(side)
     grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3) + [0.0, 0.0, 2.2 * RADIUS]

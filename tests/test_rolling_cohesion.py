@@ -20,10 +20,10 @@ from warpdem import SceneBuilder, Simulation
 G, R, RHO = 9.81, 0.005, 2500.0
 
 
-def rolling_scene(mu_r: float, speed: float, slope_deg: float = 0.0, normal_model="linear"):
+def rolling_scene(mu_r: float, speed: float, slope_deg: float = 0.0, normal_model="linear", rolling_model="constant"):
     b = SceneBuilder(gravity=(G * math.sin(math.radians(slope_deg)), 0.0, -G * math.cos(math.radians(slope_deg))))
     stiffness = dict(youngs_modulus=1e8, poisson_ratio=0.3) if normal_model == "hertz" else dict(normal_stiffness=1e5)
-    b.add_material("grain", density=RHO, restitution=0.3, friction=0.5, rolling_model="constant",
+    b.add_material("grain", density=RHO, restitution=0.3, friction=0.5, rolling_model=rolling_model,
                    rolling_friction=mu_r, normal_model=normal_model, **stiffness)
     static = RHO * 4 / 3 * math.pi * R**3 * G / 1e5 if normal_model == "linear" else 0.0  # (resting overlap, linear)
     b.add_particle("grain", R, (0.0, 0.0, R - static), velocity=(speed, 0.0, 0.0),

@@ -109,7 +109,8 @@ class ContactForces:
         totals_out = self._no_totals if totals is None else totals
         flags = [history_dt, transition_weight, 1 if store_history else 0, 0 if totals is None else 1]
         pair_arrays = [lists.pair_count, lists.pair_first, lists.pair_key, position, velocity, angular_velocity]
-        pair_outputs = [lists.pair_displacement, lists.pair_touching, self.force, self.torque, totals_out]
+        pair_outputs = [lists.pair_displacement, lists.pair_rolling, lists.pair_touching, self.force, self.torque,
+                        totals_out]
         particles = [state.radius, state.material, m.pairs]
         scalars = [m.periodic, *flags]
         pair_kernel = particle_contact_forces if self.pair_kernel_walks_wall_spheres else \
@@ -125,5 +126,6 @@ class ContactForces:
                               lists.wall_history_row, lists.wall_near, position, velocity, angular_velocity,
                               self.wall_center, self.wall_point, self.wall_direction, state.wall_velocity,
                               state.wall_angular_velocity, status, *flags],
-                      outputs=[lists.wall_displacement, lists.wall_touching, self.force, self.torque, totals_out],
+                      outputs=[lists.wall_displacement, lists.wall_rolling, lists.wall_touching, self.force, self.torque,
+                               totals_out],
                       device=m.device)

@@ -324,6 +324,11 @@ class Model:
     def material_count(self) -> int:
         return len(self.material_names)
 
+    @property
+    def has_rolling_springs(self) -> bool:
+        """Whether a material pair has EPSD rolling resistance, whose spring each contact keeps."""
+        return any(p.rolling_model == "epsd" for p in self.pair_table)
+
     def pair(self, material_a: str, material_b: str) -> PairProperties:
         """The pair-table entry of two materials, by name."""
         a, b = self.material_names.index(material_a), self.material_names.index(material_b)
@@ -538,6 +543,7 @@ def _device_pair(p: PairProperties) -> PairParameters:
     d.normal_model = MODEL_CHOICES["normal_model"].index(p.normal_model)
     d.rolling_model = MODEL_CHOICES["rolling_model"].index(p.rolling_model)
     d.rolling_friction = p.rolling_friction
+    d.rolling_damping = p.rolling_damping
     d.cohesion_model = MODEL_CHOICES["cohesion_model"].index(p.cohesion_model)
     d.cohesion_energy_density = p.cohesion_energy_density
     return d

@@ -98,11 +98,17 @@ class NeighborList:
     pair_displacement: wp.array
     """Tangential spring xi of each entry's contact, seen from the row's particle, m, vec3 (E,)
     (zero unless it touches)."""
+    pair_rolling: wp.array
+    """EPSD rolling spring torque of each entry's contact, on the row's particle, N m, vec3 (E,);
+    empty (0,) in a scene without EPSD rolling resistance (``Model.has_rolling_springs``)."""
     pair_touching: wp.array
     """1 if the entry's pair touched at the last force evaluation, uint8 (E,)."""
     wall_displacement: wp.array
     """Tangential spring xi of each particle on each analytic wall, m, vec3 (A, N) (A: analytic
     walls, row ``wall_history_row[w]``)."""
+    wall_rolling: wp.array
+    """EPSD rolling spring torque of each particle on each analytic wall, N m, vec3 (A, N); (0, N)
+    without EPSD."""
     wall_touching: wp.array
     """1 if the particle touched the analytic wall at the last force evaluation, uint8 (A, N)."""
     wall_history_row: wp.array
@@ -115,6 +121,8 @@ class NeighborList:
     """Key of each stashed contact, int32 (S,)."""
     stash_displacement: wp.array
     """Spring of each stashed contact, m, vec3 (S,)."""
+    stash_rolling: wp.array
+    """Rolling spring of each stashed contact, N m, vec3 (S,); empty without EPSD."""
     stash_kept: wp.array
     """1 while the stash holds the history of a build that overflowed and is redone, int32 (1,)."""
     cursor: wp.array
@@ -156,6 +164,8 @@ class NeighborList:
         self.model = model
         self.particles = state
         """The State whose per-particle radii the builds read (and whose order the history is keyed in)."""
+        self.rolling_springs = model.has_rolling_springs
+        """Whether the contacts keep an EPSD rolling spring beside xi (``pair_rolling``, ``wall_rolling``)."""
         self.skin = fit_skin(model, float(skin))
         n = model.particle_count
         per_particle = default_entries_per_particle(model, self.skin) if entries_per_particle is None \
@@ -228,6 +238,7 @@ class NeighborList:
             self._storage = dict(pair_count=wp.zeros(capacity, dtype=wp.int32),
                                  pair_first=wp.zeros(capacity, dtype=wp.int32),
                                  wall_displacement=wp.zeros((a, capacity), dtype=wp.vec3),
+                                 wall_rolling=wp.zeros((a if self.rolling_springs else 0, capacity), dtype=wp.vec3),
                                  wall_touching=wp.zeros((a, capacity), dtype=wp.uint8),
                                  wall_near=wp.zeros(capacity if a else 0, dtype=wp.uint8))
 
@@ -282,6 +293,7 @@ class NeighborList:
         with wp.ScopedDevice(self.model.device):
             self.pair_key = wp.zeros(self.capacity, dtype=wp.int32)
             self.pair_displacement = wp.zeros(self.capacity, dtype=wp.vec3)
+            self.pair_rolling = wp.zeros(self.capacity if self.rolling_springs else 0, dtype=wp.vec3)
             self.pair_touching = wp.zeros(self.capacity, dtype=wp.uint8)
 
     def _allocate_stash(self, capacity: int) -> None:
@@ -290,6 +302,7 @@ class NeighborList:
         with wp.ScopedDevice(self.model.device):
             self.stash_key = wp.zeros(self.stash_capacity, dtype=wp.int32)
             self.stash_displacement = wp.zeros(self.stash_capacity, dtype=wp.vec3)
+            self.stash_rolling = wp.zeros(self.stash_capacity if self.rolling_springs else 0, dtype=wp.vec3)
 
     @property
     def entries_per_particle(self) -> float:
@@ -357,9 +370,9 @@ class NeighborList:
                   outputs=[self.cursor, self.wall_reach], device=m.device)
         wp.launch(stash_contacts, n,
                   inputs=[gate, self.pair_count, self.pair_first, self.pair_key, self.pair_displacement,
-                          self.pair_touching, self.stash_kept],
+                          self.pair_rolling, self.pair_touching, self.stash_kept],
                   outputs=[self.cursor, self.stash_count, self.stash_first, self.stash_key, self.stash_displacement,
-                           status], device=m.device)
+                           self.stash_rolling, status], device=m.device)
         cells_and_poses = [self.cell_head, self.cell_next, position, wall_center, wall_rotation]
         stash = [self.stash_count, self.stash_first, self.stash_key]
         if self.serial_build:
@@ -369,9 +382,10 @@ class NeighborList:
                       outputs=[self.cell_head, self.cell_next],
                       device=m.device)
             wp.launch(build_neighbors_serial, 1, inputs=[*geometry, *cells_and_poses, *stash, self.stash_displacement,
-                                                         *search],
+                                                         self.stash_rolling, *search],
                       outputs=[self.cursor, self.pair_count, self.pair_first, self.pair_key, self.pair_displacement,
-                               self.pair_touching, displacement_since_build, status], device=m.device)
+                               self.pair_rolling, self.pair_touching, displacement_since_build, status],
+                      device=m.device)
         else:
             wp.launch(reset_cells, self.cell_head.shape[0], inputs=[gate], outputs=[self.cell_head], device=m.device)
             wp.launch(bin_particles, n, inputs=[gate, position, status, self.grid],
@@ -382,8 +396,9 @@ class NeighborList:
                                status], device=m.device)
             wp.launch(fill_neighbors, n,
                       inputs=[*geometry, gate, *cells_and_poses, self.pair_first, *stash, self.stash_displacement,
-                              status, *search],
-                      outputs=[self.pair_count, self.pair_key, self.pair_displacement, self.pair_touching],
+                              self.stash_rolling, status, *search],
+                      outputs=[self.pair_count, self.pair_key, self.pair_displacement, self.pair_rolling,
+                               self.pair_touching],
                       device=m.device)
         if self.wall_displacement.shape[0]:
             wp.launch(mark_near_walls, n,
@@ -442,9 +457,12 @@ class NeighborList:
     def arrays(self) -> dict[str, wp.array]:
         """The arrays a checkpoint saves (the list with its history); the cell list and the stash
         are scratch of the build."""
-        return dict(pair_count=self.pair_count, pair_first=self.pair_first, pair_key=self.pair_key,
-                    pair_displacement=self.pair_displacement, pair_touching=self.pair_touching,
-                    wall_displacement=self.wall_displacement, wall_touching=self.wall_touching)
+        arrays = dict(pair_count=self.pair_count, pair_first=self.pair_first, pair_key=self.pair_key,
+                      pair_displacement=self.pair_displacement, pair_touching=self.pair_touching,
+                      wall_displacement=self.wall_displacement, wall_touching=self.wall_touching)
+        if self.rolling_springs:
+            arrays.update(pair_rolling=self.pair_rolling, wall_rolling=self.wall_rolling)
+        return arrays
 
     def seed_history(self, pairs: np.ndarray, springs: np.ndarray) -> None:
         """Start the contacts' history from ``pairs`` (K, 2: a particle's stable id and its
@@ -479,6 +497,7 @@ class NeighborList:
         stash_key[: len(key)], stash_xi[: len(key)] = key, springs
         self.stash_key.assign(stash_key)
         self.stash_displacement.assign(stash_xi)
+        self.stash_rolling.zero_()  # (state.npz keeps the tangential springs only: rolling ones start at zero)
         self.stash_kept.fill_(1)
         self.request_rebuild()
 
@@ -490,7 +509,7 @@ class NeighborList:
             self._allocate_entries(entries)
         for name, array in self.arrays().items():
             value = np.asarray(saved[name])
-            if name in ("pair_key", "pair_displacement", "pair_touching"):
+            if name in ("pair_key", "pair_displacement", "pair_rolling", "pair_touching"):
                 padded = np.zeros((self.capacity, *value.shape[1:]), dtype=value.dtype)
                 padded[:entries] = value
                 value = padded
@@ -498,8 +517,8 @@ class NeighborList:
         self.request_rebuild()
 
     def nbytes(self) -> int:
-        arrays = (self.pair_key, self.pair_displacement, self.pair_touching, self.wall_history_row, self.stash_key,
-                  self.stash_displacement, self.stash_kept, self.cursor,
+        arrays = (self.pair_key, self.pair_displacement, self.pair_rolling, self.pair_touching, self.wall_history_row,
+                  self.stash_key, self.stash_displacement, self.stash_rolling, self.stash_kept, self.cursor,
                   self.rebuild, self.builds, self.checks_since_build, self.reference_wall_center,
                   self.reference_wall_rotation, self.reference_wall_point, self.reference_wall_direction,
                   self.wall_reach, *self._storage.values())

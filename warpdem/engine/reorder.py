@@ -87,12 +87,15 @@ class ParticleSorter:
         s, lists = sim.state, sim.neighbors
         arrays = s.particle_arrays()
         arrays += [lists.wall_displacement[r] for r in range(lists.wall_displacement.shape[0])]
+        arrays += [lists.wall_rolling[r] for r in range(lists.wall_rolling.shape[0])]
         return arrays
 
     def moved_arrays(self) -> list[wp.array]:
         """``word_arrays`` with the 2-D ones whole (derivative rows, the analytic walls' springs)."""
         sim = self.simulation
-        return sim.state.particle_blocks() + [sim.neighbors.wall_displacement]
+        lists = sim.neighbors
+        return sim.state.particle_blocks() + [lists.wall_displacement] + (
+            [lists.wall_rolling] if lists.wall_rolling.shape[0] else [])
 
     def byte_arrays(self) -> list[wp.array]:
         lists = self.simulation.neighbors
@@ -244,9 +247,9 @@ class ParticleSorter:
             lists.cursor.zero_()
             wp.launch(stash_contacts, sim.state.particle_count,
                       inputs=[self._one, lists.pair_count, lists.pair_first, lists.pair_key, lists.pair_displacement,
-                              lists.pair_touching, lists.stash_kept],
+                              lists.pair_rolling, lists.pair_touching, lists.stash_kept],
                       outputs=[lists.cursor, lists.stash_count, lists.stash_first, lists.stash_key,
-                               lists.stash_displacement, sim.status], device=sim.device)
+                               lists.stash_displacement, lists.stash_rolling, sim.status], device=sim.device)
             status = sim.status.numpy()
             if status[STATUS_HALT] == 0:
                 return
@@ -266,13 +269,15 @@ class ParticleSorter:
         wp.utils.array_scan(new_count, new_first, inclusive=False)
         new_count.zero_()
         wp.launch(kernels.scatter_relabelled_contacts, n,
-                  inputs=[*stash, lists.stash_displacement, new_index, new_first, kept],
-                  outputs=[new_count, lists.pair_key, lists.pair_displacement], device=device)
+                  inputs=[*stash, lists.stash_displacement, lists.stash_rolling, new_index, new_first, kept],
+                  outputs=[new_count, lists.pair_key, lists.pair_displacement, lists.pair_rolling], device=device)
         wp.launch(kernels.sort_contact_rows, n, inputs=[new_count, new_first],
-                  outputs=[lists.pair_key, lists.pair_displacement], device=device)
+                  outputs=[lists.pair_key, lists.pair_displacement, lists.pair_rolling], device=device)
         wp.copy(lists.stash_count, new_count)
         wp.copy(lists.stash_first, new_first)
         # The stash holds only touching entries of the list, so at most the list's capacity.
         entries = min(lists.capacity, lists.stash_capacity)
         wp.copy(lists.stash_key, lists.pair_key, count=entries)
         wp.copy(lists.stash_displacement, lists.pair_displacement, count=entries)
+        if lists.stash_rolling.shape[0]:
+            wp.copy(lists.stash_rolling, lists.pair_rolling, count=entries)

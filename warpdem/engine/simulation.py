@@ -223,24 +223,28 @@ class Simulation:
         found = self.neighbors.contacts(index)
         return dict(sorted((int(order[key]) if key >= 0 else key, xi) for key, xi in found.items()))
 
-    def contact_springs(self) -> tuple[np.ndarray, np.ndarray]:
+    def contact_springs(self, rolling: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Every contact that touched at the last step: pairs (K, 2, int64) of a particle's stable
         id and its partner's (a higher stable id, or a wall's key < 0) and their springs xi (K, 3,
         m, float64) seen from the first (``state.npz``'s ``contact_pairs`` / ``contact_springs``;
-        ``SceneBuilder.set_initial_contacts`` takes them back)."""
+        ``SceneBuilder.set_initial_contacts`` takes them back). ``rolling``: their EPSD rolling
+        springs instead (N m, the torque on the first; a scene with EPSD rolling resistance)."""
+        if rolling and not self.neighbors.rolling_springs:
+            raise SimulationError("this scene keeps no rolling springs (no material pair has rolling_model = \"epsd\")")
         self._fresh_lists()
         lists, order = self.neighbors, self.state.particle_order.astype(np.int64)
         owner, entries = lists._entries()
         touching = lists.pair_touching.numpy()[entries].astype(bool)
         owner, entries = owner[touching], entries[touching]
         key = lists.pair_key.numpy()[entries].astype(np.int64)
-        xi = lists.pair_displacement.numpy()[entries].astype(np.float64)
+        xi = (lists.pair_rolling if rolling else lists.pair_displacement).numpy()[entries].astype(np.float64)
         first = order[owner]
         second = np.where(key >= 0, order[np.maximum(key, 0)], key)
         first, second, xi = seen_from_lower(first, second, xi)
         pairs, springs = [np.stack([first, second], axis=1)], [xi]
         rows = lists.wall_history_row.numpy()
-        wall_touching, wall_xi = lists.wall_touching.numpy(), lists.wall_displacement.numpy()
+        wall_touching = lists.wall_touching.numpy()
+        wall_xi = (lists.wall_rolling if rolling else lists.wall_displacement).numpy()
         for w, row in enumerate(rows):
             if row >= 0:
                 at = np.flatnonzero(wall_touching[row])
@@ -549,9 +553,10 @@ class Simulation:
             raise SceneError(f"{entries:.4g} neighbour-list entries ({per_particle:g} per particle x {n:,}) are more "
                              f"than the {INDEX_LIMIT:,} a Warp kernel indexes (32-bit): fewer particles or entries",
                              key="simulation.neighbor_capacity")
+        rolling = 12 if model.has_rolling_springs else 0  # (an EPSD rolling spring, vec3, beside xi)
         check_device_memory(self.device, dict(
-            particles=capacity * DEVICE_BYTES_PER_PARTICLE, neighbour_lists=entries * BYTES_PER_LIST_ENTRY,
-            contact_stash=n * DEFAULT_STASH_PER_PARTICLE * BYTES_PER_STASH_ENTRY,
+            particles=capacity * DEVICE_BYTES_PER_PARTICLE, neighbour_lists=entries * (BYTES_PER_LIST_ENTRY + rolling),
+            contact_stash=n * DEFAULT_STASH_PER_PARTICLE * (BYTES_PER_STASH_ENTRY + rolling),
             wall_spheres=model.wall_sphere_count * BYTES_PER_WALL_SPHERE),
             max_memory, host_bytes=capacity * HOST_BYTES_PER_PARTICLE)
 

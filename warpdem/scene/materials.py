@@ -25,8 +25,9 @@ normal_model                  -            "linear" (default) or "hertz" (needs 
                                            poisson_ratio and restitution)
 tangential_model              -            "linear" with a linear normal law, "mindlin" with
                                            "hertz" (the default of each)
-rolling_model                 -            "none" (default) or "constant"
+rolling_model                 -            "none" (default), "constant" or "epsd"
 rolling_friction              -            mu_r >= 0 (needs a rolling_model other than "none")
+rolling_damping               -            eta_r of "epsd"'s dashpot, >= 0 (default 0.3, Ai et al.)
 cohesion_model                -            "none" (default) or "sjkr"
 cohesion_energy_density       J/m^3        k_c of "sjkr": an attraction k_c times the contact area
 ============================  ===========  =============================================
@@ -35,8 +36,9 @@ Contact models (``warpdem.kernels.contact_law``, ``warpdem.kernels.contact_torqu
 ``normal_model = "hertz"`` is Hertz-Mindlin with the damping LIGGGHTS and EDEM derive from the
 restitution; the pair's E*, G* and restitution follow the mixing rules below. Rolling resistance
 (Ai et al. 2011, Powder Technol. 206, 269): "constant" is their model A (LIGGGHTS ``cdt``), a
-torque mu_r R_eff F_n against the relative rolling (their model C, the elastic-plastic
-spring-dashpot "epsd", needs a rolling history beside the tangential one: not built yet). Cohesion "sjkr" is
+torque mu_r R_eff F_n against the relative rolling; "epsd" their model C, an elastic-plastic
+spring-dashpot with k_r = 2.25 k_n mu_r^2 R_eff^2 capped at mu_r R_eff F_n, whose spring each
+contact keeps beside its tangential one. Cohesion "sjkr" is
 LIGGGHTS' simplified JKR: an attraction k_c A with A = 2 pi R_eff h the contact area.
 
 Mixing rules for a pair (a, b), each reducing to the material's own value when a = b:
@@ -64,7 +66,7 @@ Mixing rules for a pair (a, b), each reducing to the material's own value when a
   ``normal_model``; a pair set to "hertz" needs both materials' E and nu). Its tangential
   damping is Mindlin's, gamma_t = sqrt(S_t / S_n) gamma_n (no tangential_damping keys).
 * ``rolling_model`` and ``cohesion_model``: the same on both materials, or the pair's;
-  ``rolling_friction``: sqrt(mu_r,a mu_r,b);
+  ``rolling_friction``: sqrt(mu_r,a mu_r,b); ``rolling_damping``: the mean;
   ``cohesion_energy_density``: sqrt(k_a k_b) (0 where a material has none).
 
 Two materials that give a quantity in different ways (a stiffness and a modulus, a restitution
@@ -75,7 +77,7 @@ Pair properties that ``[[material_pairs]]`` may set: ``normal_stiffness`` (N/m),
 ``tangential_stiffness`` (N/m), ``tangential_stiffness_ratio`` (-), ``restitution`` (-),
 ``normal_damping`` (1/s), ``tangential_damping`` (1/s), ``tangential_damping_ratio`` (-),
 ``friction`` (-), ``clip_normal_force``, ``normal_model``, ``rolling_model``, ``rolling_friction``,
-``cohesion_model``, ``cohesion_energy_density``.
+``rolling_damping``, ``cohesion_model``, ``cohesion_energy_density``.
 """
 
 from __future__ import annotations
@@ -105,13 +107,14 @@ MATERIAL_KEYS = (
     "tangential_model",
     "rolling_model",
     "rolling_friction",
+    "rolling_damping",
     "cohesion_model",
     "cohesion_energy_density",
 )
 MODEL_CHOICES = {
     "normal_model": ("linear", "hertz"),
     "tangential_model": ("linear", "mindlin"),
-    "rolling_model": ("none", "constant"),
+    "rolling_model": ("none", "constant", "epsd"),
     "cohesion_model": ("none", "sjkr"),
 }
 """The allowed values of each model key; a model's index in its tuple is its number on the device
@@ -129,9 +132,12 @@ PAIR_KEYS = (
     "normal_model",
     "rolling_model",
     "rolling_friction",
+    "rolling_damping",
     "cohesion_model",
     "cohesion_energy_density",
 )
+DEFAULT_ROLLING_DAMPING = 0.3
+"""eta_r of the EPSD rolling dashpot when a material gives none (Ai et al. 2011 use 0.3)."""
 
 
 def damping_ratio_from_restitution(restitution: float) -> float:
@@ -163,6 +169,7 @@ _VALUE_RULES = {
     "tangential_damping_ratio": dict(low=0.0, allowed=">= 0 (gamma_t over the pair's gamma_n)"),
     "friction": dict(low=0.0, allowed=">= 0"),
     "rolling_friction": dict(low=0.0, allowed=">= 0"),
+    "rolling_damping": dict(low=0.0, allowed=">= 0"),
     "cohesion_energy_density": dict(low=0.0, allowed=">= 0 J/m^3"),
 }
 
@@ -174,10 +181,6 @@ def _check_value(key: str, value):
         return value
     if key in MODEL_CHOICES:
         choices = MODEL_CHOICES[key]
-        if key == "rolling_model" and value == "epsd":
-            raise SceneError("\"epsd\" (Ai et al.'s elastic-plastic spring-dashpot, model C) is not built yet: its "
-                             "rolling spring needs a history beside the tangential one; use \"constant\" (model A)",
-                             key=key)
         if key == "cohesion_model" and value == "jkr":
             raise SceneError("\"jkr\" (JKR with its pull-off and contact at negative overlap) is not built yet: use "
                              "\"sjkr\" (the simplified JKR)", key=key)
@@ -207,6 +210,7 @@ class Material:
     tangential_model: str = "linear"
     rolling_model: str = "none"
     rolling_friction: float = 0.0
+    rolling_damping: float = DEFAULT_ROLLING_DAMPING
     cohesion_model: str = "none"
     cohesion_energy_density: float = 0.0
 
@@ -270,10 +274,14 @@ def _check_models(values: dict) -> None:
                          "\"mindlin\" goes with \"hertz\", \"linear\" with \"linear\"", key="tangential_model")
     rolling = values.get("rolling_model", "none")
     if rolling == "none":
-        if "rolling_friction" in values:
-            raise SceneError("needs rolling_model = \"constant\"", key="rolling_friction")
+        for key in ("rolling_friction", "rolling_damping"):
+            if key in values:
+                raise SceneError("needs rolling_model = \"constant\" or \"epsd\"", key=key)
     elif "rolling_friction" not in values:
         raise SceneError(f"missing: rolling_model = \"{rolling}\" needs rolling_friction (mu_r)", key="rolling_friction")
+    elif rolling == "constant" and "rolling_damping" in values:
+        raise SceneError("rolling_damping belongs to rolling_model = \"epsd\" (model A has no dashpot)",
+                         key="rolling_damping")
     cohesion = values.get("cohesion_model", "none")
     if cohesion == "none" and "cohesion_energy_density" in values:
         raise SceneError("needs cohesion_model = \"sjkr\"", key="cohesion_energy_density")
@@ -301,6 +309,7 @@ class PairProperties:
     normal_model: str = "linear"
     rolling_model: str = "none"
     rolling_friction: float = 0.0
+    rolling_damping: float = DEFAULT_ROLLING_DAMPING
     cohesion_model: str = "none"
     cohesion_energy_density: float = 0.0
 
@@ -454,7 +463,7 @@ def _mix_hertz(a: Material, b: Material, overrides: dict) -> dict:
 
 
 _HERTZ_OVERRIDABLE = ("restitution", "friction", "clip_normal_force", "normal_model", "rolling_model",
-                      "rolling_friction", "cohesion_model", "cohesion_energy_density")
+                      "rolling_friction", "rolling_damping", "cohesion_model", "cohesion_energy_density")
 
 
 def mix(a: Material, b: Material, overrides: dict | None = None) -> PairProperties:
@@ -481,6 +490,7 @@ def mix(a: Material, b: Material, overrides: dict | None = None) -> PairProperti
         normal_model=normal_model,
         rolling_model=rolling_model,
         rolling_friction=math.sqrt(a.rolling_friction * b.rolling_friction),
+        rolling_damping=0.5 * (a.rolling_damping + b.rolling_damping),
         cohesion_model=cohesion_model,
         cohesion_energy_density=math.sqrt(a.cohesion_energy_density * b.cohesion_energy_density),
     )
