@@ -33,8 +33,8 @@ order: results agree to float32 round-off, not bitwise, from run to run.
 
 import warp as wp
 
-from .contact_law import (PairParameters, PairTable, ROLLING_EPSD, contact_spring_energy, rolling_resistance,
-                          rolling_spring, spring_dashpot_contact)
+from .contact_law import (COHESION_JKR, PairParameters, PairTable, ROLLING_EPSD, contact_spring_energy,
+                          jkr_break_overlap, rolling_resistance, rolling_spring, spring_dashpot_contact)
 from .geometry import (
     analytic_wall_apart,
     analytic_wall_contact,
@@ -126,7 +126,10 @@ def resolve_contact(
     """
     normal_speed = wp.dot(relative_velocity, normal)
     phi = float(1.0)
-    if transition_weight >= 0.0 and touched_before == 0 and normal_speed < 0.0:
+    # (A JKR contact's force jumps at touching and at breaking by its adhesion, not its dashpot:
+    # it is sampled as it comes, without the event correction.)
+    corrected = transition_weight >= 0.0 and params.cohesion_model != COHESION_JKR
+    if corrected and touched_before == 0 and normal_speed < 0.0:
         phi = wp.min(overlap / (-normal_speed * history_dt), 1.0)
     f_n, f_t, xi = spring_dashpot_contact(
         params, normal, overlap, effective_radius, effective_mass, relative_velocity, xi_in, history_dt * phi)
@@ -151,7 +154,7 @@ def resolve_contact(
                                          angular_velocity_difference, history_dt * phi)
         torque_i = torque_i + rolling
         torque_j = torque_j - rolling
-    if transition_weight >= 0.0 and touched_before == 0:
+    if corrected and touched_before == 0:
         # At the touching instant with the spring this step ends with: in gross sliding that is
         # the Coulomb force mu |F_n| of the missing normal impulse, as the seed's impacts need.
         t_f, t_i, t_j = touch_sample(params, normal, radius_i, radius_j, effective_radius, effective_mass,
@@ -181,7 +184,7 @@ def exit_correction(
     with phi the fraction of the step it still existed (see ``resolve_contact``)."""
     zero = wp.vec3(0.0)
     normal_speed = wp.dot(relative_velocity, normal)
-    if transition_weight < 0.0 or normal_speed <= 0.0:
+    if transition_weight < 0.0 or normal_speed <= 0.0 or params.cohesion_model == COHESION_JKR:
         return zero, zero, zero
     # It touched at the previous force sample, so it broke within this step: phi in [0, 1]
     # (the clamp matters: the predicted speed is not the step's mean speed).
@@ -214,8 +217,11 @@ def listed_contact(
     caller skips the others), of any kind: force on i, torques on i and on the partner (N, N m),
     the springs (tangential, m; rolling, N m) and touching flag to store, and its elastic energy
     (J, with ``compute_totals``). One that broke within the step gets its switch-off corrected
-    and its springs reset."""
-    if overlap > 0.0:
+    and its springs reset. A JKR contact that touched holds down to its breaking overlap (< 0)."""
+    hold = float(0.0)
+    if touched != 0 and params.cohesion_model == COHESION_JKR:
+        hold = jkr_break_overlap(params, effective_radius)
+    if overlap > hold:
         f, t, t_j, xi, rolling = resolve_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
                                                  effective_mass, relative_velocity, touched, previous_displacement,
                                                  previous_rolling, angular_velocity_difference, mass_i, mass_j,

@@ -52,6 +52,10 @@ spring's force follows the normal load as k_t ~ sqrt(h) when that load changes, 
 to the Coulomb cap as in the linear law. This damping gives the restitution e exactly (its
 h^(1/4) dashpot makes e independent of the impact speed; the rebound ends at h = 0 with F_n = 0,
 checked against a float64 integration in tests/test_hertz.py).
+
+Rolling resistance (``rolling_resistance``, model A; ``rolling_spring``, model C) and cohesion
+(the simplified JKR, an attraction k_c 2 pi R_eff h; JKR proper, ``jkr_contact_radius``, whose
+force replaces the Hertz one) are further terms of the same contact, chosen per pair.
 """
 
 import warp as wp
@@ -71,6 +75,8 @@ EPSD_STIFFNESS_FACTOR = wp.constant(2.25)
 """k_r = 2.25 k_n mu_r^2 R_eff^2 (Ai et al. 2011, after Iwashita and Oda; LIGGGHTS' epsd)."""
 COHESION_SJKR = wp.constant(1)
 """``PairParameters.cohesion_model``: LIGGGHTS' simplified JKR (0: no cohesion)."""
+COHESION_JKR = wp.constant(2)
+"""``PairParameters.cohesion_model``: JKR proper on a Hertz pair (``jkr_contact_radius``)."""
 HERTZ_DAMPING_FACTOR = wp.constant(0.9128709291752769)
 """sqrt(5/6), the factor of the Hertz dashpot (Tsuji et al. 1992, as LIGGGHTS and EDEM use it)."""
 
@@ -111,6 +117,8 @@ class PairParameters:
     """0: none; COHESION_SJKR."""
     cohesion_energy_density: float
     """k_c of the simplified JKR, J/m^3: an attraction k_c A, A = 2 pi R_eff h."""
+    surface_energy: float
+    """Work of adhesion w of JKR, J/m^2 (pull-off force 3/2 pi w R_eff)."""
 
 
 @wp.struct
@@ -123,6 +131,62 @@ class PairTable:
     material_count: int
     parameters: wp.array[PairParameters]
     """(M * M,)."""
+
+
+@wp.func
+def jkr_contact_radius(params: PairParameters, effective_radius: float, overlap: float):
+    """JKR's contact radius a (m) at overlap h (m; negative while a stretched neck holds):
+    the root on the stable branch of h = a^2/R - sqrt(2 pi w a / E*) (Johnson, Kendall and
+    Roberts 1971; R = R_eff, w the work of adhesion). With x = sqrt(a) it is the largest root of
+    x^4 - R c x - R h = 0, c = sqrt(2 pi w / E*): a convex function, increasing past its
+    minimum, so Newton's iteration from x0 = (R c)^(1/3) + (R |h|)^(1/4), where it is >= 0,
+    descends onto the root without overshoot (float64: h is a small difference of two terms)."""
+    r = wp.float64(effective_radius)
+    h = wp.float64(overlap)
+    e_star = wp.float64(0.5 * params.normal_stiffness_per_radius)
+    rc = r * wp.sqrt(wp.float64(2.0 * wp.pi) * wp.float64(params.surface_energy) / e_star)
+    x = wp.pow(rc, wp.float64(1.0 / 3.0)) + wp.pow(r * wp.abs(h), wp.float64(0.25))
+    for _ in range(12):
+        step = (x * x * x * x - rc * x - r * h) / (wp.float64(4.0) * x * x * x - rc)
+        x = x - step
+        if step <= wp.float64(1.0e-12) * x:
+            break
+    return float(x * x)
+
+
+@wp.func
+def jkr_normal_force(params: PairParameters, effective_radius: float, contact_radius: float):
+    """JKR's elastic and adhesive normal force (N, repulsive > 0): 4 E* a^3 / (3 R) - sqrt(8 pi w E* a^3)."""
+    e_star = 0.5 * params.normal_stiffness_per_radius
+    a3 = contact_radius * contact_radius * contact_radius
+    return 4.0 * e_star * a3 / (3.0 * effective_radius) - wp.sqrt(8.0 * wp.pi * params.surface_energy * e_star * a3)
+
+
+@wp.func
+def jkr_break_overlap(params: PairParameters, effective_radius: float):
+    """The overlap (m, negative) at which a JKR contact pulled apart breaks: where h(a) turns,
+    dh/da = 0, a_c = (pi w R^2 / (8 E*))^(1/3) (the end of the stable branch under
+    displacement control); a contact that touched holds until then."""
+    e_star = 0.5 * params.normal_stiffness_per_radius
+    a_c = wp.pow(wp.pi * params.surface_energy * effective_radius * effective_radius / (8.0 * e_star), 1.0 / 3.0)
+    return a_c * a_c / effective_radius - wp.sqrt(2.0 * wp.pi * params.surface_energy * a_c / e_star)
+
+
+@wp.func
+def jkr_energy(params: PairParameters, effective_radius: float, contact_radius: float):
+    """Work (J) done on a JKR contact from touching (h = 0) to contact radius a: the integral of
+    F dh along the stable branch, in a (module docstring's F(a), h(a))."""
+    e_star = 0.5 * params.normal_stiffness_per_radius
+    r = effective_radius
+    k1 = wp.sqrt(8.0 * wp.pi * params.surface_energy * e_star)
+    k2 = 0.5 * wp.sqrt(2.0 * wp.pi * params.surface_energy / e_star)
+    a0 = wp.pow(2.0 * wp.pi * params.surface_energy * r * r / e_star, 1.0 / 3.0)
+    c5 = 8.0 * e_star / (15.0 * r * r)
+    c7 = (4.0 * e_star * k2 / (3.0 * r) + 2.0 * k1 / r) * (2.0 / 7.0)
+    c2 = 0.5 * k1 * k2
+    a = contact_radius
+    return (c5 * wp.pow(a, 5.0) - c7 * wp.pow(a, 3.5) + c2 * a * a) - (
+        c5 * wp.pow(a0, 5.0) - c7 * wp.pow(a0, 3.5) + c2 * a0 * a0)
 
 
 @wp.func
@@ -169,12 +233,22 @@ def spring_dashpot_contact(
     # (Arranged for few divisions and square roots, the costliest operations of this stage on
     # the CPU: gamma_n m_eff = c_n m_eff + 2 zeta_n sqrt(k_n m_eff); squared lengths compared.)
     k_n, k_t, dashpot_stiffness = contact_stiffnesses(params, effective_radius, overlap)
+    normal_elastic = k_n * overlap
+    load_shift = float(0.0)
+    if params.cohesion_model == COHESION_JKR:
+        # JKR: the force of the contact radius a; its stiffnesses S_n = 2 E* a, S_t = 8 G* a; the
+        # Coulomb cap on |F_n + 2 F_c| (F_c = 3/2 pi w R, the pull-off: as LAMMPS' granular jkr).
+        contact_radius = jkr_contact_radius(params, effective_radius, overlap)
+        dashpot_stiffness = params.normal_stiffness_per_radius * contact_radius
+        k_t = params.tangential_stiffness_ratio * dashpot_stiffness
+        normal_elastic = jkr_normal_force(params, effective_radius, contact_radius)
+        load_shift = 3.0 * wp.pi * params.surface_energy * effective_radius
     normal_dashpot = normal_dashpot_coefficient(params, dashpot_stiffness, effective_mass)  # gamma_n m_eff, kg/s
 
     normal_speed = wp.dot(relative_velocity, normal)
     tangential_velocity = relative_velocity - normal_speed * normal
 
-    normal_magnitude = k_n * overlap - normal_dashpot * normal_speed
+    normal_magnitude = normal_elastic - normal_dashpot * normal_speed
     if params.clip_normal_force != 0:
         normal_magnitude = wp.max(normal_magnitude, 0.0)
     # Cohesion pulls along -n; the Coulomb cap below sees the contact law's force alone (as
@@ -207,7 +281,7 @@ def spring_dashpot_contact(
     damping_force = -tangential_dashpot * tangential_velocity  # gamma_t m_eff v_t
     tangential_force = -k_t * xi + damping_force
     tangential_squared = wp.dot(tangential_force, tangential_force)
-    limit = params.friction * wp.abs(normal_magnitude)
+    limit = params.friction * wp.abs(normal_magnitude + load_shift)
     if tangential_squared > limit * limit:
         # Gross sliding: cap at the Coulomb limit and shorten the spring to match it.
         tangential_force = tangential_force * (limit / wp.sqrt(tangential_squared))
@@ -307,6 +381,10 @@ def contact_spring_energy(params: PairParameters, effective_radius: float, overl
     if params.normal_model == HERTZ_MINDLIN:
         normal_share = 0.4
     energy = normal_share * k_n * overlap * overlap + 0.5 * k_t * wp.dot(displacement, displacement)
+    if params.cohesion_model == COHESION_JKR:
+        contact_radius = jkr_contact_radius(params, effective_radius, overlap)
+        k_t = params.tangential_stiffness_ratio * params.normal_stiffness_per_radius * contact_radius
+        energy = jkr_energy(params, effective_radius, contact_radius) + 0.5 * k_t * wp.dot(displacement, displacement)
     if params.cohesion_model == COHESION_SJKR and overlap > 0.0:
         energy = energy - params.cohesion_energy_density * wp.pi * effective_radius * overlap * overlap
     return energy

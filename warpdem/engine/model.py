@@ -546,4 +546,5 @@ def _device_pair(p: PairProperties) -> PairParameters:
     d.rolling_damping = p.rolling_damping
     d.cohesion_model = MODEL_CHOICES["cohesion_model"].index(p.cohesion_model)
     d.cohesion_energy_density = p.cohesion_energy_density
+    d.surface_energy = p.surface_energy
     return d

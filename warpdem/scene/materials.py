@@ -28,8 +28,10 @@ tangential_model              -            "linear" with a linear normal law, "m
 rolling_model                 -            "none" (default), "constant" or "epsd"
 rolling_friction              -            mu_r >= 0 (needs a rolling_model other than "none")
 rolling_damping               -            eta_r of "epsd"'s dashpot, >= 0 (default 0.3, Ai et al.)
-cohesion_model                -            "none" (default) or "sjkr"
+cohesion_model                -            "none" (default), "sjkr" or "jkr" (with normal_model
+                                           = "hertz")
 cohesion_energy_density       J/m^3        k_c of "sjkr": an attraction k_c times the contact area
+surface_energy                J/m^2        w of "jkr": the work of adhesion (pull-off 3/2 pi w R*)
 ============================  ===========  =============================================
 
 Contact models (``warpdem.kernels.contact_law``, ``warpdem.kernels.contact_torques``):
@@ -39,7 +41,11 @@ restitution; the pair's E*, G* and restitution follow the mixing rules below. Ro
 torque mu_r R_eff F_n against the relative rolling; "epsd" their model C, an elastic-plastic
 spring-dashpot with k_r = 2.25 k_n mu_r^2 R_eff^2 capped at mu_r R_eff F_n, whose spring each
 contact keeps beside its tangential one. Cohesion "sjkr" is
-LIGGGHTS' simplified JKR: an attraction k_c A with A = 2 pi R_eff h the contact area.
+LIGGGHTS' simplified JKR: an attraction k_c A with A = 2 pi R_eff h the contact area; "jkr" is
+JKR proper on a Hertz pair (Johnson, Kendall and Roberts 1971): the contact radius a of the
+overlap h = a^2/R* - sqrt(2 pi w a / E*), the force 4 E* a^3 / (3 R*) - sqrt(8 pi w E* a^3), a
+contact that snaps in at touching (-4/3 pi w R*) and holds while pulled apart down to the
+breaking overlap h_c < 0 (``warpdem.kernels.contact_law.jkr_break_overlap``).
 
 Mixing rules for a pair (a, b), each reducing to the material's own value when a = b:
 
@@ -67,7 +73,8 @@ Mixing rules for a pair (a, b), each reducing to the material's own value when a
   damping is Mindlin's, gamma_t = sqrt(S_t / S_n) gamma_n (no tangential_damping keys).
 * ``rolling_model`` and ``cohesion_model``: the same on both materials, or the pair's;
   ``rolling_friction``: sqrt(mu_r,a mu_r,b); ``rolling_damping``: the mean;
-  ``cohesion_energy_density``: sqrt(k_a k_b) (0 where a material has none).
+  ``cohesion_energy_density``: sqrt(k_a k_b), ``surface_energy``: sqrt(w_a w_b) (0 where a
+  material has none).
 
 Two materials that give a quantity in different ways (a stiffness and a modulus, a restitution
 and a damping rate, a tangential stiffness and a ratio) have no mixing rule: the pair then
@@ -77,7 +84,7 @@ Pair properties that ``[[material_pairs]]`` may set: ``normal_stiffness`` (N/m),
 ``tangential_stiffness`` (N/m), ``tangential_stiffness_ratio`` (-), ``restitution`` (-),
 ``normal_damping`` (1/s), ``tangential_damping`` (1/s), ``tangential_damping_ratio`` (-),
 ``friction`` (-), ``clip_normal_force``, ``normal_model``, ``rolling_model``, ``rolling_friction``,
-``rolling_damping``, ``cohesion_model``, ``cohesion_energy_density``.
+``rolling_damping``, ``cohesion_model``, ``cohesion_energy_density``, ``surface_energy``.
 """
 
 from __future__ import annotations
@@ -110,12 +117,13 @@ MATERIAL_KEYS = (
     "rolling_damping",
     "cohesion_model",
     "cohesion_energy_density",
+    "surface_energy",
 )
 MODEL_CHOICES = {
     "normal_model": ("linear", "hertz"),
     "tangential_model": ("linear", "mindlin"),
     "rolling_model": ("none", "constant", "epsd"),
-    "cohesion_model": ("none", "sjkr"),
+    "cohesion_model": ("none", "sjkr", "jkr"),
 }
 """The allowed values of each model key; a model's index in its tuple is its number on the device
 (``PairParameters.normal_model``, ``rolling_model``, ``cohesion_model``)."""
@@ -135,6 +143,7 @@ PAIR_KEYS = (
     "rolling_damping",
     "cohesion_model",
     "cohesion_energy_density",
+    "surface_energy",
 )
 DEFAULT_ROLLING_DAMPING = 0.3
 """eta_r of the EPSD rolling dashpot when a material gives none (Ai et al. 2011 use 0.3)."""
@@ -171,6 +180,7 @@ _VALUE_RULES = {
     "rolling_friction": dict(low=0.0, allowed=">= 0"),
     "rolling_damping": dict(low=0.0, allowed=">= 0"),
     "cohesion_energy_density": dict(low=0.0, allowed=">= 0 J/m^3"),
+    "surface_energy": dict(low=0.0, low_open=True, allowed="> 0 J/m^2"),
 }
 
 
@@ -181,9 +191,6 @@ def _check_value(key: str, value):
         return value
     if key in MODEL_CHOICES:
         choices = MODEL_CHOICES[key]
-        if key == "cohesion_model" and value == "jkr":
-            raise SceneError("\"jkr\" (JKR with its pull-off and contact at negative overlap) is not built yet: use "
-                             "\"sjkr\" (the simplified JKR)", key=key)
         if value not in choices:
             raise SceneError(f"{value!r} is not allowed: must be one of " + ", ".join(f'"{c}"' for c in choices), key=key)
         return value
@@ -213,6 +220,7 @@ class Material:
     rolling_damping: float = DEFAULT_ROLLING_DAMPING
     cohesion_model: str = "none"
     cohesion_energy_density: float = 0.0
+    surface_energy: float = 0.0
 
     @property
     def tangential_stiffness_ratio(self) -> float:
@@ -283,11 +291,16 @@ def _check_models(values: dict) -> None:
         raise SceneError("rolling_damping belongs to rolling_model = \"epsd\" (model A has no dashpot)",
                          key="rolling_damping")
     cohesion = values.get("cohesion_model", "none")
-    if cohesion == "none" and "cohesion_energy_density" in values:
-        raise SceneError("needs cohesion_model = \"sjkr\"", key="cohesion_energy_density")
-    if cohesion == "sjkr" and "cohesion_energy_density" not in values:
-        raise SceneError("missing: cohesion_model = \"sjkr\" needs cohesion_energy_density (J/m^3)",
-                         key="cohesion_energy_density")
+    for key, model, unit in (("cohesion_energy_density", "sjkr", "J/m^3"), ("surface_energy", "jkr", "J/m^2")):
+        if key in values and cohesion != model:
+            raise SceneError(f"needs cohesion_model = \"{model}\"", key=key)
+        if cohesion == model and key not in values:
+            raise SceneError(f"missing: cohesion_model = \"{model}\" needs {key} ({unit})", key=key)
+    if cohesion == "jkr" and normal == "linear":
+        raise SceneError("cohesion_model = \"jkr\" needs normal_model = \"hertz\" (JKR is Hertz's contact with "
+                         "adhesion); \"sjkr\" goes with either", key="cohesion_model")
+    if cohesion == "jkr" and values.get("clip_normal_force"):
+        raise SceneError("not allowed with cohesion_model = \"jkr\", whose contacts pull", key="clip_normal_force")
 
 
 @dataclass(frozen=True)
@@ -312,6 +325,7 @@ class PairProperties:
     rolling_damping: float = DEFAULT_ROLLING_DAMPING
     cohesion_model: str = "none"
     cohesion_energy_density: float = 0.0
+    surface_energy: float = 0.0
 
     @property
     def is_hertz(self) -> bool:
@@ -463,7 +477,8 @@ def _mix_hertz(a: Material, b: Material, overrides: dict) -> dict:
 
 
 _HERTZ_OVERRIDABLE = ("restitution", "friction", "clip_normal_force", "normal_model", "rolling_model",
-                      "rolling_friction", "rolling_damping", "cohesion_model", "cohesion_energy_density")
+                      "rolling_friction", "rolling_damping", "cohesion_model", "cohesion_energy_density",
+                      "surface_energy")
 
 
 def mix(a: Material, b: Material, overrides: dict | None = None) -> PairProperties:
@@ -493,11 +508,16 @@ def mix(a: Material, b: Material, overrides: dict | None = None) -> PairProperti
         rolling_damping=0.5 * (a.rolling_damping + b.rolling_damping),
         cohesion_model=cohesion_model,
         cohesion_energy_density=math.sqrt(a.cohesion_energy_density * b.cohesion_energy_density),
+        surface_energy=math.sqrt(a.surface_energy * b.surface_energy),
     )
     for key, value in overrides.items():
         if normal_model == "hertz" and key == "restitution":
             continue  # (in _mix_hertz)
         values.update(_override_values(key, value))
+    if cohesion_model == "jkr" and (normal_model != "hertz" or values["surface_energy"] <= 0.0):
+        raise SceneError(f"the pair of '{a.name}' and '{b.name}' has cohesion_model = \"jkr\": it needs normal_model = "
+                         "\"hertz\" and a surface_energy > 0 (give them in a [[material_pairs]] entry)",
+                         key="cohesion_model")
     if rolling_model != "none" and values["rolling_friction"] <= 0.0 and "rolling_friction" not in overrides:
         raise SceneError(f"the pair of '{a.name}' and '{b.name}' has rolling_model = \"{rolling_model}\" but no "
                          "rolling_friction: give it in a [[material_pairs]] entry", key="rolling_friction")
