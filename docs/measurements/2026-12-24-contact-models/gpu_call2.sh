@@ -5,7 +5,7 @@
 #    code alternating, twice: does the Hertz/rolling/cohesion branch slow the linear law?
 # B: the same drum with Hertz-Mindlin and constant rolling resistance (hertz_drum.toml at radius
 #    0.1 m, its modulus lowered 1000x so that the slice settles in seconds: the per-step cost
-#    does not depend on the modulus).
+#    does not depend on the modulus), then with EPSD rolling (a rolling spring per contact).
 # C: the Chung & Ooi quick tests and the CUDA tests on the device.
 set -u
 source .devwarp2/install.sh || exit 3
@@ -31,6 +31,12 @@ PYTHONPATH=/tmp/site_new:/tmp/site timeout 200 python3 tools/scaling.py scenes/h
   --vary simulation.sort_interval=1000 --out /tmp/hertz > $OUT/hertz.log 2>&1
 log "hertz rc=$? $(date -u +%T)"
 cp /tmp/hertz/scaling.json $OUT/hertz.json
+PYTHONPATH=/tmp/site_new:/tmp/site timeout 200 python3 tools/scaling.py scenes/hertz_drum.toml $drum \
+  --set materials.glass.youngs_modulus=6.3e7 --set materials.steel.youngs_modulus=2e8 \
+  --set 'materials.glass.rolling_model="epsd"' --set 'materials.steel.rolling_model="epsd"' \
+  --vary simulation.sort_interval=1000 --out /tmp/hertz_epsd > $OUT/hertz_epsd.log 2>&1
+log "hertz epsd rc=$? $(date -u +%T)"
+cp /tmp/hertz_epsd/scaling.json $OUT/hertz_epsd.json
 PYTHONPATH=/tmp/site_new:/tmp/site timeout 120 python3 tools/chung_ooi.py --quick --device cuda:0 --out /tmp/co > $OUT/chung_ooi.log 2>&1
 log "chung_ooi rc=$? $(date -u +%T): $(tail -1 $OUT/chung_ooi.log)"
 cp /tmp/co/chung_ooi.md $OUT/
