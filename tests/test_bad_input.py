@@ -67,6 +67,25 @@ CASES = {
     "bad toml": (("duration = 0.001", "duration = = 0.001"), None, "not valid TOML"),
     "orientation flag not a boolean": (("duration = 0.001", 'duration = 0.001\ntrack_orientation = "no"'),
                                        "simulation.track_orientation", "must be true or false"),
+    # the contact models (issue 22)
+    "unknown normal model": (("friction = 0.3", 'friction = 0.3\nnormal_model = "hertzian"'),
+                             "materials.glass.normal_model", 'one of "linear", "hertz"'),
+    "hertz with a stiffness": (("friction = 0.3", 'friction = 0.3\nnormal_model = "hertz"'),
+                               "materials.glass.normal_stiffness", 'not allowed with normal_model = "hertz"'),
+    "youngs modulus <= 0": (("normal_stiffness = 1.0e5", "youngs_modulus = 0.0\npoisson_ratio = 0.3"),
+                            "materials.glass.youngs_modulus", "> 0 Pa"),
+    "negative rolling friction": (("friction = 0.3", 'friction = 0.3\nrolling_model = "constant"\nrolling_friction = -0.1'),
+                                  "materials.glass.rolling_friction", ">= 0"),
+    "unknown rolling model": (("friction = 0.3", 'friction = 0.3\nrolling_model = "cdt"\nrolling_friction = 0.1'),
+                              "materials.glass.rolling_model", 'one of "none", "constant", "epsd"'),
+    "negative surface energy": (("normal_stiffness = 1.0e5", 'youngs_modulus = 1e7\npoisson_ratio = 0.3\n'
+                                 'normal_model = "hertz"\ncohesion_model = "jkr"\nsurface_energy = -0.1'),
+                                "materials.glass.surface_energy", "> 0 J/m^2"),
+    "negative cohesion energy density": (("friction = 0.3", 'friction = 0.3\ncohesion_model = "sjkr"\n'
+                                          'cohesion_energy_density = -1.0'),
+                                         "materials.glass.cohesion_energy_density", ">= 0 J/m^3"),
+    "unknown cohesion model": (("friction = 0.3", 'friction = 0.3\ncohesion_model = "dmt"'),
+                               "materials.glass.cohesion_model", 'one of "none", "sjkr", "jkr"'),
 }
 
 

@@ -359,3 +359,16 @@ def test_chung_ooi_quick_mode_meets_the_analytic_and_float64_references(tmp_path
     assert max(r["deviation"] for r in rows) < 0.02
     assert (tmp_path / "chung_ooi.png").stat().st_size > 0
     assert "worst deviation" in (tmp_path / "chung_ooi.md").read_text()
+
+
+def test_cohesion_sweep_quick_mode_writes_its_table_and_plots(tmp_path):
+    # A 66-grain drum, two surface energies: outputs only (the sweep's numbers are in docs/validation.md).
+    import cohesion_sweep
+
+    assert cohesion_sweep.main(["--quick", "--set", "drum.radius=0.02", "--set", "drum.length=0.0084",
+                                "--out", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "cohesion_sweep.json").read_text())["points"]
+    assert [r["surface_energy"] for r in rows] == [0.001, 1.5]
+    assert rows[1]["bond_number"] == pytest.approx(1500 * rows[0]["bond_number"])
+    assert all(np.isfinite(r["angle_deg"]) for r in rows)
+    assert (tmp_path / "cohesion_sweep.png").stat().st_size > 0 and (tmp_path / "cohesion_sweep_beds.png").exists()

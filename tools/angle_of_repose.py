@@ -1,12 +1,14 @@
 """The static angle of repose of a heap, from a run's final state (``warpdem.analysis.heap``).
 
     warpdem run scenes/angle_of_repose.toml --out runs/angle_of_repose
-    python tools/angle_of_repose.py runs/angle_of_repose
+    python tools/angle_of_repose.py runs/angle_of_repose [--floor 0.0015]
+    python tools/angle_of_repose.py RUN_A RUN_B RUN_C --floor 0.0015 --values 0.1,0.2,0.3 --sweep-out DIR
 
 Writes ``angle_of_repose.json`` (the angle, its spread over 8 azimuthal sectors, the heap's foot
 and height) and ``angle_of_repose.png`` (the surface profile with the fit, and the heap seen from
-above) into the run's folder. The floor is taken at the lowest plane wall facing up (z = 0 if
-the scene has none).
+above) into the run's folder. The floor is at ``--floor`` (m, default 0; 0.0015 for the scene's
+floor of spheres, whose tops are there). With several runs and ``--values``, also ``sweep.json`` and ``sweep.png``
+(the angle against the swept quantity) into ``--sweep-out``.
 """
 
 from __future__ import annotations
@@ -25,22 +27,14 @@ from warpdem.errors import SceneError  # noqa: E402
 from warpdem.io.inputs import read_npz  # noqa: E402
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("run", help="a run folder (its state.npz)")
-    parser.add_argument("--floor", type=float, default=0.0, help="the floor's height, m (default 0)")
-    args = parser.parse_args(argv)
-    run = Path(args.run)
+def analyse(run: Path, floor: float):
+    """The heap of one run: (HeapAngle, state); writes angle_of_repose.json and .png there."""
+    state = read_npz(run / "state.npz", what="run's final state", key="state.npz",
+                     hint=" (run: warpdem run scenes/angle_of_repose.toml --out RUN_DIR)")
     try:
-        state = read_npz(run / "state.npz", what="run's final state", key="state.npz",
-                         hint=" (run: warpdem run scenes/angle_of_repose.toml --out RUN_DIR)")
-        heap = heap_angle(state["position"], state["radius"], floor_height=args.floor)
-    except SceneError as error:
-        print(f"angle_of_repose: {error}", file=sys.stderr)
-        return 2
+        heap = heap_angle(state["position"], state["radius"], floor_height=floor)
     except ValueError as error:
-        print(f"angle_of_repose: {run / 'state.npz'}: {error}", file=sys.stderr)
-        return 2
+        raise SceneError(str(error), key="state.npz", file=str(run / "state.npz")) from None
     write_json(run / "angle_of_repose.json", dict(
         angle_deg=heap.angle_deg, spread_deg=heap.spread_deg, sector_angles_deg=heap.sector_angles_deg,
         foot_radius_m=heap.foot_radius, height_m=heap.height, grains=int(state["radius"].shape[0]),
@@ -48,7 +42,47 @@ def main(argv=None) -> int:
     plot(heap, state, run / "angle_of_repose.png")
     print(f"angle of repose {heap.angle_deg:.2f} deg (sectors: spread {heap.spread_deg:.2f} deg), heap "
           f"{heap.height * 1e3:.1f} mm high, foot at {heap.foot_radius * 1e3:.1f} mm: {run / 'angle_of_repose.json'}")
+    return heap
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", metavar="RUN", help="run folders (their state.npz)")
+    parser.add_argument("--floor", type=float, default=0.0, help="the floor's height, m (default 0)")
+    parser.add_argument("--values", help="a sweep: the swept value of each run, comma-separated (with --sweep-out)")
+    parser.add_argument("--label", default="rolling friction mu_r", help="the swept quantity's name")
+    parser.add_argument("--sweep-out", help="folder for sweep.json and sweep.png")
+    args = parser.parse_args(argv)
+    values = [float(v) for v in args.values.split(",")] if args.values else None
+    if values is not None and (len(values) != len(args.runs) or not args.sweep_out):
+        print(f"angle_of_repose: --values: give one value per run ({len(args.runs)}) and --sweep-out",
+              file=sys.stderr)
+        return 2
+    try:
+        heaps = [analyse(Path(run), args.floor) for run in args.runs]
+    except SceneError as error:
+        print(f"angle_of_repose: {error}", file=sys.stderr)
+        return 2
+    if values is not None:
+        out = Path(args.sweep_out)
+        rows = [dict(value=v, run=str(run), angle_deg=h.angle_deg, spread_deg=h.spread_deg, height_m=h.height)
+                for v, run, h in zip(values, args.runs, heaps)]
+        write_json(out / "sweep.json", dict(label=args.label, points=rows))
+        plot_sweep(rows, args.label, out / "sweep.png")
+        print(f"sweep: {out / 'sweep.json'}, {out / 'sweep.png'}")
     return 0
+
+
+def plot_sweep(rows, label: str, path: Path) -> None:
+    from warpdem.io.plots import pyplot, save_figure
+
+    plt = pyplot()
+    figure, ax = plt.subplots(figsize=(5, 4))
+    ax.errorbar([r["value"] for r in rows], [r["angle_deg"] for r in rows], yerr=[r["spread_deg"] for r in rows],
+                fmt="o-", capsize=3)
+    ax.set_xlabel(label)
+    ax.set_ylabel("static angle of repose (deg; bars: spread over 8 sectors)")
+    save_figure(figure, path)
 
 
 def plot(heap, state, path: Path) -> None:
