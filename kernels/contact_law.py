@@ -213,6 +213,29 @@ def normal_dashpot_coefficient(params: PairParameters, dashpot_stiffness: float,
 
 
 @wp.func
+def onto_tangent_plane(spring: wp.vec3, normal: wp.vec3):
+    """A contact's stored spring (the tangential xi, or EPSD's rolling torque) carried onto the
+    current tangent plane: its normal part projected out and its length restored, so that a
+    rotating contact neither loses nor gains stored energy. The length factor |s| / |projected|
+    = 1 / sqrt(1 - t), t = sin^2 of the spring's tilt out of the plane; a contact's normal turns
+    little per step (t ~ 1e-6), and there the series to t^2 (error below 5 t^3 / 16 < 4e-10,
+    under float32's resolution) replaces the square root (docs/performance.md, "Measured design
+    choices": spring rotation series)."""
+    along_normal = wp.dot(spring, normal)
+    carried = spring - along_normal * normal
+    length_squared = wp.dot(spring, spring)
+    if length_squared > 0.0:
+        tilt = along_normal * along_normal / length_squared
+        if tilt < 1.0e-3:
+            carried = carried * (1.0 + tilt * (0.5 + 0.375 * tilt))
+        else:
+            projected_squared = wp.dot(carried, carried)
+            if projected_squared > 0.0:
+                carried = carried * wp.sqrt(length_squared / projected_squared)
+    return carried
+
+
+@wp.func
 def spring_dashpot_contact(
     params: PairParameters,
     normal: wp.vec3,
@@ -258,24 +281,7 @@ def spring_dashpot_contact(
         cohesion = params.cohesion_energy_density * (2.0 * wp.pi) * effective_radius * overlap
     normal_force = (normal_magnitude - cohesion) * normal
 
-    # Carry the spring onto the current tangent plane: project out the normal part and restore
-    # the length, so that a rotating contact neither loses nor gains stored tangential energy.
-    # The length factor |xi_in| / |projected| = 1 / sqrt(1 - t), t = sin^2 of the spring's tilt
-    # out of the plane; a contact's normal turns little per step (t ~ 1e-6), and there the
-    # series to t^2 (error below 5 t^3 / 16 < 4e-10, under float32's resolution) replaces the
-    # square root (docs/performance.md, "Measured design choices": spring rotation series).
-    along_normal = wp.dot(displacement_in, normal)
-    xi = displacement_in - along_normal * normal
-    length_squared = wp.dot(displacement_in, displacement_in)
-    if length_squared > 0.0:
-        tilt = along_normal * along_normal / length_squared
-        if tilt < 1.0e-3:
-            xi = xi * (1.0 + tilt * (0.5 + 0.375 * tilt))
-        else:
-            projected_squared = wp.dot(xi, xi)
-            if projected_squared > 0.0:
-                xi = xi * wp.sqrt(length_squared / projected_squared)
-    xi = xi + tangential_velocity * history_dt
+    xi = onto_tangent_plane(displacement_in, normal) + tangential_velocity * history_dt
 
     tangential_dashpot = params.tangential_damping * effective_mass + params.tangential_damping_ratio * normal_dashpot
     damping_force = -tangential_dashpot * tangential_velocity  # gamma_t m_eff v_t
@@ -312,7 +318,7 @@ def rolling_resistance(
     grain's torque. ``history_dt`` 0 (an evaluation outside the step loop) leaves it uncapped."""
     rolling = angular_velocity_difference - wp.dot(angular_velocity_difference, normal) * normal
     rolling_squared = wp.dot(rolling, rolling)
-    if params.rolling_model != ROLLING_CONSTANT or overlap <= 0.0 or rolling_squared <= 0.0:
+    if overlap <= 0.0 or rolling_squared <= 0.0:
         return wp.vec3(0.0)
     k_n, k_t, dashpot_stiffness = contact_stiffnesses(params, effective_radius, overlap)
     rolling_speed = wp.sqrt(rolling_squared)
@@ -350,22 +356,13 @@ def rolling_spring(
     k_n, k_t, dashpot_stiffness = contact_stiffnesses(params, effective_radius, overlap)
     lever = params.rolling_friction * effective_radius
     k_r = EPSD_STIFFNESS_FACTOR * k_n * lever * lever
-    along_normal = wp.dot(spring_in, normal)
-    spring = spring_in - along_normal * normal
-    length_squared = wp.dot(spring_in, spring_in)
-    projected_squared = wp.dot(spring, spring)
-    if projected_squared > 0.0:
-        spring = spring * wp.sqrt(length_squared / projected_squared)
-    spring = spring - (k_r * history_dt) * rolling
+    spring = onto_tangent_plane(spring_in, normal) - (k_r * history_dt) * rolling
     limit = lever * k_n * overlap
     spring_squared = wp.dot(spring, spring)
-    torque = spring
     if spring_squared > limit * limit:
         spring = spring * (limit / wp.sqrt(spring_squared))
-        torque = spring
-    else:
-        torque = spring - (params.rolling_damping * 2.0 * wp.sqrt(rolling_inertia * k_r)) * rolling
-    return torque, spring
+        return spring, spring
+    return spring - (params.rolling_damping * 2.0 * wp.sqrt(rolling_inertia * k_r)) * rolling, spring
 
 
 @wp.func
@@ -376,15 +373,16 @@ def contact_spring_energy(params: PairParameters, effective_radius: float, overl
 
     Apart from the force so that only evaluations that report energies pay for it
     (docs/performance.md, "Measured design choices": spring energy apart)."""
+    if params.cohesion_model == COHESION_JKR:
+        contact_radius = jkr_contact_radius(params, effective_radius, overlap)
+        k_t_jkr = params.tangential_stiffness_ratio * params.normal_stiffness_per_radius * contact_radius
+        return jkr_energy(params, effective_radius, contact_radius) + 0.5 * k_t_jkr * wp.dot(displacement,
+                                                                                             displacement)
     k_n, k_t, dashpot_stiffness = contact_stiffnesses(params, effective_radius, overlap)
     normal_share = float(0.5)
     if params.normal_model == HERTZ_MINDLIN:
         normal_share = 0.4
     energy = normal_share * k_n * overlap * overlap + 0.5 * k_t * wp.dot(displacement, displacement)
-    if params.cohesion_model == COHESION_JKR:
-        contact_radius = jkr_contact_radius(params, effective_radius, overlap)
-        k_t = params.tangential_stiffness_ratio * params.normal_stiffness_per_radius * contact_radius
-        energy = jkr_energy(params, effective_radius, contact_radius) + 0.5 * k_t * wp.dot(displacement, displacement)
     if params.cohesion_model == COHESION_SJKR and overlap > 0.0:
         energy = energy - params.cohesion_energy_density * wp.pi * effective_radius * overlap * overlap
     return energy

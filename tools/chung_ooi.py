@@ -35,6 +35,7 @@ curves, warpdem's points on the reference's lines).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import sys
@@ -259,8 +260,7 @@ def deviation(value: float, reference: float, scale: float) -> float:
 def run_tests(device: str, quick: bool, steps_per_contact: float = STEPS_PER_CONTACT) -> list[dict]:
     rows = []
 
-    def warpdem_impact(*args):  # (the tests' runs, at the chosen resolution)
-        return globals()["warpdem_impact"](*args, steps_per_contact=steps_per_contact)
+    impact = functools.partial(warpdem_impact, steps_per_contact=steps_per_contact)
 
     def record(test, what, value, reference, scale, source, **inputs):
         rows.append(dict(test=test, quantity=what, warpdem=float(value), reference=float(reference),
@@ -271,7 +271,7 @@ def run_tests(device: str, quick: bool, steps_per_contact: float = STEPS_PER_CON
         r = 0.01
         a = sphere(r, name, (-r - 1e-6, 0.0), (10.0, 0.0))
         b = sphere(r, name, (r + 1e-6, 0.0), (-10.0, 0.0))
-        got = warpdem_impact(a, b, (MATERIALS[name], MATERIALS[name]), 1.0, 0.35, device)
+        got = impact(a, b, (MATERIALS[name], MATERIALS[name]), 1.0, 0.35, device)
         e_star, _ = pair_constants(MATERIALS[name], MATERIALS[name])
         analytic = analytic_hertz(e_star, r / 2, a["mass"] / 2, 20.0)
         for key in ("overlap", "force", "duration"):
@@ -280,7 +280,7 @@ def run_tests(device: str, quick: bool, steps_per_contact: float = STEPS_PER_CON
     for name in ("aluminium alloy", "magnesium alloy"):
         r = 0.1
         a = sphere(r, name, (0.0, r + 1e-6), (0.0, -0.2))
-        got = warpdem_impact(a, None, (MATERIALS[name], rigid(name)), 1.0, 0.0, device)
+        got = impact(a, None, (MATERIALS[name], rigid(name)), 1.0, 0.0, device)
         e_star, _ = pair_constants(MATERIALS[name], rigid(name))
         analytic = analytic_hertz(e_star, r, a["mass"], 0.2)
         for key in ("overlap", "force", "duration"):
@@ -290,7 +290,7 @@ def run_tests(device: str, quick: bool, steps_per_contact: float = STEPS_PER_CON
         for e in ((0.5,) if quick else (0.2, 0.4, 0.6, 0.8, 1.0)):
             r = 0.0025
             a = sphere(r, name, (0.0, r + 1e-7), (0.0, -3.9))
-            got = warpdem_impact(a, None, (MATERIALS[name], rigid(name)), e, 0.0, device)
+            got = impact(a, None, (MATERIALS[name], rigid(name)), e, 0.0, device)
             record(3, f"{name}: restitution at e = {e:g}", got["velocity_a"][1] / 3.9, e, 0.0, "input e")
     # Test 4: oblique impact on a plane at 3.9 m/s, incident angle varied (e = 0.98, mu = 0.092).
     angles = (10, 45) if quick else (5, 10, 15, 20, 25, 30, 40, 50, 60, 70, 80)

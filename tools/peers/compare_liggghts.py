@@ -55,10 +55,11 @@ CASES = {
 }
 
 
-def hertz_time(restitution, wall) -> float:
-    """The elastic Hertz contact time (s) of the cases' impacts (at 1 m/s: an upper bound here)."""
+def hertz_time(wall: bool) -> float:
+    """The elastic Hertz contact time (s) of the cases' impacts, taken at 0.5 m/s (the cases'
+    speeds are about that). The plane is of the grains' material, so E* is the same for both."""
     e, nu, rho = GLASS["youngs_modulus"], GLASS["poisson_ratio"], GLASS["density"]
-    e_star = e / (2 * (1 - nu**2)) if not wall else e / (1 - nu**2) / 2  # (the wall of the same material)
+    e_star = e / (2 * (1 - nu**2))
     m = rho * 4 / 3 * math.pi * RADIUS**3
     m_star, r_star = (m, RADIUS) if wall else (m / 2, RADIUS / 2)
     return 2.868 * (m_star**2 / (r_star * e_star**2 * 0.5)) ** 0.2
@@ -154,7 +155,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     report, lines = [], ["| case | sphere | quantity | LIGGGHTS | warpdem | relative difference |", "|---|---|---|---|---|---|"]
     for name, case in CASES.items():
-        contact = hertz_time(case["restitution"], case["wall"])
+        contact = hertz_time(case["wall"])
         dt = contact / args.steps_per_contact
         steps = int(3.0 * contact / dt) + int(2e-6 / 0.2 / dt)  # the contact, and the approach across the gap
         with tempfile.TemporaryDirectory() as work:
