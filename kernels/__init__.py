@@ -32,8 +32,10 @@ Conventions (``tests/test_kernel_conventions.py`` checks the first three on the 
 * Recurring argument groups are structs the host makes once: ``periodic.PeriodicBox``
   (``Model.periodic``), ``wall_sphere_cells.WallSpheres`` (``Model.wall_spheres``),
   ``contact_law.PairTable`` (``Model.pairs``), ``cells.CellGrid`` (``NeighborList.grid``).
-* Variants of one kernel are generated from one source (``contact_forces.make_particle_contact_forces``,
-  ``wp.static`` branches), never copied.
+* Variants of one kernel are generated from one source (``contact_forces.particle_contact_kernel``
+  per set of contact laws and with or without its wall-sphere loop, ``wp.static`` branches),
+  never copied; each such variant is a module of its own (``module="unique"``), so that a scene
+  compiles the variants it runs and no others.
 * Every kernel returns at once when the device-side status says the run halted (see
   ``status``), so a frame of substeps can run as one CUDA graph and be checked once.
 """

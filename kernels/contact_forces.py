@@ -25,16 +25,25 @@ A scene with EPSD rolling resistance keeps each contact's rolling spring torque 
 ``pair_rolling`` (and ``wall_rolling``) entry for entry, moved wherever xi moves (list builds,
 reorders, insertion and removal, checkpoints); elsewhere those arrays are empty and skipped.
 
+Laws compiled per scene. The per-contact functions and the two kernels are made by factories
+(``contact_functions``, ``particle_contact_kernel``, ``analytic_wall_kernel``) for the set of
+contact laws a scene's pair table uses (``contact_law.ContactModels``): a law the scene does not
+use is not compiled, so the linear law runs the arithmetic, registers and branches it had alone
+(the Hertz, rolling and JKR branches, never taken by a linear pair, cost a linear drum 8 % on an
+H100 and 6 % on the CPU; docs/performance.md, "Contact models of real materials").
+
 Order of sums. On the CPU (one thread after another) every particle receives its forces in
 the same order whatever the list holds beyond the touching pairs, so results do not depend on
 the skin or on when lists were rebuilt, bit for bit. On CUDA the atomics add in a varying
 order: results agree to float32 round-off, not bitwise, from run to run.
 """
 
+import functools
+
 import warp as wp
 
-from .contact_law import (COHESION_JKR, PairParameters, PairTable, ROLLING_EPSD, contact_spring_energy,
-                          jkr_break_overlap, rolling_resistance, rolling_spring, spring_dashpot_contact)
+from .contact_law import (COHESION_JKR, ContactModels, PairParameters, PairTable, ROLLING_CONSTANT, ROLLING_EPSD,
+                          jkr_break_overlap, make_contact_law)
 from .geometry import (
     analytic_wall_apart,
     analytic_wall_contact,
@@ -59,180 +68,6 @@ NEAR_WALL_BITS = wp.constant(8)
 """Analytic walls (by history row) whose nearness each particle records in its ``wall_near``
 byte at a list build (``pair_list.mark_near_walls``); walls of later rows are tried by
 every particle at every force evaluation."""
-
-
-@wp.func
-def touch_sample(
-    params: PairParameters,
-    normal: wp.vec3,
-    radius_i: float,
-    radius_j: float,
-    effective_radius: float,
-    effective_mass: float,
-    relative_velocity: wp.vec3,
-    displacement: wp.vec3,
-    weight: float,
-):
-    """``weight`` times the contact force at zero overlap with spring ``displacement`` (the event
-    correction's extra sample, see ``resolve_contact``): force (N) on i, torques (N m) on i and
-    on j, the friction acting at the touching point R_i from i's centre and R_j from j's."""
-    f_n, f_t, xi = spring_dashpot_contact(params, normal, 0.0, effective_radius, effective_mass,
-                                          relative_velocity, displacement, 0.0)
-    turn = weight * wp.cross(normal, f_t)  # both arms along n: cross(-R_i n, f_t), cross(R_j n, -f_t)
-    return weight * (f_n + f_t), -radius_i * turn, -radius_j * turn
-
-
-@wp.func
-def resolve_contact(
-    params: PairParameters,
-    normal: wp.vec3,
-    overlap: float,
-    radius_i: float,
-    radius_j: float,
-    effective_radius: float,
-    effective_mass: float,
-    relative_velocity: wp.vec3,
-    touched_before: int,
-    xi_in: wp.vec3,
-    rolling_in: wp.vec3,
-    angular_velocity_difference: wp.vec3,
-    mass_i: float,
-    mass_j: float,
-    history_dt: float,
-    transition_weight: float,
-):
-    """Force (N) on i from a touching partner (overlap > 0), torques (N m) on i and on the
-    partner j of radius ``radius_j`` (unused for walls), the new xi (m) and the new rolling
-    spring (N m, EPSD; zero otherwise). ``touched_before`` is 0 for a new contact; ``xi_in`` and
-    ``rolling_in`` are the springs it carries.
-    ``angular_velocity_difference`` w_i - w_j (rad/s) and the masses m_i, m_j (kg; m_j = 0 for a
-    wall, of infinite mass) serve the rolling resistance (``contact_law.rolling_resistance``), with
-    the rolling inertia I_r = 1 / (1/(I_i + m_i R_i^2) + 1/(I_j + m_j R_j^2)), I = 2/5 m R^2 (Ai et
-    al. 2011), formed only where a pair has rolling resistance (its divisions cost every pair else).
-
-    Event correction (``transition_weight`` W >= 0). The dashpot makes the force jump at the
-    instant of touching (0 -> -gamma_n m_eff v_n) and of separating (tensile -> 0). A fixed-step
-    integrator treats a jump seen between two force samples as if it happened at a fixed point of
-    the step (W = 1/2 for gear5 and verlet, W = 0 for euler, which samples at the step's start),
-    an error of order gamma_n dt in the restitution whatever the step count. The fraction phi of
-    the step during which the contact really existed follows from the overlap and the normal
-    speed (phi = h / (-v_n dt) after touching, 1 - |h| / (v_n dt) after separating), and one
-    extra force sample ``F_touch (phi - W)`` (resp. ``(phi - (1 - W))``) puts the right impulse
-    back (both schemes integrate a single-sample pulse exactly). F_touch is the contact force at
-    zero overlap (with the step's spring, so that a sliding contact gets its friction share). A
-    new contact's spring starts at v_t phi dt instead of v_t dt. W < 0 disables
-    all this (measurements and start-up evaluations). Contacts that broke are corrected by
-    ``exit_correction``.
-    """
-    normal_speed = wp.dot(relative_velocity, normal)
-    phi = float(1.0)
-    # (A JKR contact's force jumps at touching and at breaking by its adhesion, not its dashpot:
-    # it is sampled as it comes, without the event correction.)
-    corrected = transition_weight >= 0.0 and params.cohesion_model != COHESION_JKR
-    if corrected and touched_before == 0 and normal_speed < 0.0:
-        phi = wp.min(overlap / (-normal_speed * history_dt), 1.0)
-    f_n, f_t, xi = spring_dashpot_contact(
-        params, normal, overlap, effective_radius, effective_mass, relative_velocity, xi_in, history_dt * phi)
-    force = f_n + f_t
-    # The lever arms d_i = -(R_i - h/2) n and d_j = (R_j - h/2) n lie along n: cross(d_i, f_t)
-    # and cross(d_j, -f_t) from one cross product.
-    turn = wp.cross(normal, f_t)
-    torque_i = -arm_length(radius_i, overlap) * turn
-    torque_j = -arm_length(radius_j, overlap) * turn
-    rolling_out = wp.vec3(0.0)
-    if params.rolling_model != 0:
-        own = mass_i * radius_i * radius_i  # m R^2: I + m R^2 = 7/5 m R^2
-        rolling_inertia = 1.4 * own
-        if mass_j > 0.0:
-            rolling_inertia = 1.4 / (1.0 / own + 1.0 / (mass_j * radius_j * radius_j))
-        rolling = wp.vec3(0.0)
-        if params.rolling_model == ROLLING_EPSD:
-            rolling, rolling_out = rolling_spring(params, normal, overlap, effective_radius, rolling_inertia,
-                                                  angular_velocity_difference, rolling_in, history_dt * phi)
-        else:
-            rolling = rolling_resistance(params, normal, overlap, effective_radius, rolling_inertia,
-                                         angular_velocity_difference, history_dt * phi)
-        torque_i = torque_i + rolling
-        torque_j = torque_j - rolling
-    if corrected and touched_before == 0:
-        # At the touching instant with the spring this step ends with: in gross sliding that is
-        # the Coulomb force mu |F_n| of the missing normal impulse, as the seed's impacts need.
-        t_f, t_i, t_j = touch_sample(params, normal, radius_i, radius_j, effective_radius, effective_mass,
-                                     relative_velocity, xi, phi - transition_weight)
-        force = force + t_f
-        torque_i = torque_i + t_i
-        torque_j = torque_j + t_j
-    return force, torque_i, torque_j, xi, rolling_out
-
-
-@wp.func
-def exit_correction(
-    params: PairParameters,
-    normal: wp.vec3,
-    overlap: float,
-    radius_i: float,
-    radius_j: float,
-    effective_radius: float,
-    effective_mass: float,
-    relative_velocity: wp.vec3,
-    previous_displacement: wp.vec3,
-    history_dt: float,
-    transition_weight: float,
-):
-    """Force (N) on i and torques (N m) on i and j that correct the switch-off of a contact that
-    touched at the previous force sample and is open now (overlap <= 0): ``F_touch (phi - (1 - W))``
-    with phi the fraction of the step it still existed (see ``resolve_contact``)."""
-    zero = wp.vec3(0.0)
-    normal_speed = wp.dot(relative_velocity, normal)
-    if transition_weight < 0.0 or normal_speed <= 0.0 or params.cohesion_model == COHESION_JKR:
-        return zero, zero, zero
-    # It touched at the previous force sample, so it broke within this step: phi in [0, 1]
-    # (the clamp matters: the predicted speed is not the step's mean speed).
-    phi = wp.clamp(1.0 + overlap / (normal_speed * history_dt), 0.0, 1.0)
-    return touch_sample(params, normal, radius_i, radius_j, effective_radius, effective_mass, relative_velocity,
-                        previous_displacement, phi - (1.0 - transition_weight))
-
-
-@wp.func
-def listed_contact(
-    params: PairParameters,
-    normal: wp.vec3,
-    overlap: float,
-    radius_i: float,
-    radius_j: float,
-    effective_radius: float,
-    effective_mass: float,
-    relative_velocity: wp.vec3,
-    touched: int,
-    previous_displacement: wp.vec3,
-    previous_rolling: wp.vec3,
-    angular_velocity_difference: wp.vec3,
-    mass_i: float,
-    mass_j: float,
-    history_dt: float,
-    transition_weight: float,
-    compute_totals: int,
-):
-    """A contact that touches now (``overlap`` > 0) or touched at the previous evaluation (the
-    caller skips the others), of any kind: force on i, torques on i and on the partner (N, N m),
-    the springs (tangential, m; rolling, N m) and touching flag to store, and its elastic energy
-    (J, with ``compute_totals``). One that broke within the step gets its switch-off corrected
-    and its springs reset. A JKR contact that touched holds down to its breaking overlap (< 0)."""
-    hold = float(0.0)
-    if touched != 0 and params.cohesion_model == COHESION_JKR:
-        hold = jkr_break_overlap(params, effective_radius)
-    if overlap > hold:
-        f, t, t_j, xi, rolling = resolve_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
-                                                 effective_mass, relative_velocity, touched, previous_displacement,
-                                                 previous_rolling, angular_velocity_difference, mass_i, mass_j,
-                                                 history_dt, transition_weight)
-        energy = float(0.0)
-        if compute_totals != 0:
-            energy = contact_spring_energy(params, effective_radius, overlap, xi)
-        return f, t, t_j, xi, rolling, int(1), energy
-    f, t, t_j = exit_correction(params, normal, overlap, radius_i, radius_j, effective_radius, effective_mass,
-                                relative_velocity, previous_displacement, history_dt, transition_weight)
-    return f, t, t_j, wp.vec3(0.0), wp.vec3(0.0), int(0), float(0.0)
 
 
 @wp.kernel
@@ -263,100 +98,311 @@ gathers of the partners' state, so it needs the threads to hide their latency: o
 multiprocessor was 1.6 times slower on an H100 (docs/performance.md, "Measured design choices": contact kernel occupancy)."""
 
 
-@wp.func
-def add_pair_row(
-    particle_radius: wp.array[float],
-    particle_material: wp.array[wp.int32],
-    pairs: PairTable,
-    pair_key_in: wp.array[wp.int32],
-    position_in: wp.array[wp.vec3d],
-    velocity_in: wp.array[wp.vec3],
-    angular_velocity_in: wp.array[wp.vec3],
-    periodic: PeriodicBox,
-    history_dt: float,
-    transition_weight: float,
-    store_history: int,
-    compute_totals: int,
-    pair_displacement_out: wp.array[wp.vec3],
-    pair_rolling_out: wp.array[wp.vec3],
-    pair_touching_out: wp.array[wp.uint8],
-    force_out: wp.array[wp.vec3],
-    torque_out: wp.array[wp.vec3],
-    first_particle: int,
-    end: int,
-    x_i: wp.vec3d,
-    v_i: wp.vec3,
-    w_i: wp.vec3,
-    radius_i: float,
-    mass_i: float,
-    material_i: int,
-    force_in: wp.vec3,
-    torque_in: wp.vec3,
-    energy_in: float,
-):
-    """Particle i's pairs (the row's keys >= 0, all > i: each pair once) from entry
-    ``first_particle`` to ``end``: the partners get their share through atomics; i's force,
-    torque and elastic energy come back added to the running sums passed in, with the number of
-    touching pairs."""
-    force = force_in
-    torque = torque_in
-    energy = energy_in
-    particle_contacts = int(0)
-    for listed in range(first_particle, end):
-        entry = nonnegative(listed)
-        j = nonnegative(pair_key_in[entry])  # (a particle's key is its index)
-        touched = int(pair_touching_out[entry])
-        # The separation, distance and overlap in float64 (``kernels.precision``).
-        separation = minimum_image(x_i - position_in[j], periodic)
-        radius_j = particle_radius[j]
-        reach = contact_reach(radius_i, radius_j)
-        distance_squared = wp.dot(separation, separation)
-        if distance_squared >= reach * reach and touched == 0:
-            continue  # most entries: apart now and before, no square root needed
-        distance = wp.sqrt(distance_squared)
-        if distance <= wp.float64(0.0):
-            continue
-        overlap, normal = overlap_and_normal(separation, distance, reach)
-        w_j = angular_velocity_in[j]
-        relative_velocity = pair_contact_velocity(normal, overlap, radius_i, radius_j, v_i, w_i, velocity_in[j], w_j)
-        material_j = particle_material[j]
-        params = pairs.parameters[material_i * pairs.material_count + material_j]
-        mass_j = sphere_mass(radius_j, pairs.material_mass[material_j])
-        effective_radius = radius_i * radius_j / (radius_i + radius_j)
-        effective_mass = mass_i * mass_j / (mass_i + mass_j)
-        xi_in = wp.vec3(0.0)  # a new contact's springs start from zero
-        rolling_in = wp.vec3(0.0)
-        if touched != 0:
-            xi_in = pair_displacement_out[entry]
-            if pair_rolling_out.shape[0] > 0:
-                rolling_in = pair_rolling_out[entry]
-        # A distance rounded up to the reach. (Tested here rather than right after the overlap,
-        # as the analytic walls do: there, CPU steps measured slower, same bits; docs/performance.md, "Measured design choices".)
-        if overlap <= 0.0 and touched == 0:
-            continue
-        f, t, t_j, xi, rolling, touching, e = listed_contact(
-            params, normal, overlap, radius_i, radius_j, effective_radius, effective_mass, relative_velocity, touched,
-            xi_in, rolling_in, w_i - w_j, mass_i, mass_j, history_dt, transition_weight, compute_totals)
-        energy = energy + e
-        particle_contacts = particle_contacts + touching
-        if store_history != 0:
-            pair_displacement_out[entry] = xi
-            if pair_rolling_out.shape[0] > 0:
-                pair_rolling_out[entry] = rolling
-            pair_touching_out[entry] = wp.uint8(touching)
-        force = force + f
-        torque = torque + t
-        wp.atomic_sub(force_out, j, f)  # Newton's third law: the partner gets -f
-        wp.atomic_add(torque_out, j, t_j)
+class ContactFunctions:
+    """The per-contact functions of this stage compiled for one set of contact models."""
 
-    return force, torque, energy, particle_contacts
+    def __init__(self, **functions):
+        self.__dict__.update(functions)
 
 
-def make_particle_contact_forces(walk_wall_spheres: bool):
-    """The pair kernel, with or without its loop over the row's wall spheres (``wp.static``: the
-    branch not taken is not compiled)."""
+@functools.cache
+def contact_functions(models: ContactModels) -> ContactFunctions:
+    """``listed_contact`` and ``add_pair_row`` (with what they call) for the laws in ``models``
+    (``warpdem.kernels.contact_law.make_contact_law``)."""
+    law = make_contact_law(models)
+    spring_dashpot_contact = law.spring_dashpot_contact
+    contact_spring_energy = law.contact_spring_energy
+    rolling_resistance = law.rolling_resistance
+    rolling_spring = law.rolling_spring
 
-    @wp.kernel(launch_bounds=(256, CONTACT_BLOCKS_PER_SM))
+    @wp.func
+    def touch_sample(
+        params: PairParameters,
+        normal: wp.vec3,
+        radius_i: float,
+        radius_j: float,
+        effective_radius: float,
+        effective_mass: float,
+        relative_velocity: wp.vec3,
+        displacement: wp.vec3,
+        weight: float,
+    ):
+        """``weight`` times the contact force at zero overlap with spring ``displacement`` (the event
+        correction's extra sample, see ``resolve_contact``): force (N) on i, torques (N m) on i and
+        on j, the friction acting at the touching point R_i from i's centre and R_j from j's."""
+        f_n, f_t, xi = spring_dashpot_contact(params, normal, 0.0, effective_radius, effective_mass,
+                                              relative_velocity, displacement, 0.0)
+        turn = weight * wp.cross(normal, f_t)  # both arms along n: cross(-R_i n, f_t), cross(R_j n, -f_t)
+        return weight * (f_n + f_t), -radius_i * turn, -radius_j * turn
+
+
+    @wp.func
+    def resolve_contact(
+        params: PairParameters,
+        normal: wp.vec3,
+        overlap: float,
+        radius_i: float,
+        radius_j: float,
+        effective_radius: float,
+        effective_mass: float,
+        relative_velocity: wp.vec3,
+        touched_before: int,
+        xi_in: wp.vec3,
+        rolling_in: wp.vec3,
+        angular_velocity_difference: wp.vec3,
+        mass_i: float,
+        mass_j: float,
+        history_dt: float,
+        transition_weight: float,
+    ):
+        """Force (N) on i from a touching partner (overlap > 0), torques (N m) on i and on the
+        partner j of radius ``radius_j`` (unused for walls), the new xi (m) and the new rolling
+        spring (N m, EPSD; zero otherwise). ``touched_before`` is 0 for a new contact; ``xi_in`` and
+        ``rolling_in`` are the springs it carries.
+        ``angular_velocity_difference`` w_i - w_j (rad/s) and the masses m_i, m_j (kg; m_j = 0 for a
+        wall, of infinite mass) serve the rolling resistance (``contact_law.rolling_resistance``), with
+        the rolling inertia I_r = 1 / (1/(I_i + m_i R_i^2) + 1/(I_j + m_j R_j^2)), I = 2/5 m R^2 (Ai et
+        al. 2011), formed only where a pair has rolling resistance (its divisions cost every pair else).
+
+        Event correction (``transition_weight`` W >= 0). The dashpot makes the force jump at the
+        instant of touching (0 -> -gamma_n m_eff v_n) and of separating (tensile -> 0). A fixed-step
+        integrator treats a jump seen between two force samples as if it happened at a fixed point of
+        the step (W = 1/2 for gear5 and verlet, W = 0 for euler, which samples at the step's start),
+        an error of order gamma_n dt in the restitution whatever the step count. The fraction phi of
+        the step during which the contact really existed follows from the overlap and the normal
+        speed (phi = h / (-v_n dt) after touching, 1 - |h| / (v_n dt) after separating), and one
+        extra force sample ``F_touch (phi - W)`` (resp. ``(phi - (1 - W))``) puts the right impulse
+        back (both schemes integrate a single-sample pulse exactly). F_touch is the contact force at
+        zero overlap (with the step's spring, so that a sliding contact gets its friction share). A
+        new contact's spring starts at v_t phi dt instead of v_t dt. W < 0 disables
+        all this (measurements and start-up evaluations). Contacts that broke are corrected by
+        ``exit_correction``.
+        """
+        normal_speed = wp.dot(relative_velocity, normal)
+        phi = float(1.0)
+        # (A JKR contact's force jumps at touching and at breaking by its adhesion, not its dashpot:
+        # it is sampled as it comes, without the event correction.)
+        corrected = transition_weight >= 0.0
+        if wp.static(models.jkr):
+            if params.cohesion_model == COHESION_JKR:
+                corrected = False
+        if corrected and touched_before == 0 and normal_speed < 0.0:
+            phi = wp.min(overlap / (-normal_speed * history_dt), 1.0)
+        f_n, f_t, xi = spring_dashpot_contact(
+            params, normal, overlap, effective_radius, effective_mass, relative_velocity, xi_in, history_dt * phi)
+        force = f_n + f_t
+        # The lever arms d_i = -(R_i - h/2) n and d_j = (R_j - h/2) n lie along n: cross(d_i, f_t)
+        # and cross(d_j, -f_t) from one cross product.
+        turn = wp.cross(normal, f_t)
+        torque_i = -arm_length(radius_i, overlap) * turn
+        torque_j = -arm_length(radius_j, overlap) * turn
+        rolling_out = wp.vec3(0.0)
+        if wp.static(models.rolling):
+            if params.rolling_model != 0:
+                own = mass_i * radius_i * radius_i  # m R^2: I + m R^2 = 7/5 m R^2
+                rolling_inertia = 1.4 * own
+                if mass_j > 0.0:
+                    rolling_inertia = 1.4 / (1.0 / own + 1.0 / (mass_j * radius_j * radius_j))
+                rolling = wp.vec3(0.0)
+                if wp.static(models.rolling_epsd):
+                    if params.rolling_model == ROLLING_EPSD:
+                        rolling, rolling_out = rolling_spring(params, normal, overlap, effective_radius, rolling_inertia,
+                                                              angular_velocity_difference, rolling_in, history_dt * phi)
+                if wp.static(models.rolling_constant):
+                    if params.rolling_model == ROLLING_CONSTANT:
+                        rolling = rolling_resistance(params, normal, overlap, effective_radius, rolling_inertia,
+                                                     angular_velocity_difference, history_dt * phi)
+                torque_i = torque_i + rolling
+                torque_j = torque_j - rolling
+        if corrected and touched_before == 0:
+            # At the touching instant with the spring this step ends with: in gross sliding that is
+            # the Coulomb force mu |F_n| of the missing normal impulse, as the seed's impacts need.
+            t_f, t_i, t_j = touch_sample(params, normal, radius_i, radius_j, effective_radius, effective_mass,
+                                         relative_velocity, xi, phi - transition_weight)
+            force = force + t_f
+            torque_i = torque_i + t_i
+            torque_j = torque_j + t_j
+        return force, torque_i, torque_j, xi, rolling_out
+
+
+    @wp.func
+    def exit_correction(
+        params: PairParameters,
+        normal: wp.vec3,
+        overlap: float,
+        radius_i: float,
+        radius_j: float,
+        effective_radius: float,
+        effective_mass: float,
+        relative_velocity: wp.vec3,
+        previous_displacement: wp.vec3,
+        history_dt: float,
+        transition_weight: float,
+    ):
+        """Force (N) on i and torques (N m) on i and j that correct the switch-off of a contact that
+        touched at the previous force sample and is open now (overlap <= 0): ``F_touch (phi - (1 - W))``
+        with phi the fraction of the step it still existed (see ``resolve_contact``)."""
+        zero = wp.vec3(0.0)
+        normal_speed = wp.dot(relative_velocity, normal)
+        if transition_weight < 0.0 or normal_speed <= 0.0:
+            return zero, zero, zero
+        if wp.static(models.jkr):
+            if params.cohesion_model == COHESION_JKR:
+                return zero, zero, zero
+        # It touched at the previous force sample, so it broke within this step: phi in [0, 1]
+        # (the clamp matters: the predicted speed is not the step's mean speed).
+        phi = wp.clamp(1.0 + overlap / (normal_speed * history_dt), 0.0, 1.0)
+        return touch_sample(params, normal, radius_i, radius_j, effective_radius, effective_mass, relative_velocity,
+                            previous_displacement, phi - (1.0 - transition_weight))
+
+
+    @wp.func
+    def listed_contact(
+        params: PairParameters,
+        normal: wp.vec3,
+        overlap: float,
+        radius_i: float,
+        radius_j: float,
+        effective_radius: float,
+        effective_mass: float,
+        relative_velocity: wp.vec3,
+        touched: int,
+        previous_displacement: wp.vec3,
+        previous_rolling: wp.vec3,
+        angular_velocity_difference: wp.vec3,
+        mass_i: float,
+        mass_j: float,
+        history_dt: float,
+        transition_weight: float,
+        compute_totals: int,
+    ):
+        """A contact that touches now (``overlap`` > 0) or touched at the previous evaluation (the
+        caller skips the others), of any kind: force on i, torques on i and on the partner (N, N m),
+        the springs (tangential, m; rolling, N m) and touching flag to store, and its elastic energy
+        (J, with ``compute_totals``). One that broke within the step gets its switch-off corrected
+        and its springs reset. A JKR contact that touched holds down to its breaking overlap (< 0)."""
+        hold = float(0.0)
+        if wp.static(models.jkr):
+            if touched != 0 and params.cohesion_model == COHESION_JKR:
+                hold = jkr_break_overlap(params, effective_radius)
+        if overlap > hold:
+            f, t, t_j, xi, rolling = resolve_contact(params, normal, overlap, radius_i, radius_j, effective_radius,
+                                                     effective_mass, relative_velocity, touched, previous_displacement,
+                                                     previous_rolling, angular_velocity_difference, mass_i, mass_j,
+                                                     history_dt, transition_weight)
+            energy = float(0.0)
+            if compute_totals != 0:
+                energy = contact_spring_energy(params, effective_radius, overlap, xi)
+            return f, t, t_j, xi, rolling, int(1), energy
+        f, t, t_j = exit_correction(params, normal, overlap, radius_i, radius_j, effective_radius, effective_mass,
+                                    relative_velocity, previous_displacement, history_dt, transition_weight)
+        return f, t, t_j, wp.vec3(0.0), wp.vec3(0.0), int(0), float(0.0)
+
+    @wp.func
+    def add_pair_row(
+        particle_radius: wp.array[float],
+        particle_material: wp.array[wp.int32],
+        pairs: PairTable,
+        pair_key_in: wp.array[wp.int32],
+        position_in: wp.array[wp.vec3d],
+        velocity_in: wp.array[wp.vec3],
+        angular_velocity_in: wp.array[wp.vec3],
+        periodic: PeriodicBox,
+        history_dt: float,
+        transition_weight: float,
+        store_history: int,
+        compute_totals: int,
+        pair_displacement_out: wp.array[wp.vec3],
+        pair_rolling_out: wp.array[wp.vec3],
+        pair_touching_out: wp.array[wp.uint8],
+        force_out: wp.array[wp.vec3],
+        torque_out: wp.array[wp.vec3],
+        first_particle: int,
+        end: int,
+        x_i: wp.vec3d,
+        v_i: wp.vec3,
+        w_i: wp.vec3,
+        radius_i: float,
+        mass_i: float,
+        material_i: int,
+        force_in: wp.vec3,
+        torque_in: wp.vec3,
+        energy_in: float,
+    ):
+        """Particle i's pairs (the row's keys >= 0, all > i: each pair once) from entry
+        ``first_particle`` to ``end``: the partners get their share through atomics; i's force,
+        torque and elastic energy come back added to the running sums passed in, with the number of
+        touching pairs."""
+        force = force_in
+        torque = torque_in
+        energy = energy_in
+        particle_contacts = int(0)
+        for listed in range(first_particle, end):
+            entry = nonnegative(listed)
+            j = nonnegative(pair_key_in[entry])  # (a particle's key is its index)
+            touched = int(pair_touching_out[entry])
+            # The separation, distance and overlap in float64 (``kernels.precision``).
+            separation = minimum_image(x_i - position_in[j], periodic)
+            radius_j = particle_radius[j]
+            reach = contact_reach(radius_i, radius_j)
+            distance_squared = wp.dot(separation, separation)
+            if distance_squared >= reach * reach and touched == 0:
+                continue  # most entries: apart now and before, no square root needed
+            distance = wp.sqrt(distance_squared)
+            if distance <= wp.float64(0.0):
+                continue
+            overlap, normal = overlap_and_normal(separation, distance, reach)
+            w_j = angular_velocity_in[j]
+            relative_velocity = pair_contact_velocity(normal, overlap, radius_i, radius_j, v_i, w_i, velocity_in[j],
+                                                      w_j)
+            material_j = particle_material[j]
+            params = pairs.parameters[material_i * pairs.material_count + material_j]
+            mass_j = sphere_mass(radius_j, pairs.material_mass[material_j])
+            effective_radius = radius_i * radius_j / (radius_i + radius_j)
+            effective_mass = mass_i * mass_j / (mass_i + mass_j)
+            xi_in = wp.vec3(0.0)  # a new contact's springs start from zero
+            rolling_in = wp.vec3(0.0)
+            if touched != 0:
+                xi_in = pair_displacement_out[entry]
+                if wp.static(models.rolling_epsd):
+                    if pair_rolling_out.shape[0] > 0:
+                        rolling_in = pair_rolling_out[entry]
+            # A distance rounded up to the reach. (Tested here rather than right after the overlap,
+            # as the analytic walls do: there, CPU steps measured slower, same bits; docs/performance.md,
+            # "Measured design choices".)
+            if overlap <= 0.0 and touched == 0:
+                continue
+            f, t, t_j, xi, rolling, touching, e = listed_contact(
+                params, normal, overlap, radius_i, radius_j, effective_radius, effective_mass, relative_velocity,
+                touched, xi_in, rolling_in, w_i - w_j, mass_i, mass_j, history_dt, transition_weight, compute_totals)
+            energy = energy + e
+            particle_contacts = particle_contacts + touching
+            if store_history != 0:
+                pair_displacement_out[entry] = xi
+                if wp.static(models.rolling_epsd):
+                    if pair_rolling_out.shape[0] > 0:
+                        pair_rolling_out[entry] = rolling
+                pair_touching_out[entry] = wp.uint8(touching)
+            force = force + f
+            torque = torque + t
+            wp.atomic_sub(force_out, j, f)  # Newton's third law: the partner gets -f
+            wp.atomic_add(torque_out, j, t_j)
+
+        return force, torque, energy, particle_contacts
+
+    return ContactFunctions(listed_contact=listed_contact, add_pair_row=add_pair_row)
+
+
+@functools.cache
+def particle_contact_kernel(models: ContactModels, walk_wall_spheres: bool) -> wp.Kernel:
+    """The pair kernel for the laws in ``models``, with or without its loop over the row's wall
+    spheres (``wp.static``: code not taken is not compiled); each in a module of its own, so that
+    a scene compiles only the variant it runs."""
+    functions = contact_functions(models)
+    listed_contact = functions.listed_contact
+    add_pair_row = functions.add_pair_row
+
+    @wp.kernel(launch_bounds=(256, CONTACT_BLOCKS_PER_SM), module="unique")
     def particle_contact_forces(
         # model
         particle_radius: wp.array[float],
@@ -395,7 +441,7 @@ def make_particle_contact_forces(walk_wall_spheres: bool):
         """Adds the contact forces (N) and torques (N m) of particle pairs and wall spheres at the
         given (predicted) state into ``force_out`` and ``torque_out`` (zeroed before the launch);
         the analytic walls' follow in ``analytic_wall_contact_forces``. Made by
-        ``make_particle_contact_forces``: without ``walk_wall_spheres`` the wall-sphere loop is not
+        ``particle_contact_kernel``: without ``walk_wall_spheres`` the wall-sphere loop is not
         compiled at all (a scene without wall spheres, whose rows hold particles only), the same
         arithmetic in the same order, so the same bits, and faster (docs/performance.md, "Measured
         design choices": pair kernel without the wall-sphere loop).
@@ -458,16 +504,18 @@ def make_particle_contact_forces(walk_wall_spheres: bool):
                     continue
                 overlap, normal = overlap_and_normal(separation, distance, reach)
                 # (at i's image beside the sphere: a wall of spheres repeats with the period)
-                relative_velocity = wall_contact_velocity(normal, overlap, radius_i, wp.vec3((x_s - center) + separation),
-                                                          v_i, w_i, wall_velocity_in[w], wall_angular_velocity_in[w])
+                relative_velocity = wall_contact_velocity(normal, overlap, radius_i,
+                                                          wp.vec3((x_s - center) + separation), v_i, w_i,
+                                                          wall_velocity_in[w], wall_angular_velocity_in[w])
                 params = pairs.parameters[material_i * pairs.material_count + wall_material[w]]
                 effective_radius = radius_i * sphere_radius / (radius_i + sphere_radius)
                 xi_in = wp.vec3(0.0)  # a new contact's springs start from zero
                 rolling_in = wp.vec3(0.0)
                 if touched != 0:
                     xi_in = pair_displacement_out[entry]
-                    if pair_rolling_out.shape[0] > 0:
-                        rolling_in = pair_rolling_out[entry]
+                    if wp.static(models.rolling_epsd):
+                        if pair_rolling_out.shape[0] > 0:
+                            rolling_in = pair_rolling_out[entry]
                 if overlap <= 0.0 and touched == 0:
                     continue
                 f, t, t_j, xi, rolling, touching, e = listed_contact(
@@ -480,8 +528,9 @@ def make_particle_contact_forces(walk_wall_spheres: bool):
                 wall_contacts = wall_contacts + touching
                 if store_history != 0:
                     pair_displacement_out[entry] = xi
-                    if pair_rolling_out.shape[0] > 0:
-                        pair_rolling_out[entry] = rolling
+                    if wp.static(models.rolling_epsd):
+                        if pair_rolling_out.shape[0] > 0:
+                            pair_rolling_out[entry] = rolling
                     pair_touching_out[entry] = wp.uint8(touching)
 
         force, torque, energy, particle_contacts = add_pair_row(
@@ -502,113 +551,117 @@ def make_particle_contact_forces(walk_wall_spheres: bool):
     return particle_contact_forces
 
 
-particle_contact_forces = make_particle_contact_forces(True)
-particle_contact_forces_without_wall_spheres = make_particle_contact_forces(False)
-"""The pair kernel for scenes without wall spheres (``ContactForces.pair_kernel_walks_wall_spheres``)."""
+@functools.cache
+def analytic_wall_kernel(models: ContactModels) -> wp.Kernel:
+    """The analytic walls' kernel (``analytic_wall_contact_forces``) for the laws in ``models``."""
+    listed_contact = contact_functions(models).listed_contact
 
+    @wp.kernel(module="unique")
+    def analytic_wall_contact_forces(
+        # model
+        particle_radius: wp.array[float],
+        particle_material: wp.array[wp.int32],
+        pairs: PairTable,
+        wall_kind: wp.array[wp.int32],
+        wall_material: wp.array[wp.int32],
+        wall_radius: wp.array[wp.float64],
+        wall_side: wp.array[float],
+        wall_history_row: wp.array[wp.int32],
+        # inputs
+        wall_near_in: wp.array[wp.uint8],
+        position_in: wp.array[wp.vec3d],
+        velocity_in: wp.array[wp.vec3],
+        angular_velocity_in: wp.array[wp.vec3],
+        wall_center_in: wp.array[wp.vec3d],
+        wall_point_in: wp.array[wp.vec3d],
+        wall_direction_in: wp.array[wp.vec3d],
+        wall_velocity_in: wp.array[wp.vec3],
+        wall_angular_velocity_in: wp.array[wp.vec3],
+        status_in: wp.array[wp.int32],
+        # scalars
+        history_dt: float,
+        transition_weight: float,
+        store_history: int,
+        compute_totals: int,
+        # outputs (the history arrays are read and updated in place)
+        wall_displacement_out: wp.array2d[wp.vec3],
+        wall_rolling_out: wp.array2d[wp.vec3],
+        wall_touching_out: wp.array2d[wp.uint8],
+        force_out: wp.array[wp.vec3],
+        torque_out: wp.array[wp.vec3],
+        totals_out: wp.array[wp.float64],
+    ):
+        """Adds the contact forces (N) and torques (N m) of the analytic walls (planes, cylinders)
+        at the given state into ``force_out`` and ``torque_out``, after ``particle_contact_forces``
+        (same arguments' meaning). Its own kernel: inside the pair kernel this loop, though run by
+        the few grains near a wall, slowed the whole kernel (the compiled pair loop's cost, not the
+        walls' work; docs/performance.md, "Measured design choices": analytic walls' own kernel)."""
+        i = nonnegative(wp.tid())
+        if beyond_count(i, status_in):
+            return
+        if run_halted(status_in):
+            return
+        # Only the walls the list build found near i (or touching): a grain far from every wall
+        # returns at once (most grains of a drum).
+        near = int(wall_near_in[i])
+        wall_count = wall_kind.shape[0]
+        if near == 0 and wall_touching_out.shape[0] <= NEAR_WALL_BITS:
+            return
+        x_i = position_in[i]
+        v_i = velocity_in[i]
+        w_i = angular_velocity_in[i]
+        radius_i = particle_radius[i]
+        material_i = particle_material[i]
+        mass_i = sphere_mass(radius_i, pairs.material_mass[material_i])
+        force = wp.vec3(0.0)
+        torque = wp.vec3(0.0)
+        energy = float(0.0)
+        wall_contacts = int(0)
+        for descending in range(wall_count):
+            w = wall_count - 1 - descending
+            kind = wall_kind[w]
+            if kind == WALL_SPHERES:
+                continue
+            row = wall_history_row[w]
+            if row < NEAR_WALL_BITS and (near >> row) & 1 == 0:
+                continue
+            touched = int(wall_touching_out[row, i])
+            if touched == 0 and analytic_wall_apart(kind, wall_point_in[w], wall_direction_in[w], wall_radius[w],
+                                                    wall_side[w], x_i, radius_i):
+                continue
+            center = wall_center_in[w]
+            overlap, normal = analytic_wall_contact(kind, wall_point_in[w], wall_direction_in[w], wall_radius[w],
+                                                    wall_side[w], x_i, radius_i)
+            if overlap <= 0.0 and touched == 0:
+                continue
+            relative_velocity = wall_contact_velocity(normal, overlap, radius_i, wp.vec3(x_i - center), v_i, w_i,
+                                                      wall_velocity_in[w], wall_angular_velocity_in[w])
+            params = pairs.parameters[material_i * pairs.material_count + wall_material[w]]
+            xi_in = wp.vec3(0.0)
+            rolling_in = wp.vec3(0.0)
+            if touched != 0:
+                xi_in = wall_displacement_out[row, i]
+                if wp.static(models.rolling_epsd):
+                    if wall_rolling_out.shape[0] > 0:
+                        rolling_in = wall_rolling_out[row, i]
+            f, t, t_j, xi, rolling, touching, e = listed_contact(
+                params, normal, overlap, radius_i, 0.0, radius_i, mass_i, relative_velocity, touched, xi_in, rolling_in,
+                w_i - wall_angular_velocity_in[w], mass_i, 0.0, history_dt, transition_weight, compute_totals)
+            force = force + f
+            torque = torque + t
+            energy = energy + e
+            wall_contacts = wall_contacts + touching
+            if store_history != 0:
+                wall_displacement_out[row, i] = xi
+                if wp.static(models.rolling_epsd):
+                    if wall_rolling_out.shape[0] > 0:
+                        wall_rolling_out[row, i] = rolling
+                wall_touching_out[row, i] = wp.uint8(touching)
 
-@wp.kernel
-def analytic_wall_contact_forces(
-    # model
-    particle_radius: wp.array[float],
-    particle_material: wp.array[wp.int32],
-    pairs: PairTable,
-    wall_kind: wp.array[wp.int32],
-    wall_material: wp.array[wp.int32],
-    wall_radius: wp.array[wp.float64],
-    wall_side: wp.array[float],
-    wall_history_row: wp.array[wp.int32],
-    # inputs
-    wall_near_in: wp.array[wp.uint8],
-    position_in: wp.array[wp.vec3d],
-    velocity_in: wp.array[wp.vec3],
-    angular_velocity_in: wp.array[wp.vec3],
-    wall_center_in: wp.array[wp.vec3d],
-    wall_point_in: wp.array[wp.vec3d],
-    wall_direction_in: wp.array[wp.vec3d],
-    wall_velocity_in: wp.array[wp.vec3],
-    wall_angular_velocity_in: wp.array[wp.vec3],
-    status_in: wp.array[wp.int32],
-    # scalars
-    history_dt: float,
-    transition_weight: float,
-    store_history: int,
-    compute_totals: int,
-    # outputs (the history arrays are read and updated in place)
-    wall_displacement_out: wp.array2d[wp.vec3],
-    wall_rolling_out: wp.array2d[wp.vec3],
-    wall_touching_out: wp.array2d[wp.uint8],
-    force_out: wp.array[wp.vec3],
-    torque_out: wp.array[wp.vec3],
-    totals_out: wp.array[wp.float64],
-):
-    """Adds the contact forces (N) and torques (N m) of the analytic walls (planes, cylinders)
-    at the given state into ``force_out`` and ``torque_out``, after ``particle_contact_forces``
-    (same arguments' meaning). Its own kernel: inside the pair kernel this loop, though run by
-    the few grains near a wall, slowed the whole kernel (the compiled pair loop's cost, not the
-    walls' work; docs/performance.md, "Measured design choices": analytic walls' own kernel)."""
-    i = nonnegative(wp.tid())
-    if beyond_count(i, status_in):
-        return
-    if run_halted(status_in):
-        return
-    # Only the walls the list build found near i (or touching): a grain far from every wall
-    # returns at once (most grains of a drum).
-    near = int(wall_near_in[i])
-    wall_count = wall_kind.shape[0]
-    if near == 0 and wall_touching_out.shape[0] <= NEAR_WALL_BITS:
-        return
-    x_i = position_in[i]
-    v_i = velocity_in[i]
-    w_i = angular_velocity_in[i]
-    radius_i = particle_radius[i]
-    material_i = particle_material[i]
-    mass_i = sphere_mass(radius_i, pairs.material_mass[material_i])
-    force = wp.vec3(0.0)
-    torque = wp.vec3(0.0)
-    energy = float(0.0)
-    wall_contacts = int(0)
-    for descending in range(wall_count):
-        w = wall_count - 1 - descending
-        kind = wall_kind[w]
-        if kind == WALL_SPHERES:
-            continue
-        row = wall_history_row[w]
-        if row < NEAR_WALL_BITS and (near >> row) & 1 == 0:
-            continue
-        touched = int(wall_touching_out[row, i])
-        if touched == 0 and analytic_wall_apart(kind, wall_point_in[w], wall_direction_in[w], wall_radius[w],
-                                                wall_side[w], x_i, radius_i):
-            continue
-        center = wall_center_in[w]
-        overlap, normal = analytic_wall_contact(kind, wall_point_in[w], wall_direction_in[w], wall_radius[w],
-                                                wall_side[w], x_i, radius_i)
-        if overlap <= 0.0 and touched == 0:
-            continue
-        relative_velocity = wall_contact_velocity(normal, overlap, radius_i, wp.vec3(x_i - center), v_i, w_i,
-                                                  wall_velocity_in[w], wall_angular_velocity_in[w])
-        params = pairs.parameters[material_i * pairs.material_count + wall_material[w]]
-        xi_in = wp.vec3(0.0)
-        rolling_in = wp.vec3(0.0)
-        if touched != 0:
-            xi_in = wall_displacement_out[row, i]
-            if wall_rolling_out.shape[0] > 0:
-                rolling_in = wall_rolling_out[row, i]
-        f, t, t_j, xi, rolling, touching, e = listed_contact(
-            params, normal, overlap, radius_i, 0.0, radius_i, mass_i, relative_velocity, touched, xi_in, rolling_in,
-            w_i - wall_angular_velocity_in[w], mass_i, 0.0, history_dt, transition_weight, compute_totals)
-        force = force + f
-        torque = torque + t
-        energy = energy + e
-        wall_contacts = wall_contacts + touching
-        if store_history != 0:
-            wall_displacement_out[row, i] = xi
-            if wall_rolling_out.shape[0] > 0:
-                wall_rolling_out[row, i] = rolling
-            wall_touching_out[row, i] = wp.uint8(touching)
+        wp.atomic_add(force_out, i, force)
+        wp.atomic_add(torque_out, i, torque)
+        if compute_totals != 0:
+            wp.atomic_add(totals_out, TOTAL_ELASTIC, wp.float64(energy))
+            wp.atomic_add(totals_out, TOTAL_WALL_CONTACTS, wp.float64(wall_contacts))
 
-    wp.atomic_add(force_out, i, force)
-    wp.atomic_add(torque_out, i, torque)
-    if compute_totals != 0:
-        wp.atomic_add(totals_out, TOTAL_ELASTIC, wp.float64(energy))
-        wp.atomic_add(totals_out, TOTAL_WALL_CONTACTS, wp.float64(wall_contacts))
+    return analytic_wall_contact_forces

@@ -23,6 +23,16 @@ step to step (keyed by the partner, see ``contact_forces``):
 (the cap acts on spring plus dashpot, and xi is rescaled so that the spring matches the capped
 force, as LAMMPS ``gran/hooke/history`` does). xi is dropped when the contact breaks.
 
+LIGGGHTS' ``tangential history`` (its ``tangential_model_history.h``) differs in three details,
+available per pair as ``tangential_convention`` TANGENTIAL_PROJECTED for comparisons with it:
+xi is projected onto the tangent plane without its length restored, the spring's force
+-k_t xi alone is compared with mu |F_n| (and cut back to it, xi with it), and the dashpot acts
+only while the contact sticks:
+
+    xi   <- xi - (xi . n) n + v_t dt
+    F_t  =  -k_t xi                                      if k_t |xi| > mu |F_n|: cut back
+    F_t  =  -k_t xi - gamma_t m_eff v_t                  otherwise
+
 Per-pair parameters come from the material-pair table (``PairParameters``); stiffness and
 damping are affine in the contact's effective radius and mass, so that both the "direct" inputs
 (a stiffness in N/m, a damping rate in 1/s) and the derived ones (a Young's modulus, a
@@ -56,7 +66,14 @@ checked against a float64 integration in tests/test_hertz.py).
 Rolling resistance (``rolling_resistance``, model A; ``rolling_spring``, model C) and cohesion
 (the simplified JKR, an attraction k_c 2 pi R_eff h; JKR proper, ``jkr_contact_radius``, whose
 force replaces the Hertz one) are further terms of the same contact, chosen per pair.
+
+The functions that branch on a pair's laws are made per set of laws present in a scene
+(``make_contact_law(ContactModels)``): a law no pair uses is not compiled. The module's own
+``spring_dashpot_contact`` and ``contact_spring_energy`` carry every law.
 """
+
+import functools
+from dataclasses import dataclass
 
 import warp as wp
 
@@ -77,6 +94,9 @@ COHESION_SJKR = wp.constant(1)
 """``PairParameters.cohesion_model``: LIGGGHTS' simplified JKR (0: no cohesion)."""
 COHESION_JKR = wp.constant(2)
 """``PairParameters.cohesion_model``: JKR proper on a Hertz pair (``jkr_contact_radius``)."""
+TANGENTIAL_PROJECTED = wp.constant(1)
+"""``PairParameters.tangential_convention``: LIGGGHTS' tangential spring (module docstring; 0: the
+default, LAMMPS' ``gran/hooke/history``)."""
 HERTZ_DAMPING_FACTOR = wp.constant(0.9128709291752769)
 """sqrt(5/6), the factor of the Hertz dashpot (Tsuji et al. 1992, as LIGGGHTS and EDEM use it)."""
 
@@ -114,11 +134,14 @@ class PairParameters:
     rolling_damping: float
     """eta_r of the EPSD rolling dashpot C_r = eta_r 2 sqrt(I_r k_r), dimensionless."""
     cohesion_model: int
-    """0: none; COHESION_SJKR."""
+    """0: none; COHESION_SJKR; COHESION_JKR."""
     cohesion_energy_density: float
     """k_c of the simplified JKR, J/m^3: an attraction k_c A, A = 2 pi R_eff h."""
     surface_energy: float
     """Work of adhesion w of JKR, J/m^2 (pull-off force 3/2 pi w R_eff)."""
+    tangential_convention: int
+    """0: the spring rotated with its length kept, spring plus dashpot capped (LAMMPS);
+    TANGENTIAL_PROJECTED: LIGGGHTS' (module docstring)."""
 
 
 @wp.struct
@@ -190,29 +213,6 @@ def jkr_energy(params: PairParameters, effective_radius: float, contact_radius: 
 
 
 @wp.func
-def contact_stiffnesses(params: PairParameters, effective_radius: float, overlap: float):
-    """k_n and k_t (N/m) of a contact of effective radius R_eff (m) at overlap h (m), from the
-    pair's entry, and S_n (N/m), the normal stiffness its dashpot uses (k_n for the linear law,
-    the tangent stiffness 3/2 k_n for Hertz; 0 at h <= 0)."""
-    if params.normal_model == HERTZ_MINDLIN:
-        normal_tangent = params.normal_stiffness_per_radius * wp.sqrt(wp.max(effective_radius * overlap, 0.0))
-        return (2.0 / 3.0) * normal_tangent, params.tangential_stiffness_ratio * normal_tangent, normal_tangent
-    k_n = params.normal_stiffness + params.normal_stiffness_per_radius * effective_radius
-    k_t = params.tangential_stiffness + params.tangential_stiffness_ratio * k_n
-    return k_n, k_t, k_n
-
-
-@wp.func
-def normal_dashpot_coefficient(params: PairParameters, dashpot_stiffness: float, effective_mass: float):
-    """gamma_n m_eff (kg/s) of a contact whose dashpot stiffness (``contact_stiffnesses``) is given."""
-    if params.normal_model == HERTZ_MINDLIN:
-        return 2.0 * params.normal_damping_ratio * wp.sqrt(HERTZ_DAMPING_FACTOR * HERTZ_DAMPING_FACTOR
-                                                             * dashpot_stiffness * effective_mass)
-    return params.normal_damping * effective_mass + 2.0 * params.normal_damping_ratio * wp.sqrt(
-        dashpot_stiffness * effective_mass)
-
-
-@wp.func
 def onto_tangent_plane(spring: wp.vec3, normal: wp.vec3):
     """A contact's stored spring (the tangential xi, or EPSD's rolling torque) carried onto the
     current tangent plane: its normal part projected out and its length restored, so that a
@@ -235,154 +235,259 @@ def onto_tangent_plane(spring: wp.vec3, normal: wp.vec3):
     return carried
 
 
-@wp.func
-def spring_dashpot_contact(
-    params: PairParameters,
-    normal: wp.vec3,
-    overlap: float,
-    effective_radius: float,
-    effective_mass: float,
-    relative_velocity: wp.vec3,
-    displacement_in: wp.vec3,
-    history_dt: float,
-):
-    """Contact force on particle i.
-
-    Returns ``(normal_force, tangential_force, displacement_out)``: forces in N and the updated
-    tangential displacement xi in m (its stored energy: ``contact_spring_energy``).
-    ``history_dt`` (s) is the time over which xi integrates v_t: the step's dt, or 0 for an
-    evaluation that must leave the history as it is.
-    """
-    # (Arranged for few divisions and square roots, the costliest operations of this stage on
-    # the CPU: gamma_n m_eff = c_n m_eff + 2 zeta_n sqrt(k_n m_eff); squared lengths compared.)
-    k_n, k_t, dashpot_stiffness = contact_stiffnesses(params, effective_radius, overlap)
-    normal_elastic = k_n * overlap
-    load_shift = float(0.0)
-    if params.cohesion_model == COHESION_JKR:
-        # JKR: the force of the contact radius a; its stiffnesses S_n = 2 E* a, S_t = 8 G* a; the
-        # Coulomb cap on |F_n + 2 F_c| (F_c = 3/2 pi w R, the pull-off: as LAMMPS' granular jkr).
-        contact_radius = jkr_contact_radius(params, effective_radius, overlap)
-        dashpot_stiffness = params.normal_stiffness_per_radius * contact_radius
-        k_t = params.tangential_stiffness_ratio * dashpot_stiffness
-        normal_elastic = jkr_normal_force(params, effective_radius, contact_radius)
-        load_shift = 3.0 * wp.pi * params.surface_energy * effective_radius
-    normal_dashpot = normal_dashpot_coefficient(params, dashpot_stiffness, effective_mass)  # gamma_n m_eff, kg/s
-
-    normal_speed = wp.dot(relative_velocity, normal)
-    tangential_velocity = relative_velocity - normal_speed * normal
-
-    normal_magnitude = normal_elastic - normal_dashpot * normal_speed
-    if params.clip_normal_force != 0:
-        normal_magnitude = wp.max(normal_magnitude, 0.0)
-    # Cohesion pulls along -n; the Coulomb cap below sees the contact law's force alone (as
-    # LIGGGHTS' sjkr beside its tangential models).
-    cohesion = float(0.0)
-    if params.cohesion_model == COHESION_SJKR and overlap > 0.0:
-        cohesion = params.cohesion_energy_density * (2.0 * wp.pi) * effective_radius * overlap
-    normal_force = (normal_magnitude - cohesion) * normal
-
-    xi = onto_tangent_plane(displacement_in, normal) + tangential_velocity * history_dt
-
-    tangential_dashpot = params.tangential_damping * effective_mass + params.tangential_damping_ratio * normal_dashpot
-    damping_force = -tangential_dashpot * tangential_velocity  # gamma_t m_eff v_t
-    tangential_force = -k_t * xi + damping_force
-    tangential_squared = wp.dot(tangential_force, tangential_force)
-    limit = params.friction * wp.abs(normal_magnitude + load_shift)
-    if tangential_squared > limit * limit:
-        # Gross sliding: cap at the Coulomb limit and shorten the spring to match it.
-        tangential_force = tangential_force * (limit / wp.sqrt(tangential_squared))
-        if k_t > 0.0:
-            xi = (damping_force - tangential_force) * (1.0 / k_t)
-        else:
-            xi = wp.vec3(0.0)
-
-    return normal_force, tangential_force, xi
 
 
-@wp.func
-def rolling_resistance(
-    params: PairParameters,
-    normal: wp.vec3,
-    overlap: float,
-    effective_radius: float,
-    rolling_inertia: float,
-    angular_velocity_difference: wp.vec3,
-    history_dt: float,
-):
-    """Rolling-resistance torque (N m) on particle i (its partner gets the opposite), Ai et al.'s
-    model A (LIGGGHTS ``rolling_friction cdt``): M_r = -mu_r R_eff k_n h w_r / |w_r| with w_r the
-    relative angular velocity w_i - w_j less its twist about n. Its magnitude is held to
-    I_r |w_r| / dt, the torque that stops the relative rolling within one step (I_r the rolling
-    inertia, ``warpdem.kernels.contact_forces``): the bare model A flips sign every step about
-    w_r = 0 and makes a grain at rest chatter, which this removes without changing a rolling
-    grain's torque. ``history_dt`` 0 (an evaluation outside the step loop) leaves it uncapped."""
-    rolling = angular_velocity_difference - wp.dot(angular_velocity_difference, normal) * normal
-    rolling_squared = wp.dot(rolling, rolling)
-    if overlap <= 0.0 or rolling_squared <= 0.0:
-        return wp.vec3(0.0)
-    k_n, k_t, dashpot_stiffness = contact_stiffnesses(params, effective_radius, overlap)
-    rolling_speed = wp.sqrt(rolling_squared)
-    magnitude = params.rolling_friction * effective_radius * k_n * overlap
-    if history_dt > 0.0:
-        magnitude = wp.min(magnitude, rolling_inertia * rolling_speed / history_dt)
-    return rolling * (-magnitude / rolling_speed)
+@dataclass(frozen=True)
+class ContactModels:
+    """Which laws a contact kernel carries code for: the set present in a scene's pair table
+    (``warpdem.engine.model.Model.contact_models``). A law left out is not compiled at all
+    (``wp.static``), so a scene pays in registers, branches and compile time only for the laws
+    it uses: the linear law alone runs the arithmetic it ran before the other laws existed
+    (docs/performance.md, "Contact models of real materials"). Each flag only adds code: a
+    kernel made with a flag on gives the same results for pairs that do not use that law."""
+
+    hertz: bool = True
+    """A pair with ``normal_model`` HERTZ_MINDLIN."""
+    rolling_constant: bool = True
+    """A pair with ``rolling_model`` ROLLING_CONSTANT."""
+    rolling_epsd: bool = True
+    """A pair with ``rolling_model`` ROLLING_EPSD."""
+    sjkr: bool = True
+    """A pair with ``cohesion_model`` COHESION_SJKR."""
+    jkr: bool = True
+    """A pair with ``cohesion_model`` COHESION_JKR."""
+    projected_spring: bool = True
+    """A pair with ``tangential_convention`` TANGENTIAL_PROJECTED (LIGGGHTS' convention)."""
+
+    @property
+    def rolling(self) -> bool:
+        return self.rolling_constant or self.rolling_epsd
+
+    def covers(self, other: "ContactModels") -> bool:
+        """Whether every law of ``other`` is among these (a kernel of these serves its pairs)."""
+        return all(getattr(self, name) or not getattr(other, name) for name in self.__dataclass_fields__)
 
 
-@wp.func
-def rolling_spring(
-    params: PairParameters,
-    normal: wp.vec3,
-    overlap: float,
-    effective_radius: float,
-    rolling_inertia: float,
-    angular_velocity_difference: wp.vec3,
-    spring_in: wp.vec3,
-    history_dt: float,
-):
-    """Ai et al.'s model C (LIGGGHTS ``rolling_friction epsd``): the rolling torque (N m) on
-    particle i (its partner gets the opposite) and the spring torque M_k (N m) to store.
-
-        M_k <- M_k rotated onto the current tangent plane (projected, its length kept)
-        M_k <- M_k - k_r w_r dt,    k_r = 2.25 k_n mu_r^2 R_eff^2,   w_r = w_i - w_j less its twist
-        |M_k| <= M_m = mu_r R_eff k_n h      (full mobilisation: cut back to M_m)
-        M_d  = -eta_r 2 sqrt(I_r k_r) w_r    (0 at full mobilisation: Ai's f = 0)
-
-    returning M_k + M_d. Unlike model A it holds a grain at rest on a slope below the rolling
-    angle exactly (the spring carries the torque), and it does not flip sign about w_r = 0.
-    ``history_dt`` 0 leaves the spring as it was (an evaluation outside the step loop)."""
-    rolling = angular_velocity_difference - wp.dot(angular_velocity_difference, normal) * normal
-    if overlap <= 0.0:
-        return wp.vec3(0.0), wp.vec3(0.0)
-    k_n, k_t, dashpot_stiffness = contact_stiffnesses(params, effective_radius, overlap)
-    lever = params.rolling_friction * effective_radius
-    k_r = EPSD_STIFFNESS_FACTOR * k_n * lever * lever
-    spring = onto_tangent_plane(spring_in, normal) - (k_r * history_dt) * rolling
-    limit = lever * k_n * overlap
-    spring_squared = wp.dot(spring, spring)
-    if spring_squared > limit * limit:
-        spring = spring * (limit / wp.sqrt(spring_squared))
-        return spring, spring
-    return spring - (params.rolling_damping * 2.0 * wp.sqrt(rolling_inertia * k_r)) * rolling, spring
+ALL_MODELS = ContactModels()
+"""Every law: the kernels of the tests and of evaluations that must serve any pair."""
+LINEAR_ONLY = ContactModels(hertz=False, rolling_constant=False, rolling_epsd=False, sjkr=False, jkr=False,
+                            projected_spring=False)
+"""The linear spring-dashpot with the default tangential convention, nothing else."""
 
 
-@wp.func
-def contact_spring_energy(params: PairParameters, effective_radius: float, overlap: float, displacement: wp.vec3):
-    """Elastic energy stored in a contact's springs (J): ``k_n h^2 / 2 + k_t |xi|^2 / 2`` for the
-    linear law, ``2/5 k_n h^2 + k_t |xi|^2 / 2`` for Hertz (the work of F_n = k_n h ~ h^(3/2);
-    the tangential part at the current k_t).
+class ContactLaw:
+    """The contact law's functions compiled for one set of models (``make_contact_law``)."""
 
-    Apart from the force so that only evaluations that report energies pay for it
-    (docs/performance.md, "Measured design choices": spring energy apart)."""
-    if params.cohesion_model == COHESION_JKR:
-        contact_radius = jkr_contact_radius(params, effective_radius, overlap)
-        k_t_jkr = params.tangential_stiffness_ratio * params.normal_stiffness_per_radius * contact_radius
-        return jkr_energy(params, effective_radius, contact_radius) + 0.5 * k_t_jkr * wp.dot(displacement,
-                                                                                             displacement)
-    k_n, k_t, dashpot_stiffness = contact_stiffnesses(params, effective_radius, overlap)
-    normal_share = float(0.5)
-    if params.normal_model == HERTZ_MINDLIN:
-        normal_share = 0.4
-    energy = normal_share * k_n * overlap * overlap + 0.5 * k_t * wp.dot(displacement, displacement)
-    if params.cohesion_model == COHESION_SJKR and overlap > 0.0:
-        energy = energy - params.cohesion_energy_density * wp.pi * effective_radius * overlap * overlap
-    return energy
+    def __init__(self, **functions):
+        self.__dict__.update(functions)
+
+
+@functools.cache
+def make_contact_law(models: ContactModels) -> ContactLaw:
+    """The contact law's functions with the code of the laws in ``models`` and no other
+    (``wp.static`` removes the rest at code generation); one set per distinct ``models``."""
+
+    @wp.func
+    def contact_stiffnesses(params: PairParameters, effective_radius: float, overlap: float):
+        """k_n and k_t (N/m) of a contact of effective radius R_eff (m) at overlap h (m), from the
+        pair's entry, and S_n (N/m), the normal stiffness its dashpot uses (k_n for the linear law,
+        the tangent stiffness 3/2 k_n for Hertz; 0 at h <= 0)."""
+        if wp.static(models.hertz):
+            if params.normal_model == HERTZ_MINDLIN:
+                normal_tangent = params.normal_stiffness_per_radius * wp.sqrt(wp.max(effective_radius * overlap, 0.0))
+                return (2.0 / 3.0) * normal_tangent, params.tangential_stiffness_ratio * normal_tangent, normal_tangent
+        k_n = params.normal_stiffness + params.normal_stiffness_per_radius * effective_radius
+        k_t = params.tangential_stiffness + params.tangential_stiffness_ratio * k_n
+        return k_n, k_t, k_n
+
+    @wp.func
+    def normal_dashpot_coefficient(params: PairParameters, dashpot_stiffness: float, effective_mass: float):
+        """gamma_n m_eff (kg/s) of a contact whose dashpot stiffness (``contact_stiffnesses``) is given."""
+        if wp.static(models.hertz):
+            if params.normal_model == HERTZ_MINDLIN:
+                return 2.0 * params.normal_damping_ratio * wp.sqrt(HERTZ_DAMPING_FACTOR * HERTZ_DAMPING_FACTOR
+                                                                     * dashpot_stiffness * effective_mass)
+        return params.normal_damping * effective_mass + 2.0 * params.normal_damping_ratio * wp.sqrt(
+            dashpot_stiffness * effective_mass)
+
+    @wp.func
+    def spring_dashpot_contact(
+        params: PairParameters,
+        normal: wp.vec3,
+        overlap: float,
+        effective_radius: float,
+        effective_mass: float,
+        relative_velocity: wp.vec3,
+        displacement_in: wp.vec3,
+        history_dt: float,
+    ):
+        """Contact force on particle i.
+
+        Returns ``(normal_force, tangential_force, displacement_out)``: forces in N and the updated
+        tangential displacement xi in m (its stored energy: ``contact_spring_energy``).
+        ``history_dt`` (s) is the time over which xi integrates v_t: the step's dt, or 0 for an
+        evaluation that must leave the history as it is.
+        """
+        # (Arranged for few divisions and square roots, the costliest operations of this stage on
+        # the CPU: gamma_n m_eff = c_n m_eff + 2 zeta_n sqrt(k_n m_eff); squared lengths compared.)
+        k_n, k_t, dashpot_stiffness = contact_stiffnesses(params, effective_radius, overlap)
+        normal_elastic = k_n * overlap
+        load_shift = float(0.0)
+        if wp.static(models.jkr):
+            if params.cohesion_model == COHESION_JKR:
+                # JKR: the force of the contact radius a; its stiffnesses S_n = 2 E* a, S_t = 8 G* a;
+                # the Coulomb cap on |F_n + 2 F_c| (F_c = 3/2 pi w R, the pull-off: as LAMMPS'
+                # granular jkr).
+                contact_radius = jkr_contact_radius(params, effective_radius, overlap)
+                dashpot_stiffness = params.normal_stiffness_per_radius * contact_radius
+                k_t = params.tangential_stiffness_ratio * dashpot_stiffness
+                normal_elastic = jkr_normal_force(params, effective_radius, contact_radius)
+                load_shift = 3.0 * wp.pi * params.surface_energy * effective_radius
+        normal_dashpot = normal_dashpot_coefficient(params, dashpot_stiffness, effective_mass)  # gamma_n m_eff, kg/s
+
+        normal_speed = wp.dot(relative_velocity, normal)
+        tangential_velocity = relative_velocity - normal_speed * normal
+
+        normal_magnitude = normal_elastic - normal_dashpot * normal_speed
+        if params.clip_normal_force != 0:
+            normal_magnitude = wp.max(normal_magnitude, 0.0)
+        # Cohesion pulls along -n; the Coulomb cap below sees the contact law's force alone (as
+        # LIGGGHTS' sjkr beside its tangential models).
+        cohesion = float(0.0)
+        if wp.static(models.sjkr):
+            if params.cohesion_model == COHESION_SJKR and overlap > 0.0:
+                cohesion = params.cohesion_energy_density * (2.0 * wp.pi) * effective_radius * overlap
+        normal_force = (normal_magnitude - cohesion) * normal
+
+        tangential_dashpot = (params.tangential_damping * effective_mass
+                              + params.tangential_damping_ratio * normal_dashpot)  # gamma_t m_eff, kg/s
+        damping_force = -tangential_dashpot * tangential_velocity
+        limit = params.friction * wp.abs(normal_magnitude + load_shift)
+        if wp.static(models.projected_spring):
+            if params.tangential_convention == TANGENTIAL_PROJECTED:
+                # LIGGGHTS' convention (module docstring): projected without its length restored,
+                # the spring's force alone capped, the dashpot only while the contact sticks.
+                xi_projected = displacement_in - wp.dot(displacement_in, normal) * normal
+                xi_projected = xi_projected + tangential_velocity * history_dt
+                spring_force = -k_t * xi_projected
+                spring_squared = wp.dot(spring_force, spring_force)
+                if spring_squared > limit * limit:
+                    spring_force = spring_force * (limit / wp.sqrt(spring_squared))
+                    if k_t > 0.0:
+                        xi_projected = spring_force * (-1.0 / k_t)
+                    return normal_force, spring_force, xi_projected
+                return normal_force, spring_force + damping_force, xi_projected
+
+        xi = onto_tangent_plane(displacement_in, normal) + tangential_velocity * history_dt
+        tangential_force = -k_t * xi + damping_force
+        tangential_squared = wp.dot(tangential_force, tangential_force)
+        if tangential_squared > limit * limit:
+            # Gross sliding: cap at the Coulomb limit and shorten the spring to match it.
+            tangential_force = tangential_force * (limit / wp.sqrt(tangential_squared))
+            if k_t > 0.0:
+                xi = (damping_force - tangential_force) * (1.0 / k_t)
+            else:
+                xi = wp.vec3(0.0)
+
+        return normal_force, tangential_force, xi
+
+    @wp.func
+    def rolling_resistance(
+        params: PairParameters,
+        normal: wp.vec3,
+        overlap: float,
+        effective_radius: float,
+        rolling_inertia: float,
+        angular_velocity_difference: wp.vec3,
+        history_dt: float,
+    ):
+        """Rolling-resistance torque (N m) on particle i (its partner gets the opposite), Ai et al.'s
+        model A (LIGGGHTS ``rolling_friction cdt``): M_r = -mu_r R_eff k_n h w_r / |w_r| with w_r the
+        relative angular velocity w_i - w_j less its twist about n. Its magnitude is held to
+        I_r |w_r| / dt, the torque that stops the relative rolling within one step (I_r the rolling
+        inertia, ``warpdem.kernels.contact_forces``): the bare model A flips sign every step about
+        w_r = 0 and makes a grain at rest chatter, which this removes without changing a rolling
+        grain's torque. ``history_dt`` 0 (an evaluation outside the step loop) leaves it uncapped."""
+        rolling = angular_velocity_difference - wp.dot(angular_velocity_difference, normal) * normal
+        rolling_squared = wp.dot(rolling, rolling)
+        if overlap <= 0.0 or rolling_squared <= 0.0:
+            return wp.vec3(0.0)
+        k_n, k_t, dashpot_stiffness = contact_stiffnesses(params, effective_radius, overlap)
+        rolling_speed = wp.sqrt(rolling_squared)
+        magnitude = params.rolling_friction * effective_radius * k_n * overlap
+        if history_dt > 0.0:
+            magnitude = wp.min(magnitude, rolling_inertia * rolling_speed / history_dt)
+        return rolling * (-magnitude / rolling_speed)
+
+    @wp.func
+    def rolling_spring(
+        params: PairParameters,
+        normal: wp.vec3,
+        overlap: float,
+        effective_radius: float,
+        rolling_inertia: float,
+        angular_velocity_difference: wp.vec3,
+        spring_in: wp.vec3,
+        history_dt: float,
+    ):
+        """Ai et al.'s model C (LIGGGHTS ``rolling_friction epsd``): the rolling torque (N m) on
+        particle i (its partner gets the opposite) and the spring torque M_k (N m) to store.
+
+            M_k <- M_k rotated onto the current tangent plane (projected, its length kept)
+            M_k <- M_k - k_r w_r dt,    k_r = 2.25 k_n mu_r^2 R_eff^2,   w_r = w_i - w_j less its twist
+            |M_k| <= M_m = mu_r R_eff k_n h      (full mobilisation: cut back to M_m)
+            M_d  = -eta_r 2 sqrt(I_r k_r) w_r    (0 at full mobilisation: Ai's f = 0)
+
+        returning M_k + M_d. Unlike model A it holds a grain at rest on a slope below the rolling
+        angle exactly (the spring carries the torque), and it does not flip sign about w_r = 0.
+        ``history_dt`` 0 leaves the spring as it was (an evaluation outside the step loop)."""
+        rolling = angular_velocity_difference - wp.dot(angular_velocity_difference, normal) * normal
+        if overlap <= 0.0:
+            return wp.vec3(0.0), wp.vec3(0.0)
+        k_n, k_t, dashpot_stiffness = contact_stiffnesses(params, effective_radius, overlap)
+        lever = params.rolling_friction * effective_radius
+        k_r = EPSD_STIFFNESS_FACTOR * k_n * lever * lever
+        spring = onto_tangent_plane(spring_in, normal) - (k_r * history_dt) * rolling
+        limit = lever * k_n * overlap
+        spring_squared = wp.dot(spring, spring)
+        if spring_squared > limit * limit:
+            spring = spring * (limit / wp.sqrt(spring_squared))
+            return spring, spring
+        return spring - (params.rolling_damping * 2.0 * wp.sqrt(rolling_inertia * k_r)) * rolling, spring
+
+    @wp.func
+    def contact_spring_energy(params: PairParameters, effective_radius: float, overlap: float,
+                              displacement: wp.vec3):
+        """Elastic energy stored in a contact's springs (J): ``k_n h^2 / 2 + k_t |xi|^2 / 2`` for the
+        linear law, ``2/5 k_n h^2 + k_t |xi|^2 / 2`` for Hertz (the work of F_n = k_n h ~ h^(3/2);
+        the tangential part at the current k_t).
+
+        Apart from the force so that only evaluations that report energies pay for it
+        (docs/performance.md, "Measured design choices": spring energy apart)."""
+        if wp.static(models.jkr):
+            if params.cohesion_model == COHESION_JKR:
+                contact_radius = jkr_contact_radius(params, effective_radius, overlap)
+                k_t_jkr = params.tangential_stiffness_ratio * params.normal_stiffness_per_radius * contact_radius
+                return jkr_energy(params, effective_radius, contact_radius) + 0.5 * k_t_jkr * wp.dot(
+                    displacement, displacement)
+        k_n, k_t, dashpot_stiffness = contact_stiffnesses(params, effective_radius, overlap)
+        normal_share = float(0.5)
+        if wp.static(models.hertz):
+            if params.normal_model == HERTZ_MINDLIN:
+                normal_share = 0.4
+        energy = normal_share * k_n * overlap * overlap + 0.5 * k_t * wp.dot(displacement, displacement)
+        if wp.static(models.sjkr):
+            if params.cohesion_model == COHESION_SJKR and overlap > 0.0:
+                energy = energy - params.cohesion_energy_density * wp.pi * effective_radius * overlap * overlap
+        return energy
+
+    return ContactLaw(contact_stiffnesses=contact_stiffnesses, normal_dashpot_coefficient=normal_dashpot_coefficient,
+                      spring_dashpot_contact=spring_dashpot_contact, rolling_resistance=rolling_resistance,
+                      rolling_spring=rolling_spring, contact_spring_energy=contact_spring_energy)
+
+
+_EVERY_LAW = make_contact_law(ALL_MODELS)
+spring_dashpot_contact = _EVERY_LAW.spring_dashpot_contact
+"""The contact force of any pair (``make_contact_law``'s, with every law)."""
+contact_spring_energy = _EVERY_LAW.contact_spring_energy
+"""The springs' energy of any pair (with every law)."""

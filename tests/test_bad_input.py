@@ -86,6 +86,8 @@ CASES = {
                                          "materials.glass.cohesion_energy_density", ">= 0 J/m^3"),
     "unknown cohesion model": (("friction = 0.3", 'friction = 0.3\ncohesion_model = "dmt"'),
                                "materials.glass.cohesion_model", 'one of "none", "sjkr", "jkr"'),
+    "unknown tangential convention": (("friction = 0.3", 'friction = 0.3\ntangential_convention = "edem"'),
+                                      "materials.glass.tangential_convention", 'one of "lammps", "liggghts"'),
 }
 
 

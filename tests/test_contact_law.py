@@ -1,13 +1,15 @@
 """The contact law (``spring_dashpot_contact``, ``contact_spring_energy``) against an independent float64 NumPy version of
 the documented formulas, over random contacts: sticking and sliding, new springs and old ones
 whose contact normal has turned by small and by large angles (the two paths of the spring's
-rotation onto the tangent plane)."""
+rotation onto the tangent plane); in both tangential conventions (LAMMPS' default and
+LIGGGHTS' projected spring)."""
 
 import numpy as np
 import pytest
 import warp as wp
 
-from warpdem.kernels.contact_law import PairParameters, contact_spring_energy, spring_dashpot_contact
+from warpdem.kernels.contact_law import (PairParameters, TANGENTIAL_PROJECTED, contact_spring_energy,
+                                        spring_dashpot_contact)
 
 
 @wp.kernel
@@ -35,21 +37,33 @@ def evaluate_law(
     energy_out[i] = e
 
 
-def reference_law(p, n, h, radius, mass, v, d, dt):
-    """The law of ``warpdem.kernels.contact_law``'s docstring, in float64, one contact at a time."""
+def reference_law(p, n, h, radius, mass, v, d, dt, projected=False):
+    """The law of ``warpdem.kernels.contact_law``'s docstring, in float64, one contact at a time;
+    ``projected``: LIGGGHTS' tangential convention."""
     k_n = p["normal_stiffness"] + p["normal_stiffness_per_radius"] * radius
     k_t = p["tangential_stiffness"] + p["tangential_stiffness_ratio"] * k_n
     gamma_n = p["normal_damping"] + 2.0 * p["normal_damping_ratio"] * np.sqrt(k_n / mass)
     v_n = v @ n
     v_t = v - v_n * n
     f_n_magnitude = k_n * h - gamma_n * mass * v_n
+    gamma_t = p["tangential_damping"] + p["tangential_damping_ratio"] * gamma_n
+    limit = p["friction"] * abs(f_n_magnitude)
+    if projected:  # projected, the spring alone capped, no dashpot while sliding
+        xi = d - (d @ n) * n + v_t * dt
+        spring = -k_t * xi
+        trial = np.linalg.norm(spring)
+        sliding = trial > limit
+        near_limit = abs(trial - limit) <= 1e-4 * max(limit, trial)
+        f_t = spring * limit / trial if sliding else spring - gamma_t * mass * v_t
+        if sliding:
+            xi = -f_t / k_t
+        energy = 0.5 * k_n * h * h + 0.5 * k_t * xi @ xi
+        return f_n_magnitude * n, f_t, xi, np.linalg.norm(xi), energy, sliding, near_limit
     xi = d - (d @ n) * n  # rotated onto the tangent plane: projected, its length kept
     if np.linalg.norm(xi) > 0.0:
         xi = xi * np.linalg.norm(d) / np.linalg.norm(xi)
     xi = xi + v_t * dt
-    gamma_t = p["tangential_damping"] + p["tangential_damping_ratio"] * gamma_n
     f_t = -k_t * xi - gamma_t * mass * v_t
-    limit = p["friction"] * abs(f_n_magnitude)
     trial = np.linalg.norm(f_t)
     sliding = trial > limit
     near_limit = abs(trial - limit) <= 1e-4 * max(limit, trial)
@@ -63,10 +77,12 @@ def reference_law(p, n, h, radius, mass, v, d, dt):
     return f_n_magnitude * n, f_t, xi, spring_scale, energy, sliding, near_limit
 
 
+@pytest.mark.parametrize("convention", ["lammps", "liggghts"])
 @pytest.mark.parametrize("tangential_damping_ratio", [0.0, 0.5])
-def test_contact_law_matches_a_float64_reference(tangential_damping_ratio):
+def test_contact_law_matches_a_float64_reference(tangential_damping_ratio, convention):
     """gamma_t is the sum of a fixed rate and a ratio of the pair's gamma_n: the ratio's case
     has both parts non-zero, so that each is checked."""
+    projected = convention == "liggghts"
     rng = np.random.default_rng(11)
     count = 4000
     p = dict(normal_stiffness=2.0e4, normal_stiffness_per_radius=3.0e6, tangential_stiffness=1.0e3,
@@ -76,6 +92,7 @@ def test_contact_law_matches_a_float64_reference(tangential_damping_ratio):
     for key, value in p.items():
         setattr(params, key, value)
     params.clip_normal_force = 0
+    params.tangential_convention = TANGENTIAL_PROJECTED if projected else 0
     dt = 2.0e-5
     n = rng.normal(size=(count, 3))
     n /= np.linalg.norm(n, axis=1)[:, None]
@@ -106,7 +123,7 @@ def test_contact_law_matches_a_float64_reference(tangential_damping_ratio):
     compared = 0
     for i in range(count):
         f_n, f_t, xi, spring_scale, energy, sliding, near_limit = reference_law(p, n[i], overlap[i], radius[i], mass[i], v[i],
-                                                                  d[i], dt)
+                                                                  d[i], dt, projected)
         sliding_count += sliding
         if near_limit:  # within 1e-4 of the Coulomb limit float32 may take the other branch
             continue

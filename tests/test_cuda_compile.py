@@ -25,24 +25,34 @@ def test_kernel_module_compiles_for_cuda(name, tmp_path):
     assert ptx and all(p.stat().st_size > 0 for p in ptx)
 
 
-def test_contact_kernel_keeps_two_blocks_per_multiprocessor(tmp_path):
+@pytest.mark.parametrize("models", ["linear only", "every law"])
+def test_contact_kernels_keep_two_blocks_per_multiprocessor(models, tmp_path):
     # The contact kernel is bound by its gathers and needs its occupancy: at 132 registers per
     # thread CUDA fit one 256-thread block per H100 multiprocessor instead of two and the stage
     # ran 1.6 times slower (docs/performance.md). ``__launch_bounds__(256, 2)`` holds it to 128;
-    # this reads the register count NVRTC's cubin records (EIATTR_REGCOUNT in .nv.info).
+    # this reads the register count NVRTC's cubin records (EIATTR_REGCOUNT in .nv.info), for the
+    # variants of the linear law alone and of every law (``ContactModels``), each pair kernel
+    # with and without its wall-sphere loop, and the analytic walls' kernel.
     if not hasattr(wp, "compile_aot_module"):
         pytest.skip("this Warp has no ahead-of-time compilation")
     if not wp.is_cuda_available() and not nvrtc_available():
         pytest.skip("no NVRTC in this Warp build")
     from warpdem.kernels import contact_forces
+    from warpdem.kernels.contact_law import ALL_MODELS, LINEAR_ONLY
 
-    wp.compile_aot_module(contact_forces, arch=90, module_dir=tmp_path, use_ptx=False)
-    (cubin,) = tmp_path.rglob("*.cubin")
-    registers = _register_counts(cubin.read_bytes())
-    forward = [count for name, count in registers.items() if "particle_contact_forces" in name
-               and name.endswith("_cuda_kernel_forward")]
-    assert len(forward) == 2, registers  # with and without the wall-sphere loop
-    assert max(forward) <= 65536 // (256 * contact_forces.CONTACT_BLOCKS_PER_SM), registers
+    chosen = LINEAR_ONLY if models == "linear only" else ALL_MODELS
+    kernels = [contact_forces.particle_contact_kernel(chosen, walk) for walk in (True, False)]
+    kernels.append(contact_forces.analytic_wall_kernel(chosen))
+    registers = {}
+    for k, kernel in enumerate(kernels):
+        wp.compile_aot_module(kernel.module, arch=90, module_dir=tmp_path / str(k), use_ptx=False)
+        (cubin,) = (tmp_path / str(k)).rglob("*.cubin")
+        registers.update({name: count for name, count in _register_counts(cubin.read_bytes()).items()
+                          if name.endswith("_cuda_kernel_forward")})
+    assert len(registers) == 3, registers
+    pair = [count for name, count in registers.items() if "particle_contact_forces" in name]
+    assert len(pair) == 2 and max(pair) <= 65536 // (256 * contact_forces.CONTACT_BLOCKS_PER_SM), registers
+    print(models, registers)
 
 
 def _register_counts(elf: bytes) -> dict[str, int]:

@@ -69,6 +69,22 @@ def test_mismatched_materials_need_a_pair_entry():
     assert b.finalize().pair("a", "b").normal_stiffness == 2e5
 
 
+def test_tangential_conventions_of_two_materials_need_a_pair_entry():
+    b = SceneBuilder()
+    b.add_material("a", density=2500, normal_stiffness=1e5, restitution=0.9, friction=0.3,
+                   tangential_convention="liggghts")
+    b.add_material("b", density=2500, normal_stiffness=1e5, restitution=0.9, friction=0.3)
+    b.add_particle("a", 0.005, (0.0, 0.0, 0.0))
+    b.add_particle("b", 0.005, (0.0, 0.0, 0.02))
+    with pytest.raises(SceneError, match="tangential_convention"):
+        b.finalize()
+    b.set_material_pair("a", "b", tangential_convention="liggghts")
+    model = b.finalize()
+    assert [model.pair(x, y).tangential_convention for x, y in (("a", "a"), ("a", "b"), ("b", "b"))] == [
+        "liggghts", "liggghts", "lammps"]
+    assert model.contact_models.projected_spring
+
+
 def test_free_spinning_sphere_orientation_follows_omega_t():
     # A free sphere spinning at omega about z: the orientation quaternion is advanced from omega
     # each step and renormalised; after t it is a rotation by omega t about z. Tolerance 1e-5 rad

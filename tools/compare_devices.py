@@ -35,12 +35,14 @@ from warpdem.engine.device import describe_device  # noqa: E402
 from warpdem.io.files import write_json  # noqa: E402
 
 
-def box_scene(particles: int, seed: int = 1) -> SceneBuilder:
+def box_scene(particles: int, seed: int = 1, material: dict | None = None) -> SceneBuilder:
+    """``material``: the grains' and walls' material keys instead of the default linear glass's."""
     side = max(2, round(particles ** (1.0 / 3.0)))
     radius, spacing = 0.002, 0.0042
     rng = np.random.default_rng(seed)
     b = SceneBuilder(gravity=(0.0, 0.0, -9.81))
-    b.add_material("glass", density=2500.0, normal_stiffness=2e3, poisson_ratio=0.25, restitution=0.6, friction=0.4)
+    b.add_material("glass", **(material or dict(density=2500.0, normal_stiffness=2e3, poisson_ratio=0.25,
+                                                restitution=0.6, friction=0.4)))
     axis = spacing * (np.arange(side) - (side - 1) / 2)
     grid = np.stack(np.meshgrid(axis, axis, spacing * np.arange(side) + 0.005, indexing="ij"), -1).reshape(-1, 3)
     directions = rng.normal(size=grid.shape)

@@ -19,6 +19,10 @@ drum turns during the timed steps (representative contacts; slower to set up). R
 particles, contacts per particle, steps, seconds per step, particle-steps per second, the device
 arrays' bytes (total and per particle, ``Simulation.memory_report``), on CUDA the memory
 pool's peak, and the seconds of one reorder by cell (``Simulation.reorder``, after the rest).
+``--every-law-rounds R`` then alternates R times the contact kernels of the scene's laws and
+those of every law (``Simulation.set_contact_models``; the same results) for ``--steps`` steps
+each, in the same process on the same bed: what the code of laws the scene does not use would
+cost it (the point's ``every_law`` entry; the median of the rounds' ratios).
 Writes scaling.csv, scaling.json and scaling.png (time per step against N with the fitted
 exponent, and throughput against N; log-log). Progress goes to stderr.
 """
@@ -132,8 +136,27 @@ def _progress(start: float, what: str) -> None:
     print(f"      {time.perf_counter() - start:7.1f} s  {what}", file=sys.stderr, flush=True)
 
 
+def every_law_rounds(sim, steps: int, rounds: int) -> dict:
+    """``rounds`` rounds of ``steps`` steps with the contact kernels of the scene's laws and then
+    with those of every law (``Simulation.set_contact_models``: the same results), alternating in
+    one process on the same bed: what the other laws' code costs this scene."""
+    from warpdem.kernels.contact_law import ALL_MODELS  # (here: older checkouts run this tool too)
+
+    own = sim.forces.contact_models
+    seconds = {"scene": [], "every_law": []}
+    for _ in range(rounds):
+        for name, models in (("scene", own), ("every_law", ALL_MODELS)):
+            sim.set_contact_models(models)
+            seconds[name].append(timed_steps(sim, 0, steps) / steps)
+    sim.set_contact_models(own)
+    ratios = [b / a for a, b in zip(seconds["scene"], seconds["every_law"])]
+    return dict(rounds=rounds, seconds_per_step_scene_laws=seconds["scene"],
+                seconds_per_step_every_law=seconds["every_law"], every_law_ratio_median=float(np.median(ratios)),
+                every_law_ratios=ratios, scene_contact_models=str(own))
+
+
 def measure(scene_path, overrides, warmup: int, steps: int, settle_first: bool, device: str | None,
-            tile: dict | None = None) -> dict:
+            tile: dict | None = None, every_law: int = 0) -> dict:
     start = time.perf_counter()
     scene = load_scene(scene_path, overrides) if tile is None else load_tiled(scene_path, overrides, tile)
     # A settled bed overlaps by its contacts' deflections; the slice passed the check when built.
@@ -153,6 +176,7 @@ def measure(scene_path, overrides, warmup: int, steps: int, settle_first: bool, 
     builds = int(sim.neighbors.builds.numpy()[0]) - builds
     speed = np.linalg.norm(sim.state.velocity.numpy(), axis=1)
     totals = sim.measure()
+    variants = every_law_rounds(sim, steps, every_law) if every_law else None
     reorder = time_reorder(sim)
     memory = sim.memory_report()
     peak = wp.get_mempool_used_mem_high(sim.device) if sim.device.is_cuda and wp.is_mempool_enabled(sim.device) else 0
@@ -162,7 +186,8 @@ def measure(scene_path, overrides, warmup: int, steps: int, settle_first: bool, 
                 bytes_total=memory["total"], bytes_per_particle=memory["bytes_per_particle"], peak_pool_bytes=peak,
                 neighbor_skin=sim.neighbors.skin, steps_per_list_build=steps / max(builds, 1),
                 max_speed=float(speed.max()), mean_speed=float(speed.mean()), sort_interval=sim.sort_interval,
-                sort_curve=sim.sorter.curve, seconds_per_reorder=reorder, memory=memory)
+                sort_curve=sim.sorter.curve, seconds_per_reorder=reorder, memory=memory,
+                **({"every_law": variants} if variants else {}))
 
 
 def time_reorder(sim) -> float:
@@ -215,6 +240,9 @@ def main(argv=None) -> int:
     parser.add_argument("--sort-curve", choices=("morton", "rows"), default=None,
                         help="the order of the cells a reorder by cell (simulation.sort_interval) puts the grains "
                              "in: the same as --set simulation.sort_curve=... (default: the scene's, rows)")
+    parser.add_argument("--every-law-rounds", type=int, default=0, metavar="R",
+                        help="after each point's timing, R rounds alternating the contact kernels of the scene's laws "
+                             "and of every law (same results): the cost of the other laws' code")
     parser.add_argument("--out", default="runs/scaling")
     args = parser.parse_args(argv)
     if args.sort_curve:
@@ -243,7 +271,8 @@ def main(argv=None) -> int:
         label = f"{key}={value}"
         print(f"[{k + 1}/{len(values.split(','))}] {label} ...", file=sys.stderr, flush=True)
         try:
-            row = measure(args.scene, [*args.overrides, label], args.warmup, args.steps, args.settle, args.device, tile)
+            row = measure(args.scene, [*args.overrides, label], args.warmup, args.steps, args.settle, args.device, tile,
+                          args.every_law_rounds)
         except WarpdemError as error:
             print(f"scaling: {label}: {error}", file=sys.stderr)
             return 2
@@ -255,6 +284,9 @@ def main(argv=None) -> int:
               f"{row['particle_steps_per_second']:.3g} particle-steps/s, {row['bytes_per_particle']:.0f} B/particle, "
               f"{row['steps_per_list_build']:.1f} steps per list build, fastest grain {row['max_speed']:.3g} m/s",
               file=sys.stderr, flush=True)
+        if "every_law" in row:
+            print(f"    every law's kernels against the scene's: {row['every_law']['every_law_ratio_median']:.3f} "
+                  f"(median of {args.every_law_rounds} rounds)", file=sys.stderr, flush=True)
     exponent = plot(out / "scaling.png", rows)
     write_json(out / "scaling.json", dict(scene=args.scene, vary=args.vary, overrides=args.overrides, warmup=args.warmup,
                                           steps=args.steps, tile=args.tile, scramble=args.scramble,

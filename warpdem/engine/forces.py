@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import warp as wp
 
-from warpdem.kernels.contact_forces import (analytic_wall_contact_forces, clear_forces, particle_contact_forces,
-                                     particle_contact_forces_without_wall_spheres)
+from warpdem.kernels.contact_forces import analytic_wall_kernel, clear_forces, particle_contact_kernel
+from warpdem.kernels.contact_law import ContactModels
 from warpdem.kernels.wall_motion import update_wall_poses
 from warpdem.engine.model import Model
 from warpdem.engine.neighbors import NeighborList
@@ -47,14 +47,26 @@ class ContactForces:
         a build's scratch (the cell list, the stash's row index) lives in the force and torque
         arrays, which every evaluation writes only after its build."""
         self.pair_kernel_walks_wall_spheres = model.wall_sphere_count > 0
-        """Use the pair kernel with the wall-sphere loop (``particle_contact_forces``), or, in a
-        scene without wall spheres, the one without it (same arithmetic, same bits, faster)."""
+        """Use the pair kernel with the wall-sphere loop, or, in a scene without wall spheres, the
+        one without it (same arithmetic, same bits, faster)."""
+        self.use_models(model.contact_models)
         with wp.ScopedDevice(model.device):
             self.wall_center = wp.zeros(model.wall_count, dtype=wp.vec3d)
             self.wall_rotation = wp.zeros(model.wall_count, dtype=wp.quatd)
             self.wall_point = wp.zeros(model.wall_count, dtype=wp.vec3d)
             self.wall_direction = wp.zeros(model.wall_count, dtype=wp.vec3d)
             self._no_totals = wp.zeros(1, dtype=wp.float64)
+
+    def use_models(self, models: ContactModels) -> None:
+        """Launch the contact kernels compiled for ``models`` (``ContactModels``), which must
+        cover every law of the scene's pair table: by default exactly those laws; more (e.g.
+        ``ALL_MODELS``) only to measure what the laws' code costs, with the same results."""
+        if not models.covers(self.model.contact_models):
+            raise ValueError(f"{models} lacks a contact law the scene uses ({self.model.contact_models})")
+        self.contact_models = models
+        """The laws the contact kernels carry code for."""
+        self.pair_kernel = particle_contact_kernel(models, self.pair_kernel_walks_wall_spheres)
+        self.analytic_wall_kernel = analytic_wall_kernel(models)
 
     def _views(self, count: int) -> None:
         self.force = self._force_storage[:count]
@@ -113,15 +125,13 @@ class ContactForces:
                         totals_out]
         particles = [state.radius, state.material, m.pairs]
         scalars = [m.periodic, *flags]
-        pair_kernel = particle_contact_forces if self.pair_kernel_walks_wall_spheres else \
-            particle_contact_forces_without_wall_spheres
-        wp.launch(pair_kernel, self.particles.particle_count,
+        wp.launch(self.pair_kernel, self.particles.particle_count,
                   inputs=[*particles, m.wall_kind, m.wall_material, m.wall_center_initial, m.wall_spheres, *pair_arrays,
                           self.wall_center, self.wall_rotation, state.wall_velocity, state.wall_angular_velocity,
                           status, *scalars],
                   outputs=pair_outputs, device=m.device)
         if lists.wall_displacement.shape[0]:  # planes or cylinders
-            wp.launch(analytic_wall_contact_forces, self.particles.particle_count,
+            wp.launch(self.analytic_wall_kernel, self.particles.particle_count,
                       inputs=[*particles, m.wall_kind, m.wall_material, m.wall_radius, m.wall_side,
                               lists.wall_history_row, lists.wall_near, position, velocity, angular_velocity,
                               self.wall_center, self.wall_point, self.wall_direction, state.wall_velocity,

@@ -15,7 +15,7 @@ import warp as wp
 from warpdem.engine.device import resolve_device
 from warpdem.engine.limits import INDEX_LIMIT
 from warpdem.errors import SceneError
-from warpdem.kernels.contact_law import PairParameters, PairTable
+from warpdem.kernels.contact_law import ContactModels, PairParameters, PairTable
 from warpdem.kernels.geometry import WALL_CYLINDER, WALL_PLANE, WALL_SPHERES
 from warpdem.kernels.validation import largest_initial_overlap
 from warpdem.kernels.periodic import PeriodicBox
@@ -325,6 +325,17 @@ class Model:
         return len(self.material_names)
 
     @property
+    def contact_models(self) -> ContactModels:
+        """The contact laws the pair table uses, for which the contact kernels carry code."""
+        def used(key: str, value: str) -> bool:
+            return any(getattr(pair, key) == value for pair in self.pair_table)
+
+        return ContactModels(hertz=used("normal_model", "hertz"), rolling_constant=used("rolling_model", "constant"),
+                             rolling_epsd=used("rolling_model", "epsd"), sjkr=used("cohesion_model", "sjkr"),
+                             jkr=used("cohesion_model", "jkr"),
+                             projected_spring=used("tangential_convention", "liggghts"))
+
+    @property
     def has_rolling_springs(self) -> bool:
         """Whether a material pair has EPSD rolling resistance, whose spring each contact keeps."""
         return any(p.rolling_model == "epsd" for p in self.pair_table)
@@ -547,4 +558,5 @@ def _device_pair(p: PairProperties) -> PairParameters:
     d.cohesion_model = MODEL_CHOICES["cohesion_model"].index(p.cohesion_model)
     d.cohesion_energy_density = p.cohesion_energy_density
     d.surface_energy = p.surface_energy
+    d.tangential_convention = MODEL_CHOICES["tangential_convention"].index(p.tangential_convention)
     return d

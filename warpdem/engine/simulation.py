@@ -343,7 +343,7 @@ class Simulation:
     def _graph(self, chunk: int):
         """The captured graph of ``chunk`` steps (captured once per allocation of the lists, whose
         arrays it holds)."""
-        key = (chunk, self.neighbors.allocations, self.population.layout)
+        key = (chunk, self.neighbors.allocations, self.population.layout, self.forces.contact_models)
         if key not in self._graphs:
             self._graphs = {k: g for k, g in self._graphs.items() if k[1:] == key[1:]}
             self._load_modules()
@@ -396,6 +396,14 @@ class Simulation:
         modules += (float_mode,) if self.flush_subnormals else ()
         for module in modules + ((reorder,) if self.sort_interval else ()):
             wp.load_module(module, device=self.device)
+        for kernel in (self.forces.pair_kernel, self.forces.analytic_wall_kernel):  # (each in a module of its own)
+            wp.load_module(kernel.module, device=self.device)
+
+    def set_contact_models(self, models) -> None:
+        """Run the contact kernels compiled for ``models`` (``warpdem.kernels.contact_law.ContactModels``),
+        a superset of the laws the scene uses, instead of those laws alone: the same results,
+        for measuring what the other laws' code costs (``tools/scaling.py --every-law-rounds``)."""
+        self.forces.use_models(models)
 
     def step(self, steps: int = 1) -> None:
         """Advance ``steps`` time steps; waits for the device once at the end, and once at each

@@ -10,8 +10,9 @@ A scene file has these tables (units SI; see README "Scene-file reference"):
     [materials.NAME]    density, normal_stiffness | youngs_modulus, tangential_stiffness |
                         poisson_ratio, restitution | normal_damping, tangential_damping,
                         friction, clip_normal_force, normal_model, tangential_model,
-                        rolling_model, rolling_friction, cohesion_model,
-                        cohesion_energy_density (``warpdem.scene.materials``)
+                        tangential_convention, rolling_model, rolling_friction,
+                        rolling_damping, cohesion_model, cohesion_energy_density,
+                        surface_energy (``warpdem.scene.materials``)
     [[material_pairs]]  materials = ["a", "b"], then any pair property to override
     [[particles]]       material, radius, position, velocity, angular_velocity; or file
                         (a CSV of grains, ``warpdem.scene.particle_files``) with material

@@ -25,6 +25,8 @@ normal_model                  -            "linear" (default) or "hertz" (needs 
                                            poisson_ratio and restitution)
 tangential_model              -            "linear" with a linear normal law, "mindlin" with
                                            "hertz" (the default of each)
+tangential_convention         -            "lammps" (default) or "liggghts": the tangential
+                                           spring's variant (below)
 rolling_model                 -            "none" (default), "constant" or "epsd"
 rolling_friction              -            mu_r >= 0 (needs a rolling_model other than "none")
 rolling_damping               -            eta_r of "epsd"'s dashpot, >= 0 (default 0.3, Ai et al.)
@@ -46,6 +48,11 @@ JKR proper on a Hertz pair (Johnson, Kendall and Roberts 1971): the contact radi
 overlap h = a^2/R* - sqrt(2 pi w a / E*), the force 4 E* a^3 / (3 R*) - sqrt(8 pi w E* a^3), a
 contact that snaps in at touching (-4/3 pi w R*) and holds while pulled apart down to the
 breaking overlap h_c < 0 (``warpdem.kernels.contact_law.jkr_break_overlap``).
+``tangential_convention`` picks the tangential spring's variant: "lammps" (LAMMPS'
+``gran/hooke/history``) rotates the spring onto the tangent plane keeping its length and caps
+spring plus dashpot at mu |F_n|; "liggghts" (LIGGGHTS' ``tangential history``) projects it
+without restoring its length, caps the spring alone and drops the dashpot while sliding: for
+runs that must match LIGGGHTS' numbers (``tools/peers/compare_liggghts.py``).
 
 Mixing rules for a pair (a, b), each reducing to the material's own value when a = b:
 
@@ -71,7 +78,8 @@ Mixing rules for a pair (a, b), each reducing to the material's own value when a
 * ``normal_model``: a Hertz pair needs both materials Hertz (or a ``[[material_pairs]]``
   ``normal_model``; a pair set to "hertz" needs both materials' E and nu). Its tangential
   damping is Mindlin's, gamma_t = sqrt(S_t / S_n) gamma_n (no tangential_damping keys).
-* ``rolling_model`` and ``cohesion_model``: the same on both materials, or the pair's;
+* ``rolling_model``, ``cohesion_model`` and ``tangential_convention``: the same on both
+  materials, or the pair's;
   ``rolling_friction``: sqrt(mu_r,a mu_r,b); ``rolling_damping``: the mean;
   ``cohesion_energy_density``: sqrt(k_a k_b), ``surface_energy``: sqrt(w_a w_b) (0 where a
   material has none).
@@ -84,7 +92,8 @@ Pair properties that ``[[material_pairs]]`` may set: ``normal_stiffness`` (N/m),
 ``tangential_stiffness`` (N/m), ``tangential_stiffness_ratio`` (-), ``restitution`` (-),
 ``normal_damping`` (1/s), ``tangential_damping`` (1/s), ``tangential_damping_ratio`` (-),
 ``friction`` (-), ``clip_normal_force``, ``normal_model``, ``rolling_model``, ``rolling_friction``,
-``rolling_damping``, ``cohesion_model``, ``cohesion_energy_density``, ``surface_energy``.
+``rolling_damping``, ``cohesion_model``, ``cohesion_energy_density``, ``surface_energy``,
+``tangential_convention``.
 """
 
 from __future__ import annotations
@@ -112,6 +121,7 @@ MATERIAL_KEYS = (
     "clip_normal_force",
     "normal_model",
     "tangential_model",
+    "tangential_convention",
     "rolling_model",
     "rolling_friction",
     "rolling_damping",
@@ -124,6 +134,7 @@ MODEL_CHOICES = {
     "tangential_model": ("linear", "mindlin"),
     "rolling_model": ("none", "constant", "epsd"),
     "cohesion_model": ("none", "sjkr", "jkr"),
+    "tangential_convention": ("lammps", "liggghts"),
 }
 """The allowed values of each model key; a model's index in its tuple is its number on the device
 (``PairParameters.normal_model``, ``rolling_model``, ``cohesion_model``)."""
@@ -144,6 +155,7 @@ PAIR_KEYS = (
     "cohesion_model",
     "cohesion_energy_density",
     "surface_energy",
+    "tangential_convention",
 )
 DEFAULT_ROLLING_DAMPING = 0.3
 """eta_r of the EPSD rolling dashpot when a material gives none (Ai et al. 2011 use 0.3)."""
@@ -215,6 +227,7 @@ class Material:
     clip_normal_force: bool = False
     normal_model: str = "linear"
     tangential_model: str = "linear"
+    tangential_convention: str = "lammps"
     rolling_model: str = "none"
     rolling_friction: float = 0.0
     rolling_damping: float = DEFAULT_ROLLING_DAMPING
@@ -326,6 +339,7 @@ class PairProperties:
     cohesion_model: str = "none"
     cohesion_energy_density: float = 0.0
     surface_energy: float = 0.0
+    tangential_convention: str = "lammps"
 
     @property
     def is_hertz(self) -> bool:
@@ -478,7 +492,7 @@ def _mix_hertz(a: Material, b: Material, overrides: dict) -> dict:
 
 _HERTZ_OVERRIDABLE = ("restitution", "friction", "clip_normal_force", "normal_model", "rolling_model",
                       "rolling_friction", "rolling_damping", "cohesion_model", "cohesion_energy_density",
-                      "surface_energy")
+                      "surface_energy", "tangential_convention")
 
 
 def mix(a: Material, b: Material, overrides: dict | None = None) -> PairProperties:
@@ -500,6 +514,7 @@ def mix(a: Material, b: Material, overrides: dict | None = None) -> PairProperti
     rolling_model = _common(a, b, "rolling_model", overrides)
     cohesion_model = _common(a, b, "cohesion_model", overrides)
     values.update(
+        tangential_convention=_common(a, b, "tangential_convention", overrides),
         friction=math.sqrt(a.friction * b.friction),
         clip_normal_force=a.clip_normal_force or b.clip_normal_force,
         normal_model=normal_model,
