@@ -23,9 +23,14 @@ The tests' inputs are those of the paper as the public implementations of the be
 Yade (its ``Test1.py``-``Test4.py``) and PySPH (``test_5``-``test_8``) give them: materials,
 radii, speeds, restitution, friction; walls 1000 times stiffer than the sphere, as they do.
 Test 6's inputs (steel and polyethylene against a plane, v_n = 5 m/s, mu = 0.3, e = 1, spin
-varied) are assumed equal to test 5's: no implementation read here states them. Chung & Ooi's
-own curves (their figures, FEM and several DEM codes) have no tabulated numbers we could read,
-so they are not overlaid: the float64 law and the analytic limits stand in for them.
+varied) are assumed equal to test 5's: no implementation read here states them. Test 4 is also
+held to the paper's own curves (``tools/data/chung_ooi_test4_published.json``: the tangential
+restitution of alumina and of the aluminium alloy, alumina's spin and rebound angle against the
+incident angle, read off its figures as KratosMultiphysics' DEM benchmark tests distribute them,
+good to about 1 % of each axis; the points at 5 deg and above, interpolated linearly), rows
+whose source is "Chung & Ooi (2011), digitised"; the curves and Kharaz et al.'s experiment are
+drawn beside warpdem's points in chung_ooi_test4.png. Tests 5-8's figures are in normalised
+variables whose definitions were not at hand: not overlaid.
 
 Writes ``chung_ooi.json`` (every point: inputs, warpdem's numbers, the reference's, the
 deviation), ``chung_ooi.md`` (the table of docs/validation.md) and ``chung_ooi.png`` (tests 4-8's
@@ -351,6 +356,7 @@ def oblique_rows(record, test, name, label, a, b, materials, e, mu, device, vt, 
     """Post-impact tangential velocity and spin of A, warpdem against the float64 law (and, on a
     plane in gross sliding, the rigid-body limit)."""
     got = warpdem_impact(a, b, materials, e, mu, device, steps_per_contact)
+    published_rows(record, test, name, label, got, vt, r, inputs)
     e_star, g_star = pair_constants(*materials)
     ref = reference_impact(a, b, e_star, g_star, e, mu)
     # Normal along y on a plane, along x between spheres: A's tangential velocity is the other.
@@ -369,17 +375,84 @@ def oblique_rows(record, test, name, label, a, b, materials, e, mu, device, vt, 
                    "rigid-body sliding", **inputs)
 
 
+PUBLISHED = json.loads((Path(__file__).resolve().parent / "data" / "chung_ooi_test4_published.json").read_text())
+PUBLISHED_MATERIAL = {"aluminium oxide": "aluminium oxide", "aluminium alloy (4, 7, 8)": "aluminium alloy"}
+
+
+def published_quantities(got: dict, vt: float, r: float) -> dict:
+    """Test 4's published quantities of one impact on the plane (normal y, tangential x, spin z):
+    the tangential restitution v_t'/v_t, the spin w' (rad/s) and the rebound angle (deg) of the
+    contact point's velocity v_t' + R w' against the normal velocity."""
+    vx, vy = got["velocity_a"][0], got["velocity_a"][1]
+    return dict(tangential_restitution=vx / vt, spin=got["spin_a"],
+                rebound_angle=math.degrees(math.atan2(vx + r * got["spin_a"], vy)))
+
+
+def published_rows(record, test, name, label, got, vt, r, inputs) -> None:
+    """Rows against Chung & Ooi's digitised curves (test 4 only; module docstring)."""
+    material = PUBLISHED_MATERIAL.get(name)
+    if test != 4 or material is None:
+        return
+    angle = inputs["angle_deg"]
+    scales = dict(tangential_restitution=0.05, spin=50.0, rebound_angle=5.0)  # (1 % of each axis: 0.6, 800, 120)
+    for quantity, value in published_quantities(got, vt, r).items():
+        curve = PUBLISHED[quantity].get(material)
+        if curve is None:
+            continue
+        x, y = np.array(curve).T
+        if not x.min() <= angle <= x.max():
+            continue
+        record(test, f"{name}, {label}: {quantity.replace('_', ' ')} (published)", value, float(np.interp(angle, x, y)),
+               scales[quantity], "Chung & Ooi (2011), digitised", **inputs)
+
+
+def plot_published(rows: list[dict], path: Path) -> None:
+    """Test 4: warpdem's points on the paper's curves (and Kharaz et al.'s experiment)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    quantities = ("tangential_restitution", "spin", "rebound_angle")
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    for ax, quantity in zip(axes, quantities):
+        for label, curve in PUBLISHED[quantity].items():
+            if label == "meaning":
+                continue
+            x, y = np.array(curve).T
+            ax.plot(x, y, "x--" if "experiment" in label else "-", label=f"{label} (paper)")
+        for material in PUBLISHED_MATERIAL:
+            points = sorted((r["inputs"]["angle_deg"], r["warpdem"]) for r in rows
+                            if r["test"] == 4 and r["quantity"].startswith(material + ",")
+                            and r["quantity"].endswith(f"{quantity.replace('_', ' ')} (published)"))
+            if points:
+                x, y = np.array(points).T
+                ax.plot(x, y, "o", label=f"{PUBLISHED_MATERIAL[material]} (warpdem)")
+        ax.set_xlabel("incident angle (deg)")
+        ax.set_ylabel({"tangential_restitution": "tangential restitution v_t'/v_t", "spin": "spin after (rad/s)",
+                       "rebound_angle": "rebound angle (deg)"}[quantity])
+        ax.legend(fontsize=7)
+    fig.suptitle("Chung & Ooi (2011) test 4: the paper's curves and warpdem", fontsize=10)
+    fig.tight_layout()
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    tmp.replace(path)
+
+
 def table(rows: list[dict]) -> str:
     lines = ["| test | quantity | warpdem | reference | deviation | reference from |", "|---|---|---|---|---|---|"]
     for row in rows:
         lines.append(f"| {row['test']} | {row['quantity']} | {row['warpdem']:.6g} | {row['reference']:.6g} | "
                      f"{100 * row['deviation']:.3f} % | {row['reference_source']} |")
-    worst = {}
+    worst, count = {}, {}
     for row in rows:
-        worst[row["test"]] = max(worst.get(row["test"], 0.0), row["deviation"])
-    summary = ["| test | points | worst deviation |", "|---|---|---|"]
-    for test, value in sorted(worst.items()):
-        summary.append(f"| {test} | {sum(r['test'] == test for r in rows)} | {100 * value:.3f} % |")
+        key = (row["test"], row["reference_source"])
+        worst[key] = max(worst.get(key, 0.0), row["deviation"])
+        count[key] = count.get(key, 0) + 1
+    summary = ["| test | against | points | worst deviation |", "|---|---|---|---|"]
+    for (test, source), value in sorted(worst.items()):
+        summary.append(f"| {test} | {source} | {count[(test, source)]} | {100 * value:.3f} % |")
     return "\n".join(summary) + "\n\n" + "\n".join(lines) + "\n"
 
 
@@ -429,6 +502,8 @@ def main(argv=None) -> int:
         tmp.write_text(text)
         tmp.replace(out / name)
     plot(rows, out / "chung_ooi.png")
+    if any(r["reference_source"].startswith("Chung & Ooi") for r in rows):
+        plot_published(rows, out / "chung_ooi_test4.png")
     worst = max(r["deviation"] for r in rows)
     print(f"{len(rows)} quantities, worst deviation {100 * worst:.3f} %: {out / 'chung_ooi.md'}")
     return 0

@@ -10,6 +10,8 @@ integrator, the same time step), then fly apart; the same with rolling resistanc
 oblique impact on a plane (``fix wall/gran``). Compared: each sphere's velocity and spin after
 the contact, to the digits they share (the issue asks 4). Both step a contact in
 ``--steps-per-contact`` steps, so that neither integrator's step error shows at that precision.
+warpdem runs each case twice: with ``tangential_convention = "liggghts"`` (LIGGGHTS' variant of
+the tangential spring, the like-for-like comparison) and with its default ("lammps").
 
 Writes compare_liggghts.json and .md (the cases, each quantity from both codes, the relative
 difference) into --out; needs ``liggghts`` on the PATH (``apt-get install liggghts``).
@@ -72,11 +74,11 @@ def positions(case):
     return [(-(RADIUS + gap / 2), 0.0, 0.0), (RADIUS + gap / 2, 0.0, 0.0)]
 
 
-def run_warpdem(case, dt: float, steps: int) -> np.ndarray:
+def run_warpdem(case, dt: float, steps: int, convention: str) -> np.ndarray:
     b = SceneBuilder(gravity=(0.0, 0.0, 0.0))
     rolling = dict(rolling_model="constant", rolling_friction=case["rolling"]) if case["rolling"] else {}
     b.add_material("glass", normal_model="hertz", restitution=case["restitution"], friction=case["friction"],
-                   **GLASS, **rolling)
+                   tangential_convention=convention, **GLASS, **rolling)
     bodies = [case["a"]] + ([] if case["wall"] else [case["b"]])
     for x, body in zip(positions(case), bodies):
         b.add_particle("glass", RADIUS, x, velocity=body["v"], angular_velocity=body["w"])
@@ -153,28 +155,34 @@ def main(argv=None) -> int:
         return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    report, lines = [], ["| case | sphere | quantity | LIGGGHTS | warpdem | relative difference |", "|---|---|---|---|---|---|"]
+    report = []
+    lines = ["| case | sphere | quantity | LIGGGHTS | warpdem, `tangential_convention = \"liggghts\"` | relative "
+             "difference | warpdem, default (`\"lammps\"`) | relative difference |", "|---|---|---|---|---|---|---|---|"]
     for name, case in CASES.items():
         contact = hertz_time(case["wall"])
         dt = contact / args.steps_per_contact
         steps = int(3.0 * contact / dt) + int(2e-6 / 0.2 / dt)  # the contact, and the approach across the gap
         with tempfile.TemporaryDirectory() as work:
             theirs = run_liggghts(case, dt, steps, Path(work))
-        ours = run_warpdem(case, dt, steps)
-        for k in range(len(ours)):
+        same = run_warpdem(case, dt, steps, "liggghts")
+        default = run_warpdem(case, dt, steps, "lammps")
+        for k in range(len(same)):
             for q, name_q in enumerate(("v_x", "v_y", "v_z", "w_x", "w_y", "w_z")):
-                a, b = float(theirs[k, q]), float(ours[k, q])
+                a, b, c = float(theirs[k, q]), float(same[k, q]), float(default[k, q])
                 scale = max(abs(a), 1e-9 if q < 3 else 1e-6)
                 if abs(a) < 1e-12 and abs(b) < 1e-12:
                     continue
-                diff = abs(b - a) / scale
-                report.append(dict(case=name, sphere=k, quantity=name_q, liggghts=a, warpdem=b, relative_difference=diff))
-                lines.append(f"| {name} | {k} | {name_q} | {a:.7g} | {b:.7g} | {diff:.1e} |")
+                diff, diff_default = abs(b - a) / scale, abs(c - a) / scale
+                report.append(dict(case=name, sphere=k, quantity=name_q, liggghts=a, warpdem=b, relative_difference=diff,
+                                   warpdem_default=c, relative_difference_default=diff_default))
+                lines.append(f"| {name} | {k} | {name_q} | {a:.7g} | {b:.7g} | {diff:.1e} | {c:.7g} | {diff_default:.1e} |")
         print(f"{name}: dt {dt:.3g} s, {steps} steps", file=sys.stderr)
     write_json(out / "compare_liggghts.json", dict(steps_per_contact=args.steps_per_contact, rows=report))
     write_atomic(out / "compare_liggghts.md", ("\n".join(lines) + "\n").encode())
     worst = max(r["relative_difference"] for r in report)
-    print(f"{len(report)} quantities, worst relative difference {worst:.2e}: {out / 'compare_liggghts.md'}")
+    worst_default = max(r["relative_difference_default"] for r in report)
+    print(f"{len(report)} quantities, worst relative difference {worst:.2e} in LIGGGHTS' tangential convention, "
+          f"{worst_default:.2e} in warpdem's default: {out / 'compare_liggghts.md'}")
     return 0
 
 
