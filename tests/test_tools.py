@@ -356,7 +356,20 @@ def test_chung_ooi_quick_mode_meets_the_analytic_and_float64_references(tmp_path
     rows = json.loads((tmp_path / "chung_ooi.json").read_text())
     assert {r["test"] for r in rows} == set(range(1, 9))
     assert max(r["deviation"] for r in rows if r["test"] <= 3) < 0.005
-    assert max(r["deviation"] for r in rows) < 0.02
+    assert max(r["deviation"] for r in rows if not r["reference_source"].startswith("Chung & Ooi")) < 0.02
+    # Test 4 against the paper's digitised curves (good to ~1 % of each axis): at 45 deg (gross
+    # sliding) within the digitising, at 10 deg (stick-slip, where the Hertz-Mindlin law itself
+    # sits up to 4 % off the paper's spin curve) within twice what was measured (1.4 %, 4.9 %, 1.3 deg).
+    published = {(r["inputs"]["angle_deg"], r["quantity"].split(": ")[-1]): r for r in rows
+                 if r["reference_source"].startswith("Chung & Ooi") and r["quantity"].startswith("aluminium oxide")}
+    limits = {45: (0.01, 0.03, 1.0), 10: (0.03, 0.10, 2.5)}
+    for angle, (restitution, spin, rebound) in limits.items():
+        for quantity, limit in (("tangential restitution", restitution), ("spin", spin)):
+            row = published[(angle, f"{quantity} (published)")]
+            assert abs(row["warpdem"] - row["reference"]) <= limit * abs(row["reference"]), row
+        row = published[(angle, "rebound angle (published)")]
+        assert abs(row["warpdem"] - row["reference"]) <= rebound, row
+    assert (tmp_path / "chung_ooi_test4.png").stat().st_size > 0
     assert (tmp_path / "chung_ooi.png").stat().st_size > 0
     assert "worst deviation" in (tmp_path / "chung_ooi.md").read_text()
 
