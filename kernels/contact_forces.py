@@ -39,6 +39,7 @@ order: results agree to float32 round-off, not bitwise, from run to run.
 """
 
 import functools
+from types import SimpleNamespace
 
 import warp as wp
 
@@ -98,15 +99,8 @@ gathers of the partners' state, so it needs the threads to hide their latency: o
 multiprocessor was 1.6 times slower on an H100 (docs/performance.md, "Measured design choices": contact kernel occupancy)."""
 
 
-class ContactFunctions:
-    """The per-contact functions of this stage compiled for one set of contact models."""
-
-    def __init__(self, **functions):
-        self.__dict__.update(functions)
-
-
 @functools.cache
-def contact_functions(models: ContactModels) -> ContactFunctions:
+def contact_functions(models: ContactModels) -> SimpleNamespace:
     """``listed_contact`` and ``add_pair_row`` (with what they call) for the laws in ``models``
     (``warpdem.kernels.contact_law.make_contact_law``)."""
     law = make_contact_law(models)
@@ -299,6 +293,42 @@ def contact_functions(models: ContactModels) -> ContactFunctions:
         return f, t, t_j, wp.vec3(0.0), wp.vec3(0.0), int(0), float(0.0)
 
     @wp.func
+    def listed_springs(
+        entry: int,
+        touched: int,
+        pair_displacement_in: wp.array[wp.vec3],
+        pair_rolling_in: wp.array[wp.vec3],
+    ):
+        """The springs (tangential xi, m; EPSD rolling, N m) list entry ``entry`` carries: zero for a
+        contact that did not touch at the previous evaluation (a new contact starts from zero)."""
+        xi = wp.vec3(0.0)
+        rolling = wp.vec3(0.0)
+        if touched != 0:
+            xi = pair_displacement_in[entry]
+            if wp.static(models.rolling_epsd):
+                if pair_rolling_in.shape[0] > 0:
+                    rolling = pair_rolling_in[entry]
+        return xi, rolling
+
+    @wp.func
+    def store_listed(
+        entry: int,
+        xi: wp.vec3,
+        rolling: wp.vec3,
+        touching: int,
+        pair_displacement_out: wp.array[wp.vec3],
+        pair_rolling_out: wp.array[wp.vec3],
+        pair_touching_out: wp.array[wp.uint8],
+    ):
+        """Writes a list entry's springs and touching flag back (the pair rows' and the wall
+        spheres' alike)."""
+        pair_displacement_out[entry] = xi
+        if wp.static(models.rolling_epsd):
+            if pair_rolling_out.shape[0] > 0:
+                pair_rolling_out[entry] = rolling
+        pair_touching_out[entry] = wp.uint8(touching)
+
+    @wp.func
     def add_pair_row(
         particle_radius: wp.array[float],
         particle_material: wp.array[wp.int32],
@@ -360,13 +390,7 @@ def contact_functions(models: ContactModels) -> ContactFunctions:
             mass_j = sphere_mass(radius_j, pairs.material_mass[material_j])
             effective_radius = radius_i * radius_j / (radius_i + radius_j)
             effective_mass = mass_i * mass_j / (mass_i + mass_j)
-            xi_in = wp.vec3(0.0)  # a new contact's springs start from zero
-            rolling_in = wp.vec3(0.0)
-            if touched != 0:
-                xi_in = pair_displacement_out[entry]
-                if wp.static(models.rolling_epsd):
-                    if pair_rolling_out.shape[0] > 0:
-                        rolling_in = pair_rolling_out[entry]
+            xi_in, rolling_in = listed_springs(entry, touched, pair_displacement_out, pair_rolling_out)
             # A distance rounded up to the reach. (Tested here rather than right after the overlap,
             # as the analytic walls do: there, CPU steps measured slower, same bits; docs/performance.md,
             # "Measured design choices".)
@@ -378,11 +402,7 @@ def contact_functions(models: ContactModels) -> ContactFunctions:
             energy = energy + e
             particle_contacts = particle_contacts + touching
             if store_history != 0:
-                pair_displacement_out[entry] = xi
-                if wp.static(models.rolling_epsd):
-                    if pair_rolling_out.shape[0] > 0:
-                        pair_rolling_out[entry] = rolling
-                pair_touching_out[entry] = wp.uint8(touching)
+                store_listed(entry, xi, rolling, touching, pair_displacement_out, pair_rolling_out, pair_touching_out)
             force = force + f
             torque = torque + t
             wp.atomic_sub(force_out, j, f)  # Newton's third law: the partner gets -f
@@ -390,7 +410,8 @@ def contact_functions(models: ContactModels) -> ContactFunctions:
 
         return force, torque, energy, particle_contacts
 
-    return ContactFunctions(listed_contact=listed_contact, add_pair_row=add_pair_row)
+    return SimpleNamespace(listed_contact=listed_contact, add_pair_row=add_pair_row, listed_springs=listed_springs,
+                           store_listed=store_listed)
 
 
 @functools.cache
@@ -401,6 +422,8 @@ def particle_contact_kernel(models: ContactModels, walk_wall_spheres: bool) -> w
     functions = contact_functions(models)
     listed_contact = functions.listed_contact
     add_pair_row = functions.add_pair_row
+    listed_springs = functions.listed_springs
+    store_listed = functions.store_listed
 
     @wp.kernel(launch_bounds=(256, CONTACT_BLOCKS_PER_SM), module="unique")
     def particle_contact_forces(
@@ -509,13 +532,7 @@ def particle_contact_kernel(models: ContactModels, walk_wall_spheres: bool) -> w
                                                           wall_velocity_in[w], wall_angular_velocity_in[w])
                 params = pairs.parameters[material_i * pairs.material_count + wall_material[w]]
                 effective_radius = radius_i * sphere_radius / (radius_i + sphere_radius)
-                xi_in = wp.vec3(0.0)  # a new contact's springs start from zero
-                rolling_in = wp.vec3(0.0)
-                if touched != 0:
-                    xi_in = pair_displacement_out[entry]
-                    if wp.static(models.rolling_epsd):
-                        if pair_rolling_out.shape[0] > 0:
-                            rolling_in = pair_rolling_out[entry]
+                xi_in, rolling_in = listed_springs(entry, touched, pair_displacement_out, pair_rolling_out)
                 if overlap <= 0.0 and touched == 0:
                     continue
                 f, t, t_j, xi, rolling, touching, e = listed_contact(
@@ -527,11 +544,8 @@ def particle_contact_kernel(models: ContactModels, walk_wall_spheres: bool) -> w
                 energy = energy + e
                 wall_contacts = wall_contacts + touching
                 if store_history != 0:
-                    pair_displacement_out[entry] = xi
-                    if wp.static(models.rolling_epsd):
-                        if pair_rolling_out.shape[0] > 0:
-                            pair_rolling_out[entry] = rolling
-                    pair_touching_out[entry] = wp.uint8(touching)
+                    store_listed(entry, xi, rolling, touching, pair_displacement_out, pair_rolling_out,
+                                 pair_touching_out)
 
         force, torque, energy, particle_contacts = add_pair_row(
             particle_radius, particle_material, pairs, pair_key_in, position_in,

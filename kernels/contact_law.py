@@ -74,6 +74,7 @@ The functions that branch on a pair's laws are made per set of laws present in a
 
 import functools
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import warp as wp
 
@@ -275,15 +276,8 @@ LINEAR_ONLY = ContactModels(hertz=False, rolling_constant=False, rolling_epsd=Fa
 """The linear spring-dashpot with the default tangential convention, nothing else."""
 
 
-class ContactLaw:
-    """The contact law's functions compiled for one set of models (``make_contact_law``)."""
-
-    def __init__(self, **functions):
-        self.__dict__.update(functions)
-
-
 @functools.cache
-def make_contact_law(models: ContactModels) -> ContactLaw:
+def make_contact_law(models: ContactModels) -> SimpleNamespace:
     """The contact law's functions with the code of the laws in ``models`` and no other
     (``wp.static`` removes the rest at code generation); one set per distinct ``models``."""
 
@@ -481,9 +475,10 @@ def make_contact_law(models: ContactModels) -> ContactLaw:
                 energy = energy - params.cohesion_energy_density * wp.pi * effective_radius * overlap * overlap
         return energy
 
-    return ContactLaw(contact_stiffnesses=contact_stiffnesses, normal_dashpot_coefficient=normal_dashpot_coefficient,
-                      spring_dashpot_contact=spring_dashpot_contact, rolling_resistance=rolling_resistance,
-                      rolling_spring=rolling_spring, contact_spring_energy=contact_spring_energy)
+    return SimpleNamespace(contact_stiffnesses=contact_stiffnesses,
+                           normal_dashpot_coefficient=normal_dashpot_coefficient,
+                           spring_dashpot_contact=spring_dashpot_contact, rolling_resistance=rolling_resistance,
+                           rolling_spring=rolling_spring, contact_spring_energy=contact_spring_energy)
 
 
 _EVERY_LAW = make_contact_law(ALL_MODELS)

@@ -31,6 +31,7 @@ from scaling import settle  # noqa: E402
 from warpdem.analysis.surface import surface_angle, transverse_frame  # noqa: E402
 from warpdem.io.files import write_csv, write_json  # noqa: E402
 from warpdem.io.plots import pyplot, save_figure  # noqa: E402
+from warpdem.run.runner import turn_drum  # noqa: E402
 from warpdem.run.scene_runs import simulation_for  # noqa: E402
 from warpdem.scene.file import load_scene  # noqa: E402
 
@@ -46,10 +47,8 @@ def run_point(scene_path, w: float, args, log) -> tuple[dict, dict]:
     started = time.perf_counter()
     settle(scene, sim)
     spec = scene.drum.spec
-    omega = spec.rpm * math.pi / 30.0
-    for wall in scene.drum.rotating_walls:
-        sim.set_wall_motion(wall, (0.0, 0.0, 0.0), spec.axis * omega)
-    revolution = 2.0 * math.pi / omega
+    turn_drum(sim, scene.drum)
+    revolution = 2.0 * math.pi / spec.angular_speed
     sim.step(max(1, int(round(args.spin_up * revolution / sim.dt))))
     every = max(1, int(round(args.revolutions * revolution / args.samples / sim.dt)))
     radii = sim.model.initial["radius"]

@@ -47,6 +47,7 @@ from warpdem.engine.device import describe_device  # noqa: E402
 from warpdem.analysis.surface import surface_angle  # noqa: E402
 from warpdem.io.files import write_csv, write_json  # noqa: E402
 from warpdem.io.plots import pyplot, save_figure  # noqa: E402
+from warpdem.run.runner import turn_drum  # noqa: E402
 from warpdem.run.scene_runs import model_for, simulation_for  # noqa: E402
 from warpdem.scene.file import load_scene  # noqa: E402
 
@@ -100,10 +101,8 @@ def one_run(args, integrator: str, case, center, seed: int, log) -> dict:
     kinetic = np.array(kinetic)
     peak = float(kinetic.max())
     below = np.flatnonzero(kinetic < SETTLED * peak)
-    omega = spec.angular_speed
-    for wall in scene.drum.rotating_walls:
-        sim.set_wall_motion(wall, (0.0, 0.0, 0.0), spec.axis * omega)
-    revolution = 2.0 * math.pi / omega
+    turn_drum(sim, scene.drum)
+    revolution = 2.0 * math.pi / spec.angular_speed
     sim.step(max(1, int(round(args.spin_up * revolution / sim.dt))))
     every = max(1, int(round(args.window * revolution / args.samples / sim.dt)))
     radii = sim.model.initial["radius"]

@@ -43,6 +43,7 @@ sys.path.insert(0, str(ROOT))
 from warpdem import Simulation  # noqa: E402
 from warpdem.analysis.surface import surface_angle  # noqa: E402
 from warpdem.io.files import write_atomic, write_json  # noqa: E402
+from warpdem.run.runner import turn_drum  # noqa: E402
 from warpdem.scene.file import load_scene  # noqa: E402
 
 OVERRIDES = ['simulation.device="cpu"', "drum.radius=0.05", "drum.length=0.03", 'drum.wall="cylinder"',
@@ -126,8 +127,7 @@ def run_warpdem(convention: str, dt: float, spin_up: int, every: int, samples: i
     sim = Simulation(sc.builder.finalize("cpu", check_overlaps=False), integrator="verlet", dt=dt,
                      event_correction=False)
     spec = sc.drum.spec
-    for wall in sc.drum.rotating_walls:
-        sim.set_wall_motion(wall, (0.0, 0.0, 0.0), spec.axis * spec.angular_speed)
+    turn_drum(sim, sc.drum)
     started = time.perf_counter()
     sim.step(spin_up)
     angles, last = [], None

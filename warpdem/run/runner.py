@@ -54,6 +54,15 @@ def log_to_stderr(text: str) -> None:
     print(text, file=sys.stderr)
 
 
+def turn_drum(sim: Simulation, drum, turning: bool = True) -> None:
+    """Set a drum's turning walls (``DrumLayout.rotating_walls``: its cylinder or wall spheres,
+    end caps that turn with it) moving at its angular speed about its axis, or at rest."""
+    spec = drum.spec
+    omega = np.asarray(spec.axis) * (spec.angular_speed if turning else 0.0)
+    for wall in drum.rotating_walls:
+        sim.set_wall_motion(wall, (0.0, 0.0, 0.0), omega)
+
+
 @dataclass
 class RunResult:
     simulation: Simulation
@@ -243,10 +252,7 @@ class Run:
 
     def turn_drum(self, turning: bool) -> None:
         """The drum's turning walls at its angular speed (or at rest)."""
-        spec = self.drum.spec
-        omega = np.asarray(spec.axis) * (spec.angular_speed if turning else 0.0)
-        for wall in self.drum.rotating_walls:
-            self.sim.set_wall_motion(wall, (0.0, 0.0, 0.0), omega)
+        turn_drum(self.sim, self.drum, turning)
 
     def state_arrays(self) -> dict:
         """What state.npz holds (``warpdem.io.files.STATE_ARRAYS``)."""
