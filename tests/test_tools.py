@@ -385,3 +385,31 @@ def test_cohesion_sweep_quick_mode_writes_its_table_and_plots(tmp_path):
     assert rows[1]["bond_number"] == pytest.approx(1500 * rows[0]["bond_number"])
     assert all(np.isfinite(r["angle_deg"]) for r in rows)
     assert (tmp_path / "cohesion_sweep.png").stat().st_size > 0 and (tmp_path / "cohesion_sweep_beds.png").exists()
+
+
+def test_liggghts_extrapolation_recovers_the_limit_of_first_order_runs(tmp_path, capsys):
+    sys.path.insert(0, str(ROOT / "tools" / "peers"))
+    import compare_liggghts
+
+    # Q(n) = limit + c / n exactly (first order in dt ~ 1/n): the extrapolation must return the
+    # limit to round-off and the observed order 1, for each code separately
+    def run(steps):
+        rows = [dict(case="pair", sphere=0, quantity="w_z", liggghts=-1.9315 + 40.0 / steps,
+                     warpdem=-1.9317 - 90.0 / steps)]
+        folder = tmp_path / f"run_{steps}"
+        folder.mkdir()
+        (folder / "compare_liggghts.json").write_text(json.dumps(dict(steps_per_contact=steps, rows=rows)))
+        return str(folder)
+
+    folders = [run(n) for n in (2000.0, 8000.0, 32000.0)]
+    assert compare_liggghts.main(["--extrapolate", *folders, "--out", str(tmp_path / "x")]) == 0
+    row = json.loads((tmp_path / "x" / "compare_liggghts_extrapolated.json").read_text())["rows"][0]
+    assert row["liggghts"]["extrapolated"] == pytest.approx(-1.9315, abs=1e-12)
+    assert row["warpdem"]["extrapolated"] == pytest.approx(-1.9317, abs=1e-12)
+    assert row["liggghts"]["observed_order"] == pytest.approx(1.0, abs=1e-9)
+    # relative to LIGGGHTS' finest value, as at each resolution
+    assert row["relative_difference_extrapolated"] == pytest.approx(0.0002 / abs(-1.9315 + 40.0 / 32000.0), rel=1e-6)
+    # runs not a constant factor apart are refused with the step counts named
+    uneven = [folders[0], folders[1], run(16000.0)]
+    assert compare_liggghts.main(["--extrapolate", *uneven]) == 2
+    assert "a constant factor apart, got [2000.0, 8000.0, 16000.0]" in capsys.readouterr().err

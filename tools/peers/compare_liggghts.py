@@ -1,6 +1,7 @@
 """warpdem against LIGGGHTS 3.8 (Debian's ``liggghts``) on identical Hertz-Mindlin impacts.
 
     python tools/peers/compare_liggghts.py [--steps-per-contact 2000] [--out runs/compare_liggghts]
+    python tools/peers/compare_liggghts.py --extrapolate DIR_2000 DIR_8000 DIR_32000 [--out DIR]
 
 Two equal spheres meet with a normal and a tangential relative velocity and spins, in LIGGGHTS
 (``pair_style gran model hertz tangential history``, its damping from the restitution,
@@ -15,11 +16,20 @@ the tangential spring, the like-for-like comparison) and with its default ("lamm
 
 Writes compare_liggghts.json and .md (the cases, each quantity from both codes, the relative
 difference) into --out; needs ``liggghts`` on the PATH (``apt-get install liggghts``).
+
+Both integrators are first order in the tangential history where a contact sticks and slips
+(each takes a step's slip at a different velocity: warpdem's verlet at v + a dt, LIGGGHTS'
+nve/sphere at v + a dt / 2), so such quantities converge slowly onto the law. ``--extrapolate``
+reads two or three earlier runs' JSON at step counts a factor r apart and extrapolates each
+code's value to dt -> 0 (Richardson, order 1: Q_0 = Q_f + (Q_f - Q_c) / (r - 1)); with three
+runs it also reports each code's observed order, log(|Q_m - Q_c| / |Q_f - Q_m|) / log r, where
+the differences stand above float32 round-off. Writes compare_liggghts_extrapolated.json/.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import re
 import shutil
@@ -145,11 +155,80 @@ def run_liggghts(case, dt: float, steps: int, work: Path) -> np.ndarray:
     return np.array(rows, dtype=np.float64)
 
 
+def observed_order(coarse: float, middle: float, fine: float, ratio: float, scale: float):
+    """The convergence order three runs show, or None where their differences are round-off."""
+    first, second = abs(middle - coarse), abs(fine - middle)
+    if min(first, second) < 1e-6 * scale:  # float32 state: differences below this are noise
+        return None
+    return math.log(first / second) / math.log(ratio)
+
+
+def extrapolate(folders: list[Path], out: Path) -> int:
+    """Richardson-extrapolate each code's impacts to dt -> 0 from runs at several step counts."""
+    runs = []
+    for folder in folders:
+        path = folder / "compare_liggghts.json"
+        if not path.is_file():
+            print(f"compare_liggghts: {path}: no such file (run this tool with --out {folder} first)",
+                  file=sys.stderr)
+            return 2
+        runs.append(json.loads(path.read_text()))
+    runs.sort(key=lambda run: run["steps_per_contact"])
+    steps = [run["steps_per_contact"] for run in runs]
+    ratios = {round(b / a, 6) for a, b in zip(steps, steps[1:])}
+    if len(runs) < 2 or len(ratios) != 1 or min(ratios) <= 1.0:
+        print(f"compare_liggghts: --extrapolate needs 2 or 3 runs at step counts a constant factor apart, got "
+              f"{steps}", file=sys.stderr)
+        return 2
+    ratio = ratios.pop()
+    keys = [(r["case"], r["sphere"], r["quantity"]) for r in runs[-1]["rows"]]
+    by_key = [{(r["case"], r["sphere"], r["quantity"]): r for r in run["rows"]} for run in runs]
+    report = []
+    lines = [f"Extrapolated to dt -> 0 (order 1) from {', '.join(f'{s:g}' for s in steps)} steps a contact; "
+             "warpdem with `tangential_convention = \"liggghts\"`.", "",
+             "| case | sphere | quantity | LIGGGHTS, finest | extrapolated | observed order | warpdem, finest | "
+             "extrapolated | observed order | relative difference, finest | extrapolated |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for key in keys:
+        rows = [table.get(key) for table in by_key]
+        if any(row is None for row in rows):
+            continue
+        entry = dict(case=key[0], sphere=key[1], quantity=key[2])
+        cells = []
+        scale = max(abs(rows[-1]["liggghts"]), 1e-9 if key[2].startswith("v") else 1e-6)
+        for code in ("liggghts", "warpdem"):
+            values = [row[code] for row in rows]
+            limit = values[-1] + (values[-1] - values[-2]) / (ratio - 1.0)
+            order = observed_order(*values[-3:], ratio, scale) if len(values) >= 3 else None
+            entry[code] = dict(values=values, extrapolated=limit, observed_order=order)
+            cells += [f"{values[-1]:.7g}", f"{limit:.7g}", "-" if order is None else f"{order:.2f}"]
+        finest = abs(entry["warpdem"]["values"][-1] - entry["liggghts"]["values"][-1]) / scale
+        limit_difference = abs(entry["warpdem"]["extrapolated"] - entry["liggghts"]["extrapolated"]) / scale
+        entry.update(relative_difference_finest=finest, relative_difference_extrapolated=limit_difference)
+        report.append(entry)
+        lines.append(f"| {key[0]} | {key[1]} | {key[2]} | " + " | ".join(cells[:3]) + " | " + " | ".join(cells[3:])
+                     + f" | {finest:.1e} | {limit_difference:.1e} |")
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "compare_liggghts_extrapolated.json", dict(steps_per_contact=steps, ratio=ratio, rows=report))
+    write_atomic(out / "compare_liggghts_extrapolated.md", ("\n".join(lines) + "\n").encode())
+    worst = max(r["relative_difference_extrapolated"] for r in report)
+    worst_finest = max(r["relative_difference_finest"] for r in report)
+    print(f"{len(report)} quantities: worst relative difference {worst_finest:.2e} at {steps[-1]:g} steps a contact, "
+          f"{worst:.2e} extrapolated to dt -> 0: {out / 'compare_liggghts_extrapolated.md'}")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps-per-contact", type=float, default=2000.0)
-    parser.add_argument("--out", default="runs/compare_liggghts")
+    parser.add_argument("--out", default=None, help="default runs/compare_liggghts")
+    parser.add_argument("--extrapolate", nargs="+", metavar="DIR", default=None,
+                        help="earlier runs' folders (2 or 3, step counts a constant factor apart): "
+                             "extrapolate to dt -> 0 instead of running")
     args = parser.parse_args(argv)
+    if args.extrapolate:
+        return extrapolate([Path(f) for f in args.extrapolate], Path(args.out or args.extrapolate[-1]))
+    args.out = args.out or "runs/compare_liggghts"
     if shutil.which("liggghts") is None:
         print("compare_liggghts: no liggghts on the PATH (apt-get install liggghts)", file=sys.stderr)
         return 2
