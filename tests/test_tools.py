@@ -356,7 +356,8 @@ def test_chung_ooi_quick_mode_meets_the_analytic_and_float64_references(tmp_path
     rows = json.loads((tmp_path / "chung_ooi.json").read_text())
     assert {r["test"] for r in rows} == set(range(1, 9))
     assert max(r["deviation"] for r in rows if r["test"] <= 3) < 0.005
-    assert max(r["deviation"] for r in rows if not r["reference_source"].startswith("Chung & Ooi")) < 0.02
+    held = [r for r in rows if "not held" not in r["reference_source"]]
+    assert max(r["deviation"] for r in held if not r["reference_source"].startswith("Chung & Ooi")) < 0.02
     # Test 4 against the paper's digitised curves (good to ~1 % of each axis): at 45 deg (gross
     # sliding) within the digitising, at 10 deg (stick-slip, where the Hertz-Mindlin law itself
     # sits up to 4 % off the paper's spin curve) within twice what was measured (1.4 %, 4.9 %, 1.3 deg).
@@ -369,6 +370,18 @@ def test_chung_ooi_quick_mode_meets_the_analytic_and_float64_references(tmp_path
             assert abs(row["warpdem"] - row["reference"]) <= limit * abs(row["reference"]), row
         row = published[(angle, "rebound angle (published)")]
         assert abs(row["warpdem"] - row["reference"]) <= rebound, row
+    # Tests 5 and 6 against the paper's curves in gross sliding (the stick-slip points are drawn,
+    # not held: tools/chung_ooi.py STICK_SOURCE): test 5 at v_t = 15 m/s within twice the
+    # measured 1.8 %; test 6 at w = 9 rad/s within 10 % (measured 6.8 %: the default convention's
+    # friction along the slip where its dashpot alone exceeds the cap, docs/validation.md)
+    sliding = {(r["test"], r["quantity"].split(",")[0]): r for r in rows
+               if r["reference_source"] == "Chung & Ooi (2011), digitised" and r["test"] in (5, 6)}
+    assert {key[0] for key in sliding} == {5, 6}, sliding.keys()
+    for r in rows:
+        if r["reference_source"] == "Chung & Ooi (2011), digitised" and r["test"] in (5, 6):
+            assert r["deviation"] < (0.04 if r["test"] == 5 else 0.10), r
+    assert any("stick-slip" in r["reference_source"] for r in rows if r["test"] in (5, 6))
+    assert (tmp_path / "chung_ooi_tests5_6.png").stat().st_size > 0
     assert (tmp_path / "chung_ooi_test4.png").stat().st_size > 0
     assert (tmp_path / "chung_ooi.png").stat().st_size > 0
     assert "worst deviation" in (tmp_path / "chung_ooi.md").read_text()

@@ -20,17 +20,24 @@ first order in dt (the spring integrates the predicted slip over each step): mea
 aluminium oxide at 10 deg, 2.3 % (100 steps), 1.2 % (200), 0.3 % (800) of the reference.
 
 The tests' inputs are those of the paper as the public implementations of the benchmark in
-Yade (its ``Test1.py``-``Test4.py``) and PySPH (``test_5``-``test_8``) give them: materials,
-radii, speeds, restitution, friction; walls 1000 times stiffer than the sphere, as they do.
-Test 6's inputs (steel and polyethylene against a plane, v_n = 5 m/s, mu = 0.3, e = 1, spin
-varied) are assumed equal to test 5's: no implementation read here states them. Test 4 is also
-held to the paper's own curves (``tools/data/chung_ooi_test4_published.json``: the tangential
+Yade (its ``Test1.py``-``Test4.py``) and PySPH (``test_5``, ``test_7``, ``test_8``) give them:
+materials, radii, speeds, restitution, friction; walls 1000 times stiffer than the sphere, as
+they do. Test 6's are KratosMultiphysics' (its DEM benchmark 6: an aluminium-alloy or nylon
+sphere of R = 0.1 m on a rigid plane at v_n = 0.2 m/s, no tangential velocity, spin varied,
+mu = 0.4, e = 0.5). Tests 4-6 are also held to the paper's own curves, read off its figures
+as KratosMultiphysics' DEM benchmark tests distribute them (good to about 1 % of each axis; the
+points within each curve's range, interpolated linearly), rows whose source is "Chung & Ooi
+(2011), digitised" (for tests 5 and 6 only in gross sliding, as Kratos holds them: below it the
+curves disagree in sign with test 4's and with the law, ``STICK_SOURCE``): test 4 (``tools/data/chung_ooi_test4_published.json``) the tangential
 restitution of alumina and of the aluminium alloy, alumina's spin and rebound angle against the
-incident angle, read off its figures as KratosMultiphysics' DEM benchmark tests distribute them,
-good to about 1 % of each axis; the points at 5 deg and above, interpolated linearly), rows
-whose source is "Chung & Ooi (2011), digitised"; the curves and Kharaz et al.'s experiment are
-drawn beside warpdem's points in chung_ooi_test4.png. Tests 5-8's figures are in normalised
-variables whose definitions were not at hand: not overlaid.
+incident angle, drawn with Kharaz et al.'s experiment in chung_ooi_test4.png; tests 5 and 6
+(``tools/data/chung_ooi_tests5_6_published.json``) in the normalised variables Kratos compares
+with them: test 5's recoil (v_t' + R w') / (mu v_n') and spin R w' / (mu v_n) against
+v_t / (mu v_n), test 6's tangential restitution of the contact point, beta = -V_s' / V_s,
+against 3.5 mu (1 + e) v_n / V_s (V_s = R w), in chung_ooi_tests5_6.png. Tests 7 and 8 are not
+overlaid: the implementations read disagree on test 7's spins (PySPH's slip on each other,
+Kratos' roll on each other, a null result) and name test 8's figure's two cases without
+defining them.
 
 Writes ``chung_ooi.json`` (every point: inputs, warpdem's numbers, the reference's, the
 deviation), ``chung_ooi.md`` (the table of docs/validation.md) and ``chung_ooi.png`` (tests 4-8's
@@ -83,7 +90,10 @@ def reference_impact(body_a: dict, body_b: dict | None, e_star: float, g_star: f
     """Two spheres (or sphere ``body_a`` and the plane y = 0 when ``body_b`` is None) in the x-y
     plane, each a dict of radius, mass, position (2), velocity (2), spin (rad/s about z), under
     the Hertz-Mindlin law of ``warpdem.kernels.contact_law`` in float64. Returns A's (and B's)
-    velocity and spin after the contact, and its peak overlap and force and its duration."""
+    velocity and spin after the contact, its peak overlap and force and its duration, and the
+    fraction of its steps in which the friction force points along the slip (``along_slip``: the
+    default convention's capped spring, set to -(F_t + gamma_t m v_t) / k_t, points forwards
+    where the dashpot alone exceeds mu |F_n|, and k_t ~ sqrt(h) then grows it)."""
     ra, ma = body_a["radius"], body_a["mass"]
     ia = 0.4 * ma * ra**2
     xa, va, wa = np.array(body_a["position"], float), np.array(body_a["velocity"], float), float(body_a["spin"])
@@ -105,6 +115,7 @@ def reference_impact(body_a: dict, body_b: dict | None, e_star: float, g_star: f
     touched = False
     time = contact_start = contact_end = 0.0
     h_max = f_max = 0.0
+    contact_steps = along_slip = 0
     for _ in range(50 * steps_per_contact):
         if body_b is not None:
             separation = xa - xb
@@ -140,6 +151,8 @@ def reference_impact(body_a: dict, body_b: dict | None, e_star: float, g_star: f
                 f_t *= limit / math.hypot(*f_t)
                 xi = (-dash_t * v_t - f_t) / k_t
             force_a = f_n * n + f_t
+            contact_steps += 1
+            along_slip += int(float(f_t @ v_t) > 0.0)
             turn = n[0] * f_t[1] - n[1] * f_t[0]  # (n x f_t) . z
             torque_a, torque_b = -arm_a * turn, -arm_b * turn
             h_max, f_max = max(h_max, h), max(f_max, abs(f_n))
@@ -155,7 +168,7 @@ def reference_impact(body_a: dict, body_b: dict | None, e_star: float, g_star: f
             xb = xb + vb * dt
         time += dt
     return dict(velocity_a=va, spin_a=wa, velocity_b=vb, spin_b=wb, overlap=h_max, force=f_max,
-                duration=contact_end - contact_start)
+                duration=contact_end - contact_start, along_slip=along_slip / max(contact_steps, 1))
 
 
 def sliding_limit(tangential: float, spin: float, normal: float, radius: float, restitution: float,
@@ -308,21 +321,22 @@ def run_tests(device: str, quick: bool, steps_per_contact: float = STEPS_PER_CON
             oblique_rows(record, 4, name, f"{angle} deg", a, None, materials, e, mu, device, vt, vn, r,
                          dict(angle_deg=angle), steps_per_contact)
     # Test 5: constant normal speed 5 m/s, tangential speed varied (e = 1, mu = 0.3, R = 0.01 m).
-    tangential = (0.5, 10.0) if quick else (0.1, 0.3, 0.5, 1.0, 2.0, 5.0, 10.0, 15.0, 20.0)
+    tangential = (0.5, 15.0) if quick else (0.1, 0.3, 0.5, 1.0, 2.0, 5.0, 10.0, 15.0, 20.0)
     for name in ("steel", "polyethylene"):
         for vt in tangential:
             r = 0.01
             a = sphere(r, name, (0.0, r + 1e-7), (vt, -5.0))
             oblique_rows(record, 5, name, f"v_t = {vt:g} m/s", a, None, (MATERIALS[name], rigid(name)), 1.0, 0.3,
                          device, vt, 5.0, r, dict(tangential_speed=vt), steps_per_contact)
-    # Test 6 (inputs assumed as test 5's): no tangential speed, spin varied.
-    spins = (50.0, 1000.0) if quick else (10.0, 50.0, 100.0, 200.0, 500.0, 1000.0, 2000.0)
-    for name in ("steel", "polyethylene"):
+    # Test 6 (Kratos' inputs): normal speed 0.2 m/s, no tangential speed, spin varied (e = 0.5,
+    # mu = 0.4, R = 0.1 m): the contact point slips at R w, 3.5 mu (1 + e) v_n / (R w) = 0.18 ... 24.
+    spins = (0.5, 9.0) if quick else (0.175, 0.3, 0.5, 0.9, 1.3, 2.0, 4.0, 7.0, 12.0, 22.0)
+    for name in ("aluminium alloy (4, 7, 8)", "nylon"):
         for w in spins:
-            r = 0.01
-            a = sphere(r, name, (0.0, r + 1e-7), (0.0, -5.0), spin=w)
-            oblique_rows(record, 6, name, f"w = {w:g} rad/s", a, None, (MATERIALS[name], rigid(name)), 1.0, 0.3,
-                         device, 0.0, 5.0, r, dict(spin=w), steps_per_contact)
+            r = 0.1
+            a = sphere(r, name, (0.0, r + 1e-7), (0.0, -0.2), spin=w)
+            oblique_rows(record, 6, name, f"w = {w:g} rad/s", a, None, (MATERIALS[name], rigid(name)), 0.5, 0.4,
+                         device, 0.0, 0.2, r, dict(spin=w), steps_per_contact)
     # Test 7: two identical spheres head-on at 0.2 m/s each, both spinning at w (their contact
     # points then slip at 2 w R; opposite spins would roll on each other), e = 0.5, mu = 0.4, R = 0.1 m.
     spins = (0.5, 9.0) if quick else (0.175, 0.3, 0.5, 0.9, 1.3, 2.0, 4.0, 7.0, 12.0, 22.0)
@@ -356,7 +370,7 @@ def oblique_rows(record, test, name, label, a, b, materials, e, mu, device, vt, 
     """Post-impact tangential velocity and spin of A, warpdem against the float64 law (and, on a
     plane in gross sliding, the rigid-body limit)."""
     got = warpdem_impact(a, b, materials, e, mu, device, steps_per_contact)
-    published_rows(record, test, name, label, got, vt, r, inputs)
+    published_rows(record, test, name, label, got, a, vn, e, mu, inputs)
     e_star, g_star = pair_constants(*materials)
     ref = reference_impact(a, b, e_star, g_star, e, mu)
     # Normal along y on a plane, along x between spheres: A's tangential velocity is the other.
@@ -367,72 +381,129 @@ def oblique_rows(record, test, name, label, a, b, materials, e, mu, device, vt, 
            scale_v, "float64 law", **inputs)
     record(test, f"{name}, {label}: w'", got["spin_a"], ref["spin_a"], scale_w, "float64 law", **inputs)
     if b is None:
+        # With damping the law itself leaves the rigid limit: where the tangential dashpot alone
+        # exceeds mu |F_n| (at small overlaps, the slip fast against the normal speed) the capped
+        # spring points forwards and friction acts along the slip in some steps (``along_slip``;
+        # the default convention, as LAMMPS' history update), so the tangential impulse falls
+        # short of mu (1 + e) m v_n (test 6, e = 0.5: 2.6 % at 3.5 mu (1 + e) v_n / slip = 0.19,
+        # float64 law and warpdem alike). Held to the limit: the nearly elastic tests 4-5 only.
         limit = sliding_limit(vt, a["spin"], vn, r, e, mu)
         if limit is not None:
-            record(test, f"{name}, {label}: v_t' (rigid sliding)", got["velocity_a"][0], limit[0], scale_v,
-                   "rigid-body sliding", **inputs)
-            record(test, f"{name}, {label}: w' (rigid sliding)", got["spin_a"], limit[1], scale_w,
-                   "rigid-body sliding", **inputs)
+            source = "rigid-body sliding" if e >= 0.9 else "rigid-body sliding, damped (not held)"
+            note = "" if e >= 0.9 else f"; friction along the slip in {100 * ref['along_slip']:.1f} % of the law's steps"
+            record(test, f"{name}, {label}: v_t' (rigid sliding{note})", got["velocity_a"][0], limit[0], scale_v,
+                   source, **inputs)
+            record(test, f"{name}, {label}: w' (rigid sliding{note})", got["spin_a"], limit[1], scale_w,
+                   source, **inputs)
 
 
-PUBLISHED = json.loads((Path(__file__).resolve().parent / "data" / "chung_ooi_test4_published.json").read_text())
-PUBLISHED_MATERIAL = {"aluminium oxide": "aluminium oxide", "aluminium alloy (4, 7, 8)": "aluminium alloy"}
+DATA = Path(__file__).resolve().parent / "data"
+PUBLISHED = json.loads((DATA / "chung_ooi_test4_published.json").read_text())
+PUBLISHED_5_6 = json.loads((DATA / "chung_ooi_tests5_6_published.json").read_text())
+PUBLISHED_MATERIAL = {"aluminium oxide": "aluminium oxide", "aluminium alloy (4, 7, 8)": "aluminium alloy",
+                      "steel": "steel", "polyethylene": "polyethylene", "nylon": "nylon"}
+PUBLISHED_SCALE = dict(tangential_restitution=0.05, spin=50.0, rebound_angle=5.0,  # 1 % of each axis: 0.6, 800, 120
+                       test5_recoil=0.5, test5_spin=0.3, test6_beta=0.1)  # 10, 6, 1.6
+"""Deviations from a digitised curve are relative, but over at least this: about 5 digitising
+steps of its axis, so that a curve's zero crossing does not blow them up."""
 
 
-def published_quantities(got: dict, vt: float, r: float) -> dict:
-    """Test 4's published quantities of one impact on the plane (normal y, tangential x, spin z):
-    the tangential restitution v_t'/v_t, the spin w' (rad/s) and the rebound angle (deg) of the
-    contact point's velocity v_t' + R w' against the normal velocity."""
+def published_quantities(test: int, got: dict, body: dict, vn: float, e: float, mu: float) -> dict:
+    """The published quantities of one impact on the plane (normal y, tangential x, spin z), each
+    as (x, y) in the variables of its figure (module docstring). The contact point's tangential
+    velocity is v_x + R w_z."""
     vx, vy = got["velocity_a"][0], got["velocity_a"][1]
-    return dict(tangential_restitution=vx / vt, spin=got["spin_a"],
-                rebound_angle=math.degrees(math.atan2(vx + r * got["spin_a"], vy)))
+    r, w = body["radius"], got["spin_a"]
+    if test == 4:
+        angle = math.degrees(math.atan2(body["velocity"][0], vn))
+        return dict(tangential_restitution=(angle, vx / body["velocity"][0]), spin=(angle, w),
+                    rebound_angle=(angle, math.degrees(math.atan2(vx + r * w, vy))))
+    if test == 5:
+        incident = body["velocity"][0] / (mu * vn)
+        return dict(test5_recoil=(incident, (vx + r * w) / (mu * vy)), test5_spin=(incident, r * w / (mu * vn)))
+    if test == 6:
+        slip = body["velocity"][0] + r * body["spin"]
+        return dict(test6_beta=(3.5 * mu * (1.0 + e) * vn / slip, -(vx + r * w) / slip))
+    return {}
 
 
-def published_rows(record, test, name, label, got, vt, r, inputs) -> None:
-    """Rows against Chung & Ooi's digitised curves (test 4 only; module docstring)."""
+STICK_SOURCE = "Chung & Ooi (2011), digitised, stick-slip (drawn, not held)"
+"""Tests 5 and 6 below gross sliding: test 5's material curves have the contact point recoil
+backwards (v_t' + R w' ~ -0.8 v_t at v_t / (mu v_n) < 3) and its FEM curve slightly backwards,
+where test 4's published curve, the float64 law, warpdem and LIGGGHTS (4 digits on such an
+impact, tools/peers/compare_liggghts.py) have it go on forwards (test 4 at 5 deg: +0.7 v_t);
+test 6's beta levels at -0.34 (alloy) and -0.12 (nylon) where the law gives -0.05. Which
+tangential law the curves come from is not stated in the sources read, so these points are drawn
+and tabled but not held (Kratos' own checks compare the gross-sliding points only)."""
+
+
+def published_curve(quantity: str, material: str):
+    table = PUBLISHED.get(quantity) or PUBLISHED_5_6.get(quantity) or {}
+    return table.get(material)
+
+
+def published_rows(record, test, name, label, got, body, vn, e, mu, inputs) -> None:
+    """Rows against Chung & Ooi's digitised curves (tests 4-6; module docstring)."""
     material = PUBLISHED_MATERIAL.get(name)
-    if test != 4 or material is None:
+    if material is None or test not in (4, 5, 6):
         return
-    angle = inputs["angle_deg"]
-    scales = dict(tangential_restitution=0.05, spin=50.0, rebound_angle=5.0)  # (1 % of each axis: 0.6, 800, 120)
-    for quantity, value in published_quantities(got, vt, r).items():
-        curve = PUBLISHED[quantity].get(material)
+    slip = body["velocity"][0] + body["radius"] * body["spin"]
+    sliding = abs(slip) > 3.5 * mu * (1.0 + e) * vn  # rigid-body gross sliding throughout the contact
+    source = "Chung & Ooi (2011), digitised"
+    if test in (5, 6) and not sliding:
+        source = STICK_SOURCE
+    for quantity, (at, value) in published_quantities(test, got, body, vn, e, mu).items():
+        curve = published_curve(quantity, material)
         if curve is None:
             continue
         x, y = np.array(curve).T
-        if not x.min() <= angle <= x.max():
+        if not x.min() <= at <= x.max():
             continue
-        record(test, f"{name}, {label}: {quantity.replace('_', ' ')} (published)", value, float(np.interp(angle, x, y)),
-               scales[quantity], "Chung & Ooi (2011), digitised", **inputs)
+        record(test, f"{name}, {label}: {quantity.replace('_', ' ')} (published)", value, float(np.interp(at, x, y)),
+               PUBLISHED_SCALE[quantity], source, **inputs, published_x=at)
 
 
-def plot_published(rows: list[dict], path: Path) -> None:
-    """Test 4: warpdem's points on the paper's curves (and Kharaz et al.'s experiment)."""
+PUBLISHED_AXES = {
+    "tangential_restitution": ("test 4: incident angle (deg)", "tangential restitution v_t'/v_t"),
+    "spin": ("test 4: incident angle (deg)", "spin after (rad/s)"),
+    "rebound_angle": ("test 4: incident angle (deg)", "rebound angle (deg)"),
+    "test5_recoil": ("test 5: v_t / (mu v_n)", "(v_t' + R w') / (mu v_n')"),
+    "test5_spin": ("test 5: v_t / (mu v_n)", "R w' / (mu v_n)"),
+    "test6_beta": ("test 6: 3.5 mu (1 + e) v_n / (R w)", "beta = -V_s' / V_s"),
+}
+
+
+def plot_published(rows: list[dict], path: Path, quantities: tuple, title: str) -> None:
+    """warpdem's points on the paper's digitised curves (and, for test 4, Kharaz et al.'s experiment)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    quantities = ("tangential_restitution", "spin", "rebound_angle")
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
-    for ax, quantity in zip(axes, quantities):
-        for label, curve in PUBLISHED[quantity].items():
+    fig, axes = plt.subplots(1, len(quantities), figsize=(4.4 * len(quantities), 4))
+    for ax, quantity in zip(np.atleast_1d(axes), quantities):
+        table = PUBLISHED.get(quantity) or PUBLISHED_5_6[quantity]
+        colours = {}
+        for label, curve in table.items():
             if label == "meaning":
                 continue
             x, y = np.array(curve).T
-            ax.plot(x, y, "x--" if "experiment" in label else "-", label=f"{label} (paper)")
-        for material in PUBLISHED_MATERIAL:
-            points = sorted((r["inputs"]["angle_deg"], r["warpdem"]) for r in rows
-                            if r["test"] == 4 and r["quantity"].startswith(material + ",")
-                            and r["quantity"].endswith(f"{quantity.replace('_', ' ')} (published)"))
+            dashed = "experiment" in label or label == "FEM"
+            line, = ax.plot(x, y, "x--" if dashed else "-", label=f"{label} (paper)")
+            colours[label] = line.get_color()
+        tag = f"{quantity.replace('_', ' ')} (published)"
+        for material, short in PUBLISHED_MATERIAL.items():
+            points = sorted((r["inputs"]["published_x"], r["warpdem"]) for r in rows
+                            if r["quantity"].startswith(material + ",") and r["quantity"].endswith(tag))
             if points:
                 x, y = np.array(points).T
-                ax.plot(x, y, "o", label=f"{PUBLISHED_MATERIAL[material]} (warpdem)")
-        ax.set_xlabel("incident angle (deg)")
-        ax.set_ylabel({"tangential_restitution": "tangential restitution v_t'/v_t", "spin": "spin after (rad/s)",
-                       "rebound_angle": "rebound angle (deg)"}[quantity])
+                ax.plot(x, y, "o", color=colours.get(short), label=f"{short} (warpdem)")
+        ax.set_xlabel(PUBLISHED_AXES[quantity][0])
+        ax.set_ylabel(PUBLISHED_AXES[quantity][1])
+        if quantity == "test6_beta":
+            ax.set_xscale("log")
         ax.legend(fontsize=7)
-    fig.suptitle("Chung & Ooi (2011) test 4: the paper's curves and warpdem", fontsize=10)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     tmp = path.with_suffix(".tmp.png")
     fig.savefig(tmp, dpi=100)
@@ -502,8 +573,13 @@ def main(argv=None) -> int:
         tmp.write_text(text)
         tmp.replace(out / name)
     plot(rows, out / "chung_ooi.png")
-    if any(r["reference_source"].startswith("Chung & Ooi") for r in rows):
-        plot_published(rows, out / "chung_ooi_test4.png")
+    published = [r for r in rows if r["reference_source"].startswith("Chung & Ooi")]
+    if any(r["test"] == 4 for r in published):
+        plot_published(rows, out / "chung_ooi_test4.png", ("tangential_restitution", "spin", "rebound_angle"),
+                       "Chung & Ooi (2011) test 4: the paper's curves and warpdem")
+    if any(r["test"] in (5, 6) for r in published):
+        plot_published(rows, out / "chung_ooi_tests5_6.png", ("test5_recoil", "test5_spin", "test6_beta"),
+                       "Chung & Ooi (2011) tests 5 and 6: the paper's curves and warpdem")
     worst = max(r["deviation"] for r in rows)
     print(f"{len(rows)} quantities, worst deviation {100 * worst:.3f} %: {out / 'chung_ooi.md'}")
     return 0
