@@ -370,17 +370,16 @@ def test_chung_ooi_quick_mode_meets_the_analytic_and_float64_references(tmp_path
             assert abs(row["warpdem"] - row["reference"]) <= limit * abs(row["reference"]), row
         row = published[(angle, "rebound angle (published)")]
         assert abs(row["warpdem"] - row["reference"]) <= rebound, row
-    # Tests 5 and 6 against the paper's curves in gross sliding (the stick-slip points are drawn,
-    # not held: tools/chung_ooi.py STICK_SOURCE): test 5 at v_t = 15 m/s within twice the
-    # measured 1.8 %; test 6 at w = 9 rad/s within 10 % (measured 6.8 %: the default convention's
-    # friction along the slip where its dashpot alone exceeds the cap, docs/validation.md)
-    sliding = {(r["test"], r["quantity"].split(",")[0]): r for r in rows
-               if r["reference_source"] == "Chung & Ooi (2011), digitised" and r["test"] in (5, 6)}
-    assert {key[0] for key in sliding} == {5, 6}, sliding.keys()
-    for r in rows:
-        if r["reference_source"] == "Chung & Ooi (2011), digitised" and r["test"] in (5, 6):
-            assert r["deviation"] < (0.04 if r["test"] == 5 else 0.10), r
-    assert any("stick-slip" in r["reference_source"] for r in rows if r["test"] in (5, 6))
+    # Tests 5, 6 and 8 against the paper's curves in gross sliding (the stick-slip points are
+    # drawn, not held: tools/chung_ooi.py STICK_SOURCE): test 5 at v_t = 15 m/s within twice the
+    # measured 1.8 %; tests 6 and 8 at w = 9 rad/s within 10 % (measured 6.8 % and 5.2 %: the
+    # default convention's friction along the slip where its dashpot alone exceeds the cap,
+    # docs/validation.md)
+    sliding = [r for r in rows if r["reference_source"] == "Chung & Ooi (2011), digitised" and r["test"] > 4]
+    assert {r["test"] for r in sliding} == {5, 6, 8}, sliding
+    for r in sliding:
+        assert r["deviation"] < (0.04 if r["test"] == 5 else 0.10), r
+    assert {r["test"] for r in rows if "stick-slip" in r["reference_source"]} == {5, 6, 8}
     assert (tmp_path / "chung_ooi_tests5_6.png").stat().st_size > 0
     assert (tmp_path / "chung_ooi_test4.png").stat().st_size > 0
     assert (tmp_path / "chung_ooi.png").stat().st_size > 0

@@ -27,17 +27,19 @@ sphere of R = 0.1 m on a rigid plane at v_n = 0.2 m/s, no tangential velocity, s
 mu = 0.4, e = 0.5). Tests 4-6 are also held to the paper's own curves, read off its figures
 as KratosMultiphysics' DEM benchmark tests distribute them (good to about 1 % of each axis; the
 points within each curve's range, interpolated linearly), rows whose source is "Chung & Ooi
-(2011), digitised" (for tests 5 and 6 only in gross sliding, as Kratos holds them: below it the
-curves disagree in sign with test 4's and with the law, ``STICK_SOURCE``): test 4 (``tools/data/chung_ooi_test4_published.json``) the tangential
+(2011), digitised" (for tests 5, 6 and 8 only in gross sliding, as Kratos holds them: below it
+tests 5 and 6's curves disagree in sign with test 4's and with the law, ``STICK_SOURCE``): test 4 (``tools/data/chung_ooi_test4_published.json``) the tangential
 restitution of alumina and of the aluminium alloy, alumina's spin and rebound angle against the
 incident angle, drawn with Kharaz et al.'s experiment in chung_ooi_test4.png; tests 5 and 6
 (``tools/data/chung_ooi_tests5_6_published.json``) in the normalised variables Kratos compares
 with them: test 5's recoil (v_t' + R w') / (mu v_n') and spin R w' / (mu v_n) against
 v_t / (mu v_n), test 6's tangential restitution of the contact point, beta = -V_s' / V_s,
-against 3.5 mu (1 + e) v_n / V_s (V_s = R w), in chung_ooi_tests5_6.png. Tests 7 and 8 are not
-overlaid: the implementations read disagree on test 7's spins (PySPH's slip on each other,
-Kratos' roll on each other, a null result) and name test 8's figure's two cases without
-defining them.
+against 3.5 mu (1 + e) v_n / V_s (V_s = R w), and test 8's tangent of the recoil angle
+V_s' / |v_n'| against that of the incident one, V_s / v_n, on case A of its figure (the sources
+read name its cases A and B without defining them; the digitised sets coincide but for B's
+between 1.19 and 1.73), all in chung_ooi_tests5_6.png. Test 7 is not overlaid: the
+implementations read disagree on its spins (PySPH's slip on each other, Kratos' roll on each
+other, a null result).
 
 Writes ``chung_ooi.json`` (every point: inputs, warpdem's numbers, the reference's, the
 deviation), ``chung_ooi.md`` (the table of docs/validation.md) and ``chung_ooi.png`` (tests 4-8's
@@ -370,7 +372,7 @@ def oblique_rows(record, test, name, label, a, b, materials, e, mu, device, vt, 
     """Post-impact tangential velocity and spin of A, warpdem against the float64 law (and, on a
     plane in gross sliding, the rigid-body limit)."""
     got = warpdem_impact(a, b, materials, e, mu, device, steps_per_contact)
-    published_rows(record, test, name, label, got, a, vn, e, mu, inputs)
+    published_rows(record, test, name, label, got, a, b, vn, e, mu, inputs)
     e_star, g_star = pair_constants(*materials)
     ref = reference_impact(a, b, e_star, g_star, e, mu)
     # Normal along y on a plane, along x between spheres: A's tangential velocity is the other.
@@ -403,17 +405,32 @@ PUBLISHED_5_6 = json.loads((DATA / "chung_ooi_tests5_6_published.json").read_tex
 PUBLISHED_MATERIAL = {"aluminium oxide": "aluminium oxide", "aluminium alloy (4, 7, 8)": "aluminium alloy",
                       "steel": "steel", "polyethylene": "polyethylene", "nylon": "nylon"}
 PUBLISHED_SCALE = dict(tangential_restitution=0.05, spin=50.0, rebound_angle=5.0,  # 1 % of each axis: 0.6, 800, 120
-                       test5_recoil=0.5, test5_spin=0.3, test6_beta=0.1)  # 10, 6, 1.6
+                       test5_recoil=0.5, test5_spin=0.3, test6_beta=0.1, test8_recoil=0.5)  # 10, 6, 1.6, 12
 """Deviations from a digitised curve are relative, but over at least this: about 5 digitising
 steps of its axis, so that a curve's zero crossing does not blow them up."""
 
 
-def published_quantities(test: int, got: dict, body: dict, vn: float, e: float, mu: float) -> dict:
-    """The published quantities of one impact on the plane (normal y, tangential x, spin z), each
-    as (x, y) in the variables of its figure (module docstring). The contact point's tangential
-    velocity is v_x + R w_z."""
+def incident_slip(test: int, body: dict, vn: float | None) -> tuple[float, float]:
+    """(the contact point's initial tangential velocity, the normal speed) of test 4-6's impact
+    on the plane (tangential x) or test 8's on the larger sphere (normal x, tangential y)."""
+    if test == 8:
+        return body["radius"] * body["spin"], abs(body["velocity"][0])
+    return body["velocity"][0] + body["radius"] * body["spin"], vn
+
+
+def published_quantities(test: int, got: dict, body: dict, partner: dict | None, vn: float, e: float,
+                         mu: float) -> dict:
+    """The published quantities of one impact, each as (x, y) in the variables of its figure
+    (module docstring). On the plane (normal y, tangential x, spin z) the contact point's
+    tangential velocity is v_x + R w_z; in test 8 (normal x, the larger sphere at +x) A's contact
+    point moves at v_y + R w_z and the partner's at v_y - R_b w_b."""
     vx, vy = got["velocity_a"][0], got["velocity_a"][1]
     r, w = body["radius"], got["spin_a"]
+    if test == 8:
+        slip, normal = incident_slip(test, body, vn)
+        slip_after = (vy + r * w) - (got["velocity_b"][1] - partner["radius"] * got["spin_b"])
+        normal_after = abs(vx - got["velocity_b"][0])
+        return dict(test8_recoil=(slip / normal, slip_after / normal_after))
     if test == 4:
         angle = math.degrees(math.atan2(body["velocity"][0], vn))
         return dict(tangential_restitution=(angle, vx / body["velocity"][0]), spin=(angle, w),
@@ -428,7 +445,7 @@ def published_quantities(test: int, got: dict, body: dict, vn: float, e: float, 
 
 
 STICK_SOURCE = "Chung & Ooi (2011), digitised, stick-slip (drawn, not held)"
-"""Tests 5 and 6 below gross sliding: test 5's material curves have the contact point recoil
+"""Tests 5, 6 and 8 below gross sliding: test 5's material curves have the contact point recoil
 backwards (v_t' + R w' ~ -0.8 v_t at v_t / (mu v_n) < 3) and its FEM curve slightly backwards,
 where test 4's published curve, the float64 law, warpdem and LIGGGHTS (4 digits on such an
 impact, tools/peers/compare_liggghts.py) have it go on forwards (test 4 at 5 deg: +0.7 v_t);
@@ -442,17 +459,18 @@ def published_curve(quantity: str, material: str):
     return table.get(material)
 
 
-def published_rows(record, test, name, label, got, body, vn, e, mu, inputs) -> None:
-    """Rows against Chung & Ooi's digitised curves (tests 4-6; module docstring)."""
-    material = PUBLISHED_MATERIAL.get(name)
-    if material is None or test not in (4, 5, 6):
+def published_rows(record, test, name, label, got, body, partner, vn, e, mu, inputs) -> None:
+    """Rows against Chung & Ooi's digitised curves (tests 4-6 and 8; module docstring)."""
+    material = "case A" if test == 8 else PUBLISHED_MATERIAL.get(name)
+    if material is None or test not in (4, 5, 6, 8):
         return
-    slip = body["velocity"][0] + body["radius"] * body["spin"]
-    sliding = abs(slip) > 3.5 * mu * (1.0 + e) * vn  # rigid-body gross sliding throughout the contact
+    slip, normal = incident_slip(test, body, vn)
+    # rigid-body gross sliding throughout the contact (on a plane; test 8's partner is heavy)
+    sliding = abs(slip) > 3.5 * mu * (1.0 + e) * normal
     source = "Chung & Ooi (2011), digitised"
-    if test in (5, 6) and not sliding:
+    if test != 4 and not sliding:
         source = STICK_SOURCE
-    for quantity, (at, value) in published_quantities(test, got, body, vn, e, mu).items():
+    for quantity, (at, value) in published_quantities(test, got, body, partner, vn, e, mu).items():
         curve = published_curve(quantity, material)
         if curve is None:
             continue
@@ -470,6 +488,7 @@ PUBLISHED_AXES = {
     "test5_recoil": ("test 5: v_t / (mu v_n)", "(v_t' + R w') / (mu v_n')"),
     "test5_spin": ("test 5: v_t / (mu v_n)", "R w' / (mu v_n)"),
     "test6_beta": ("test 6: 3.5 mu (1 + e) v_n / (R w)", "beta = -V_s' / V_s"),
+    "test8_recoil": ("test 8: V_s / v_n (tangent of the incident angle)", "V_s' / |v_n'| (tangent of the recoil angle)"),
 }
 
 
@@ -577,9 +596,10 @@ def main(argv=None) -> int:
     if any(r["test"] == 4 for r in published):
         plot_published(rows, out / "chung_ooi_test4.png", ("tangential_restitution", "spin", "rebound_angle"),
                        "Chung & Ooi (2011) test 4: the paper's curves and warpdem")
-    if any(r["test"] in (5, 6) for r in published):
-        plot_published(rows, out / "chung_ooi_tests5_6.png", ("test5_recoil", "test5_spin", "test6_beta"),
-                       "Chung & Ooi (2011) tests 5 and 6: the paper's curves and warpdem")
+    if any(r["test"] in (5, 6, 8) for r in published):
+        plot_published(rows, out / "chung_ooi_tests5_6.png",
+                       ("test5_recoil", "test5_spin", "test6_beta", "test8_recoil"),
+                       "Chung & Ooi (2011) tests 5, 6 and 8: the paper's curves and warpdem")
     worst = max(r["deviation"] for r in rows)
     print(f"{len(rows)} quantities, worst deviation {100 * worst:.3f} %: {out / 'chung_ooi.md'}")
     return 0
