@@ -1,0 +1,139 @@
+"""Slab decomposition: ownership, halos, balance (host code); the MPI exchange on 2 ranks."""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from warpdem.engine.decomposition import SlabDecomposition, axis_extent
+from warpdem.errors import SceneError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def grains(count=4000, length=1.0, seed=3):
+    rng = np.random.default_rng(seed)
+    return np.column_stack([rng.uniform(0.0, length, count), rng.normal(0.0, 0.05, count),
+                            rng.normal(0.0, 0.05, count)])
+
+
+def brute_force_ghosts(decomposition, positions, rank):
+    """Every (row, shift) of another rank's grain, or an image, within reach of rank's slab:
+    the definition, by checking each grain and each periodic image against the slab."""
+    owners = decomposition.owner(positions)
+    along = decomposition.wrapped(positions)
+    low, high = decomposition.edges[rank], decomposition.edges[rank + 1]
+    shifts = (-decomposition.length, 0.0, decomposition.length) if decomposition.periodic else (0.0,)
+    found = set()
+    for row in range(len(positions)):
+        for shift in shifts:
+            x = along[row] + shift
+            if owners[row] == rank and shift == 0.0:
+                continue
+            if low - decomposition.reach <= x < low or high <= x < high + decomposition.reach:
+                found.add((row, shift))
+    return found
+
+
+@pytest.mark.parametrize("periodic", [False, True])
+@pytest.mark.parametrize("ranks", [1, 2, 3, 5])
+def test_every_grain_has_one_owner_and_the_halos_are_those_within_reach(periodic, ranks):
+    positions = grains()
+    if periodic:
+        positions[::7, 0] += 1.0  # grains outside the cell: the wrap must bring them in
+        positions[::11, 0] -= 2.0
+    if ranks == 1 and not periodic:
+        # one rank on a closed axis: no faces, no ghosts
+        d = SlabDecomposition.uniform(1, (1, 0, 0), 0.0, 1.0, reach=0.05)
+        assert (d.owner(positions) == 0).all() and d.halo_rows(0, positions) == []
+        return
+    d = SlabDecomposition.uniform(ranks, (1, 0, 0), 0.0, 1.0, reach=0.05, periodic=periodic)
+    owners = d.owner(positions)
+    assert owners.min() >= 0 and owners.max() < ranks
+    assert np.bincount(owners, minlength=ranks).sum() == len(positions)
+    for rank in range(ranks):
+        listed = {(int(row), shift) for source, rows, shift in d.halo_rows(rank, positions) for row in rows}
+        for source, rows, _ in d.halo_rows(rank, positions):
+            assert (owners[rows] == source).all()
+        assert listed == brute_force_ghosts(d, positions, rank), (rank, len(listed))
+
+
+def test_a_grain_on_a_cut_belongs_to_the_upper_slab_and_far_grains_to_the_end_slabs():
+    d = SlabDecomposition.uniform(4, (0, 0, 2.0), -1.0, 1.0, reach=0.1)
+    points = np.array([[0, 0, -0.5], [0, 0, 0.0], [0, 0, 0.5], [0, 0, -7.0], [0, 0, 9.0], [3, -2, 0.49]])
+    assert d.owner(points).tolist() == [1, 2, 3, 0, 3, 2]
+
+
+def test_balanced_cuts_even_out_grains_and_contacts():
+    # three quarters of the grains in the first fifth of the axis (an axially segregated bed)
+    rng = np.random.default_rng(5)
+    dense = np.column_stack([rng.uniform(0.0, 0.2, 30000), np.zeros(30000), np.zeros(30000)])
+    sparse = np.column_stack([rng.uniform(0.2, 1.0, 10000), np.zeros(10000), np.zeros(10000)])
+    positions = np.vstack([dense, sparse])
+    contacts = np.concatenate([np.full(30000, 5.0), np.full(10000, 1.0)])
+    uniform = SlabDecomposition.uniform(4, (1, 0, 0), 0.0, 1.0, reach=0.01)
+    balanced = SlabDecomposition.balanced(4, (1, 0, 0), 0.0, 1.0, 0.01, positions, contacts)
+    assert uniform.imbalance(positions, contacts) > 3.0
+    # weighted quantiles: even to a grain's weight (6 of 190,000)
+    assert balanced.imbalance(positions, contacts) < 1.001
+    assert np.all(np.diff(balanced.edges) >= 0.01 - 1e-15)
+
+
+def test_balanced_cuts_keep_every_slab_a_reach_thick():
+    positions = np.zeros((1000, 3))  # every grain at one point: the quantiles coincide
+    d = SlabDecomposition.balanced(5, (1, 0, 0), 0.0, 1.0, 0.1, positions)
+    assert np.all(np.diff(d.edges) >= 0.1 - 1e-12), d.edges
+
+
+def test_too_many_ranks_and_bad_axes_are_refused_with_the_limit():
+    with pytest.raises(SceneError, match=r"4 ranks need slabs at least 0.3 m thick .* extent is 1 m: at most 3 ranks"):
+        SlabDecomposition.uniform(4, (1, 0, 0), 0.0, 1.0, reach=0.3)
+    with pytest.raises(SceneError, match="non-zero 3-vector"):
+        SlabDecomposition.uniform(2, (0, 0, 0), 0.0, 1.0, reach=0.1)
+    with pytest.raises(SceneError, match=r"extent is 0.3 m: at most 1 rank$"):
+        SlabDecomposition.uniform(2, (1, 0, 0), 0.0, 0.3, reach=0.2, periodic=True)
+
+
+def test_the_axis_extent_comes_from_the_periodic_cell_or_the_end_walls():
+    from types import SimpleNamespace
+
+    plane = lambda point, normal: SimpleNamespace(kind="plane", point=np.array(point, float),  # noqa: E731
+                                                  direction=np.array(normal, float))
+    periodic = SimpleNamespace(is_periodic=True, periodic_axis=np.array([0, 0, 1.0]), periodic_origin=np.zeros(3),
+                               periodic_length=0.4, walls=[])
+    assert axis_extent(periodic, (0, 0, 1)) == (0.0, 0.4, True)
+    capped = SimpleNamespace(is_periodic=False, walls=[plane((0, 0, -0.1), (0, 0, 1)), plane((0, 0, 0.3), (0, 0, -1)),
+                                                       plane((0, -0.2, 0), (0, 1, 0))])
+    assert axis_extent(capped, (0, 0, 1)) == (-0.1, 0.3, False)
+    with pytest.raises(SceneError, match=r"neither periodic nor closed by walls across it"):
+        axis_extent(capped, (1, 0, 0))
+
+
+def mpi_launcher():
+    """mpiexec beside this Python (the mpich wheel puts it in the venv's bin), if mpi4py imports."""
+    import importlib.util
+
+    if importlib.util.find_spec("mpi4py") is None:
+        return None
+    here = Path(sys.executable).parent / "mpiexec"
+    return str(here) if here.exists() else shutil.which("mpiexec")
+
+
+def test_two_ranks_exchange_their_halos_over_mpi(tmp_path):
+    # Both ranks build the same grains, decompose them, send each neighbour the rows it needs
+    # (host-staged, as GPU ranks will) and check what arrives against what the decomposition
+    # says they should hold: every grain owned by one rank, every ghost's centre bitwise.
+    launcher = mpi_launcher()
+    if launcher is None:
+        pytest.skip("mpi4py / mpiexec not installed (pip install mpi4py mpich)")
+    result = subprocess.run([launcher, "-n", "2", sys.executable, str(ROOT / "tests" / "mpi_halo_check.py"),
+                             str(tmp_path)], capture_output=True, text=True, timeout=120,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert result.returncode == 0, result.stdout + result.stderr
+    for rank in (0, 1):
+        line = (tmp_path / f"rank{rank}.txt").read_text()
+        assert line.startswith("ok"), line
