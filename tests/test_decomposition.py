@@ -137,3 +137,74 @@ def test_two_ranks_exchange_their_halos_over_mpi(tmp_path):
     for rank in (0, 1):
         line = (tmp_path / f"rank{rank}.txt").read_text()
         assert line.startswith("ok"), line
+
+
+def test_two_ranks_step_the_grains_as_one_rank_does(tmp_path):
+    # tests/mpi_distributed_check.py: each scene of tests/distributed_scenes.py on 2 ranks against
+    # one plain Simulation, bitwise (the beds: within 1e-4 of their moves, bitwise on this CPU).
+    # Checked by hand that it can fail: the chain and the bed fail when the exchange is skipped
+    # (their ghosts' partners beyond the halo are missing), the pair crossing the cut when the
+    # springs do not migrate with it, both moving scenes when the Gear rows do not.
+    launcher = mpi_launcher()
+    if launcher is None:
+        pytest.skip("mpi4py / mpiexec not installed (pip install mpi4py mpich)")
+    result = subprocess.run([launcher, "-n", "2", sys.executable, str(ROOT / "tests" / "mpi_distributed_check.py"),
+                             str(tmp_path)], capture_output=True, text=True, timeout=600,
+                            env={**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{ROOT / 'tests'}"})
+    report = (tmp_path / "distributed.txt").read_text() if (tmp_path / "distributed.txt").exists() else ""
+    assert result.returncode == 0, report + result.stdout[-3000:] + result.stderr[-3000:]
+    lines = report.splitlines()
+    assert len(lines) == 7 and all(line.startswith("ok") for line in lines), report
+
+
+def test_one_rank_distributed_run_is_the_plain_simulation():
+    # The same code path on one process (no MPI): no ghosts on a closed axis, the own images on a
+    # periodic one come through the periodic kernels as in a plain run.
+    from distributed_scenes import DT, SCENES, SKIN
+
+    from warpdem import Simulation
+    from warpdem.engine.distributed import DistributedSimulation
+    from warpdem.engine.halo import LocalComm
+
+    for name, make, _ in SCENES[:3]:
+        one = DistributedSimulation(make(), LocalComm(), dt=DT, neighbor_skin=SKIN)
+        one.step(200)
+        plain = Simulation(make().finalize("cpu"), dt=DT, neighbor_skin=SKIN, sort_interval=0, use_graph=False)
+        plain.step(200)
+        assert np.array_equal(one.gather_state()["position"], plain.state.position.numpy()), name
+
+
+def test_a_distributed_run_refuses_what_it_cannot_do_yet():
+    from distributed_scenes import pair_across_the_cut
+
+    from warpdem.engine.distributed import DistributedSimulation
+    from warpdem.engine.halo import LocalComm
+
+    with pytest.raises(SceneError, match="needs dt given in seconds"):
+        DistributedSimulation(pair_across_the_cut(), LocalComm())
+
+
+def test_halo_rebuilds_carry_the_run_on_exactly():
+    # A grain at 2 m/s takes the halos out of date every ~10 steps: each rebuild makes the rank's
+    # Simulation anew with its time, wall motion, Gear rows and springs carried over. On one rank
+    # the run must stay bitwise the plain Simulation's through 13 of them (it fails when the Gear
+    # rows or the springs are not carried: checked by hand on the 2-rank scenes).
+    from distributed_scenes import DT, SKIN, pair_across_the_cut
+
+    from warpdem import Simulation
+    from warpdem.engine.distributed import DistributedSimulation
+    from warpdem.engine.halo import LocalComm
+
+    def fast():
+        b = pair_across_the_cut()
+        b.add_particle("m", 0.002, (0.04, 0.02, 0.002), velocity=(0.0, 2.0, 0.0))
+        return b
+
+    run = DistributedSimulation(fast(), LocalComm(), dt=DT, neighbor_skin=SKIN)
+    run.step(400)
+    plain = Simulation(fast().finalize("cpu"), dt=DT, neighbor_skin=SKIN, sort_interval=0, use_graph=False)
+    plain.step(400)
+    assert run.refreshes >= 10
+    got = run.gather_state()
+    for key in ("position", "velocity", "angular_velocity"):
+        assert np.array_equal(got[key], getattr(plain.state, key).numpy()), key

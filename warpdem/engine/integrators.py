@@ -119,8 +119,11 @@ class Integrator:
         ``Gear5Integrator``)."""
         return [derivatives]
 
-    def start(self, simulation) -> None:
-        """Fill the derivative rows at t0 from the initial state (nothing to do by default)."""
+    def start(self, simulation, share_accelerations=None) -> None:
+        """Fill the derivative rows at t0 from the initial state (nothing to do by default).
+        ``share_accelerations(acceleration, angular_acceleration)``, if given, is called on the
+        accelerations at t0 before anything else reads them (a distributed run brings its
+        ghosts' from their owners: ``warpdem.engine.distributed``)."""
 
 
 def _accelerations(simulation, acceleration: wp.array, angular_acceleration: wp.array) -> None:
@@ -151,7 +154,7 @@ class Gear5Integrator(Integrator):
         the first are misaddressed in kernels past 178,956,970 particles)."""
         return [derivatives[k] for k in range(derivatives.shape[0])]
 
-    def start(self, simulation) -> None:
+    def start(self, simulation, share_accelerations=None) -> None:
         """Rows from forces at t0 - dt, t0, t0 + dt along the Taylor trajectory (see ``gear5``)."""
         model, state, dt = simulation.model, simulation.state, simulation.dt
         n = state.particle_count
@@ -162,6 +165,8 @@ class Gear5Integrator(Integrator):
         simulation.load_state()
         simulation.evaluate_now(0.0, 0.0)
         _accelerations(simulation, acc[1], ang[1])
+        if share_accelerations is not None:
+            share_accelerations(acc[1], ang[1])
         evaluation = simulation.evaluation
         for index, h in ((0, -dt), (2, dt)):
             wp.launch(gear5.taylor_start_state, n,
@@ -186,7 +191,7 @@ class VelocityVerletIntegrator(Integrator):
     correct_kernel = verlet.verlet_correct
     modules = (verlet,)
 
-    def start(self, simulation) -> None:
+    def start(self, simulation, share_accelerations=None) -> None:
         """The acceleration row from the forces at t0."""
         state = simulation.state
         simulation.load_state()

@@ -1,0 +1,121 @@
+"""Scenes of the distributed-run checks (tests/mpi_distributed_check.py, tests/test_decomposition.py):
+the same on every rank, small enough for this CPU."""
+
+import numpy as np
+
+from warpdem import SceneBuilder
+
+R = 0.002
+DT = 2e-6
+STEPS = 600
+SKIN = 0.2 * R
+
+
+def material(b):
+    b.add_material("m", density=2500.0, normal_stiffness=1e5, restitution=0.5, friction=0.4)
+
+
+def pair_across_the_cut():
+    """Two grains touching across x = 0 on a floor, sliding along y; more grains apart."""
+    b = SceneBuilder(gravity=(0.0, 0.0, -9.81))
+    material(b)
+    b.add_plane((0, 0, 0), (0, 0, 1), "m")
+    b.add_plane((-0.05, 0, 0), (1, 0, 0), "m")
+    b.add_plane((0.05, 0, 0), (-1, 0, 0), "m")
+    b.add_particle("m", R, (-R + 2e-6, 0.0, R), velocity=(0.0, 0.05, 0.0), angular_velocity=(0.0, 0.0, 3.0))
+    b.add_particle("m", R, (R - 2e-6, 0.001, R), velocity=(0.0, -0.03, 0.0))
+    for k, x in enumerate((-0.03, -0.015, 0.015, 0.03)):
+        b.add_particle("m", R, (x, 0.0, R), velocity=(0.01 * k, 0.0, 0.0))
+    return b
+
+
+def chain_across_the_cut():
+    """Three grains in a row along x pressed together, the middle one just past the cut: rank 0
+    holds it as a ghost but not its other partner (beyond the reach), so the ghost's own forces
+    there are wrong and only the exchange keeps it right (the test of the exchange itself)."""
+    b = SceneBuilder(gravity=(0.0, 0.0, -9.81))
+    material(b)
+    b.add_plane((0, 0, 0), (0, 0, 1), "m")
+    b.add_plane((-0.05, 0, 0), (1, 0, 0), "m")
+    b.add_plane((0.05, 0, 0), (-1, 0, 0), "m")
+    b.add_particle("m", R, (-R + 2e-7, 0.0, R), velocity=(0.02, 0.0, 0.0))
+    b.add_particle("m", R, (R + 1e-7, 0.0, R), velocity=(0.0, 0.02, 0.0))
+    b.add_particle("m", R, (3 * R, 0.0, R), velocity=(-0.02, 0.0, 0.0), angular_velocity=(0.0, 0.0, 5.0))
+    return b
+
+
+def pair_crossing_the_cut():
+    """Two grains side by side along y, pressed together between two walls, one spinning (a
+    loaded spring), both sliding along +x at 2 m/s across x = 0: they migrate to rank 1 with
+    their springs mid-run."""
+    b = SceneBuilder(gravity=(0.0, 0.0, 0.0))
+    material(b)
+    b.add_plane((-0.05, 0, 0), (1, 0, 0), "m")
+    b.add_plane((0.05, 0, 0), (-1, 0, 0), "m")
+    b.add_plane((0, -2 * R + 1e-6, 0), (0, 1, 0), "m")
+    b.add_plane((0, 2 * R - 1e-6, 0), (0, -1, 0), "m")
+    b.add_particle("m", R, (-0.001, -R + 1e-6, 0.0), velocity=(2.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 20.0))
+    b.add_particle("m", R, (-0.001, R - 1e-6, 0.0), velocity=(2.0, 0.0, 0.0))
+    return b
+
+
+def pair_across_the_wrap():
+    """Periodic along x: one pair touching across the wrap, one across the cut at x = 0."""
+    b = SceneBuilder(gravity=(0.0, 0.0, -9.81))
+    material(b)
+    b.add_plane((0, 0, 0), (0, 0, 1), "m")
+    b.set_periodic((1, 0, 0), 0.1, origin=(-0.05, 0.0, 0.0))
+    b.add_particle("m", R, (0.05 - R + 2e-6, 0.0, R), velocity=(0.0, 0.04, 0.0))
+    b.add_particle("m", R, (-0.05 + R - 2e-6, 0.0005, R), velocity=(0.0, -0.02, 0.0), angular_velocity=(1.0, 0, 0))
+    b.add_particle("m", R, (-R + 1e-6, 0.02, R), velocity=(0.0, 0.03, 0.0))
+    b.add_particle("m", R, (R - 1e-6, 0.02, R))
+    return b
+
+
+def grain_on_wall_spheres_across_the_cut():
+    """A row of wall spheres along x through the cut; a grain rolls on them across x = 0."""
+    b = SceneBuilder(gravity=(0.0, 0.0, -9.81))
+    material(b)
+    b.add_plane((-0.05, 0, 0), (1, 0, 0), "m")
+    b.add_plane((0.05, 0, 0), (-1, 0, 0), "m")
+    xs = np.arange(-0.02, 0.0201, 2 * R)
+    b.add_wall_spheres(np.column_stack([xs, np.zeros_like(xs), np.zeros_like(xs)]), R, "m")
+    b.add_particle("m", R, (-1e-4, 0.0, 2 * R - 1e-6), velocity=(0.02, 0.0, 0.0))
+    b.add_particle("m", R, (0.03, 0.0, 0.01))
+    return b
+
+
+def bed():
+    """150 grains on a lattice 1 micron apart, each at 0.05 m/s in a random direction: they press
+    on each other and the walls at once, across the cut and beyond the halo (a ghost's partners
+    past the reach are missing on the rank that holds it, so only the exchange keeps it right)."""
+    b = SceneBuilder(gravity=(0.0, 0.0, -9.81))
+    material(b)
+    b.add_plane((0, 0, 0), (0, 0, 1), "m")
+    b.add_plane((-0.0212, 0, 0), (1, 0, 0), "m")
+    b.add_plane((0.0212, 0, 0), (-1, 0, 0), "m")
+    b.add_plane((0, -0.0106, 0), (0, 1, 0), "m")
+    b.add_plane((0, 0.0106, 0), (0, -1, 0), "m")
+    spacing = 2 * R + 1e-6
+    grid = np.stack(np.meshgrid(np.arange(10), np.arange(5), np.arange(3), indexing="ij"), -1).reshape(-1, 3)
+    centres = (grid - [4.5, 2.0, 0.0]) * spacing + [0.0, 0.0, R + 1e-6]
+    directions = np.random.default_rng(4).normal(size=centres.shape)
+    b.add_particles("m", R, centres, velocities=0.05 * directions / np.linalg.norm(directions, axis=1, keepdims=True))
+    return b
+
+
+def migrating_bed():
+    """The bed above at 0.5 m/s: grains cross the cut and the halos go out of date within a few
+    tens of steps, so the run migrates grains and rebuilds the halos many times."""
+    b = bed()
+    grains = b.particle_arrays()
+    b.clear_particles()
+    b.add_particles("m", R, grains["position"], velocities=10.0 * grains["velocity"])
+    return b
+
+
+SCENES = [("pair across the cut", pair_across_the_cut, True), ("chain across the cut", chain_across_the_cut, True),
+          ("pair crossing the cut (migrates with its spring)", pair_crossing_the_cut, True),
+          ("pair across the periodic wrap", pair_across_the_wrap, True),
+          ("grain on wall spheres across the cut", grain_on_wall_spheres_across_the_cut, True),
+          ("bed of 150 grains", bed, False), ("bed of 150 grains at 0.5 m/s (migrations)", migrating_bed, False)]

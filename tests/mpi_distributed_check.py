@@ -1,0 +1,61 @@
+"""Run by tests/test_decomposition.py under ``mpiexec -n 2``: a distributed run against one rank.
+
+Every rank builds the same scenes; rank 0 also steps each whole scene in one plain Simulation
+(the reference). The distributed run's grains, gathered on rank 0, must equal the reference
+bitwise in the scenes of few contacts (tests/distributed_scenes.py: a pair pressed together
+across the cut while it slides along it, a chain whose middle grain's other partner lies beyond
+the halo, a pair across the periodic wrap, a grain on wall spheres across the cut), and within
+1e-4 of the grains' moves on a bed with many contacts (float32 sums in another order where
+atomics add in another order, as on a GPU; on the CPU it is bitwise too). Writes one line per
+scene into OUT/distributed.txt (rank 0) and exits 1 on a failure. With tests/distributed_scenes.py
+on the path (the test runs it from tests/)."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from distributed_scenes import DT, SCENES, SKIN, STEPS
+from warpdem import Simulation
+from warpdem.engine.distributed import DistributedSimulation
+
+
+def main(out: Path) -> int:
+    comm = MPI.COMM_WORLD
+    rank = comm.Get_rank()
+    failures, lines = 0, []
+    for name, make, bitwise in SCENES:
+        distributed = DistributedSimulation(make(), comm, dt=DT, neighbor_skin=SKIN)
+        distributed.step(STEPS)
+        got = distributed.gather_state()
+        counts = comm.gather(len(distributed.owned_rows), root=0)
+        refreshes = distributed.refreshes
+        if rank != 0:
+            continue
+        reference = Simulation(make().finalize("cpu"), dt=DT, neighbor_skin=SKIN, sort_interval=0, use_graph=False)
+        touching = 0
+        for _ in range(STEPS // 50):
+            reference.step(50)
+            totals = reference.measure()
+            touching = max(touching, totals.particle_contacts + totals.wall_contacts)
+        want = {key: getattr(reference.state, key).numpy() for key in ("position", "velocity", "angular_velocity")}
+        moved = float(np.abs(want["position"] - make().particle_arrays()["position"]).max())
+        ok = got["ids"].tolist() == list(range(len(want["position"])))
+        worst = float(np.abs(got["position"] - want["position"]).max()) if ok else float("inf")
+        if bitwise:
+            ok = ok and all(np.array_equal(got[key], want[key]) for key in want)
+        else:
+            # float32 round-off of force sums in another order, grown over the collisions
+            ok = ok and float(np.abs(got["position"] - want["position"]).max()) <= 1e-4 * moved
+        failures += not ok
+        lines.append(f"{'ok' if ok else 'FAIL'} {name}: grains per rank {counts}, largest difference in position {worst:.3g} m "
+                     f"(grains moved up to {moved:.3g} m, up to {touching} contacts at once, {refreshes} halo rebuilds), {'bitwise' if bitwise else 'within 1e-4 of the move'}")
+    if rank == 0:
+        (out / "distributed.txt").write_text("\n".join(lines) + "\n")
+    failures = comm.bcast(failures, root=0)
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(Path(sys.argv[1])))

@@ -1,0 +1,409 @@
+"""One rank's part of a run over MPI ranks (first version: fixed halos, no migration).
+
+``DistributedSimulation(builder, comm, dt=...)`` splits the builder's grains into slabs
+(``warpdem.engine.decomposition``), keeps the rank's own grains and its ghosts (the other ranks'
+grains within the list reach of its faces) in one ``Simulation`` of its own, their rows in
+stable-id order so that every pair is evaluated from the same grain on every rank (the half
+lists own a pair on its lower row), and steps it with the ghosts' state brought from their
+owners after every prediction:
+
+    predict -> exchange -> [forces -> correct (+ the next prediction) -> clock -> exchange] x steps
+
+The exchange (host-staged NumPy, ``_exchange``) overwrites each ghost's evaluation state (centre,
+velocity, spin: what the contact law reads) and its state rows with its owner's, and adds the
+move to the ghost's displacement since the list build, so that this rank's lists rebuild when
+they should. A pair across a face is then computed on both ranks from bitwise the same inputs,
+its spring kept on both alike; the forces on ghosts are discarded (their rows are overwritten
+before anything reads them). Results equal a one-rank run's bitwise where every grain has at most
+one pair contact (then no sum depends on the order of the atomic additions), and within float32
+round-off otherwise.
+
+Not built yet (issue 23, docs/scaling-out.md): migration of grains across faces and the refresh
+of the ghost sets. The halos stay as built, which is exact while no grain has moved more than
+half the skin since the start (the Verlet argument of the lists); ``step`` checks that across
+all ranks after every run of steps and stops with a clear message past it. No reordering by
+cell (``sort_interval = 0``); each step is a graph of its own (forces, corrector, clock) where
+the device has graphs, the exchange a host round trip between two.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from warpdem.engine.decomposition import SlabDecomposition
+from warpdem.engine.neighbors import DEFAULT_SKIN_FRACTION
+from warpdem.engine.simulation import Simulation
+from warpdem.errors import SceneError, SimulationError
+from warpdem.kernels import clock, float_mode
+from warpdem.kernels import halo as halo_kernels
+from warpdem.kernels.status import STATUS_HALT
+
+EXCHANGE_TAG = 7101
+
+
+def builder_extent(builder, axis: np.ndarray) -> tuple[float, float, bool]:
+    """(low, high, periodic) of a scene builder's domain along ``axis`` (m): its periodic cell or
+    its end walls (``decomposition.axis_extent`` on the builder's walls)."""
+    from types import SimpleNamespace
+
+    from warpdem.engine.decomposition import axis_extent
+
+    periodic = getattr(builder, "periodic", None)
+    view = SimpleNamespace(is_periodic=periodic is not None, walls=builder.walls,
+                           periodic_axis=None if periodic is None else np.asarray(periodic.axis, float),
+                           periodic_origin=None if periodic is None else np.asarray(periodic.origin, float),
+                           periodic_length=None if periodic is None else float(periodic.length))
+    return axis_extent(view, axis)
+
+
+class DistributedSimulation:
+    """The grains of one rank and its ghosts, stepped with the ghosts' state from their owners."""
+
+    def __init__(self, builder, comm, *, axis=(1.0, 0.0, 0.0), device=None, use_graph: bool = True, **options):
+        if options.get("dt", "auto") == "auto":
+            raise SceneError("a distributed run needs dt given in seconds for now (each rank's 'auto' would see its "
+                             "own grains only)", key="simulation.dt")
+        if getattr(builder, "initial_contacts", None) is not None:
+            raise SceneError("initial contacts are not carried into a distributed run yet", key="initial_contacts")
+        self.comm = comm
+        self.rank, self.size = comm.Get_rank(), comm.Get_size()
+        grains = builder.particle_arrays()
+        self.global_count = len(grains["radius"])
+        if self.global_count == 0:
+            raise SceneError("a distributed run needs grains", key="particles")
+        skin = options.pop("neighbor_skin", "auto")
+        if skin == "auto":
+            skin = DEFAULT_SKIN_FRACTION * float(grains["radius"].min())
+        self.skin = float(skin)
+        reach = 2.0 * float(grains["radius"].max()) + self.skin
+        low, high, periodic = builder_extent(builder, np.asarray(axis, float))
+        self.decomposition = SlabDecomposition.uniform(self.size, axis, low, high, reach, periodic)
+        self._builder, self._device, self._options, self._use_graph = builder, device, options, use_graph
+        d = self.decomposition
+        owners = d.owner(grains["position"])
+        mine = owners == self.rank
+        records = {name: grains[name][mine] for name in ("position", "velocity", "angular_velocity", "orientation",
+                                                          "radius", "material")}
+        records["ids"] = np.flatnonzero(mine).astype(np.int64)
+        self._build(records, *self._ghosts_of(records), pairs=np.zeros((0, 2), np.int64), springs=np.zeros((0, 3)))
+        # The integrator's start-up again, the ghosts' accelerations at t0 from their owners (the
+        # Gear start steps every row along its Taylor trajectory to t0 +- dt: a ghost's own
+        # acceleration, short of its partners beyond the halo, would move it wrongly).
+        self.sim.integrator.start(self.sim, share_accelerations=lambda *rows: self._exchange_rows(list(rows)))
+        self.refreshes = 0
+        """How many times the halos were rebuilt and grains migrated (``_refresh``)."""
+
+    # ------------------------------------------------------------------ the local grains
+
+    def _ghosts_of(self, owned: dict) -> tuple[dict, dict]:
+        """(ghost records by source rank, the rows of ``owned`` each neighbour gets as ghosts):
+        each rank sends its neighbours its grains within reach of their slabs."""
+        d = self.decomposition
+        neighbours = sorted({(self.rank - 1) % self.size, (self.rank + 1) % self.size} - {self.rank})
+        sends = {}
+        for dest in neighbours:
+            parts = [rows for source, rows, _ in d.halo_rows(dest, owned["position"]) if source == self.rank]
+            sends[dest] = np.unique(np.concatenate(parts)) if parts else np.zeros(0, np.int64)
+        outgoing = {dest: {name: values[rows] for name, values in owned.items()} for dest, rows in sends.items()}
+        return self._trade(outgoing), sends
+
+    def _trade(self, outgoing: dict) -> dict:
+        """Python objects to each neighbour and from each (pickled: the rare rebuilds only)."""
+        received = {}
+        for other in sorted(outgoing):
+            received[other] = self.comm.sendrecv(outgoing[other], dest=other, source=other, sendtag=EXCHANGE_TAG + 1,
+                                                 recvtag=EXCHANGE_TAG + 1)
+        return received
+
+    def _build(self, owned: dict, ghosts: dict, sends: dict, pairs: np.ndarray, springs: np.ndarray) -> None:
+        """This rank's Simulation of ``owned`` and ``ghosts`` (records of ids and per-grain state),
+        rows in stable-id order, with the contact springs ``pairs``/``springs`` (global ids)."""
+        parts = [owned] + [ghosts[s] for s in sorted(ghosts)]
+        merged = {name: np.concatenate([p[name] for p in parts]) for name in owned}
+        order = np.argsort(merged["ids"], kind="stable")
+        merged = {name: values[order] for name, values in merged.items()}
+        self.global_rows = merged["ids"]
+        """Global id of each local row (increasing: rows keep the stable-id order)."""
+        local = np.searchsorted(self.global_rows, owned["ids"])
+        self.owned_rows = np.sort(local)
+        """Local rows of the grains this rank owns."""
+        self._receive = {s: np.searchsorted(self.global_rows, ghosts[s]["ids"]) for s in sorted(ghosts)}
+        self._send = {dest: np.searchsorted(self.global_rows, owned["ids"][rows]) for dest, rows in sends.items()}
+        builder = self._builder
+        _keep_particles(builder, merged, np.arange(len(self.global_rows)))
+        known = np.isin(pairs[:, 0], self.global_rows) & ((pairs[:, 1] < 0) | np.isin(pairs[:, 1], self.global_rows))
+        pairs, springs = pairs[known], springs[known]
+        builder.initial_contacts = None
+        if len(pairs):
+            local_pairs = np.stack([np.searchsorted(self.global_rows, pairs[:, 0]),
+                                    np.where(pairs[:, 1] >= 0, np.searchsorted(self.global_rows, np.maximum(pairs[:, 1], 0)),
+                                             pairs[:, 1])], axis=1)
+            builder.set_initial_contacts(local_pairs, springs)
+        self.sim = Simulation(builder.finalize(self._device), neighbor_skin=self.skin, sort_interval=0,
+                              use_graph=self._use_graph, **self._options)
+        if self.sim.neighbors.skin < self.skin:
+            raise SimulationError(f"rank {self.rank}: its lists' skin {self.sim.neighbors.skin:.4g} m is below the "
+                                  f"halo's {self.skin:.4g} m")
+        self._neighbours = sorted(set(self._send) | set(self._receive))
+        self._buffers: dict = {}
+        device = self.sim.device
+        self._device_rows = {("send", r): wp.array(rows.astype(np.int32), dtype=wp.int32, device=device)
+                             for r, rows in self._send.items()}
+        self._device_rows.update({("receive", r): wp.array(rows.astype(np.int32), dtype=wp.int32, device=device)
+                                  for r, rows in self._receive.items()})
+        self._start = merged["position"][self.owned_rows].astype(np.float64)
+
+    def _owned_records(self) -> tuple[dict, np.ndarray, np.ndarray]:
+        """This rank's own grains as records (ids, state, Gear rows) and the springs of every
+        contact that involves one of them (global ids; a pair across a face is on both ranks)."""
+        state, rows = self.sim.state, self.owned_rows
+        records = {name: getattr(state, name).numpy()[rows] for name in ("position", "velocity", "angular_velocity",
+                                                                          "orientation", "radius", "material")}
+        records["ids"] = self.global_rows[rows]
+        records["translational_derivatives"] = np.swapaxes(state.translational_derivatives.numpy()[:, rows], 0, 1)
+        records["rotational_derivatives"] = np.swapaxes(state.rotational_derivatives.numpy()[:, rows], 0, 1)
+        if self.sim.neighbors.rolling_springs:
+            raise SimulationError("a distributed run does not carry EPSD rolling springs across ranks yet")
+        pairs, springs = self.sim.contact_springs()
+        ids = self.global_rows
+        pairs = np.stack([ids[pairs[:, 0]], np.where(pairs[:, 1] >= 0, ids[np.maximum(pairs[:, 1], 0)], pairs[:, 1])],
+                         axis=1) if len(pairs) else np.zeros((0, 2), np.int64)
+        mine = np.isin(pairs[:, 0], records["ids"]) | np.isin(pairs[:, 1], records["ids"])
+        return records, pairs[mine], springs[mine]
+
+    def _refresh(self) -> None:
+        """Grains across a face go to their new owners with their Gear rows and springs, the
+        halos are rebuilt, and each rank's Simulation is made anew from its grains (time, wall
+        motion, Gear rows and springs carried over: the run goes on as if nothing happened, but
+        for the predictor, which restarts from the state)."""
+        old = self.sim
+        records, pairs, springs = self._owned_records()
+        owners = self.decomposition.owner(records["position"])
+        neighbours = {(self.rank - 1) % self.size, (self.rank + 1) % self.size} - {self.rank}
+        if not set(np.unique(owners).tolist()) <= neighbours | {self.rank}:
+            raise SimulationError(f"rank {self.rank}: a grain crossed a whole slab between two rebuilds of the halos")
+        outgoing = {}
+        for dest in sorted(neighbours):
+            leaving = owners == dest
+            ids = records["ids"][leaving]
+            theirs = np.isin(pairs[:, 0], ids) | np.isin(pairs[:, 1], ids)
+            outgoing[dest] = ({name: values[leaving] for name, values in records.items()}, pairs[theirs], springs[theirs])
+        arrived = self._trade(outgoing)
+        staying = owners == self.rank
+        parts = [{name: values[staying] for name, values in records.items()}] + [arrived[s][0] for s in sorted(arrived)]
+        owned = {name: np.concatenate([p[name] for p in parts]) for name in records}
+        order = np.argsort(owned["ids"], kind="stable")
+        owned = {name: values[order] for name, values in owned.items()}
+        all_pairs = np.concatenate([pairs] + [arrived[s][1] for s in sorted(arrived)])
+        all_springs = np.concatenate([springs] + [arrived[s][2] for s in sorted(arrived)])
+        if len(all_pairs):  # a pair across a face came from both sides: the same spring, kept once
+            _, first = np.unique(all_pairs, axis=0, return_index=True)
+            all_pairs, all_springs = all_pairs[first], all_springs[first]
+        state_fields = ("position", "velocity", "angular_velocity", "orientation", "radius", "material", "ids")
+        ghosts, sends = self._ghosts_of({name: owned[name] for name in state_fields})
+        self._build({name: owned[name] for name in state_fields}, ghosts, sends, all_pairs, all_springs)
+        new = self.sim.state
+        for name in ("time", "step", "wall_velocity", "wall_angular_velocity", "wall_start_time", "wall_start_center",
+                     "wall_start_rotation"):
+            wp.copy(getattr(new, name), getattr(old.state, name))
+        for name in ("translational_derivatives", "rotational_derivatives"):
+            rows = getattr(new, name).numpy()
+            rows[:, np.searchsorted(self.global_rows, owned["ids"])] = np.swapaxes(owned[name], 0, 1)
+            getattr(new, name).assign(rows)
+        self.sim.step_count = old.step_count
+        self.refreshes += 1
+
+    # ------------------------------------------------------------------ stepping
+
+    @property
+    def dt(self) -> float:
+        return self.sim.dt
+
+    def step(self, steps: int = 1) -> None:
+        """Advance ``steps`` steps on every rank (all ranks call it with the same count). Every
+        ``check_interval`` steps the ranks agree on the largest move since the halos were built;
+        where the next run of steps could take a grain past half the skin, grains migrate and
+        the halos are rebuilt first (``_refresh``)."""
+        remaining = int(steps)
+        while remaining > 0:
+            run = min(remaining, self.check_interval)
+            self._run(run)
+            remaining -= run
+            moved, speed, halted = self._agreed_motion()
+            if halted:
+                raise SimulationError("a rank's step halted (its lists or stash must grow): not handled in a "
+                                      "distributed run yet")
+            if moved > 0.5 * self.skin:
+                raise SimulationError(f"a grain moved {moved:.4g} m since the halos were built, past half the skin "
+                                      f"({0.5 * self.skin:.4g} m), within {self.check_interval} steps: lower "
+                                      "check_interval")
+            if remaining > 0 and moved + 2.0 * speed * self.check_interval * self.dt > 0.5 * self.skin:
+                self._refresh()
+
+    check_interval = 10
+    """Steps between two checks of the grains' moves (one all-reduce each)."""
+
+    def _run(self, steps: int) -> None:
+        sim = self.sim
+        if sim.flush_subnormals:  # as Simulation.step does on the CPU, so that the arithmetic is the same
+            wp.launch(float_mode.enter_flush_to_zero, 1, outputs=[sim._float_mode], device=sim.device)
+        try:
+            self._launch_steps(steps)
+        finally:
+            if sim.flush_subnormals:
+                wp.launch(float_mode.leave_flush_to_zero, 1, inputs=[sim._float_mode], device=sim.device)
+        sim.step_count += steps
+
+    def _agreed_motion(self) -> tuple[float, float, bool]:
+        """(largest move since the halos were built, largest speed, whether any rank halted),
+        the same on every rank."""
+        sim = self.sim
+        now = sim.evaluation.position.numpy().astype(np.float64)[self.owned_rows]
+        speeds = np.linalg.norm(sim.state.velocity.numpy()[self.owned_rows], axis=1)
+        values = np.array([float(np.linalg.norm(now - self._start, axis=1).max()) if len(now) else 0.0,
+                           float(speeds.max()) if len(speeds) else 0.0,
+                           float(sim.status.numpy()[STATUS_HALT] != 0)])
+        self._allreduce_max(values)
+        return float(values[0]), float(values[1]), bool(values[2])
+
+    def _launch_steps(self, steps: int) -> None:
+        sim, integrator = self.sim, self.sim.integrator
+        state, evaluation, dt = sim.state, sim.evaluation, sim.dt
+        evaluation.stale.fill_(1)
+        integrator.predict(sim.model, state, evaluation, dt, sim.status)
+        self._exchange()
+        # The prediction is in place (the ghosts' from their owners): a replayed step must not
+        # predict again (its predictor runs under this flag, as the corrector leaves it).
+        evaluation.stale.fill_(0)
+        for _ in range(steps):
+            if sim.use_graph:  # one step a graph (forces, corrector, clock): the exchange comes between
+                wp.capture_launch(sim._graph(1))
+            else:
+                sim.forces.evaluate(evaluation, state, integrator.evaluation_time_offset * dt, dt, sim.status,
+                                    transition_weight=sim.transition_weight)
+                integrator.correct(sim.model, state, evaluation, sim.forces.force, sim.forces.torque, dt, sim.status)
+                wp.launch(clock.advance_clock, 1, inputs=[wp.float64(dt)], outputs=[state.time, state.step,
+                                                                                      sim.status], device=sim.device)
+            self._exchange()
+
+    def _allreduce_max(self, values: np.ndarray) -> None:
+        if self.size > 1:
+            from mpi4py import MPI
+
+            self.comm.Allreduce(MPI.IN_PLACE, values, op=MPI.MAX)
+
+    def _exchange(self) -> None:
+        """Ghosts' evaluation and state rows from their owners (module docstring), the moves
+        added to their displacements since the list build: one gather and one scatter launch a
+        neighbour (``kernels.halo.gather_ghost_state``, ``scatter_ghost_state``)."""
+        evaluation, state, device = self.sim.evaluation, self.sim.state, self.sim.device
+
+        def pack(dest, rows, buffer):
+            wp.launch(halo_kernels.gather_ghost_state, len(rows),
+                      inputs=[self._device_rows[("send", dest)], evaluation.position, evaluation.velocity,
+                              evaluation.angular_velocity, state.position, state.velocity, state.angular_velocity],
+                      outputs=[buffer], device=device)
+
+        def unpack(source, rows, buffer):
+            wp.launch(halo_kernels.scatter_ghost_state, len(rows), inputs=[self._device_rows[("receive", source)], buffer],
+                      outputs=[evaluation.position, evaluation.velocity, evaluation.angular_velocity,
+                               evaluation.displacement_since_build, state.position, state.velocity,
+                               state.angular_velocity], device=device)
+
+        self._swap(pack, unpack, 18)
+
+    def _exchange_rows(self, arrays: list) -> None:
+        """The ghosts' rows of ``arrays`` (vec3 or vec3d, one row a grain) from their owners."""
+        device = self.sim.device
+
+        def pack(dest, rows, buffer):
+            for k, array in enumerate(arrays):
+                kernel = halo_kernels.gather_vec3d if array.dtype == wp.vec3d else halo_kernels.gather_vec3
+                wp.launch(kernel, len(rows), inputs=[self._device_rows[("send", dest)], array, 3 * k],
+                          outputs=[buffer], device=device)
+
+        def unpack(source, rows, buffer):
+            for k, array in enumerate(arrays):
+                kernel = halo_kernels.scatter_vec3d if array.dtype == wp.vec3d else halo_kernels.scatter_vec3
+                wp.launch(kernel, len(rows), inputs=[self._device_rows[("receive", source)], buffer, 3 * k],
+                          outputs=[array], device=device)
+
+        self._swap(pack, unpack, 3 * len(arrays))
+
+    def _swap(self, pack, unpack, width: int) -> None:
+        """Rows to every neighbour and from every neighbour: ``pack(dest, rows, buffer)`` fills
+        a (rows, width) float64 device buffer, ``unpack(source, rows, buffer)`` writes one out;
+        the buffers staged on the host on a GPU (neither MPI wheel is CUDA-aware)."""
+        if not self._neighbours:
+            return
+        device = self.sim.device
+        requests, incoming = [], {}
+        for source, rows in self._receive.items():
+            incoming[source] = self._buffer("receive", source, len(rows), width)
+            requests.append(self.comm.Irecv(incoming[source][1].numpy(), source=source, tag=EXCHANGE_TAG))
+        for dest, rows in self._send.items():
+            on_device, on_host = self._buffer("send", dest, len(rows), width)
+            pack(dest, rows, on_device)
+            if on_device is not on_host:
+                wp.copy(on_host, on_device)
+            wp.synchronize_device(device)
+            requests.append(self.comm.Isend(on_host.numpy(), dest=dest, tag=EXCHANGE_TAG))
+        for request in requests:
+            request.Wait()
+        for source, rows in self._receive.items():
+            on_device, on_host = incoming[source]
+            if on_device is not on_host:
+                wp.copy(on_device, on_host)
+            unpack(source, rows, on_device)
+
+    def _buffer(self, direction: str, rank: int, rows: int, width: int):
+        """(device buffer, host buffer) of one neighbour's rows, both Warp arrays (the same one on
+        the CPU, whose ``numpy()`` MPI reads and writes in place); kept between exchanges."""
+        key = (direction, rank, rows, width)
+        if key not in self._buffers:
+            device = self.sim.device
+            on_device = wp.zeros((rows, width), dtype=wp.float64, device=device)
+            on_host = on_device if device.is_cpu else wp.zeros((rows, width), dtype=wp.float64, device="cpu",
+                                                               pinned=True)
+            self._buffers[key] = (on_device, on_host)
+        return self._buffers[key]
+
+    # ------------------------------------------------------------------ outputs
+
+    def owned_state(self) -> dict[str, np.ndarray]:
+        """This rank's own grains: global ids and their state (host copies)."""
+        state = self.sim.state
+        rows = self.owned_rows
+        return dict(ids=self.global_rows[rows], position=state.position.numpy()[rows],
+                    velocity=state.velocity.numpy()[rows], angular_velocity=state.angular_velocity.numpy()[rows])
+
+    def gather_state(self) -> dict[str, np.ndarray] | None:
+        """Every rank's own grains, in global id order, on rank 0 (None on the others)."""
+        mine = self.owned_state()
+        if self.size == 1:
+            return mine
+        parts = self.comm.gather(mine, root=0)
+        if self.rank != 0:
+            return None
+        merged = {key: np.concatenate([p[key] for p in parts]) for key in mine}
+        order = np.argsort(merged["ids"], kind="stable")
+        return {key: value[order] for key, value in merged.items()}
+
+
+def _keep_particles(builder, grains: dict, rows: np.ndarray) -> None:
+    """The builder's particles replaced by ``rows`` of ``grains`` (in that order), in runs of one
+    material each so that the local ids keep the global order."""
+    builder.clear_particles()
+    names = list(builder.materials)
+    start = 0
+    while start < len(rows):
+        material = grains["material"][rows[start]]
+        end = start
+        while end < len(rows) and grains["material"][rows[end]] == material:
+            end += 1
+        run = rows[start:end]
+        builder.add_particles(names[material], grains["radius"][run], grains["position"][run],
+                              velocities=grains["velocity"][run], angular_velocities=grains["angular_velocity"][run],
+                              orientations=grains["orientation"][run])
+        start = end
