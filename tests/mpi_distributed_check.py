@@ -7,7 +7,8 @@ across the cut while it slides along it, a chain whose middle grain's other part
 the halo, a pair across the periodic wrap, a grain on wall spheres across the cut), and within
 1e-4 of the grains' moves on a bed with many contacts (float32 sums in another order where
 atomics add in another order, as on a GPU; on the CPU it is bitwise too). Writes one line per
-scene into OUT/distributed.txt (rank 0) and exits 1 on a failure. With tests/distributed_scenes.py
+scene into OUT/distributed.txt (rank 0), and one per checkpoint across rank counts, and exits
+1 on a failure. With tests/distributed_scenes.py
 on the path (the test runs it from tests/)."""
 
 import sys
@@ -51,10 +52,55 @@ def main(out: Path) -> int:
         failures += not ok
         lines.append(f"{'ok' if ok else 'FAIL'} {name}: grains per rank {counts}, largest difference in position {worst:.3g} m "
                      f"(grains moved up to {moved:.3g} m, up to {touching} contacts at once, {refreshes} halo rebuilds), {'bitwise' if bitwise else 'within 1e-4 of the move'}")
+    failures += checkpoints(comm, out, lines)
     if rank == 0:
         (out / "distributed.txt").write_text("\n".join(lines) + "\n")
     failures = comm.bcast(failures, root=0)
     return 1 if failures else 0
+
+
+def checkpoints(comm, out: Path, lines: list) -> int:
+    """Checkpoints across rank counts: the pair crossing the cut (it migrates with its springs)
+    stopped halfway and resumed must end bitwise where the uninterrupted run ends: written on 2
+    ranks and resumed on 2 and on 1, written on 1 and resumed on 2."""
+    from distributed_scenes import pair_crossing_the_cut
+
+    from warpdem.engine.halo import LocalComm
+
+    rank, half = comm.Get_rank(), STEPS // 2
+    alone = comm.Split(color=rank, key=0)  # each rank a communicator of its own (a 1-rank run)
+    reference = None
+    if rank == 0:
+        reference = Simulation(pair_crossing_the_cut().finalize("cpu"), dt=DT, neighbor_skin=SKIN, sort_interval=0,
+                               use_graph=False)
+        reference.step(2 * half)
+    two = DistributedSimulation(pair_crossing_the_cut(), comm, dt=DT, neighbor_skin=SKIN)
+    two.step(half)
+    two.write_checkpoint(out / "written_on_2")
+    if rank == 0:
+        one = DistributedSimulation(pair_crossing_the_cut(), LocalComm(), dt=DT, neighbor_skin=SKIN)
+        one.step(half)
+        one.write_checkpoint(out / "written_on_1")
+    comm.Barrier()
+    results = {}
+    for label, folder, on in (("2 -> 2", "written_on_2", comm), ("1 -> 2", "written_on_1", comm),
+                              ("2 -> 1", "written_on_2", alone if rank == 0 else None)):
+        if on is None:
+            continue
+        run = DistributedSimulation.resume(pair_crossing_the_cut(), on, out / folder, neighbor_skin=SKIN)
+        run.step(half)
+        results[label] = run.gather_state()
+    failures = 0
+    if rank == 0:
+        want = reference.state.position.numpy()
+        for label, got in results.items():
+            ok = got is not None and np.array_equal(got["position"], want) and np.array_equal(
+                got["velocity"], reference.state.velocity.numpy())
+            failures += not ok
+            worst = float(np.abs(got["position"] - want).max()) if got is not None else float("inf")
+            lines.append(f"{'ok' if ok else 'FAIL'} checkpoint {label} ranks, pair crossing the cut: largest difference "
+                         f"in position {worst:.3g} m after {half} + {half} steps, bitwise")
+    return failures
 
 
 if __name__ == "__main__":

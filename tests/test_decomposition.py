@@ -144,7 +144,9 @@ def test_two_ranks_step_the_grains_as_one_rank_does(tmp_path):
     # one plain Simulation, bitwise (the beds: within 1e-4 of their moves, bitwise on this CPU).
     # Checked by hand that it can fail: the chain and the bed fail when the exchange is skipped
     # (their ghosts' partners beyond the halo are missing), the pair crossing the cut when the
-    # springs do not migrate with it, both moving scenes when the Gear rows do not.
+    # springs do not migrate with it, both moving scenes when the Gear rows do not. Also three
+    # checkpoints (written on 2 ranks and resumed on 2 and on 1, written on 1 and resumed on 2)
+    # that must end bitwise where the uninterrupted run ends.
     launcher = mpi_launcher()
     if launcher is None:
         pytest.skip("mpi4py / mpiexec not installed (pip install mpi4py mpich)")
@@ -154,7 +156,7 @@ def test_two_ranks_step_the_grains_as_one_rank_does(tmp_path):
     report = (tmp_path / "distributed.txt").read_text() if (tmp_path / "distributed.txt").exists() else ""
     assert result.returncode == 0, report + result.stdout[-3000:] + result.stderr[-3000:]
     lines = report.splitlines()
-    assert len(lines) == 7 and all(line.startswith("ok") for line in lines), report
+    assert len(lines) == 10 and all(line.startswith("ok") for line in lines), report
 
 
 def test_one_rank_distributed_run_is_the_plain_simulation():
@@ -208,3 +210,24 @@ def test_halo_rebuilds_carry_the_run_on_exactly():
     got = run.gather_state()
     for key in ("position", "velocity", "angular_velocity"):
         assert np.array_equal(got[key], getattr(plain.state, key).numpy()), key
+
+
+def test_a_turning_drum_on_two_ranks_is_the_one_process_run(tmp_path):
+    # tools/ranks_drum.py on scenes/rotating_drum.toml (630 grains, cut along the drum's axis):
+    # 300 steps settling and 300 turning, every 100 steps the centres and kinetic energy against
+    # one plain Simulation; bitwise on this CPU (the sums keep one order), through tens of halo
+    # rebuilds as the grains fall and turn.
+    launcher = mpi_launcher()
+    if launcher is None:
+        pytest.skip("mpi4py / mpiexec not installed (pip install mpi4py mpich)")
+    result = subprocess.run([launcher, "-n", "2", sys.executable, str(ROOT / "tools" / "ranks_drum.py"), "--settle", "300",
+                             "--rotate", "300", "--every", "100", "--out", str(tmp_path)], capture_output=True, text=True,
+                            timeout=600, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    import json
+
+    report = json.loads((tmp_path / "ranks_drum.json").read_text())
+    assert report["largest_difference_end_m"] == 0.0 and report["largest_difference_first_m"] == 0.0, report
+    assert min(report["halo_rebuilds"]) >= 5, report
+    assert abs(report["kinetic_ratio"] - 1.0) < 1e-6, report
+    assert (tmp_path / "ranks_drum.png").stat().st_size > 0

@@ -1,32 +1,41 @@
-"""One rank's part of a run over MPI ranks (first version: fixed halos, no migration).
+"""One rank's part of a run over MPI ranks: slabs, halos exchanged every step, grains migrating.
 
 ``DistributedSimulation(builder, comm, dt=...)`` splits the builder's grains into slabs
 (``warpdem.engine.decomposition``), keeps the rank's own grains and its ghosts (the other ranks'
-grains within the list reach of its faces) in one ``Simulation`` of its own, their rows in
-stable-id order so that every pair is evaluated from the same grain on every rank (the half
+grains within ``2 R_max + halo_skin`` of its faces) in one ``Simulation`` of its own, their rows
+in stable-id order so that every pair is evaluated from the same grain on every rank (the half
 lists own a pair on its lower row), and steps it with the ghosts' state brought from their
 owners after every prediction:
 
     predict -> exchange -> [forces -> correct (+ the next prediction) -> clock -> exchange] x steps
 
-The exchange (host-staged NumPy, ``_exchange``) overwrites each ghost's evaluation state (centre,
-velocity, spin: what the contact law reads) and its state rows with its owner's, and adds the
-move to the ghost's displacement since the list build, so that this rank's lists rebuild when
-they should. A pair across a face is then computed on both ranks from bitwise the same inputs,
-its spring kept on both alike; the forces on ghosts are discarded (their rows are overwritten
-before anything reads them). Results equal a one-rank run's bitwise where every grain has at most
-one pair contact (then no sum depends on the order of the atomic additions), and within float32
-round-off otherwise.
+The exchange (``_exchange``: one gather and one scatter launch a neighbour, ``kernels/halo.py``,
+staged on the host) overwrites each ghost's evaluation state (centre, velocity, spin: what the
+contact law reads) and its state rows with its owner's, and adds the move to the ghost's
+displacement since the list build, so that this rank's lists rebuild when they should. A pair
+across a face is then computed on both ranks from bitwise the same inputs, its spring kept on
+both alike; the forces on ghosts are discarded (their rows are overwritten before anything reads
+them). The Gear start exchanges its accelerations at t0 too.
 
-Not built yet (issue 23, docs/scaling-out.md): migration of grains across faces and the refresh
-of the ghost sets. The halos stay as built, which is exact while no grain has moved more than
-half the skin since the start (the Verlet argument of the lists); ``step`` checks that across
-all ranks after every run of steps and stops with a clear message past it. No reordering by
-cell (``sort_interval = 0``); each step is a graph of its own (forces, corrector, clock) where
-the device has graphs, the exchange a host round trip between two.
+Every ``check_interval`` steps the ranks agree (one all-reduce) on the largest move since the
+halos were built; before it could pass half the halos' skin, ``_refresh`` sends every grain
+whose centre crossed a face to its new owner with its Gear rows and the springs of its contacts,
+and each rank's Simulation is made anew from its grains (``_adopt``: the clock and the walls'
+motion carried over). Checkpoints (``write_checkpoint``, one file a rank) resume on any number
+of ranks (``resume``) by the same adoption. On the CPU a run is bitwise a one-process run's,
+through rebuilds and checkpoints, as long as its sums keep one order (the atomic additions of
+a GPU change it, as they change a one-process run between two launches).
+
+Not yet: rebuilding in place (each rebuild makes a Model and a Simulation, seconds at 1e5
+grains: a flowing bed rebuilds every few tens of steps), the load balancer moving the cuts, a
+second cut direction, NCCL between the GPUs of a node, reordering by cell (``sort_interval = 0``),
+EPSD rolling springs and inflows (ids must stay 0 ... N-1).
 """
 
 from __future__ import annotations
+
+import io
+from pathlib import Path
 
 import numpy as np
 import warp as wp
@@ -35,11 +44,19 @@ from warpdem.engine.decomposition import SlabDecomposition
 from warpdem.engine.neighbors import DEFAULT_SKIN_FRACTION
 from warpdem.engine.simulation import Simulation
 from warpdem.errors import SceneError, SimulationError
+from warpdem.io.files import write_atomic
 from warpdem.kernels import clock, float_mode
 from warpdem.kernels import halo as halo_kernels
 from warpdem.kernels.status import STATUS_HALT
 
 EXCHANGE_TAG = 7101
+STATE_FIELDS = ("position", "velocity", "angular_velocity", "orientation", "radius", "material", "ids")
+"""A grain's record as a rebuild needs it (``ids``: its stable id)."""
+DERIVATIVE_FIELDS = ("translational_derivatives", "rotational_derivatives")
+"""The integrator's rows a grain carries to its new owner (per grain: (K, 3))."""
+CLOCK_ARRAYS = ("time", "step", "wall_velocity", "wall_angular_velocity", "wall_start_time", "wall_start_center",
+                "wall_start_rotation")
+"""The State's arrays of the whole run (the same on every rank) that a rebuild carries over."""
 
 
 def builder_extent(builder, axis: np.ndarray) -> tuple[float, float, bool]:
@@ -60,7 +77,8 @@ def builder_extent(builder, axis: np.ndarray) -> tuple[float, float, bool]:
 class DistributedSimulation:
     """The grains of one rank and its ghosts, stepped with the ghosts' state from their owners."""
 
-    def __init__(self, builder, comm, *, axis=(1.0, 0.0, 0.0), device=None, use_graph: bool = True, **options):
+    def __init__(self, builder, comm, *, axis=(1.0, 0.0, 0.0), device=None, use_graph: bool = True,
+                 halo_skin: float | None = None, **options):
         if options.get("dt", "auto") == "auto":
             raise SceneError("a distributed run needs dt given in seconds for now (each rank's 'auto' would see its "
                              "own grains only)", key="simulation.dt")
@@ -76,7 +94,16 @@ class DistributedSimulation:
         if skin == "auto":
             skin = DEFAULT_SKIN_FRACTION * float(grains["radius"].min())
         self.skin = float(skin)
-        reach = 2.0 * float(grains["radius"].max()) + self.skin
+        """The neighbour lists' skin, m."""
+        self.halo_skin = 2.0 * self.skin if halo_skin is None else float(halo_skin)
+        """The halos' skin, m: ghosts are the grains within 2 R_max + halo_skin of a face. The
+        halos are rebuilt before any grain has moved half of it (``step``), so every grain that
+        can touch an owned one before the next rebuild is on the rank; twice the lists' skin by
+        default, so that a rebuild planned at a quarter of it has room for a sudden kick."""
+        if not self.halo_skin >= self.skin:
+            raise SceneError(f"halo_skin {self.halo_skin!r} m must be at least the lists' skin {self.skin:g} m",
+                             key="halo_skin")
+        reach = 2.0 * float(grains["radius"].max()) + self.halo_skin
         low, high, periodic = builder_extent(builder, np.asarray(axis, float))
         self.decomposition = SlabDecomposition.uniform(self.size, axis, low, high, reach, periodic)
         self._builder, self._device, self._options, self._use_graph = builder, device, options, use_graph
@@ -140,11 +167,14 @@ class DistributedSimulation:
                                     np.where(pairs[:, 1] >= 0, np.searchsorted(self.global_rows, np.maximum(pairs[:, 1], 0)),
                                              pairs[:, 1])], axis=1)
             builder.set_initial_contacts(local_pairs, springs)
-        self.sim = Simulation(builder.finalize(self._device), neighbor_skin=self.skin, sort_interval=0,
-                              use_graph=self._use_graph, **self._options)
+        # A rebuild mid-run (springs given) checks no overlaps: the grains press on each other and
+        # on walls that have moved since t = 0, where the check would look for them.
+        model = builder.finalize(self._device, check_overlaps=not len(pairs))
+        self.sim = Simulation(model, neighbor_skin=self.skin, sort_interval=0, use_graph=self._use_graph,
+                              **self._options)
         if self.sim.neighbors.skin < self.skin:
             raise SimulationError(f"rank {self.rank}: its lists' skin {self.sim.neighbors.skin:.4g} m is below the "
-                                  f"halo's {self.skin:.4g} m")
+                                  f"{self.skin:.4g} m the halos assume")
         self._neighbours = sorted(set(self._send) | set(self._receive))
         self._buffers: dict = {}
         device = self.sim.device
@@ -197,22 +227,86 @@ class DistributedSimulation:
         owned = {name: values[order] for name, values in owned.items()}
         all_pairs = np.concatenate([pairs] + [arrived[s][1] for s in sorted(arrived)])
         all_springs = np.concatenate([springs] + [arrived[s][2] for s in sorted(arrived)])
-        if len(all_pairs):  # a pair across a face came from both sides: the same spring, kept once
-            _, first = np.unique(all_pairs, axis=0, return_index=True)
-            all_pairs, all_springs = all_pairs[first], all_springs[first]
-        state_fields = ("position", "velocity", "angular_velocity", "orientation", "radius", "material", "ids")
-        ghosts, sends = self._ghosts_of({name: owned[name] for name in state_fields})
-        self._build({name: owned[name] for name in state_fields}, ghosts, sends, all_pairs, all_springs)
+        clock = {name: getattr(old.state, name).numpy() for name in CLOCK_ARRAYS}
+        self._adopt(owned, all_pairs, all_springs, clock, old.step_count)
+        self.refreshes += 1
+
+    def _adopt(self, owned: dict, pairs: np.ndarray, springs: np.ndarray, clock: dict, step_count: int) -> None:
+        """This rank's Simulation made anew from its own grains' records (state, Gear rows), the
+        springs of their contacts (global ids; duplicates, a pair across a face seen from both
+        sides, kept once) and the clock and wall motion (``CLOCK_ARRAYS``); the ghosts from the
+        neighbours."""
+        if len(pairs):
+            _, first = np.unique(pairs, axis=0, return_index=True)
+            pairs, springs = pairs[first], springs[first]
+        ghosts, sends = self._ghosts_of({name: owned[name] for name in STATE_FIELDS})
+        self._build({name: owned[name] for name in STATE_FIELDS}, ghosts, sends, pairs, springs)
         new = self.sim.state
-        for name in ("time", "step", "wall_velocity", "wall_angular_velocity", "wall_start_time", "wall_start_center",
-                     "wall_start_rotation"):
-            wp.copy(getattr(new, name), getattr(old.state, name))
-        for name in ("translational_derivatives", "rotational_derivatives"):
+        for name in CLOCK_ARRAYS:
+            getattr(new, name).assign(clock[name])
+        for name in DERIVATIVE_FIELDS:
             rows = getattr(new, name).numpy()
             rows[:, np.searchsorted(self.global_rows, owned["ids"])] = np.swapaxes(owned[name], 0, 1)
             getattr(new, name).assign(rows)
-        self.sim.step_count = old.step_count
-        self.refreshes += 1
+        self.sim.step_count = int(step_count)
+
+    # ------------------------------------------------------------------ checkpoints
+
+    def write_checkpoint(self, folder) -> Path:
+        """Each rank writes its own grains (state, Gear rows, the springs of their contacts) and
+        the clock into ``folder``/rank-R-of-N.npz, atomically; no rank gathers another's grains.
+        ``resume`` reads them back on any number of ranks."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        records, pairs, springs = self._owned_records()
+        clock = {name: getattr(self.sim.state, name).numpy() for name in CLOCK_ARRAYS}
+        arrays = {f"grain_{name}": values for name, values in records.items()}
+        arrays.update({f"clock_{name}": values for name, values in clock.items()})
+        arrays.update(contact_pairs=pairs, contact_springs=springs, step_count=np.array([self.sim.step_count]),
+                      ranks=np.array([self.size]), dt=np.array([self.dt]))
+        buffer = io.BytesIO()
+        np.savez(buffer, **arrays)
+        path = folder / f"rank-{self.rank}-of-{self.size}.npz"
+        write_atomic(path, buffer.getvalue())
+        if self.size > 1:
+            self.comm.Barrier()  # the checkpoint is whole once every rank has written
+        return path
+
+    @classmethod
+    def resume(cls, builder, comm, folder, **options) -> "DistributedSimulation":
+        """A run from a checkpoint ``write_checkpoint`` made on any number of ranks, on
+        ``comm``'s: every rank reads the files, keeps the grains its slab owns now (and the
+        springs of their contacts) and goes on with their Gear rows, the clock and the walls'
+        motion; bitwise the run that was not interrupted where its sums keep one order. The
+        builder gives the materials, walls and periodicity (its grains are the checkpoint's)."""
+        folder = Path(folder)
+        files = sorted(folder.glob("rank-*-of-*.npz"))
+        counts = {int(f.stem.split("-of-")[1]) for f in files}
+        if not files or len(counts) != 1 or len(files) != counts.pop():
+            raise SceneError(f"{folder}: no whole checkpoint (expected rank-R-of-N.npz for R = 0 ... N-1, found "
+                             f"{[f.name for f in files]})", key="checkpoint")
+        parts = [dict(np.load(f)) for f in files]
+        grain_names = [k[len("grain_"):] for k in parts[0] if k.startswith("grain_")]
+        grains = {name: np.concatenate([p[f"grain_{name}"] for p in parts]) for name in grain_names}
+        order = np.argsort(grains["ids"], kind="stable")
+        grains = {name: values[order] for name, values in grains.items()}
+        pairs = np.concatenate([p["contact_pairs"] for p in parts])
+        springs = np.concatenate([p["contact_springs"] for p in parts])
+        clock = {name: parts[0][f"clock_{name}"] for name in CLOCK_ARRAYS}
+        options.setdefault("dt", float(parts[0]["dt"][0]))
+        # A builder holding the checkpoint's grains (in id order, so that the decomposition and
+        # the first build see them), then this rank's part of them adopted with their history.
+        builder.clear_particles()
+        _keep_particles(builder, grains, np.arange(len(grains["ids"])))
+        run = cls(builder, comm, **options)
+        if not np.array_equal(grains["ids"], np.arange(len(grains["ids"]))):
+            raise SceneError(f"{folder}: the checkpoint's grain ids are not 0 ... N-1 (a run with inflows: not "
+                             "resumable on other rank counts yet)", key="checkpoint")
+        mine = run.decomposition.owner(grains["position"]) == run.rank
+        owned = {name: values[mine] for name, values in grains.items()}
+        involved = np.isin(pairs[:, 0], owned["ids"]) | np.isin(pairs[:, 1], owned["ids"])
+        run._adopt(owned, pairs[involved], springs[involved], clock, int(parts[0]["step_count"][0]))
+        return run
 
     # ------------------------------------------------------------------ stepping
 
@@ -234,11 +328,11 @@ class DistributedSimulation:
             if halted:
                 raise SimulationError("a rank's step halted (its lists or stash must grow): not handled in a "
                                       "distributed run yet")
-            if moved > 0.5 * self.skin:
-                raise SimulationError(f"a grain moved {moved:.4g} m since the halos were built, past half the skin "
-                                      f"({0.5 * self.skin:.4g} m), within {self.check_interval} steps: lower "
-                                      "check_interval")
-            if remaining > 0 and moved + 2.0 * speed * self.check_interval * self.dt > 0.5 * self.skin:
+            if moved > 0.5 * self.halo_skin:
+                raise SimulationError(f"a grain moved {moved:.4g} m since the halos were built, past half the halos' "
+                                      f"skin ({0.5 * self.halo_skin:.4g} m), within {self.check_interval} steps: "
+                                      "lower check_interval or raise halo_skin")
+            if remaining > 0 and moved + 2.0 * speed * self.check_interval * self.dt > 0.25 * self.halo_skin:
                 self._refresh()
 
     check_interval = 10
@@ -261,7 +355,11 @@ class DistributedSimulation:
         sim = self.sim
         now = sim.evaluation.position.numpy().astype(np.float64)[self.owned_rows]
         speeds = np.linalg.norm(sim.state.velocity.numpy()[self.owned_rows], axis=1)
-        values = np.array([float(np.linalg.norm(now - self._start, axis=1).max()) if len(now) else 0.0,
+        move = now - self._start
+        if sim.model.is_periodic:  # a grain wrapped through the periodic boundary moved by the nearest image
+            axis, period = sim.model.periodic_axis, sim.model.periodic_length
+            move -= np.outer(np.round(move @ axis / period) * period, axis)
+        values = np.array([float(np.linalg.norm(move, axis=1).max()) if len(now) else 0.0,
                            float(speeds.max()) if len(speeds) else 0.0,
                            float(sim.status.numpy()[STATUS_HALT] != 0)])
         self._allreduce_max(values)
@@ -369,7 +467,37 @@ class DistributedSimulation:
             self._buffers[key] = (on_device, on_host)
         return self._buffers[key]
 
-    # ------------------------------------------------------------------ outputs
+    # ------------------------------------------------------------------ walls and outputs
+
+    def set_wall_motion(self, wall: int, velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0)) -> None:
+        """``Simulation.set_wall_motion`` on this rank (every rank calls it alike: the walls are
+        whole on every rank)."""
+        self.sim.set_wall_motion(wall, velocity, angular_velocity)
+
+    def totals(self) -> dict:
+        """Kinetic energy (J, translational plus rotational) and contacts of all the grains, by
+        their owners, the same on every rank: ``kinetic``, ``contacts`` (each pair counted once,
+        wall contacts once), ``grains``."""
+        state, rows = self.sim.state, self.owned_rows
+        radius = state.radius.numpy()[rows].astype(np.float64)
+        density = np.array([m.density for m in self.sim.model.materials])[state.material.numpy()[rows]]
+        mass = density * 4.0 / 3.0 * np.pi * radius**3
+        velocity = state.velocity.numpy()[rows]
+        spin = state.angular_velocity.numpy()[rows]
+        kinetic = 0.5 * float(np.sum(mass * np.sum(velocity**2, axis=1))) + \
+            0.5 * float(np.sum(0.4 * mass * radius**2 * np.sum(spin**2, axis=1)))
+        # a pair counts on the rank owning its lower id (its spring's row), a wall contact on the grain's
+        pairs, _ = self.sim.contact_springs()
+        owned = np.zeros(len(self.global_rows), bool)
+        owned[rows] = True
+        contacts = int(np.count_nonzero(owned[pairs[:, 0]])) if len(pairs) else 0
+        values = np.array([kinetic, float(contacts), float(len(rows))])
+        if self.size > 1:
+            from mpi4py import MPI
+
+            self.comm.Allreduce(MPI.IN_PLACE, values, op=MPI.SUM)
+        return dict(kinetic=float(values[0]), contacts=int(round(values[1])), grains=int(round(values[2])))
+
 
     def owned_state(self) -> dict[str, np.ndarray]:
         """This rank's own grains: global ids and their state (host copies)."""
