@@ -8,12 +8,14 @@ through float64 exactly, so a ghost's row equals its owner's bitwise.
 
 import warp as wp
 
+from .periodic import PeriodicBox
+
 wp.set_module_options({"enable_backward": False})
 
 
 @wp.kernel
-def gather_vec3d(rows_in: wp.array(dtype=wp.int32), field_in: wp.array(dtype=wp.vec3d), column: int,
-                 buffer_out: wp.array2d(dtype=wp.float64)):
+def gather_vec3d(rows_in: wp.array[wp.int32], field_in: wp.array[wp.vec3d], column: int,
+                 buffer_out: wp.array2d[wp.float64]):
     k = wp.tid()
     value = field_in[rows_in[k]]
     for c in range(3):
@@ -21,8 +23,8 @@ def gather_vec3d(rows_in: wp.array(dtype=wp.int32), field_in: wp.array(dtype=wp.
 
 
 @wp.kernel
-def gather_vec3(rows_in: wp.array(dtype=wp.int32), field_in: wp.array(dtype=wp.vec3), column: int,
-                buffer_out: wp.array2d(dtype=wp.float64)):
+def gather_vec3(rows_in: wp.array[wp.int32], field_in: wp.array[wp.vec3], column: int,
+                buffer_out: wp.array2d[wp.float64]):
     k = wp.tid()
     value = field_in[rows_in[k]]
     for c in range(3):
@@ -30,25 +32,25 @@ def gather_vec3(rows_in: wp.array(dtype=wp.int32), field_in: wp.array(dtype=wp.v
 
 
 @wp.kernel
-def scatter_vec3d(rows_in: wp.array(dtype=wp.int32), buffer_in: wp.array2d(dtype=wp.float64), column: int,
-                  field_out: wp.array(dtype=wp.vec3d)):
+def scatter_vec3d(rows_in: wp.array[wp.int32], buffer_in: wp.array2d[wp.float64], column: int,
+                  field_out: wp.array[wp.vec3d]):
     k = wp.tid()
     field_out[rows_in[k]] = wp.vec3d(buffer_in[k, column], buffer_in[k, column + 1], buffer_in[k, column + 2])
 
 
 @wp.kernel
-def scatter_vec3(rows_in: wp.array(dtype=wp.int32), buffer_in: wp.array2d(dtype=wp.float64), column: int,
-                 field_out: wp.array(dtype=wp.vec3)):
+def scatter_vec3(rows_in: wp.array[wp.int32], buffer_in: wp.array2d[wp.float64], column: int,
+                 field_out: wp.array[wp.vec3]):
     k = wp.tid()
     field_out[rows_in[k]] = wp.vec3(wp.float32(buffer_in[k, column]), wp.float32(buffer_in[k, column + 1]),
                                     wp.float32(buffer_in[k, column + 2]))
 
 
 @wp.kernel
-def gather_ghost_state(rows_in: wp.array(dtype=wp.int32), predicted_position_in: wp.array(dtype=wp.vec3d),
-                       predicted_velocity_in: wp.array(dtype=wp.vec3), predicted_spin_in: wp.array(dtype=wp.vec3),
-                       position_in: wp.array(dtype=wp.vec3d), velocity_in: wp.array(dtype=wp.vec3d),
-                       spin_in: wp.array(dtype=wp.vec3d), buffer_out: wp.array2d(dtype=wp.float64)):
+def gather_ghost_state(rows_in: wp.array[wp.int32], predicted_position_in: wp.array[wp.vec3d],
+                       predicted_velocity_in: wp.array[wp.vec3], predicted_spin_in: wp.array[wp.vec3],
+                       position_in: wp.array[wp.vec3d], velocity_in: wp.array[wp.vec3d],
+                       spin_in: wp.array[wp.vec3d], buffer_out: wp.array2d[wp.float64]):
     """One step's ghost rows in one launch: the evaluation state (what the contact law reads)
     in columns 0-8, the state's centre, velocity and spin in 9-17."""
     k = wp.tid()
@@ -63,11 +65,11 @@ def gather_ghost_state(rows_in: wp.array(dtype=wp.int32), predicted_position_in:
 
 
 @wp.kernel
-def scatter_ghost_state(rows_in: wp.array(dtype=wp.int32), buffer_in: wp.array2d(dtype=wp.float64),
-                        predicted_position_out: wp.array(dtype=wp.vec3d), predicted_velocity_out: wp.array(dtype=wp.vec3),
-                        predicted_spin_out: wp.array(dtype=wp.vec3), displacement_out: wp.array(dtype=wp.vec3),
-                        position_out: wp.array(dtype=wp.vec3d), velocity_out: wp.array(dtype=wp.vec3d),
-                        spin_out: wp.array(dtype=wp.vec3d)):
+def scatter_ghost_state(rows_in: wp.array[wp.int32], buffer_in: wp.array2d[wp.float64],
+                        predicted_position_out: wp.array[wp.vec3d], predicted_velocity_out: wp.array[wp.vec3],
+                        predicted_spin_out: wp.array[wp.vec3], displacement_out: wp.array[wp.vec3],
+                        position_out: wp.array[wp.vec3d], velocity_out: wp.array[wp.vec3d],
+                        spin_out: wp.array[wp.vec3d]):
     """``gather_ghost_state``'s rows written into the ghosts, the predicted centre's move added
     to the displacement since the list build, so that the lists of the rank holding the ghost
     rebuild when they should."""
@@ -85,3 +87,21 @@ def scatter_ghost_state(rows_in: wp.array(dtype=wp.int32), buffer_in: wp.array2d
     position_out[row] = wp.vec3d(buffer_in[k, 9], buffer_in[k, 10], buffer_in[k, 11])
     velocity_out[row] = wp.vec3d(buffer_in[k, 12], buffer_in[k, 13], buffer_in[k, 14])
     spin_out[row] = wp.vec3d(buffer_in[k, 15], buffer_in[k, 16], buffer_in[k, 17])
+
+
+@wp.kernel
+def motion_extremes(rows_in: wp.array[wp.int32], position_in: wp.array[wp.vec3d],
+                    start_in: wp.array[wp.vec3d], velocity_in: wp.array[wp.vec3d], periodic: PeriodicBox,
+                    extremes_out: wp.array[wp.float32]):
+    """The largest move of the rank's own grains since the halos were built (the nearest periodic
+    image's) into ``extremes_out[0]`` and their largest speed into ``extremes_out[1]`` (m, m/s;
+    zeroed by the caller): what the ranks agree on to plan the next rebuild, without copying
+    every centre to the host."""
+    k = wp.tid()
+    row = rows_in[k]
+    move = position_in[row] - start_in[k]
+    if periodic.length > wp.float64(0.0):
+        along = wp.dot(move, periodic.axis)
+        move = move - wp.round(along / periodic.length) * periodic.length * periodic.axis
+    wp.atomic_max(extremes_out, 0, wp.float32(wp.length(move)))
+    wp.atomic_max(extremes_out, 1, wp.float32(wp.length(velocity_in[row])))

@@ -22,19 +22,22 @@ from warpdem import Simulation
 from warpdem.engine.distributed import DistributedSimulation
 
 
-def main(out: Path) -> int:
+def main(out: Path, device: str = "cpu") -> int:
+    """``device``: where both runs go (on a GPU every scene is held to 1e-4 of its moves: the
+    atomic additions' order differs between the runs; whether it came out bitwise is reported)."""
     comm = MPI.COMM_WORLD
     rank = comm.Get_rank()
     failures, lines = 0, []
     for name, make, bitwise in SCENES:
-        distributed = DistributedSimulation(make(), comm, dt=DT, neighbor_skin=SKIN)
+        bitwise = bitwise and device == "cpu"
+        distributed = DistributedSimulation(make(), comm, device=device, dt=DT, neighbor_skin=SKIN)
         distributed.step(STEPS)
         got = distributed.gather_state()
         counts = comm.gather(len(distributed.owned_rows), root=0)
         refreshes = distributed.refreshes
         if rank != 0:
             continue
-        reference = Simulation(make().finalize("cpu"), dt=DT, neighbor_skin=SKIN, sort_interval=0, use_graph=False)
+        reference = Simulation(make().finalize(device), dt=DT, neighbor_skin=SKIN, sort_interval=0, use_graph=False)
         touching = 0
         for _ in range(STEPS // 50):
             reference.step(50)
@@ -50,9 +53,11 @@ def main(out: Path) -> int:
             # float32 round-off of force sums in another order, grown over the collisions
             ok = ok and float(np.abs(got["position"] - want["position"]).max()) <= 1e-4 * moved
         failures += not ok
+        exact = bool(ok and all(np.array_equal(got[key], want[key]) for key in want))
         lines.append(f"{'ok' if ok else 'FAIL'} {name}: grains per rank {counts}, largest difference in position {worst:.3g} m "
-                     f"(grains moved up to {moved:.3g} m, up to {touching} contacts at once, {refreshes} halo rebuilds), {'bitwise' if bitwise else 'within 1e-4 of the move'}")
-    failures += checkpoints(comm, out, lines)
+                     f"(grains moved up to {moved:.3g} m, up to {touching} contacts at once, {refreshes} halo rebuilds), {'bitwise' if bitwise else 'within 1e-4 of the move'}{' (bitwise)' if exact and not bitwise else ''}")
+    if device == "cpu":
+        failures += checkpoints(comm, out, lines)
     if rank == 0:
         (out / "distributed.txt").write_text("\n".join(lines) + "\n")
     failures = comm.bcast(failures, root=0)
@@ -104,4 +109,4 @@ def checkpoints(comm, out: Path, lines: list) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(Path(sys.argv[1])))
+    raise SystemExit(main(Path(sys.argv[1]), *sys.argv[2:3]))

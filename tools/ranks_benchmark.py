@@ -5,9 +5,9 @@
 A box of grains on a lattice 1 micron apart, a slow random velocity each (0.01 m/s: the bed
 presses together under gravity and the grains stay within half the skin of where they began,
 as a distributed run without migration needs), cut in two along x. Three codes per round, in
-separate processes, alternating: ``plain`` (one Simulation as a user runs it: graphs, the
-reorder off as in the others), ``1 rank`` (``DistributedSimulation`` on one process: no
-graphs, which it cannot use yet) and ``2 ranks`` (``mpiexec -n 2``). Reported: the median ms
+separate processes, alternating: ``plain`` (one Simulation as a user runs it: graphs of many
+steps, the reorder off as in the others), ``1 rank`` (``DistributedSimulation`` on one process:
+a graph a step, the host between two) and ``2 ranks`` (``mpiexec -n 2``; on a GPU both share it). Reported: the median ms
 per step of each, and the speed-ups of 2 ranks over each one-process code. A speed measurement
 on a bed at rest, not a physical study; the grains' final positions of ``1 rank`` and ``2 ranks``
 are compared too (they must agree: bitwise on the CPU). Needs mpi4py and mpiexec (``.[mpi]``).
@@ -18,9 +18,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -61,11 +63,13 @@ def worker(args) -> int:
     from warpdem import Simulation
 
     if args.code == "plain":
-        sim = Simulation(bed(args.grains).finalize("cpu"), dt=DT, neighbor_skin=SKIN, sort_interval=0)
+        sim = Simulation(bed(args.grains).finalize(args.device), dt=DT, neighbor_skin=SKIN, sort_interval=0)
         sim.step(args.warmup)
         sim.prepare(args.steps)  # capture the timed run's graphs outside the clock
+        wp.synchronize()
         start = time.perf_counter()
         sim.step(args.steps)
+        wp.synchronize()
         seconds = time.perf_counter() - start
         print(json.dumps(dict(code="plain", grains=sim.particle_count, ms_per_step=1e3 * seconds / args.steps)))
         return 0
@@ -78,12 +82,14 @@ def worker(args) -> int:
         comm = MPI.COMM_WORLD
     else:
         comm = LocalComm()
-    run = DistributedSimulation(bed(args.grains), comm, dt=DT, neighbor_skin=SKIN)
+    run = DistributedSimulation(bed(args.grains), comm, device=args.device, dt=DT, neighbor_skin=SKIN)
     run.step(args.warmup)
     if comm.Get_size() > 1:
         comm.Barrier()
+    wp.synchronize()
     start = time.perf_counter()
     run.step(args.steps)
+    wp.synchronize()
     seconds = time.perf_counter() - start
     state = run.gather_state()
     if comm.Get_rank() == 0:
@@ -100,6 +106,7 @@ def main(argv=None) -> int:
     parser.add_argument("--warmup", type=int, default=20)
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--out", default="runs/ranks_benchmark")
+    parser.add_argument("--device", default="cpu", help="cpu, or cuda:0 (both ranks then share that GPU)")
     parser.add_argument("--code", choices=["plain", "1 rank", "2 ranks"], help=argparse.SUPPRESS)
     parser.add_argument("--positions", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -107,16 +114,21 @@ def main(argv=None) -> int:
         return worker(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    mpiexec = str(Path(sys.executable).parent / "mpiexec")
+    mpiexec = os.environ.get("MPIEXEC") or str(Path(sys.executable).parent / "mpiexec")
     if not os.path.exists(mpiexec):
-        print("ranks_benchmark: no mpiexec beside this Python (pip install -e '.[mpi]')", file=sys.stderr)
+        mpiexec = shutil.which("mpiexec")
+    if not mpiexec:
+        print("ranks_benchmark: no mpiexec beside this Python or on the PATH (pip install -e '.[mpi]', or set MPIEXEC)",
+              file=sys.stderr)
         return 2
     times: dict[str, list[float]] = {"plain": [], "1 rank": [], "2 ranks": []}
     final = {}
-    common = ["--grains", str(args.grains), "--steps", str(args.steps), "--warmup", str(args.warmup)]
+    common = ["--grains", str(args.grains), "--steps", str(args.steps), "--warmup", str(args.warmup), "--device",
+              args.device]
+    scratch = Path(tempfile.mkdtemp(prefix="ranks_benchmark_"))  # the final positions: compared, not kept
     for round_index in range(args.rounds):
         for code in times:
-            positions = out / f"positions_{code.replace(' ', '_')}.npy"
+            positions = scratch / f"positions_{code.replace(' ', '_')}.npy"
             command = [sys.executable, __file__, "--code", code, "--positions", str(positions), *common]
             if code == "2 ranks":
                 command = [mpiexec, "-n", "2", *command]
@@ -128,10 +140,11 @@ def main(argv=None) -> int:
             times[code].append(row["ms_per_step"])
             final[code] = row
             print(f"round {round_index + 1}/{args.rounds} {code}: {row['ms_per_step']:.3f} ms per step", file=sys.stderr)
-    one = np.load(out / "positions_1_rank.npy")
-    two = np.load(out / "positions_2_ranks.npy")
+    one = np.load(scratch / "positions_1_rank.npy")
+    two = np.load(scratch / "positions_2_ranks.npy")
+    shutil.rmtree(scratch, ignore_errors=True)
     median = {code: statistics.median(values) for code, values in times.items()}
-    report = dict(grains=final["plain"]["grains"], steps=args.steps, rounds=args.rounds, ms_per_step=times,
+    report = dict(device=args.device, grains=final["plain"]["grains"], steps=args.steps, rounds=args.rounds, ms_per_step=times,
                   median_ms_per_step=median, speedup_over_plain=median["plain"] / median["2 ranks"],
                   speedup_over_one_rank=median["1 rank"] / median["2 ranks"], ghosts_on_rank_0=final["2 ranks"]["ghosts"],
                   positions_bitwise=bool(np.array_equal(one, two)), largest_difference_m=float(np.abs(one - two).max()))

@@ -182,7 +182,10 @@ class DistributedSimulation:
                              for r, rows in self._send.items()}
         self._device_rows.update({("receive", r): wp.array(rows.astype(np.int32), dtype=wp.int32, device=device)
                                   for r, rows in self._receive.items()})
-        self._start = merged["position"][self.owned_rows].astype(np.float64)
+        self._owned_device = wp.array(self.owned_rows.astype(np.int32), dtype=wp.int32, device=device)
+        self._start = wp.array(merged["position"][self.owned_rows].astype(np.float64), dtype=wp.vec3d, device=device)
+        """Where the own grains were when the halos were built (m, on the device)."""
+        self._extremes = wp.zeros(2, dtype=wp.float32, device=device)
 
     def _owned_records(self) -> tuple[dict, np.ndarray, np.ndarray]:
         """This rank's own grains as records (ids, state, Gear rows) and the springs of every
@@ -353,15 +356,13 @@ class DistributedSimulation:
         """(largest move since the halos were built, largest speed, whether any rank halted),
         the same on every rank."""
         sim = self.sim
-        now = sim.evaluation.position.numpy().astype(np.float64)[self.owned_rows]
-        speeds = np.linalg.norm(sim.state.velocity.numpy()[self.owned_rows], axis=1)
-        move = now - self._start
-        if sim.model.is_periodic:  # a grain wrapped through the periodic boundary moved by the nearest image
-            axis, period = sim.model.periodic_axis, sim.model.periodic_length
-            move -= np.outer(np.round(move @ axis / period) * period, axis)
-        values = np.array([float(np.linalg.norm(move, axis=1).max()) if len(now) else 0.0,
-                           float(speeds.max()) if len(speeds) else 0.0,
-                           float(sim.status.numpy()[STATUS_HALT] != 0)])
+        self._extremes.zero_()
+        if len(self.owned_rows):
+            wp.launch(halo_kernels.motion_extremes, len(self.owned_rows),
+                      inputs=[self._owned_device, sim.evaluation.position, self._start, sim.state.velocity,
+                              sim.model.periodic], outputs=[self._extremes], device=sim.device)
+        extremes = self._extremes.numpy().astype(np.float64)
+        values = np.array([extremes[0], extremes[1], float(sim.status.numpy()[STATUS_HALT] != 0)])
         self._allreduce_max(values)
         return float(values[0]), float(values[1]), bool(values[2])
 
