@@ -114,8 +114,15 @@ def migrating_bed():
     return b
 
 
-SCENES = [("pair across the cut", pair_across_the_cut, True), ("chain across the cut", chain_across_the_cut, True),
-          ("pair crossing the cut (migrates with its spring)", pair_crossing_the_cut, True),
-          ("pair across the periodic wrap", pair_across_the_wrap, True),
-          ("grain on wall spheres across the cut", grain_on_wall_spheres_across_the_cut, True),
-          ("bed of 150 grains", bed, False), ("bed of 150 grains at 0.5 m/s (migrations)", migrating_bed, False)]
+THIN_HALO = dict(halo_skin=2 * SKIN)
+"""Halos only twice the lists' skin thick: they go out of date within tens of steps, so that a
+short run migrates grains and rebuilds the halos many times."""
+
+SCENES = [("pair across the cut", pair_across_the_cut, True, {}),
+          ("chain across the cut", chain_across_the_cut, True, {}),
+          ("pair crossing the cut (migrates with its spring)", pair_crossing_the_cut, True, THIN_HALO),
+          ("pair across the periodic wrap", pair_across_the_wrap, True, {}),
+          ("grain on wall spheres across the cut", grain_on_wall_spheres_across_the_cut, True, {}),
+          ("bed of 150 grains", bed, False, {}),
+          ("bed of 150 grains at 0.5 m/s (migrations)", migrating_bed, False, THIN_HALO)]
+"""(name, builder, whether a one-process run must agree bitwise on the CPU, options)."""

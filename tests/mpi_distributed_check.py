@@ -28,9 +28,9 @@ def main(out: Path, device: str = "cpu") -> int:
     comm = MPI.COMM_WORLD
     rank = comm.Get_rank()
     failures, lines = 0, []
-    for name, make, bitwise in SCENES:
+    for name, make, bitwise, options in SCENES:
         bitwise = bitwise and device == "cpu"
-        distributed = DistributedSimulation(make(), comm, device=device, dt=DT, neighbor_skin=SKIN)
+        distributed = DistributedSimulation(make(), comm, device=device, dt=DT, neighbor_skin=SKIN, **options)
         distributed.step(STEPS)
         got = distributed.gather_state()
         counts = comm.gather(len(distributed.owned_rows), root=0)
@@ -58,17 +58,45 @@ def main(out: Path, device: str = "cpu") -> int:
                      f"(grains moved up to {moved:.3g} m, up to {touching} contacts at once, {refreshes} halo rebuilds), {'bitwise' if bitwise else 'within 1e-4 of the move'}{' (bitwise)' if exact and not bitwise else ''}")
     if device == "cpu":
         failures += checkpoints(comm, out, lines)
+    failures += disagreeing_scenes(comm, lines)
     if rank == 0:
         (out / "distributed.txt").write_text("\n".join(lines) + "\n")
     failures = comm.bcast(failures, root=0)
     return 1 if failures else 0
 
 
+def disagreeing_scenes(comm, lines: list) -> int:
+    """Ranks that build different scenes (rank 1's grain moved by a micron) must all stop with
+    the same clear error at the start, none left waiting in a collective."""
+    from distributed_scenes import pair_across_the_cut
+
+    from warpdem.errors import SceneError
+
+    builder = pair_across_the_cut()
+    if comm.Get_rank() == 1:
+        grains = builder.particle_arrays()
+        builder.clear_particles()
+        grains["position"][0, 1] += 1e-6
+        builder.add_particles("m", grains["radius"], grains["position"], velocities=grains["velocity"],
+                              angular_velocities=grains["angular_velocity"])
+    try:
+        DistributedSimulation(builder, comm, dt=DT, neighbor_skin=SKIN)
+        message = None
+    except SceneError as error:
+        message = str(error)
+    messages = comm.gather(message, root=0)
+    if comm.Get_rank() != 0:
+        return 0
+    ok = all(m is not None and "do not build the same scene (ranks [1] differ" in m for m in messages)
+    lines.append(f"{'ok' if ok else 'FAIL'} ranks building different scenes: every rank refused: {messages}")
+    return int(not ok)
+
+
 def checkpoints(comm, out: Path, lines: list) -> int:
     """Checkpoints across rank counts: the pair crossing the cut (it migrates with its springs)
     stopped halfway and resumed must end bitwise where the uninterrupted run ends: written on 2
     ranks and resumed on 2 and on 1, written on 1 and resumed on 2."""
-    from distributed_scenes import pair_crossing_the_cut
+    from distributed_scenes import THIN_HALO, pair_crossing_the_cut
 
     from warpdem.engine.halo import LocalComm
 
@@ -79,11 +107,11 @@ def checkpoints(comm, out: Path, lines: list) -> int:
         reference = Simulation(pair_crossing_the_cut().finalize("cpu"), dt=DT, neighbor_skin=SKIN, sort_interval=0,
                                use_graph=False)
         reference.step(2 * half)
-    two = DistributedSimulation(pair_crossing_the_cut(), comm, dt=DT, neighbor_skin=SKIN)
+    two = DistributedSimulation(pair_crossing_the_cut(), comm, dt=DT, neighbor_skin=SKIN, **THIN_HALO)
     two.step(half)
     two.write_checkpoint(out / "written_on_2")
     if rank == 0:
-        one = DistributedSimulation(pair_crossing_the_cut(), LocalComm(), dt=DT, neighbor_skin=SKIN)
+        one = DistributedSimulation(pair_crossing_the_cut(), LocalComm(), dt=DT, neighbor_skin=SKIN, **THIN_HALO)
         one.step(half)
         one.write_checkpoint(out / "written_on_1")
     comm.Barrier()
@@ -92,7 +120,7 @@ def checkpoints(comm, out: Path, lines: list) -> int:
                               ("2 -> 1", "written_on_2", alone if rank == 0 else None)):
         if on is None:
             continue
-        run = DistributedSimulation.resume(pair_crossing_the_cut(), on, out / folder, neighbor_skin=SKIN)
+        run = DistributedSimulation.resume(pair_crossing_the_cut(), on, out / folder, neighbor_skin=SKIN, **THIN_HALO)
         run.step(half)
         results[label] = run.gather_state()
     failures = 0

@@ -146,7 +146,8 @@ def test_two_ranks_step_the_grains_as_one_rank_does(tmp_path):
     # (their ghosts' partners beyond the halo are missing), the pair crossing the cut when the
     # springs do not migrate with it, both moving scenes when the Gear rows do not. Also three
     # checkpoints (written on 2 ranks and resumed on 2 and on 1, written on 1 and resumed on 2)
-    # that must end bitwise where the uninterrupted run ends.
+    # that must end bitwise where the uninterrupted run ends, and ranks building different scenes,
+    # which must all stop with one clear line.
     launcher = mpi_launcher()
     if launcher is None:
         pytest.skip("mpi4py / mpiexec not installed (pip install mpi4py mpich)")
@@ -156,7 +157,7 @@ def test_two_ranks_step_the_grains_as_one_rank_does(tmp_path):
     report = (tmp_path / "distributed.txt").read_text() if (tmp_path / "distributed.txt").exists() else ""
     assert result.returncode == 0, report + result.stdout[-3000:] + result.stderr[-3000:]
     lines = report.splitlines()
-    assert len(lines) == 10 and all(line.startswith("ok") for line in lines), report
+    assert len(lines) == 11 and all(line.startswith("ok") for line in lines), report
 
 
 def test_one_rank_distributed_run_is_the_plain_simulation():
@@ -168,7 +169,7 @@ def test_one_rank_distributed_run_is_the_plain_simulation():
     from warpdem.engine.distributed import DistributedSimulation
     from warpdem.engine.halo import LocalComm
 
-    for name, make, _ in SCENES[:3]:
+    for name, make, _, _ in SCENES[:3]:
         one = DistributedSimulation(make(), LocalComm(), dt=DT, neighbor_skin=SKIN)
         one.step(200)
         plain = Simulation(make().finalize("cpu"), dt=DT, neighbor_skin=SKIN, sort_interval=0, use_graph=False)
@@ -202,7 +203,7 @@ def test_halo_rebuilds_carry_the_run_on_exactly():
         b.add_particle("m", 0.002, (0.04, 0.02, 0.002), velocity=(0.0, 2.0, 0.0))
         return b
 
-    run = DistributedSimulation(fast(), LocalComm(), dt=DT, neighbor_skin=SKIN)
+    run = DistributedSimulation(fast(), LocalComm(), dt=DT, neighbor_skin=SKIN, halo_skin=2 * SKIN)  # rebuild often
     run.step(400)
     plain = Simulation(fast().finalize("cpu"), dt=DT, neighbor_skin=SKIN, sort_interval=0, use_graph=False)
     plain.step(400)
@@ -216,12 +217,12 @@ def test_a_turning_drum_on_two_ranks_is_the_one_process_run(tmp_path):
     # tools/ranks_drum.py on scenes/rotating_drum.toml (630 grains, cut along the drum's axis):
     # 300 steps settling and 300 turning, every 100 steps the centres and kinetic energy against
     # one plain Simulation; bitwise on this CPU (the sums keep one order), through tens of halo
-    # rebuilds as the grains fall and turn.
+    # rebuilds as the grains fall and turn (a thin halo skin, 0.8 mm, so that they rebuild often).
     launcher = mpi_launcher()
     if launcher is None:
         pytest.skip("mpi4py / mpiexec not installed (pip install mpi4py mpich)")
     result = subprocess.run([launcher, "-n", "2", sys.executable, str(ROOT / "tools" / "ranks_drum.py"), "--settle", "300",
-                             "--rotate", "300", "--every", "100", "--out", str(tmp_path)], capture_output=True, text=True,
+                             "--rotate", "300", "--every", "100", "--halo-skin", "0.0008", "--out", str(tmp_path)], capture_output=True, text=True,
                             timeout=600, env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     import json
@@ -231,3 +232,18 @@ def test_a_turning_drum_on_two_ranks_is_the_one_process_run(tmp_path):
     assert min(report["halo_rebuilds"]) >= 5, report
     assert abs(report["kinetic_ratio"] - 1.0) < 1e-6, report
     assert (tmp_path / "ranks_drum.png").stat().st_size > 0
+
+
+def test_too_many_ranks_stop_every_rank_with_one_line_and_exit_2(tmp_path):
+    # 8 ranks on a drum slice 0.02 m long whose slabs must be 8 mm thick (2 R_max plus the halos'
+    # skin, a grain's diameter): each rank prints the same one line (the most ranks it holds) and
+    # the run exits 2, none left waiting.
+    launcher = mpi_launcher()
+    if launcher is None:
+        pytest.skip("mpi4py / mpiexec not installed (pip install mpi4py mpich)")
+    result = subprocess.run([launcher, "-n", "8", sys.executable, str(ROOT / "tools" / "ranks_drum.py"), "--settle", "10",
+                             "--rotate", "10", "--every", "10", "--out", str(tmp_path)], capture_output=True, text=True,
+                            timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert result.returncode == 2, result.stdout[-2000:] + result.stderr[-2000:]
+    lines = [line for line in result.stderr.replace("ranks_drum:", "\nranks_drum:").splitlines() if line.strip()]
+    assert len(lines) == 8 and all("at most 2 ranks" in line for line in lines), lines

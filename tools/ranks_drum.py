@@ -37,29 +37,48 @@ def main(argv=None) -> int:
     parser.add_argument("--every", type=int, default=200)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--out", default="runs/ranks_drum")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="scene overrides, as warpdem run's (e.g. drum.length=0.32)")
+    parser.add_argument("--halo-skin", type=float, default=None,
+                        help="the halos' skin, m (default: twice the lists'); larger rebuilds less often")
     args = parser.parse_args(argv)
     import warp as wp
 
     wp.config.quiet = True
     from mpi4py import MPI
 
+    from warpdem.scene.file import load_scene
+
+    comm = MPI.COMM_WORLD
+    from warpdem.errors import SceneError
+
+    try:
+        scene = load_scene(args.scene, args.set)
+        if scene.drum is None:
+            raise SceneError(f"{args.scene} has no [drum]: this tool turns a drum", key="drum")
+        return run_drum(args, comm, scene)
+    except SceneError as error:  # the same on every rank (the scene and the decomposition are): one line each
+        print(f"ranks_drum: rank {comm.Get_rank()}: {error}", file=sys.stderr)
+        return 2
+
+
+def run_drum(args, comm, scene) -> int:
     from warpdem import Simulation
     from warpdem.engine.distributed import DistributedSimulation
     from warpdem.scene.file import load_scene
 
-    comm = MPI.COMM_WORLD
     rank = comm.Get_rank()
-    scene = load_scene(args.scene)
     drum = scene.drum
     axis = np.asarray(drum.spec.axis, dtype=np.float64)
     omega = axis * drum.spec.angular_speed
     reference = None
     if rank == 0:  # one plain run of the whole scene: the reference and the time step
-        reference = Simulation(load_scene(args.scene).builder.finalize(args.device), sort_interval=0)
+        reference = Simulation(load_scene(args.scene, scene.overrides).builder.finalize(args.device), sort_interval=0)
         dt = reference.dt
     dt = comm.bcast(dt if rank == 0 else None, root=0)
-    run = DistributedSimulation(scene.builder, comm, axis=axis, device=args.device, dt=dt)
+    run = DistributedSimulation(scene.builder, comm, axis=axis, device=args.device, dt=dt, halo_skin=args.halo_skin)
     rows, started = [], time.perf_counter()
+    clock = {"ranks": 0.0, "one": 0.0}  # seconds in the two runs' steps (the turning phase)
     first = None
     for phase, steps in (("settle", args.settle), ("rotate", args.rotate)):
         if phase == "rotate":
@@ -68,12 +87,20 @@ def main(argv=None) -> int:
                 if rank == 0:
                     reference.set_wall_motion(wall, (0.0, 0.0, 0.0), omega)
         for _ in range(steps // args.every):
+            comm.Barrier()
+            tick = time.perf_counter()
             run.step(args.every)
+            comm.Barrier()
+            if phase == "rotate":
+                clock["ranks"] += time.perf_counter() - tick
             mine = run.totals()
             got = run.gather_state()
             if rank != 0:
                 continue
+            tick = time.perf_counter()
             reference.step(args.every)
+            if phase == "rotate":
+                clock["one"] += time.perf_counter() - tick
             totals = reference.measure()
             want = reference.state.position.numpy()
             difference = float(np.abs(got["position"] - want).max())
@@ -96,6 +123,9 @@ def main(argv=None) -> int:
             ("kinetic_ranks", "kinetic_one", "contacts_per_grain_ranks", "contacts_per_grain_one")}
     report = dict(scene=args.scene, ranks=comm.Get_size(), grains=run.global_count, dt=dt, settle=args.settle,
                   rotate=args.rotate, halo_rebuilds=refreshes, seconds=time.perf_counter() - started,
+                  halo_skin=run.halo_skin, turning_ms_per_step=dict(ranks=1e3 * clock["ranks"] / args.rotate,
+                                                                    one_process=1e3 * clock["one"] / args.rotate),
+                  turning_speedup=clock["one"] / clock["ranks"],
                   largest_difference_first_m=first, largest_difference_end_m=rows[-1]["largest_difference_m"],
                   turning_half_means=mean, kinetic_ratio=mean["kinetic_ranks"] / mean["kinetic_one"],
                   contacts_ratio=mean["contacts_per_grain_ranks"] / mean["contacts_per_grain_one"])

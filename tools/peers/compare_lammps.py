@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -106,7 +107,9 @@ def other_rate(code: str, length, integrator, warmup, steps, track_orientation=T
     return dict(json.loads(run.stdout.strip().splitlines()[-1]), code=label)
 
 
-def lammps_rate(length, warmup, steps, workdir: Path) -> dict:
+def lammps_rate(length, warmup, steps, workdir: Path, ranks: int = 1) -> dict:
+    """LAMMPS's particle-steps per second on the drum, on ``ranks`` MPI processes (Debian's
+    Open MPI ``mpirun``; LAMMPS's own spatial decomposition) or serial."""
     sc = scene(length)
     model = sc.builder.finalize("cpu")
     spec = sc.drum.spec
@@ -133,14 +136,19 @@ def lammps_rate(length, warmup, steps, workdir: Path) -> dict:
                      gamman=gamma_pair, gamman_wall=gamma_wall, gammat=0.0, xmu=pair.friction, skin=0.2 * r[0],
                      dt=reference_dt(length), omega=spec.angular_speed, R=spec.radius, warmup=warmup, steps=steps)
     command = ["lmp", "-in", str(Path(__file__).with_name("drum.in")), "-log", str(workdir / "log.lammps")]
+    if ranks > 1:  # Debian's Open MPI launcher, which lmp is built against (not a venv's MPICH mpirun)
+        mpirun = os.environ.get("LAMMPS_MPIRUN") or ("/usr/bin/mpirun" if os.path.exists("/usr/bin/mpirun")
+                                                     else shutil.which("mpirun"))
+        command = [mpirun, "--allow-run-as-root", "--oversubscribe", "-np", str(ranks)] + command
     for key, value in variables.items():
         command += ["-var", key, str(value)]
     result = subprocess.run(command, capture_output=True, text=True, cwd=workdir)
     if result.returncode != 0:
         raise RuntimeError(f"lmp failed:\n{result.stdout[-2000:]}\n{result.stderr[-2000:]}")
-    loops = re.findall(r"Loop time of ([0-9.eE+-]+) on 1 procs for (\d+) steps with (\d+) atoms", result.stdout)
+    loops = re.findall(rf"Loop time of ([0-9.eE+-]+) on {ranks} procs for (\d+) steps with (\d+) atoms", result.stdout)
     seconds, counted, atoms = float(loops[-1][0]), int(loops[-1][1]), int(loops[-1][2])
-    return dict(code="LAMMPS gran/hooke/history (serial)", particles=atoms, steps=counted, seconds=seconds,
+    label = "serial" if ranks == 1 else f"{ranks} MPI ranks"
+    return dict(code=f"LAMMPS gran/hooke/history ({label})", particles=atoms, steps=counted, seconds=seconds,
                 particle_steps_per_second=atoms * counted / seconds, version=result.stdout.splitlines()[0])
 
 

@@ -118,7 +118,7 @@ class SlabDecomposition:
         length = float(edges[-1] - edges[0])
         if ranks > 1 and length < ranks * reach * (1.0 - 1e-12):
             most = max(1, int(length / reach))
-            raise SceneError(f"{ranks} ranks need slabs at least {reach:.4g} m thick (the list reach, 2 R_max + "
+            raise SceneError(f"{ranks} ranks need slabs at least {reach:.4g} m thick (the halo reach, 2 R_max + "
                              f"skin) along the decomposition axis, whose extent is {length:.4g} m: at most {most} "
                              f"rank{'s' if most > 1 else ''}", key="ranks")
         return cls(axis=axis / norm, origin=np.asarray(origin, dtype=np.float64), edges=np.asarray(edges, float),

@@ -34,6 +34,7 @@ EPSD rolling springs and inflows (ids must stay 0 ... N-1).
 
 from __future__ import annotations
 
+import hashlib
 import io
 from pathlib import Path
 
@@ -90,20 +91,25 @@ class DistributedSimulation:
         self.global_count = len(grains["radius"])
         if self.global_count == 0:
             raise SceneError("a distributed run needs grains", key="particles")
+        self._check_same_scene(builder, grains)
         skin = options.pop("neighbor_skin", "auto")
         if skin == "auto":
             skin = DEFAULT_SKIN_FRACTION * float(grains["radius"].min())
         self.skin = float(skin)
         """The neighbour lists' skin, m."""
-        self.halo_skin = 2.0 * self.skin if halo_skin is None else float(halo_skin)
+        r_max = float(grains["radius"].max())
+        self.halo_skin = max(2.0 * self.skin, 2.0 * r_max) if halo_skin is None else float(halo_skin)
         """The halos' skin, m: ghosts are the grains within 2 R_max + halo_skin of a face. The
-        halos are rebuilt before any grain has moved half of it (``step``), so every grain that
-        can touch an owned one before the next rebuild is on the rank; twice the lists' skin by
-        default, so that a rebuild planned at a quarter of it has room for a sudden kick."""
+        halos are rebuilt before any grain has moved half of it (``step``: a rebuild is planned
+        at a quarter, leaving room for a sudden kick), so every grain that can touch an owned one
+        before the next rebuild is on the rank. Default: a grain's diameter (at least twice the
+        lists' skin): rebuilds, which make each rank's Simulation anew, cost far more than the
+        thicker halo (a flowing drum of 2,520 grains: 14 rebuilds in 2000 steps against 148 at
+        twice the skin, docs/performance.md)."""
         if not self.halo_skin >= self.skin:
             raise SceneError(f"halo_skin {self.halo_skin!r} m must be at least the lists' skin {self.skin:g} m",
                              key="halo_skin")
-        reach = 2.0 * float(grains["radius"].max()) + self.halo_skin
+        reach = 2.0 * r_max + self.halo_skin
         low, high, periodic = builder_extent(builder, np.asarray(axis, float))
         self.decomposition = SlabDecomposition.uniform(self.size, axis, low, high, reach, periodic)
         self._builder, self._device, self._options, self._use_graph = builder, device, options, use_graph
@@ -120,6 +126,27 @@ class DistributedSimulation:
         self.sim.integrator.start(self.sim, share_accelerations=lambda *rows: self._exchange_rows(list(rows)))
         self.refreshes = 0
         """How many times the halos were rebuilt and grains migrated (``_refresh``)."""
+
+    def _check_same_scene(self, builder, grains: dict) -> None:
+        """Every rank must start from the same scene (each decides alone what it owns): their
+        digests compared, a clear error on every rank where they differ (no rank left waiting)."""
+        digest = hashlib.sha256()
+        for name in ("position", "velocity", "angular_velocity", "radius", "material"):
+            digest.update(np.ascontiguousarray(grains[name]).tobytes())
+        for wall in builder.walls:
+            digest.update(repr((wall.kind, np.asarray(wall.point).tolist(), np.asarray(wall.direction).tolist(),
+                                wall.radius, wall.material, len(wall.sphere_positions))).encode())
+        periodic = getattr(builder, "periodic", None)
+        digest.update(repr(None if periodic is None else (np.asarray(periodic.axis).tolist(), periodic.length,
+                                                          np.asarray(periodic.origin).tolist())).encode())
+        digest.update(repr(sorted(builder.materials)).encode())
+        mine = digest.hexdigest()[:16]
+        everyone = self.comm.allgather(mine) if self.size > 1 else [mine]
+        differing = [r for r, d in enumerate(everyone) if d != everyone[0]]
+        if differing:
+            raise SceneError(f"rank {self.rank}: the ranks do not build the same scene (ranks {differing} differ from "
+                             f"rank 0: grains, walls, periodicity or materials); every rank must build it alike, "
+                             "e.g. from the same file and seed", key="particles")
 
     # ------------------------------------------------------------------ the local grains
 
