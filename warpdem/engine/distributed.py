@@ -197,8 +197,10 @@ class DistributedSimulation:
         # A rebuild mid-run (springs given) checks no overlaps: the grains press on each other and
         # on walls that have moved since t = 0, where the check would look for them.
         model = builder.finalize(self._device, check_overlaps=not len(pairs))
+        # No start-up evaluations here: the first build's come after it, with the ghosts'
+        # accelerations exchanged (``__init__``), and a rebuild carries the Gear rows (``_adopt``).
         self.sim = Simulation(model, neighbor_skin=self.skin, sort_interval=0, use_graph=self._use_graph,
-                              **self._options)
+                              start_integrator=False, **self._options)
         if self.sim.neighbors.skin < self.skin:
             raise SimulationError(f"rank {self.rank}: its lists' skin {self.sim.neighbors.skin:.4g} m is below the "
                                   f"{self.skin:.4g} m the halos assume")

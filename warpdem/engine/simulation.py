@@ -108,11 +108,12 @@ class Simulation:
                  max_memory=default("max_memory"), particle_capacity: int | None = None,
                  max_particles: int | None = None, flow_interval: int = default("flow_interval"),
                  use_graph: bool = True, graph_steps: int = GRAPH_STEPS,
-                 event_correction: bool = True, check_time_step: bool = True):
+                 event_correction: bool = True, check_time_step: bool = True, start_integrator: bool = True):
         """The settings' defaults, units and checks are those of the scene file's ``[simulation]``
         table (``warpdem.scene.settings``: declared once; bad values get the file's messages).
         ``use_graph``, ``graph_steps``, ``event_correction`` and ``check_time_step=False`` serve
-        studies and benchmarks."""
+        studies and benchmarks; ``start_integrator=False`` leaves the integrator's derivative rows
+        for the caller to fill (a distributed run's rebuild carries them over)."""
         options = dict(integrator=integrator, neighbor_skin=neighbor_skin, neighbor_capacity=neighbor_capacity,
                        max_neighbors=max_neighbors, track_orientation=track_orientation, sort_interval=sort_interval,
                        sort_curve=sort_curve, max_memory=max_memory, flow_interval=flow_interval)
@@ -196,7 +197,8 @@ class Simulation:
         ``flows.interval`` steps, or None (a closed batch)."""
         if model.initial_contacts is not None:
             self.neighbors.seed_history(*model.initial_contacts)
-        self.integrator.start(self)
+        if start_integrator:
+            self.integrator.start(self)
 
     # --- properties ----------------------------------------------------------------------------
     @property
