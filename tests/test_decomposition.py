@@ -185,6 +185,15 @@ def test_a_distributed_run_refuses_what_it_cannot_do_yet():
 
     with pytest.raises(SceneError, match="needs dt given in seconds"):
         DistributedSimulation(pair_across_the_cut(), LocalComm())
+    # every grain owned once, checked at the start and after every rebuild: a lost one is named
+    from distributed_scenes import DT, SKIN
+
+    from warpdem.errors import SimulationError
+
+    run = DistributedSimulation(pair_across_the_cut(), LocalComm(), dt=DT, neighbor_skin=SKIN)
+    run.owned_rows = run.owned_rows[1:]
+    with pytest.raises(SimulationError, match="own 5 grains of 6"):
+        run._check_ownership()
 
 
 def test_halo_rebuilds_carry_the_run_on_exactly():

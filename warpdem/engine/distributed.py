@@ -126,6 +126,7 @@ class DistributedSimulation:
         self.sim.integrator.start(self.sim, share_accelerations=lambda *rows: self._exchange_rows(list(rows)))
         self.refreshes = 0
         """How many times the halos were rebuilt and grains migrated (``_refresh``)."""
+        self._check_ownership()
 
     def _check_same_scene(self, builder, grains: dict) -> None:
         """Every rank must start from the same scene (each decides alone what it owns): their
@@ -262,6 +263,21 @@ class DistributedSimulation:
         clock = {name: getattr(old.state, name).numpy() for name in CLOCK_ARRAYS}
         self._adopt(owned, all_pairs, all_springs, clock, old.step_count)
         self.refreshes += 1
+        self._check_ownership()
+
+    def _check_ownership(self) -> None:
+        """Every grain owned by exactly one rank (ownership changes only here, at a rebuild): the
+        owned counts summed and the smallest and largest id compared across the ranks."""
+        ids = self.global_rows[self.owned_rows]
+        counts = np.array([len(ids), int(ids.sum()) if len(ids) else 0])
+        if self.size > 1:
+            from mpi4py import MPI
+
+            self.comm.Allreduce(MPI.IN_PLACE, counts, op=MPI.SUM)
+        n = self.global_count
+        if counts[0] != n or counts[1] != n * (n - 1) // 2:
+            raise SimulationError(f"rank {self.rank}: after rebuild {self.refreshes} the ranks own {int(counts[0])} "
+                                  f"grains of {n} (a grain lost or owned twice)")
 
     def _adopt(self, owned: dict, pairs: np.ndarray, springs: np.ndarray, clock: dict, step_count: int) -> None:
         """This rank's Simulation made anew from its own grains' records (state, Gear rows), the
