@@ -1,7 +1,6 @@
 """Slab decomposition: ownership, halos, balance (host code); the MPI exchange on 2 ranks."""
 
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -103,24 +102,25 @@ def test_the_axis_extent_comes_from_the_periodic_cell_or_the_end_walls():
 
     plane = lambda point, normal: SimpleNamespace(kind="plane", point=np.array(point, float),  # noqa: E731
                                                   direction=np.array(normal, float))
-    periodic = SimpleNamespace(is_periodic=True, periodic_axis=np.array([0, 0, 1.0]), periodic_origin=np.zeros(3),
-                               periodic_length=0.4, walls=[])
-    assert axis_extent(periodic, (0, 0, 1)) == (0.0, 0.4, True)
-    capped = SimpleNamespace(is_periodic=False, walls=[plane((0, 0, -0.1), (0, 0, 1)), plane((0, 0, 0.3), (0, 0, -1)),
-                                                       plane((0, -0.2, 0), (0, 1, 0))])
-    assert axis_extent(capped, (0, 0, 1)) == (-0.1, 0.3, False)
+    periodic = SimpleNamespace(axis=np.array([0, 0, 1.0]), origin=np.zeros(3), length=0.4)
+    assert axis_extent([], periodic, (0, 0, 1)) == (0.0, 0.4, True)
+    walls = [plane((0, 0, -0.1), (0, 0, 1)), plane((0, 0, 0.3), (0, 0, -1)), plane((0, -0.2, 0), (0, 1, 0))]
+    assert axis_extent(walls, None, (0, 0, 1)) == (-0.1, 0.3, False)
     with pytest.raises(SceneError, match=r"neither periodic nor closed by walls across it"):
-        axis_extent(capped, (1, 0, 0))
+        axis_extent(walls, None, (1, 0, 0))
+    with pytest.raises(SceneError, match=r"neither periodic nor closed by walls across it"):
+        axis_extent(walls, periodic, (1, 0, 0))  # periodic along z, open along x
 
 
 def mpi_launcher():
-    """mpiexec beside this Python (the mpich wheel puts it in the venv's bin), if mpi4py imports."""
+    """``warpdem.engine.halo.find_mpiexec``'s launcher, if mpi4py imports too."""
     import importlib.util
+
+    from warpdem.engine.halo import find_mpiexec
 
     if importlib.util.find_spec("mpi4py") is None:
         return None
-    here = Path(sys.executable).parent / "mpiexec"
-    return str(here) if here.exists() else shutil.which("mpiexec")
+    return find_mpiexec()
 
 
 def test_two_ranks_exchange_their_halos_over_mpi(tmp_path):

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import statistics
 import subprocess
@@ -114,9 +113,9 @@ def main(argv=None) -> int:
         return worker(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    mpiexec = os.environ.get("MPIEXEC") or str(Path(sys.executable).parent / "mpiexec")
-    if not os.path.exists(mpiexec):
-        mpiexec = shutil.which("mpiexec")
+    from warpdem.engine.halo import find_mpiexec
+
+    mpiexec = find_mpiexec()
     if not mpiexec:
         print("ranks_benchmark: no mpiexec beside this Python or on the PATH (pip install -e '.[mpi]', or set MPIEXEC)",
               file=sys.stderr)

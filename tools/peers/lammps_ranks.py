@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import statistics
 import subprocess
@@ -80,9 +79,12 @@ def main(argv=None) -> int:
     if shutil.which("lmp") is None or shutil.which("mpirun") is None:
         print("lammps_ranks: needs lmp and mpirun on the PATH (Debian: apt-get install lammps)", file=sys.stderr)
         return 2
-    mpiexec = os.environ.get("MPIEXEC") or str(Path(sys.executable).parent / "mpiexec")
-    if not os.path.exists(mpiexec):
-        print("lammps_ranks: no mpiexec beside this Python (pip install -e '.[mpi]')", file=sys.stderr)
+    from warpdem.engine.halo import find_mpiexec
+
+    mpiexec = find_mpiexec()
+    if not mpiexec:
+        print("lammps_ranks: no mpiexec beside this Python or on the PATH (pip install -e '.[mpi]', or set MPIEXEC)",
+              file=sys.stderr)
         return 2
     rows = []
     with tempfile.TemporaryDirectory() as work:

@@ -156,6 +156,11 @@ class SlabDecomposition:
         load = self.load(positions, contacts)
         return float(load.max() / load.mean()) if load.sum() > 0 else 1.0
 
+    def neighbours(self, rank: int) -> list[int]:
+        """The ranks whose slabs touch ``rank``'s (sorted; one on a periodic axis of two ranks,
+        none with one rank)."""
+        return sorted({(rank - 1) % self.ranks, (rank + 1) % self.ranks} - {rank})
+
     def halo_rows(self, rank: int, positions: np.ndarray) -> list[tuple[int, np.ndarray, float]]:
         """The ghosts ``rank`` needs: a list of (source rank, row indices into ``positions``,
         shift along the axis in m to add to their centres), one entry per face the rows come
@@ -202,18 +207,21 @@ def _spread(edges: np.ndarray, thickness: float) -> np.ndarray:
     return edges
 
 
-def axis_extent(model, axis) -> tuple[float, float, bool]:
-    """(low, high, periodic) of a model's domain along a decomposition axis, m from the origin:
-    its periodic cell, or the end walls across it (planes facing along the axis on both sides).
-    A scene open along the axis has no place to cut: a clear error."""
+def axis_extent(walls, periodic, axis) -> tuple[float, float, bool]:
+    """(low, high, periodic) of a scene's domain along a decomposition axis, m from the origin:
+    its periodic cell (``periodic``: anything with ``axis``, ``origin``, ``length``, as the
+    builder's ``PeriodicSpec``; or None), or the end walls across it (planes of ``walls`` facing
+    along the axis on both sides). A scene open along the axis has no place to cut: a clear error."""
     axis = np.asarray(axis, dtype=np.float64)
     axis = axis / np.linalg.norm(axis)
-    if model.is_periodic and abs(abs(float(model.periodic_axis @ axis)) - 1.0) < 1e-9:
-        start = float(model.periodic_origin @ axis)
-        low, high = sorted((start, start + float(model.periodic_length * (model.periodic_axis @ axis))))
-        return low, high, True
+    if periodic is not None:
+        along = float(np.asarray(periodic.axis, dtype=np.float64) @ axis)
+        if abs(abs(along) - 1.0) < 1e-9:
+            start = float(np.asarray(periodic.origin, dtype=np.float64) @ axis)
+            low, high = sorted((start, start + float(periodic.length) * along))
+            return low, high, True
     lows, highs = [], []
-    for wall in getattr(model, "walls", []):
+    for wall in walls:
         if getattr(wall, "kind", None) != "plane":
             continue
         facing = float(np.asarray(wall.direction, dtype=np.float64) @ axis)

@@ -41,38 +41,25 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from warpdem.engine.decomposition import SlabDecomposition
+from warpdem.engine.decomposition import SlabDecomposition, axis_extent
+from warpdem.engine.halo import send_plan
 from warpdem.engine.neighbors import DEFAULT_SKIN_FRACTION
 from warpdem.engine.simulation import Simulation
 from warpdem.errors import SceneError, SimulationError
 from warpdem.io.files import write_atomic
-from warpdem.kernels import clock, float_mode
 from warpdem.kernels import halo as halo_kernels
 from warpdem.kernels.status import STATUS_HALT
 
 EXCHANGE_TAG = 7101
-STATE_FIELDS = ("position", "velocity", "angular_velocity", "orientation", "radius", "material", "ids")
+GRAIN_FIELDS = ("position", "velocity", "angular_velocity", "orientation", "radius", "material")
+"""A grain's per-particle arrays, as the builder and the State both name them."""
+STATE_FIELDS = GRAIN_FIELDS + ("ids",)
 """A grain's record as a rebuild needs it (``ids``: its stable id)."""
 DERIVATIVE_FIELDS = ("translational_derivatives", "rotational_derivatives")
 """The integrator's rows a grain carries to its new owner (per grain: (K, 3))."""
 CLOCK_ARRAYS = ("time", "step", "wall_velocity", "wall_angular_velocity", "wall_start_time", "wall_start_center",
                 "wall_start_rotation")
 """The State's arrays of the whole run (the same on every rank) that a rebuild carries over."""
-
-
-def builder_extent(builder, axis: np.ndarray) -> tuple[float, float, bool]:
-    """(low, high, periodic) of a scene builder's domain along ``axis`` (m): its periodic cell or
-    its end walls (``decomposition.axis_extent`` on the builder's walls)."""
-    from types import SimpleNamespace
-
-    from warpdem.engine.decomposition import axis_extent
-
-    periodic = getattr(builder, "periodic", None)
-    view = SimpleNamespace(is_periodic=periodic is not None, walls=builder.walls,
-                           periodic_axis=None if periodic is None else np.asarray(periodic.axis, float),
-                           periodic_origin=None if periodic is None else np.asarray(periodic.origin, float),
-                           periodic_length=None if periodic is None else float(periodic.length))
-    return axis_extent(view, axis)
 
 
 class DistributedSimulation:
@@ -110,14 +97,13 @@ class DistributedSimulation:
             raise SceneError(f"halo_skin {self.halo_skin!r} m must be at least the lists' skin {self.skin:g} m",
                              key="halo_skin")
         reach = 2.0 * r_max + self.halo_skin
-        low, high, periodic = builder_extent(builder, np.asarray(axis, float))
+        low, high, periodic = axis_extent(builder.walls, getattr(builder, "periodic", None), axis)
         self.decomposition = SlabDecomposition.uniform(self.size, axis, low, high, reach, periodic)
         self._builder, self._device, self._options, self._use_graph = builder, device, options, use_graph
         d = self.decomposition
         owners = d.owner(grains["position"])
         mine = owners == self.rank
-        records = {name: grains[name][mine] for name in ("position", "velocity", "angular_velocity", "orientation",
-                                                          "radius", "material")}
+        records = {name: grains[name][mine] for name in GRAIN_FIELDS}
         records["ids"] = np.flatnonzero(mine).astype(np.int64)
         self._build(records, *self._ghosts_of(records), pairs=np.zeros((0, 2), np.int64), springs=np.zeros((0, 3)))
         # The integrator's start-up again, the ghosts' accelerations at t0 from their owners (the
@@ -154,12 +140,10 @@ class DistributedSimulation:
     def _ghosts_of(self, owned: dict) -> tuple[dict, dict]:
         """(ghost records by source rank, the rows of ``owned`` each neighbour gets as ghosts):
         each rank sends its neighbours its grains within reach of their slabs."""
-        d = self.decomposition
-        neighbours = sorted({(self.rank - 1) % self.size, (self.rank + 1) % self.size} - {self.rank})
-        sends = {}
-        for dest in neighbours:
-            parts = [rows for source, rows, _ in d.halo_rows(dest, owned["position"]) if source == self.rank]
-            sends[dest] = np.unique(np.concatenate(parts)) if parts else np.zeros(0, np.int64)
+        # (each row once: on a periodic axis of two ranks it may come across both faces; the
+        # periodic kernels find its image, so no shift is sent)
+        sends = {dest: np.unique(np.concatenate([rows for rows, _ in entries] + [np.zeros(0, np.int64)]))
+                 for dest, entries in send_plan(self.decomposition, self.rank, owned["position"]).items()}
         outgoing = {dest: {name: values[rows] for name, values in owned.items()} for dest, rows in sends.items()}
         return self._trade(outgoing), sends
 
@@ -221,8 +205,7 @@ class DistributedSimulation:
         """This rank's own grains as records (ids, state, Gear rows) and the springs of every
         contact that involves one of them (global ids; a pair across a face is on both ranks)."""
         state, rows = self.sim.state, self.owned_rows
-        records = {name: getattr(state, name).numpy()[rows] for name in ("position", "velocity", "angular_velocity",
-                                                                          "orientation", "radius", "material")}
+        records = {name: getattr(state, name).numpy()[rows] for name in GRAIN_FIELDS}
         records["ids"] = self.global_rows[rows]
         records["translational_derivatives"] = np.swapaxes(state.translational_derivatives.numpy()[:, rows], 0, 1)
         records["rotational_derivatives"] = np.swapaxes(state.rotational_derivatives.numpy()[:, rows], 0, 1)
@@ -243,11 +226,11 @@ class DistributedSimulation:
         old = self.sim
         records, pairs, springs = self._owned_records()
         owners = self.decomposition.owner(records["position"])
-        neighbours = {(self.rank - 1) % self.size, (self.rank + 1) % self.size} - {self.rank}
-        if not set(np.unique(owners).tolist()) <= neighbours | {self.rank}:
+        neighbours = self.decomposition.neighbours(self.rank)
+        if not set(np.unique(owners).tolist()) <= set(neighbours) | {self.rank}:
             raise SimulationError(f"rank {self.rank}: a grain crossed a whole slab between two rebuilds of the halos")
         outgoing = {}
-        for dest in sorted(neighbours):
+        for dest in neighbours:
             leaving = owners == dest
             ids = records["ids"][leaving]
             theirs = np.isin(pairs[:, 0], ids) | np.isin(pairs[:, 1], ids)
@@ -260,20 +243,16 @@ class DistributedSimulation:
         owned = {name: values[order] for name, values in owned.items()}
         all_pairs = np.concatenate([pairs] + [arrived[s][1] for s in sorted(arrived)])
         all_springs = np.concatenate([springs] + [arrived[s][2] for s in sorted(arrived)])
-        clock = {name: getattr(old.state, name).numpy() for name in CLOCK_ARRAYS}
-        self._adopt(owned, all_pairs, all_springs, clock, old.step_count)
+        self._adopt(owned, all_pairs, all_springs, self._clock(), old.step_count)
         self.refreshes += 1
         self._check_ownership()
 
     def _check_ownership(self) -> None:
-        """Every grain owned by exactly one rank (ownership changes only here, at a rebuild): the
-        owned counts summed and the smallest and largest id compared across the ranks."""
+        """Every grain owned by exactly one rank (ownership changes only at a rebuild): the owned
+        counts and the sums of the owned ids, summed over the ranks, must be N and N (N - 1) / 2."""
         ids = self.global_rows[self.owned_rows]
         counts = np.array([len(ids), int(ids.sum()) if len(ids) else 0])
-        if self.size > 1:
-            from mpi4py import MPI
-
-            self.comm.Allreduce(MPI.IN_PLACE, counts, op=MPI.SUM)
+        self._allreduce(counts, "sum")
         n = self.global_count
         if counts[0] != n or counts[1] != n * (n - 1) // 2:
             raise SimulationError(f"rank {self.rank}: after rebuild {self.refreshes} the ranks own {int(counts[0])} "
@@ -307,7 +286,7 @@ class DistributedSimulation:
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         records, pairs, springs = self._owned_records()
-        clock = {name: getattr(self.sim.state, name).numpy() for name in CLOCK_ARRAYS}
+        clock = self._clock()
         arrays = {f"grain_{name}": values for name, values in records.items()}
         arrays.update({f"clock_{name}": values for name, values in clock.items()})
         arrays.update(contact_pairs=pairs, contact_springs=springs, step_count=np.array([self.sim.step_count]),
@@ -387,15 +366,9 @@ class DistributedSimulation:
     """Steps between two checks of the grains' moves (one all-reduce each)."""
 
     def _run(self, steps: int) -> None:
-        sim = self.sim
-        if sim.flush_subnormals:  # as Simulation.step does on the CPU, so that the arithmetic is the same
-            wp.launch(float_mode.enter_flush_to_zero, 1, outputs=[sim._float_mode], device=sim.device)
-        try:
+        with self.sim.subnormals_flushed():  # as Simulation.step, so that the arithmetic is the same
             self._launch_steps(steps)
-        finally:
-            if sim.flush_subnormals:
-                wp.launch(float_mode.leave_flush_to_zero, 1, inputs=[sim._float_mode], device=sim.device)
-        sim.step_count += steps
+        self.sim.step_count += steps
 
     def _agreed_motion(self) -> tuple[float, float, bool]:
         """(largest move since the halos were built, largest speed, whether any rank halted),
@@ -408,7 +381,7 @@ class DistributedSimulation:
                               sim.model.periodic], outputs=[self._extremes], device=sim.device)
         extremes = self._extremes.numpy().astype(np.float64)
         values = np.array([extremes[0], extremes[1], float(sim.status.numpy()[STATUS_HALT] != 0)])
-        self._allreduce_max(values)
+        self._allreduce(values, "max")
         return float(values[0]), float(values[1]), bool(values[2])
 
     def _launch_steps(self, steps: int) -> None:
@@ -424,18 +397,19 @@ class DistributedSimulation:
             if sim.use_graph:  # one step a graph (forces, corrector, clock): the exchange comes between
                 wp.capture_launch(sim._graph(1))
             else:
-                sim.forces.evaluate(evaluation, state, integrator.evaluation_time_offset * dt, dt, sim.status,
-                                    transition_weight=sim.transition_weight)
-                integrator.correct(sim.model, state, evaluation, sim.forces.force, sim.forces.torque, dt, sim.status)
-                wp.launch(clock.advance_clock, 1, inputs=[wp.float64(dt)], outputs=[state.time, state.step,
-                                                                                      sim.status], device=sim.device)
+                sim._launch_step(first=False)
             self._exchange()
 
-    def _allreduce_max(self, values: np.ndarray) -> None:
+    def _allreduce(self, values: np.ndarray, op: str) -> None:
+        """``values`` (a NumPy array) reduced in place over the ranks, ``op`` "max" or "sum"."""
         if self.size > 1:
             from mpi4py import MPI
 
-            self.comm.Allreduce(MPI.IN_PLACE, values, op=MPI.MAX)
+            self.comm.Allreduce(MPI.IN_PLACE, values, op=MPI.MAX if op == "max" else MPI.SUM)
+
+    def _clock(self) -> dict:
+        """The run-wide State arrays a rebuild or a checkpoint carries (``CLOCK_ARRAYS``), host copies."""
+        return {name: getattr(self.sim.state, name).numpy() for name in CLOCK_ARRAYS}
 
     def _exchange(self) -> None:
         """Ghosts' evaluation and state rows from their owners (module docstring), the moves
@@ -538,10 +512,7 @@ class DistributedSimulation:
         owned[rows] = True
         contacts = int(np.count_nonzero(owned[pairs[:, 0]])) if len(pairs) else 0
         values = np.array([kinetic, float(contacts), float(len(rows))])
-        if self.size > 1:
-            from mpi4py import MPI
-
-            self.comm.Allreduce(MPI.IN_PLACE, values, op=MPI.SUM)
+        self._allreduce(values, "sum")
         return dict(kinetic=float(values[0]), contacts=int(round(values[1])), grains=int(round(values[2])))
 
 

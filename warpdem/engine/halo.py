@@ -13,6 +13,11 @@ needs another's state to know what it will receive: the receiver learns the coun
 
 from __future__ import annotations
 
+import os
+import shutil
+import sys
+from pathlib import Path
+
 import numpy as np
 
 from warpdem.engine.decomposition import SlabDecomposition
@@ -31,17 +36,24 @@ class LocalComm:
         return 1
 
 
+def find_mpiexec() -> str | None:
+    """The launcher of a run's ranks: ``$MPIEXEC``, else the ``mpiexec`` beside this Python (the
+    MPICH wheel puts it in the environment's bin, matching the MPI that mpi4py loads), else one
+    on the PATH; None if there is none."""
+    given = os.environ.get("MPIEXEC")
+    if given:
+        return given
+    beside = Path(sys.executable).parent / "mpiexec"
+    return str(beside) if beside.exists() else shutil.which("mpiexec")
+
+
 def send_plan(decomposition: SlabDecomposition, rank: int, positions: np.ndarray) -> dict[int, list]:
     """For each neighbour rank, the (rows, shift) of this rank's grains it holds as ghosts, from
     this rank's own ``positions`` (its owned grains, (N, 3) m): {dest: [(rows, shift m), ...]}."""
-    owned = decomposition.owner(positions) == rank
-    plan: dict[int, list] = {}
-    neighbours = {(rank - 1) % decomposition.ranks, (rank + 1) % decomposition.ranks} - {rank}
-    for dest in sorted(neighbours):
-        for source, rows, shift in decomposition.halo_rows(dest, positions):
-            if source == rank:
-                rows = rows[owned[rows]]
-                plan.setdefault(dest, []).append((rows, shift))
+    plan: dict[int, list] = {dest: [] for dest in decomposition.neighbours(rank)}
+    for dest in plan:
+        plan[dest] = [(rows, shift) for source, rows, shift in decomposition.halo_rows(dest, positions)
+                      if source == rank]  # (halo_rows gives only rows whose owner is the source)
     return plan
 
 
@@ -90,7 +102,7 @@ def exchange(comm, decomposition: SlabDecomposition, positions: np.ndarray, ids:
 
 
 def _exchange_buffers(comm, rank, size, decomposition, plan, ids, columns, width) -> list:
-    neighbours = sorted({(rank - 1) % size, (rank + 1) % size} - {rank})
+    neighbours = decomposition.neighbours(rank)
     outgoing = {dest: pack(decomposition, plan.get(dest, []), ids, columns) for dest in neighbours}
     counts_in = {source: np.zeros(1, np.int64) for source in neighbours}
     requests = [comm.Irecv(counts_in[s], source=s, tag=HALO_TAG) for s in neighbours]

@@ -26,6 +26,7 @@ Simulations may share it.
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -318,12 +319,19 @@ class Simulation:
         # The state may have changed since the last step (a checkpoint, the host's own writes):
         # the first step predicts afresh.
         self.evaluation.stale.fill_(1)
-        if not self.flush_subnormals:
+        with self.subnormals_flushed():
             self._launch_steps_in_mode(count)
+
+    @contextmanager
+    def subnormals_flushed(self):
+        """Steps launched inside run with subnormal floats flushed to zero where
+        ``flush_subnormals`` (the CPU), the caller's mode put back after; nothing elsewhere."""
+        if not self.flush_subnormals:
+            yield
             return
         wp.launch(float_mode.enter_flush_to_zero, 1, outputs=[self._float_mode], device=self.device)
         try:
-            self._launch_steps_in_mode(count)
+            yield
         finally:
             wp.launch(float_mode.leave_flush_to_zero, 1, inputs=[self._float_mode], device=self.device)
 
