@@ -85,10 +85,8 @@ def grain_on_wall_spheres_across_the_cut():
     return b
 
 
-def bed():
-    """150 grains on a lattice 1 micron apart, each at 0.05 m/s in a random direction: they press
-    on each other and the walls at once, across the cut and beyond the halo (a ghost's partners
-    past the reach are missing on the rank that holds it, so only the exchange keeps it right)."""
+def box():
+    """A floor and four side walls around 42.4 x 21.2 mm, gravity down z: the beds' box."""
     b = SceneBuilder(gravity=(0.0, 0.0, -9.81))
     material(b)
     b.add_plane((0, 0, 0), (0, 0, 1), "m")
@@ -96,6 +94,14 @@ def bed():
     b.add_plane((0.0212, 0, 0), (-1, 0, 0), "m")
     b.add_plane((0, -0.0106, 0), (0, 1, 0), "m")
     b.add_plane((0, 0.0106, 0), (0, -1, 0), "m")
+    return b
+
+
+def bed():
+    """150 grains on a lattice 1 micron apart, each at 0.05 m/s in a random direction: they press
+    on each other and the walls at once, across the cut and beyond the halo (a ghost's partners
+    past the reach are missing on the rank that holds it, so only the exchange keeps it right)."""
+    b = box()
     spacing = 2 * R + 1e-6
     grid = np.stack(np.meshgrid(np.arange(10), np.arange(5), np.arange(3), indexing="ij"), -1).reshape(-1, 3)
     centres = (grid - [4.5, 2.0, 0.0]) * spacing + [0.0, 0.0, R + 1e-6]
@@ -114,6 +120,19 @@ def migrating_bed():
     return b
 
 
+def piled_bed():
+    """150 grains piled in the low-x half of the bed's box (5 columns, 6 layers), at 0.05 m/s in
+    random directions: cut uniformly at x = 0, one rank owns them all and the other none but its
+    ghosts, until the load balancer moves the cut."""
+    b = box()
+    spacing = 2 * R + 1e-6
+    grid = np.stack(np.meshgrid(np.arange(5), np.arange(5), np.arange(6), indexing="ij"), -1).reshape(-1, 3)
+    centres = grid * spacing + [-0.0190, -2.0 * spacing, R + 1e-6]
+    directions = np.random.default_rng(6).normal(size=centres.shape)
+    b.add_particles("m", R, centres, velocities=0.05 * directions / np.linalg.norm(directions, axis=1, keepdims=True))
+    return b
+
+
 THIN_HALO = dict(halo_skin=2 * SKIN)
 """Halos only twice the lists' skin thick: they go out of date within tens of steps, so that a
 short run migrates grains and rebuilds the halos many times."""
@@ -124,5 +143,7 @@ SCENES = [("pair across the cut", pair_across_the_cut, True, {}),
           ("pair across the periodic wrap", pair_across_the_wrap, True, {}),
           ("grain on wall spheres across the cut", grain_on_wall_spheres_across_the_cut, True, {}),
           ("bed of 150 grains", bed, False, {}),
-          ("bed of 150 grains at 0.5 m/s (migrations)", migrating_bed, False, THIN_HALO)]
+          ("bed of 150 grains at 0.5 m/s (migrations)", migrating_bed, False, THIN_HALO),
+          ("bed piled on one side, uniform cuts (the load balancer moves them)", piled_bed, False,
+           dict(cuts="uniform"))]
 """(name, builder, whether a one-process run must agree bitwise on the CPU, options)."""

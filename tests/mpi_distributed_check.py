@@ -31,6 +31,10 @@ def main(out: Path, device: str = "cpu") -> int:
     for name, make, bitwise, options in SCENES:
         bitwise = bitwise and device == "cpu"
         distributed = DistributedSimulation(make(), comm, device=device, dt=DT, neighbor_skin=SKIN, **options)
+        balancing = "load balancer" in name
+        if balancing:
+            distributed.balance_every_checks = 1  # (a look at the loads at every check: a short run)
+            started = comm.gather(len(distributed.owned_rows), root=0)
         distributed.step(STEPS)
         got = distributed.gather_state()
         counts = comm.gather(len(distributed.owned_rows), root=0)
@@ -52,6 +56,10 @@ def main(out: Path, device: str = "cpu") -> int:
         else:
             # float32 round-off of force sums in another order, grown over the collisions
             ok = ok and float(np.abs(got["position"] - want["position"]).max()) <= 1e-4 * moved
+        if balancing:
+            # all 150 on one rank at the start, within a column (30) of even after the balancer
+            ok = ok and started == [150, 0] and distributed.rebalances >= 1 and max(counts) <= 90
+            name = f"{name}: grains per rank at the start {started}, {distributed.rebalances} moves of the cuts"
         failures += not ok
         exact = bool(ok and all(np.array_equal(got[key], want[key]) for key in want))
         lines.append(f"{'ok' if ok else 'FAIL'} {name}: grains per rank {counts}, largest difference in position {worst:.3g} m "

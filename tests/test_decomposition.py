@@ -82,6 +82,30 @@ def test_balanced_cuts_even_out_grains_and_contacts():
     assert np.all(np.diff(balanced.edges) >= 0.01 - 1e-15)
 
 
+def test_rebalanced_cuts_from_summed_histograms_move_only_past_neighbouring_cuts():
+    # The load balancer's path: each rank bins its own grains' weights, the histograms are
+    # summed, the cuts go to the quantiles, each no further than its neighbours' old cuts (a
+    # grain moves to a neighbouring rank at most). The same segregated bed as above: from
+    # uniform cuts the first move is held by that limit, the second reaches the quantiles.
+    rng = np.random.default_rng(5)
+    along = np.concatenate([rng.uniform(0.0, 0.2, 30000), rng.uniform(0.2, 1.0, 10000)])
+    positions = np.column_stack([along, np.zeros_like(along), np.zeros_like(along)])
+    weights = np.concatenate([np.full(30000, 6.0), np.full(10000, 2.0)])  # 1 + 1 per contact
+    d = SlabDecomposition.uniform(4, (1, 0, 0), 0.0, 1.0, reach=0.01)
+    imbalances = [d.imbalance(positions, weights - 1.0)]
+    for _ in range(3):
+        owners = d.owner(positions)
+        summed = sum(d.histogram(positions[owners == r], weights[owners == r], 1024) for r in range(4))
+        new = d.rebalanced(summed)
+        assert np.all(new.edges[1:-1] >= d.edges[:-2]) and np.all(new.edges[1:-1] <= d.edges[2:])
+        assert np.all(np.abs(new.owner(positions) - owners) <= 1)
+        assert np.all(np.diff(new.edges) >= 0.01 - 1e-15)
+        d = new
+        imbalances.append(d.imbalance(positions, weights - 1.0))
+    assert imbalances[0] > 3.0 and imbalances[-1] < 1.01, imbalances  # (a bin, 1 mm, of 0.05 m slabs)
+    assert d.rebalanced(np.zeros(1024)) is d
+
+
 def test_balanced_cuts_keep_every_slab_a_reach_thick():
     positions = np.zeros((1000, 3))  # every grain at one point: the quantiles coincide
     d = SlabDecomposition.balanced(5, (1, 0, 0), 0.0, 1.0, 0.1, positions)
@@ -157,7 +181,7 @@ def test_two_ranks_step_the_grains_as_one_rank_does(tmp_path):
     report = (tmp_path / "distributed.txt").read_text() if (tmp_path / "distributed.txt").exists() else ""
     assert result.returncode == 0, report + result.stdout[-3000:] + result.stderr[-3000:]
     lines = report.splitlines()
-    assert len(lines) == 11 and all(line.startswith("ok") for line in lines), report
+    assert len(lines) == 12 and all(line.startswith("ok") for line in lines), report
 
 
 def test_one_rank_distributed_run_is_the_plain_simulation():
@@ -196,11 +220,14 @@ def test_a_distributed_run_refuses_what_it_cannot_do_yet():
         run._check_ownership()
 
 
-def test_halo_rebuilds_carry_the_run_on_exactly():
-    # A grain at 2 m/s takes the halos out of date every ~10 steps: each rebuild makes the rank's
-    # Simulation anew with its time, wall motion, Gear rows and springs carried over. On one rank
-    # the run must stay bitwise the plain Simulation's through 13 of them (it fails when the Gear
-    # rows or the springs are not carried: checked by hand on the 2-rank scenes).
+@pytest.mark.parametrize("velocity, rebuilds", [((2.0, 0.0, 0.0), (5, 10**6)), ((0.0, 2.0, 0.0), (0, 0))],
+                         ids=["along the cut axis", "across it"])
+def test_halo_rebuilds_carry_the_run_on_exactly(velocity, rebuilds):
+    # A grain at 2 m/s along the cut axis (x) takes the halos out of date every ~60 steps: each
+    # rebuild makes the rank's Simulation anew with its time, wall motion, Gear rows and springs
+    # carried over. On one rank the run must stay bitwise the plain Simulation's through 6 of
+    # them (it fails when the Gear rows or the springs are not carried: checked by hand on the
+    # 2-rank scenes). Across the axis the ghosts stay what they are: no rebuild at all.
     from distributed_scenes import DT, SKIN, pair_across_the_cut
 
     from warpdem import Simulation
@@ -209,14 +236,14 @@ def test_halo_rebuilds_carry_the_run_on_exactly():
 
     def fast():
         b = pair_across_the_cut()
-        b.add_particle("m", 0.002, (0.04, 0.02, 0.002), velocity=(0.0, 2.0, 0.0))
+        b.add_particle("m", 0.002, (0.04, 0.02, 0.002), velocity=velocity)
         return b
 
     run = DistributedSimulation(fast(), LocalComm(), dt=DT, neighbor_skin=SKIN, halo_skin=2 * SKIN)  # rebuild often
     run.step(400)
     plain = Simulation(fast().finalize("cpu"), dt=DT, neighbor_skin=SKIN, sort_interval=0, use_graph=False)
     plain.step(400)
-    assert run.refreshes >= 10
+    assert rebuilds[0] <= run.refreshes <= rebuilds[1]
     got = run.gather_state()
     for key in ("position", "velocity", "angular_velocity"):
         assert np.array_equal(got[key], getattr(plain.state, key).numpy()), key
@@ -225,13 +252,14 @@ def test_halo_rebuilds_carry_the_run_on_exactly():
 def test_a_turning_drum_on_two_ranks_is_the_one_process_run(tmp_path):
     # tools/ranks_drum.py on scenes/rotating_drum.toml (630 grains, cut along the drum's axis):
     # 300 steps settling and 300 turning, every 100 steps the centres and kinetic energy against
-    # one plain Simulation; bitwise on this CPU (the sums keep one order), through tens of halo
-    # rebuilds as the grains fall and turn (a thin halo skin, 0.8 mm, so that they rebuild often).
+    # one plain Simulation; bitwise on this CPU (the sums keep one order), through several halo
+    # rebuilds as the grains fall and turn (a halo skin of 0.45 mm, hardly more than the lists', so that
+    # they rebuild often).
     launcher = mpi_launcher()
     if launcher is None:
         pytest.skip("mpi4py / mpiexec not installed (pip install mpi4py mpich)")
     result = subprocess.run([launcher, "-n", "2", sys.executable, str(ROOT / "tools" / "ranks_drum.py"), "--settle", "300",
-                             "--rotate", "300", "--every", "100", "--halo-skin", "0.0008", "--out", str(tmp_path)], capture_output=True, text=True,
+                             "--rotate", "300", "--every", "100", "--halo-skin", "0.00045", "--out", str(tmp_path)], capture_output=True, text=True,
                             timeout=600, env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     import json

@@ -1,16 +1,28 @@
-"""One process against two MPI ranks on the same bed: ms per step, alternating rounds.
+"""One process against two MPI ranks on the same bed or drum: ms per step, alternating rounds.
 
-    python tools/ranks_benchmark.py [--grains 40000] [--steps 300] [--rounds 3] [--out runs/ranks_benchmark]
+    python tools/ranks_benchmark.py [--scene bed|drum] [--grains 40000] [--steps 300] [--rounds 3]
+                                    [--settle 7000] [--out runs/ranks_benchmark]
 
-A box of grains on a lattice 1 micron apart, a slow random velocity each (0.01 m/s: the bed
-presses together under gravity and the grains stay within half the skin of where they began,
-as a distributed run without migration needs), cut in two along x. Three codes per round, in
-separate processes, alternating: ``plain`` (one Simulation as a user runs it: graphs of many
-steps, the reorder off as in the others), ``1 rank`` (``DistributedSimulation`` on one process:
-a graph a step, the host between two) and ``2 ranks`` (``mpiexec -n 2``; on a GPU both share it). Reported: the median ms
-per step of each, and the speed-ups of 2 ranks over each one-process code. A speed measurement
-on a bed at rest, not a physical study; the grains' final positions of ``1 rank`` and ``2 ranks``
-are compared too (they must agree: bitwise on the CPU). Needs mpi4py and mpiexec (``.[mpi]``).
+``--scene bed`` (default): a box of grains on a lattice 1 micron apart, a slow random velocity
+each (0.01 m/s: the bed presses together under gravity and stays where it began), cut in two
+along x. ``--scene drum``: the drum of ``tools/peers/compare_lammps.py``
+(scenes/rotating_drum.toml with a smooth cylinder, 30 rpm, its gear5 time step), as long as
+``--grains`` needs (10,080 grains in 0.32 m), cut along its axis; it turns ``--settle`` steps in
+two ranks first (the grains fall from their grid and form a turning bed; untimed; kept in --out
+for the next invocation) and every code resumes from that checkpoint, so the timed steps are a drum at its steady turning, with the
+halos rebuilt as grains drift along the axis. Three codes per round, in separate processes,
+alternating: ``plain`` (one Simulation as a user runs it: graphs of many steps, the reorder off
+as in the others), ``1 rank`` (``DistributedSimulation`` on one process: a graph a step, the
+host between two) and ``2 ranks`` (``mpiexec -n 2``; on a GPU both share it). Reported: the
+median ms per step of each, and the speed-ups of 2 ranks over each one-process code. The bed is
+a speed measurement, not a physical study; the drum is a physical run. The grains' final
+positions of ``1 rank`` and ``2 ranks`` are compared too (they must agree: bitwise on the CPU). The drum adds
+a control of the machine itself, whose cores share the memory and the last cache: the drum of
+half the length (half the grains, settled the same way) in one process alone (``half alone``)
+and in two independent processes at once (``2 halves at once``, no communication): their ratio
+is what a second process costs the first here, and ``2 ranks`` against ``2 halves at once`` is
+the price of the decomposition itself (the exchange, the ghosts, the waits).
+Needs mpi4py and mpiexec (``.[mpi]``).
 """
 
 from __future__ import annotations
@@ -61,6 +73,11 @@ def worker(args) -> int:
     wp.config.quiet = True
     from warpdem import Simulation
 
+    from warpdem.engine.distributed import DistributedSimulation
+    from warpdem.engine.halo import LocalComm
+
+    if args.scene == "drum":
+        return drum_worker(args)
     if args.code == "plain":
         sim = Simulation(bed(args.grains).finalize(args.device), dt=DT, neighbor_skin=SKIN, sort_interval=0)
         sim.step(args.warmup)
@@ -72,9 +89,6 @@ def worker(args) -> int:
         seconds = time.perf_counter() - start
         print(json.dumps(dict(code="plain", grains=sim.particle_count, ms_per_step=1e3 * seconds / args.steps)))
         return 0
-    from warpdem.engine.distributed import DistributedSimulation
-    from warpdem.engine.halo import LocalComm
-
     if args.code == "2 ranks":
         from mpi4py import MPI
 
@@ -98,15 +112,104 @@ def worker(args) -> int:
     return 0
 
 
+def drum_scene(grains: int):
+    """The compare_lammps drum long enough for about ``grains`` grains, and its time step."""
+    sys.path.insert(0, str(ROOT / "tools" / "peers"))
+    import compare_lammps
+
+    length = round(0.32 * grains / 10080, 4)
+    return compare_lammps.scene(length), compare_lammps.reference_dt(length)
+
+
+def drum_worker(args) -> int:
+    """``--scene drum``: ``settle`` turns the drum in one process and writes the checkpoint the
+    other codes resume from; ``plain`` steps the resumed one-process Simulation itself (graphs of
+    many steps), ``1 rank`` / ``2 ranks`` the DistributedSimulation."""
+    import warp as wp
+
+    from warpdem.engine.distributed import DistributedSimulation
+    from warpdem.engine.halo import LocalComm
+
+    half = args.code in ("half alone", "2 halves at once")
+    scene, dt = drum_scene(args.grains // 2 if half else args.grains)
+    if half:
+        args.checkpoint = args.half_checkpoint
+    if args.code in ("settle", "settle half"):
+        if args.code == "settle half":
+            scene, dt = drum_scene(args.grains // 2)
+            args.checkpoint = args.half_checkpoint
+        from mpi4py import MPI
+
+        run = DistributedSimulation(scene.builder, MPI.COMM_WORLD, axis=scene.drum.spec.axis, device=args.device,
+                                    dt=dt)
+        for wall in scene.drum.rotating_walls:
+            run.set_wall_motion(wall, (0.0, 0.0, 0.0), scene.drum.spec.axis * scene.drum.spec.angular_speed)
+        for done in range(0, args.settle, 1000):
+            run.step(min(1000, args.settle - done))
+            kinetic = run.totals()["kinetic"]
+            if run.rank == 0:
+                print(f"settling: {done + min(1000, args.settle - done)}/{args.settle} steps, kinetic {kinetic:.4g} J",
+                      file=sys.stderr, flush=True)
+        run.write_checkpoint(args.checkpoint)
+        if run.rank == 0:
+            print(json.dumps(dict(code="settle", grains=run.global_count)))
+        return 0
+    if args.code == "2 ranks":
+        from mpi4py import MPI
+
+        comm = MPI.COMM_WORLD
+    else:
+        comm = LocalComm()
+    run = DistributedSimulation.resume(scene.builder, comm, args.checkpoint, axis=scene.drum.spec.axis,
+                                       device=args.device)
+    plain = args.code in ("plain", "half alone", "2 halves at once")
+    stepper = run.sim if plain else run
+    stepper.step(args.warmup)
+    if plain:
+        run.sim.prepare(args.steps)
+    if comm.Get_size() > 1:
+        comm.Barrier()
+    if args.code == "2 halves at once":  # (two processes, each its own drum: start them together)
+        from mpi4py import MPI
+
+        MPI.COMM_WORLD.Barrier()
+    wp.synchronize()
+    start = time.perf_counter()
+    stepper.step(args.steps)
+    wp.synchronize()
+    seconds = time.perf_counter() - start
+    if args.code == "2 halves at once":
+        from mpi4py import MPI
+
+        slowest = MPI.COMM_WORLD.allreduce(seconds, op=MPI.MAX)
+        if MPI.COMM_WORLD.Get_rank() == 0:
+            print(json.dumps(dict(code=args.code, grains=run.global_count, ms_per_step=1e3 * slowest / args.steps)))
+        return 0
+    refreshes = comm.gather(run.refreshes, root=0) if comm.Get_size() > 1 else [run.refreshes]
+    state = run.gather_state() if not plain else dict(position=run.sim.state.position.numpy())
+    contacts = run.totals()["contacts"] if not plain else None  # (every rank: an all-reduce)
+    if comm.Get_rank() == 0:
+        np.save(args.positions, state["position"])
+        print(json.dumps(dict(code=args.code, grains=run.global_count, ms_per_step=1e3 * seconds / args.steps,
+                              owned=[int(len(run.owned_rows))], ghosts=int(len(run.global_rows) - len(run.owned_rows)),
+                              halo_rebuilds=refreshes, contacts=contacts)))
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--scene", choices=["bed", "drum"], default="bed")
+    parser.add_argument("--settle", type=int, default=7000, help="drum: steps turning before the timed codes")
     parser.add_argument("--grains", type=int, default=40000)
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--warmup", type=int, default=20)
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--out", default="runs/ranks_benchmark")
     parser.add_argument("--device", default="cpu", help="cpu, or cuda:0 (both ranks then share that GPU)")
-    parser.add_argument("--code", choices=["plain", "1 rank", "2 ranks"], help=argparse.SUPPRESS)
+    parser.add_argument("--code", choices=["plain", "1 rank", "2 ranks", "half alone", "2 halves at once", "settle",
+                                           "settle half"], help=argparse.SUPPRESS)
+    parser.add_argument("--half-checkpoint", help=argparse.SUPPRESS)
+    parser.add_argument("--checkpoint", help=argparse.SUPPRESS)
     parser.add_argument("--positions", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.code:
@@ -121,15 +224,30 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     times: dict[str, list[float]] = {"plain": [], "1 rank": [], "2 ranks": []}
+    if args.scene == "drum":
+        times["half alone"] = []
+        times["2 halves at once"] = []
     final = {}
-    common = ["--grains", str(args.grains), "--steps", str(args.steps), "--warmup", str(args.warmup), "--device",
-              args.device]
     scratch = Path(tempfile.mkdtemp(prefix="ranks_benchmark_"))  # the final positions: compared, not kept
+    # The settled drum is kept in --out and used again by the next invocation of the same size
+    # and settle (deterministic on the CPU: the same state).
+    settled = out / f"settled_{args.grains}_{args.settle}_{args.device.replace(':', '')}"
+    common = ["--scene", args.scene, "--grains", str(args.grains), "--steps", str(args.steps), "--warmup",
+              str(args.warmup), "--device", args.device, "--settle", str(args.settle), "--checkpoint", str(settled)]
+    settled_half = out / f"settled_{args.grains // 2}_{args.settle}_{args.device.replace(':', '')}"
+    common += ["--half-checkpoint", str(settled_half)]
+    for code, folder in (("settle", settled), ("settle half", settled_half)):
+        if args.scene == "drum" and not list(folder.glob("rank-*-of-*.npz")):
+            result = subprocess.run([mpiexec, "-n", "2", sys.executable, __file__, "--code", code, *common],
+                                    stdout=subprocess.PIPE, text=True, timeout=7200)
+            if result.returncode != 0:
+                print(result.stdout[-2000:], file=sys.stderr)
+                return 1
     for round_index in range(args.rounds):
         for code in times:
-            positions = scratch / f"positions_{code.replace(' ', '_')}.npy"
+            positions = scratch / f"positions_{code.replace(' ', '_').replace(',', '')}.npy"
             command = [sys.executable, __file__, "--code", code, "--positions", str(positions), *common]
-            if code == "2 ranks":
+            if code in ("2 ranks", "2 halves at once"):
                 command = [mpiexec, "-n", "2", *command]
             result = subprocess.run(command, capture_output=True, text=True, timeout=3600)
             if result.returncode != 0:
@@ -143,10 +261,17 @@ def main(argv=None) -> int:
     two = np.load(scratch / "positions_2_ranks.npy")
     shutil.rmtree(scratch, ignore_errors=True)
     median = {code: statistics.median(values) for code, values in times.items()}
-    report = dict(device=args.device, grains=final["plain"]["grains"], steps=args.steps, rounds=args.rounds, ms_per_step=times,
+    report = dict(scene=args.scene, settle=args.settle if args.scene == "drum" else None, device=args.device,
+                  grains=final["plain"]["grains"], halo_rebuilds=final["2 ranks"].get("halo_rebuilds"),
+                  contacts=final["2 ranks"].get("contacts"), steps=args.steps, rounds=args.rounds, ms_per_step=times,
                   median_ms_per_step=median, speedup_over_plain=median["plain"] / median["2 ranks"],
                   speedup_over_one_rank=median["1 rank"] / median["2 ranks"], ghosts_on_rank_0=final["2 ranks"]["ghosts"],
                   positions_bitwise=bool(np.array_equal(one, two)), largest_difference_m=float(np.abs(one - two).max()))
+    if "2 halves at once" in median:
+        # what a second process costs the first on this machine, and what two could gain at most
+        report["second_process_slowdown"] = median["2 halves at once"] / median["half alone"]
+        report["machine_ceiling_over_plain"] = median["plain"] / median["2 halves at once"]
+        report["decomposition_ms_per_step"] = median["2 ranks"] - median["2 halves at once"]
     (out / "ranks_benchmark.json").write_text(json.dumps(report, indent=1))
     print(json.dumps(report, indent=1))
     return 0

@@ -1,7 +1,7 @@
 """warpdem and LAMMPS on the same drum, each on one process and on N MPI ranks.
 
     python tools/peers/lammps_ranks.py [--length 0.32] [--ranks 2] [--warmup 200] [--steps 1000]
-                                        [--rounds 3] [--out DIR]
+                                        [--rounds 3] [--codes lammps,warpdem] [--out DIR]
 
 The drum of ``tools/peers/compare_lammps.py`` (scenes/rotating_drum.toml with a smooth cylinder,
 LAMMPS ``gran/hooke/history`` on the same grains, time step, stiffnesses and damping, turning
@@ -10,7 +10,8 @@ LAMMPS serial and on ``--ranks`` processes (Debian's Open MPI ``mpirun``, LAMMPS
 decomposition), warpdem's plain Simulation (gear5) and ``DistributedSimulation`` on ``--ranks``
 MPI ranks (the MPICH wheel's ``mpiexec``, slabs along the drum's axis). Reports each run's
 particle-steps per second, each code's speed-up from its ranks, and warpdem's ratios to LAMMPS;
-writes lammps_ranks.json into --out. A speed measurement on a physical run (the drum turns;
+writes lammps_ranks.json into --out. ``--codes warpdem`` leaves LAMMPS out (warpdem's speed-up
+from its ranks alone, e.g. at 40k and 160k grains where LAMMPS' runs would double the time). A speed measurement on a physical run (the drum turns;
 every warpdem rank rebuilds its halos as grains move, which the JSON counts).
 """
 
@@ -69,6 +70,7 @@ def main(argv=None) -> int:
     parser.add_argument("--warmup", type=int, default=200)
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--codes", default="lammps,warpdem", help="comma-separated: lammps, warpdem")
     parser.add_argument("--out", default="runs/lammps_ranks")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -76,7 +78,11 @@ def main(argv=None) -> int:
         return worker(args)
     import compare_lammps
 
-    if shutil.which("lmp") is None or shutil.which("mpirun") is None:
+    codes = {c.strip() for c in args.codes.split(",") if c.strip()}
+    if not codes or not codes <= {"lammps", "warpdem"}:
+        print(f"lammps_ranks: --codes {args.codes!r}: allowed are lammps and warpdem, comma-separated", file=sys.stderr)
+        return 2
+    if "lammps" in codes and (shutil.which("lmp") is None or shutil.which("mpirun") is None):
         print("lammps_ranks: needs lmp and mpirun on the PATH (Debian: apt-get install lammps)", file=sys.stderr)
         return 2
     from warpdem.engine.halo import find_mpiexec
@@ -89,7 +95,7 @@ def main(argv=None) -> int:
     rows = []
     with tempfile.TemporaryDirectory() as work:
         for round_index in range(args.rounds):
-            runs = ["lammps 1", "lammps N", "warpdem 1", "warpdem N"]
+            runs = [run for run in ("lammps 1", "lammps N", "warpdem 1", "warpdem N") if run.split()[0] in codes]
             if round_index % 2:
                 runs.reverse()
             for which in runs:
@@ -115,15 +121,16 @@ def main(argv=None) -> int:
     for row in rows:
         rate.setdefault(row["code"], []).append(row["particle_steps_per_second"])
     median = {code: statistics.median(values) for code, values in rate.items()}
-    names = {k: next(c for c in median if c.startswith(prefix)) for k, prefix in
-             (("l1", "LAMMPS gran/hooke/history (serial)"), ("ln", "LAMMPS gran/hooke/history (" + str(args.ranks)),
-              ("w1", "warpdem gear5 (one process)"), ("wn", "warpdem gear5 (" + str(args.ranks)))}
+    def named(prefix):
+        return next((median[c] for c in median if c.startswith(prefix)), None)
+
+    l1, ln = named("LAMMPS gran/hooke/history (serial)"), named("LAMMPS gran/hooke/history (" + str(args.ranks))
+    w1, wn = named("warpdem gear5 (one process)"), named("warpdem gear5 (" + str(args.ranks))
+    ratio = (lambda a, b: a / b if a is not None and b is not None else None)
     report = dict(length=args.length, ranks=args.ranks, steps=args.steps, rounds=args.rounds, rows=rows,
-                  median_particle_steps_per_second=median,
-                  lammps_speedup_from_ranks=median[names["ln"]] / median[names["l1"]],
-                  warpdem_speedup_from_ranks=median[names["wn"]] / median[names["w1"]],
-                  warpdem_to_lammps_one_process=median[names["w1"]] / median[names["l1"]],
-                  warpdem_to_lammps_ranks=median[names["wn"]] / median[names["ln"]])
+                  median_particle_steps_per_second=median, lammps_speedup_from_ranks=ratio(ln, l1),
+                  warpdem_speedup_from_ranks=ratio(wn, w1), warpdem_to_lammps_one_process=ratio(w1, l1),
+                  warpdem_to_lammps_ranks=ratio(wn, ln))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "lammps_ranks.json").write_text(json.dumps(report, indent=1))

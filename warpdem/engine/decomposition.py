@@ -97,8 +97,11 @@ class SlabDecomposition:
             order = np.argsort(along, kind="stable")
             cumulative = np.cumsum(weights[order])
             targets = cumulative[-1] * np.arange(1, ranks) / ranks
-            picks = np.searchsorted(cumulative, targets)
-            edges[1:-1] = along[order][np.minimum(picks, len(along) - 1)]
+            picks = np.minimum(np.searchsorted(cumulative, targets), len(along) - 1)
+            # halfway to the next grain along the axis: the grain at the quantile stays below
+            # the cut (grains of a lattice, at one position across a whole layer, stay together)
+            ordered = along[order]
+            edges[1:-1] = 0.5 * (ordered[picks] + ordered[np.minimum(picks + 1, len(along) - 1)])
         edges = _spread(edges, reach)
         return cls._checked(ranks, axis, origin, edges, reach, periodic)
 
@@ -188,6 +191,34 @@ class SlabDecomposition:
             if len(rows) or self.ranks > 1:
                 out.append((int(source), rows, float(shift)))
         return out
+
+    def histogram(self, positions: np.ndarray, weights: np.ndarray, bins: int) -> np.ndarray:
+        """The weights of grains summed in ``bins`` equal bins between edges[0] and edges[N]
+        along the axis, (bins,) float64 (a closed axis's grains beyond the outer edges in the
+        end bins): what the ranks add up to place the cuts (``rebalanced``) without gathering
+        any grain."""
+        along = np.clip(self.wrapped(positions), self.edges[0], np.nextafter(self.edges[-1], -np.inf))
+        return np.histogram(along, bins=int(bins), range=(self.edges[0], self.edges[-1]),
+                            weights=np.asarray(weights, dtype=np.float64))[0]
+
+    def rebalanced(self, histogram: np.ndarray) -> "SlabDecomposition":
+        """New cuts at the quantiles of a ``histogram`` of the load (``histogram``'s bins, summed
+        over every rank), each moved no further than its neighbouring cuts were (so that a grain
+        goes at most to a neighbouring rank) and spread to the reach; the outer edges stay."""
+        histogram = np.asarray(histogram, dtype=np.float64)
+        total = float(histogram.sum())
+        if self.ranks == 1 or not total > 0.0:
+            return self
+        bounds = np.linspace(self.edges[0], self.edges[-1], len(histogram) + 1)
+        cumulative = np.concatenate([[0.0], np.cumsum(histogram)])
+        targets = total * np.arange(1, self.ranks) / self.ranks
+        cuts = np.interp(targets, cumulative, bounds)  # (linear within a bin; flat runs: their first bound)
+        edges = self.edges.copy()
+        edges[1:-1] = np.clip(cuts, self.edges[:-2], self.edges[2:])
+        edges = _spread(edges, self.reach)
+        if np.any(edges[1:-1] < self.edges[:-2]) or np.any(edges[1:-1] > self.edges[2:]):
+            return self  # (the reach would push a cut past a neighbour's old one: keep these)
+        return SlabDecomposition._checked(self.ranks, self.axis, self.origin, edges, self.reach, self.periodic)
 
     def describe(self) -> dict:
         """A JSON-ready summary (summary.json): the axis, the cuts, the reach."""

@@ -17,19 +17,28 @@ across a face is then computed on both ranks from bitwise the same inputs, its s
 both alike; the forces on ghosts are discarded (their rows are overwritten before anything reads
 them). The Gear start exchanges its accelerations at t0 too.
 
-Every ``check_interval`` steps the ranks agree (one all-reduce) on the largest move since the
-halos were built; before it could pass half the halos' skin, ``_refresh`` sends every grain
-whose centre crossed a face to its new owner with its Gear rows and the springs of its contacts,
-and each rank's Simulation is made anew from its grains (``_adopt``: the clock and the walls'
-motion carried over). Checkpoints (``write_checkpoint``, one file a rank) resume on any number
-of ranks (``resume``) by the same adoption. On the CPU a run is bitwise a one-process run's,
-through rebuilds and checkpoints, as long as its sums keep one order (the atomic additions of
-a GPU change it, as they change a one-process run between two launches).
+Every so often (``_check``: 10 to 100 steps, sooner the faster grains drift along the axis) the
+ranks agree (one all-reduce) on the largest move along the cut axis since the halos were built
+(the ghosts are chosen by their distance from the faces along it: a drum's turning, across the
+axis, costs no rebuilds); before it could pass half the halos' skin, ``_refresh`` sends every
+grain whose centre crossed a face to its new owner with its Gear rows and the springs of its
+contacts, and each rank's Simulation is made anew from its grains (``_adopt``: the clock and the
+walls' motion carried over). Checkpoints (``write_checkpoint``, one file a rank) resume on any
+number of ranks (``resume``) by the same adoption. On the CPU a run is bitwise a one-process
+run's, through rebuilds and checkpoints, as long as its sums keep one order (the atomic
+additions of a GPU change it, as they change a one-process run between two launches).
 
-Not yet: rebuilding in place (each rebuild makes a Model and a Simulation, seconds at 1e5
-grains: a flowing bed rebuilds every few tens of steps), the load balancer moving the cuts, a
-second cut direction, NCCL between the GPUs of a node, reordering by cell (``sort_interval = 0``),
-EPSD rolling springs and inflows (ids must stay 0 ... N-1).
+The cuts start at the quantiles of the grains along the axis (``cuts="balanced"``) and the load
+balancer moves them (``_balance``, at a rebuild) when the largest rank's load, a grain 1 plus 1
+a contact, passes ``balance_threshold`` times the mean: the ranks look every
+``balance_every_checks`` checks, sum their histograms of the load along the axis and place the
+same cuts from the sum, each within its neighbours' old cuts so that grains migrate to a
+neighbour at most.
+
+Not yet: rebuilding in place (each rebuild makes a Model and a Simulation, ~0.1 s at 2e4 grains
+a rank: rare in a settled drum, frequent where grains stream along the axis), a second cut
+direction, NCCL between the GPUs of a node, reordering by cell (``sort_interval = 0``), EPSD
+rolling springs and inflows (ids must stay 0 ... N-1).
 """
 
 from __future__ import annotations
@@ -60,13 +69,26 @@ DERIVATIVE_FIELDS = ("translational_derivatives", "rotational_derivatives")
 CLOCK_ARRAYS = ("time", "step", "wall_velocity", "wall_angular_velocity", "wall_start_time", "wall_start_center",
                 "wall_start_rotation")
 """The State's arrays of the whole run (the same on every rank) that a rebuild carries over."""
+BALANCE_THRESHOLD = 1.05
+"""The largest rank's load over the mean past which the cuts move (``DistributedSimulation``'s
+``balance_threshold``): 5 % of every rank's step spent waiting for the largest."""
+BALANCE_BINS = 1024
+"""Bins along the axis of the load histogram the ranks add up to place the cuts."""
+BALANCE_EVERY_CHECKS = 10
+"""Checks of the moves (``_check``: 10-100 steps each) between two looks at the grains' balance."""
+REBUILD_FRACTION = 0.4
+"""A rebuild of the halos comes before a grain could have moved this share of the halos' skin
+along the cut axis (the limit is a half: two grains closing in from both sides): the margin
+beyond twice the largest speed's reach over the next check, for a grain kicked faster still.
+(A quarter gave 4 rebuilds in 1200 steps of a falling 40k-grain drum, each ~70 ms a rank.)"""
 
 
 class DistributedSimulation:
     """The grains of one rank and its ghosts, stepped with the ghosts' state from their owners."""
 
     def __init__(self, builder, comm, *, axis=(1.0, 0.0, 0.0), device=None, use_graph: bool = True,
-                 halo_skin: float | None = None, **options):
+                 halo_skin: float | None = None, balance_threshold: float | None = BALANCE_THRESHOLD,
+                 cuts="balanced", **options):
         if options.get("dt", "auto") == "auto":
             raise SceneError("a distributed run needs dt given in seconds for now (each rank's 'auto' would see its "
                              "own grains only)", key="simulation.dt")
@@ -87,18 +109,26 @@ class DistributedSimulation:
         r_max = float(grains["radius"].max())
         self.halo_skin = max(2.0 * self.skin, 2.0 * r_max) if halo_skin is None else float(halo_skin)
         """The halos' skin, m: ghosts are the grains within 2 R_max + halo_skin of a face. The
-        halos are rebuilt before any grain has moved half of it (``step``: a rebuild is planned
-        at a quarter, leaving room for a sudden kick), so every grain that can touch an owned one
-        before the next rebuild is on the rank. Default: a grain's diameter (at least twice the
-        lists' skin): rebuilds, which make each rank's Simulation anew, cost far more than the
-        thicker halo (a flowing drum of 2,520 grains: 14 rebuilds in 2000 steps against 148 at
-        twice the skin, docs/performance.md)."""
+        halos are rebuilt before any grain has moved half of it along the cut axis (``_check``:
+        a rebuild comes when the move so far plus twice the largest speed over the next
+        ``check_interval`` steps would pass ``REBUILD_FRACTION`` of it), so every grain that can
+        touch an owned one before the next rebuild is on the rank. Default: a grain's diameter
+        (at least twice the lists' skin): rebuilds, which make each rank's Simulation anew, cost
+        far more than the thicker halo (docs/performance.md, "Runs over MPI ranks")."""
         if not self.halo_skin >= self.skin:
             raise SceneError(f"halo_skin {self.halo_skin!r} m must be at least the lists' skin {self.skin:g} m",
                              key="halo_skin")
         reach = 2.0 * r_max + self.halo_skin
         low, high, periodic = axis_extent(builder.walls, getattr(builder, "periodic", None), axis)
-        self.decomposition = SlabDecomposition.uniform(self.size, axis, low, high, reach, periodic)
+        if isinstance(cuts, str) and cuts == "balanced":
+            # (every rank sees every grain here: the quantiles of their centres, no contacts yet)
+            self.decomposition = SlabDecomposition.balanced(self.size, axis, low, high, reach, grains["position"],
+                                                            periodic=periodic)
+        elif isinstance(cuts, str) and cuts == "uniform":
+            self.decomposition = SlabDecomposition.uniform(self.size, axis, low, high, reach, periodic)
+        else:
+            raise SceneError(f"cuts must be \"balanced\" (at the quantiles of the grains along the axis) or "
+                             f"\"uniform\", got {cuts!r}", key="cuts")
         self._builder, self._device, self._options, self._use_graph = builder, device, options, use_graph
         d = self.decomposition
         owners = d.owner(grains["position"])
@@ -110,8 +140,25 @@ class DistributedSimulation:
         # Gear start steps every row along its Taylor trajectory to t0 +- dt: a ghost's own
         # acceleration, short of its partners beyond the halo, would move it wrongly).
         self.sim.integrator.start(self.sim, share_accelerations=lambda *rows: self._exchange_rows(list(rows)))
+        if balance_threshold is not None and not balance_threshold >= 1.0:
+            raise SceneError(f"balance_threshold must be >= 1 (the largest rank's load over the mean) or None, got "
+                             f"{balance_threshold!r}", key="balance_threshold")
+        self.balance_threshold = balance_threshold
+        """The load balancer moves the cuts when the largest rank's load (grains plus contacts)
+        is this many times the mean (None: the cuts stay)."""
+        self.rebalances = 0
+        """How many times the load balancer moved the cuts."""
+        self._checks = 0
+        self._balance_floor, self._after_balance = 1.0, False
+        """The imbalance the last move of the cuts left (the balancer looks again only when the
+        load has drifted past it: with indivisible grains it cannot always reach the threshold)."""
         self.refreshes = 0
         """How many times the halos were rebuilt and grains migrated (``_refresh``)."""
+        self._interval = self.check_interval
+        self._steps_to_check = self._interval
+        """Steps before the next check of the moves (``_check``)."""
+        self._refresh_due = False
+        """Whether the halos are rebuilt before the next step (decided at a check)."""
         self._check_ownership()
 
     def _check_same_scene(self, builder, grains: dict) -> None:
@@ -201,7 +248,7 @@ class DistributedSimulation:
         """Where the own grains were when the halos were built (m, on the device)."""
         self._extremes = wp.zeros(2, dtype=wp.float32, device=device)
 
-    def _owned_records(self) -> tuple[dict, np.ndarray, np.ndarray]:
+    def owned_records(self) -> tuple[dict, np.ndarray, np.ndarray]:
         """This rank's own grains as records (ids, state, Gear rows) and the springs of every
         contact that involves one of them (global ids; a pair across a face is on both ranks)."""
         state, rows = self.sim.state, self.owned_rows
@@ -224,11 +271,14 @@ class DistributedSimulation:
         motion, Gear rows and springs carried over: the run goes on as if nothing happened, but
         for the predictor, which restarts from the state)."""
         old = self.sim
-        records, pairs, springs = self._owned_records()
+        records, pairs, springs = self.owned_records()
+        self._balance(records, pairs)
         owners = self.decomposition.owner(records["position"])
         neighbours = self.decomposition.neighbours(self.rank)
-        if not set(np.unique(owners).tolist()) <= set(neighbours) | {self.rank}:
-            raise SimulationError(f"rank {self.rank}: a grain crossed a whole slab between two rebuilds of the halos")
+        flown = np.array([0 if set(np.unique(owners).tolist()) <= set(neighbours) | {self.rank} else 1])
+        self._allreduce(flown, "max")  # (every rank stops alike: none is left waiting in the trade)
+        if flown[0]:
+            raise SimulationError("a grain crossed a whole slab between two rebuilds of the halos")
         outgoing = {}
         for dest in neighbours:
             leaving = owners == dest
@@ -246,6 +296,36 @@ class DistributedSimulation:
         self._adopt(owned, all_pairs, all_springs, self._clock(), old.step_count)
         self.refreshes += 1
         self._check_ownership()
+
+    def _balance(self, records: dict, pairs: np.ndarray) -> None:
+        """Move the cuts (``SlabDecomposition.rebalanced``) where the largest rank's load, a grain
+        1 plus 1 per contact (``decomposition.CONTACT_WEIGHT``), passes ``balance_threshold`` times
+        the mean: every rank bins its own grains' load along the axis, the histograms are summed
+        (exact: whole numbers), and every rank places the same cuts from the sum."""
+        if self.balance_threshold is None or self.size == 1:
+            return
+        weights, imbalance = self._loads(records["ids"], pairs)
+        if not imbalance > self.balance_threshold:
+            return
+        histogram = self.decomposition.histogram(records["position"], weights, BALANCE_BINS)
+        self._allreduce(histogram, "sum")
+        moved = self.decomposition.rebalanced(histogram)
+        if not np.array_equal(moved.edges, self.decomposition.edges):
+            self.decomposition = moved
+            self.rebalances += 1
+        self._after_balance = True
+
+    def _loads(self, ids: np.ndarray, pairs: np.ndarray) -> tuple[np.ndarray, float]:
+        """(the load of each grain ``ids``, 1 plus ``CONTACT_WEIGHT`` a contact among ``pairs``
+        (global ids, walls < 0); the largest rank's load over the mean): every rank takes part."""
+        from warpdem.engine.decomposition import CONTACT_WEIGHT
+
+        ends = np.sort(np.concatenate([pairs[:, 0], pairs[pairs[:, 1] >= 0, 1]])) if len(pairs) else np.zeros(0)
+        contacts = np.searchsorted(ends, ids, side="right") - np.searchsorted(ends, ids)
+        weights = 1.0 + CONTACT_WEIGHT * contacts.astype(np.float64)
+        loads = np.zeros(self.size)
+        self.comm.Allgather(np.array([float(weights.sum())]), loads)
+        return weights, float(loads.max() / loads.mean()) if loads.mean() > 0 else 1.0
 
     def _check_ownership(self) -> None:
         """Every grain owned by exactly one rank (ownership changes only at a rebuild): the owned
@@ -285,7 +365,7 @@ class DistributedSimulation:
         ``resume`` reads them back on any number of ranks."""
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
-        records, pairs, springs = self._owned_records()
+        records, pairs, springs = self.owned_records()
         clock = self._clock()
         arrays = {f"grain_{name}": values for name, values in records.items()}
         arrays.update({f"clock_{name}": values for name, values in clock.items()})
@@ -341,58 +421,117 @@ class DistributedSimulation:
     def dt(self) -> float:
         return self.sim.dt
 
+    @property
+    def time(self) -> float:
+        """Simulated time, s (the same on every rank)."""
+        return self.sim.time
+
+    @property
+    def step_count(self) -> int:
+        """Steps taken so far (the same on every rank)."""
+        return self.sim.step_count
+
+    def steps_for(self, duration: float) -> int:
+        """Whole steps that cover ``duration`` seconds (``Simulation.steps_for``)."""
+        return self.sim.steps_for(duration)
+
     def step(self, steps: int = 1) -> None:
-        """Advance ``steps`` steps on every rank (all ranks call it with the same count). Every
-        ``check_interval`` steps the ranks agree on the largest move since the halos were built;
-        where the next run of steps could take a grain past half the skin, grains migrate and
-        the halos are rebuilt first (``_refresh``)."""
+        """Advance ``steps`` steps on every rank (all ranks call it with the same counts). Every
+        so many steps (``_check``) the ranks agree on the largest move along the cut axis since
+        the halos were built; where the next steps could take a grain past half the halos' skin,
+        grains migrate and the halos are rebuilt first (``_refresh``)."""
         remaining = int(steps)
+        # The first run of steps predicts afresh (the state may have been written since the last
+        # call, as Simulation.step assumes); the later ones go on from the prediction the last
+        # corrector left, but after a rebuild (a new Simulation).
+        predict = True
         while remaining > 0:
-            run = min(remaining, self.check_interval)
-            self._run(run)
-            remaining -= run
-            moved, speed, halted = self._agreed_motion()
-            if halted:
-                raise SimulationError("a rank's step halted (its lists or stash must grow): not handled in a "
-                                      "distributed run yet")
-            if moved > 0.5 * self.halo_skin:
-                raise SimulationError(f"a grain moved {moved:.4g} m since the halos were built, past half the halos' "
-                                      f"skin ({0.5 * self.halo_skin:.4g} m), within {self.check_interval} steps: "
-                                      "lower check_interval or raise halo_skin")
-            if remaining > 0 and moved + 2.0 * speed * self.check_interval * self.dt > 0.25 * self.halo_skin:
+            if self._refresh_due:
                 self._refresh()
+                self._refresh_due, predict = False, True
+            run = min(remaining, self._steps_to_check)
+            self._run(run, predict)
+            predict = False
+            remaining -= run
+            self._steps_to_check -= run
+            if self._steps_to_check == 0:
+                self._check()
 
     check_interval = 10
-    """Steps between two checks of the grains' moves (one all-reduce each)."""
+    """The fewest steps between two checks of the grains' moves (one all-reduce each)."""
+    balance_every_checks = BALANCE_EVERY_CHECKS
+    """Checks between two looks at the ranks' loads (``_loads``; the load balancer)."""
+    longest_check_interval = 100
+    """The most steps between two checks, however slowly the grains drift along the axis."""
 
-    def _run(self, steps: int) -> None:
+    def _check(self) -> None:
+        """The ranks agree on the largest move and speed along the axis; a rebuild is due before
+        the next steps where the move plus twice the largest speed's reach over ``check_interval``
+        steps would pass ``REBUILD_FRACTION`` of the halos' skin; otherwise the next check comes
+        when, at twice that speed, it could (``check_interval`` ... ``longest_check_interval``
+        steps: a settled drum's grains drift slowly along it, and every check waits for the
+        slowest rank)."""
+        moved, speed, halted = self._agreed_motion()
+        if halted:
+            raise SimulationError("a rank's step halted (its lists or stash must grow): not handled in a "
+                                  "distributed run yet")
+        if moved > 0.5 * self.halo_skin:
+            raise SimulationError(f"a grain moved {moved:.4g} m along the cut axis since the halos were built, past "
+                                  f"half the halos' skin ({0.5 * self.halo_skin:.4g} m), within {self._interval} "
+                                  "steps: raise halo_skin (or lower check_interval)")
+        budget = REBUILD_FRACTION * self.halo_skin - moved
+        shortest = self.check_interval
+        if budget <= 2.0 * speed * shortest * self.dt:
+            self._refresh_due, self._interval = True, shortest
+        elif speed > 0.0:
+            self._interval = int(min(self.longest_check_interval, max(shortest, budget / (2.0 * speed * self.dt))))
+        else:
+            self._interval = self.longest_check_interval
+        self._steps_to_check = self._interval
+        self._checks += 1
+        if self.balance_threshold is not None and self.size > 1 and self._checks % self.balance_every_checks == 0:
+            pairs, _ = self.sim.contact_springs()
+            ids = self.global_rows
+            pairs = np.stack([ids[pairs[:, 0]], np.where(pairs[:, 1] >= 0, ids[np.maximum(pairs[:, 1], 0)], -1)],
+                             axis=1) if len(pairs) else np.zeros((0, 2), np.int64)
+            imbalance = self._loads(self.global_rows[self.owned_rows], pairs)[1]
+            if self._after_balance:  # what the last move of the cuts achieved (a grain is indivisible)
+                self._balance_floor, self._after_balance = imbalance, False
+            if imbalance > max(self.balance_threshold, 1.02 * self._balance_floor):
+                self._refresh_due = True  # (the rebuild moves the cuts)
+
+    def _run(self, steps: int, predict: bool = True) -> None:
         with self.sim.subnormals_flushed():  # as Simulation.step, so that the arithmetic is the same
-            self._launch_steps(steps)
+            self._launch_steps(steps, predict)
         self.sim.step_count += steps
 
     def _agreed_motion(self) -> tuple[float, float, bool]:
-        """(largest move since the halos were built, largest speed, whether any rank halted),
-        the same on every rank."""
+        """(largest move along the cut axis since the halos were built, largest speed along it,
+        whether any rank halted), the same on every rank."""
         sim = self.sim
         self._extremes.zero_()
         if len(self.owned_rows):
             wp.launch(halo_kernels.motion_extremes, len(self.owned_rows),
                       inputs=[self._owned_device, sim.evaluation.position, self._start, sim.state.velocity,
-                              sim.model.periodic], outputs=[self._extremes], device=sim.device)
+                              sim.model.periodic, wp.vec3d(*self.decomposition.axis)], outputs=[self._extremes],
+                      device=sim.device)
         extremes = self._extremes.numpy().astype(np.float64)
         values = np.array([extremes[0], extremes[1], float(sim.status.numpy()[STATUS_HALT] != 0)])
         self._allreduce(values, "max")
         return float(values[0]), float(values[1]), bool(values[2])
 
-    def _launch_steps(self, steps: int) -> None:
+    def _launch_steps(self, steps: int, predict: bool = True) -> None:
+        """``steps`` steps, an exchange after each; ``predict``: the first predicts afresh (and
+        its prediction is exchanged), otherwise it goes on from the last corrector's."""
         sim, integrator = self.sim, self.sim.integrator
         state, evaluation, dt = sim.state, sim.evaluation, sim.dt
-        evaluation.stale.fill_(1)
-        integrator.predict(sim.model, state, evaluation, dt, sim.status)
-        self._exchange()
-        # The prediction is in place (the ghosts' from their owners): a replayed step must not
-        # predict again (its predictor runs under this flag, as the corrector leaves it).
-        evaluation.stale.fill_(0)
+        if predict:
+            evaluation.stale.fill_(1)
+            integrator.predict(sim.model, state, evaluation, dt, sim.status)
+            self._exchange()
+            # The prediction is in place (the ghosts' from their owners): a replayed step must
+            # not predict again (its predictor runs under this flag, as the corrector leaves it).
+            evaluation.stale.fill_(0)
         for _ in range(steps):
             if sim.use_graph:  # one step a graph (forces, corrector, clock): the exchange comes between
                 wp.capture_launch(sim._graph(1))
@@ -495,25 +634,28 @@ class DistributedSimulation:
         self.sim.set_wall_motion(wall, velocity, angular_velocity)
 
     def totals(self) -> dict:
-        """Kinetic energy (J, translational plus rotational) and contacts of all the grains, by
-        their owners, the same on every rank: ``kinetic``, ``contacts`` (each pair counted once,
-        wall contacts once), ``grains``."""
+        """Kinetic energy (J: ``kinetic``, its ``translational`` and ``rotational`` parts) and
+        contacts of all the grains, by their owners, the same on every rank: ``contacts`` (each
+        pair counted once, wall contacts once), ``grains``."""
         state, rows = self.sim.state, self.owned_rows
         radius = state.radius.numpy()[rows].astype(np.float64)
         density = np.array([m.density for m in self.sim.model.materials])[state.material.numpy()[rows]]
         mass = density * 4.0 / 3.0 * np.pi * radius**3
         velocity = state.velocity.numpy()[rows]
         spin = state.angular_velocity.numpy()[rows]
-        kinetic = 0.5 * float(np.sum(mass * np.sum(velocity**2, axis=1))) + \
-            0.5 * float(np.sum(0.4 * mass * radius**2 * np.sum(spin**2, axis=1)))
+        translational = 0.5 * float(np.sum(mass * np.sum(velocity**2, axis=1)))
+        rotational = 0.5 * float(np.sum(0.4 * mass * radius**2 * np.sum(spin**2, axis=1)))
         # a pair counts on the rank owning its lower id (its spring's row), a wall contact on the grain's
         pairs, _ = self.sim.contact_springs()
         owned = np.zeros(len(self.global_rows), bool)
         owned[rows] = True
         contacts = int(np.count_nonzero(owned[pairs[:, 0]])) if len(pairs) else 0
-        values = np.array([kinetic, float(contacts), float(len(rows))])
+        values = np.array([translational, rotational, float(contacts), float(len(rows))])
         self._allreduce(values, "sum")
-        return dict(kinetic=float(values[0]), contacts=int(round(values[1])), grains=int(round(values[2])))
+        if self.size > 1:
+            self.comm.Bcast(values, root=0)  # rank 0's sums on every rank, bit for bit: decisions agree
+        return dict(kinetic=float(values[0] + values[1]), translational=float(values[0]), rotational=float(values[1]),
+                    contacts=int(round(values[2])), grains=int(round(values[3])))
 
 
     def owned_state(self) -> dict[str, np.ndarray]:
