@@ -1,5 +1,6 @@
 """Command line: ``warpdem run SCENE.toml [--out DIR] [--device D] [--set section.key=value ...]`` and
-``warpdem resume CHECKPOINT [--out DIR] [--device D] [--set ...]`` and
+``warpdem resume CHECKPOINT [--out DIR] [--device D] [--set ...]`` (both over MPI ranks with
+``--ranks N`` or under ``mpiexec -n N``: ``warpdem.run.ranks``) and
 ``warpdem render TRAJECTORY.usd [--out DIR] [--frames a:b:step] [--camera ...] [--gif FILE] ...``.
 
 Bad input (scene file, --set, device) prints one line naming the file, the key and what is
@@ -22,6 +23,9 @@ def _run_options(command, out_help: str, set_help: str) -> None:
     command.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                          help=set_help)
     command.add_argument("--quiet", action="store_true", help="no progress lines")
+    command.add_argument("--ranks", type=int, metavar="N",
+                         help="run over N MPI ranks (slabs along the drum's axis; starts mpiexec itself; the same "
+                              "as mpiexec -n N warpdem ...)")
     command.add_argument("--vtk", action="store_true",
                          help="also write a ParaView series (trajectory.pvd, vtk/*.vtp): simulation.vtk = true")
 
@@ -66,11 +70,67 @@ def _check_device(device: str) -> None:
         raise SceneError(error.message, key="--device") from None
 
 
+def _without_ranks(argv: list[str]) -> list[str]:
+    """The command line less its ``--ranks N`` (the relaunched processes run under mpiexec)."""
+    out, skip = [], False
+    for k, arg in enumerate(argv):
+        if skip:
+            skip = False
+        elif arg == "--ranks":
+            skip = True
+        elif not arg.startswith("--ranks="):
+            out.append(arg)
+    return out
+
+
+def _over_ranks(args) -> int:
+    """``run``/``resume`` on the ranks of the MPI launcher that started this process (or, for a
+    checkpoint of a run over ranks, on this one process)."""
+    from warpdem.run import ranks
+
+    if args.command == "run":
+        from warpdem.scene.file import load_scene
+
+        overrides = list(args.overrides)
+        if args.vtk:
+            raise _scene_error("--vtk: trajectories are not written by runs over ranks yet (each rank writes its "
+                               "state file)", "--vtk")
+        scene = load_scene(args.scene, overrides, device=args.device)
+        out = Path(args.out) if args.out else Path("runs") / Path(args.scene).stem
+        ranks.run_scene_on_ranks(scene, out, device=args.device, progress=not args.quiet)
+    else:
+        ranks.resume_on_ranks(args.checkpoint, out_dir=args.out, device=args.device, overrides=args.overrides,
+                              progress=not args.quiet)
+    return 0
+
+
+def _scene_error(message: str, key: str):
+    from warpdem.errors import SceneError
+
+    return SceneError(message, key=key)
+
+
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+    raw = list(sys.argv[1:] if argv is None else argv)
+    args = _parser().parse_args(raw)
     from warpdem.errors import SceneError, SimulationError
 
+    rank_prefix = ""
     try:
+        if args.command in ("run", "resume"):
+            from warpdem.run.ranks import is_ranks_checkpoint, launched_ranks, relaunch
+
+            launched = launched_ranks()
+            if args.ranks is not None and launched == 1 and (args.ranks > 1 or args.ranks < 1):
+                return relaunch(args.ranks, _without_ranks(raw))
+            if args.device is not None:
+                _check_device(args.device)
+            if launched > 1 or (args.command == "resume" and is_ranks_checkpoint(args.checkpoint)):
+                if launched > 1:
+                    from warpdem.run.ranks import world
+
+                    rank_prefix = f" (rank {world().Get_rank()} of {launched})"
+                return _over_ranks(args)
         if args.command == "run":
             from warpdem.io.files import prepare_output_folder
             from warpdem.run.scene_runs import run_scene
@@ -112,16 +172,36 @@ def main(argv=None) -> int:
                        progress=not args.quiet)
         return 0
     except SceneError as error:
-        if error.file is None and args.command == "run" and error.key not in ("--device", "--set", "--out"):
+        if error.file is None and args.command == "run" and error.key not in ("--device", "--set", "--out", "--ranks",
+                                                                              "--vtk", "mpi4py"):
             error = error.located(file=args.scene)
-        print(f"warpdem: error: {error}", file=sys.stderr)
+        _line(f"warpdem: error{rank_prefix}: {error}")
         return EXIT_BAD_INPUT
     except SimulationError as error:
-        print(f"warpdem: run stopped: {error}", file=sys.stderr)
+        # (on ranks every rank stops alike: the engine agrees on its stops before raising them)
+        _line(f"warpdem: run stopped{rank_prefix}: {error}")
         return EXIT_RUN_FAILED
     except KeyboardInterrupt:
         print("warpdem: interrupted", file=sys.stderr)
         return 130
+    except Exception:
+        if not rank_prefix:
+            raise
+        # A fault on one rank alone (a bug): the traceback, then every rank stopped (the others
+        # would wait for this one in their next exchange).
+        import traceback
+
+        _line(f"warpdem: failed{rank_prefix}:\n{traceback.format_exc()}")
+        from warpdem.run.ranks import world
+
+        world().Abort(EXIT_RUN_FAILED)
+        return EXIT_RUN_FAILED
+
+
+def _line(text: str) -> None:
+    """One message on stderr in one write (the ranks' lines interleave whole under mpiexec)."""
+    sys.stderr.write(text + "\n")
+    sys.stderr.flush()
 
 
 if __name__ == "__main__":

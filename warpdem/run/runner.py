@@ -38,7 +38,7 @@ from warpdem.errors import SceneError, SimulationError
 from warpdem.engine.limits import Limits
 from warpdem.io.files import prepare_output_folder
 from warpdem.run import checkpoint as checkpoints
-from warpdem.run.stages import Stage
+from warpdem.run.stages import Stage, start_stage
 from warpdem.run.writers import Checkpoints, EnergyCsv, Writer
 
 PROGRESS_SECONDS = 2.0
@@ -421,11 +421,7 @@ class Run:
 
     def _run_stage(self, stage: Stage, interrupt_after_step) -> None:
         sim = self.sim
-        if not self.stage_started:
-            self.stage_started = True
-            self.stage_start_time, self.stage_start_step, self.stage_peak = sim.time, sim.step_count, 0.0
-            stage.begin(self)
-        end = stage.end_step(self)
+        end = start_stage(self, stage)
         rate_start, rate_steps = time.perf_counter(), sim.step_count
         periods = [w.period for w in self.writers if w.period] + [self.check_steps]
         done = False

@@ -100,19 +100,12 @@ def check_resume_override(text: str) -> None:
                      "state.npz) with simulation.initial_state", key="--set")
 
 
-def resume_run(checkpoint, out_dir=None, device: str | None = None, overrides=(), progress: bool = True, log=None,
-               interrupt_after_step: int | None = None) -> RunResult:
-    """Continue a scene file's run from a checkpoint (bit-identical to an uninterrupted run on the CPU)."""
+def scene_from_progress(meta: dict, overrides, device, checkpoint):
+    """The scene a checkpoint's run read (its text, folder and overrides as the checkpoint
+    recorded them, then ``overrides``), a clear error when the record is damaged."""
     from warpdem.io.inputs import parse_toml
     from warpdem.scene.file import apply_overrides, scene_from_table
 
-    meta, _ = load_checkpoint(checkpoint)
-    if not meta.get("scene_text"):
-        raise SceneError("this checkpoint comes from a run built in Python, not read from a scene file, so "
-                         "`warpdem resume` cannot rebuild it: rebuild the same simulation, stages and writers "
-                         "in Python and call Run.execute(out_dir, resume_from=checkpoint)", file=str(checkpoint))
-    for text in overrides or ():
-        check_resume_override(text)
     if not isinstance(meta.get("scene_path"), str) or not isinstance(meta.get("scene_dir"), str) or not all(
             isinstance(o, str) for o in meta.get("overrides", [])):
         raise SceneError("damaged checkpoint: its scene record is missing or of the wrong kind", file=str(checkpoint))
@@ -122,7 +115,6 @@ def resume_run(checkpoint, out_dir=None, device: str | None = None, overrides=()
         raise SceneError(f"damaged checkpoint: the scene text it holds does not parse ({error.message})",
                          file=str(checkpoint)) from None
     all_overrides = list(meta.get("overrides", [])) + list(overrides or [])
-    device = device or meta.get("device")
     try:
         apply_overrides(table, all_overrides)
         scene = scene_from_table(table, base_dir=Path(meta["scene_dir"]), path=Path(meta["scene_path"]),
@@ -130,6 +122,21 @@ def resume_run(checkpoint, out_dir=None, device: str | None = None, overrides=()
     except SceneError as error:
         raise error.located(file=meta["scene_path"]) from None
     scene.text, scene.overrides = meta["scene_text"], tuple(all_overrides)
+    return scene
+
+
+def resume_run(checkpoint, out_dir=None, device: str | None = None, overrides=(), progress: bool = True, log=None,
+               interrupt_after_step: int | None = None) -> RunResult:
+    """Continue a scene file's run from a checkpoint (bit-identical to an uninterrupted run on the CPU)."""
+    meta, _ = load_checkpoint(checkpoint)
+    if not meta.get("scene_text"):
+        raise SceneError("this checkpoint comes from a run built in Python, not read from a scene file, so "
+                         "`warpdem resume` cannot rebuild it: rebuild the same simulation, stages and writers "
+                         "in Python and call Run.execute(out_dir, resume_from=checkpoint)", file=str(checkpoint))
+    for text in overrides or ():
+        check_resume_override(text)
+    device = device or meta.get("device")
+    scene = scene_from_progress(meta, overrides, device, checkpoint)
     out = prepare_output_folder(out_dir or meta["out_dir"], key="--out")
     run = scene_run(scene, _simulation(scene, device, (log or log_to_stderr) if progress else None), device,
                     progress, log)

@@ -45,6 +45,17 @@ class Stage:
         return dict(type=self.kind, name=self.name)
 
 
+def start_stage(run, stage: Stage) -> int | None:
+    """The stage under way on ``run`` (a Run or a RanksRun): begun once (its start time, step and
+    peak set, its walls put in motion), a resumed one left as it was; the step it ends at, when
+    fixed."""
+    if not run.stage_started:
+        run.stage_started = True
+        run.stage_start_time, run.stage_start_step, run.stage_peak = run.sim.time, run.sim.step_count, 0.0
+        stage.begin(run)
+    return stage.end_step(run)
+
+
 @dataclass
 class Settle(Stage):
     """The drum (and its turning end caps) at rest until the total kinetic energy is below a
