@@ -1,7 +1,7 @@
 """`warpdem run` and `warpdem resume` over MPI ranks (warpdem.run.ranks), against one process.
 
 The drum of scenes/rotating_drum.toml (630 grains) settles and turns a tenth of a revolution
-(~18,000 steps): on 2 ranks (`mpiexec -n 2 warpdem run`) and in one process (`warpdem run`),
+(14,440 steps): on 2 ranks (`mpiexec -n 2 warpdem run --vtk`) and in one process (`warpdem run --vtk`),
 then resumed from the 2-rank run's checkpoint at the end of its settle stage on 1 process and on
 2 ranks (`--ranks 2`). On this CPU the sums keep one order, so the grains must end bitwise where
 the one-process run leaves them.
@@ -48,9 +48,9 @@ def runs(tmp_path_factory):
         pytest.skip("mpi4py / mpiexec not installed (pip install mpi4py mpich)")
     out = tmp_path_factory.mktemp("ranks_run")
     scene = ROOT / "scenes" / "rotating_drum.toml"
-    two = warpdem("run", scene, "--out", out / "two", *SHORT, launcher=launcher, ranks=2)
+    two = warpdem("run", scene, "--out", out / "two", "--vtk", *SHORT, launcher=launcher, ranks=2)
     assert two.returncode == 0, two.stdout[-3000:] + two.stderr[-3000:]
-    one = warpdem("run", scene, "--out", out / "one", *SHORT, "--set", "simulation.usd=false")
+    one = warpdem("run", scene, "--out", out / "one", "--vtk", *SHORT, "--set", "simulation.usd=false")
     assert one.returncode == 0, one.stdout[-3000:] + one.stderr[-3000:]
     return out, launcher
 
@@ -67,6 +67,36 @@ def test_two_ranks_end_where_one_process_ends(runs):
     assert summary["ranks"] == 2 and summary["complete"] and sum(summary["owned_per_rank"]) == len(one["id"])
     assert min(summary["halo_rebuilds_per_rank"]) >= 1  # the grains fell and drifted across the cut
     assert [s["name"] for s in summary["stages"]] == ["settle", "rotate"]
+
+
+def test_the_paraview_series_of_two_ranks_is_the_one_process_series(runs):
+    # Each rank writes its own grains' piece of every frame (no gather); merged by id, every
+    # frame's centres and contact counts are bitwise the one-process series' at the same times.
+    import re
+
+    from warpdem.io.vtk import read_polydata
+
+    out, _ = runs
+
+    def frames(folder):
+        found = {}
+        for time, name in re.findall(r'timestep="([^"]+)" part="\d+" name="grains[^"]*" file="([^"]+)"',
+                                     (folder / "trajectory.pvd").read_text()):
+            found.setdefault(time, []).append(folder / name)
+        return found
+
+    one, two = frames(out / "one"), frames(out / "two")
+    assert list(one) == list(two) and len(one) >= 5
+    assert all(len(pieces) == 2 for pieces in two.values())
+    for time in one:
+        reference = read_polydata(one[time][0])
+        parts = [read_polydata(piece) for piece in two[time]]
+        ids = np.concatenate([part["id"] for part in parts])
+        order = np.argsort(ids)
+        assert np.array_equal(ids[order], np.sort(reference["id"])), time
+        want = np.argsort(reference["id"])
+        for key in ("points", "contacts", "velocity"):
+            assert np.array_equal(np.concatenate([part[key] for part in parts])[order], reference[key][want]), (time, key)
 
 
 def test_two_ranks_energy_rows_are_the_one_process_rows(runs):
@@ -97,6 +127,9 @@ def test_a_checkpoint_of_two_ranks_resumes_on_one_process_and_on_two_ranks(runs)
         assert np.array_equal(resumed["position"], reference["position"]), name
         rows = list(csv.DictReader((out / name / "energy.csv").open()))
         assert [r["step"] for r in rows] == [r["step"] for r in csv.DictReader((out / "two" / "energy.csv").open())]
+        # the ParaView series goes on where it was: the same frames at the same times
+        assert (out / name / "trajectory.pvd").read_text().count("grains_rank0") == \
+            (out / "two" / "trajectory.pvd").read_text().count("grains_rank0"), name
 
 
 def test_more_ranks_than_slabs_stop_every_rank_with_one_line_and_exit_2(runs, tmp_path):

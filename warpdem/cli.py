@@ -91,23 +91,19 @@ def _over_ranks(args) -> int:
     if args.command == "run":
         from warpdem.scene.file import load_scene
 
-        overrides = list(args.overrides)
-        if args.vtk:
-            raise _scene_error("--vtk: trajectories are not written by runs over ranks yet (each rank writes its "
-                               "state file)", "--vtk")
+        overrides = list(args.overrides) + (["simulation.vtk=true"] if args.vtk else [])
         scene = load_scene(args.scene, overrides, device=args.device)
         out = Path(args.out) if args.out else Path("runs") / Path(args.scene).stem
         ranks.run_scene_on_ranks(scene, out, device=args.device, progress=not args.quiet)
     else:
+        if args.vtk:
+            from warpdem.errors import SceneError
+
+            raise SceneError("--vtk cannot be added on resume: a run resumes with the writers it started with",
+                             key="--vtk")
         ranks.resume_on_ranks(args.checkpoint, out_dir=args.out, device=args.device, overrides=args.overrides,
                               progress=not args.quiet)
     return 0
-
-
-def _scene_error(message: str, key: str):
-    from warpdem.errors import SceneError
-
-    return SceneError(message, key=key)
 
 
 def main(argv=None) -> int:

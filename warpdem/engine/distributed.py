@@ -320,9 +320,7 @@ class DistributedSimulation:
         (global ids, walls < 0); the largest rank's load over the mean): every rank takes part."""
         from warpdem.engine.decomposition import CONTACT_WEIGHT
 
-        ends = np.sort(np.concatenate([pairs[:, 0], pairs[pairs[:, 1] >= 0, 1]])) if len(pairs) else np.zeros(0)
-        contacts = np.searchsorted(ends, ids, side="right") - np.searchsorted(ends, ids)
-        weights = 1.0 + CONTACT_WEIGHT * contacts.astype(np.float64)
+        weights = 1.0 + CONTACT_WEIGHT * contact_counts(ids, pairs).astype(np.float64)
         loads = np.zeros(self.size)
         self.comm.Allgather(np.array([float(weights.sum())]), loads)
         return weights, float(loads.max() / loads.mean()) if loads.mean() > 0 else 1.0
@@ -676,6 +674,13 @@ class DistributedSimulation:
         merged = {key: np.concatenate([p[key] for p in parts]) for key in mine}
         order = np.argsort(merged["ids"], kind="stable")
         return {key: value[order] for key, value in merged.items()}
+
+
+def contact_counts(ids: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """How many of ``pairs`` (K, 2: global ids, a wall's key < 0 second) each grain of ``ids``
+    takes part in, (N,) int64."""
+    ends = np.sort(np.concatenate([pairs[:, 0], pairs[pairs[:, 1] >= 0, 1]])) if len(pairs) else np.zeros(0)
+    return np.searchsorted(ends, ids, side="right") - np.searchsorted(ends, ids)
 
 
 def _keep_particles(builder, grains: dict, rows: np.ndarray) -> None:

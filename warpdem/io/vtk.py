@@ -7,6 +7,7 @@
     vtk/walls_KKKKKK.vtp           the planes as squares and the cylinders as tubes at their pose
                                    (cell array ``wall``: the wall's index), where the scene has them
     vtk/wall_spheres_KKKKKK.vtp    the wall spheres' centres at their pose, with radius and wall
+    vtk/grains_rankR_KKKKKK.vtp    a run over MPI ranks: each rank's own grains (``RankVtkSeries``)
 
 Binary, LZ4-compressed (ParaView reads it since 5.5), written with the ``vtk`` package's XML
 writer (``pip install warpdem[vtk]``; tools/vtk_benchmark.py measured it against its zlib
@@ -53,7 +54,7 @@ def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 class VtkSeriesFile:
     """The series of one run: ``append`` a frame, ``frames`` (time and files of each) to resume."""
 
-    def __init__(self, path, model, frames=(), compressor: str = "lz4"):
+    def __init__(self, path, model, frames=(), compressor: str = "lz4", clear_stale: bool = True):
         self.path = Path(path)
         self.compressor = compressor
         """"lz4" (default) or "zlib" (10 % smaller, 30 times slower to write: tools/vtk_benchmark.py)."""
@@ -62,7 +63,7 @@ class VtkSeriesFile:
         self.model = model
         self.frames: list[dict] = [dict(f) for f in frames]
         kept = {name for frame in self.frames for name in frame["files"]}
-        for stale in self.folder.glob("*.vtp"):  # past the frames kept (a resume)
+        for stale in self.folder.glob("*.vtp") if clear_stale else ():  # past the frames kept (a resume)
             if f"vtk/{stale.name}" not in kept:
                 stale.unlink()
         position = model.initial["position"]
@@ -210,6 +211,42 @@ class VtkSeriesFile:
                              f"file={quoteattr(name)}/>")
         lines += ["  </Collection>", "</VTKFile>", ""]
         write_atomic(self.path, "\n".join(lines).encode())
+
+
+class RankVtkSeries(VtkSeriesFile):
+    """The series of a run over MPI ranks (``warpdem.run.ranks``), no grain gathered: every rank
+    writes its own grains (vtk/grains_rankR_KKKKKK.vtp), rank 0 the walls and wall spheres (whole
+    on every rank) and, once every rank has written its piece, the collection listing them all
+    (a block a rank in ParaView; the same arrays as ``VtkSeriesFile``'s grains)."""
+
+    def __init__(self, path, model, comm, center, extent: float, frames=()):
+        self.comm = comm
+        self.rank, self.ranks = comm.Get_rank(), comm.Get_size()
+        if self.rank == 0:
+            super().__init__(path, model, frames)  # (only rank 0 clears stale files: no race)
+        if self.ranks > 1:
+            self.comm.Barrier()
+        if self.rank != 0:
+            super().__init__(path, model, frames, clear_stale=False)
+        self.center, self.extent = np.asarray(center, np.float64), float(extent)  # the whole scene's
+
+    def append(self, time: float, state: dict, contacts: np.ndarray, wall_poses, wall_sphere_positions) -> None:
+        """This rank's grains of one frame (``state``: its own grains by stable id) and, on rank
+        0, the walls and the collection; every rank calls it together."""
+        k = len(self.frames)
+        self._write(f"grains_rank{self.rank}_{k:06d}.vtp", self._grains(state, contacts))
+        files = [f"vtk/grains_rank{r}_{k:06d}.vtp" for r in range(self.ranks)]
+        if self.rank == 0:
+            walls = self._walls(*wall_poses)
+            if walls is not None:
+                files.append(self._write(f"walls_{k:06d}.vtp", walls))
+            if wall_sphere_positions is not None and len(wall_sphere_positions):
+                files.append(self._write(f"wall_spheres_{k:06d}.vtp", self._wall_spheres(wall_sphere_positions)))
+        if self.ranks > 1:
+            self.comm.Barrier()  # every piece on disk before the collection names it
+        self.frames.append(dict(time=float(time), files=files))
+        if self.rank == 0:
+            self._write_collection()
 
 
 def read_polydata(path) -> dict:

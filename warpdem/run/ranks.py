@@ -20,8 +20,11 @@ sent to the others). What goes into the output folder, no rank gathering another
   ``run.json`` (the scene and the run's progress); ``warpdem resume FOLDER`` goes on from one
   on any number of ranks, bitwise on the CPU where the sums keep one order.
 
-Not yet on ranks (the one-process run has them): trajectories (USD, ParaView), plots, inflows
-and outflows, the steady stage.
+- ``trajectory.pvd`` with ``simulation.vtk = true`` (or ``--vtk``): a ParaView series, each rank
+  writing its own grains' piece of every frame (``warpdem.io.vtk.RankVtkSeries``).
+
+Not yet on ranks (the one-process run has them): the USD trajectory, plots, inflows and
+outflows, the steady stage.
 """
 
 from __future__ import annotations
@@ -122,6 +125,9 @@ class RanksRun:
             raise SceneError("inflows and outflows do not run over ranks yet (a run over ranks keeps its grains)",
                              key="inflows")
         options = {k: v for k, v in scene.settings.simulation_options().items() if k not in OPTIONS_NOT_ON_RANKS}
+        start = builder.particle_arrays()["position"]
+        self._scene_box = (0.5 * (start.min(axis=0) + start.max(axis=0)), float(np.ptp(start, axis=0).max()))
+        """(centre, extent) of the whole bed at the start, m: what the walls are drawn around."""
         axis = decomposition_axis(scene)
         self.device = device or scene.settings.device
         if resume_from is None:
@@ -133,6 +139,17 @@ class RanksRun:
         settings = scene.settings
         self.check_steps = max(1, int(round(settings.output_interval / self.sim.dt)))
         self.checkpoint_seconds = float(settings.checkpoint_interval)
+        self.frame_steps = 0
+        """Steps between two ParaView frames (``simulation.vtk``: at ``fps``, else every
+        ``output_interval``; and at each stage's end); 0: no trajectory."""
+        if settings.vtk:
+            self.frame_steps = max(1, int(round(1.0 / (settings.fps * self.sim.dt)))) if settings.fps > 0 \
+                else self.check_steps
+        self._restored_frames: list = []
+        self._last_frame_step = -1
+        self.series = None
+        """The ParaView series (``RankVtkSeries``), opened by ``execute`` in the output folder
+        where ``simulation.vtk`` asks for one."""
         self.out_dir = Path(".")
         self.stage_index, self.stage_started = 0, False
         self.stage_start_time, self.stage_start_step, self.stage_peak = 0.0, 0, 0.0
@@ -173,7 +190,10 @@ class RanksRun:
         self.out_dir = Path(out_dir)
         if self.resumed_from is not None:
             self._restore(Path(self.resumed_from))
-        else:
+        self.series = self._open_series()
+        if self.resumed_from is None:
+            if self.series is not None:
+                self._frame()
             cuts = self.sim.decomposition
             self.log(f"warpdem {__version__} on {self.size} ranks: {self.sim.global_count} grains, slabs along "
                      f"{np.round(cuts.axis, 6).tolist()} at {np.round(cuts.edges, 6).tolist()} m; dt = "
@@ -191,12 +211,18 @@ class RanksRun:
     def _run_stage(self, stage) -> None:
         sim = self.sim
         end = start_stage(self, stage)
+        periods = [self.check_steps] + ([self.frame_steps] if self.frame_steps else [])
         while True:
             step = sim.step_count
-            target = (step // self.check_steps + 1) * self.check_steps
+            target = min((step // period + 1) * period for period in periods)
             if end is not None:
                 target = min(target, end)
             sim.step(target - step)
+            step = sim.step_count
+            if self.frame_steps and step % self.frame_steps == 0:
+                self._frame()
+            if step % self.check_steps and step != end:
+                continue
             totals = self._record(stage.name)
             kinetic = totals["kinetic_total"]
             if not math.isfinite(kinetic):
@@ -215,6 +241,8 @@ class RanksRun:
                                    final_kinetic_total=self.rows[-1]["kinetic_total"],
                                    peak_kinetic_total=self.stage_peak))
         self.log(f"stage '{stage.name}' done at t = {sim.time:.6g} s: KE = {self.rows[-1]['kinetic_total']:.3g} J")
+        if self.series is not None and self._last_frame_step != sim.step_count:
+            self._frame()  # (each stage's last state, as the one-process series has it)
         self.stage_index += 1
         self.stage_started = False
         self._checkpoint(f"stage-{self.stage_index - 1}-{stage.name}")
@@ -265,6 +293,32 @@ class RanksRun:
         return self.wall_seconds_before + time.perf_counter() - self.wall_start
 
     # --- outputs --------------------------------------------------------------------------------
+    def _open_series(self):
+        """The ParaView series (``warpdem.io.vtk.RankVtkSeries``), or None without ``simulation.vtk``."""
+        if not self.frame_steps:
+            return None
+        from warpdem.io.vtk import RankVtkSeries
+
+        center, extent = self._scene_box
+        return RankVtkSeries(self.out_dir / "trajectory.pvd", self.sim.sim.model, self.comm, center, extent,
+                             frames=self._restored_frames)
+
+    def _frame(self) -> None:
+        """A ParaView frame: every rank its own grains (no gather), rank 0 the walls."""
+        from warpdem.engine.distributed import contact_counts
+
+        sim, inner = self.sim, self.sim.sim
+        records, pairs, _ = sim.owned_records()
+        state = {name: records[name] for name in ("position", "velocity", "angular_velocity", "orientation",
+                                                  "radius", "material")}
+        state["id"] = records["ids"]
+        model = inner.model
+        poses = inner.wall_poses() if model.wall_count else (np.zeros((0, 3)), np.zeros((0, 4)))
+        self.series.model = model  # (a rebuild makes the rank's Model anew: the series keeps none alive)
+        self.series.append(sim.time, state, contact_counts(records["ids"], pairs), poses,
+                           inner.wall_sphere_positions() if model.wall_sphere_count else None)
+        self._last_frame_step = sim.step_count
+
     def _write_outputs(self, complete: bool) -> dict:
         """energy.csv and summary.json (rank 0), each rank's state file."""
         sim = self.sim
@@ -289,6 +343,7 @@ class RanksRun:
                                           edges=sim.decomposition.edges.tolist(), halo_skin=sim.halo_skin),
                        owned_per_rank=owned, ghosts_per_rank=ghosts, halo_rebuilds_per_rank=rebuilds,
                        stages=self.stage_log, complete=complete, state_files="state/rank-R-of-N.npz",
+                       vtk_frames=len(self.series.frames) if self.series is not None else 0,
                        drum=drum_summary(self.drum) if self.drum is not None else None,
                        settings=self.scene.settings.as_dict())
         if self.rank == 0:
@@ -325,7 +380,8 @@ class RanksRun:
                     device=self.device, out_dir=str(self.out_dir.resolve()), stage_index=self.stage_index,
                     stage_started=self.stage_started, stage_start_time=self.stage_start_time,
                     stage_start_step=self.stage_start_step, stage_peak=self.stage_peak, stage_log=self.stage_log,
-                    rows=self.rows, wall_seconds=self._wall_seconds(), scene_text=scene.text,
+                    rows=self.rows, frames=self.series.frames if self.series is not None else [],
+                    wall_seconds=self._wall_seconds(), scene_text=scene.text,
                     overrides=list(scene.overrides),
                     scene_path=str(Path(scene.path).resolve()) if scene.path else "",
                     scene_dir=str(Path(scene.path).resolve().parent) if scene.path else ".")
@@ -336,6 +392,14 @@ class RanksRun:
                     "stage_log", "rows"):
             setattr(self, key, meta[key])
         self.rows = [row for row in self.rows if row["step"] <= self.sim.step_count]
+        self._restored_frames = [f for f in meta.get("frames", []) if f["time"] <= self.sim.time]
+        old = Path(meta["out_dir"])
+        if self._restored_frames and old.resolve() != self.out_dir.resolve():
+            # (resumed into another folder: the series so far comes along, as a one-process run's)
+            if self.rank == 0:
+                shutil.copytree(old / "vtk", self.out_dir / "vtk", dirs_exist_ok=True)
+            if self.size > 1:
+                self.comm.Barrier()
         self.wall_seconds_before = float(meta["wall_seconds"])
         self.log(f"resumed from {folder} (written on {meta['ranks']} ranks) on {self.size} ranks at t = "
                  f"{self.sim.time:.6g} s (stage {self.stage_index + 1}/{len(self.stages)})")
