@@ -178,3 +178,20 @@ position = [0.01, 0.0, 0.003]
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 2 and all("box.toml" in line and "drum's axis or a periodic axis" in line
                                    for line in lines), lines
+
+
+def test_the_statistics_tool_sees_the_same_drum_in_both_runs(runs, tmp_path):
+    # tools/ranks_statistics.py over the rotate stage of both runs: the angle of repose from the
+    # merged frames equal (the centres are bitwise), the kinetic energy to its summation order,
+    # the contacts per grain to the one pair at the edge of touching (1 of 630 grains).
+    out, _ = runs
+    result = subprocess.run([sys.executable, str(ROOT / "tools" / "ranks_statistics.py"), str(out / "one"),
+                             str(out / "two"), "--out", str(tmp_path)], capture_output=True, text=True, timeout=300,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    one, two = json.loads((tmp_path / "ranks_statistics.json").read_text())["runs"]
+    assert (one["ranks"], two["ranks"]) == (1, 2) and one["angle_frames"] == two["angle_frames"] >= 2
+    assert one["angle_mean"] == two["angle_mean"] and 0.0 < one["angle_mean"] < 90.0
+    assert two["kinetic_mean"] == pytest.approx(one["kinetic_mean"], rel=1e-6)
+    assert abs(two["contacts_per_grain_mean"] - one["contacts_per_grain_mean"]) <= 1.0 / 630
+    assert (tmp_path / "ranks_statistics.png").stat().st_size > 0
