@@ -220,6 +220,28 @@ def test_a_distributed_run_refuses_what_it_cannot_do_yet():
         run._check_ownership()
 
 
+def test_the_ownership_checksum_holds_64_bit_ids():
+    # Every grain owned once is checked by counts and a checksum of the owned ids summed over the
+    # ranks (an MPI sum of uint64, wrapping mod 2^64). Past 2^32 grains a plain sum of the ids
+    # would overflow int64 (N (N - 1) / 2 > 9.2e18 at N > 4.3e9): the checksum takes each id's
+    # low 32 bits. Pieces of a shuffled 0 ... N-1 add up to the expected value; a lost or a
+    # doubled id does not; a block of ids around 2^33 gives the difference of the expected sums.
+    from warpdem.engine.distributed import expected_id_checksum, id_checksum
+
+    ids = np.random.default_rng(3).permutation(100_000)
+    pieces = np.array_split(ids, 7)
+    total = sum(id_checksum(piece) for piece in pieces) % (1 << 64)
+    assert total == expected_id_checksum(100_000) == 100_000 * 99_999 // 2
+    assert sum(id_checksum(piece) for piece in pieces[1:]) % (1 << 64) != expected_id_checksum(100_000)
+    doubled = np.concatenate([ids, ids[:1]])
+    assert id_checksum(doubled[1:]) + id_checksum(np.array([ids[1]])) != expected_id_checksum(100_000)
+    low, high = 2**33 - 1000, 2**33 + 1000
+    block = np.arange(low, high, dtype=np.int64)
+    assert id_checksum(block) == (expected_id_checksum(high) - expected_id_checksum(low)) % (1 << 64)
+    # across a whole block of 2^32: the ids k 2^32 + j count as j
+    assert id_checksum(np.array([2**32 + 7, 3 * 2**32 + 1])) == 8
+
+
 @pytest.mark.parametrize("velocity, rebuilds", [((2.0, 0.0, 0.0), (5, 10**6)), ((0.0, 2.0, 0.0), (0, 0))],
                          ids=["along the cut axis", "across it"])
 def test_halo_rebuilds_carry_the_run_on_exactly(velocity, rebuilds):

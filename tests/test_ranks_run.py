@@ -195,3 +195,14 @@ def test_the_statistics_tool_sees_the_same_drum_in_both_runs(runs, tmp_path):
     assert two["kinetic_mean"] == pytest.approx(one["kinetic_mean"], rel=1e-6)
     assert abs(two["contacts_per_grain_mean"] - one["contacts_per_grain_mean"]) <= 1.0 / 630
     assert (tmp_path / "ranks_statistics.png").stat().st_size > 0
+
+
+def test_a_kiln_with_inflows_is_refused_on_every_rank(runs, tmp_path):
+    # Inflows and outflows (grains with ids past the start's) do not run over ranks yet: each
+    # rank says so in one line before any step, and the run exits 2.
+    _, launcher = runs
+    result = warpdem("run", ROOT / "scenes" / "rotary_kiln.toml", "--out", tmp_path / "kiln", "--quiet", "--device",
+                     "cpu", launcher=launcher, ranks=2, timeout=300)
+    assert result.returncode == 2, result.stdout[-2000:] + result.stderr[-2000:]
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 2 and all("rotary_kiln.toml" in line and "over ranks yet" in line for line in lines), lines

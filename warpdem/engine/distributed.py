@@ -327,12 +327,13 @@ class DistributedSimulation:
 
     def _check_ownership(self) -> None:
         """Every grain owned by exactly one rank (ownership changes only at a rebuild): the owned
-        counts and the sums of the owned ids, summed over the ranks, must be N and N (N - 1) / 2."""
+        counts and the checksums of the owned ids (``id_checksum``), summed over the ranks, must
+        be N and the checksum of 0 ... N-1."""
         ids = self.global_rows[self.owned_rows]
-        counts = np.array([len(ids), int(ids.sum()) if len(ids) else 0])
+        counts = np.array([len(ids), id_checksum(ids)], dtype=np.uint64)
         self._allreduce(counts, "sum")
         n = self.global_count
-        if counts[0] != n or counts[1] != n * (n - 1) // 2:
+        if int(counts[0]) != n or int(counts[1]) != expected_id_checksum(n):
             raise SimulationError(f"rank {self.rank}: after rebuild {self.refreshes} the ranks own {int(counts[0])} "
                                   f"grains of {n} (a grain lost or owned twice)")
 
@@ -674,6 +675,21 @@ class DistributedSimulation:
         merged = {key: np.concatenate([p[key] for p in parts]) for key in mine}
         order = np.argsort(merged["ids"], kind="stable")
         return {key: value[order] for key, value in merged.items()}
+
+
+def id_checksum(ids: np.ndarray) -> int:
+    """The sum of the ids' low 32 bits, mod 2^64 (as an MPI sum of uint64 wraps): summed over
+    the ranks it tells a grain lost or owned twice at any count of 64-bit ids (a sum of the ids
+    themselves would overflow int64 past ~4e9 grains)."""
+    low = np.asarray(ids, dtype=np.int64).astype(np.uint64) & np.uint64(0xFFFFFFFF)
+    return int(low.sum(dtype=np.uint64)) if len(low) else 0
+
+
+def expected_id_checksum(n: int) -> int:
+    """``id_checksum`` of the ids 0 ... n-1, exactly (Python integers), mod 2^64."""
+    block = 1 << 32
+    full, rest = divmod(int(n), block)
+    return (full * (block * (block - 1) // 2) + rest * (rest - 1) // 2) % (1 << 64)
 
 
 def contact_counts(ids: np.ndarray, pairs: np.ndarray) -> np.ndarray:
