@@ -205,6 +205,21 @@ def leaving_indicator(
 
 
 @wp.kernel
+def leaving_sort_keys(
+    # inputs
+    leaving_in: wp.array[wp.int32],
+    # outputs
+    keys_out: wp.array[wp.int32],
+    values_out: wp.array[wp.int32],
+):
+    """Sort key 1 for a row flagged to leave, 0 for one that stays, and the row itself: a stable
+    sort by them keeps the staying rows in their order, the leaving ones after them."""
+    i = wp.tid()
+    keys_out[i] = wp.where(leaving_in[i] != 0, 1, 0)
+    values_out[i] = i
+
+
+@wp.kernel
 def list_leaving(
     # inputs
     leaving_in: wp.array[wp.int32],

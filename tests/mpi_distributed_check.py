@@ -66,6 +66,7 @@ def main(out: Path, device: str = "cpu") -> int:
                      f"(grains moved up to {moved:.3g} m, up to {touching} contacts at once, {refreshes} halo rebuilds), {'bitwise' if bitwise else 'within 1e-4 of the move'}{' (bitwise)' if exact and not bitwise else ''}")
     if device == "cpu":
         failures += checkpoints(comm, out, lines)
+        failures += kiln(comm, out, lines)
     failures += disagreeing_scenes(comm, lines)
     if rank == 0:
         (out / "distributed.txt").write_text("\n".join(lines) + "\n")
@@ -141,6 +142,113 @@ def checkpoints(comm, out: Path, lines: list) -> int:
             worst = float(np.abs(got["position"] - want).max()) if got is not None else float("inf")
             lines.append(f"{'ok' if ok else 'FAIL'} checkpoint {label} ranks, pair crossing the cut: largest difference "
                          f"in position {worst:.3g} m after {half} + {half} steps, bitwise")
+    return failures
+
+
+def kiln_scene():
+    """scenes/rotary_kiln.toml fed from the start, with a sink in the bed across the middle of the
+    kiln (a box outlet astride the cut between two ranks: grains leave on both sides of it, some
+    of them ghosts on the other rank) beside its open discharge end, and a second feed above the
+    bed astride the cut (grains enter on both sides of it, some within the other rank's halo)."""
+    from warpdem.scene.file import load_scene
+    from warpdem.scene.flows import InflowSpec, OutflowSpec
+
+    root = Path(__file__).resolve().parents[1]
+    scene = load_scene(root / "scenes" / "rotary_kiln.toml", overrides=["inflows.0.start=0.0",
+                                                                         'simulation.device="cpu"'])
+    scene.builder.outflows.append(OutflowSpec("sink", "box", np.array([-0.03, -0.015, -0.07]),
+                                              high=np.array([0.03, 0.015, -0.048])))
+    scene.builder.inflows.append(InflowSpec("middle", "box", mass_rate=None, number_rate=2000.0,
+                                            velocity=np.zeros(3), start=0.0, stop=np.inf, species=[0],
+                                            low=np.array([-0.02, -0.02, -0.034]), high=np.array([0.02, 0.02, -0.026]),
+                                            seed=5))
+    return scene
+
+
+def kiln(comm, out: Path, lines: list) -> int:
+    """The kiln on 2 ranks: fed, discharged over its end and into the sink across the cut. It must
+    end bitwise where a 1-rank distributed run ends (the same rows in id order), with the same
+    books (counts fed, inside, removed, the exits' ids) as a one-process Simulation and its
+    grains within float32 round-off of it; a checkpoint written on 2 ranks halfway resumes on 2
+    and on 1 and ends bitwise there too. Every rebuild and flows pass checks that each grain is
+    owned once. The cuts stay (no load balancer): a rebuild lists the pairs afresh, in another
+    order, so runs on different numbers of ranks are bitwise alike where they rebuild at the same
+    steps (the balancer of 2 ranks moves the cuts where 1 rank has none to move)."""
+    from warpdem.engine.halo import LocalComm
+    from warpdem.run.ranks import _auto_dt
+    from warpdem.run.runner import turn_drum
+    from warpdem.run.scene_runs import model_for
+
+    rank, half = comm.Get_rank(), 1500
+    scene = kiln_scene()
+    options = {k: v for k, v in scene.settings.simulation_options().items() if k not in ("dt", "sort_interval")}
+    options["dt"] = _auto_dt(scene, options)
+    alone = comm.Split(color=rank, key=0)
+
+    def distributed(on, resume_from=None):
+        scene = kiln_scene()
+        if resume_from is None:
+            run = DistributedSimulation(scene.builder, on, axis=scene.drum.spec.axis, device="cpu", **options,
+                                        balance_threshold=None)
+            turn_drum(run, scene.drum, True)
+        else:
+            run = DistributedSimulation.resume(scene.builder, on, resume_from, axis=scene.drum.spec.axis,
+                                               device="cpu", balance_threshold=None, **options)
+        return run
+
+    def books(run):
+        exits = sorted(e[0] for e in run.flows.exits)
+        return dict(run.flows.books(run), exits=exits)
+
+    two = distributed(comm)
+    two.step(half)
+    halfway = two.gather_state()
+    two.write_checkpoint(out / "kiln_on_2")
+    two.step(half)
+    results = {"2 ranks": (two.gather_state(), books(two), two.refreshes)}
+    for label, on in (("resumed 2 -> 2", comm), ("resumed 2 -> 1", alone if rank == 0 else None)):
+        if on is not None:
+            run = distributed(on, out / "kiln_on_2")
+            run.step(half)
+            results[label] = (run.gather_state(), books(run), run.refreshes)
+    if rank != 0:
+        return 0
+    one = distributed(LocalComm())
+    one.step(2 * half)
+    want, want_books = one.gather_state(), books(one)
+    scene = kiln_scene()
+    plain = Simulation(model_for(scene, "cpu"), sort_interval=0, **options)
+    turn_drum(plain, scene.drum, True)
+    plain.step(half)
+    order = np.argsort(plain.state.particle_order.astype(np.int64), kind="stable")
+    plain_ids = plain.state.particle_order[order].astype(np.int64)
+    plain_state = {key: getattr(plain.state, key).numpy()[order] for key in ("position", "velocity", "angular_velocity")}
+    plain.step(half)
+    plain_books = dict(plain.flows.books(plain), exits=sorted(e[0] for e in plain.flows.exits))
+    failures = 0
+    for label, (got, got_books, refreshes) in results.items():
+        ok = got["ids"].tolist() == want["ids"].tolist() and got_books == want_books and all(
+            np.array_equal(got[key], want[key]) for key in ("position", "velocity", "angular_velocity"))
+        failures += not ok
+        lines.append(f"{'ok' if ok else 'FAIL'} kiln {label} against 1 rank: {got_books['inserted']} fed, "
+                     f"{got_books['removed']} removed, "
+                     f"{got_books['inside']} inside after {2 * half} steps, {refreshes} halo rebuilds, bitwise")
+    # The one-process run: its removals move rows into the holes, and the ranks' rebuilds list the
+    # pairs afresh (the force sums add in another order): halfway, within 1e-4 of the grains'
+    # moves, the float32 round-off of those sums grown over 1500 steps of a dense bed, as the
+    # beds of SCENES are held (by 3000 steps the grains fed in the middle have landed and it grew
+    # to ~2e-3: a bed's chaos); at the end the same books (counts, the exits' ids).
+    start = scene.builder.particle_arrays()["position"]
+    initial = halfway["ids"] < len(start)
+    moved = float(np.abs(halfway["position"][initial] - start[halfway["ids"][initial]]).max())
+    same_ids = plain_ids.tolist() == halfway["ids"].tolist()
+    worst = float(np.abs(plain_state["position"] - halfway["position"]).max()) if same_ids else float("inf")
+    ok = same_ids and plain_books == want_books and worst <= 1e-4 * moved
+    failures += not ok
+    exact = same_ids and all(np.array_equal(plain_state[k], halfway[k]) for k in plain_state)
+    lines.append(f"{'ok' if ok else 'FAIL'} kiln on ranks against one process: the same books after {2 * half} steps, "
+                 f"halfway the same ids and a largest difference in position {worst:.3g} m (grains moved up to "
+                 f"{moved:.3g} m){' (bitwise)' if exact else ''}")
     return failures
 
 

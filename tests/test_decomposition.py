@@ -130,9 +130,9 @@ def test_the_axis_extent_comes_from_the_periodic_cell_or_the_end_walls():
     assert axis_extent([], periodic, (0, 0, 1)) == (0.0, 0.4, True)
     walls = [plane((0, 0, -0.1), (0, 0, 1)), plane((0, 0, 0.3), (0, 0, -1)), plane((0, -0.2, 0), (0, 1, 0))]
     assert axis_extent(walls, None, (0, 0, 1)) == (-0.1, 0.3, False)
-    with pytest.raises(SceneError, match=r"neither periodic nor closed by walls across it"):
+    with pytest.raises(SceneError, match=r"neither periodic nor closed by walls or outlets across it"):
         axis_extent(walls, None, (1, 0, 0))
-    with pytest.raises(SceneError, match=r"neither periodic nor closed by walls across it"):
+    with pytest.raises(SceneError, match=r"neither periodic nor closed by walls or outlets across it"):
         axis_extent(walls, periodic, (1, 0, 0))  # periodic along z, open along x
 
 
@@ -171,7 +171,10 @@ def test_two_ranks_step_the_grains_as_one_rank_does(tmp_path):
     # springs do not migrate with it, both moving scenes when the Gear rows do not. Also three
     # checkpoints (written on 2 ranks and resumed on 2 and on 1, written on 1 and resumed on 2)
     # that must end bitwise where the uninterrupted run ends, and ranks building different scenes,
-    # which must all stop with one clear line.
+    # which must all stop with one clear line. And the kiln (fed, discharged, a sink astride the
+    # cut): on 2 ranks and resumed from a 2-rank checkpoint on 2 and on 1, bitwise a 1-rank run
+    # (fails when a rebuild right after a flows pass loses the springs it carried: checked), the
+    # same books as one process and within 1e-4 of the moves.
     launcher = mpi_launcher()
     if launcher is None:
         pytest.skip("mpi4py / mpiexec not installed (pip install mpi4py mpich)")
@@ -181,7 +184,7 @@ def test_two_ranks_step_the_grains_as_one_rank_does(tmp_path):
     report = (tmp_path / "distributed.txt").read_text() if (tmp_path / "distributed.txt").exists() else ""
     assert result.returncode == 0, report + result.stdout[-3000:] + result.stderr[-3000:]
     lines = report.splitlines()
-    assert len(lines) == 12 and all(line.startswith("ok") for line in lines), report
+    assert len(lines) == 16 and all(line.startswith("ok") for line in lines), report
 
 
 def test_one_rank_distributed_run_is_the_plain_simulation():

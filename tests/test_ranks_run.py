@@ -197,12 +197,49 @@ def test_the_statistics_tool_sees_the_same_drum_in_both_runs(runs, tmp_path):
     assert (tmp_path / "ranks_statistics.png").stat().st_size > 0
 
 
-def test_a_kiln_with_inflows_is_refused_on_every_rank(runs, tmp_path):
-    # Inflows and outflows (grains with ids past the start's) do not run over ranks yet: each
-    # rank says so in one line before any step, and the run exits 2.
+KILN_SHORT = ["--set", "inflows.0.start=0.0", "--set", "stages.0.duration=0.08", "--set", "stages.1.min_duration=0.08",
+              "--set", "stages.1.window=0.08", "--set", "stages.1.tolerance=1.0", "--set", "stages.2.duration=0.04",
+              "--set", "simulation.output_interval=0.01", "--set", "simulation.sort_interval=0", "--device", "cpu",
+              "--quiet"]
+"""scenes/rotary_kiln.toml fed from the start for 0.2 s (8,600 steps: 86 flows passes): settle,
+a steady stage that ends at its minimum (any spread passes), a rotate stage; no reorder in the
+one-process run either, so that both add their sums alike (its removals still move rows)."""
+
+
+def mass_rows(folder: Path) -> list[dict]:
+    with open(folder / "mass.csv") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_a_kiln_on_two_ranks_keeps_the_books_of_one_process(runs, tmp_path):
+    # The kiln over ranks (`--ranks 2`): grains fed at the raised end and discharged over the
+    # open end; the steady stage reads the books every rank keeps alike. Every mass row must add
+    # up exactly (fed = inside + discharged, in counts; in kg to the float64 sum's round-off),
+    # the rows come at the one-process run's steps, and the counts of grains fed, inside and
+    # discharged are the one-process counts (the same feed draws; a grain crossing the outlet a
+    # pass later in one run, its sums in another order, may shift a row by a grain).
     _, launcher = runs
-    result = warpdem("run", ROOT / "scenes" / "rotary_kiln.toml", "--out", tmp_path / "kiln", "--quiet", "--device",
-                     "cpu", launcher=launcher, ranks=2, timeout=300)
-    assert result.returncode == 2, result.stdout[-2000:] + result.stderr[-2000:]
-    lines = [line for line in result.stderr.splitlines() if line.strip()]
-    assert len(lines) == 2 and all("rotary_kiln.toml" in line and "over ranks yet" in line for line in lines), lines
+    scene = ROOT / "scenes" / "rotary_kiln.toml"
+    two = warpdem("run", scene, "--out", tmp_path / "two", *KILN_SHORT, "--ranks", "2", timeout=600)
+    assert two.returncode == 0, two.stdout[-3000:] + two.stderr[-3000:]
+    one = warpdem("run", scene, "--out", tmp_path / "one", *KILN_SHORT, "--set", "simulation.usd=false", timeout=600)
+    assert one.returncode == 0, one.stdout[-3000:] + one.stderr[-3000:]
+    rows_two, rows_one = mass_rows(tmp_path / "two"), mass_rows(tmp_path / "one")
+    assert len(rows_two) == len(rows_one) >= 20
+    for row in rows_two:
+        initial, inserted, removed, inside = (int(row[k]) for k in ("initial", "inserted", "removed", "inside"))
+        assert initial + inserted == inside + removed, row
+        assert float(row["initial_kg"]) + float(row["inserted_kg"]) == pytest.approx(
+            float(row["inside_kg"]) + float(row["removed_kg"]), rel=1e-12), row
+    assert int(rows_two[-1]["inserted"]) > 50 and int(rows_two[-1]["removed"]) > 0
+    for a, b in zip(rows_two, rows_one):
+        assert a["step"] == b["step"] and a["stage"] == b["stage"]
+        for key in ("inserted", "removed", "inside"):
+            assert abs(int(a[key]) - int(b[key])) <= 2, (key, a, b)
+    summary = json.loads((tmp_path / "two" / "summary.json").read_text())
+    assert summary["ranks"] == 2 and summary["flows"]["inside"] == int(rows_two[-1]["inside"])
+    assert summary["flow_passes"] == summary["steps"] // 100
+    exits = list(csv.DictReader(open(tmp_path / "two" / "exits.csv")))
+    assert len(exits) == int(rows_two[-1]["removed"]) and len({e["id"] for e in exits}) == len(exits)
+    for name in ("rtd.json", "inside.csv", "mass.png"):
+        assert (tmp_path / "two" / name).stat().st_size > 0, name

@@ -1,6 +1,7 @@
 """The statistics of drum runs side by side: one process against MPI ranks, over their rotate stage.
 
     python tools/ranks_statistics.py RUN [RUN ...] [--out DIR] [--from-time T]
+    python tools/ranks_statistics.py runs/kiln_one runs/kiln_two      # kilns (mass.csv) too
 
 Each RUN is an output folder of `warpdem run SCENE --vtk` (one process) or `warpdem run SCENE
 --ranks N --vtk` (its frames a piece a rank, merged by id here). Over the rotate stage (or from
@@ -9,8 +10,12 @@ energy row (mean and standard deviation), and the dynamic angle of repose of eve
 frame (``warpdem.analysis.surface.surface_angle`` of the grain centres, mean and standard
 deviation). Where runs are not bitwise alike (on a GPU the atomic additions make a flowing bed
 chaotic) these are what must agree: the differences between a one-process run and a run on
-ranks are compared with those between two runs of the same kind. Writes ranks_statistics.json
-and ranks_statistics.png (the angle and kinetic energy of every run over time) into --out.
+ranks are compared with those between two runs of the same kind. A kiln (a run with mass.csv)
+adds its hold-up (kg, mean and standard deviation of the rows), the feed it took (kg/s), the
+mean residence time counting the grains still inside (rtd.json) and Little's ratio (that mean
+over hold-up / feed); contacts per grain are per grain inside at each row; without a ParaView
+series the angle is left out. Writes ranks_statistics.json and ranks_statistics.png (the angle,
+or the hold-up, and the kinetic energy of every run over time) into --out.
 """
 
 from __future__ import annotations
@@ -50,12 +55,24 @@ def run_statistics(folder: Path, from_time: float | None) -> dict:
         rotate = [float(r["time"]) for r in rows if r.get("stage") == "rotate"]
         from_time = min(rotate) if rotate else 0.0
     kept = [r for r in rows if float(r["time"]) >= from_time]
-    grains = float(summary["particles"])
+    kiln = {}
+    grains = np.full(len(kept), float(summary["particles"]))
+    if (folder / "mass.csv").exists():
+        mass = {int(r["step"]): r for r in csv.DictReader((folder / "mass.csv").open())}
+        books = [mass[int(r["step"])] for r in kept]
+        grains = np.array([float(b["inside"]) for b in books])
+        hold_up = np.array([float(b["inside_kg"]) for b in books])
+        span = float(books[-1]["time"]) - float(books[0]["time"])
+        feed = (float(books[-1]["inserted_kg"]) - float(books[0]["inserted_kg"])) / span
+        residence = json.loads((folder / "rtd.json").read_text())["counting_grains_inside"]["mean"]
+        kiln = dict(hold_up_kg_mean=float(hold_up.mean()), hold_up_kg_std=float(hold_up.std()), feed_kg_s=feed,
+                    residence_time_mean=float(residence), little_ratio=float(residence / (hold_up.mean() / feed)),
+                    fed=int(books[-1]["inserted"]), discharged=int(books[-1]["removed"]))
     kinetic = np.array([float(r["kinetic_total"]) for r in kept])
     contacts = np.array([float(r["contacts"]) for r in kept]) / grains
     angles, times = [], []
     gravity = np.array(summary.get("settings", {}).get("gravity") or (0.0, 0.0, -9.81), np.float64)
-    for time, files in frames(folder):
+    for time, files in frames(folder) if (folder / "trajectory.pvd").exists() else []:
         if time < from_time:
             continue
         parts = [read_polydata(f) for f in files]
@@ -66,9 +83,10 @@ def run_statistics(folder: Path, from_time: float | None) -> dict:
     return dict(folder=str(folder), ranks=summary.get("ranks", 1), steps=summary["steps"], from_time=from_time,
                 kinetic_mean=float(kinetic.mean()), kinetic_std=float(kinetic.std()), kinetic_rows=len(kinetic),
                 contacts_per_grain_mean=float(contacts.mean()), contacts_per_grain_std=float(contacts.std()),
-                angle_mean=float(np.mean(angles)), angle_std=float(np.std(angles)), angle_frames=len(angles),
+                angle_mean=float(np.mean(angles)) if angles else None,
+                angle_std=float(np.std(angles)) if angles else None, angle_frames=len(angles), **kiln,
                 series=dict(time=times, angle=angles, energy_time=[float(r["time"]) for r in kept],
-                            kinetic=kinetic.tolist()))
+                            kinetic=kinetic.tolist(), hold_up=hold_up.tolist() if kiln else []))
 
 
 def main(argv=None) -> int:
@@ -92,18 +110,25 @@ def main(argv=None) -> int:
     figure, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for r in runs:
         label = f"{Path(r['folder']).name} ({r['ranks']} rank{'s' if r['ranks'] > 1 else ''})"
-        top.plot(r["series"]["time"], r["series"]["angle"], label=label)
+        if r["angle_frames"]:
+            top.plot(r["series"]["time"], r["series"]["angle"], label=label)
+        else:
+            top.plot(r["series"]["energy_time"], r["series"]["hold_up"], label=label)
         bottom.plot(r["series"]["energy_time"], r["series"]["kinetic"], label=label)
-    top.set_ylabel("dynamic angle of repose (deg)")
+    top.set_ylabel("dynamic angle of repose (deg)" if runs[0]["angle_frames"] else "hold-up (kg)")
     bottom.set_ylabel("kinetic energy (J)")
     bottom.set_xlabel("time (s)")
     top.legend(fontsize=8)
     figure.tight_layout()
     figure.savefig(out / "ranks_statistics.png", dpi=120)
     for r in table:
+        angle = f", angle {r['angle_mean']:.2f} +- {r['angle_std']:.2f} deg ({r['angle_frames']} frames)" \
+            if r["angle_frames"] else ""
+        kiln = f", hold-up {r['hold_up_kg_mean']:.4g} +- {r['hold_up_kg_std']:.2g} kg, feed {r['feed_kg_s']:.4g} " \
+               f"kg/s, mean residence {r['residence_time_mean']:.4g} s, Little {r['little_ratio']:.3f}" \
+            if "hold_up_kg_mean" in r else ""
         print(f"{r['folder']}: {r['ranks']} rank(s), KE {r['kinetic_mean']:.4g} +- {r['kinetic_std']:.2g} J, "
-              f"contacts/grain {r['contacts_per_grain_mean']:.3f} +- {r['contacts_per_grain_std']:.2g}, angle "
-              f"{r['angle_mean']:.2f} +- {r['angle_std']:.2f} deg ({r['angle_frames']} frames)")
+              f"contacts/grain {r['contacts_per_grain_mean']:.3f} +- {r['contacts_per_grain_std']:.2g}{angle}{kiln}")
     return 0
 
 

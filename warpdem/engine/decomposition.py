@@ -238,11 +238,13 @@ def _spread(edges: np.ndarray, thickness: float) -> np.ndarray:
     return edges
 
 
-def axis_extent(walls, periodic, axis) -> tuple[float, float, bool]:
+def axis_extent(walls, periodic, axis, outflows=()) -> tuple[float, float, bool]:
     """(low, high, periodic) of a scene's domain along a decomposition axis, m from the origin:
     its periodic cell (``periodic``: anything with ``axis``, ``origin``, ``length``, as the
     builder's ``PeriodicSpec``; or None), or the end walls across it (planes of ``walls`` facing
-    along the axis on both sides). A scene open along the axis has no place to cut: a clear error."""
+    along the axis on both sides) or outlets (``outflows``: planes across it past which grains
+    leave, as a kiln's open discharge end; ``warpdem.scene.flows.OutflowSpec``). A scene open
+    along the axis has no place to cut: a clear error."""
     axis = np.asarray(axis, dtype=np.float64)
     axis = axis / np.linalg.norm(axis)
     if periodic is not None:
@@ -260,11 +262,19 @@ def axis_extent(walls, periodic, axis) -> tuple[float, float, bool]:
             continue
         at = float(np.asarray(wall.point, dtype=np.float64) @ axis)
         (lows if facing > 0.0 else highs).append(at)
+    for outlet in outflows:  # (its direction points out: grains past the plane leave)
+        if getattr(outlet, "kind", None) != "plane":
+            continue
+        facing = float(np.asarray(outlet.direction, dtype=np.float64) @ axis)
+        if abs(abs(facing) - 1.0) > 1e-9:
+            continue
+        at = float(np.asarray(outlet.point, dtype=np.float64) @ axis)
+        (highs if facing > 0.0 else lows).append(at)
     if lows and highs:
         return max(lows), min(highs), False
     raise SceneError(f"the decomposition axis {np.round(axis, 6).tolist()} is neither periodic nor closed by walls "
-                     "across it at both ends: there is no extent to cut into slabs (make it periodic, add end walls, "
-                     "or choose another axis)", key="decomposition.axis")
+                     "or outlets across it at both ends: there is no extent to cut into slabs (make it periodic, "
+                     "add end walls, or choose another axis)", key="decomposition.axis")
 
 
 def slab_count_limit(length: float, reach: float) -> int:

@@ -35,29 +35,42 @@ a contact, passes ``balance_threshold`` times the mean: the ranks look every
 same cuts from the sum, each within its neighbours' old cuts so that grains migrate to a
 neighbour at most.
 
+Inflows and outflows (a kiln: ``_flows_pass``, every ``flows.interval`` steps, at the steps of
+a one-process run): every rank keeps the same books (``warpdem.engine.flows.Flows``, whose
+inflows draw the same seeded positions on every rank); the grains past an outlet are flagged on
+their owner, their records go to every rank; a drawn position is blocked where any rank finds a
+grain that stays within reach of it; the grains fed in take the next stable ids (never reused,
+any 64-bit value in the exchange and the checkpoints); then the halos are rebuilt without the
+leaving grains (their springs dropped from their partners' too) and with the fed ones on the
+ranks their slabs name. The ownership check follows the ids inside (``id_checksum``). On the
+CPU the kiln on 2 ranks is bitwise the kiln on 1 rank, through a checkpoint resumed on 1 or 2.
+
 Not yet: rebuilding in place (each rebuild makes a Model and a Simulation, ~0.1 s at 2e4 grains
-a rank: rare in a settled drum, frequent where grains stream along the axis), a second cut
+a rank: rare in a settled drum, but a kiln's every flows pass rebuilds), a second cut
 direction, NCCL between the GPUs of a node, reordering by cell (``sort_interval = 0``), EPSD
-rolling springs and inflows (ids must stay 0 ... N-1).
+rolling springs.
 """
 
 from __future__ import annotations
 
 import hashlib
 import io
+import json
 from pathlib import Path
 
 import numpy as np
 import warp as wp
 
 from warpdem.engine.decomposition import SlabDecomposition, axis_extent
+from warpdem.engine.flows import DEFAULT_INTERVAL, flows_for
+from warpdem.engine.population import LeftGrains
 from warpdem.engine.halo import send_plan
 from warpdem.engine.neighbors import DEFAULT_SKIN_FRACTION
 from warpdem.engine.simulation import Simulation
 from warpdem.errors import SceneError, SimulationError
 from warpdem.io.files import write_atomic
 from warpdem.kernels import halo as halo_kernels
-from warpdem.kernels.status import STATUS_HALT
+from warpdem.kernels.status import HALT_NEIGHBOR_OVERFLOW, HALT_STASH_OVERFLOW, STATUS_HALT
 
 EXCHANGE_TAG = 7101
 GRAIN_FIELDS = ("position", "velocity", "angular_velocity", "orientation", "radius", "material")
@@ -88,7 +101,7 @@ class DistributedSimulation:
 
     def __init__(self, builder, comm, *, axis=(1.0, 0.0, 0.0), device=None, use_graph: bool = True,
                  halo_skin: float | None = None, balance_threshold: float | None = BALANCE_THRESHOLD,
-                 cuts="balanced", **options):
+                 cuts="balanced", ids=None, check_overlaps: bool = True, **options):
         if options.get("dt", "auto") == "auto":
             raise SceneError("a distributed run needs dt given in seconds for now (each rank's 'auto' would see its "
                              "own grains only)", key="simulation.dt")
@@ -98,8 +111,14 @@ class DistributedSimulation:
         self.rank, self.size = comm.Get_rank(), comm.Get_size()
         grains = builder.particle_arrays()
         self.global_count = len(grains["radius"])
+        """Grains inside now, over every rank (inflows and outflows change it)."""
         if self.global_count == 0:
             raise SceneError("a distributed run needs grains", key="particles")
+        ids = np.arange(self.global_count, dtype=np.int64) if ids is None else np.asarray(ids, dtype=np.int64)
+        self._id_checksum = id_checksum(ids)
+        """``id_checksum`` of the ids of every grain inside (kept as grains enter and leave)."""
+        self.next_id = int(ids.max()) + 1
+        """The stable id the next grain fed in takes (the same on every rank: ids are never reused)."""
         self._check_same_scene(builder, grains)
         skin = options.pop("neighbor_skin", "auto")
         if skin == "auto":
@@ -119,7 +138,8 @@ class DistributedSimulation:
             raise SceneError(f"halo_skin {self.halo_skin!r} m must be at least the lists' skin {self.skin:g} m",
                              key="halo_skin")
         reach = 2.0 * r_max + self.halo_skin
-        low, high, periodic = axis_extent(builder.walls, getattr(builder, "periodic", None), axis)
+        low, high, periodic = axis_extent(builder.walls, getattr(builder, "periodic", None), axis,
+                                          getattr(builder, "outflows", ()))
         if isinstance(cuts, str) and cuts == "balanced":
             # (every rank sees every grain here: the quantiles of their centres, no contacts yet)
             self.decomposition = SlabDecomposition.balanced(self.size, axis, low, high, reach, grains["position"],
@@ -134,8 +154,9 @@ class DistributedSimulation:
         owners = d.owner(grains["position"])
         mine = owners == self.rank
         records = {name: grains[name][mine] for name in GRAIN_FIELDS}
-        records["ids"] = np.flatnonzero(mine).astype(np.int64)
-        self._build(records, *self._ghosts_of(records), pairs=np.zeros((0, 2), np.int64), springs=np.zeros((0, 3)))
+        records["ids"] = ids[mine]
+        self._build(records, *self._ghosts_of(records), pairs=np.zeros((0, 2), np.int64), springs=np.zeros((0, 3)),
+                    check_overlaps=check_overlaps)
         # The integrator's start-up again, the ghosts' accelerations at t0 from their owners (the
         # Gear start steps every row along its Taylor trajectory to t0 +- dt: a ghost's own
         # acceleration, short of its partners beyond the halo, would move it wrongly).
@@ -159,6 +180,15 @@ class DistributedSimulation:
         """Steps before the next check of the moves (``_check``)."""
         self._refresh_due = False
         """Whether the halos are rebuilt before the next step (decided at a check)."""
+        self.flows = None
+        """The inflows and outflows (``warpdem.engine.flows.Flows``), the same books on every rank,
+        or None (a closed batch): ``_flows_pass`` every ``flows.interval`` steps."""
+        if self.sim.model.has_flows:
+            self.flows = flows_for(self.sim, int(options.get("flow_interval", DEFAULT_INTERVAL)),
+                                   grains=dict(material=grains["material"], radius=grains["radius"]),
+                                   count_inside=self._class_counts)
+        self.flow_passes = 0
+        """How many flows passes ran (each rebuilds the halos: ``_flows_pass``)."""
         self._check_ownership()
 
     def _check_same_scene(self, builder, grains: dict) -> None:
@@ -202,7 +232,8 @@ class DistributedSimulation:
                                                  recvtag=EXCHANGE_TAG + 1)
         return received
 
-    def _build(self, owned: dict, ghosts: dict, sends: dict, pairs: np.ndarray, springs: np.ndarray) -> None:
+    def _build(self, owned: dict, ghosts: dict, sends: dict, pairs: np.ndarray, springs: np.ndarray,
+               check_overlaps: bool = True) -> None:
         """This rank's Simulation of ``owned`` and ``ghosts`` (records of ids and per-grain state),
         rows in stable-id order, with the contact springs ``pairs``/``springs`` (global ids)."""
         parts = [owned] + [ghosts[s] for s in sorted(ghosts)]
@@ -220,6 +251,11 @@ class DistributedSimulation:
         _keep_particles(builder, merged, np.arange(len(self.global_rows)))
         known = np.isin(pairs[:, 0], self.global_rows) & ((pairs[:, 1] < 0) | np.isin(pairs[:, 1], self.global_rows))
         pairs, springs = pairs[known], springs[known]
+        self._built_contacts = (pairs.astype(np.int64).reshape(-1, 2), np.asarray(springs, np.float64).reshape(-1, 3))
+        """The springs this build carried (global ids): ``global_contacts`` until the next step."""
+        self._built_at_step = self._predicted_from = -1  # (set by the caller that knows the step: ``_adopt``)
+        """``_predicted_from``: the step at which the evaluation state was last left unwritten (a
+        build, a flows pass): until the next step the State is what the checks read."""
         builder.initial_contacts = None
         if len(pairs):
             local_pairs = np.stack([np.searchsorted(self.global_rows, pairs[:, 0]),
@@ -228,7 +264,7 @@ class DistributedSimulation:
             builder.set_initial_contacts(local_pairs, springs)
         # A rebuild mid-run (springs given) checks no overlaps: the grains press on each other and
         # on walls that have moved since t = 0, where the check would look for them.
-        model = builder.finalize(self._device, check_overlaps=not len(pairs))
+        model = builder.finalize(self._device, check_overlaps=check_overlaps and not len(pairs))
         # No start-up evaluations here: the first build's come after it, with the ghosts'
         # accelerations exchanged (``__init__``), and a rebuild carries the Gear rows (``_adopt``).
         self.sim = Simulation(model, neighbor_skin=self.skin, sort_interval=0, use_graph=self._use_graph,
@@ -236,6 +272,14 @@ class DistributedSimulation:
         if self.sim.neighbors.skin < self.skin:
             raise SimulationError(f"rank {self.rank}: its lists' skin {self.sim.neighbors.skin:.4g} m is below the "
                                   f"{self.skin:.4g} m the halos assume")
+        self._start_host = merged["position"][self.owned_rows].astype(np.float64)
+        """Where the own grains were when the halos were built (m; ``_start`` on the device)."""
+        self._index_rows()
+        self._extremes = wp.zeros(2, dtype=wp.float32, device=self.sim.device)
+
+    def _index_rows(self) -> None:
+        """The device copies of the rows the exchange and the checks read (``_send``,
+        ``_receive``, ``owned_rows``, the halo build's centres), after a build or a flows pass."""
         self._neighbours = sorted(set(self._send) | set(self._receive))
         self._buffers: dict = {}
         device = self.sim.device
@@ -244,9 +288,7 @@ class DistributedSimulation:
         self._device_rows.update({("receive", r): wp.array(rows.astype(np.int32), dtype=wp.int32, device=device)
                                   for r, rows in self._receive.items()})
         self._owned_device = wp.array(self.owned_rows.astype(np.int32), dtype=wp.int32, device=device)
-        self._start = wp.array(merged["position"][self.owned_rows].astype(np.float64), dtype=wp.vec3d, device=device)
-        """Where the own grains were when the halos were built (m, on the device)."""
-        self._extremes = wp.zeros(2, dtype=wp.float32, device=device)
+        self._start = wp.array(self._start_host, dtype=wp.vec3d, device=device)
 
     def owned_records(self) -> tuple[dict, np.ndarray, np.ndarray]:
         """This rank's own grains as records (ids, state, Gear rows) and the springs of every
@@ -258,20 +300,37 @@ class DistributedSimulation:
         records["rotational_derivatives"] = np.swapaxes(state.rotational_derivatives.numpy()[:, rows], 0, 1)
         if self.sim.neighbors.rolling_springs:
             raise SimulationError("a distributed run does not carry EPSD rolling springs across ranks yet")
+        pairs, springs = self.global_contacts()
+        mine = np.isin(pairs[:, 0], records["ids"]) | np.isin(pairs[:, 1], records["ids"])
+        return records, pairs[mine], springs[mine]
+
+    def global_contacts(self) -> tuple[np.ndarray, np.ndarray]:
+        """``Simulation.contact_springs`` of this rank's grains and ghosts in global ids (a wall's
+        key < 0 kept); just after a rebuild, before a step has run (a flows pass ends its run of
+        steps with one), the springs the rebuild carried: the contacts touching at the last step."""
+        if self.sim.step_count == self._built_at_step:
+            return self._built_contacts
         pairs, springs = self.sim.contact_springs()
         ids = self.global_rows
         pairs = np.stack([ids[pairs[:, 0]], np.where(pairs[:, 1] >= 0, ids[np.maximum(pairs[:, 1], 0)], pairs[:, 1])],
                          axis=1) if len(pairs) else np.zeros((0, 2), np.int64)
-        mine = np.isin(pairs[:, 0], records["ids"]) | np.isin(pairs[:, 1], records["ids"])
-        return records, pairs[mine], springs[mine]
+        return pairs, springs
 
-    def _refresh(self) -> None:
+    def _refresh(self, removed: np.ndarray | None = None, entering: dict | None = None) -> None:
         """Grains across a face go to their new owners with their Gear rows and springs, the
         halos are rebuilt, and each rank's Simulation is made anew from its grains (time, wall
         motion, Gear rows and springs carried over: the run goes on as if nothing happened, but
-        for the predictor, which restarts from the state)."""
+        for the predictor, which restarts from the state). A flows pass (``_flows_pass``) gives
+        the ids of the grains that left (``removed``: gone with their springs, from their
+        partners' too) and the records of those fed in (``entering``, the same on every rank:
+        each keeps those its slab owns)."""
         old = self.sim
         records, pairs, springs = self.owned_records()
+        if removed is not None and len(removed):
+            staying = ~np.isin(records["ids"], removed)
+            records = {name: values[staying] for name, values in records.items()}
+            gone = np.isin(pairs[:, 0], removed) | np.isin(pairs[:, 1], removed)
+            pairs, springs = pairs[~gone], springs[~gone]
         self._balance(records, pairs)
         owners = self.decomposition.owner(records["position"])
         neighbours = self.decomposition.neighbours(self.rank)
@@ -288,6 +347,9 @@ class DistributedSimulation:
         arrived = self._trade(outgoing)
         staying = owners == self.rank
         parts = [{name: values[staying] for name, values in records.items()}] + [arrived[s][0] for s in sorted(arrived)]
+        if entering is not None and len(entering["ids"]):
+            mine = self.decomposition.owner(entering["position"]) == self.rank
+            parts.append({name: entering[name][mine] for name in records})
         owned = {name: np.concatenate([p[name] for p in parts]) for name in records}
         order = np.argsort(owned["ids"], kind="stable")
         owned = {name: values[order] for name, values in owned.items()}
@@ -296,6 +358,164 @@ class DistributedSimulation:
         self._adopt(owned, all_pairs, all_springs, self._clock(), old.step_count)
         self.refreshes += 1
         self._check_ownership()
+
+    # ------------------------------------------------------------------ inflows and outflows
+
+    def _flows_pass(self) -> bool:
+        """The one-process pass of the inflows and outflows (``Flows.apply``) over the ranks, at
+        the same steps: each rank flags its own grains past an outlet (the same kernel), the
+        records of all the leaving grains go to every rank (in id order), which books them alike;
+        each inflow draws the same positions on every rank (one seeded generator each, the same
+        on all), and a position is blocked where any rank finds a grain that stays (its own or a
+        ghost: the rank whose slab holds the position sees every grain that could touch it) or a
+        grain fed before it in this pass; the grains fed in take the next stable ids. Then the
+        halos are rebuilt (``_refresh``), the leaving grains gone with their springs, each fed
+        grain on the rank its slab names (with the Gear rows ``Population.insert`` gives it:
+        zero but the acceleration, gravity). Whether any grain came or went back."""
+        sim, flows = self.sim, self.flows
+        time = sim.time
+        population = sim.population
+        population.mark(flows.outlets)
+        leaving, escaped = population.marked()
+        found = population.marked_grains() if leaving + escaped else None
+        population.clear_marks()
+        mine = {}
+        if found is not None:
+            owned = np.zeros(len(self.global_rows), dtype=bool)
+            owned[self.owned_rows] = True
+            keep = owned[found.ids]  # (a rank's local ids are its rows: no reorder, no removal)
+            mine = dict(ids=self.global_rows[found.ids[keep]], position=found.position[keep],
+                        velocity=found.velocity[keep], angular_velocity=found.angular_velocity[keep],
+                        radius=found.radius[keep], material=found.material[keep], outlet=found.outlet[keep])
+        parts = [p for p in (self.comm.allgather(mine) if self.size > 1 else [mine]) if p]
+        left = None
+        if parts:
+            merged = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
+            order = np.argsort(merged["ids"], kind="stable")
+            left = LeftGrains(**{name: values[order] for name, values in merged.items()})
+            away = np.flatnonzero(flows.outlets_escape[left.outlet])
+            if away.size:
+                g = int(left.ids[away[0]])
+                raise SimulationError(
+                    f"grain {g} left the drum through a wall at t = {time:.6g} s (at {left.position[away[0]].tolist()} "
+                    f"m, {away.size} grain(s) in all): the time step is too large for the wall's stiffness or the "
+                    "wall spheres leave gaps; the books of the kiln would no longer add up")
+            flows.record(left, time)
+        removed = left.ids if left is not None else np.zeros(0, dtype=np.int64)
+        staying = ~np.isin(self.global_rows, removed)
+        state = sim.state
+        stay_position = state.position.numpy()[staying]
+        stay_radius = state.radius.numpy()[staying]
+        entering = {name: [] for name in STATE_FIELDS + DERIVATIVE_FIELDS}
+
+        def blocked(candidates, radii, clearance):
+            position, radius = stay_position, stay_radius
+            if entering["ids"]:
+                position = np.concatenate([position] + entering["position"])
+                radius = np.concatenate([radius] + entering["radius"])
+            flags = population.blocked(candidates, radii, clearance,
+                                       position=wp.array(position, dtype=wp.vec3d, device=sim.device),
+                                       radius=wp.array(radius, dtype=wp.float32, device=sim.device))
+            flags = flags.astype(np.int32)
+            self._allreduce(flags, "max")
+            return flags.astype(bool)
+
+        def insert(position, velocity, radius, material):
+            k = len(position)
+            ids = np.arange(self.next_id, self.next_id + k, dtype=np.int64)
+            self.next_id += k
+            rows = state.translational_derivatives.shape[0]
+            translational = np.zeros((k, rows, 3), dtype=np.float32)
+            if rows:
+                translational[:, 0] = sim.model.gravity  # (as Population.insert: gravity, no contact yet)
+            orientation = np.zeros((k, 4), dtype=np.float32)
+            orientation[:, 3] = 1.0
+            for name, values in (("ids", ids), ("position", np.asarray(position, np.float64)),
+                                 ("velocity", np.asarray(velocity, np.float64)),
+                                 ("angular_velocity", np.zeros((k, 3))), ("orientation", orientation),
+                                 ("radius", np.asarray(radius, np.float32)), ("material", np.asarray(material, np.int32)),
+                                 ("translational_derivatives", translational),
+                                 ("rotational_derivatives", np.zeros((k, rows, 3), dtype=np.float32))):
+                entering[name].append(values)
+            return ids
+
+        for inflow in flows.inflows:
+            flows.feed(inflow, time, blocked, insert)
+        fed = {name: np.concatenate(values) for name, values in entering.items()} if entering["ids"] else None
+        if fed is not None or len(removed):
+            new_ids = fed["ids"] if fed is not None else np.zeros(0, dtype=np.int64)
+            self.global_count += len(new_ids) - len(removed)
+            self._id_checksum = (self._id_checksum + id_checksum(new_ids) - id_checksum(removed)) % (1 << 64)
+            if self.flows_in_place:
+                self._change_in_place(removed, fed)
+            else:
+                self._refresh(removed=removed, entering=fed)
+        self.flow_passes += 1
+        return fed is not None or bool(len(removed))
+
+    flows_in_place = True
+    """A flows pass removes and inserts grains in this rank's Simulation (``_change_in_place``)
+    instead of making it anew (``_refresh``, as a migration does): the same grains, springs and
+    rows, without the build (~10 ms a pass on the CPU kiln)."""
+
+    def _change_in_place(self, removed: np.ndarray, fed: dict | None) -> None:
+        """A flows pass's grains out and in, in this rank's Simulation: the leaving grains' rows
+        (own and ghosts) dropped with ``Population.remove_rows_in_order`` (the rows that stay keep
+        their stable-id order, the springs of a leaving grain go from its partners' rows too);
+        the fed grains this rank owns, and those it holds as ghosts of their owners (each rank
+        finds them from the fed records with the owners' send plans), appended with
+        ``Population.insert`` (their ids are past every id inside: the order holds). The exchange
+        lists follow by id, alike on both sides of a face; the halos' centres at their build
+        stay, a fed grain's own centre added."""
+        sim = self.sim
+        population = sim.population
+        owned = np.zeros(len(self.global_rows), dtype=bool)
+        owned[self.owned_rows] = True
+        send_ids = {dest: self.global_rows[rows] for dest, rows in self._send.items()}
+        receive_ids = {source: self.global_rows[rows] for source, rows in self._receive.items()}
+        if len(removed):
+            leaving = np.isin(self.global_rows, removed)
+            population.remove_rows_in_order(np.flatnonzero(leaving))
+            self._start_host = self._start_host[~leaving[self.owned_rows]]
+            self.global_rows, owned = self.global_rows[~leaving], owned[~leaving]
+            send_ids = {dest: ids[~np.isin(ids, removed)] for dest, ids in send_ids.items()}
+            receive_ids = {source: ids[~np.isin(ids, removed)] for source, ids in receive_ids.items()}
+        if fed is not None:
+            owners = self.decomposition.owner(fed["position"])
+            local = owners == self.rank
+            for owner in np.unique(owners).tolist():
+                of_owner = np.flatnonzero(owners == owner)
+                for dest, entries in send_plan(self.decomposition, owner, fed["position"][of_owner]).items():
+                    rows = np.concatenate([r for r, _ in entries] + [np.zeros(0, np.int64)]).astype(np.int64)
+                    ids = fed["ids"][of_owner[np.unique(rows)]]
+                    if owner == self.rank:
+                        send_ids[dest] = np.concatenate([send_ids.get(dest, np.zeros(0, np.int64)), ids])
+                    if dest == self.rank:
+                        local[of_owner[np.unique(rows)]] = True
+                        receive_ids[owner] = np.concatenate([receive_ids.get(owner, np.zeros(0, np.int64)), ids])
+            rows = np.flatnonzero(local)  # (ascending ids: fed in id order)
+            if len(rows):
+                population.insert(fed["position"][rows], fed["velocity"][rows], fed["radius"][rows],
+                                  fed["material"][rows])
+                mine = owners[rows] == self.rank
+                self.global_rows = np.concatenate([self.global_rows, fed["ids"][rows]])
+                owned = np.concatenate([owned, mine])
+                self._start_host = np.concatenate([self._start_host, fed["position"][rows][mine]])
+        sim.state.particle_order = np.arange(len(self.global_rows), dtype=np.int32)  # (local ids: the rows)
+        self._predicted_from = sim.step_count
+        self.owned_rows = np.flatnonzero(owned)
+        self._send = {dest: np.searchsorted(self.global_rows, ids) for dest, ids in send_ids.items()}
+        self._receive = {source: np.searchsorted(self.global_rows, ids) for source, ids in receive_ids.items()}
+        self._index_rows()
+        self._check_ownership()
+
+    def _class_counts(self, flows) -> np.ndarray:
+        """Grains inside per class of the flows' books (``Flows.classes``), over every rank."""
+        state, rows = self.sim.state, self.owned_rows
+        index = flows.class_of(state.material.numpy()[rows], state.radius.numpy()[rows])
+        counts = np.bincount(index, minlength=len(flows.classes)).astype(np.int64)
+        self._allreduce(counts, "sum")
+        return counts
 
     def _balance(self, records: dict, pairs: np.ndarray) -> None:
         """Move the cuts (``SlabDecomposition.rebalanced``) where the largest rank's load, a grain
@@ -333,7 +553,7 @@ class DistributedSimulation:
         counts = np.array([len(ids), id_checksum(ids)], dtype=np.uint64)
         self._allreduce(counts, "sum")
         n = self.global_count
-        if int(counts[0]) != n or int(counts[1]) != expected_id_checksum(n):
+        if int(counts[0]) != n or int(counts[1]) != self._id_checksum:
             raise SimulationError(f"rank {self.rank}: after rebuild {self.refreshes} the ranks own {int(counts[0])} "
                                   f"grains of {n} (a grain lost or owned twice)")
 
@@ -355,6 +575,7 @@ class DistributedSimulation:
             rows[:, np.searchsorted(self.global_rows, owned["ids"])] = np.swapaxes(owned[name], 0, 1)
             getattr(new, name).assign(rows)
         self.sim.step_count = int(step_count)
+        self._built_at_step = self._predicted_from = self.sim.step_count
 
     # ------------------------------------------------------------------ checkpoints
 
@@ -369,7 +590,10 @@ class DistributedSimulation:
         arrays = {f"grain_{name}": values for name, values in records.items()}
         arrays.update({f"clock_{name}": values for name, values in clock.items()})
         arrays.update(contact_pairs=pairs, contact_springs=springs, step_count=np.array([self.sim.step_count]),
-                      ranks=np.array([self.size]), dt=np.array([self.dt]))
+                      ranks=np.array([self.size]), dt=np.array([self.dt]), next_id=np.array([self.next_id]))
+        if self.flows is not None:  # (the books are the same on every rank: each file holds them)
+            arrays["flows_meta"] = np.array(json.dumps(self.flows.meta()))
+            arrays.update({f"flows_array_{name}": values for name, values in self.flows.arrays().items()})
         buffer = io.BytesIO()
         np.savez(buffer, **arrays)
         path = folder / f"rank-{self.rank}-of-{self.size}.npz"
@@ -391,7 +615,7 @@ class DistributedSimulation:
         if not files or len(counts) != 1 or len(files) != counts.pop():
             raise SceneError(f"{folder}: no whole checkpoint (expected rank-R-of-N.npz for R = 0 ... N-1, found "
                              f"{[f.name for f in files]})", key="checkpoint")
-        parts = [dict(np.load(f)) for f in files]
+        parts = [dict(np.load(f, allow_pickle=False)) for f in files]
         grain_names = [k[len("grain_"):] for k in parts[0] if k.startswith("grain_")]
         grains = {name: np.concatenate([p[f"grain_{name}"] for p in parts]) for name in grain_names}
         order = np.argsort(grains["ids"], kind="stable")
@@ -404,10 +628,17 @@ class DistributedSimulation:
         # the first build see them), then this rank's part of them adopted with their history.
         builder.clear_particles()
         _keep_particles(builder, grains, np.arange(len(grains["ids"])))
-        run = cls(builder, comm, **options)
-        if not np.array_equal(grains["ids"], np.arange(len(grains["ids"]))):
-            raise SceneError(f"{folder}: the checkpoint's grain ids are not 0 ... N-1 (a run with inflows: not "
-                             "resumable on other rank counts yet)", key="checkpoint")
+        # (no overlap check: the grains press on walls that have moved since t = 0, where it looks)
+        run = cls(builder, comm, ids=grains["ids"], check_overlaps=False, **options)
+        if "next_id" in parts[0]:
+            run.next_id = int(parts[0]["next_id"][0])
+        if run.flows is not None:
+            if "flows_meta" not in parts[0]:
+                raise SceneError(f"{folder}: the scene has inflows or outflows and the checkpoint keeps no books of "
+                                 "them (written by a run without)", key="checkpoint")
+            prefix = "flows_array_"
+            run.flows.restore(json.loads(str(parts[0]["flows_meta"])),
+                              {k[len(prefix):]: v for k, v in parts[0].items() if k.startswith(prefix)})
         mine = run.decomposition.owner(grains["position"]) == run.rank
         owned = {name: values[mine] for name, values in grains.items()}
         involved = np.isin(pairs[:, 0], owned["ids"]) | np.isin(pairs[:, 1], owned["ids"])
@@ -449,10 +680,15 @@ class DistributedSimulation:
                 self._refresh()
                 self._refresh_due, predict = False, True
             run = min(remaining, self._steps_to_check)
+            if self.flows is not None:  # (the flows' pass at the one-process run's steps)
+                run = min(run, self.flows.interval - self.sim.step_count % self.flows.interval)
             self._run(run, predict)
             predict = False
             remaining -= run
             self._steps_to_check -= run
+            if self.flows is not None and self.sim.step_count % self.flows.interval == 0:
+                # (grains in or out: the next step predicts afresh, as after a rebuild)
+                predict = self._flows_pass() or predict
             if self._steps_to_check == 0:
                 self._check()
 
@@ -472,8 +708,9 @@ class DistributedSimulation:
         slowest rank)."""
         moved, speed, halted = self._agreed_motion()
         if halted:
-            raise SimulationError("a rank's step halted (its lists or stash must grow): not handled in a "
-                                  "distributed run yet")
+            raise SimulationError(f"a grain got a non-finite position or velocity by step {self.sim.step_count} (t = "
+                                  f"{self.sim.time:.6g} s) on one of the ranks: the time step is too large for the "
+                                  "contact stiffness, or grains started far inside each other or a wall")
         if moved > 0.5 * self.halo_skin:
             raise SimulationError(f"a grain moved {moved:.4g} m along the cut axis since the halos were built, past "
                                   f"half the halos' skin ({0.5 * self.halo_skin:.4g} m), within {self._interval} "
@@ -489,10 +726,7 @@ class DistributedSimulation:
         self._steps_to_check = self._interval
         self._checks += 1
         if self.balance_threshold is not None and self.size > 1 and self._checks % self.balance_every_checks == 0:
-            pairs, _ = self.sim.contact_springs()
-            ids = self.global_rows
-            pairs = np.stack([ids[pairs[:, 0]], np.where(pairs[:, 1] >= 0, ids[np.maximum(pairs[:, 1], 0)], -1)],
-                             axis=1) if len(pairs) else np.zeros((0, 2), np.int64)
+            pairs, _ = self.global_contacts()
             imbalance = self._loads(self.global_rows[self.owned_rows], pairs)[1]
             if self._after_balance:  # what the last move of the cuts achieved (a grain is indivisible)
                 self._balance_floor, self._after_balance = imbalance, False
@@ -509,9 +743,12 @@ class DistributedSimulation:
         whether any rank halted), the same on every rank."""
         sim = self.sim
         self._extremes.zero_()
+        # (just after a rebuild or a flows pass, before a step, the evaluation state is not written
+        # or was a scratch: the State's centres are where the grains are)
+        position = sim.state.position if sim.step_count == self._predicted_from else sim.evaluation.position
         if len(self.owned_rows):
             wp.launch(halo_kernels.motion_extremes, len(self.owned_rows),
-                      inputs=[self._owned_device, sim.evaluation.position, self._start, sim.state.velocity,
+                      inputs=[self._owned_device, position, self._start, sim.state.velocity,
                               sim.model.periodic, wp.vec3d(*self.decomposition.axis)], outputs=[self._extremes],
                       device=sim.device)
         extremes = self._extremes.numpy().astype(np.float64)
@@ -532,11 +769,25 @@ class DistributedSimulation:
             # not predict again (its predictor runs under this flag, as the corrector leaves it).
             evaluation.stale.fill_(0)
         for _ in range(steps):
-            if sim.use_graph:  # one step a graph (forces, corrector, clock): the exchange comes between
+            self._step_once()
+            self._exchange()
+
+    def _step_once(self) -> None:
+        """One step (forces, corrector, clock: one graph), redone here where this rank's lists or
+        their stash overflowed (``Simulation._recover`` grows them; the halted step left the state
+        as it was, and the ghosts still hold this step's values: the exchange comes after), so
+        no other rank waits but for the time it takes. A non-finite state stays recorded for the
+        ranks to agree on at the next check (``_check``)."""
+        sim = self.sim
+        while True:
+            if sim.use_graph:  # one step a graph: the exchange comes between
                 wp.capture_launch(sim._graph(1))
             else:
                 sim._launch_step(first=False)
-            self._exchange()
+            status = sim.status.numpy()
+            if int(status[STATUS_HALT]) not in (HALT_NEIGHBOR_OVERFLOW, HALT_STASH_OVERFLOW):
+                return
+            sim._recover(status)
 
     def _allreduce(self, values: np.ndarray, op: str) -> None:
         """``values`` (a NumPy array) reduced in place over the ranks, ``op`` "max" or "sum"."""
@@ -645,10 +896,8 @@ class DistributedSimulation:
         translational = 0.5 * float(np.sum(mass * np.sum(velocity**2, axis=1)))
         rotational = 0.5 * float(np.sum(0.4 * mass * radius**2 * np.sum(spin**2, axis=1)))
         # a pair counts on the rank owning its lower id (its spring's row), a wall contact on the grain's
-        pairs, _ = self.sim.contact_springs()
-        owned = np.zeros(len(self.global_rows), bool)
-        owned[rows] = True
-        contacts = int(np.count_nonzero(owned[pairs[:, 0]])) if len(pairs) else 0
+        pairs, _ = self.global_contacts()
+        contacts = int(np.count_nonzero(np.isin(pairs[:, 0], self.global_rows[rows]))) if len(pairs) else 0
         values = np.array([translational, rotational, float(contacts), float(len(rows))])
         self._allreduce(values, "sum")
         if self.size > 1:

@@ -164,8 +164,11 @@ class Flows:
     """The inflows and outflows of one Simulation, and their books (see the module docstring)."""
 
     def __init__(self, simulation, inflows: list, outflows: list, classes: list, interval: int = DEFAULT_INTERVAL,
-                 escape: tuple | None = None, escape_planes: tuple = ()):
+                 escape: tuple | None = None, escape_planes: tuple = (), count_inside=None):
         self.interval = int(interval)
+        self.count_inside = count_inside
+        """None, or a function of the Flows giving the grains inside per class (int64) where the State of
+        ``simulation`` holds only a part of them (a distributed run: summed over the ranks)."""
         self.inflows, self.outflows, self.classes = list(inflows), list(outflows), list(classes)
         self.outflow_removed = [0] * len(self.outflows)
         """Grains each outlet (``warpdem.scene.flows.OutflowSpec``) took so far."""
@@ -180,7 +183,7 @@ class Flows:
         self.outlets = simulation.population.outlet_table(outlets)
         self.outlets_escape = np.array([row[4] for row in outlets], dtype=bool)
         """The device table every pass tests each grain against (outlets first: one launch)."""
-        self.initial = self._inside_counts(simulation)
+        self.initial = self._inside_counts(simulation) if count_inside is None else count_inside(self)
         self.inserted = np.zeros(len(self.classes), dtype=np.int64)
         self.removed = np.zeros(len(self.classes), dtype=np.int64)
         self.entry_time = {}
@@ -203,11 +206,15 @@ class Flows:
                 f"m, {escaped} grain(s) in all): the time step is too large for the wall's stiffness or the wall "
                 "spheres leave gaps; the books of the kiln would no longer add up")
         if leaving:
-            self._record(population.remove_marked(rebuild=False, marked=(leaving, escaped)), time, sim)
+            self.record(population.remove_marked(rebuild=False, marked=(leaving, escaped)), time)
         for inflow in self.inflows:
-            self._feed(sim, inflow, time)
+            self.feed(inflow, time, population.blocked, population.insert)
 
-    def _feed(self, sim, inflow: Inflow, time: float) -> None:
+    def feed(self, inflow: Inflow, time: float, blocked, insert) -> None:
+        """Place the grains ``inflow`` owes at ``time``: ``blocked(centres, radii, clearance)`` says
+        which positions a grain inside is too close to, ``insert(position, velocity, radius,
+        material)`` adds the placed ones and gives their ids (``Population``'s, or a distributed
+        run's)."""
         due = inflow.due(time)
         if not due:
             return
@@ -219,7 +226,7 @@ class Flows:
         # Every grain's PLACEMENT_TRIES random positions, tested against the bed in one launch.
         trial = inflow.sample(k * PLACEMENT_TRIES, np.repeat(radius, PLACEMENT_TRIES)).reshape(k, PLACEMENT_TRIES, 3)
         gap = CLEARANCE * float(radius.min())
-        clear = ~sim.population.blocked(trial.reshape(-1, 3), np.repeat(radius, PLACEMENT_TRIES), gap)
+        clear = ~blocked(trial.reshape(-1, 3), np.repeat(radius, PLACEMENT_TRIES), gap)
         clear = clear.reshape(k, PLACEMENT_TRIES)
         placed = np.zeros(k, dtype=bool)
         position = np.zeros((k, 3))
@@ -239,18 +246,19 @@ class Flows:
         if not chosen.size:
             return
         cls = [classes[j] for j in chosen]
-        ids = sim.population.insert(position[chosen], np.tile(inflow.velocity, (chosen.size, 1)),
-                                    np.array([c.radius for c in cls], dtype=np.float32),
-                                    np.array([c.material for c in cls], dtype=np.int32))
+        ids = insert(position[chosen], np.tile(inflow.velocity, (chosen.size, 1)),
+                     np.array([c.radius for c in cls], dtype=np.float32), np.array([c.material for c in cls], dtype=np.int32))
         for g, c in zip(ids.tolist(), cls):
             self.entry_time[g] = time
             self.inserted[self.classes.index(c)] += 1
         inflow.fed += chosen.size
 
-    def _record(self, left, time: float, sim) -> None:
+    def record(self, left, time: float) -> None:
+        """Book the grains that left (``population.LeftGrains``, or None) at ``time``: the exits'
+        rows, the counts removed per outlet and class."""
         if left is None:
             return
-        index = self._class_of(left.material, left.radius)
+        index = self.class_of(left.material, left.radius)
         for k in range(len(left.ids)):
             g = int(left.ids[k])
             c = int(index[k])
@@ -272,7 +280,7 @@ class Flows:
         return ids, entry, exit_time
 
     # --- the books -------------------------------------------------------------------------------
-    def _class_of(self, material: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    def class_of(self, material: np.ndarray, radius: np.ndarray) -> np.ndarray:
         """Class index of each grain, by (material, float32 radius) (vectorised: a key per grain)."""
         def key(m, r):
             return np.asarray(m, dtype=np.int64) << 32 | np.asarray(r, dtype=np.float32).view(np.uint32).astype(np.int64)
@@ -292,11 +300,11 @@ class Flows:
     def _inside_counts(self, sim) -> np.ndarray:
         material = sim.state.material.numpy()
         radius = sim.state.radius.numpy()
-        return np.bincount(self._class_of(material, radius), minlength=len(self.classes)).astype(np.int64)
+        return np.bincount(self.class_of(material, radius), minlength=len(self.classes)).astype(np.int64)
 
     def books(self, sim) -> dict:
         """Counts and masses now (the mass.csv row): exact per class; raises if they disagree."""
-        inside = self._inside_counts(sim)
+        inside = self._inside_counts(sim) if self.count_inside is None else self.count_inside(self)
         if not np.array_equal(self.initial + self.inserted, inside + self.removed):
             c = int(np.flatnonzero(self.initial + self.inserted != inside + self.removed)[0])
             raise SimulationError(
@@ -332,9 +340,11 @@ class Flows:
         self.exits = [(int(r[0]), int(r[1]), *r[2:5].tolist(), int(r[5]), *r[6:].tolist()) for r in exits]
 
 
-def flows_for(simulation, interval: int = DEFAULT_INTERVAL) -> Flows:
+def flows_for(simulation, interval: int = DEFAULT_INTERVAL, grains: dict | None = None, count_inside=None) -> Flows:
     """The Flows of a model's inflows and outflows (``warpdem.scene.flows`` specs), with the
-    grain classes of its drum's species and of its initial grains."""
+    grain classes of its drum's species and of its initial grains (``grains``: their
+    ``material`` and ``radius`` where the model holds only a part of them, with ``count_inside``
+    as ``Flows`` takes it: a distributed run)."""
     model = simulation.model
     material_mass = model.material_mass.numpy().astype(np.float64)  # (4/3) pi rho as the kernels hold it
     classes: list[GrainClass] = []
@@ -359,7 +369,7 @@ def flows_for(simulation, interval: int = DEFAULT_INTERVAL) -> Flows:
         for k, s in enumerate(spec.species):
             species_classes.append(grain_class(model.material_names.index(s.material), s.diameter / 2.0,
                                                float(number[k]), s.name))
-    initial = model.initial
+    initial = model.initial if grains is None else grains
     for m, r in sorted(set(zip(initial["material"].tolist(), np.float32(initial["radius"]).tolist()))):
         grain_class(int(m), float(r))
     inflows = []
@@ -383,5 +393,5 @@ def flows_for(simulation, interval: int = DEFAULT_INTERVAL) -> Flows:
         escape_planes = [(spec.center - reach * spec.axis, -spec.axis)]
         if spec.ends == "walls":
             escape_planes.append((spec.center + reach * spec.axis, spec.axis))
-    flows = Flows(simulation, inflows, outflows, classes, interval, escape, escape_planes)
+    flows = Flows(simulation, inflows, outflows, classes, interval, escape, escape_planes, count_inside)
     return flows

@@ -22,15 +22,15 @@ Stable ids: the scene's grains are 0 ... N0-1; every inserted grain takes ``next
 are never reused, so every output (state.npz, trajectories, the exit log) names a grain by the
 same number all its life. ``State.particle_order`` holds the id of each row.
 
-A distributed run (grains moving between the processes of a domain decomposition) uses the
-same two operations: a grain leaving a subdomain is *removed* with its rows gathered (the
-record ``LeftGrains`` carries centre, velocity, spin, radius, material; its Gear rows and the
-springs it takes along would be gathered the same way, from its row and the stash, before the
-hole is filled) and *inserted* on the neighbour with its id kept (``insert(ids=...)``) and its
-springs seeded into the stash as ``Simulation.contact_springs`` / ``seed_history`` already
-do for a checkpoint; the lower stable id owns a pair on both sides. What is not built yet for
-that: carrying the Gear rows and springs over in ``insert`` (a kiln's entering grains have
-none).
+A distributed run (``warpdem.engine.distributed``: grains moving between the processes of a
+domain decomposition) meant to use the same two operations: a grain leaving a subdomain
+*removed* with its rows gathered (``LeftGrains``), *inserted* on the neighbour with its id kept
+(``insert(ids=...)``) and its springs seeded into the stash. What it does today: it flags the
+grains past an outlet with ``mark`` and reads them with ``marked_grains`` (then
+``clear_marks``), tests a feed's positions with ``blocked`` against the grains that stay, and
+makes each rank's Simulation anew from records (state, Gear rows, springs) at every migration
+and flows pass; moving grains in place needs ``insert`` to carry Gear rows and springs (not
+built: a kiln's entering grains have none).
 """
 
 from __future__ import annotations
@@ -193,11 +193,15 @@ class Population:
         sim.evaluation.stale.fill_(1)
         return ids
 
-    def blocked(self, candidates: np.ndarray, radii: np.ndarray, clearance: float) -> np.ndarray:
+    def blocked(self, candidates: np.ndarray, radii: np.ndarray, clearance: float, position: wp.array | None = None,
+                radius: wp.array | None = None) -> np.ndarray:
         """Which candidate centres (k, 3) with radii (k,) come within ``clearance`` (m) of a grain
-        inside (bool (k,)): on the device, one small read."""
+        inside (bool (k,)): on the device, one small read. ``position``/``radius``: other grains
+        to test against than the State's (device arrays: a distributed run's grains that stay)."""
         sim = self.simulation
-        k, n = len(candidates), sim.state.particle_count
+        if position is None:
+            position, radius = sim.state.position, sim.state.radius
+        k, n = len(candidates), position.shape[0]
         if k == 0 or n == 0:
             return np.zeros(k, dtype=bool)
         device = sim.device
@@ -208,7 +212,7 @@ class Population:
         candidates = wp.array(np.column_stack([host, sizes_host]), dtype=wp.vec4d, device=device)
         blocked = wp.zeros(k, dtype=wp.int32, device=device)
         wp.launch(kernels.blocked_candidates, n,
-                  inputs=[sim.state.position, sim.state.radius, candidates, wp.float64(clearance),
+                  inputs=[position, radius, candidates, wp.float64(clearance),
                           wp.vec3d(*center), wp.float64(reach), sim.model.periodic], outputs=[blocked], device=device)
         return blocked.numpy().astype(bool)
 
@@ -251,6 +255,12 @@ class Population:
         rows, index = self._flagged_rows(n, sum(self.marked()))
         return self._record(rows, index)
 
+    def clear_marks(self) -> None:
+        """Forget the flags ``mark`` set (a caller that reads ``marked_grains`` and removes them its
+        own way: a distributed run)."""
+        self._leaving.zero_()
+        self._count.zero_()
+
     def _flagged_rows(self, n: int, count: int) -> tuple[wp.array, np.ndarray]:
         """The flagged rows, ascending, on the device and the host."""
         device = self.simulation.device
@@ -284,14 +294,38 @@ class Population:
         movers = np.setdiff1d(np.arange(kept, n, dtype=np.int64), index, assume_unique=True)
         sim.sorter.fill_holes(self._leaving[:n], holes, movers, kept)
         self.resize(kept)
-        self._leaving.zero_()
-        self._count.zero_()
+        self.clear_marks()
         self.removed += count
         if rebuild:
             sim.sorter.rebuild_lists()
         else:
             sim.lists_stale = True
         return left
+
+    def remove_rows_in_order(self, rows: np.ndarray) -> None:
+        """Remove these rows (host indices), the others keeping their order (a stable sort of the
+        rows by whether they leave: ``ParticleSorter.permute``; every per-particle array moves, and
+        the history is re-keyed, a leaving grain's springs dropped from its partners' rows too).
+        For a distributed run, whose rows stay in stable-id order; a kiln in one process moves
+        fewer rows with ``remove_marked``. The lists are rebuilt by the next step."""
+        sim = self.simulation
+        n = sim.state.particle_count
+        rows = np.unique(np.asarray(rows, dtype=np.int64))
+        if not len(rows):
+            return
+        flags = np.zeros(self._leaving.shape[0], dtype=np.int32)
+        flags[rows] = 1
+        self._leaving.assign(flags)
+
+        def keys(keys_out, values_out):
+            wp.launch(kernels.leaving_sort_keys, n, inputs=[self._leaving], outputs=[keys_out, values_out],
+                      device=sim.device)
+
+        sim.sorter.permute(keys, 1, n - len(rows))
+        self.resize(n - len(rows))
+        self.clear_marks()
+        self.removed += len(rows)
+        sim.lists_stale = True
 
     def remove(self, ids) -> LeftGrains | None:
         """Remove the grains of these stable ids (tests, scripts)."""

@@ -23,8 +23,13 @@ sent to the others). What goes into the output folder, no rank gathering another
 - ``trajectory.pvd`` with ``simulation.vtk = true`` (or ``--vtk``): a ParaView series, each rank
   writing its own grains' piece of every frame (``warpdem.io.vtk.RankVtkSeries``).
 
-Not yet on ranks (the one-process run has them): the USD trajectory, plots, inflows and
-outflows, the steady stage.
+- with inflows or outflows (a kiln), the one-process books and files from rank 0: ``mass.csv``
+  (checked at every row: fed = inside + discharged, exactly), ``exits.csv``, ``inside.csv``,
+  ``rtd.json``, ``rtd.csv``, ``mass.png`` and ``rtd.png`` (``warpdem.run.flow_writers.FlowBooks``:
+  the books are the same on every rank, each rank's grains counted by their owner); the steady
+  stage and stages' ``feed_rate``.
+
+Not yet on ranks (the one-process run has them): the USD trajectory, the energy plots.
 """
 
 from __future__ import annotations
@@ -52,8 +57,8 @@ many ranks it runs with."""
 ENERGY_COLUMNS = ("time", "step", "kinetic_translational", "kinetic_rotational", "kinetic_total", "contacts",
                   "grains", "halo_rebuilds", "stage")
 """energy.csv's columns on ranks (the one-process names where they mean the same)."""
-OPTIONS_NOT_ON_RANKS = ("dt", "sort_interval", "sort_curve", "flow_interval")
-"""``[simulation]`` settings a distributed run sets itself (dt agreed; no reorder; no flows)."""
+OPTIONS_NOT_ON_RANKS = ("dt", "sort_interval", "sort_curve")
+"""``[simulation]`` settings a distributed run sets itself (dt agreed; no reorder)."""
 
 
 def launched_ranks() -> int:
@@ -116,14 +121,7 @@ class RanksRun:
         self.progress = progress and self.rank == 0
         self.drum = scene.drum
         self.stages = list(scene.stages)
-        for k, stage in enumerate(self.stages):
-            if stage.kind not in ("settle", "rotate", "run") or getattr(stage, "feed_rate", None):
-                raise SceneError(f"stage '{stage.name}' ({stage.kind}) does not run over ranks yet: settle, rotate "
-                                 "and run stages do, without feed rates", key=f"stages[{k}]")
         builder = scene.builder
-        if getattr(builder, "inflows", None) or getattr(builder, "outflows", None):
-            raise SceneError("inflows and outflows do not run over ranks yet (a run over ranks keeps its grains)",
-                             key="inflows")
         options = {k: v for k, v in scene.settings.simulation_options().items() if k not in OPTIONS_NOT_ON_RANKS}
         start = builder.particle_arrays()["position"]
         self._scene_box = (0.5 * (start.min(axis=0) + start.max(axis=0)), float(np.ptp(start, axis=0).max()))
@@ -160,6 +158,18 @@ class RanksRun:
         self._last_checkpoint = time.perf_counter()
         self._last_progress = 0.0
         self.resumed_from = resume_from
+        self.writers = []
+        """The books of the inflows and outflows (``FlowBooks``; every rank keeps them alike, rank 0
+        writes their files), where the scene has any: what the steady stage reads."""
+        if self.sim.flows is not None:
+            from warpdem.run.flow_writers import FlowBooks
+
+            self.writers.append(FlowBooks())
+        self.books = self.writers[0] if self.writers else None
+
+    @property
+    def stage_name(self) -> str:
+        return self.stages[min(self.stage_index, len(self.stages) - 1)].name if self.stages else ""
 
     # --- what the stages read and call (as warpdem.run.runner.Run gives them) -----------------------
     def turn_drum(self, turning: bool) -> None:
@@ -258,6 +268,8 @@ class RanksRun:
         if row["grains"] != self.sim.global_count:
             raise SimulationError(f"the ranks hold {row['grains']} grains of {self.sim.global_count}")
         self.rows.append(row)
+        if self.books is not None:
+            self.books.write(self)  # (every rank: the counts inside are summed over them; the books checked)
         return row
 
     def _check_inside(self) -> None:
@@ -346,9 +358,14 @@ class RanksRun:
                        vtk_frames=len(self.series.frames) if self.series is not None else 0,
                        drum=drum_summary(self.drum) if self.drum is not None else None,
                        settings=self.scene.settings.as_dict())
+        if self.books is not None:
+            summary.update(self.books.summary())
+            summary["flow_passes"] = sim.flow_passes
         if self.rank == 0:
             write_csv(self.out_dir / "energy.csv", ENERGY_COLUMNS, self.rows, exact_floats=True)
             write_json(self.out_dir / "summary.json", summary)
+            if self.books is not None:
+                self.books.finish(self, complete)
         return summary
 
     def _checkpoint(self, name: str) -> Path:
@@ -381,6 +398,7 @@ class RanksRun:
                     stage_started=self.stage_started, stage_start_time=self.stage_start_time,
                     stage_start_step=self.stage_start_step, stage_peak=self.stage_peak, stage_log=self.stage_log,
                     rows=self.rows, frames=self.series.frames if self.series is not None else [],
+                    flow_rows=self.books.rows if self.books is not None else [],
                     wall_seconds=self._wall_seconds(), scene_text=scene.text,
                     overrides=list(scene.overrides),
                     scene_path=str(Path(scene.path).resolve()) if scene.path else "",
@@ -392,6 +410,8 @@ class RanksRun:
                     "stage_log", "rows"):
             setattr(self, key, meta[key])
         self.rows = [row for row in self.rows if row["step"] <= self.sim.step_count]
+        if self.books is not None:
+            self.books.rows = [row for row in meta.get("flow_rows", []) if row["step"] <= self.sim.step_count]
         self._restored_frames = [f for f in meta.get("frames", []) if f["time"] <= self.sim.time]
         old = Path(meta["out_dir"])
         if self._restored_frames and old.resolve() != self.out_dir.resolve():
