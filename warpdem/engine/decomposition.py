@@ -254,22 +254,16 @@ def axis_extent(walls, periodic, axis, outflows=()) -> tuple[float, float, bool]
             low, high = sorted((start, start + float(periodic.length) * along))
             return low, high, True
     lows, highs = [], []
-    for wall in walls:
-        if getattr(wall, "kind", None) != "plane":
+    # (a wall's direction points into the domain, an outlet's out of it: grains past it leave)
+    planes = [(wall, 1.0) for wall in walls] + [(outlet, -1.0) for outlet in outflows]
+    for plane, inward in planes:
+        if getattr(plane, "kind", None) != "plane":
             continue
-        facing = float(np.asarray(wall.direction, dtype=np.float64) @ axis)
+        facing = inward * float(np.asarray(plane.direction, dtype=np.float64) @ axis)
         if abs(abs(facing) - 1.0) > 1e-9:
             continue
-        at = float(np.asarray(wall.point, dtype=np.float64) @ axis)
+        at = float(np.asarray(plane.point, dtype=np.float64) @ axis)
         (lows if facing > 0.0 else highs).append(at)
-    for outlet in outflows:  # (its direction points out: grains past the plane leave)
-        if getattr(outlet, "kind", None) != "plane":
-            continue
-        facing = float(np.asarray(outlet.direction, dtype=np.float64) @ axis)
-        if abs(abs(facing) - 1.0) > 1e-9:
-            continue
-        at = float(np.asarray(outlet.point, dtype=np.float64) @ axis)
-        (highs if facing > 0.0 else lows).append(at)
     if lows and highs:
         return max(lows), min(highs), False
     raise SceneError(f"the decomposition axis {np.round(axis, 6).tolist()} is neither periodic nor closed by walls "

@@ -393,13 +393,7 @@ class DistributedSimulation:
             merged = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
             order = np.argsort(merged["ids"], kind="stable")
             left = LeftGrains(**{name: values[order] for name, values in merged.items()})
-            away = np.flatnonzero(flows.outlets_escape[left.outlet])
-            if away.size:
-                g = int(left.ids[away[0]])
-                raise SimulationError(
-                    f"grain {g} left the drum through a wall at t = {time:.6g} s (at {left.position[away[0]].tolist()} "
-                    f"m, {away.size} grain(s) in all): the time step is too large for the wall's stiffness or the "
-                    "wall spheres leave gaps; the books of the kiln would no longer add up")
+            flows.stop_if_escaped(left, time)  # (every rank alike: they all hold the records)
             flows.record(left, time)
         removed = left.ids if left is not None else np.zeros(0, dtype=np.int64)
         staying = ~np.isin(self.global_rows, removed)

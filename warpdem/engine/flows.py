@@ -198,17 +198,22 @@ class Flows:
         population.mark(self.outlets)
         leaving, escaped = population.marked()  # (every outlet and escape check: one launch, one read)
         if escaped:
-            grains = population.marked_grains()
-            away = np.flatnonzero(self.outlets_escape[grains.outlet])
-            g = int(grains.ids[away[0]])
-            raise SimulationError(
-                f"grain {g} left the drum through a wall at t = {time:.6g} s (at {grains.position[away[0]].tolist()} "
-                f"m, {escaped} grain(s) in all): the time step is too large for the wall's stiffness or the wall "
-                "spheres leave gaps; the books of the kiln would no longer add up")
+            self.stop_if_escaped(population.marked_grains(), time)
         if leaving:
             self.record(population.remove_marked(rebuild=False, marked=(leaving, escaped)), time)
         for inflow in self.inflows:
             self.feed(inflow, time, population.blocked, population.insert)
+
+    def stop_if_escaped(self, grains, time: float) -> None:
+        """Stop the run where any of ``grains`` (``population.LeftGrains`` flagged by the outlet
+        table) left by an escape entry (through a wall), naming the first."""
+        away = np.flatnonzero(self.outlets_escape[grains.outlet])
+        if away.size:
+            g = int(grains.ids[away[0]])
+            raise SimulationError(
+                f"grain {g} left the drum through a wall at t = {time:.6g} s (at {grains.position[away[0]].tolist()} "
+                f"m, {away.size} grain(s) in all): the time step is too large for the wall's stiffness or the wall "
+                "spheres leave gaps; the books of the kiln would no longer add up")
 
     def feed(self, inflow: Inflow, time: float, blocked, insert) -> None:
         """Place the grains ``inflow`` owes at ``time``: ``blocked(centres, radii, clearance)`` says
