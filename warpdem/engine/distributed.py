@@ -40,19 +40,21 @@ a one-process run): every rank keeps the same books (``warpdem.engine.flows.Flow
 inflows draw the same seeded positions on every rank); the grains past an outlet are flagged on
 their owner, their records go to every rank; a drawn position is blocked where any rank finds a
 grain that stays within reach of it; the grains fed in take the next stable ids (never reused,
-any 64-bit value in the exchange and the checkpoints); then the halos are rebuilt without the
-leaving grains (their springs dropped from their partners' too) and with the fed ones on the
-ranks their slabs name. The ownership check follows the ids inside (``id_checksum``). On the
-CPU the kiln on 2 ranks is bitwise the kiln on 1 rank, through a checkpoint resumed on 1 or 2.
+any 64-bit value in the exchange and the checkpoints); then every rank drops the leaving grains'
+rows (own and ghost copies; their springs go from their partners' rows too) and appends the fed
+grains its slab owns or holds as ghosts, in place (``_change_in_place``). The ownership check
+follows the ids inside (``id_checksum``). On the CPU the kiln on 2 ranks is bitwise the kiln on
+1 rank, through a checkpoint resumed on 1 or 2, where both rebuild at the same steps.
 
-Not yet: rebuilding in place (each rebuild makes a Model and a Simulation, ~0.1 s at 2e4 grains
-a rank: rare in a settled drum, but a kiln's every flows pass rebuilds), a second cut
+Not yet: rebuilding in place for migrations (each makes a Model and a Simulation, ~0.1 s at 2e4
+grains a rank: rare in a settled drum, every ~200 steps in the CPU kiln), a second cut
 direction, NCCL between the GPUs of a node, reordering by cell (``sort_interval = 0``), EPSD
 rolling springs.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import json
@@ -78,6 +80,8 @@ GRAIN_FIELDS = ("position", "velocity", "angular_velocity", "orientation", "radi
 STATE_FIELDS = GRAIN_FIELDS + ("ids",)
 """A grain's record as a rebuild needs it (``ids``: its stable id)."""
 DERIVATIVE_FIELDS = ("translational_derivatives", "rotational_derivatives")
+ENTERING_FIELDS = ("ids", "position", "velocity", "radius", "material")
+"""What a flows pass knows of a grain it feeds (the rest: ``DistributedSimulation._entering_records``)."""
 """The integrator's rows a grain carries to its new owner (per grain: (K, 3))."""
 CLOCK_ARRAYS = ("time", "step", "wall_velocity", "wall_angular_velocity", "wall_start_time", "wall_start_center",
                 "wall_start_rotation")
@@ -188,7 +192,7 @@ class DistributedSimulation:
                                    grains=dict(material=grains["material"], radius=grains["radius"]),
                                    count_inside=self._class_counts)
         self.flow_passes = 0
-        """How many flows passes ran (each rebuilds the halos: ``_flows_pass``)."""
+        """How many flows passes ran (``_flows_pass``)."""
         self._check_ownership()
 
     def _check_same_scene(self, builder, grains: dict) -> None:
@@ -217,10 +221,7 @@ class DistributedSimulation:
     def _ghosts_of(self, owned: dict) -> tuple[dict, dict]:
         """(ghost records by source rank, the rows of ``owned`` each neighbour gets as ghosts):
         each rank sends its neighbours its grains within reach of their slabs."""
-        # (each row once: on a periodic axis of two ranks it may come across both faces; the
-        # periodic kernels find its image, so no shift is sent)
-        sends = {dest: np.unique(np.concatenate([rows for rows, _ in entries] + [np.zeros(0, np.int64)]))
-                 for dest, entries in send_plan(self.decomposition, self.rank, owned["position"]).items()}
+        sends = ghost_rows(self.decomposition, self.rank, owned["position"])
         outgoing = {dest: {name: values[rows] for name, values in owned.items()} for dest, rows in sends.items()}
         return self._trade(outgoing), sends
 
@@ -349,7 +350,7 @@ class DistributedSimulation:
         parts = [{name: values[staying] for name, values in records.items()}] + [arrived[s][0] for s in sorted(arrived)]
         if entering is not None and len(entering["ids"]):
             mine = self.decomposition.owner(entering["position"]) == self.rank
-            parts.append({name: entering[name][mine] for name in records})
+            parts.append(self._entering_records({name: values[mine] for name, values in entering.items()}))
         owned = {name: np.concatenate([p[name] for p in parts]) for name in records}
         order = np.argsort(owned["ids"], kind="stable")
         owned = {name: values[order] for name, values in owned.items()}
@@ -369,9 +370,9 @@ class DistributedSimulation:
         on all), and a position is blocked where any rank finds a grain that stays (its own or a
         ghost: the rank whose slab holds the position sees every grain that could touch it) or a
         grain fed before it in this pass; the grains fed in take the next stable ids. Then the
-        halos are rebuilt (``_refresh``), the leaving grains gone with their springs, each fed
-        grain on the rank its slab names (with the Gear rows ``Population.insert`` gives it:
-        zero but the acceleration, gravity). Whether any grain came or went back."""
+        leaving grains go and the fed ones come, in place (``_change_in_place``; or with a
+        rebuild of every rank's Simulation, ``_refresh``, where ``flows_in_place`` is off).
+        Whether any grain came or went back."""
         sim, flows = self.sim, self.flows
         time = sim.time
         population = sim.population
@@ -383,10 +384,9 @@ class DistributedSimulation:
         if found is not None:
             owned = np.zeros(len(self.global_rows), dtype=bool)
             owned[self.owned_rows] = True
-            keep = owned[found.ids]  # (a rank's local ids are its rows: no reorder, no removal)
-            mine = dict(ids=self.global_rows[found.ids[keep]], position=found.position[keep],
-                        velocity=found.velocity[keep], angular_velocity=found.angular_velocity[keep],
-                        radius=found.radius[keep], material=found.material[keep], outlet=found.outlet[keep])
+            keep = owned[found.ids]  # (a rank's local ids are its rows: each pass numbers them so)
+            mine = {f.name: getattr(found, f.name)[keep] for f in dataclasses.fields(found)}
+            mine["ids"] = self.global_rows[mine["ids"]]
         parts = [p for p in (self.comm.allgather(mine) if self.size > 1 else [mine]) if p]
         left = None
         if parts:
@@ -396,17 +396,15 @@ class DistributedSimulation:
             flows.stop_if_escaped(left, time)  # (every rank alike: they all hold the records)
             flows.record(left, time)
         removed = left.ids if left is not None else np.zeros(0, dtype=np.int64)
-        staying = ~np.isin(self.global_rows, removed)
-        state = sim.state
-        stay_position = state.position.numpy()[staying]
-        stay_radius = state.radius.numpy()[staying]
-        entering = {name: [] for name in STATE_FIELDS + DERIVATIVE_FIELDS}
+        entering = {name: [] for name in ENTERING_FIELDS}
+        staying = []  # (the centres and radii of the grains that stay: read once, at a feed's first test)
 
         def blocked(candidates, radii, clearance):
-            position, radius = stay_position, stay_radius
-            if entering["ids"]:
-                position = np.concatenate([position] + entering["position"])
-                radius = np.concatenate([radius] + entering["radius"])
+            if not staying:
+                kept = ~np.isin(self.global_rows, removed)
+                staying.extend([sim.state.position.numpy()[kept], sim.state.radius.numpy()[kept]])
+            position = np.concatenate([staying[0]] + entering["position"])
+            radius = np.concatenate([staying[1]] + entering["radius"])
             flags = population.blocked(candidates, radii, clearance,
                                        position=wp.array(position, dtype=wp.vec3d, device=sim.device),
                                        radius=wp.array(radius, dtype=wp.float32, device=sim.device))
@@ -415,21 +413,11 @@ class DistributedSimulation:
             return flags.astype(bool)
 
         def insert(position, velocity, radius, material):
-            k = len(position)
-            ids = np.arange(self.next_id, self.next_id + k, dtype=np.int64)
-            self.next_id += k
-            rows = state.translational_derivatives.shape[0]
-            translational = np.zeros((k, rows, 3), dtype=np.float32)
-            if rows:
-                translational[:, 0] = sim.model.gravity  # (as Population.insert: gravity, no contact yet)
-            orientation = np.zeros((k, 4), dtype=np.float32)
-            orientation[:, 3] = 1.0
+            ids = np.arange(self.next_id, self.next_id + len(position), dtype=np.int64)
+            self.next_id += len(ids)
             for name, values in (("ids", ids), ("position", np.asarray(position, np.float64)),
                                  ("velocity", np.asarray(velocity, np.float64)),
-                                 ("angular_velocity", np.zeros((k, 3))), ("orientation", orientation),
-                                 ("radius", np.asarray(radius, np.float32)), ("material", np.asarray(material, np.int32)),
-                                 ("translational_derivatives", translational),
-                                 ("rotational_derivatives", np.zeros((k, rows, 3), dtype=np.float32))):
+                                 ("radius", np.asarray(radius, np.float32)), ("material", np.asarray(material, np.int32))):
                 entering[name].append(values)
             return ids
 
@@ -450,7 +438,21 @@ class DistributedSimulation:
     flows_in_place = True
     """A flows pass removes and inserts grains in this rank's Simulation (``_change_in_place``)
     instead of making it anew (``_refresh``, as a migration does): the same grains, springs and
-    rows, without the build (~10 ms a pass on the CPU kiln)."""
+    rows, without the build (3.4 against 14 ms a pass on the CPU kiln: docs/performance.md)."""
+
+    def _entering_records(self, fed: dict) -> dict:
+        """Fed grains' records (``ENTERING_FIELDS``) completed as a rebuild adopts them: at rest
+        in spin, identity orientation, and the Gear rows ``Population.insert`` writes (zero but
+        the acceleration, gravity: no contact yet)."""
+        k, rows = len(fed["ids"]), self.sim.state.translational_derivatives.shape[0]
+        translational = np.zeros((k, rows, 3), dtype=np.float32)
+        if rows:
+            translational[:, 0] = self.sim.model.gravity
+        orientation = np.zeros((k, 4), dtype=np.float32)
+        orientation[:, 3] = 1.0
+        return dict(fed, angular_velocity=np.zeros((k, 3)), orientation=orientation,
+                    translational_derivatives=translational,
+                    rotational_derivatives=np.zeros((k, rows, 3), dtype=np.float32))
 
     def _change_in_place(self, removed: np.ndarray, fed: dict | None) -> None:
         """A flows pass's grains out and in, in this rank's Simulation: the leaving grains' rows
@@ -479,13 +481,13 @@ class DistributedSimulation:
             local = owners == self.rank
             for owner in np.unique(owners).tolist():
                 of_owner = np.flatnonzero(owners == owner)
-                for dest, entries in send_plan(self.decomposition, owner, fed["position"][of_owner]).items():
-                    rows = np.concatenate([r for r, _ in entries] + [np.zeros(0, np.int64)]).astype(np.int64)
-                    ids = fed["ids"][of_owner[np.unique(rows)]]
+                for dest, rows in ghost_rows(self.decomposition, owner, fed["position"][of_owner]).items():
+                    sent = of_owner[rows]
+                    ids = fed["ids"][sent]
                     if owner == self.rank:
                         send_ids[dest] = np.concatenate([send_ids.get(dest, np.zeros(0, np.int64)), ids])
                     if dest == self.rank:
-                        local[of_owner[np.unique(rows)]] = True
+                        local[sent] = True
                         receive_ids[owner] = np.concatenate([receive_ids.get(owner, np.zeros(0, np.int64)), ids])
             rows = np.flatnonzero(local)  # (ascending ids: fed in id order)
             if len(rows):
@@ -918,6 +920,14 @@ class DistributedSimulation:
         merged = {key: np.concatenate([p[key] for p in parts]) for key in mine}
         order = np.argsort(merged["ids"], kind="stable")
         return {key: value[order] for key, value in merged.items()}
+
+
+def ghost_rows(decomposition: SlabDecomposition, rank: int, positions: np.ndarray) -> dict[int, np.ndarray]:
+    """The rows of ``rank``'s grains at ``positions`` (its own, (N, 3) m) that each neighbour
+    holds as ghosts, ascending (``send_plan``'s rows, each once: on a periodic axis of two ranks
+    a grain may come across both faces; the periodic kernels find its image, so no shift is sent)."""
+    return {dest: np.unique(np.concatenate([rows for rows, _ in entries] + [np.zeros(0, np.int64)]))
+            for dest, entries in send_plan(decomposition, rank, positions).items()}
 
 
 def id_checksum(ids: np.ndarray) -> int:

@@ -165,7 +165,11 @@ class RanksRun:
             from warpdem.run.flow_writers import FlowBooks
 
             self.writers.append(FlowBooks())
-        self.books = self.writers[0] if self.writers else None
+
+    @property
+    def books(self):
+        """The ``FlowBooks`` of ``writers``, or None (a closed batch)."""
+        return self.writers[0] if self.writers else None
 
     @property
     def stage_name(self) -> str:
