@@ -92,18 +92,19 @@ def scatter_ghost_state(rows_in: wp.array[wp.int32], buffer_in: wp.array2d[wp.fl
 @wp.kernel
 def motion_extremes(rows_in: wp.array[wp.int32], position_in: wp.array[wp.vec3d],
                     start_in: wp.array[wp.vec3d], velocity_in: wp.array[wp.vec3d], periodic: PeriodicBox,
-                    axis: wp.vec3d, extremes_out: wp.array[wp.float32]):
+                    axis: wp.vec3d, slot: int, extremes_out: wp.array[wp.float32]):
     """The largest move along the cut ``axis`` (unit) of the rank's own grains since the halos
-    were built (the nearest periodic image's) into ``extremes_out[0]`` and their largest speed
-    along it into ``extremes_out[1]`` (m, m/s; zeroed by the caller): what the ranks agree on
-    to plan the next rebuild, without copying every centre to the host. Only the component
-    along the axis matters: the ghosts are the grains within a distance of the faces measured
-    along it (in a drum cut along its axis, the fast turning motion is across it)."""
+    were built (the nearest periodic image's) into ``extremes_out[slot]`` and their largest
+    speed along it into ``extremes_out[slot + 1]`` (m, m/s; zeroed by the caller): what the
+    ranks agree on to plan the next rebuild, without copying every centre to the host. Only the
+    component along the axis matters: the ghosts are the grains within a distance of the faces
+    measured along it (in a drum cut along its axis, the fast turning motion is across it; one
+    launch per cut direction)."""
     k = wp.tid()
     row = rows_in[k]
     move = position_in[row] - start_in[k]
     if periodic.length > wp.float64(0.0):
         along = wp.dot(move, periodic.axis)
         move = move - wp.round(along / periodic.length) * periodic.length * periodic.axis
-    wp.atomic_max(extremes_out, 0, wp.float32(wp.abs(wp.dot(move, axis))))
-    wp.atomic_max(extremes_out, 1, wp.float32(wp.abs(wp.dot(velocity_in[row], axis))))
+    wp.atomic_max(extremes_out, slot, wp.float32(wp.abs(wp.dot(move, axis))))
+    wp.atomic_max(extremes_out, slot + 1, wp.float32(wp.abs(wp.dot(velocity_in[row], axis))))

@@ -133,6 +133,49 @@ def piled_bed():
     return b
 
 
+def pair_across_the_corner():
+    """Two grains pressed together across the corner where the cuts x = 0 and y = 0 meet (each
+    in the box diagonal to the other's), sliding along x and spinning, and one more grain in
+    each of the four boxes: on a 2 x 2 grid the pair's spring lives on two ranks that share
+    only a corner."""
+    b = SceneBuilder(gravity=(0.0, 0.0, -9.81))
+    material(b)
+    b.add_plane((0, 0, 0), (0, 0, 1), "m")
+    for axis in (0, 1):
+        for sign in (-1.0, 1.0):
+            point, normal = np.zeros(3), np.zeros(3)
+            point[axis], normal[axis] = sign * 0.05, -sign
+            b.add_plane(point, normal, "m")
+    a = (R - 1e-6) / np.sqrt(2.0)
+    b.add_particle("m", R, (-a, -a, R), velocity=(0.04, 0.0, 0.0), angular_velocity=(0.0, 0.0, 4.0))
+    b.add_particle("m", R, (a, a, R), velocity=(-0.01, 0.02, 0.0))
+    for x, y in ((-0.03, -0.02), (0.03, -0.025), (-0.025, 0.03), (0.02, 0.035)):
+        b.add_particle("m", R, (x, y, R), velocity=(0.01, -0.01, 0.0))
+    return b
+
+
+def pair_crossing_the_corner():
+    """Two grains side by side, pressed together between two walls parallel to the diagonal
+    x = y, one spinning (a loaded spring), both sliding at 2 m/s along it; the first runs along
+    the diagonal itself, through the corner where the cuts x = 0 and y = 0 meet: on a 2 x 2
+    grid it migrates to the diagonal box, with its springs, mid-run."""
+    b = SceneBuilder(gravity=(0.0, 0.0, 0.0))
+    material(b)
+    for axis in (0, 1):
+        for sign in (-1.0, 1.0):
+            point, normal = np.zeros(3), np.zeros(3)
+            point[axis], normal[axis] = sign * 0.05, -sign
+            b.add_plane(point, normal, "m")
+    along, across = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0), np.array([-1.0, 1.0, 0.0]) / np.sqrt(2.0)
+    first = -0.0008 * along
+    second = first + 2 * (R - 1e-6) * across
+    b.add_plane(first - (R - 1e-6) * across, across, "m")
+    b.add_plane(second + (R - 1e-6) * across, -across, "m")
+    b.add_particle("m", R, first, velocity=2.0 * along, angular_velocity=(0.0, 0.0, 20.0))
+    b.add_particle("m", R, second, velocity=2.0 * along)
+    return b
+
+
 THIN_HALO = dict(halo_skin=2 * SKIN)
 """Halos only twice the lists' skin thick: they go out of date within tens of steps, so that a
 short run migrates grains and rebuilds the halos many times."""
@@ -147,3 +190,15 @@ SCENES = [("pair across the cut", pair_across_the_cut, True, {}),
           ("bed piled on one side, uniform cuts (the load balancer moves them)", piled_bed, False,
            dict(cuts="uniform"))]
 """(name, builder, whether a one-process run must agree bitwise on the CPU, options)."""
+
+GRID = dict(grid=[2, 2])
+CORNER = dict(GRID, cuts="uniform", balance_threshold=None)
+"""The cuts at x = 0 and y = 0 for good (the balancer would move them off the corner)."""
+GRID_SCENES = [("pair across the corner of 2 x 2 boxes", pair_across_the_corner, True, CORNER),
+               ("pair crossing the corner (migrates to the diagonal box with its spring)", pair_crossing_the_corner, True,
+                dict(CORNER, **THIN_HALO)),
+               ("pair across the periodic wrap, 2 x 2 boxes", pair_across_the_wrap, True, GRID),
+               ("bed of 150 grains, 2 x 2 boxes", bed, False, GRID),
+               ("bed of 150 grains at 0.5 m/s (migrations), 2 x 2 boxes", migrating_bed, False, dict(GRID, **THIN_HALO))]
+"""The scenes of ``tests/mpi_distributed_check.py --grid`` (under ``mpiexec -n 4``): cut along x
+and across it, along y (at right angles to x and gravity)."""

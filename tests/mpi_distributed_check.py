@@ -17,18 +17,20 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from distributed_scenes import DT, SCENES, SKIN, STEPS
+from distributed_scenes import DT, GRID_SCENES, SCENES, SKIN, STEPS
 from warpdem import Simulation
 from warpdem.engine.distributed import DistributedSimulation
 
 
-def main(out: Path, device: str = "cpu") -> int:
+def main(out: Path, device: str = "cpu", grid: bool = False) -> int:
     """``device``: where both runs go (on a GPU every scene is held to 1e-4 of its moves: the
-    atomic additions' order differs between the runs; whether it came out bitwise is reported)."""
+    atomic additions' order differs between the runs; whether it came out bitwise is reported).
+    ``grid``: the scenes cut into 2 x 2 boxes (``GRID_SCENES``, 4 ranks) and a checkpoint of
+    theirs resumed on 4 slabs and on 1 rank, instead of the slabs' scenes."""
     comm = MPI.COMM_WORLD
     rank = comm.Get_rank()
     failures, lines = 0, []
-    for name, make, bitwise, options in SCENES:
+    for name, make, bitwise, options in (GRID_SCENES if grid else SCENES):
         bitwise = bitwise and device == "cpu"
         distributed = DistributedSimulation(make(), comm, device=device, dt=DT, neighbor_skin=SKIN, **options)
         balancing = "load balancer" in name
@@ -56,18 +58,30 @@ def main(out: Path, device: str = "cpu") -> int:
         else:
             # float32 round-off of force sums in another order, grown over the collisions
             ok = ok and float(np.abs(got["position"] - want["position"]).max()) <= 1e-4 * moved
+        if "corner" in name:
+            # the pair's grains start in boxes diagonal to each other (their slabs differ along x
+            # and along y); the one crossing the corner ends in the box diagonal to its first
+            # (grain 0: x < 0, y < 0 -> x > 0, y > 0: rank 0 -> 3; its partner stays on rank 1)
+            grid = distributed.decomposition
+            first = grid.owner(make().particle_arrays()["position"][:2]).tolist()
+            diagonal = all(a != b for a, b in zip(grid.index(first[0]), grid.index(first[1])))
+            ok = ok and (diagonal if "across" in name else (first == [0, 1] and counts == [0, 1, 0, 1]))
+            name = f"{name}: the pair's grains start on ranks {first}"
         if balancing:
             # all 150 on one rank at the start, within a column (30) of even after the balancer
             ok = ok and started == [150, 0] and distributed.rebalances >= 1 and max(counts) <= 90
             name = f"{name}: grains per rank at the start {started}, {distributed.rebalances} moves of the cuts"
         failures += not ok
         exact = bool(ok and all(np.array_equal(got[key], want[key]) for key in want))
-        lines.append(f"{'ok' if ok else 'FAIL'} {name}: grains per rank {counts}, largest difference in position {worst:.3g} m "
+        lines.append(f"{'ok' if ok else 'FAIL'} {name}: boxes {distributed.decomposition.shape}, grains per rank {counts}, largest difference in position {worst:.3g} m "
                      f"(grains moved up to {moved:.3g} m, up to {touching} contacts at once, {refreshes} halo rebuilds), {'bitwise' if bitwise else 'within 1e-4 of the move'}{' (bitwise)' if exact and not bitwise else ''}")
-    if device == "cpu":
-        failures += checkpoints(comm, out, lines)
-        failures += kiln(comm, out, lines)
-    failures += disagreeing_scenes(comm, lines)
+    if grid:
+        failures += grid_checkpoint(comm, out, lines)
+    else:
+        if device == "cpu":
+            failures += checkpoints(comm, out, lines)
+            failures += kiln(comm, out, lines)
+        failures += disagreeing_scenes(comm, lines)
     if rank == 0:
         (out / "distributed.txt").write_text("\n".join(lines) + "\n")
     failures = comm.bcast(failures, root=0)
@@ -142,6 +156,41 @@ def checkpoints(comm, out: Path, lines: list) -> int:
             worst = float(np.abs(got["position"] - want).max()) if got is not None else float("inf")
             lines.append(f"{'ok' if ok else 'FAIL'} checkpoint {label} ranks, pair crossing the cut: largest difference "
                          f"in position {worst:.3g} m after {half} + {half} steps, bitwise")
+    return failures
+
+
+def grid_checkpoint(comm, out: Path, lines: list) -> int:
+    """The pair across the corner on 2 x 2 boxes stopped halfway, its checkpoint resumed on 4
+    slabs along x and on 1 rank: bitwise where the one-process run ends."""
+    from distributed_scenes import pair_across_the_corner
+
+    rank, half = comm.Get_rank(), STEPS // 2
+    alone = comm.Split(color=rank, key=0)
+    written = DistributedSimulation(pair_across_the_corner(), comm, dt=DT, neighbor_skin=SKIN, grid=[2, 2],
+                                    cuts="uniform")
+    written.step(half)
+    written.write_checkpoint(out / "written_on_2x2")
+    results = {}
+    for label, on, grid in (("2 x 2 -> 4 slabs", comm, "slabs"), ("2 x 2 -> 1", alone if rank == 0 else None, "auto")):
+        if on is None:
+            continue
+        run = DistributedSimulation.resume(pair_across_the_corner(), on, out / "written_on_2x2", neighbor_skin=SKIN,
+                                           grid=grid, cuts="uniform")
+        run.step(half)
+        results[label] = (run.gather_state(), run.decomposition.shape)
+    failures = 0
+    if rank == 0:
+        reference = Simulation(pair_across_the_corner().finalize("cpu"), dt=DT, neighbor_skin=SKIN, sort_interval=0,
+                               use_graph=False)
+        reference.step(2 * half)
+        want = reference.state.position.numpy()
+        for label, (got, shape) in results.items():
+            ok = np.array_equal(got["position"], want) and np.array_equal(got["velocity"],
+                                                                          reference.state.velocity.numpy())
+            failures += not ok
+            lines.append(f"{'ok' if ok else 'FAIL'} checkpoint {label} (boxes {shape}), pair across the corner: "
+                         f"largest difference in position {float(np.abs(got['position'] - want).max()):.3g} m after "
+                         f"{half} + {half} steps, bitwise")
     return failures
 
 
@@ -253,4 +302,6 @@ def kiln(comm, out: Path, lines: list) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(Path(sys.argv[1]), *sys.argv[2:3]))
+    flags = [a for a in sys.argv[2:] if a.startswith("--")]
+    devices = [a for a in sys.argv[2:] if not a.startswith("--")]
+    raise SystemExit(main(Path(sys.argv[1]), *devices[:1], grid="--grid" in flags))

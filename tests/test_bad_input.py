@@ -67,6 +67,8 @@ CASES = {
     "bad toml": (("duration = 0.001", "duration = = 0.001"), None, "not valid TOML"),
     "orientation flag not a boolean": (("duration = 0.001", 'duration = 0.001\ntrack_orientation = "no"'),
                                        "simulation.track_orientation", "must be true or false"),
+    "decomposition not a grid": (("duration = 0.001", 'duration = 0.001\ndecomposition = [2, 0]'),
+                                 "simulation.decomposition", '"auto", "slabs", or [boxes along the axis, boxes across'),
     # the contact models (issue 22)
     "unknown normal model": (("friction = 0.3", 'friction = 0.3\nnormal_model = "hertzian"'),
                              "materials.glass.normal_model", 'one of "linear", "hertz"'),

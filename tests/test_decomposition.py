@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from warpdem.engine.decomposition import SlabDecomposition, axis_extent
+from warpdem.engine.decomposition import (GridDecomposition, SlabDecomposition, across_axis, axis_extent,
+                                          choose_grid)
 from warpdem.errors import SceneError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -136,6 +137,109 @@ def test_the_axis_extent_comes_from_the_periodic_cell_or_the_end_walls():
         axis_extent(walls, periodic, (1, 0, 0))  # periodic along z, open along x
 
 
+def grid_of(shape, periodic=(False, False), reach=0.05):
+    """A grid over x in [0, 1) and y in [-0.2, 0.2): ``shape`` boxes along each."""
+    return GridDecomposition((SlabDecomposition.uniform(shape[0], (1, 0, 0), 0.0, 1.0, reach, periodic[0]),
+                              SlabDecomposition.uniform(shape[1], (0, 1, 0), -0.2, 0.2, reach, periodic[1])))
+
+
+def brute_force_grid_ghosts(grid, positions, rank):
+    """Every (row, shift) of another rank's grain, or an image, within reach of the rank's box
+    along both directions: each grain and each periodic image checked against the box."""
+    owners, index = grid.owner(positions), grid.index(rank)
+    found = set()
+    for row in range(len(positions)):
+        choices = [(-1, 0, 1) if c.periodic else (0,) for c in grid.cuts]
+        for images in np.ndindex(*(len(c) for c in choices)):
+            m = [choices[k][i] for k, i in enumerate(images)]
+            if owners[row] == rank and not any(m):
+                continue
+            inside = True
+            for k, cut in enumerate(grid.cuts):
+                x = cut.wrapped(positions[row:row + 1])[0] + m[k] * cut.length
+                low = cut.edges[index[k]] if (index[k] > 0 or cut.periodic) else -np.inf
+                high = cut.edges[index[k] + 1] if (index[k] < cut.ranks - 1 or cut.periodic) else np.inf
+                inside &= low - cut.reach <= x < high + cut.reach
+            if inside:
+                shift = sum(m[k] * c.length * c.axis for k, c in enumerate(grid.cuts))
+                found.add((row, tuple(np.round(shift, 12))))
+    return found
+
+
+@pytest.mark.parametrize("shape,periodic", [((2, 2), (False, False)), ((3, 2), (True, False)),
+                                            ((2, 3), (False, True)), ((2, 2), (True, True))])
+def test_grid_boxes_own_every_grain_and_hold_as_ghosts_those_within_reach_corners_included(shape, periodic):
+    rng = np.random.default_rng(5)
+    positions = np.column_stack([rng.uniform(-0.1, 1.1, 1500), rng.uniform(-0.25, 0.25, 1500), np.zeros(1500)])
+    grid = grid_of(shape, periodic)
+    owners = grid.owner(positions)
+    assert grid.ranks == shape[0] * shape[1] and np.bincount(owners, minlength=grid.ranks).sum() == 1500
+    for rank in range(grid.ranks):
+        i, j = grid.index(rank)
+        x, y = grid.cuts[0].wrapped(positions), grid.cuts[1].wrapped(positions)
+        mine = owners == rank
+        if i > 0:
+            assert (x[mine] >= grid.cuts[0].edges[i]).all()
+        if j < shape[1] - 1:
+            assert (y[mine] < grid.cuts[1].edges[j + 1]).all()
+        listed = set()
+        for source, rows, shift in grid.halo_rows(rank, positions):
+            assert (owners[rows] == source).all() and source in grid.neighbours(rank)
+            listed |= {(int(row), tuple(np.round(shift, 12))) for row in rows}
+        assert listed == brute_force_grid_ghosts(grid, positions, rank)
+        # the corners' ghosts come from the diagonal boxes
+        diagonal = [s for s, rows, _ in grid.halo_rows(rank, positions)
+                    if len(rows) and all(a != b for a, b in zip(grid.index(s), (i, j)))]
+        assert diagonal, rank
+    for rank in range(grid.ranks):  # (each rank trades with its neighbours: both must list the other)
+        assert all(rank in grid.neighbours(other) for other in grid.neighbours(rank))
+
+
+def test_a_grid_box_has_eight_neighbours_inside_and_three_in_a_corner():
+    grid = grid_of((3, 3))
+    assert grid.neighbours(4) == [0, 1, 2, 3, 5, 6, 7, 8] and grid.neighbours(0) == [1, 3, 4]
+    assert grid_of((3, 3), (True, True)).neighbours(0) == [1, 2, 3, 4, 5, 6, 7, 8]
+
+
+def test_grid_cuts_move_along_each_direction_from_summed_histograms():
+    rng = np.random.default_rng(2)
+    positions = np.column_stack([rng.uniform(0.0, 0.3, 4000), rng.uniform(0.0, 0.2, 4000), np.zeros(4000)])
+    grid = grid_of((2, 2), reach=0.02)
+    before = grid.imbalance(positions)
+    moved = grid.rebalanced(grid.histograms(positions, np.ones(4000), 1024))
+    assert not moved.same_cuts(grid) and before > 3.0 and moved.imbalance(positions) < 1.05
+    assert grid.rebalanced(grid.histograms(positions[:0], np.ones(0), 1024)) is grid
+
+
+def test_slabs_while_thick_then_a_cut_across_where_it_copies_fewer_ghosts():
+    reach = 0.01
+    # 2 slabs 0.05 m thick (5 reaches): slabs; 4 of a periodic 0.1 m (2.5 reaches each, two faces
+    # a slab): across the drum's 0.2 m, or 2 x 2; too many for either: the limits named
+    assert choose_grid(2, [(0.1, True), (0.2, False)], reach) == (2, 1)
+    assert choose_grid(4, [(0.1, True), (0.2, False)], reach) == (1, 4)
+    assert choose_grid(4, [(0.04, True), (0.04, False)], reach) == (2, 2)
+    assert choose_grid(4, [(0.1, True), (0.2, False)], reach, "slabs") == (4, 1)
+    assert choose_grid(6, [(0.1, True), (0.2, False)], reach, [2, 3]) == (2, 3)
+    with pytest.raises(SceneError, match=r"along the decomposition axis \(0.02 m\) at most 2, across it \(0.02 m\) at "
+                                         r"most 2, and no grid of 5 fits \(at most 4 ranks\)"):
+        choose_grid(5, [(0.02, True), (0.02, False)], reach)
+    with pytest.raises(SceneError, match="whose product is the 6 ranks"):
+        choose_grid(6, [(0.1, True), (0.2, False)], reach, [2, 2])
+    across = across_axis((1, 0, 0), (0, 0, -9.81))
+    assert np.allclose(np.abs(across), [0, 1, 0])
+    assert abs(across_axis((0, 0, 1), (0, 0, -9.81)) @ (0, 0, 1)) < 1e-12  # (gravity along the axis)
+
+
+def test_a_drum_cylinder_bounds_the_direction_across_it():
+    from types import SimpleNamespace
+
+    drum = SimpleNamespace(kind="cylinder", side="inside", point=np.array([0.0, 0.3, 0.0]),
+                           direction=np.array([1.0, 0.0, 0.0]), radius=-0.1)
+    assert axis_extent([drum], None, (0, 1, 0)) == pytest.approx((0.2, 0.4, False))
+    with pytest.raises(SceneError, match="neither periodic nor closed"):
+        axis_extent([drum], None, (1, 0, 0))  # (along its own axis a cylinder bounds nothing)
+
+
 def mpi_launcher():
     """``warpdem.engine.halo.find_mpiexec``'s launcher, if mpi4py imports too."""
     import importlib.util
@@ -147,18 +251,20 @@ def mpi_launcher():
     return find_mpiexec()
 
 
-def test_two_ranks_exchange_their_halos_over_mpi(tmp_path):
-    # Both ranks build the same grains, decompose them, send each neighbour the rows it needs
-    # (host-staged, as GPU ranks will) and check what arrives against what the decomposition
-    # says they should hold: every grain owned by one rank, every ghost's centre bitwise.
+@pytest.mark.parametrize("ranks", [2, 4])
+def test_ranks_exchange_their_halos_over_mpi(tmp_path, ranks):
+    # Every rank builds the same grains, decomposes them (slabs along x, across y, and on 4 ranks
+    # a 2 x 2 grid), sends each neighbour the rows it needs (host-staged, as GPU ranks do) and
+    # checks what arrives against what the decomposition says it should hold: every grain owned
+    # by one rank, every ghost's centre bitwise.
     launcher = mpi_launcher()
     if launcher is None:
         pytest.skip("mpi4py / mpiexec not installed (pip install mpi4py mpich)")
-    result = subprocess.run([launcher, "-n", "2", sys.executable, str(ROOT / "tests" / "mpi_halo_check.py"),
+    result = subprocess.run([launcher, "-n", str(ranks), sys.executable, str(ROOT / "tests" / "mpi_halo_check.py"),
                              str(tmp_path)], capture_output=True, text=True, timeout=120,
                             env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert result.returncode == 0, result.stdout + result.stderr
-    for rank in (0, 1):
+    for rank in range(ranks):
         line = (tmp_path / f"rank{rank}.txt").read_text()
         assert line.startswith("ok"), line
 
@@ -185,6 +291,28 @@ def test_two_ranks_step_the_grains_as_one_rank_does(tmp_path):
     assert result.returncode == 0, report + result.stdout[-3000:] + result.stderr[-3000:]
     lines = report.splitlines()
     assert len(lines) == 16 and all(line.startswith("ok") for line in lines), report
+
+
+def test_four_ranks_on_2_x_2_boxes_step_the_grains_as_one_process(tmp_path):
+    # tests/mpi_distributed_check.py --grid: the scenes of distributed_scenes.GRID_SCENES cut along
+    # x and across it along y into 2 x 2 boxes (4 ranks on this 2-core machine: slower, not
+    # wrong) against one plain Simulation, bitwise on this CPU: a pair pressed together across
+    # the corner where the cuts meet (its spring on two ranks that share only that corner), a
+    # pair crossing the corner (a grain migrates to the diagonal box with its springs and Gear
+    # rows), a pair across a periodic wrap, the beds at rest and migrating; a 2 x 2 checkpoint
+    # resumed on 4 slabs and on 1 rank. Checked by hand that it fails when a box's halo leaves out
+    # the diagonal boxes' grains (the pair across the corner and both resumed checkpoints).
+    launcher = mpi_launcher()
+    if launcher is None:
+        pytest.skip("mpi4py / mpiexec not installed (pip install mpi4py mpich)")
+    result = subprocess.run([launcher, "-n", "4", sys.executable, str(ROOT / "tests" / "mpi_distributed_check.py"),
+                             str(tmp_path), "--grid"], capture_output=True, text=True, timeout=600,
+                            env={**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{ROOT / 'tests'}"})
+    report = (tmp_path / "distributed.txt").read_text() if (tmp_path / "distributed.txt").exists() else ""
+    assert result.returncode == 0, report + result.stdout[-3000:] + result.stderr[-3000:]
+    lines = report.splitlines()
+    assert len(lines) == 7 and all(line.startswith("ok") for line in lines), report
+    assert all("boxes (2, 2)" in line for line in lines[:5]), report
 
 
 def test_one_rank_distributed_run_is_the_plain_simulation():
@@ -297,14 +425,16 @@ def test_a_turning_drum_on_two_ranks_is_the_one_process_run(tmp_path):
 
 
 def test_too_many_ranks_stop_every_rank_with_one_line_and_exit_2(tmp_path):
-    # 8 ranks on a drum slice 0.02 m long whose slabs must be 8 mm thick (2 R_max plus the halos'
-    # skin, a grain's diameter): each rank prints the same one line (the most ranks it holds) and
-    # the run exits 2, none left waiting.
+    # 8 ranks in slabs only on a drum slice 0.02 m long whose slabs must be 8 mm thick (2 R_max
+    # plus the halos' skin, a grain's diameter): each rank prints the same one line (the most
+    # ranks it holds) and the run exits 2, none left waiting. (With the default decomposition,
+    # "auto", the slice is cut across instead: choose_grid's own test.)
     launcher = mpi_launcher()
     if launcher is None:
         pytest.skip("mpi4py / mpiexec not installed (pip install mpi4py mpich)")
     result = subprocess.run([launcher, "-n", "8", sys.executable, str(ROOT / "tools" / "ranks_drum.py"), "--settle", "10",
-                             "--rotate", "10", "--every", "10", "--out", str(tmp_path)], capture_output=True, text=True,
+                             "--rotate", "10", "--every", "10", "--out", str(tmp_path),
+                             "--set", 'simulation.decomposition="slabs"'], capture_output=True, text=True,
                             timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert result.returncode == 2, result.stdout[-2000:] + result.stderr[-2000:]
     lines = [line for line in result.stderr.replace("ranks_drum:", "\nranks_drum:").splitlines() if line.strip()]

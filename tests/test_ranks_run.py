@@ -133,10 +133,11 @@ def test_a_checkpoint_of_two_ranks_resumes_on_one_process_and_on_two_ranks(runs)
 
 
 def test_more_ranks_than_slabs_stop_every_rank_with_one_line_and_exit_2(runs, tmp_path):
-    # 3 ranks on the 0.02 m drum slice, whose slabs must be 8 mm thick: `--ranks 3` starts the
-    # launcher itself; each rank prints one line and the run exits 2, none left waiting.
+    # 3 ranks in slabs on the 0.02 m drum slice, whose slabs must be 8 mm thick: `--ranks 3`
+    # starts the launcher itself; each rank prints one line and the run exits 2, none left
+    # waiting. (By default the slice is cut across the drum instead: the two-rank runs above.)
     result = warpdem("run", ROOT / "scenes" / "rotating_drum.toml", "--out", tmp_path / "three", "--ranks", "3",
-                     *SHORT, timeout=300)
+                     *SHORT, "--set", 'simulation.decomposition="slabs"', timeout=300)
     assert result.returncode == 2, result.stdout[-2000:] + result.stderr[-2000:]
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 3 and all("at most 2 ranks" in line for line in lines), lines

@@ -2,10 +2,13 @@
 
     python tools/ranks_benchmark.py [--scene bed|drum] [--grains 40000] [--steps 300] [--rounds 3]
                                     [--settle 7000] [--out runs/ranks_benchmark]
+                                    [--bed-x NX] [--decomposition auto|slabs] [--with-slabs]
 
 ``--scene bed`` (default): a box of grains on a lattice 1 micron apart, a slow random velocity
 each (0.01 m/s: the bed presses together under gravity and stays where it began), cut in two
-along x. ``--scene drum``: the drum of ``tools/peers/compare_lammps.py``
+along x (``--bed-x NX``: NX grains long along x and as wide along y as ``--grains`` needs, where
+slabs along x would be thin and ``--decomposition auto`` cuts across y instead; ``--with-slabs``
+times slabs along x beside it). ``--scene drum``: the drum of ``tools/peers/compare_lammps.py``
 (scenes/rotating_drum.toml with a smooth cylinder, 30 rpm, its gear5 time step), as long as
 ``--grains`` needs (10,080 grains in 0.32 m), cut along its axis; it turns ``--settle`` steps in
 two ranks first (the grains fall from their grid and form a turning bed; untimed; kept in --out
@@ -45,13 +48,19 @@ sys.path.insert(0, str(ROOT))
 R, DT, SKIN = 0.002, 5e-6, 0.0004
 
 
-def bed(grains: int):
+def bed(grains: int, along_x: int | None = None):
+    """The bed: 25 grains across y and 20 high, as long along x as ``grains`` needs; or
+    ``along_x`` grains along x and as wide along y as ``grains`` needs (a short, wide bed whose
+    slabs along x would be thin: where a run cuts across too)."""
     from warpdem import SceneBuilder
 
     b = SceneBuilder(gravity=(0.0, 0.0, -9.81))
     b.add_material("m", density=2500.0, normal_stiffness=1e5, restitution=0.5, friction=0.4)
     ny, nz = 25, 20
     nx = max(2, int(round(grains / (ny * nz))))
+    if along_x is not None:
+        nx = int(along_x)
+        ny = max(2, int(round(grains / (nx * nz))))
     spacing = 2 * R + 1e-6
     half = np.array([nx, ny, nz]) * spacing / 2.0
     b.add_plane((0, 0, 0), (0, 0, 1), "m")
@@ -79,7 +88,7 @@ def worker(args) -> int:
     if args.scene == "drum":
         return drum_worker(args)
     if args.code == "plain":
-        sim = Simulation(bed(args.grains).finalize(args.device), dt=DT, neighbor_skin=SKIN, sort_interval=0)
+        sim = Simulation(bed(args.grains, args.bed_x).finalize(args.device), dt=DT, neighbor_skin=SKIN, sort_interval=0)
         sim.step(args.warmup)
         sim.prepare(args.steps)  # capture the timed run's graphs outside the clock
         wp.synchronize()
@@ -89,13 +98,15 @@ def worker(args) -> int:
         seconds = time.perf_counter() - start
         print(json.dumps(dict(code="plain", grains=sim.particle_count, ms_per_step=1e3 * seconds / args.steps)))
         return 0
-    if args.code == "2 ranks":
+    if args.code in ("2 ranks", "2 ranks, slabs"):
         from mpi4py import MPI
 
         comm = MPI.COMM_WORLD
     else:
         comm = LocalComm()
-    run = DistributedSimulation(bed(args.grains), comm, device=args.device, dt=DT, neighbor_skin=SKIN)
+    grid = "slabs" if args.code == "2 ranks, slabs" else args.decomposition
+    run = DistributedSimulation(bed(args.grains, args.bed_x), comm, device=args.device, dt=DT, neighbor_skin=SKIN,
+                                grid=grid)
     run.step(args.warmup)
     if comm.Get_size() > 1:
         comm.Barrier()
@@ -108,7 +119,8 @@ def worker(args) -> int:
     if comm.Get_rank() == 0:
         np.save(args.positions, state["position"])
         print(json.dumps(dict(code=args.code, grains=run.global_count, ms_per_step=1e3 * seconds / args.steps,
-                              owned=[int(len(run.owned_rows))], ghosts=int(len(run.global_rows) - len(run.owned_rows)))))
+                              owned=[int(len(run.owned_rows))], ghosts=int(len(run.global_rows) - len(run.owned_rows)),
+                              boxes=list(run.decomposition.shape), cuts=run.decomposition.text())))
     return 0
 
 
@@ -206,8 +218,14 @@ def main(argv=None) -> int:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--out", default="runs/ranks_benchmark")
     parser.add_argument("--device", default="cpu", help="cpu, or cuda:0 (both ranks then share that GPU)")
-    parser.add_argument("--code", choices=["plain", "1 rank", "2 ranks", "half alone", "2 halves at once", "settle",
-                                           "settle half"], help=argparse.SUPPRESS)
+    parser.add_argument("--bed-x", type=int, default=None,
+                        help="bed: grains along x (the cut axis), the bed as wide along y as --grains needs")
+    parser.add_argument("--decomposition", default="auto", choices=["auto", "slabs"],
+                        help="bed: how 2 ranks cut it (warpdem.engine.decomposition.choose_grid)")
+    parser.add_argument("--with-slabs", action="store_true",
+                        help="bed: also time 2 ranks in slabs along x (\"2 ranks, slabs\") beside --decomposition's")
+    parser.add_argument("--code", choices=["plain", "1 rank", "2 ranks", "2 ranks, slabs", "half alone",
+                                           "2 halves at once", "settle", "settle half"], help=argparse.SUPPRESS)
     parser.add_argument("--half-checkpoint", help=argparse.SUPPRESS)
     parser.add_argument("--checkpoint", help=argparse.SUPPRESS)
     parser.add_argument("--positions", help=argparse.SUPPRESS)
@@ -227,13 +245,16 @@ def main(argv=None) -> int:
     if args.scene == "drum":
         times["half alone"] = []
         times["2 halves at once"] = []
+    elif args.with_slabs:
+        times["2 ranks, slabs"] = []
     final = {}
     scratch = Path(tempfile.mkdtemp(prefix="ranks_benchmark_"))  # the final positions: compared, not kept
     # The settled drum is kept in --out and used again by the next invocation of the same size
     # and settle (deterministic on the CPU: the same state).
     settled = out / f"settled_{args.grains}_{args.settle}_{args.device.replace(':', '')}"
     common = ["--scene", args.scene, "--grains", str(args.grains), "--steps", str(args.steps), "--warmup",
-              str(args.warmup), "--device", args.device, "--settle", str(args.settle), "--checkpoint", str(settled)]
+              str(args.warmup), "--device", args.device, "--settle", str(args.settle), "--checkpoint", str(settled),
+              "--decomposition", args.decomposition] + (["--bed-x", str(args.bed_x)] if args.bed_x else [])
     settled_half = out / f"settled_{args.grains // 2}_{args.settle}_{args.device.replace(':', '')}"
     common += ["--half-checkpoint", str(settled_half)]
     for code, folder in (("settle", settled), ("settle half", settled_half)):
@@ -247,7 +268,7 @@ def main(argv=None) -> int:
         for code in times:
             positions = scratch / f"positions_{code.replace(' ', '_').replace(',', '')}.npy"
             command = [sys.executable, __file__, "--code", code, "--positions", str(positions), *common]
-            if code in ("2 ranks", "2 halves at once"):
+            if code in ("2 ranks", "2 ranks, slabs", "2 halves at once"):
                 command = [mpiexec, "-n", "2", *command]
             result = subprocess.run(command, capture_output=True, text=True, timeout=3600)
             if result.returncode != 0:
@@ -259,7 +280,6 @@ def main(argv=None) -> int:
             print(f"round {round_index + 1}/{args.rounds} {code}: {row['ms_per_step']:.3f} ms per step", file=sys.stderr)
     one = np.load(scratch / "positions_1_rank.npy")
     two = np.load(scratch / "positions_2_ranks.npy")
-    shutil.rmtree(scratch, ignore_errors=True)
     median = {code: statistics.median(values) for code, values in times.items()}
     report = dict(scene=args.scene, settle=args.settle if args.scene == "drum" else None, device=args.device,
                   grains=final["plain"]["grains"], halo_rebuilds=final["2 ranks"].get("halo_rebuilds"),
@@ -267,11 +287,18 @@ def main(argv=None) -> int:
                   median_ms_per_step=median, speedup_over_plain=median["plain"] / median["2 ranks"],
                   speedup_over_one_rank=median["1 rank"] / median["2 ranks"], ghosts_on_rank_0=final["2 ranks"]["ghosts"],
                   positions_bitwise=bool(np.array_equal(one, two)), largest_difference_m=float(np.abs(one - two).max()))
+    report["boxes"] = final["2 ranks"].get("boxes")
+    report["cuts"] = final["2 ranks"].get("cuts")
+    if "2 ranks, slabs" in median:
+        report["slabs_speedup_over_plain"] = median["plain"] / median["2 ranks, slabs"]
+        report["ghosts_on_rank_0_in_slabs"] = final["2 ranks, slabs"]["ghosts"]
+        report["slabs_positions_bitwise"] = bool(np.array_equal(one, np.load(scratch / "positions_2_ranks_slabs.npy")))
     if "2 halves at once" in median:
         # what a second process costs the first on this machine, and what two could gain at most
         report["second_process_slowdown"] = median["2 halves at once"] / median["half alone"]
         report["machine_ceiling_over_plain"] = median["plain"] / median["2 halves at once"]
         report["decomposition_ms_per_step"] = median["2 ranks"] - median["2 halves at once"]
+    shutil.rmtree(scratch, ignore_errors=True)
     (out / "ranks_benchmark.json").write_text(json.dumps(report, indent=1))
     print(json.dumps(report, indent=1))
     return 0

@@ -76,7 +76,8 @@ def run_drum(args, comm, scene) -> int:
         reference = Simulation(load_scene(args.scene, scene.overrides).builder.finalize(args.device), sort_interval=0)
         dt = reference.dt
     dt = comm.bcast(dt if rank == 0 else None, root=0)
-    run = DistributedSimulation(scene.builder, comm, axis=axis, device=args.device, dt=dt, halo_skin=args.halo_skin)
+    run = DistributedSimulation(scene.builder, comm, axis=axis, device=args.device, dt=dt, halo_skin=args.halo_skin,
+                                grid=scene.settings.decomposition)
     rows, started = [], time.perf_counter()
     clock = {"ranks": 0.0, "one": 0.0}  # seconds in the two runs' steps (the turning phase)
     first = None

@@ -1,7 +1,8 @@
-"""One rank's part of a run over MPI ranks: slabs, halos exchanged every step, grains migrating.
+"""One rank's part of a run over MPI ranks: slabs or boxes, halos exchanged every step, grains migrating.
 
-``DistributedSimulation(builder, comm, dt=...)`` splits the builder's grains into slabs
-(``warpdem.engine.decomposition``), keeps the rank's own grains and its ghosts (the other ranks'
+``DistributedSimulation(builder, comm, dt=...)`` splits the builder's grains into slabs along
+its axis, or into a grid of boxes cut across it too where slabs would be thin (``grid``:
+``warpdem.engine.decomposition.choose_grid``), keeps the rank's own grains and its ghosts (the other ranks'
 grains within ``2 R_max + halo_skin`` of its faces) in one ``Simulation`` of its own, their rows
 in stable-id order so that every pair is evaluated from the same grain on every rank (the half
 lists own a pair on its lower row), and steps it with the ghosts' state brought from their
@@ -18,9 +19,9 @@ both alike; the forces on ghosts are discarded (their rows are overwritten befor
 them). The Gear start exchanges its accelerations at t0 too.
 
 Every so often (``_check``: 10 to 100 steps, sooner the faster grains drift along the axis) the
-ranks agree (one all-reduce) on the largest move along the cut axis since the halos were built
-(the ghosts are chosen by their distance from the faces along it: a drum's turning, across the
-axis, costs no rebuilds); before it could pass half the halos' skin, ``_refresh`` sends every
+ranks agree (one all-reduce) on the largest move along a cut direction since the halos were
+built (the ghosts are chosen by their distance from the faces along it: a drum's turning,
+across its axis, costs no rebuilds where only the axis is cut); before it could pass half the halos' skin, ``_refresh`` sends every
 grain whose centre crossed a face to its new owner with its Gear rows and the springs of its
 contacts, and each rank's Simulation is made anew from its grains (``_adopt``: the clock and the
 walls' motion carried over). Checkpoints (``write_checkpoint``, one file a rank) resume on any
@@ -47,9 +48,9 @@ follows the ids inside (``id_checksum``). On the CPU the kiln on 2 ranks is bitw
 1 rank, through a checkpoint resumed on 1 or 2, where both rebuild at the same steps.
 
 Not yet: rebuilding in place for migrations (each makes a Model and a Simulation, ~0.1 s at 2e4
-grains a rank: rare in a settled drum, every ~200 steps in the CPU kiln), a second cut
-direction, NCCL between the GPUs of a node, reordering by cell (``sort_interval = 0``), EPSD
-rolling springs.
+grains a rank: rare in a settled drum, every ~200 steps in the CPU kiln; a drum cut across its
+axis rebuilds for the turning bed's moves across the cut), NCCL between the GPUs of a node,
+reordering by cell (``sort_interval = 0``), EPSD rolling springs.
 """
 
 from __future__ import annotations
@@ -63,7 +64,8 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from warpdem.engine.decomposition import SlabDecomposition, axis_extent
+from warpdem.engine.decomposition import (GridDecomposition, SlabDecomposition, across_axis, axis_extent,
+                                          choose_grid)
 from warpdem.engine.flows import DEFAULT_INTERVAL, flows_for
 from warpdem.engine.population import LeftGrains
 from warpdem.engine.halo import send_plan
@@ -105,7 +107,7 @@ class DistributedSimulation:
 
     def __init__(self, builder, comm, *, axis=(1.0, 0.0, 0.0), device=None, use_graph: bool = True,
                  halo_skin: float | None = None, balance_threshold: float | None = BALANCE_THRESHOLD,
-                 cuts="balanced", ids=None, check_overlaps: bool = True, **options):
+                 cuts="balanced", grid="auto", across=None, ids=None, check_overlaps: bool = True, **options):
         if options.get("dt", "auto") == "auto":
             raise SceneError("a distributed run needs dt given in seconds for now (each rank's 'auto' would see its "
                              "own grains only)", key="simulation.dt")
@@ -142,17 +144,9 @@ class DistributedSimulation:
             raise SceneError(f"halo_skin {self.halo_skin!r} m must be at least the lists' skin {self.skin:g} m",
                              key="halo_skin")
         reach = 2.0 * r_max + self.halo_skin
-        low, high, periodic = axis_extent(builder.walls, getattr(builder, "periodic", None), axis,
-                                          getattr(builder, "outflows", ()))
-        if isinstance(cuts, str) and cuts == "balanced":
-            # (every rank sees every grain here: the quantiles of their centres, no contacts yet)
-            self.decomposition = SlabDecomposition.balanced(self.size, axis, low, high, reach, grains["position"],
-                                                            periodic=periodic)
-        elif isinstance(cuts, str) and cuts == "uniform":
-            self.decomposition = SlabDecomposition.uniform(self.size, axis, low, high, reach, periodic)
-        else:
-            raise SceneError(f"cuts must be \"balanced\" (at the quantiles of the grains along the axis) or "
-                             f"\"uniform\", got {cuts!r}", key="cuts")
+        self.decomposition = self._decompose(builder, grains, axis, across, reach, grid, cuts)
+        """The boxes and who owns them (``GridDecomposition``: slabs along ``axis``, cut across
+        too where ``grid`` asks or slabs would be too thin); the load balancer moves its cuts."""
         self._builder, self._device, self._options, self._use_graph = builder, device, options, use_graph
         d = self.decomposition
         owners = d.owner(grains["position"])
@@ -194,6 +188,42 @@ class DistributedSimulation:
         self.flow_passes = 0
         """How many flows passes ran (``_flows_pass``)."""
         self._check_ownership()
+
+    def _decompose(self, builder, grains: dict, axis, across, reach: float, grid, cuts) -> GridDecomposition:
+        """The ranks' boxes (``decomposition.choose_grid``): slabs along ``axis`` between the
+        scene's ends along it (``axis_extent``), cut ``across`` it too (default: at right angles
+        to the axis and gravity) between its walls there, or the grains' span where none bounds
+        it (the outer boxes reach to infinity: the span only places the cuts); each direction's
+        cuts at the grains' quantiles along it (``cuts="balanced"``) or even (``"uniform"``)."""
+        if not (isinstance(cuts, str) and cuts in ("balanced", "uniform")):
+            raise SceneError(f"cuts must be \"balanced\" (at the quantiles of the grains along the axis) or "
+                             f"\"uniform\", got {cuts!r}", key="cuts")
+        periodic_cell, outflows = getattr(builder, "periodic", None), getattr(builder, "outflows", ())
+        directions = [np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)]
+        extents = [axis_extent(builder.walls, periodic_cell, directions[0], outflows)]
+        across = across_axis(directions[0], builder.gravity) if across is None else np.asarray(across, np.float64)
+        if not (across.shape == (3,) and np.linalg.norm(across) > 0.0
+                and abs(float(across @ directions[0])) < 1e-9 * np.linalg.norm(across)):
+            raise SceneError(f"the second cut direction must be a 3-vector at right angles to the axis "
+                             f"{np.round(directions[0], 6).tolist()}, got {np.asarray(across).tolist()}", key="across")
+        directions.append(across / np.linalg.norm(across))
+        try:
+            extents.append(axis_extent(builder.walls, periodic_cell, directions[1], outflows))
+        except SceneError:
+            along = grains["position"] @ directions[1]
+            extents.append((float(along.min() - grains["radius"].max()), float(along.max() + grains["radius"].max()),
+                            False))
+        shape = choose_grid(self.size, [(high - low, periodic) for low, high, periodic in extents], reach, grid)
+        slabs = []
+        for k, (direction, (low, high, periodic), boxes) in enumerate(zip(directions, extents, shape)):
+            if boxes == 1 and (k > 0 or shape[1] > 1):
+                continue  # (a direction not cut: the first one stays for a run of one rank)
+            if cuts == "balanced":  # (every rank sees every grain here: their quantiles, no contacts yet)
+                slabs.append(SlabDecomposition.balanced(boxes, direction, low, high, reach, grains["position"],
+                                                        periodic=periodic))
+            else:
+                slabs.append(SlabDecomposition.uniform(boxes, direction, low, high, reach, periodic))
+        return GridDecomposition(tuple(slabs))
 
     def _check_same_scene(self, builder, grains: dict) -> None:
         """Every rank must start from the same scene (each decides alone what it owns): their
@@ -276,7 +306,7 @@ class DistributedSimulation:
         self._start_host = merged["position"][self.owned_rows].astype(np.float64)
         """Where the own grains were when the halos were built (m; ``_start`` on the device)."""
         self._index_rows()
-        self._extremes = wp.zeros(2, dtype=wp.float32, device=self.sim.device)
+        self._extremes = wp.zeros(2 * len(self.decomposition.cuts), dtype=wp.float32, device=self.sim.device)
 
     def _index_rows(self) -> None:
         """The device copies of the rows the exchange and the checks read (``_send``,
@@ -514,19 +544,20 @@ class DistributedSimulation:
         return counts
 
     def _balance(self, records: dict, pairs: np.ndarray) -> None:
-        """Move the cuts (``SlabDecomposition.rebalanced``) where the largest rank's load, a grain
+        """Move the cuts (``GridDecomposition.rebalanced``) where the largest rank's load, a grain
         1 plus 1 per contact (``decomposition.CONTACT_WEIGHT``), passes ``balance_threshold`` times
-        the mean: every rank bins its own grains' load along the axis, the histograms are summed
-        (exact: whole numbers), and every rank places the same cuts from the sum."""
+        the mean: every rank bins its own grains' load along each cut direction, the histograms
+        are summed (exact: whole numbers), and every rank places the same cuts from the sums."""
         if self.balance_threshold is None or self.size == 1:
             return
         weights, imbalance = self._loads(records["ids"], pairs)
         if not imbalance > self.balance_threshold:
             return
-        histogram = self.decomposition.histogram(records["position"], weights, BALANCE_BINS)
-        self._allreduce(histogram, "sum")
-        moved = self.decomposition.rebalanced(histogram)
-        if not np.array_equal(moved.edges, self.decomposition.edges):
+        histograms = self.decomposition.histograms(records["position"], weights, BALANCE_BINS)
+        for histogram in histograms:
+            self._allreduce(histogram, "sum")
+        moved = self.decomposition.rebalanced(histograms)
+        if not moved.same_cuts(self.decomposition):
             self.decomposition = moved
             self.rebalances += 1
         self._after_balance = True
@@ -735,20 +766,20 @@ class DistributedSimulation:
         self.sim.step_count += steps
 
     def _agreed_motion(self) -> tuple[float, float, bool]:
-        """(largest move along the cut axis since the halos were built, largest speed along it,
-        whether any rank halted), the same on every rank."""
+        """(largest move along a cut direction since the halos were built, largest speed along
+        one, whether any rank halted), the same on every rank."""
         sim = self.sim
         self._extremes.zero_()
         # (just after a rebuild or a flows pass, before a step, the evaluation state is not written
         # or was a scratch: the State's centres are where the grains are)
         position = sim.state.position if sim.step_count == self._predicted_from else sim.evaluation.position
-        if len(self.owned_rows):
+        for k, axis in enumerate(self.decomposition.axes if len(self.owned_rows) else ()):
             wp.launch(halo_kernels.motion_extremes, len(self.owned_rows),
                       inputs=[self._owned_device, position, self._start, sim.state.velocity,
-                              sim.model.periodic, wp.vec3d(*self.decomposition.axis)], outputs=[self._extremes],
+                              sim.model.periodic, wp.vec3d(*axis), 2 * k], outputs=[self._extremes],
                       device=sim.device)
         extremes = self._extremes.numpy().astype(np.float64)
-        values = np.array([extremes[0], extremes[1], float(sim.status.numpy()[STATUS_HALT] != 0)])
+        values = np.array([extremes[0::2].max(), extremes[1::2].max(), float(sim.status.numpy()[STATUS_HALT] != 0)])
         self._allreduce(values, "max")
         return float(values[0]), float(values[1]), bool(values[2])
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from warpdem.engine.decomposition import SlabDecomposition
+from warpdem.engine.decomposition import GridDecomposition
 
 HALO_TAG = 7001
 """MPI tag of the halo messages (counts at HALO_TAG, rows at HALO_TAG + 1, ids at + 2)."""
@@ -47,9 +47,10 @@ def find_mpiexec() -> str | None:
     return str(beside) if beside.exists() else shutil.which("mpiexec")
 
 
-def send_plan(decomposition: SlabDecomposition, rank: int, positions: np.ndarray) -> dict[int, list]:
+def send_plan(decomposition: GridDecomposition, rank: int, positions: np.ndarray) -> dict[int, list]:
     """For each neighbour rank, the (rows, shift) of this rank's grains it holds as ghosts, from
-    this rank's own ``positions`` (its owned grains, (N, 3) m): {dest: [(rows, shift m), ...]}."""
+    this rank's own ``positions`` (its owned grains, (N, 3) m): {dest: [(rows, shift (3,) m), ...]},
+    one entry per periodic image."""
     plan: dict[int, list] = {dest: [] for dest in decomposition.neighbours(rank)}
     for dest in plan:
         plan[dest] = [(rows, shift) for source, rows, shift in decomposition.halo_rows(dest, positions)
@@ -57,16 +58,16 @@ def send_plan(decomposition: SlabDecomposition, rank: int, positions: np.ndarray
     return plan
 
 
-def pack(decomposition: SlabDecomposition, entries: list, ids: np.ndarray, columns: dict) -> tuple:
-    """The rows of ``entries`` as one float64 buffer (k, C) (centres shifted along the axis by
-    their face's period) and their int64 ids (k,)."""
+def pack(decomposition: GridDecomposition, entries: list, ids: np.ndarray, columns: dict) -> tuple:
+    """The rows of ``entries`` as one float64 buffer (k, C) (centres shifted by their image's
+    periods) and their int64 ids (k,)."""
     blocks, id_blocks = [], []
     for rows, shift in entries:
         parts = []
         for name, values in columns.items():
             part = np.asarray(values, dtype=np.float64)[rows].reshape(len(rows), -1)
-            if name == "position" and shift != 0.0:
-                part = part + shift * decomposition.axis
+            if name == "position" and np.any(shift != 0.0):
+                part = part + shift
             parts.append(part)
         blocks.append(np.hstack(parts) if parts else np.zeros((len(rows), 0)))
         id_blocks.append(np.asarray(ids, dtype=np.int64)[rows])
@@ -75,7 +76,7 @@ def pack(decomposition: SlabDecomposition, entries: list, ids: np.ndarray, colum
     return np.ascontiguousarray(data), np.concatenate(id_blocks) if id_blocks else np.zeros(0, np.int64)
 
 
-def exchange(comm, decomposition: SlabDecomposition, positions: np.ndarray, ids: np.ndarray,
+def exchange(comm, decomposition: GridDecomposition, positions: np.ndarray, ids: np.ndarray,
              columns: dict) -> tuple[np.ndarray, dict]:
     """Send every neighbour its ghosts of this rank's grains and receive this rank's ghosts.
 

@@ -130,10 +130,11 @@ class RanksRun:
         self.device = device or scene.settings.device
         if resume_from is None:
             dt = self._agreed(lambda: _auto_dt(scene, options))
-            self.sim = DistributedSimulation(builder, comm, axis=axis, device=self.device, dt=dt, **options)
+            self.sim = DistributedSimulation(builder, comm, axis=axis, device=self.device, dt=dt,
+                                             grid=scene.settings.decomposition, **options)
         else:
             self.sim = DistributedSimulation.resume(builder, comm, resume_from, axis=axis, device=self.device,
-                                                    **options)
+                                                    grid=scene.settings.decomposition, **options)
         settings = scene.settings
         self.check_steps = max(1, int(round(settings.output_interval / self.sim.dt)))
         self.checkpoint_seconds = float(settings.checkpoint_interval)
@@ -209,8 +210,8 @@ class RanksRun:
             if self.series is not None:
                 self._frame()
             cuts = self.sim.decomposition
-            self.log(f"warpdem {__version__} on {self.size} ranks: {self.sim.global_count} grains, slabs along "
-                     f"{np.round(cuts.axis, 6).tolist()} at {np.round(cuts.edges, 6).tolist()} m; dt = "
+            self.log(f"warpdem {__version__} on {self.size} ranks: {self.sim.global_count} grains, boxes "
+                     f"{' x '.join(map(str, cuts.shape))}: {cuts.text()}; dt = "
                      f"{self.sim.dt:.4g} s; stages: " + ", ".join(s.name for s in self.stages))
             self._record()
         while self.stage_index < len(self.stages):
@@ -355,8 +356,7 @@ class RanksRun:
                        ranks=self.size, particles=sim.global_count, steps=sim.step_count, dt=sim.dt,
                        simulated_time=sim.time, wall_seconds=wall,
                        particle_steps_per_second=sim.global_count * sim.step_count / max(wall, 1e-12),
-                       decomposition=dict(axis=sim.decomposition.axis.tolist(),
-                                          edges=sim.decomposition.edges.tolist(), halo_skin=sim.halo_skin),
+                       decomposition=dict(sim.decomposition.describe(), halo_skin=sim.halo_skin),
                        owned_per_rank=owned, ghosts_per_rank=ghosts, halo_rebuilds_per_rank=rebuilds,
                        stages=self.stage_log, complete=complete, state_files="state/rank-R-of-N.npz",
                        vtk_frames=len(self.series.frames) if self.series is not None else 0,

@@ -78,6 +78,16 @@ def _whole(value):
     return value
 
 
+def _decomposition(value, key):
+    if isinstance(value, str) and value in ("auto", "slabs"):
+        return value
+    if isinstance(value, (list, tuple)) and len(value) == 2 and all(
+            isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in value):
+        return [int(n) for n in value]
+    raise SceneError(f"{value!r} is not allowed; allowed: \"auto\", \"slabs\", or [boxes along the axis, boxes "
+                     "across it] (two whole numbers >= 1)", key=key)
+
+
 def _optional(check):
     return lambda value, key: None if value is None else check(value, key)
 
@@ -172,6 +182,11 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("max_frames", DEFAULT_MAX_FRAMES, str(DEFAULT_MAX_FRAMES),
             "the most trajectory frames, and energy rows, a run may write (refused before it starts)",
             lambda v, k: validate.integer(_whole(v), k, low=1, allowed="a whole number >= 1")),
+    Setting("decomposition", "auto", '`"auto"`',
+            'how a run over ranks (`--ranks N`, `mpiexec`) cuts the scene: `"auto"` (slabs along the drum\'s or the '
+            "periodic axis while each is at least 3 halo reaches thick, else cut across it too, at right angles to it "
+            'and to gravity, wherever that copies fewer ghosts), `"slabs"` (along the axis only), or `[n_along, '
+            "n_across]` boxes (their product the ranks)", _decomposition),
     Setting("initial_state", None, "none",
             "an earlier run's `state.npz` (path relative to the scene file): its grains (positions, velocities, "
             "spins, orientations, radii, materials by name, ids) and the tangential springs of their contacts, so "
