@@ -196,7 +196,10 @@ def main(argv=None) -> int:
                   speedup_over_plain={label: median["plain"] / m for label, m in median.items()},
                   runs=runs)
     (out / "ranks_cores.json").write_text(json.dumps(report, indent=1))
-    plot(report, out / "ranks_cores.png")
+    try:
+        plot(report, out / "ranks_cores.png")
+    except ImportError:  # (a machine without matplotlib: --replot the JSON elsewhere)
+        print("ranks_cores: no matplotlib here: draw the plot with --replot ranks_cores.json", file=sys.stderr)
     print(json.dumps(dict(median_ms_per_step=median, speedup_over_plain=report["speedup_over_plain"],
                           grid={k: v.get("grid") for k, v in runs.items()},
                           bitwise={k: v.get("positions_bitwise_1_rank") for k, v in runs.items()}), indent=1))
