@@ -205,6 +205,21 @@ def leaving_indicator(
 
 
 @wp.kernel
+def given_sort_keys(
+    # inputs
+    keys_in: wp.array[wp.int32],
+    # outputs
+    keys_out: wp.array[wp.int32],
+    values_out: wp.array[wp.int32],
+):
+    """Each row's sort key as given (its new index; rows that leave share one key past the
+    others) and the row itself: a distributed run's rows put in stable-id order at a rebuild."""
+    i = wp.tid()
+    keys_out[i] = keys_in[i]
+    values_out[i] = i
+
+
+@wp.kernel
 def leaving_sort_keys(
     # inputs
     leaving_in: wp.array[wp.int32],

@@ -76,7 +76,7 @@ def main(out: Path, device: str = "cpu", grid: bool = False) -> int:
         lines.append(f"{'ok' if ok else 'FAIL'} {name}: boxes {distributed.decomposition.shape}, grains per rank {counts}, largest difference in position {worst:.3g} m "
                      f"(grains moved up to {moved:.3g} m, up to {touching} contacts at once, {refreshes} halo rebuilds), {'bitwise' if bitwise else 'within 1e-4 of the move'}{' (bitwise)' if exact and not bitwise else ''}")
     if grid:
-        failures += grid_checkpoint(comm, out, lines)
+        failures += grid_checkpoint(comm, out, lines, device)
     else:
         if device == "cpu":
             failures += checkpoints(comm, out, lines)
@@ -159,38 +159,42 @@ def checkpoints(comm, out: Path, lines: list) -> int:
     return failures
 
 
-def grid_checkpoint(comm, out: Path, lines: list) -> int:
+def grid_checkpoint(comm, out: Path, lines: list, device: str = "cpu") -> int:
     """The pair across the corner on 2 x 2 boxes stopped halfway, its checkpoint resumed on 4
-    slabs along x and on 1 rank: bitwise where the one-process run ends."""
+    slabs along x and on 1 rank: bitwise where the one-process run ends (on a GPU, within 1e-4
+    of the grains' moves: its atomic additions)."""
     from distributed_scenes import pair_across_the_corner
 
     rank, half = comm.Get_rank(), STEPS // 2
     alone = comm.Split(color=rank, key=0)
-    written = DistributedSimulation(pair_across_the_corner(), comm, dt=DT, neighbor_skin=SKIN, grid=[2, 2],
-                                    cuts="uniform")
+    written = DistributedSimulation(pair_across_the_corner(), comm, device=device, dt=DT, neighbor_skin=SKIN,
+                                    grid=[2, 2], cuts="uniform")
     written.step(half)
     written.write_checkpoint(out / "written_on_2x2")
     results = {}
     for label, on, grid in (("2 x 2 -> 4 slabs", comm, "slabs"), ("2 x 2 -> 1", alone if rank == 0 else None, "auto")):
         if on is None:
             continue
-        run = DistributedSimulation.resume(pair_across_the_corner(), on, out / "written_on_2x2", neighbor_skin=SKIN,
-                                           grid=grid, cuts="uniform")
+        run = DistributedSimulation.resume(pair_across_the_corner(), on, out / "written_on_2x2", device=device,
+                                           neighbor_skin=SKIN, grid=grid, cuts="uniform")
         run.step(half)
         results[label] = (run.gather_state(), run.decomposition.shape)
     failures = 0
     if rank == 0:
-        reference = Simulation(pair_across_the_corner().finalize("cpu"), dt=DT, neighbor_skin=SKIN, sort_interval=0,
+        reference = Simulation(pair_across_the_corner().finalize(device), dt=DT, neighbor_skin=SKIN, sort_interval=0,
                                use_graph=False)
         reference.step(2 * half)
         want = reference.state.position.numpy()
+        moved = float(np.abs(want - pair_across_the_corner().particle_arrays()["position"]).max())
         for label, (got, shape) in results.items():
             ok = np.array_equal(got["position"], want) and np.array_equal(got["velocity"],
                                                                           reference.state.velocity.numpy())
+            if device != "cpu":
+                ok = float(np.abs(got["position"] - want).max()) <= 1e-4 * moved
             failures += not ok
             lines.append(f"{'ok' if ok else 'FAIL'} checkpoint {label} (boxes {shape}), pair across the corner: "
                          f"largest difference in position {float(np.abs(got['position'] - want).max()):.3g} m after "
-                         f"{half} + {half} steps, bitwise")
+                         f"{half} + {half} steps, {'bitwise' if device == 'cpu' else 'within 1e-4 of the move'}")
     return failures
 
 

@@ -403,7 +403,7 @@ def test_halo_rebuilds_carry_the_run_on_exactly(velocity, rebuilds):
 
 
 def test_a_turning_drum_on_two_ranks_is_the_one_process_run(tmp_path):
-    # tools/ranks_drum.py on scenes/rotating_drum.toml (630 grains, cut along the drum's axis):
+    # tools/ranks_drum.py on scenes/rotating_drum.toml (630 grains, cut across: its slabs would be thin):
     # 300 steps settling and 300 turning, every 100 steps the centres and kinetic energy against
     # one plain Simulation; bitwise on this CPU (the sums keep one order), through several halo
     # rebuilds as the grains fall and turn (a halo skin of 0.45 mm, hardly more than the lists', so that

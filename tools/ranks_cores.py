@@ -182,6 +182,22 @@ def main(argv=None) -> int:
             print(f"round {round_index + 1}/{args.rounds} {label}: {row['ms_per_step']:.2f} ms per step"
                   + (f" (boxes {row['grid']}, {row['ghosts']} ghosts on rank 0)" if "grid" in row else ""),
                   file=sys.stderr, flush=True)
+        write_report(args, out, scratch, times, runs)
+    report = write_report(args, out, scratch, times, runs)
+    try:
+        plot(report, out / "ranks_cores.png")
+    except ImportError:  # (a machine without matplotlib: --replot the JSON elsewhere)
+        print("ranks_cores: no matplotlib here: draw the plot with --replot ranks_cores.json", file=sys.stderr)
+    print(json.dumps(dict(median_ms_per_step=report["median_ms_per_step"],
+                          speedup_over_plain=report["speedup_over_plain"],
+                          grid={k: v.get("grid") for k, v in runs.items()},
+                          bitwise={k: v.get("positions_bitwise_1_rank") for k, v in runs.items()}), indent=1))
+    return 0
+
+
+def write_report(args, out: Path, scratch: Path, times: dict, runs: dict) -> dict:
+    """ranks_cores.json from the rounds so far (written after each: a run cut short keeps them)."""
+    times, runs = dict(times), {k: dict(v) for k, v in runs.items()}
     one = np.load(scratch / "1_slabs.npy")
     for label in runs:
         if label != "plain":
@@ -192,18 +208,11 @@ def main(argv=None) -> int:
             times[f"{n} auto"], runs[f"{n} auto"] = times[f"{n} slabs"], dict(runs[f"{n} slabs"], code="auto")
     median = {label: statistics.median(values) for label, values in times.items()}
     report = dict(grains=args.grains, bed_x=args.bed_x, ranks=args.ranks, steps=args.steps, rounds=args.rounds,
-                  machine=f"{os.cpu_count()} CPU cores", ms_per_step=times, median_ms_per_step=median,
+                  machine=f"{os.cpu_count()} CPU cores", rounds_done=len(times["plain"]), ms_per_step=times, median_ms_per_step=median,
                   speedup_over_plain={label: median["plain"] / m for label, m in median.items()},
                   runs=runs)
     (out / "ranks_cores.json").write_text(json.dumps(report, indent=1))
-    try:
-        plot(report, out / "ranks_cores.png")
-    except ImportError:  # (a machine without matplotlib: --replot the JSON elsewhere)
-        print("ranks_cores: no matplotlib here: draw the plot with --replot ranks_cores.json", file=sys.stderr)
-    print(json.dumps(dict(median_ms_per_step=median, speedup_over_plain=report["speedup_over_plain"],
-                          grid={k: v.get("grid") for k, v in runs.items()},
-                          bitwise={k: v.get("positions_bitwise_1_rank") for k, v in runs.items()}), indent=1))
-    return 0
+    return report
 
 
 if __name__ == "__main__":

@@ -4,7 +4,8 @@
                                             [--out runs/ranks_drum]
 
 The scene's drum (default ``scenes/rotating_drum.toml``: 2,520 glass grains in a periodic
-slice) is cut into slabs along its axis (``warpdem.engine.distributed``); it settles for
+slice) is cut as ``simulation.decomposition`` says (``warpdem.engine.distributed``; the
+slice's slabs would be thin, so by default it is cut across, from wall to wall); it settles for
 ``--settle`` steps, then turns for ``--rotate``; rank 0 runs the same steps in one plain
 Simulation (same dt, no reorder by cell). Every ``--every`` steps both record the kinetic energy
 and the contacts per grain. Writes ``ranks_drum.csv`` (the two series), ``ranks_drum.json``
@@ -41,6 +42,8 @@ def main(argv=None) -> int:
                         help="scene overrides, as warpdem run's (e.g. drum.length=0.32)")
     parser.add_argument("--halo-skin", type=float, default=None,
                         help="the halos' skin, m (default: twice the lists'); larger rebuilds less often")
+    parser.add_argument("--rebuild", choices=["in-place", "anew"], default="in-place",
+                        help="halo rebuilds in each rank's Simulation (default) or making it anew from records")
     args = parser.parse_args(argv)
     import warp as wp
 
@@ -78,6 +81,7 @@ def run_drum(args, comm, scene) -> int:
     dt = comm.bcast(dt if rank == 0 else None, root=0)
     run = DistributedSimulation(scene.builder, comm, axis=axis, device=args.device, dt=dt, halo_skin=args.halo_skin,
                                 grid=scene.settings.decomposition)
+    run.migrate_in_place = args.rebuild == "in-place"
     rows, started = [], time.perf_counter()
     clock = {"ranks": 0.0, "one": 0.0}  # seconds in the two runs' steps (the turning phase)
     first = None
@@ -115,6 +119,7 @@ def run_drum(args, comm, scene) -> int:
             print(f"step {reference.step_count}: kinetic {mine['kinetic']:.4g} / {totals.kinetic_total:.4g} J, "
                   f"centres within {difference:.3g} m", file=sys.stderr)
     refreshes = comm.gather(run.refreshes, root=0)
+    refresh_seconds = comm.gather(run.refresh_seconds, root=0)
     if rank != 0:
         return 0
     out = Path(args.out)
@@ -123,7 +128,10 @@ def run_drum(args, comm, scene) -> int:
     mean = {key: float(np.mean([r[key] for r in turning])) for key in
             ("kinetic_ranks", "kinetic_one", "contacts_per_grain_ranks", "contacts_per_grain_one")}
     report = dict(scene=args.scene, ranks=comm.Get_size(), grains=run.global_count, dt=dt, settle=args.settle,
-                  rotate=args.rotate, halo_rebuilds=refreshes, seconds=time.perf_counter() - started,
+                  rotate=args.rotate, halo_rebuilds=refreshes, rebuild=args.rebuild,
+                  ms_per_rebuild=[1e3 * t / max(1, n) for t, n in zip(refresh_seconds, refreshes)],
+                  boxes=list(run.decomposition.shape), cuts=run.decomposition.text(),
+                  seconds=time.perf_counter() - started,
                   halo_skin=run.halo_skin, turning_ms_per_step=dict(ranks=1e3 * clock["ranks"] / args.rotate,
                                                                     one_process=1e3 * clock["one"] / args.rotate),
                   turning_speedup=clock["one"] / clock["ranks"],

@@ -59,6 +59,7 @@ import dataclasses
 import hashlib
 import io
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -173,6 +174,8 @@ class DistributedSimulation:
         load has drifted past it: with indivisible grains it cannot always reach the threshold)."""
         self.refreshes = 0
         """How many times the halos were rebuilt and grains migrated (``_refresh``)."""
+        self.refresh_seconds = 0.0
+        """Wall-clock seconds this rank spent in those rebuilds (the trade of records included)."""
         self._interval = self.check_interval
         self._steps_to_check = self._interval
         """Steps before the next check of the moves (``_check``)."""
@@ -355,6 +358,7 @@ class DistributedSimulation:
         the ids of the grains that left (``removed``: gone with their springs, from their
         partners' too) and the records of those fed in (``entering``, the same on every rank:
         each keeps those its slab owns)."""
+        started = time.perf_counter()
         old = self.sim
         records, pairs, springs = self.owned_records()
         if removed is not None and len(removed):
@@ -386,8 +390,12 @@ class DistributedSimulation:
         owned = {name: values[order] for name, values in owned.items()}
         all_pairs = np.concatenate([pairs] + [arrived[s][1] for s in sorted(arrived)])
         all_springs = np.concatenate([springs] + [arrived[s][2] for s in sorted(arrived)])
-        self._adopt(owned, all_pairs, all_springs, self._clock(), old.step_count)
+        if self.migrate_in_place and removed is None and entering is None:
+            self._adopt_in_place(owned, all_pairs, all_springs)
+        else:
+            self._adopt(owned, all_pairs, all_springs, self._clock(), old.step_count)
         self.refreshes += 1
+        self.refresh_seconds += time.perf_counter() - started
         self._check_ownership()
 
     # ------------------------------------------------------------------ inflows and outflows
@@ -604,6 +612,73 @@ class DistributedSimulation:
         self.sim.step_count = int(step_count)
         self._built_at_step = self._predicted_from = self.sim.step_count
 
+    migrate_in_place = True
+    """A rebuild of the halos keeps this rank's Simulation (``_adopt_in_place``: rows dropped,
+    appended and put back in stable-id order, the springs seeded) instead of making it anew
+    from records (``_adopt``, as a resume does); the same grains, springs and rows."""
+
+    def _adopt_in_place(self, owned: dict, pairs: np.ndarray, springs: np.ndarray) -> None:
+        """``_adopt`` in this rank's Simulation: the rows of grains it no longer holds dropped,
+        the grains that arrived (their state, orientation and Gear rows from their old owners'
+        records, also where one was a ghost here) and the new ghosts appended, every row put in
+        stable-id order (``Population.reorder_rows``), the springs of the own grains' contacts
+        seeded (``NeighborLists.seed_history``, as a build from records seeds them). Rows kept
+        are those of own grains that stay and of ghosts (whose state the exchange keeps): the
+        run goes on bitwise as after ``_adopt``."""
+        sim = self.sim
+        state, population = sim.state, sim.population
+        if len(pairs):
+            _, first = np.unique(pairs, axis=0, return_index=True)
+            pairs, springs = pairs[first], springs[first]
+        ghosts, sends = self._ghosts_of({name: owned[name] for name in STATE_FIELDS})
+        parts = [owned] + [ghosts[s] for s in sorted(ghosts)]
+        new_ids = np.sort(np.concatenate([p["ids"] for p in parts]))
+        old_ids = self.global_rows
+        was_owned = np.zeros(len(old_ids), dtype=bool)
+        was_owned[self.owned_rows] = True
+        arriving = np.isin(old_ids, owned["ids"]) & ~was_owned  # (a ghost here that is now this rank's own)
+        keep = np.isin(old_ids, new_ids) & ~arriving
+        held = old_ids[keep]
+        incoming = []
+        for part, own in [(owned, True)] + [(ghosts[s], False) for s in sorted(ghosts)]:
+            rows = np.flatnonzero(~np.isin(part["ids"], held))
+            if len(rows):
+                incoming.append(({name: values[rows] for name, values in part.items()}, own))
+        first = state.particle_count
+        for records, own in incoming:
+            start = state.particle_count
+            population.insert(records["position"], records["velocity"], records["radius"], records["material"],
+                              angular_velocity=records["angular_velocity"])
+            end = state.particle_count
+            state.orientation[start:end].assign(np.asarray(records["orientation"], dtype=np.float32))
+            if own:  # (a ghost's Gear rows are never read: its state comes from its owner every step)
+                for name in DERIVATIVE_FIELDS:
+                    rows = np.swapaxes(np.asarray(records[name], dtype=np.float32), 0, 1)
+                    for k in range(rows.shape[0]):
+                        getattr(state, name)[k][start:end].assign(rows[k])
+        appended = np.concatenate([r["ids"] for r, _ in incoming]) if incoming else np.zeros(0, np.int64)
+        rows_ids = np.concatenate([old_ids, appended])
+        staying = np.concatenate([keep, np.ones(len(appended), dtype=bool)])
+        assert state.particle_count == first + len(appended)
+        new_index = np.full(len(rows_ids), len(new_ids), dtype=np.int64)
+        new_index[staying] = np.searchsorted(new_ids, rows_ids[staying])
+        population.reorder_rows(new_index, len(new_ids))
+        state.particle_order = np.arange(len(new_ids), dtype=np.int32)  # (local ids: the rows)
+        self.global_rows = new_ids
+        self.owned_rows = np.searchsorted(new_ids, owned["ids"])
+        self._receive = {s: np.searchsorted(new_ids, ghosts[s]["ids"]) for s in sorted(ghosts)}
+        self._send = {dest: np.searchsorted(new_ids, owned["ids"][rows]) for dest, rows in sends.items()}
+        known = np.isin(pairs[:, 0], new_ids) & ((pairs[:, 1] < 0) | np.isin(pairs[:, 1], new_ids))
+        pairs, springs = pairs[known].astype(np.int64).reshape(-1, 2), np.asarray(springs[known], np.float64).reshape(-1, 3)
+        self._built_contacts = (pairs, springs)
+        local = np.stack([np.searchsorted(new_ids, pairs[:, 0]),
+                          np.where(pairs[:, 1] >= 0, np.searchsorted(new_ids, np.maximum(pairs[:, 1], 0)), pairs[:, 1])],
+                         axis=1) if len(pairs) else np.zeros((0, 2), np.int64)
+        sim.neighbors.seed_history(local, springs)
+        self._start_host = np.asarray(owned["position"], dtype=np.float64)
+        self._index_rows()
+        self._built_at_step = self._predicted_from = sim.step_count
+
     # ------------------------------------------------------------------ checkpoints
 
     def write_checkpoint(self, folder) -> Path:
@@ -763,7 +838,10 @@ class DistributedSimulation:
     def _run(self, steps: int, predict: bool = True) -> None:
         with self.sim.subnormals_flushed():  # as Simulation.step, so that the arithmetic is the same
             self._launch_steps(steps, predict)
-        self.sim.step_count += steps
+        # (as Simulation.step: the steps built any list a removal or a reorder of rows left to be
+        # built, so a host read of the contacts before the next step must not build them again:
+        # that build loads the State into the evaluation state, over the corrector's prediction)
+        self.sim._completed(steps)
 
     def _agreed_motion(self) -> tuple[float, float, bool]:
         """(largest move along a cut direction since the halos were built, largest speed along

@@ -327,6 +327,26 @@ class Population:
         self.removed += len(rows)
         sim.lists_stale = True
 
+    def reorder_rows(self, new_index: np.ndarray, kept: int) -> None:
+        """Put row i at ``new_index[i]`` (host ints: a permutation of 0 ... kept-1 over the rows
+        that stay, ``kept`` or more for the rows that leave) and keep the first ``kept``: every
+        per-particle array moves, the history is re-keyed, a leaving grain's springs are dropped
+        from its partners' rows too (``ParticleSorter.permute``). For a distributed run's rebuild
+        in place, whose rows stay in stable-id order as grains come and go. The lists are
+        rebuilt by the next step."""
+        sim = self.simulation
+        n = sim.state.particle_count
+        keys_in = wp.array(np.asarray(new_index, dtype=np.int32), dtype=wp.int32, device=sim.device)
+
+        def keys(keys_out, values_out):
+            wp.launch(kernels.given_sort_keys, n, inputs=[keys_in], outputs=[keys_out, values_out],
+                      device=sim.device)
+
+        sim.sorter.permute(keys, max(1, int(kept).bit_length()), int(kept))
+        self.resize(int(kept))
+        self.clear_marks()
+        sim.lists_stale = True
+
     def remove(self, ids) -> LeftGrains | None:
         """Remove the grains of these stable ids (tests, scripts)."""
         sim = self.simulation

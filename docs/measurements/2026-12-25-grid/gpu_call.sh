@@ -4,13 +4,13 @@
 # gate.tar of this commit: `pip wheel -q --no-deps --no-build-isolation -w .devwheel/new .`,
 # `tar -cf .devextra/gate.tar --exclude=__pycache__ tools scenes tests`). PART=check: the 2 x 2
 # boxes of tests/mpi_distributed_check.py --grid on 4 ranks, on the CPU (4 real cores) and on the
-# GPU (4 ranks sharing it); PART=cores: tools/ranks_cores.py on the CPU cores (no carry needed
-# on the same warm machine).
+# GPU (4 ranks sharing it); PART=cores: tools/ranks_cores.py on the CPU cores (the same carry,
+# or none on the same warm machine).
 set -u
-if [ ! -d /tmp/g ]; then
-  source .devwarp2/install.sh || exit 3
+[ -d .devwarp2 ] && { source .devwarp2/install.sh || exit 3; }
+if [ -d .devwheel/new ]; then
   python3 -m pip install -q --no-deps --no-index --target /tmp/site_new --upgrade .devwheel/new/*.whl || exit 4
-  mkdir -p /tmp/g && tar -xf .devextra/gate.tar -C /tmp/g
+  rm -rf /tmp/g && mkdir -p /tmp/g && tar -xf .devextra/gate.tar -C /tmp/g
 fi
 export PYTHONPATH=/tmp/site_new:/tmp/site_mpi:/tmp/site PYTHONUNBUFFERED=1
 export MPIEXEC=/tmp/site_mpi/bin/mpiexec
@@ -29,7 +29,7 @@ if [ "${PART:-check}" = check ]; then
     log "grid check on $device rc=$? $(date -u +%T)"; cat $OUT/grid_$device/distributed.txt | tee -a $OUT/run.log
   done
 else
-  timeout 560 python3 tools/ranks_cores.py --grains 160000 --bed-x 16 --ranks 2 4 8 --steps 200 --rounds 3 --out $OUT/cores > $OUT/cores.log 2>&1
+  timeout ${CORES_LIMIT:-540} python3 tools/ranks_cores.py --grains 160000 --bed-x 16 --ranks 2 4 8 --steps 200 --rounds 3 --out $OUT/cores > $OUT/cores.log 2>&1
   log "cores rc=$? $(date -u +%T)"; grep round $OUT/cores.log | tee -a $OUT/run.log
 fi
 log "done $(date -u +%T)"
