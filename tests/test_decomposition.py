@@ -213,9 +213,11 @@ def test_grid_cuts_move_along_each_direction_from_summed_histograms():
 
 def test_slabs_while_thick_then_a_cut_across_where_it_copies_fewer_ghosts():
     reach = 0.01
-    # 2 slabs 0.05 m thick (5 reaches): slabs; 4 of a periodic 0.1 m (2.5 reaches each, two faces
-    # a slab): across the drum's 0.2 m, or 2 x 2; too many for either: the limits named
-    assert choose_grid(2, [(0.1, True), (0.2, False)], reach) == (2, 1)
+    # 2 periodic slabs 0.5 m thick (halos 4 % of their grains): slabs; 2 slabs 0.05 m thick (40 %):
+    # across the drum's 0.2 m (10 %); 4 of the 0.1 m (80 %): across (40 %), or 2 x 2 where the
+    # extents are alike; too many for either: the limits named
+    assert choose_grid(2, [(1.0, True), (0.2, False)], reach) == (2, 1)
+    assert choose_grid(2, [(0.1, True), (0.2, False)], reach) == (1, 2)
     assert choose_grid(4, [(0.1, True), (0.2, False)], reach) == (1, 4)
     assert choose_grid(4, [(0.04, True), (0.04, False)], reach) == (2, 2)
     assert choose_grid(4, [(0.1, True), (0.2, False)], reach, "slabs") == (4, 1)

@@ -7,7 +7,7 @@ The bed of ``tools/ranks_benchmark.py`` (a box of grains on a lattice 1 micron a
 together under gravity at 0.01 m/s in random directions: a speed measurement, not a physical
 study), ``--bed-x`` grains long along x and as wide along y as ``--grains`` needs. For each rank
 count it runs the bed in slabs along x (``decomposition="slabs"``) and as ``"auto"`` cuts it
-(slabs while 3 halo reaches thick, else a grid of boxes across y too:
+(slabs while their halos copy at most 10 % of their grains, else a grid of boxes across y too:
 ``warpdem.engine.decomposition.choose_grid``), each in its own ``mpiexec -n N``, alternating
 with one plain process (``plain``: one Simulation, graphs of many steps) in every round.
 Reported: ms per step (the median over the rounds), the speed-up over plain and the efficiency

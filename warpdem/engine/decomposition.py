@@ -360,17 +360,21 @@ class GridDecomposition:
                          for c in self.cuts)
 
 
-MIN_SLAB_REACHES = 3.0
-"""``choose_grid``: slabs along the first direction alone while each is at least this many
-halo reaches thick; thinner, a slab's two halos (2 reach / T of its grains copied and exchanged
-at every step) cost more than cutting across as well."""
+MAX_SLAB_GHOSTS = 0.1
+"""``choose_grid``: slabs along the first direction alone while their halos copy at most this
+share of a slab's grains (faces x reach / T: a slab T thick between two neighbours, 2 reach /
+T); past it, the grid that copies the fewest. Measured (docs/performance.md, "A second cut
+direction"): 2 slabs with 25 % ghosts ran 1.43x one process on 16 cores where 8 boxes across
+ran 7.3x; a cut across a turning drum costs rebuilds instead (its bed crosses it), so slabs
+keep a margin."""
 
 
 def choose_grid(ranks: int, extents: list, reach: float, grid="auto") -> tuple:
     """Boxes along each direction (n_1, n_2), n_1 n_2 = ``ranks``, for ``extents`` [(length m,
     periodic), ...] of the first (cut) direction and the second (across). ``grid``: "auto"
-    (slabs along the first while ``MIN_SLAB_REACHES`` reaches thick, otherwise the grid whose
-    boxes copy the fewest ghosts: the sum over the cut directions of faces x reach / thickness),
+    (slabs along the first while their ghosts are at most ``MAX_SLAB_GHOSTS`` of their grains,
+    otherwise the grid whose boxes copy the fewest: the sum over the cut directions of faces x
+    reach / thickness),
     "slabs" (the first direction only), or (n_1, n_2). Every cut box must be a reach thick."""
     ranks = int(ranks)
     lengths = [float(length) for length, _ in extents]
@@ -382,16 +386,16 @@ def choose_grid(ranks: int, extents: list, reach: float, grid="auto") -> tuple:
 
     if isinstance(grid, str) and grid == "slabs":
         return ranks, 1
-    if isinstance(grid, str) and grid == "auto":
-        if ranks == 1 or len(extents) < 2 or lengths[0] / ranks >= MIN_SLAB_REACHES * reach:
-            return ranks, 1
+    def ghosts(shape):
+        total = 0.0
+        for n, length, wraps in zip(shape, lengths, periodic):
+            if n > 1:
+                total += (2.0 if wraps or n > 2 else 1.0) * reach * n / length
+        return total
 
-        def ghosts(shape):
-            total = 0.0
-            for n, length, wraps in zip(shape, lengths, periodic):
-                if n > 1:
-                    total += (2.0 if wraps or n > 2 else 1.0) * reach * n / length
-            return total
+    if isinstance(grid, str) and grid == "auto":
+        if ranks == 1 or len(extents) < 2 or (fits((ranks, 1)) and ghosts((ranks, 1)) <= MAX_SLAB_GHOSTS):
+            return ranks, 1
 
         shapes = [(a, ranks // a) for a in range(ranks, 0, -1) if ranks % a == 0]
         fitting = [shape for shape in shapes if fits(shape)]

@@ -23,8 +23,9 @@ ranks agree (one all-reduce) on the largest move along a cut direction since the
 built (the ghosts are chosen by their distance from the faces along it: a drum's turning,
 across its axis, costs no rebuilds where only the axis is cut); before it could pass half the halos' skin, ``_refresh`` sends every
 grain whose centre crossed a face to its new owner with its Gear rows and the springs of its
-contacts, and each rank's Simulation is made anew from its grains (``_adopt``: the clock and the
-walls' motion carried over). Checkpoints (``write_checkpoint``, one file a rank) resume on any
+contacts, and each rank changes its Simulation in place (``_adopt_in_place``: the rows it no
+longer holds dropped, arrivals and new ghosts appended, every row put back in stable-id order,
+the springs seeded); a resume makes it anew from records (``_adopt``). Checkpoints (``write_checkpoint``, one file a rank) resume on any
 number of ranks (``resume``) by the same adoption. On the CPU a run is bitwise a one-process
 run's, through rebuilds and checkpoints, as long as its sums keep one order (the atomic
 additions of a GPU change it, as they change a one-process run between two launches).
@@ -47,10 +48,7 @@ grains its slab owns or holds as ghosts, in place (``_change_in_place``). The ow
 follows the ids inside (``id_checksum``). On the CPU the kiln on 2 ranks is bitwise the kiln on
 1 rank, through a checkpoint resumed on 1 or 2, where both rebuild at the same steps.
 
-Not yet: rebuilding in place for migrations (each makes a Model and a Simulation, ~0.1 s at 2e4
-grains a rank: rare in a settled drum, every ~200 steps in the CPU kiln; a drum cut across its
-axis rebuilds for the turning bed's moves across the cut), NCCL between the GPUs of a node,
-reordering by cell (``sort_interval = 0``), EPSD rolling springs.
+Not yet: NCCL between the GPUs of a node, reordering by cell (``sort_interval = 0``), EPSD rolling springs.
 """
 
 from __future__ import annotations
@@ -139,8 +137,8 @@ class DistributedSimulation:
         a rebuild comes when the move so far plus twice the largest speed over the next
         ``check_interval`` steps would pass ``REBUILD_FRACTION`` of it), so every grain that can
         touch an owned one before the next rebuild is on the rank. Default: a grain's diameter
-        (at least twice the lists' skin): rebuilds, which make each rank's Simulation anew, cost
-        far more than the thicker halo (docs/performance.md, "Runs over MPI ranks")."""
+        (at least twice the lists' skin): rebuilds (a trade of records and a permutation of
+        every row on each rank) cost far more than the thicker halo (docs/performance.md, "Runs over MPI ranks")."""
         if not self.halo_skin >= self.skin:
             raise SceneError(f"halo_skin {self.halo_skin!r} m must be at least the lists' skin {self.skin:g} m",
                              key="halo_skin")
@@ -352,9 +350,10 @@ class DistributedSimulation:
 
     def _refresh(self, removed: np.ndarray | None = None, entering: dict | None = None) -> None:
         """Grains across a face go to their new owners with their Gear rows and springs, the
-        halos are rebuilt, and each rank's Simulation is made anew from its grains (time, wall
-        motion, Gear rows and springs carried over: the run goes on as if nothing happened, but
-        for the predictor, which restarts from the state). A flows pass (``_flows_pass``) gives
+        halos are rebuilt, and each rank's Simulation takes its new grains in place
+        (``_adopt_in_place``; made anew, ``_adopt``, where ``migrate_in_place`` is off or a flows
+        pass rebuilds: time, wall motion, Gear rows and springs carried over): the run goes on
+        as if nothing happened, but for the predictor, which restarts from the state. A flows pass (``_flows_pass``) gives
         the ids of the grains that left (``removed``: gone with their springs, from their
         partners' too) and the records of those fed in (``entering``, the same on every rank:
         each keeps those its slab owns)."""

@@ -23,14 +23,13 @@ are never reused, so every output (state.npz, trajectories, the exit log) names 
 same number all its life. ``State.particle_order`` holds the id of each row.
 
 A distributed run (``warpdem.engine.distributed``: grains moving between the processes of a
-domain decomposition) meant to use the same two operations: a grain leaving a subdomain
-*removed* with its rows gathered (``LeftGrains``), *inserted* on the neighbour with its id kept
-(``insert(ids=...)``) and its springs seeded into the stash. What it does today: it flags the
-grains past an outlet with ``mark`` and reads them with ``marked_grains`` (then
-``clear_marks``), tests a feed's positions with ``blocked`` against the grains that stay, and
-makes each rank's Simulation anew from records (state, Gear rows, springs) at every migration
-and flows pass; moving grains in place needs ``insert`` to carry Gear rows and springs (not
-built: a kiln's entering grains have none).
+domain decomposition) uses the same operations: it flags the grains past an outlet with
+``mark`` and reads them with ``marked_grains`` (then ``clear_marks``), tests a feed's positions
+with ``blocked`` against the grains that stay, drops rows with ``remove_rows_in_order`` and, at a
+rebuild of its halos, appends the grains that arrived and its new ghosts with ``insert`` (their
+Gear rows and orientation written after it), puts every row back in stable-id order with
+``reorder_rows`` and seeds the springs of its own grains' contacts
+(``NeighborLists.seed_history``).
 """
 
 from __future__ import annotations

@@ -184,8 +184,8 @@ SETTINGS: tuple[Setting, ...] = (
             lambda v, k: validate.integer(_whole(v), k, low=1, allowed="a whole number >= 1")),
     Setting("decomposition", "auto", '`"auto"`',
             'how a run over ranks (`--ranks N`, `mpiexec`) cuts the scene: `"auto"` (slabs along the drum\'s or the '
-            "periodic axis while each is at least 3 halo reaches thick, else cut across it too, at right angles to it "
-            'and to gravity, wherever that copies fewer ghosts), `"slabs"` (along the axis only), or `[n_along, '
+            "periodic axis while their halos copy at most 10 % of their grains, else the grid of boxes, cut across "
+            'the axis too at right angles to it and to gravity, that copies the fewest), `"slabs"` (along the axis only), or `[n_along, '
             "n_across]` boxes (their product the ranks)", _decomposition),
     Setting("initial_state", None, "none",
             "an earlier run's `state.npz` (path relative to the scene file): its grains (positions, velocities, "
