@@ -170,6 +170,7 @@ def read_outputs(folder: Path) -> None:
         ET.parse(folder / "trajectory.pvd")
 
 
+@pytest.mark.slow  # (61 s on the 2-core CI machine; the Ctrl-C and every-checkpoint resume tests stay in the suite)
 def test_runs_killed_at_random_moments_resume_to_the_same_bits(tmp_path):
     # SIGKILL at seeded random moments of a run (while it writes checkpoints, frames, CSVs) and of
     # its resumes: what is on disk always reads, the next resume removes the partial files, and

@@ -42,7 +42,13 @@ NO_USD = {"rotary_kiln", "rotary_kiln_gpu"}
 """Scenes whose grains change (fed and discharged): no USD trajectory (its grains are fixed)."""
 
 
-@pytest.mark.parametrize("scene", SCENES, ids=[s.stem for s in SCENES])
+SLOW_SCENES = {"rotary_kiln_gpu"}
+"""Marked slow (62 s on the 2-core CI machine, the suite near its 20 minutes): the GPU kiln's
+code path is the CPU kiln's, which runs in the suite; `pytest -m slow` runs it."""
+
+
+@pytest.mark.parametrize("scene", [pytest.param(s, marks=pytest.mark.slow) if s.stem in SLOW_SCENES else s
+                                   for s in SCENES], ids=[s.stem for s in SCENES])
 def test_scene_runs_and_writes_outputs(scene, tmp_path):
     out = tmp_path / scene.stem
     assert main(["run", str(scene), "--out", str(out), "--device", "cpu", "--quiet",
