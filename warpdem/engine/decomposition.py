@@ -43,8 +43,24 @@ CONTACT_WEIGHT = 1.0
 per contact as the integrator and the list per grain (docs/performance.md, the step profile)."""
 
 
+class LoadByOwner:
+    """The load queries of a decomposition with ``owner(positions)`` and ``ranks``."""
+
+    def load(self, positions: np.ndarray, contacts: np.ndarray | None = None) -> np.ndarray:
+        """Each rank's load, (ranks,) float64: its grains plus ``CONTACT_WEIGHT`` times their contacts."""
+        weights = np.ones(len(positions))
+        if contacts is not None:
+            weights = weights + CONTACT_WEIGHT * np.asarray(contacts, dtype=np.float64)
+        return np.bincount(self.owner(positions), weights=weights, minlength=self.ranks)
+
+    def imbalance(self, positions: np.ndarray, contacts: np.ndarray | None = None) -> float:
+        """The largest rank's load over the mean (1: even; the step waits for the largest)."""
+        load = self.load(positions, contacts)
+        return float(load.max() / load.mean()) if load.sum() > 0 else 1.0
+
+
 @dataclass(frozen=True)
-class SlabDecomposition:
+class SlabDecomposition(LoadByOwner):
     """N slabs along ``axis``: rank r owns ``edges[r] <= (x - origin) . axis < edges[r + 1]``."""
 
     axis: np.ndarray
@@ -146,18 +162,6 @@ class SlabDecomposition:
         rank = np.searchsorted(self.edges[1:-1], along, side="right")
         return rank.astype(np.int32)
 
-    def load(self, positions: np.ndarray, contacts: np.ndarray | None = None) -> np.ndarray:
-        """Each rank's load, (ranks,) float64: its grains plus ``CONTACT_WEIGHT`` times their contacts."""
-        weights = np.ones(len(positions))
-        if contacts is not None:
-            weights = weights + CONTACT_WEIGHT * np.asarray(contacts, dtype=np.float64)
-        return np.bincount(self.owner(positions), weights=weights, minlength=self.ranks)
-
-    def imbalance(self, positions: np.ndarray, contacts: np.ndarray | None = None) -> float:
-        """The largest rank's load over the mean (1: even; the step waits for the largest)."""
-        load = self.load(positions, contacts)
-        return float(load.max() / load.mean()) if load.sum() > 0 else 1.0
-
     def neighbours(self, rank: int) -> list[int]:
         """The ranks whose slabs touch ``rank``'s (sorted; one on a periodic axis of two ranks,
         none with one rank)."""
@@ -226,7 +230,7 @@ class SlabDecomposition:
 
 
 @dataclass(frozen=True)
-class GridDecomposition:
+class GridDecomposition(LoadByOwner):
     """Boxes cut along one or two directions: the slabs of ``cuts[0]`` (the drum's axis), each
     cut again by ``cuts[1]`` across it where slabs alone would get too thin (``choose_grid``).
     Rank ``i * n_1 + j`` owns the box of slab i along the first direction and slab j along the
@@ -269,18 +273,6 @@ class GridDecomposition:
         slabs = [c.owner(positions) for c in self.cuts]
         return np.ravel_multi_index(slabs, self.shape).astype(np.int32) if len(positions) else \
             np.zeros(0, np.int32)
-
-    def load(self, positions: np.ndarray, contacts: np.ndarray | None = None) -> np.ndarray:
-        """Each rank's load, (ranks,) float64: its grains plus ``CONTACT_WEIGHT`` times their contacts."""
-        weights = np.ones(len(positions))
-        if contacts is not None:
-            weights = weights + CONTACT_WEIGHT * np.asarray(contacts, dtype=np.float64)
-        return np.bincount(self.owner(positions), weights=weights, minlength=self.ranks)
-
-    def imbalance(self, positions: np.ndarray, contacts: np.ndarray | None = None) -> float:
-        """The largest rank's load over the mean (1: even; the step waits for the largest)."""
-        load = self.load(positions, contacts)
-        return float(load.max() / load.mean()) if load.sum() > 0 else 1.0
 
     def neighbours(self, rank: int) -> list[int]:
         """The ranks whose boxes touch ``rank``'s, across a face, an edge or a corner (sorted;
