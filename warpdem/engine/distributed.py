@@ -272,27 +272,15 @@ class DistributedSimulation:
         merged = {name: np.concatenate([p[name] for p in parts]) for name in owned}
         order = np.argsort(merged["ids"], kind="stable")
         merged = {name: values[order] for name, values in merged.items()}
-        self.global_rows = merged["ids"]
-        """Global id of each local row (increasing: rows keep the stable-id order)."""
-        local = np.searchsorted(self.global_rows, owned["ids"])
-        self.owned_rows = np.sort(local)
-        """Local rows of the grains this rank owns."""
-        self._receive = {s: np.searchsorted(self.global_rows, ghosts[s]["ids"]) for s in sorted(ghosts)}
-        self._send = {dest: np.searchsorted(self.global_rows, owned["ids"][rows]) for dest, rows in sends.items()}
+        local_pairs = self._index_by_id(merged["ids"], owned["ids"], ghosts, sends, pairs, springs)
         builder = self._builder
         _keep_particles(builder, merged, np.arange(len(self.global_rows)))
-        known = np.isin(pairs[:, 0], self.global_rows) & ((pairs[:, 1] < 0) | np.isin(pairs[:, 1], self.global_rows))
-        pairs, springs = pairs[known], springs[known]
-        self._built_contacts = (pairs.astype(np.int64).reshape(-1, 2), np.asarray(springs, np.float64).reshape(-1, 3))
-        """The springs this build carried (global ids): ``global_contacts`` until the next step."""
         self._built_at_step = self._predicted_from = -1  # (set by the caller that knows the step: ``_adopt``)
         """``_predicted_from``: the step at which the evaluation state was last left unwritten (a
         build, a flows pass): until the next step the State is what the checks read."""
         builder.initial_contacts = None
+        pairs, springs = self._built_contacts
         if len(pairs):
-            local_pairs = np.stack([np.searchsorted(self.global_rows, pairs[:, 0]),
-                                    np.where(pairs[:, 1] >= 0, np.searchsorted(self.global_rows, np.maximum(pairs[:, 1], 0)),
-                                             pairs[:, 1])], axis=1)
             builder.set_initial_contacts(local_pairs, springs)
         # A rebuild mid-run (springs given) checks no overlaps: the grains press on each other and
         # on walls that have moved since t = 0, where the check would look for them.
@@ -308,6 +296,33 @@ class DistributedSimulation:
         """Where the own grains were when the halos were built (m; ``_start`` on the device)."""
         self._index_rows()
         self._extremes = wp.zeros(2 * len(self.decomposition.cuts), dtype=wp.float32, device=self.sim.device)
+
+    def _index_by_id(self, ids: np.ndarray, owned_ids: np.ndarray, ghosts: dict, sends: dict, pairs: np.ndarray,
+                     springs: np.ndarray) -> np.ndarray:
+        """The rows of a build (``_build``, ``_adopt_in_place``): ``ids`` the global id of each
+        local row (ascending), of which ``owned_ids`` this rank's own, ``ghosts`` the records by
+        source rank, ``sends`` the rows of ``owned_ids`` each neighbour gets; the springs
+        ``pairs``/``springs`` (global ids, a pair seen from both sides kept once) that both ends
+        of are here kept as ``_built_contacts``. Their pairs in local rows back (a wall's key < 0
+        kept), (K, 2) int64."""
+        self.global_rows = ids
+        """Global id of each local row (increasing: rows keep the stable-id order)."""
+        self.owned_rows = np.sort(np.searchsorted(ids, owned_ids))
+        """Local rows of the grains this rank owns."""
+        self._receive = {s: np.searchsorted(ids, ghosts[s]["ids"]) for s in sorted(ghosts)}
+        self._send = {dest: np.searchsorted(ids, owned_ids[rows]) for dest, rows in sends.items()}
+        if len(pairs):
+            _, first = np.unique(pairs, axis=0, return_index=True)
+            pairs, springs = pairs[first], springs[first]
+        known = np.isin(pairs[:, 0], ids) & ((pairs[:, 1] < 0) | np.isin(pairs[:, 1], ids))
+        pairs = pairs[known].astype(np.int64).reshape(-1, 2)
+        self._built_contacts = (pairs, np.asarray(springs[known], np.float64).reshape(-1, 3))
+        """The springs this build carried (global ids): ``global_contacts`` until the next step."""
+        if not len(pairs):
+            return np.zeros((0, 2), np.int64)
+        return np.stack([np.searchsorted(ids, pairs[:, 0]),
+                         np.where(pairs[:, 1] >= 0, np.searchsorted(ids, np.maximum(pairs[:, 1], 0)), pairs[:, 1])],
+                        axis=1)
 
     def _index_rows(self) -> None:
         """The device copies of the rows the exchange and the checks read (``_send``,
@@ -596,9 +611,6 @@ class DistributedSimulation:
         springs of their contacts (global ids; duplicates, a pair across a face seen from both
         sides, kept once) and the clock and wall motion (``CLOCK_ARRAYS``); the ghosts from the
         neighbours."""
-        if len(pairs):
-            _, first = np.unique(pairs, axis=0, return_index=True)
-            pairs, springs = pairs[first], springs[first]
         ghosts, sends = self._ghosts_of({name: owned[name] for name in STATE_FIELDS})
         self._build({name: owned[name] for name in STATE_FIELDS}, ghosts, sends, pairs, springs)
         new = self.sim.state
@@ -626,9 +638,6 @@ class DistributedSimulation:
         run goes on bitwise as after ``_adopt``."""
         sim = self.sim
         state, population = sim.state, sim.population
-        if len(pairs):
-            _, first = np.unique(pairs, axis=0, return_index=True)
-            pairs, springs = pairs[first], springs[first]
         ghosts, sends = self._ghosts_of({name: owned[name] for name in STATE_FIELDS})
         parts = [owned] + [ghosts[s] for s in sorted(ghosts)]
         new_ids = np.sort(np.concatenate([p["ids"] for p in parts]))
@@ -643,7 +652,6 @@ class DistributedSimulation:
             rows = np.flatnonzero(~np.isin(part["ids"], held))
             if len(rows):
                 incoming.append(({name: values[rows] for name, values in part.items()}, own))
-        first = state.particle_count
         for records, own in incoming:
             start = state.particle_count
             population.insert(records["position"], records["velocity"], records["radius"], records["material"],
@@ -658,22 +666,12 @@ class DistributedSimulation:
         appended = np.concatenate([r["ids"] for r, _ in incoming]) if incoming else np.zeros(0, np.int64)
         rows_ids = np.concatenate([old_ids, appended])
         staying = np.concatenate([keep, np.ones(len(appended), dtype=bool)])
-        assert state.particle_count == first + len(appended)
         new_index = np.full(len(rows_ids), len(new_ids), dtype=np.int64)
         new_index[staying] = np.searchsorted(new_ids, rows_ids[staying])
         population.reorder_rows(new_index, len(new_ids))
         state.particle_order = np.arange(len(new_ids), dtype=np.int32)  # (local ids: the rows)
-        self.global_rows = new_ids
-        self.owned_rows = np.searchsorted(new_ids, owned["ids"])
-        self._receive = {s: np.searchsorted(new_ids, ghosts[s]["ids"]) for s in sorted(ghosts)}
-        self._send = {dest: np.searchsorted(new_ids, owned["ids"][rows]) for dest, rows in sends.items()}
-        known = np.isin(pairs[:, 0], new_ids) & ((pairs[:, 1] < 0) | np.isin(pairs[:, 1], new_ids))
-        pairs, springs = pairs[known].astype(np.int64).reshape(-1, 2), np.asarray(springs[known], np.float64).reshape(-1, 3)
-        self._built_contacts = (pairs, springs)
-        local = np.stack([np.searchsorted(new_ids, pairs[:, 0]),
-                          np.where(pairs[:, 1] >= 0, np.searchsorted(new_ids, np.maximum(pairs[:, 1], 0)), pairs[:, 1])],
-                         axis=1) if len(pairs) else np.zeros((0, 2), np.int64)
-        sim.neighbors.seed_history(local, springs)
+        local = self._index_by_id(new_ids, owned["ids"], ghosts, sends, pairs, springs)
+        sim.neighbors.seed_history(local, self._built_contacts[1])
         self._start_host = np.asarray(owned["position"], dtype=np.float64)
         self._index_rows()
         self._built_at_step = self._predicted_from = sim.step_count
