@@ -50,7 +50,6 @@ from .geometry import (
     analytic_wall_contact,
     pair_contact_velocity,
     wall_contact_velocity,
-    WALL_SPHERES,
     arm_length,
     wall_to_world,
 )
@@ -619,7 +618,7 @@ def analytic_wall_kernel(models: ContactModels) -> wp.Kernel:
         # returns at once (most grains of a drum).
         near = int(wall_near_in[i])
         wall_count = wall_kind.shape[0]
-        if near == 0 and wall_touching_out.shape[0] <= NEAR_WALL_BITS:
+        if near == 0 and wall_count <= NEAR_WALL_BITS:  # (then every analytic wall's row is below 8)
             return
         x_i = position_in[i]
         v_i = velocity_in[i]
@@ -634,9 +633,9 @@ def analytic_wall_kernel(models: ContactModels) -> wp.Kernel:
         for descending in range(wall_count):
             w = wall_count - 1 - descending
             kind = wall_kind[w]
-            if kind == WALL_SPHERES:
-                continue
             row = wall_history_row[w]
+            if row < 0:  # (wall spheres and meshes have kernels of their own)
+                continue
             if row < NEAR_WALL_BITS and (near >> row) & 1 == 0:
                 continue
             touched = int(wall_touching_out[row, i])

@@ -3,6 +3,8 @@
 A BVH over the spheres' bounding boxes (``wp.Bvh``) gives each ray only the spheres whose boxes
 it crosses; the nearest exact ray-sphere hit is shaded with Lambert's law from a light near the
 camera, plus ambient light, and darkened when a shadow ray towards the light hits another sphere.
+Mesh walls (lifters, any STL) are one ``wp.Mesh`` of triangles: a ray takes the nearer of its
+sphere hit and its triangle hit (``wp.mesh_query_ray``), and shadows fall from both.
 """
 
 import warp as wp
@@ -47,6 +49,24 @@ def nearest_hit(bvh: wp.uint64, origin: wp.vec3, direction: wp.vec3, center: wp.
     return best, best_t
 
 
+MESH_HIT = wp.constant(-2)
+"""``sphere_out`` of a pixel that shows a mesh wall."""
+
+
+@wp.func
+def mesh_hit(mesh: wp.uint64, has_mesh: int, origin: wp.vec3, direction: wp.vec3, max_t: float):
+    """(hit, distance, unit normal facing the ray) of the nearest triangle before ``max_t``."""
+    if has_mesh == 0:
+        return False, float(0.0), wp.vec3(0.0)
+    query = wp.mesh_query_ray(mesh, origin, direction, max_t)
+    if not query.result:
+        return False, float(0.0), wp.vec3(0.0)
+    normal = wp.normalize(query.normal)
+    if wp.dot(normal, direction) > 0.0:
+        normal = -normal
+    return True, query.t, normal
+
+
 @wp.kernel
 def render_spheres(
     # scene
@@ -54,6 +74,9 @@ def render_spheres(
     center: wp.array[wp.vec3],
     radius: wp.array[float],
     color: wp.array[wp.vec3],
+    mesh: wp.uint64,
+    has_mesh: int,
+    mesh_color: wp.vec3,
     # scalars
     eye: wp.vec3,
     forward: wp.vec3,
@@ -90,17 +113,33 @@ def render_spheres(
     else:
         direction = wp.normalize(forward + u * right + v * up)
     hit, t = nearest_hit(bvh, origin, direction, center, radius, -1)
-    if hit < 0:
+    on_mesh, mesh_t, mesh_normal = mesh_hit(mesh, has_mesh, origin, direction, wp.where(hit >= 0, t, 1.0e30))
+    if hit < 0 and not on_mesh:
         image_out[p] = background
         sphere_out[p] = -1
         return
     point = origin + t * direction
-    normal = wp.normalize(point - center[hit])
+    normal = wp.vec3(0.0)
+    albedo = mesh_color
+    offset = float(0.0)
+    skip = int(-1)
+    if on_mesh:
+        point = origin + mesh_t * direction
+        normal = mesh_normal
+        offset = 1.0e-4 * mesh_t
+        hit = MESH_HIT
+    else:
+        normal = wp.normalize(point - center[hit])
+        albedo = color[hit]
+        offset = 1.0e-4 * radius[hit]
+        skip = hit
     lambert = wp.max(wp.dot(normal, light), 0.0)
     if shadows != 0 and lambert > 0.0:
-        blocker, blocker_t = nearest_hit(bvh, point + (1.0e-4 * radius[hit]) * normal, light, center, radius, hit)
-        if blocker >= 0:
+        start = point + offset * normal
+        blocker, blocker_t = nearest_hit(bvh, start, light, center, radius, skip)
+        shadowed, shadow_t, shadow_normal = mesh_hit(mesh, has_mesh, start, light, 1.0e30)
+        if blocker >= 0 or shadowed:
             lambert = 0.25 * lambert
     shade = ambient + (1.0 - ambient) * lambert
-    image_out[p] = shade * color[hit]
+    image_out[p] = shade * albedo
     sphere_out[p] = hit

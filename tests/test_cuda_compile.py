@@ -10,7 +10,7 @@ from helpers import nvrtc_available
 
 # The modules with kernels (the wp.func-only ones compile into these).
 MODULES = ["contact_forces", "cells", "history_stash", "list_check", "pair_list", "gear5", "verlet", "euler", "clock",
-           "wall_motion", "diagnostics", "validation", "raycast", "float_mode", "reorder"]
+           "wall_motion", "diagnostics", "validation", "raycast", "float_mode", "reorder", "mesh_contact"]
 
 
 @pytest.mark.parametrize("name", MODULES)
@@ -53,6 +53,21 @@ def test_contact_kernels_keep_two_blocks_per_multiprocessor(models, tmp_path):
     pair = [count for name, count in registers.items() if "particle_contact_forces" in name]
     assert len(pair) == 2 and max(pair) <= 65536 // (256 * contact_forces.CONTACT_BLOCKS_PER_SM), registers
     print(models, registers)
+
+
+@pytest.mark.parametrize("models", ["linear only", "every law"])
+def test_mesh_contact_kernel_compiles_for_cuda(models, tmp_path):
+    # The mesh walls' contact kernel is made per scene's laws (kernels.mesh_contact.mesh_wall_kernel).
+    if not hasattr(wp, "compile_aot_module"):
+        pytest.skip("this Warp has no ahead-of-time compilation")
+    if not wp.is_cuda_available() and not nvrtc_available():
+        pytest.skip("no NVRTC in this Warp build")
+    from warpdem.kernels.contact_law import ALL_MODELS, LINEAR_ONLY
+    from warpdem.kernels.mesh_contact import mesh_wall_kernel
+
+    kernel = mesh_wall_kernel(LINEAR_ONLY if models == "linear only" else ALL_MODELS)
+    wp.compile_aot_module(kernel.module, arch=90, module_dir=tmp_path, use_ptx=True)
+    assert [p for p in tmp_path.rglob("*.ptx") if p.stat().st_size > 0]
 
 
 def _register_counts(elf: bytes) -> dict[str, int]:

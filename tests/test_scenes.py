@@ -20,7 +20,7 @@ QUICK_STAGES = ["--set", "stages.0.relative_kinetic_energy_below=0.5", "--set", 
 QUICK_STEADY = ["--set", "stages.1.window=0.15", "--set", "stages.1.min_duration=0.15", "--set",
                 "stages.1.tolerance=0.9", "--set", "stages.1.max_duration=0.4"]
 SHORTER = {"box_fill": ["--set", "simulation.duration=0.05"], "rotating_drum": QUICK_STAGES,
-           "bidisperse_drum": QUICK_STAGES, "cohesive_drum": QUICK_STAGES,
+           "bidisperse_drum": QUICK_STAGES, "cohesive_drum": QUICK_STAGES, "flighted_drum": QUICK_STAGES,
            # glass's modulus: 4.3e-7 s steps; a small drum (66 grains) settled to half its peak, 0.002 revolutions
            "hertz_drum": ["--set", "drum.radius=0.02", "--set", "drum.length=0.0084", "--set",
                           "stages.0.relative_kinetic_energy_below=0.5", "--set", "stages.0.min_duration=0.03",

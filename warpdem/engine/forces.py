@@ -11,6 +11,7 @@ import warp as wp
 
 from warpdem.kernels.contact_forces import analytic_wall_kernel, clear_forces, particle_contact_kernel
 from warpdem.kernels.contact_law import ContactModels
+from warpdem.kernels.mesh_contact import MESH_GRAINS_PER_CPU_THREAD, mesh_wall_kernel
 from warpdem.kernels.wall_motion import update_wall_poses
 from warpdem.engine.model import Model
 from warpdem.engine.neighbors import NeighborList
@@ -67,6 +68,7 @@ class ContactForces:
         """The laws the contact kernels carry code for."""
         self.pair_kernel = particle_contact_kernel(models, self.pair_kernel_walks_wall_spheres)
         self.analytic_wall_kernel = analytic_wall_kernel(models)
+        self.mesh_wall_kernel = mesh_wall_kernel(models) if self.model.meshes.count else None
 
     def _views(self, count: int) -> None:
         self.force = self._force_storage[:count]
@@ -130,7 +132,7 @@ class ContactForces:
                           self.wall_center, self.wall_rotation, state.wall_velocity, state.wall_angular_velocity,
                           status, *scalars],
                   outputs=pair_outputs, device=m.device)
-        if lists.wall_displacement.shape[0]:  # planes or cylinders
+        if lists.analytic_wall_count:  # planes or cylinders
             wp.launch(self.analytic_wall_kernel, self.particles.particle_count,
                       inputs=[*particles, m.wall_kind, m.wall_material, m.wall_radius, m.wall_side,
                               lists.wall_history_row, lists.wall_near, position, velocity, angular_velocity,
@@ -138,4 +140,14 @@ class ContactForces:
                               state.wall_angular_velocity, status, *flags],
                       outputs=[lists.wall_displacement, lists.wall_rolling, lists.wall_touching, self.force, self.torque,
                                totals_out],
+                      device=m.device)
+        if self.mesh_wall_kernel is not None:  # triangle meshes (kernels.mesh_contact)
+            per_thread = MESH_GRAINS_PER_CPU_THREAD if m.device.is_cpu else 1
+            wp.launch(self.mesh_wall_kernel, (self.particles.particle_count + per_thread - 1) // per_thread,
+                      inputs=[*particles, m.meshes.wall_mesh, m.wall_material, m.wall_center_initial, m.meshes.walls,
+                              lists.first_mesh_row, lists.mesh_near, position, velocity, angular_velocity,
+                              self.wall_center, self.wall_rotation, state.wall_velocity, state.wall_angular_velocity,
+                              status, per_thread, lists.skin, *flags],
+                      outputs=[lists.wall_displacement, lists.wall_rolling, lists.wall_touching, lists.mesh_feature,
+                               self.force, self.torque, totals_out],
                       device=m.device)

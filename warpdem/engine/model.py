@@ -20,6 +20,8 @@ from warpdem.kernels.geometry import WALL_CYLINDER, WALL_PLANE, WALL_SPHERES
 from warpdem.kernels.validation import largest_initial_overlap
 from warpdem.kernels.periodic import PeriodicBox
 from warpdem.kernels.wall_sphere_cells import WallSphereCells, WallSpheres
+from warpdem.kernels.mesh_contact import WALL_MESH
+from warpdem.engine.mesh_walls import DeviceMeshes, mesh_depths
 from warpdem.scene.materials import MODEL_CHOICES, PairProperties, pair_table
 
 DEFAULT_MAX_INITIAL_OVERLAP = 0.05
@@ -31,7 +33,7 @@ INITIAL_OVERLAP_ROUNDING = 2.0**-21
 not counted and always accepted: radii are rounded to float32 (2^-24 of each, up or down), the
 positions were given in float64."""
 
-_WALL_KIND_CODES = {"plane": WALL_PLANE, "cylinder": WALL_CYLINDER, "spheres": WALL_SPHERES}
+_WALL_KIND_CODES = {"plane": WALL_PLANE, "cylinder": WALL_CYLINDER, "spheres": WALL_SPHERES, "mesh": WALL_MESH}
 
 
 MAX_GRID_CELLS_PER_POINT = 6
@@ -204,6 +206,9 @@ class Model:
     """Wall-sphere radii, m, float32 (S,) (rounded as the particles' radii)."""
     wall_sphere_wall: wp.array
     """Wall index of each wall sphere, int32 (S,)."""
+    meshes: DeviceMeshes
+    """The mesh walls (``warpdem.engine.mesh_walls``): ``meshes.walls`` as the kernels take them,
+    ``meshes.wall_mesh`` each wall's mesh (int32 (W,), -1: not a mesh), ``meshes.count``."""
     gravity: np.ndarray
     """Gravitational acceleration, m/s^2, (3,) float64 on the host."""
     periodic_length: float
@@ -268,7 +273,7 @@ class Model:
         if contacts is None:
             return None
         pairs, springs = contacts
-        n, keys = self.particle_count, self.wall_count + self.wall_sphere_count
+        n, keys = self.particle_count, self.wall_count + self.wall_sphere_count + self.meshes.key_count
         bad = (pairs[:, 0] < 0) | (pairs[:, 0] >= n) | (pairs[:, 1] >= n) | (pairs[:, 1] < -keys) | (
             pairs[:, 0] == pairs[:, 1])
         if bad.any():
@@ -386,6 +391,7 @@ class Model:
         self.wall_spheres.position, self.wall_spheres.radius = self.wall_sphere_position, self.wall_sphere_radius
         self.wall_spheres.wall, self.wall_spheres.max_radius = self.wall_sphere_wall, self.wall_sphere_max_radius
         self.wall_spheres.cells = self.wall_sphere_cells
+        self.meshes = DeviceMeshes(walls, self.device)
 
     def particle_label(self, index: int) -> str:
         """Which scene entry the particle of stable id ``index`` came from (for error messages)."""
@@ -447,6 +453,12 @@ class Model:
                         _float32_grid_radius(sphere_reach, wall.sphere_positions), 0)
                     found.add(np.arange(n), partner, overlap, count, radius, wall.sphere_radii, label,
                               lambda j, wall=wall: f"{wall.label}, sphere {j}")
+                elif wall.kind == "mesh":
+                    depth = mesh_depths(wall.mesh, position, radius)
+                    touching = depth > 1e-5 * radius  # (float32 distances: a touching placement is not counted)
+                    found.add(np.arange(n), np.where(touching, 0, -1), np.where(touching, depth, 0.0),
+                              touching.astype(np.int32), radius, np.full(1, np.inf), label,
+                              lambda j, wall=wall: wall.label)
                 else:
                     depth = _analytic_wall_overlap(wall, position, radius)
                     touching = depth > INITIAL_OVERLAP_ROUNDING * radius

@@ -19,6 +19,7 @@ from warpdem.errors import SimulationError
 from warpdem.kernels.cells import CellGrid, bin_particles, reset_cells, sort_particles_serial
 from warpdem.kernels.history_stash import stash_contacts
 from warpdem.kernels.list_check import analytic_walls_moved, neighbors_moved, wall_spheres_moved
+from warpdem.kernels.mesh_contact import MESH_GRAINS_PER_CPU_THREAD, MESH_SLOTS, mark_near_meshes, mesh_walls_moved
 from warpdem.kernels.pair_list import (begin_build, build_neighbors_serial, count_neighbors, end_build, fill_neighbors,
                                        mark_near_walls, store_wall_reference)
 from warpdem.engine.model import INDEX_LIMIT, Model, hash_grid_shape
@@ -104,15 +105,24 @@ class NeighborList:
     pair_touching: wp.array
     """1 if the entry's pair touched at the last force evaluation, uint8 (E,)."""
     wall_displacement: wp.array
-    """Tangential spring xi of each particle on each analytic wall, m, vec3 (A, N) (A: analytic
-    walls, row ``wall_history_row[w]``)."""
+    """Tangential spring xi of each particle on each analytic wall, m, vec3 (A + H, N) (A: analytic
+    walls, row ``wall_history_row[w]``; then H = ``MESH_SLOTS`` rows of mesh contacts in a scene with
+    mesh walls, from row ``first_mesh_row``, 0 without)."""
     wall_rolling: wp.array
     """EPSD rolling spring torque of each particle on each analytic wall, N m, vec3 (A, N); (0, N)
     without EPSD."""
     wall_touching: wp.array
     """1 if the particle touched the analytic wall at the last force evaluation, uint8 (A, N)."""
     wall_history_row: wp.array
-    """Row of each wall in ``wall_displacement`` (-1: a sphere wall, whose contacts are entries), int32 (W,)."""
+    """Row of each wall in ``wall_displacement`` (-1: a sphere wall, whose contacts are entries, or a
+    mesh wall, whose contacts take the mesh slots), int32 (W,)."""
+    first_mesh_row: int
+    """First row of the mesh contacts' slots in ``wall_displacement``, ``wall_rolling``, ``wall_touching``."""
+    mesh_feature: wp.array
+    """Contact key (``kernels.mesh_contact``) each mesh slot holds, -1: free, int32 (H, N)."""
+    mesh_near: wp.array
+    """Bit m set: the particle was within the skin of mesh m (m < 8) at the last build, or holds a
+    mesh contact, uint8 (N,), or (0,) without mesh walls (``kernels.mesh_contact.mark_near_meshes``)."""
     stash_count: wp.array
     """Stashed touching entries of each row during a rebuild, int32 (N,)."""
     stash_first: wp.array
@@ -194,7 +204,7 @@ class NeighborList:
         self.grid.inverse_width = wp.float64(1.0 / self.cell_width)
         self.grid.dims_x, self.grid.dims_y, self.grid.dims_z = (int(d) for d in self.cell_dims)
         rows = np.full(model.wall_count, -1, dtype=np.int32)
-        analytic = [w for w, wall in enumerate(model.walls) if wall.kind != "spheres"]
+        analytic = [w for w, wall in enumerate(model.walls) if wall.kind in ("plane", "cylinder")]
         if len(analytic) > 1 and n * 12 > INDEX_LIMIT:
             raise SimulationError(
                 f"{n} particles with {len(analytic)} plane/cylinder walls: the walls' contact history has a "
@@ -225,6 +235,8 @@ class NeighborList:
             self.reference_wall_direction = wp.zeros(model.wall_count, dtype=wp.vec3d)
             self.wall_reach = wp.zeros(model.wall_count, dtype=float)
         self._analytic_walls = len(analytic)
+        self._mesh_slots = MESH_SLOTS if model.meshes.count else 0
+        self.first_mesh_row = len(analytic)
         self._allocate_particles(state.capacity)
         self._lent = lent
         self.lend(*lent) if lent is not None else self._own_scratch()
@@ -233,14 +245,16 @@ class NeighborList:
     def _allocate_particles(self, capacity: int) -> None:
         """The per-particle arrays' storage for ``capacity`` particles (zeroed)."""
         self.particle_capacity = int(capacity)
-        a = self._analytic_walls
+        a, h = self._analytic_walls, self._mesh_slots
         with wp.ScopedDevice(self.model.device):
             self._storage = dict(pair_count=wp.zeros(capacity, dtype=wp.int32),
                                  pair_first=wp.zeros(capacity, dtype=wp.int32),
-                                 wall_displacement=wp.zeros((a, capacity), dtype=wp.vec3),
-                                 wall_rolling=wp.zeros((a if self.rolling_springs else 0, capacity), dtype=wp.vec3),
-                                 wall_touching=wp.zeros((a, capacity), dtype=wp.uint8),
-                                 wall_near=wp.zeros(capacity if a else 0, dtype=wp.uint8))
+                                 wall_displacement=wp.zeros((a + h, capacity), dtype=wp.vec3),
+                                 wall_rolling=wp.zeros((a + h if self.rolling_springs else 0, capacity), dtype=wp.vec3),
+                                 wall_touching=wp.zeros((a + h, capacity), dtype=wp.uint8),
+                                 wall_near=wp.zeros(capacity if a else 0, dtype=wp.uint8),
+                                 mesh_feature=wp.full((h, capacity), -1, dtype=wp.int32),
+                                 mesh_near=wp.zeros(capacity if h else 0, dtype=wp.uint8))
 
     def _own_scratch(self) -> None:
         c = self.particle_capacity
@@ -348,7 +362,12 @@ class NeighborList:
                       inputs=[m.wall_center_initial, m.wall_spheres, wall_center,
                               wall_rotation, self.reference_wall_center, self.reference_wall_rotation, half_skin],
                       outputs=[self.rebuild], device=m.device)
-        if self.wall_displacement.shape[0]:
+        if self._mesh_slots:
+            wp.launch(mesh_walls_moved, m.wall_count,
+                      inputs=[m.meshes.wall_mesh, m.meshes.walls, wall_center, wall_rotation, self.reference_wall_center,
+                              self.reference_wall_rotation, self.skin],
+                      outputs=[self.rebuild], device=m.device)
+        if self._analytic_walls:
             wp.launch(analytic_walls_moved, m.wall_count,
                       inputs=[m.wall_kind, wall_point, wall_direction, self.reference_wall_point,
                               self.reference_wall_direction, self.wall_reach, self.skin],
@@ -400,7 +419,13 @@ class NeighborList:
                       outputs=[self.pair_count, self.pair_key, self.pair_displacement, self.pair_rolling,
                                self.pair_touching],
                       device=m.device)
-        if self.wall_displacement.shape[0]:
+        if self._mesh_slots:
+            per_thread = MESH_GRAINS_PER_CPU_THREAD if m.device.is_cpu else 1
+            wp.launch(mark_near_meshes, (n + per_thread - 1) // per_thread,
+                      inputs=[self.particles.radius, m.meshes.wall_mesh, m.wall_center_initial, m.meshes.walls, gate,
+                              position, wall_center, wall_rotation, self.mesh_feature, status, per_thread, self.skin],
+                      outputs=[self.mesh_near], device=m.device)
+        if self._analytic_walls:
             wp.launch(mark_near_walls, n,
                       inputs=[self.particles.radius, m.wall_kind, m.wall_radius, m.wall_side, self.wall_history_row, gate,
                               position, wall_point, wall_direction, self.wall_touching, status, self.skin],
@@ -431,7 +456,26 @@ class NeighborList:
         for w, row in enumerate(rows):
             if row >= 0 and wall_touching[row, particle]:
                 found[-(1 + w)] = wall_xi[row, particle].astype(np.float64)
+        for s, key in enumerate(self.mesh_feature.numpy()[:, particle]):
+            if key >= 0:
+                found[self.mesh_contact_key(int(key))] = wall_xi[self.first_mesh_row + s, particle].astype(np.float64)
         return dict(sorted(found.items()))
+
+    @property
+    def analytic_wall_count(self) -> int:
+        """Planes and cylinders (their rows come first in ``wall_displacement``)."""
+        return self._analytic_walls
+
+    def mesh_contact_key(self, key):
+        """A mesh contact's key in the host's contact lists: after the walls' and the wall
+        spheres' keys, -(1 + W + S + key) (``warpdem.engine.mesh_walls``)."""
+        return -(1 + self.model.wall_count + self.model.wall_sphere_count + key)
+
+    def mesh_contacts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(particle index, contact key of the host's lists, slot row) of every mesh contact held."""
+        feature = self.mesh_feature.numpy()
+        slot, particle = np.nonzero(feature >= 0)
+        return particle, self.mesh_contact_key(feature[slot, particle].astype(np.int64)), self.first_mesh_row + slot
 
     def _entries(self) -> tuple[np.ndarray, np.ndarray]:
         """(owner particle, entry index) of every listed pair, host copies."""
@@ -460,6 +504,8 @@ class NeighborList:
         arrays = dict(pair_count=self.pair_count, pair_first=self.pair_first, pair_key=self.pair_key,
                       pair_displacement=self.pair_displacement, pair_touching=self.pair_touching,
                       wall_displacement=self.wall_displacement, wall_touching=self.wall_touching)
+        if self._mesh_slots:
+            arrays.update(mesh_feature=self.mesh_feature)
         if self.rolling_springs:
             arrays.update(pair_rolling=self.pair_rolling, wall_rolling=self.wall_rolling)
         return arrays
@@ -474,6 +520,11 @@ class NeighborList:
         index_of = np.full(int(order.max(initial=-1)) + 1, -1, dtype=np.int64)
         index_of[order] = np.arange(n)
         first, second = index_of[pairs[:, 0]], pairs[:, 1]
+        mesh = second < -(m.wall_count + m.wall_sphere_count)
+        if mesh.any():
+            self._seed_mesh_history(first[mesh], -(second[mesh] + 1 + m.wall_count + m.wall_sphere_count),
+                                    springs[mesh])
+            first, second, springs = first[~mesh], second[~mesh], springs[~mesh]
         analytic = (second < 0) & (second >= -m.wall_count)
         if analytic.any():
             rows = self.wall_history_row.numpy()[-second[analytic] - 1]
@@ -500,6 +551,22 @@ class NeighborList:
         self.stash_rolling.zero_()  # (state.npz keeps the tangential springs only: rolling ones start at zero)
         self.stash_kept.fill_(1)
         self.request_rebuild()
+
+    def _seed_mesh_history(self, particle: np.ndarray, key: np.ndarray, springs: np.ndarray) -> None:
+        """Mesh contacts (particle index, mesh key, spring) into the slots, in the order given."""
+        feature, touching, xi = self.mesh_feature.numpy(), self.wall_touching.numpy(), self.wall_displacement.numpy()
+        feature[:] = -1
+        touching[self.first_mesh_row:] = 0
+        taken = np.zeros(self.particle_count, dtype=np.int64)
+        for i, k, spring in zip(particle, key, springs):
+            s = taken[i]
+            if s >= self._mesh_slots:
+                continue  # (more mesh contacts than slots: the rest start without a spring, as on the device)
+            feature[s, i], touching[self.first_mesh_row + s, i], xi[self.first_mesh_row + s, i] = k, 1, spring
+            taken[i] += 1
+        self.mesh_feature.assign(feature)
+        self.wall_touching.assign(touching)
+        self.wall_displacement.assign(xi)
 
     def restore(self, saved: dict[str, np.ndarray]) -> None:
         """Put a checkpoint's list and history back; the next update rebuilds around the restored

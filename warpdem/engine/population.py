@@ -186,6 +186,8 @@ class Population:
                            lists.pair_count, lists.stash_count, lists.wall_displacement, lists.wall_touching,
                            lists.wall_near],
                   device=device)
+        for row in range(lists.mesh_feature.shape[0]):  # (no mesh contact yet; rows past the count hold old keys)
+            lists.mesh_feature[row][first:first + k].fill_(-1)
         state.particle_order[first:first + k] = ids  # (the view of the host order's capacity: no copy of all N)
         self.inserted += k
         lists.request_rebuild()

@@ -88,14 +88,17 @@ class ParticleSorter:
         arrays = s.particle_arrays()
         arrays += [lists.wall_displacement[r] for r in range(lists.wall_displacement.shape[0])]
         arrays += [lists.wall_rolling[r] for r in range(lists.wall_rolling.shape[0])]
+        arrays += [lists.mesh_feature[r] for r in range(lists.mesh_feature.shape[0])]
         return arrays
 
     def moved_arrays(self) -> list[wp.array]:
-        """``word_arrays`` with the 2-D ones whole (derivative rows, the analytic walls' springs)."""
+        """``word_arrays`` with the 2-D ones whole (derivative rows, the analytic walls' and mesh slots'
+        springs, the mesh slots' keys)."""
         sim = self.simulation
         lists = sim.neighbors
         return sim.state.particle_blocks() + [lists.wall_displacement] + (
-            [lists.wall_rolling] if lists.wall_rolling.shape[0] else [])
+            [lists.wall_rolling] if lists.wall_rolling.shape[0] else []) + (
+            [lists.mesh_feature] if lists.mesh_feature.shape[0] else [])
 
     def byte_arrays(self) -> list[wp.array]:
         lists = self.simulation.neighbors

@@ -253,6 +253,10 @@ class Simulation:
                 at = np.flatnonzero(wall_touching[row])
                 pairs.append(np.stack([order[at], np.full(len(at), -(1 + w))], axis=1))
                 springs.append(wall_xi[row, at].astype(np.float64))
+        if lists.mesh_feature.shape[0]:
+            particle, key, row = lists.mesh_contacts()
+            pairs.append(np.stack([order[particle], key], axis=1))
+            springs.append(wall_xi[row, particle].astype(np.float64))
         pairs, springs = np.concatenate(pairs), np.concatenate(springs)
         ranked = np.lexsort((pairs[:, 1], pairs[:, 0]))
         return pairs[ranked], springs[ranked]

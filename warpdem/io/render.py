@@ -15,7 +15,7 @@ from __future__ import annotations
 import colorsys
 import io
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +30,8 @@ CAMERAS = ("axis", "side", "iso")
 COLOR_MODES = ("species", "speed", "id")
 BACKGROUND = (1.0, 1.0, 1.0)
 WALL_COLOR = (0.62, 0.64, 0.68)
+MESH_COLOR = (0.50, 0.54, 0.62)
+"""Mesh walls (lifters, STL walls): a little bluer than the wall spheres."""
 FIELD_OF_VIEW = math.radians(30.0)
 """Vertical field of view of the perspective camera."""
 
@@ -55,6 +57,10 @@ class Frame:
     color: np.ndarray
     """(S, 3) in 0..1."""
     grains: int
+    mesh_vertices: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    """Every mesh wall's vertices at the frame, world, m (V, 3)."""
+    mesh_triangles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int32))
+    """(T, 3) indices into ``mesh_vertices``."""
 
 
 class Trajectory:
@@ -107,6 +113,10 @@ class Trajectory:
         self.up = np.array([0.0, 1.0, 0.0]) if UsdGeom.GetStageUpAxis(self.stage) == "Y" else np.array([0.0, 0.0, 1.0])
         wall = self.stage.GetPrimAtPath("/World/Drum/WallSpheres")
         self.wall = UsdGeom.PointInstancer(wall) if wall and wall.IsA(UsdGeom.PointInstancer) else None
+        meshes = self.stage.GetPrimAtPath("/World/Meshes")
+        self.meshes = [UsdGeom.Mesh(prim) for prim in (Usd.PrimRange(meshes) if meshes else [])
+                       if prim.IsA(UsdGeom.Mesh)]
+        """The mesh walls (``UsdGeom.Mesh`` of triangles, posed by their parent's time-sampled transform)."""
 
     def grain_positions(self, frame: int) -> np.ndarray:
         """World positions (m, float64) of the grains at ``frame`` (through the prim's transform)."""
@@ -126,6 +136,21 @@ class Trajectory:
         scales = self.wall.GetScalesAttr().Get(time)
         radii = np.asarray(scales, dtype=np.float64)[:, 0] if scales is not None else np.full(len(local), 1.0)
         return world, radii * np.linalg.norm(matrix[0, :3])
+
+    def mesh_triangles(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
+        """Every mesh wall's world vertices (V, 3, m) and triangles (T, 3) at ``frame``."""
+        time = float(self.start + frame)
+        vertices, triangles = [np.zeros((0, 3))], [np.zeros((0, 3), dtype=np.int64)]
+        for mesh in self.meshes:
+            local = np.asarray(mesh.GetPointsAttr().Get(time), dtype=np.float64).reshape(-1, 3)
+            counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(), dtype=np.int64)
+            if counts.size and np.any(counts != 3):
+                raise SceneError(f"{mesh.GetPath()} has faces that are not triangles", file=str(self.path))
+            matrix = np.asarray(self.UsdGeom.Xformable(mesh.GetPrim()).ComputeLocalToWorldTransform(time))
+            triangles.append(np.asarray(mesh.GetFaceVertexIndicesAttr().Get(), np.int64).reshape(-1, 3)
+                             + sum(len(v) for v in vertices))
+            vertices.append(local @ matrix[:3, :3] + matrix[3, :3])
+        return np.concatenate(vertices), np.concatenate(triangles)
 
     def speeds(self, frame: int) -> np.ndarray:
         """|dx/dt| of each grain from the neighbouring frame (m/s; the periodic jump removed)."""
@@ -180,8 +205,9 @@ def make_frame(trajectory: Trajectory, frame: int, color_by: str, speed_max: flo
     center = np.concatenate([grains, walls])
     radius = np.concatenate([trajectory.radii, wall_radii])
     color = np.concatenate([colors, np.tile(WALL_COLOR, (len(walls), 1))])
+    mesh_vertices, mesh_triangles = trajectory.mesh_triangles(frame)
     return Frame(time=float(trajectory.times[frame]), center=center, radius=radius, color=color,
-                 grains=len(grains)), info
+                 grains=len(grains), mesh_vertices=mesh_vertices, mesh_triangles=mesh_triangles), info
 
 
 def parse_camera(text: str) -> str | np.ndarray:
@@ -246,8 +272,13 @@ def render_frame(frame: Frame, camera: Camera, width: int, height: int, device=N
         sphere = wp.zeros(width * height, dtype=wp.int32)
         light = -camera.forward + 0.55 * camera.up - 0.35 * camera.right
         light /= np.linalg.norm(light)
+        has_mesh = len(frame.mesh_triangles) > 0
+        points = frame.mesh_vertices - camera.eye if has_mesh else np.array([[0.0, 0.0, 0.0], [1e-6, 0, 0], [0, 1e-6, 0]])
+        mesh = wp.Mesh(points=wp.array(points.astype(np.float32), dtype=wp.vec3),
+                       indices=wp.array((frame.mesh_triangles if has_mesh else np.array([[0, 1, 2]])).reshape(-1)
+                                        .astype(np.int32), dtype=wp.int32))
         wp.launch(render_spheres, width * height,
-                  inputs=[bvh.id, center, radius, color, wp.vec3(0.0), wp.vec3(*camera.forward),
+                  inputs=[bvh.id, center, radius, color, mesh.id, int(has_mesh), wp.vec3(*MESH_COLOR), wp.vec3(0.0), wp.vec3(*camera.forward),
                           wp.vec3(*camera.right), wp.vec3(*camera.up), camera.half_width, camera.half_height,
                           int(camera.orthographic), wp.vec3(*light), wp.vec3(*BACKGROUND), ambient, int(shadows),
                           width, height],

@@ -93,8 +93,11 @@ class TrajectoryFile:
 
     def __init__(self, path, *, radii, ids, species_index, species_names, species_colors, fps: float, gravity,
                  parameters: dict, origin=(0.0, 0.0, 0.0), wall_sphere_positions=None, wall_sphere_radii=None,
-                 wall_center_initial=None, frames: int = 0, times=()):
+                 wall_center_initial=None, meshes=(), frames: int = 0, times=()):
         self.path = Path(path)
+        self.meshes = list(meshes)
+        """Mesh walls: dicts of ``points`` (V, 3, m, in the wall's frame: x0 - c0) and ``triangles``
+        (T, 3), each a ``/World/Meshes/Mesh_K`` (its pose time-sampled, ``append``'s ``mesh_poses``)."""
         self.folder = self.path.with_name(self.path.stem + ".frames")
         self.folder.mkdir(parents=True, exist_ok=True)
         self.fps = float(fps)
@@ -129,9 +132,11 @@ class TrajectoryFile:
     def _frame_path(self, k: int) -> Path:
         return self.folder / f"frame_{k:06d}.usdc"
 
-    def append(self, time: float, positions, orientations, wall_center=None, wall_rotation=None) -> None:
+    def append(self, time: float, positions, orientations, wall_center=None, wall_rotation=None,
+               mesh_poses=()) -> None:
         """One frame: positions (N, 3) m relative to the origin (float32), orientations (N, 4) as
-        (x, y, z, w); the drum's centre (3,) and rotation (4, x y z w) when it has wall spheres."""
+        (x, y, z, w); the drum's centre (3,) and rotation (4, x y z w) when it has wall spheres;
+        each mesh's (centre (3,), rotation (4, x y z w)) when there are meshes."""
         Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
         k = len(self.times)
         code = float(k)
@@ -151,6 +156,11 @@ class TrajectoryFile:
                 drum.AddTranslateOp().Set(Gf.Vec3d(*map(float, wall_center)), code)
                 x, y, z, w = map(float, wall_rotation)
                 drum.AddOrientOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Quatd(w, x, y, z), code)
+            for k_mesh, (center, rotation) in enumerate(mesh_poses):
+                mesh = UsdGeom.Xform.Define(stage, f"/World/Meshes/Mesh_{k_mesh}")
+                mesh.AddTranslateOp().Set(Gf.Vec3d(*map(float, center)), code)
+                x, y, z, w = map(float, rotation)
+                mesh.AddOrientOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Quatd(w, x, y, z), code)
             layer.Save()
 
         replace_atomically(final, write_frame, suffix=final.suffix)
@@ -206,6 +216,23 @@ class TrajectoryFile:
                 spheres.CreateProtoIndicesAttr(Vt.IntArray.FromNumpy(np.zeros(len(local), np.int32)))
                 spheres.CreateScalesAttr(Vt.Vec3fArray.FromNumpy(
                     np.repeat(np.asarray(self.wall_sphere_radii, np.float32)[:, None], 3, axis=1)))
+            if self.meshes:
+                UsdGeom.Scope.Define(stage, "/World/Meshes")
+            for k_mesh, mesh in enumerate(self.meshes):
+                frame = UsdGeom.Xform.Define(stage, f"/World/Meshes/Mesh_{k_mesh}")
+                frame.AddTranslateOp()
+                frame.AddOrientOp(UsdGeom.XformOp.PrecisionDouble)
+                frame.GetPrim().SetCustomDataByKey("warpdem:label", str(mesh.get("label", "")))
+                surface = UsdGeom.Mesh.Define(stage, f"/World/Meshes/Mesh_{k_mesh}/Surface")
+                points = np.asarray(mesh["points"], np.float32)
+                triangles = np.asarray(mesh["triangles"], np.int32)
+                surface.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points))
+                surface.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(triangles), 3, np.int32)))
+                surface.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(triangles.reshape(-1)))
+                surface.CreateExtentAttr([Gf.Vec3f(*map(float, points.min(axis=0))),
+                                          Gf.Vec3f(*map(float, points.max(axis=0)))])
+                surface.CreateSubdivisionSchemeAttr("none")
+                surface.CreateDisplayColorAttr([Gf.Vec3f(0.55, 0.57, 0.62)])
             layer.Save()
 
         replace_atomically(self._static_layer, write_static, suffix=self._static_layer.suffix)

@@ -4,7 +4,7 @@
     vtk/grains_KKKKKK.vtp          points at the grain centres (float64, m) with point arrays
                                    radius (m), velocity (m/s), angular_velocity (rad/s), species,
                                    material, id, contacts (count at the frame's step)
-    vtk/walls_KKKKKK.vtp           the planes as squares and the cylinders as tubes at their pose
+    vtk/walls_KKKKKK.vtp           the planes as squares, the cylinders as tubes, the meshes' triangles at their pose
                                    (cell array ``wall``: the wall's index), where the scene has them
     vtk/wall_spheres_KKKKKK.vtp    the wall spheres' centres at their pose, with radius and wall
     vtk/grains_rankR_KKKKKK.vtp    a run over MPI ranks: each rank's own grains (``RankVtkSeries``)
@@ -148,7 +148,8 @@ class VtkSeriesFile:
         return polydata
 
     def _walls(self, centers: np.ndarray, rotations: np.ndarray):
-        """Planes (squares) and cylinders (tubes) at their poses, or None when the scene has neither."""
+        """Planes (squares), cylinders (tubes) and meshes (their triangles) at their poses, or None
+        when the scene has none of them."""
         vtk, numpy_support = _vtk()
         points, polygons, owner = [], [], []
         half = PLANE_HALF_SIZE_FACTOR * self.extent
@@ -156,6 +157,13 @@ class VtkSeriesFile:
             if wall.kind == "spheres":
                 continue
             q, c = rotations[w], centers[w]
+            if wall.kind == "mesh":  # its triangles at its pose
+                first = sum(len(p) for p in points)
+                local = np.asarray(wall.mesh.vertices, np.float64) - np.asarray(wall.rotation_center, np.float64)
+                points.append(c + _rotate(q, local))
+                polygons.extend((wall.mesh.faces + first).tolist())
+                owner.extend([w] * len(wall.mesh.faces))
+                continue
             point = c + _rotate(q, np.asarray(wall.point, np.float64) - np.asarray(wall.rotation_center, np.float64))
             direction = _rotate(q, np.asarray(wall.direction, np.float64))
             a = np.cross(direction, [1.0, 0.0, 0.0] if abs(direction[0]) < 0.9 else [0.0, 1.0, 0.0])

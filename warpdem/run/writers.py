@@ -246,6 +246,8 @@ class UsdTrajectory(Writer):
             species_names=names, species_colors=colors, fps=1.0 / (self.period * sim.dt), gravity=model.gravity,
             parameters=run.parameters(), origin=run.frame_origin, wall_sphere_positions=wall_positions,
             wall_sphere_radii=wall_radii, wall_center_initial=drum.spec.center if drum is not None else None,
+            meshes=[dict(points=w.mesh.vertices - w.rotation_center, triangles=w.mesh.faces, label=w.label)
+                    for w in model.walls if w.kind == "mesh"],
             frames=frames, times=times)
 
     def start(self, run) -> None:
@@ -264,8 +266,12 @@ class UsdTrajectory(Writer):
         center = rotation = None
         if self.out.has_drum:
             center, rotation = run.drum_pose()
+        mesh_poses = []
+        if self.out.meshes:
+            centers, rotations = run.wall_poses()
+            mesh_poses = [(centers[w], rotations[w]) for w, wall in enumerate(sim.model.walls) if wall.kind == "mesh"]
         self.out.append(sim.time, (position - run.frame_origin).astype(np.float32),
-                        run.host_state()["orientation"], center, rotation)
+                        run.host_state()["orientation"], center, rotation, mesh_poses)
 
     def progress(self) -> dict:
         return dict(frames=self.out.frame_count, times=self.out.times)

@@ -23,7 +23,7 @@ from warpdem.scene import validate as schema
 from warpdem.scene.settings import check_gravity
 from warpdem.scene.materials import Material, make_material, validate_pair_overrides
 
-WALL_TYPES = ("plane", "cylinder", "spheres")
+WALL_TYPES = ("plane", "cylinder", "spheres", "mesh")
 
 
 FLOAT32_NORMAL_RANGE = (1.1754944e-38, 3.4028235e38)
@@ -73,6 +73,8 @@ class WallSpec:
     sphere_radii: np.ndarray = field(default_factory=lambda: np.zeros(0))
     """Wall-sphere radii, m, shape (M,)."""
     label: str = ""
+    mesh: object = None
+    """A mesh wall's ``warpdem.engine.mesh_walls.MeshTopology`` (vertices at t = 0, m), else None."""
 
     @property
     def rotation_center(self) -> np.ndarray:
@@ -308,6 +310,37 @@ class SceneBuilder:
                         label=label or f"wall {len(self.walls)} (spheres)")
         self.walls.append(wall)
         return len(self.walls) - 1
+
+    def add_mesh(self, vertices, triangles, material: str, scale=1.0, rotate=(0.0, 0.0, 0.0),
+                 translate=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0),
+                 rotation_center=None, feature_angle: float | None = None, label: str | None = None) -> int:
+        """A rigid triangle mesh wall (``kernels.mesh_contact``): ``vertices`` (V, 3) in m before
+        the placement, ``triangles`` (T, 3) vertex indices wound alike. Placed as x = translate +
+        R (scale * v), R rotating about x, then y, then z by ``rotate`` (degrees); ``scale`` one
+        number or one per axis. Triangles meeting at less than ``feature_angle`` degrees (default
+        ``DEFAULT_FEATURE_ANGLE``) form one smooth patch: one contact per patch. Moves rigidly
+        (``velocity``, ``angular_velocity`` about ``rotation_center``, default the vertices' centroid)."""
+        from warpdem.engine.mesh_walls import DEFAULT_FEATURE_ANGLE, mesh_topology
+        from warpdem.scene.meshes import placed_vertices
+
+        where = label or f"wall {len(self.walls)} (mesh)"
+        points = placed_vertices(vertices, scale, rotate, translate)
+        angle = DEFAULT_FEATURE_ANGLE if feature_angle is None else schema.number(
+            feature_angle, "feature_angle", low=0.0, high=180.0, allowed="degrees in [0, 180]")
+        topology = mesh_topology(points, np.asarray(triangles), angle, where="triangles", name=where)
+        wall = WallSpec("mesh", self._check_material(material), points.mean(axis=0), np.array([0.0, 0.0, 1.0]),
+                        self._motion(velocity, angular_velocity, rotation_center), mesh=topology, label=where)
+        self.walls.append(wall)
+        return len(self.walls) - 1
+
+    def add_mesh_file(self, path, material: str, **placement) -> int:
+        """``add_mesh`` from a file: STL (binary or ASCII) or OBJ, read with trimesh
+        (``warpdem.scene.meshes.read_mesh``)."""
+        from warpdem.scene.meshes import read_mesh
+
+        vertices, triangles = read_mesh(path, key="file")
+        placement.setdefault("label", f"wall {len(self.walls)} (mesh {getattr(path, 'name', path)})")
+        return self.add_mesh(vertices, triangles, material, **placement)
 
     def add_drum(self, spec):
         """A rotating drum with its bed (``warpdem.scene.drum.DrumSpec``): walls, grains, periodic axis or

@@ -41,13 +41,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from warpdem.scene import validate as schema
 from warpdem.errors import SceneError
 
-WALL_KINDS = ("spheres", "cylinder")
+WALL_KINDS = ("spheres", "cylinder", "mesh")
+"""``mesh``: a triangle mesh turning with the drum: ``wall_file`` (STL/OBJ, placed as given), or a
+tube of ``wall_facets`` flat facets, its vertices on the radius."""
 END_KINDS = ("periodic", "walls", "open")
 """``open``: a kiln's ends, the feed end (at center - L/2 axis) closed by a plane, the discharge
 end (center + L/2 axis) open, its plane the outlet."""
@@ -122,6 +125,10 @@ class DrumSpec:
     rpm: float | None = None
     froude: float | None = None
     wall: str = "spheres"
+    wall_file: str | None = None
+    """With ``wall = "mesh"``: the drum's mesh file (STL/OBJ), in the scene's coordinates."""
+    wall_facets: int = 200
+    """With ``wall = "mesh"`` and no ``wall_file``: facets of the generated polygonal tube."""
     wall_sphere_radius: float | None = None
     """r_w, m (default: the smallest grain radius)."""
     ends: str = "periodic"
@@ -140,6 +147,11 @@ class DrumSpec:
     feed_opening: float = 0.0
     """m: with ``ends = "open"``, the feed end is a ring wall (of wall spheres) with a central hole
     of this radius for the feed chute; 0: a plane."""
+    lifters: dict | None = None
+    """Lifters (flights) along the wall, turning with it, as one mesh wall: ``count``, ``height``
+    (m, from the wall inwards), ``thickness`` (m), ``shape`` = "straight" | "L" (an L's flange,
+    half the height long, points the way the drum turns), ``segments`` (triangles along the
+    axis per face: a finer mesh, the same shape), ``material`` (default the drum's). None: no lifters."""
 
     def __post_init__(self):
         self.radius = schema.positive(self.radius, "radius", "m")
@@ -165,6 +177,11 @@ class DrumSpec:
         if self.angular_speed is not None:
             self.angular_speed = schema.number(self.angular_speed, "angular_speed", allowed="a number (rad/s)")
         self.wall = schema.string(self.wall, "wall", WALL_KINDS)
+        if self.wall_file is not None:
+            self.wall_file = schema.string(str(self.wall_file), "wall_file")
+            if self.wall != "mesh":
+                raise SceneError('a wall file needs wall = "mesh"', key="wall_file")
+        self.wall_facets = schema.integer(self.wall_facets, "wall_facets", low=3, allowed="an integer >= 3")
         if self.wall_sphere_radius is not None:
             self.wall_sphere_radius = schema.positive(self.wall_sphere_radius, "wall_sphere_radius", "m")
         self.ends = schema.string(self.ends, "ends", END_KINDS)
@@ -184,9 +201,35 @@ class DrumSpec:
                 raise SceneError(f"a {key.replace('_', ' ')} needs ends = \"open\" (a kiln's ends)", key=key)
             if value >= self.radius:
                 raise SceneError(f"{value:g} m is not below the drum's radius {self.radius:g} m", key=key)
+        if self.lifters is not None:
+            self.lifters = _checked_lifters(self.lifters, self.radius, self.material)
         if self.inclination > 0.0 and self.ends == "periodic":
             raise SceneError("an inclined drum needs ends (\"walls\" or \"open\"): a periodic slice has no slope "
                              "along its axis", key="inclination")
+
+
+LIFTER_KEYS = ("count", "height", "thickness", "shape", "segments", "material")
+
+
+def _checked_lifters(table, radius: float, material: str) -> dict:
+    from warpdem.scene.meshes import LIFTER_SHAPES
+
+    if not isinstance(table, dict):
+        raise SceneError("must be a table: lifters = { count = 6, height = 0.02, thickness = 0.004 }", key="lifters")
+    schema.check_keys(table, LIFTER_KEYS, required=("count", "height", "thickness"), where="lifters")
+    out = dict(count=schema.integer(table["count"], "lifters.count", low=1, allowed="an integer >= 1"),
+               height=schema.positive(table["height"], "lifters.height", "m"),
+               thickness=schema.positive(table["thickness"], "lifters.thickness", "m"),
+               shape=schema.string(table.get("shape", "straight"), "lifters.shape", LIFTER_SHAPES),
+               segments=schema.integer(table.get("segments", 1), "lifters.segments", low=1,
+                                       allowed="an integer >= 1"),
+               material=schema.string(table.get("material", material), "lifters.material"))
+    if out["height"] >= 0.5 * radius:
+        raise SceneError(f"{out['height']:g} m reaches past half the drum's radius {radius:g} m", key="lifters.height")
+    reach = out["thickness"] + (0.5 * out["height"] if out["shape"] == "L" else 0.0)
+    if out["count"] * reach >= 2.0 * math.pi * (radius - out["height"]):
+        raise SceneError(f"{out['count']} lifters {reach:g} m wide do not fit around the drum", key="lifters.count")
+    return out
 
 
 @dataclass
@@ -417,10 +460,14 @@ def build_drum(builder, spec: DrumSpec, bed=None) -> DrumLayout:
                 key="drum.wall_sphere_radius")
         drum_wall = builder.add_wall_spheres(centers, spec.wall_sphere_radius, spec.material,
                                              rotation_center=spec.center, label="drum wall (spheres)")
+    elif spec.wall == "mesh":
+        drum_wall = _add_mesh_wall(builder, spec, axis, up, side, r_max)
     else:
         drum_wall = builder.add_cylinder(spec.center, axis, spec.radius, spec.material, rotation_center=spec.center,
                                          label="drum wall (cylinder)")
     rotating.append(drum_wall)
+    if spec.lifters is not None:
+        rotating.append(_add_lifters(builder, spec, axis, up, side, r_max))
     if spec.ends == "periodic":
         longest = r_max + max(r_max, spec.wall_sphere_radius if spec.wall == "spheres" else 0.0)
         if spec.length <= 2.0 * longest:  # (the model's periodic check, said in the drum's words)
@@ -477,7 +524,7 @@ def build_drum(builder, spec: DrumSpec, bed=None) -> DrumLayout:
         builder.particle_count + grid // 8, key="drum",
         asked=f"the drum's placement grid (radius {spec.radius:g} m, length {spec.length:g} m, pitch "
               f"{max(s.diameter for s in spec.species):g} m) is {grid:,} cells (8 cells count as a grain here):")
-    cells = grid_cells(spec, gravity)
+    cells = _clear_of_meshes(builder, grid_cells(spec, gravity), r_max)
     if total > cells.shape[0]:
         raise SceneError(
             f"{total} grains do not fit the placement grid ({cells.shape[0]} cells of pitch "
@@ -500,6 +547,51 @@ def build_drum(builder, spec: DrumSpec, bed=None) -> DrumLayout:
     species_index = np.concatenate([np.full(int((labels == k).sum()), k) for k in range(len(spec.species))])
     return DrumLayout(spec=spec, rotating_walls=rotating, drum_wall=drum_wall, first_particle=first,
                       species_index=species_index, counts=counts, wall_sphere_pitch=pitch, wall_gap_radius=gap)
+
+
+def _add_mesh_wall(builder, spec: DrumSpec, axis, up, side, r_max: float) -> int:
+    """The drum's wall as a mesh turning with it: the file given, or a polygonal tube
+    (``warpdem.scene.meshes.drum_tube``; past a periodic slice's ends as the lifters)."""
+    from warpdem.scene.meshes import drum_tube, read_mesh
+
+    if spec.wall_file is not None:
+        vertices, triangles = read_mesh(spec.wall_file, key="drum.wall_file")
+        label = f"drum wall (mesh {Path(spec.wall_file).name})"
+    else:
+        overhang = 4.0 * r_max if spec.ends == "periodic" else 0.0
+        vertices, triangles = drum_tube(spec.center, axis, up, side, spec.radius, -0.5 * spec.length - overhang,
+                                        0.5 * spec.length + overhang, spec.wall_facets)
+        label = f"drum wall (mesh, {spec.wall_facets} facets)"
+    return builder.add_mesh(vertices, triangles, spec.material, rotation_center=spec.center, label=label)
+
+
+def _add_lifters(builder, spec: DrumSpec, axis, up, side, r_max: float) -> int:
+    """The lifters as one mesh wall turning with the drum (``warpdem.scene.meshes.lifter_meshes``).
+    Along a periodic slice they run 2 grain diameters past both ends, so that no grain meets their
+    end faces (a mesh has no periodic images); between end walls they end at the walls."""
+    from warpdem.scene.meshes import lifter_meshes
+
+    lifters = spec.lifters
+    builder._check_material(lifters["material"], key="drum.lifters.material")
+    overhang = 4.0 * r_max if spec.ends == "periodic" else 0.0
+    lead = 1.0 if (spec.angular_speed or 0.0) >= 0.0 else -1.0
+    vertices, triangles, _, _ = lifter_meshes(spec.center, axis, up, side, spec.radius, -0.5 * spec.length - overhang,
+                                              0.5 * spec.length + overhang, lifters["count"], lifters["height"],
+                                              lifters["thickness"], lifters["shape"], lead, lifters["segments"])
+    return builder.add_mesh(vertices, triangles, lifters["material"], rotation_center=spec.center,
+                            label="drum lifters (mesh)")
+
+
+def _clear_of_meshes(builder, cells: np.ndarray, r_max: float) -> np.ndarray:
+    """The placement cells whose grain (of the largest radius, with a 1 % margin) overlaps no mesh
+    wall of the scene (lifters, or a [[walls]] mesh inside the drum)."""
+    from warpdem.engine.mesh_walls import mesh_depths
+
+    keep = np.ones(len(cells), dtype=bool)
+    for wall in builder.walls:
+        if wall.kind == "mesh":
+            keep &= mesh_depths(wall.mesh, cells, np.full(len(cells), 1.01 * r_max)) <= 0.0
+    return cells[keep]
 
 
 def bed_species(spec: DrumSpec, radius: np.ndarray, material: list, given=None, key: str = "simulation.initial_state"):

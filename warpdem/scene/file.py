@@ -53,7 +53,7 @@ TOP_LEVEL_KEYS = ("simulation", "materials", "material_pairs", "particles", "lat
 SIMULATION_KEYS = tuple(BY_NAME)
 DRUM_KEYS = ("radius", "length", "center", "axis", "rpm", "froude", "material", "wall", "wall_sphere_radius", "ends",
              "end_caps_rotate", "fill_fraction", "packing_fraction", "fraction_basis", "initial_speed", "species",
-             "inclination", "dam_height", "feed_opening")
+             "inclination", "dam_height", "feed_opening", "lifters", "wall_file", "wall_facets")
 SPECIES_KEYS = ("name", "diameter", "fraction", "material", "color")
 PARTICLE_KEYS = ("material", "radius", "position", "velocity", "angular_velocity", "label", "file")
 PARTICLE_FILE_KEYS = ("file", "material", "velocity", "angular_velocity", "label")
@@ -63,6 +63,7 @@ WALL_KEYS = {
     "plane": WALL_COMMON_KEYS + ("point", "normal"),
     "cylinder": WALL_COMMON_KEYS + ("axis_point", "axis", "radius", "side"),
     "spheres": WALL_COMMON_KEYS + ("positions", "file", "radius"),
+    "mesh": WALL_COMMON_KEYS + ("file", "scale", "translate", "rotate", "follows_drum", "feature_angle"),
 }
 
 
@@ -193,9 +194,18 @@ def scene_from_table(table: dict, base_dir: Path | None = None, path: Path | Non
         _add_particle(builder, entry, f"particles[{index}]", base_dir)
     for index, entry in enumerate(_array_of_tables(table, "lattices")):
         _add_lattice(builder, entry, f"lattices[{index}]", rng)
+    followers = []
     for index, entry in enumerate(_array_of_tables(table, "walls")):
-        _add_wall(builder, entry, f"walls[{index}]", base_dir)
-    drum = _add_drum(builder, table["drum"], settings, bed) if "drum" in table else None
+        if _add_wall(builder, entry, f"walls[{index}]", base_dir):
+            followers.append((index, len(builder.walls) - 1))
+    drum = _add_drum(builder, table["drum"], settings, bed, base_dir) if "drum" in table else None
+    for index, w in followers:
+        if drum is None:
+            raise SceneError("follows_drum = true needs a [drum] to follow", key=f"walls[{index}].follows_drum")
+        wall = builder.walls[w]
+        if wall.motion.rotation_center is None:
+            wall.motion.rotation_center = np.array(drum.spec.center, dtype=np.float64)
+        drum.rotating_walls.append(w)
     _add_flows(builder, table, settings)
     flows = (builder.inflows, builder.outflows)
     stages = [_stage(entry, f"stages[{k}]", drum, flows) for k, entry in enumerate(_array_of_tables(table, "stages"))]
@@ -210,7 +220,7 @@ def scene_from_table(table: dict, base_dir: Path | None = None, path: Path | Non
     return Scene(builder=builder, settings=settings, path=path, table=table, drum=drum, stages=stages)
 
 
-def _add_drum(builder: SceneBuilder, table: dict, settings: RunSettings, bed=None):
+def _add_drum(builder: SceneBuilder, table: dict, settings: RunSettings, bed=None, base_dir: Path = Path(".")):
     """The [drum] (checked by ``DrumSpec`` and ``Species`` themselves); with ``bed`` (grains from
     simulation.initial_state: their species from the file, else from their material and
     diameter) its walls around those grains."""
@@ -229,6 +239,8 @@ def _add_drum(builder: SceneBuilder, table: dict, settings: RunSettings, bed=Non
         species.append(_located(at, lambda: Species(**options)))
         builder._check_material(species[-1].material, key=f"{at}.material")
     options = {k: v for k, v in table.items() if k != "species"}
+    if "wall_file" in options:  # (relative to the scene file)
+        options["wall_file"] = base_dir / schema.string(options["wall_file"], "drum.wall_file")
     spec = _located("drum", lambda: DrumSpec(species=species, seed=settings.seed, **options))
     if bed is not None:
         layout = build_drum(builder, spec, bed=bed_species(spec, bed.radius, bed.material, bed.species))
@@ -387,16 +399,26 @@ def _read_sphere_csv(file: Path, where: str) -> tuple[np.ndarray, np.ndarray | N
     return data[:, :3], (data[:, 3] if data.shape[1] == 4 else None)
 
 
-def _add_wall(builder: SceneBuilder, entry: dict, where: str, base_dir: Path) -> None:
+def _add_wall(builder: SceneBuilder, entry: dict, where: str, base_dir: Path) -> bool:
+    """Adds the wall; whether it turns with the [drum] (a mesh's ``follows_drum``)."""
     if not isinstance(entry, dict) or "type" not in entry:
         raise SceneError(f"missing (required): one of {', '.join(WALL_TYPES)}", key=f"{where}.type")
     kind = schema.string(entry["type"], f"{where}.type", WALL_TYPES)
     required = {"plane": ("material", "point", "normal"), "cylinder": ("material", "axis_point", "axis", "radius"),
-                "spheres": ("material",)}[kind]
+                "spheres": ("material",), "mesh": ("material", "file")}[kind]
     schema.check_keys(entry, WALL_KEYS[kind], required=required, where=where)
     motion = dict(velocity=entry.get("velocity", (0.0, 0.0, 0.0)),
                   angular_velocity=entry.get("angular_velocity", (0.0, 0.0, 0.0)),
                   rotation_center=entry.get("rotation_center"), label=entry.get("label"))
+    if kind == "mesh":
+        from warpdem.scene.meshes import read_mesh
+
+        name = schema.string(entry["file"], f"{where}.file")
+        vertices, triangles = read_mesh(base_dir / name, key=f"{where}.file")
+        placement = {k: entry[k] for k in ("scale", "translate", "rotate", "feature_angle") if k in entry}
+        motion["label"] = motion["label"] or f"{where} (mesh {name})"
+        _located(where, lambda: builder.add_mesh(vertices, triangles, entry["material"], **placement, **motion))
+        return schema.boolean(entry.get("follows_drum", False), f"{where}.follows_drum")
     if kind == "plane":
         _located(where, lambda: builder.add_plane(entry["point"], entry["normal"], entry["material"], **motion))
     elif kind == "cylinder":

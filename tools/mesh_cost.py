@@ -1,0 +1,123 @@
+"""What a lifter mesh costs a drum's step: the same drum with its lifters and without, in
+alternating rounds of one invocation.
+
+    python tools/mesh_cost.py [scenes/flighted_drum.toml] [--set KEY=VALUE ...] [--device cuda]
+        [--segments 1] [--settle 3000] [--warm 2000] [--steps 2000] [--rounds 5] [--out DIR]
+
+Both drums come from one scene file: as given (``[drum] lifters``, with ``--segments`` triangles
+along the axis per lifter face, for a mesh of many triangles), and with the lifters removed.
+Each settles ``--settle`` steps with the drum at rest, then turns ``--warm`` steps (a physical
+run: the flighted drum lifts and showers its bed, the plain one rolls it), then each round times
+``--steps`` steps of one, then of the other, after the device is synchronised. The ratio of the
+step times (with / without) per round, and their median, go to mesh_cost.json with the device,
+grains, triangles, list builds per step and mesh contacts per grain of each drum.
+
+What the ratio holds: the mesh's own work (the near marks at each list build, the contact kernel
+for the grains near a lifter) and the different flow a flighted drum has (showering grains move
+faster: more list builds; fewer placement cells: a few grains fewer). Both drums are physical runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import warp as wp
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from warpdem.engine.device import describe_device  # noqa: E402
+from warpdem.run.scene_runs import _simulation  # noqa: E402
+from warpdem.scene.file import load_scene, scene_from_table  # noqa: E402
+
+DEFAULT_SCENE = Path(__file__).resolve().parents[1] / "scenes" / "flighted_drum.toml"
+
+
+def timed(sim, steps: int) -> float:
+    wp.synchronize_device(sim.device)
+    start = time.perf_counter()
+    sim.step(steps)
+    wp.synchronize_device(sim.device)
+    return time.perf_counter() - start
+
+
+def prepared(scene, device, settle: int, warm: int):
+    """The scene's simulation settled with the drum at rest, then turning ``warm`` steps."""
+    sim = _simulation(scene, device)
+    sim.step(settle)
+    for wall in scene.drum.rotating_walls:
+        sim.set_wall_motion(wall, angular_velocity=scene.drum.spec.axis * scene.drum.spec.angular_speed)
+    sim.step(warm)
+    return sim
+
+
+def builds(sim) -> int:
+    return int(sim.neighbors.builds.numpy()[0])
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("scene", nargs="?", default=str(DEFAULT_SCENE))
+    parser.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--segments", type=int, default=1, help="triangles along the axis per lifter face")
+    parser.add_argument("--settle", type=int, default=3000)
+    parser.add_argument("--warm", type=int, default=2000)
+    parser.add_argument("--steps", type=int, default=2000)
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--out", default="mesh_cost")
+    args = parser.parse_args(argv)
+    flighted = load_scene(args.scene, overrides=[f"drum.lifters.segments={args.segments}", *args.overrides])
+    if flighted.drum is None or flighted.drum.spec.lifters is None:
+        print(f"{args.scene}: the scene needs a [drum] with lifters", file=sys.stderr)
+        return 2
+    table = copy.deepcopy(flighted.table)
+    del table["drum"]["lifters"]
+    plain = scene_from_table(table, base_dir=Path(args.scene).resolve().parent, path=Path(args.scene))
+    sims = {}
+    for name, scene in (("lifters", flighted), ("none", plain)):
+        started = time.perf_counter()
+        sims[name] = prepared(scene, args.device, args.settle, args.warm)
+        print(f"{name}: {sims[name].particle_count} grains ready in {time.perf_counter() - started:.1f} s",
+              file=sys.stderr, flush=True)
+    rows = []
+    counted = {name: builds(sim) for name, sim in sims.items()}
+    for k in range(args.rounds):
+        row = {name: timed(sim, args.steps) for name, sim in sims.items()}
+        row["ratio"] = row["lifters"] / row["none"]
+        rows.append(row)
+        print(f"round {k + 1}: {1e3 * row['lifters'] / args.steps:.4g} ms/step with lifters, "
+              f"{1e3 * row['none'] / args.steps:.4g} without, ratio {row['ratio']:.4f}", file=sys.stderr, flush=True)
+    steps = args.steps * args.rounds
+    drums = {}
+    for name, sim in sims.items():
+        seconds = statistics.median(r[name] for r in rows) / args.steps
+        lists = sim.neighbors
+        mesh_contacts = int((lists.mesh_feature.numpy() >= 0).sum()) if lists.mesh_feature.shape[0] else 0
+        drums[name] = dict(grains=sim.particle_count, ms_per_step=1e3 * seconds,
+                           particle_steps_per_second=sim.particle_count / seconds,
+                           steps_per_list_build=steps / max(1, builds(sim) - counted[name]),
+                           mesh_contacts_per_grain=mesh_contacts / sim.particle_count,
+                           triangles=sim.model.meshes.triangle_count)
+    per_particle = [(r["lifters"] / drums["lifters"]["grains"]) / (r["none"] / drums["none"]["grains"]) for r in rows]
+    report = dict(scene=args.scene, overrides=args.overrides, device=describe_device(sims["none"].device),
+                  segments=args.segments, steps_per_round=args.steps, settle=args.settle, warm=args.warm,
+                  drums=drums, median_ratio=statistics.median(r["ratio"] for r in rows),
+                  median_ratio_per_particle_step=statistics.median(per_particle), rounds=rows)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "mesh_cost.json").write_text(json.dumps(report, indent=2) + "\n")
+    print(json.dumps(dict(device=report["device"], median_ratio=report["median_ratio"],
+                          per_particle_step=report["median_ratio_per_particle_step"],
+                          triangles=drums["lifters"]["triangles"], grains=drums["lifters"]["grains"],
+                          **{f"{n}_ms": round(d["ms_per_step"], 4) for n, d in drums.items()})))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

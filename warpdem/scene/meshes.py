@@ -1,0 +1,171 @@
+"""Triangle meshes for mesh walls: reading STL/OBJ files, placing them, and a drum's lifters.
+
+Files are read with trimesh: it is maintained, reads binary and ASCII STL, OBJ (and PLY, OFF, GLB)
+through one call, and welds an STL's per-triangle corners into shared vertices, which the patch
+analysis needs (``warpdem.engine.mesh_walls``: edges shared by two triangles). numpy-stl reads
+STL only and leaves the corners unwelded. Nothing is repaired silently: a mesh with degenerate
+triangles, non-finite vertices, edges of three triangles or triangles wound against each other
+is refused with the reason (``mesh_topology``).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from warpdem.errors import SceneError
+from warpdem.scene import validate as schema
+
+MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb")
+LIFTER_SHAPES = ("straight", "L")
+
+
+def read_mesh(path, key: str = "file") -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (V, 3) float64, triangles (T, 3) int64) of a mesh file, corners welded."""
+    import trimesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise SceneError(f"{path}: no such mesh file", key=key)
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise SceneError(f"{path.name}: not a mesh file (allowed: {', '.join(MESH_SUFFIXES)})", key=key)
+    try:
+        mesh = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as error:  # (trimesh raises many kinds on a broken file)
+        raise SceneError(f"{path.name} could not be read as a mesh: {error}", key=key) from None
+    faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))))
+    if faces.size == 0:
+        raise SceneError(f"{path.name} holds no triangles (an empty or broken {path.suffix} file)", key=key)
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    if not np.all(np.isfinite(vertices)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(vertices), axis=1))[0])
+        raise SceneError(f"{path.name}: vertex {bad} is not finite ({vertices[bad].tolist()})", key=key)
+    mesh.merge_vertices()
+    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+
+
+def rotation_matrix(degrees) -> np.ndarray:
+    """R = Rz Ry Rx for rotations about x, then y, then z by the given degrees."""
+    ax, ay, az = (math.radians(float(d)) for d in degrees)
+    rx = np.array([[1, 0, 0], [0, math.cos(ax), -math.sin(ax)], [0, math.sin(ax), math.cos(ax)]])
+    ry = np.array([[math.cos(ay), 0, math.sin(ay)], [0, 1, 0], [-math.sin(ay), 0, math.cos(ay)]])
+    rz = np.array([[math.cos(az), -math.sin(az), 0], [math.sin(az), math.cos(az), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def placed_vertices(vertices, scale=1.0, rotate=(0.0, 0.0, 0.0), translate=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """translate + R (scale * v) (m); a negative scale (a mirror) is refused: it turns the winding."""
+    points = np.asarray(vertices, dtype=np.float64)
+    factors = np.broadcast_to(np.asarray(scale, dtype=np.float64), (3,)) if np.ndim(scale) <= 1 else None
+    if factors is None or not np.all(np.isfinite(factors) & (factors > 0)):
+        raise SceneError("must be one number > 0 or three (x, y, z), each > 0", key="scale")
+    turn = rotation_matrix(schema.vec3(rotate, "rotate", "degrees"))
+    return (points * factors) @ turn.T + schema.vec3(translate, "translate", "m")
+
+
+def extruded_profile(profile: np.ndarray, caps: list, start: float, end: float, segments: int = 1):
+    """A closed prism: the 2-D ``profile`` (P, 2), counter-clockwise, extruded along z from ``start``
+    to ``end`` in ``segments`` pieces; ``caps`` the profile's triangles (index triples, counter-
+    clockwise). Returns (vertices (V, 3), triangles (T, 3)), wound outwards."""
+    count = len(profile)
+    levels = np.linspace(start, end, segments + 1)
+    vertices = np.concatenate([np.column_stack([profile, np.full(count, z)]) for z in levels])
+    triangles = []
+    for s in range(segments):
+        low, high = s * count, (s + 1) * count
+        for j in range(count):
+            k = (j + 1) % count
+            triangles += [(low + j, low + k, high + k), (low + j, high + k, high + j)]
+    top = segments * count
+    triangles += [(c, b, a) for a, b, c in caps]  # the start cap faces -z
+    triangles += [(top + a, top + b, top + c) for a, b, c in caps]
+    return vertices, np.array(triangles, dtype=np.int64)
+
+
+def lifter_profile(radius: float, height: float, thickness: float, shape: str, lead: float):
+    """A lifter's cross-section in (radial, tangential) coordinates of its own frame: a radial web
+    from ``radius - height`` to a thickness beyond the wall (sunk into it, so no grain meets its
+    foot), and for ``shape = "L"`` a flange at its inner edge, ``height / 2`` long, towards
+    ``lead`` (+1 or -1: the sense the drum turns). Returns (profile, cap triangles, rectangles
+    [(radial low, radial high, tangential low, tangential high)], whether it runs clockwise)."""
+    inner, outer, half = radius - height, radius + thickness, 0.5 * thickness
+    if shape == "straight":
+        profile = np.array([[outer, -half], [outer, half], [inner, half], [inner, -half]])
+        caps = [(0, 1, 2), (0, 2, 3)]
+        boxes = [(inner, outer, -half, half)]
+    else:
+        flange = 0.5 * height
+        profile = np.array([[outer, -half], [outer, half], [inner + thickness, half], [inner + thickness, half + flange],
+                            [inner, half + flange], [inner, -half]])
+        caps = [(2, 3, 4), (2, 4, 5), (2, 5, 0), (2, 0, 1)]  # a fan from the inner corner (the L is star-shaped from it)
+        boxes = [(inner, outer, -half, half), (inner, inner + thickness, half, half + flange)]
+        if lead < 0:
+            profile[:, 1] *= -1.0
+            boxes = [(a, b, -d, -c) for a, b, c, d in boxes]
+    # Mirrored (lead < 0) the profile runs clockwise: its prism is wound inwards, turned by the caller.
+    area = 0.5 * np.sum(profile[:, 0] * np.roll(profile[:, 1], -1) - np.roll(profile[:, 0], -1) * profile[:, 1])
+    return profile, caps, boxes, area < 0
+
+
+def lifter_meshes(center, axis, up, side, radius: float, start: float, end: float, count: int, height: float,
+                  thickness: float, shape: str, lead: float, segments: int = 1):
+    """All lifters of a drum as one mesh (vertices (V, 3), triangles (T, 3)) and each lifter's
+    rectangles for the bed's placement (``lifter_clearance``): lifter k at the angle 2 pi k / count
+    from ``up``, radial webs along the axis from ``start`` to ``end`` (m, from the centre)."""
+    profile, caps, boxes, flipped = lifter_profile(radius, height, thickness, shape, lead)
+    vertices, triangles, frames = [], [], []
+    for k in range(count):
+        angle = 2.0 * math.pi * k / count
+        radial = math.cos(angle) * up + math.sin(angle) * side
+        tangential = np.cross(axis, radial)
+        local, local_triangles = extruded_profile(profile, caps, start, end, segments)
+        if flipped:
+            local_triangles = local_triangles[:, [0, 2, 1]]
+        points = center + np.outer(local[:, 0], radial) + np.outer(local[:, 1], tangential) + np.outer(local[:, 2], axis)
+        triangles.append(local_triangles + sum(len(v) for v in vertices))
+        vertices.append(points)
+        frames.append((radial, tangential))
+    vertices, triangles = np.concatenate(vertices), np.concatenate(triangles)
+    # Wound outwards: a closed mesh's signed volume is positive.
+    a, b, c = (vertices[triangles[:, j]] - center for j in range(3))
+    if np.einsum("ij,ij->i", a, np.cross(b, c)).sum() < 0:
+        triangles = triangles[:, [0, 2, 1]]
+    return vertices, triangles, frames, boxes
+
+
+def drum_tube(center, axis, up, side, radius: float, start: float, end: float, facets: int):
+    """An open polygonal tube (a drum's wall): ``facets`` flat facets with their edges on
+    ``radius``, along the axis from ``start`` to ``end`` (m from the centre), one triangle pair a
+    facet, wound with the normals pointing in (at the grains). Returns (vertices, triangles)."""
+    angles = 2.0 * math.pi * np.arange(facets) / facets
+    ring = np.outer(np.cos(angles), up) + np.outer(np.sin(angles), side)
+    vertices = np.concatenate([center + radius * ring + start * axis, center + radius * ring + end * axis])
+    k = np.arange(facets)
+    following = (k + 1) % facets
+    triangles = np.concatenate([np.column_stack([k, facets + following, following]),
+                                np.column_stack([k, facets + k, facets + following])])
+    a, b, c = (vertices[triangles[:, j]] for j in range(3))
+    inward = np.einsum("ij,ij->i", np.cross(b - a, c - a), center - a + ((a - center) @ axis)[:, None] * axis)
+    if inward[0] < 0:
+        triangles = triangles[:, [0, 2, 1]]
+    return vertices, triangles
+
+
+def lifter_clearance(points: np.ndarray, center, frames, boxes) -> np.ndarray:
+    """Distance (m) from each point to the nearest lifter in the cross-section (0 inside one)."""
+    offset = np.asarray(points, dtype=np.float64) - center
+    nearest = np.full(len(offset), np.inf)
+    for radial, tangential in frames:
+        rho, tau = offset @ radial, offset @ tangential
+        for r0, r1, t0, t1 in boxes:
+            dr = np.maximum(np.maximum(r0 - rho, 0.0), rho - r1)
+            dt = np.maximum(np.maximum(t0 - tau, 0.0), tau - t1)
+            nearest = np.minimum(nearest, np.hypot(dr, dt))
+    return nearest
+
+
+__all__ = ["read_mesh", "placed_vertices", "rotation_matrix", "extruded_profile", "lifter_meshes", "lifter_clearance",
+           "drum_tube",
+           "LIFTER_SHAPES", "MESH_SUFFIXES"]
