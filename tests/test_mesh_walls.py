@@ -8,78 +8,23 @@ a triangle in float64, so the two runs agree to round-off; the tolerances below 
 (0.5 %, 1 % for the force at edge crossings) and each assert says what it would catch.
 """
 
-import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from helpers import linear_contact, sphere_mass
-from warpdem import SceneBuilder, Simulation
 from warpdem.cli import main
 from warpdem.engine.mesh_walls import mesh_topology
 from warpdem.errors import SceneError
+from warpdem.scene.meshes import box_mesh, square_floor
 
-K, R, RHO = 1e5, 0.005, 2500.0
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+import mesh_validation as mv  # noqa: E402  (the measurements of docs/validation.md's mesh table)
 
-
-def square(per_side: int, half: float = 0.05, z: float = 0.0):
-    """A flat square of per_side^2 x 2 triangles in the plane z, normals up (vertices, triangles)."""
-    xs = np.linspace(-half, half, per_side + 1)
-    gx, gy = np.meshgrid(xs, xs, indexing="ij")
-    vertices = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, z)])
-    triangles = []
-    for i in range(per_side):
-        for j in range(per_side):
-            a, b, c, d = i * (per_side + 1) + j, (i + 1) * (per_side + 1) + j, (i + 1) * (per_side + 1) + j + 1, \
-                i * (per_side + 1) + j + 1
-            triangles += [(a, b, c), (a, c, d)]
-    return vertices, np.array(triangles)
-
-
-def box(lower, upper):
-    """A closed box, wound outwards (vertices, triangles): 6 patches, 12 sharp edges, 8 sharp vertices."""
-    x0, y0, z0 = lower
-    x1, y1, z1 = upper
-    v = np.array([[x0, y0, z0], [x1, y0, z0], [x1, y1, z0], [x0, y1, z0],
-                  [x0, y0, z1], [x1, y0, z1], [x1, y1, z1], [x0, y1, z1]], dtype=np.float64)
-    t = [(0, 2, 1), (0, 3, 2), (4, 5, 6), (4, 6, 7), (0, 1, 5), (0, 5, 4), (1, 2, 6), (1, 6, 5), (2, 3, 7),
-         (2, 7, 6), (3, 0, 4), (3, 4, 7)]
-    return v, np.array(t)
-
-
-def one_grain(floor, position, velocity=(0.0, 0.0, 0.0), restitution=0.5, friction=0.3, gravity=(0.0, 0.0, 0.0),
-              wall_velocity=(0.0, 0.0, 0.0), tilt=0.0, per_side=1, half=0.05):
-    """A grain against a floor: "plane" or a mesh square of 2 per_side^2 triangles, tilted about y by
-    ``tilt`` degrees (both), moving with ``wall_velocity``."""
-    b = SceneBuilder(gravity=gravity)
-    b.add_material("glass", density=RHO, normal_stiffness=K, restitution=restitution, friction=friction)
-    b.add_particle("glass", radius=R, position=position, velocity=velocity)
-    turn = math.radians(tilt)
-    if floor == "plane":
-        b.add_plane((0, 0, 0), (math.sin(turn), 0.0, math.cos(turn)), "glass", velocity=wall_velocity)
-    else:
-        vertices, triangles = square(per_side, half)
-        b.add_mesh(vertices, triangles, "glass", rotate=(0.0, tilt, 0.0), velocity=wall_velocity)
-    return b.finalize("cpu")
-
-
+R = mv.R
 FLOORS = [("plane", 1), ("mesh", 1), ("mesh", 10)]
 FLOOR_IDS = ["plane", "2 triangles", "200 triangles"]
-
-
-def impact(floor, per_side, speed_x, phase, friction=0.3, e=0.5):
-    """(restitution, contact duration s, tangential speed and spin after) of one impact on the floor."""
-    m = sphere_mass(RHO, R)
-    _, contact_time = linear_contact(K, m, e)
-    gap, speed_z = 0.001, 0.5
-    model = one_grain(floor, (0.0013, 0.0007, R + gap), (speed_x, 0.0, -speed_z), restitution=e, friction=friction,
-                      per_side=per_side)
-    sim = Simulation(model, dt=contact_time / (20.0 + phase))
-    touch = gap / speed_z
-    sim.step(int((touch + 1.6 * contact_time) / sim.dt))
-    p, v = sim.state.position.numpy()[0].astype(np.float64), sim.state.velocity.numpy()[0].astype(np.float64)
-    leave = sim.time - (p[2] - R) / v[2]
-    return v[2] / speed_z, leave - touch, v[0], sim.state.angular_velocity.numpy()[0, 1], contact_time
 
 
 @pytest.mark.parametrize("floor, per_side", FLOORS, ids=FLOOR_IDS)
@@ -91,18 +36,19 @@ def test_normal_and_oblique_impacts_on_a_mesh_floor_are_the_analytic_planes(floo
     # contact from a neighbouring triangle or a lost spring would show at the percent level.
     e = 0.5
     for phase in (0.0, 0.4, 0.8):
-        rebound, duration, _, _, contact_time = impact(floor, per_side, 0.0, phase, e=e)
-        assert rebound == pytest.approx(e, rel=0.005)
-        assert duration == pytest.approx(contact_time, rel=0.005)
+        r = mv.impact(floor, per_side, 0.0, phase, e=e)
+        assert r["restitution"] == pytest.approx(e, rel=0.005)
+        assert r["duration"] == pytest.approx(r["contact_time"], rel=0.005)
     # Oblique, sliding throughout (mu = 0.1): the spin gained is 5/2 of the tangential speed lost / R
     # (the friction's impulse J acts at the contact point: m dv = -J, (2/5) m R^2 w = J R), and J is at
     # least mu (1 + e) m v_n (the Coulomb cap on |F_n|, whose damping part pulls at the end).
-    rebound, _, speed_x, spin, _ = impact(floor, per_side, 1.0, 0.3, friction=0.1, e=e)
-    plane = impact("plane", 1, 1.0, 0.3, friction=0.1, e=e)
-    assert rebound == pytest.approx(plane[0], rel=1e-6)
-    assert speed_x == pytest.approx(plane[2], rel=1e-6) and spin == pytest.approx(plane[3], rel=1e-6)
-    assert spin == pytest.approx(2.5 * (1.0 - speed_x) / R, rel=0.005)
-    assert 1.0 - speed_x > 0.1 * (1.0 + rebound) * 0.5
+    o = mv.impact(floor, per_side, 1.0, 0.3, friction=0.1, e=e)
+    plane = mv.impact("plane", 1, 1.0, 0.3, friction=0.1, e=e)
+    assert o["restitution"] == pytest.approx(plane["restitution"], rel=1e-6)
+    assert o["speed_x"] == pytest.approx(plane["speed_x"], rel=1e-6)
+    assert o["spin"] == pytest.approx(plane["spin"], rel=1e-6)
+    assert o["spin"] == pytest.approx(2.5 * (1.0 - o["speed_x"]) / R, rel=0.005)
+    assert 1.0 - o["speed_x"] > 0.1 * (1.0 + o["restitution"]) * 0.5
 
 
 @pytest.mark.parametrize("friction, rolls", [(0.5, True), (0.1, False)], ids=["rolls", "slips"])
@@ -112,98 +58,43 @@ def test_incline_of_200_triangles_rolls_and_slips_as_the_closed_form(friction, r
     # tangential spring carries the static friction of rolling, so a spring reset at an edge or a
     # second contact there would change the acceleration and make the normal force jump: the
     # normal force stays within 1 % of m g cos at every step (the issue's bound).
-    tilt, g = 20.0, 9.81
-    turn = math.radians(tilt)
-    normal = np.array([math.sin(turn), 0.0, math.cos(turn)])
-    down = np.array([math.cos(turn), 0.0, -math.sin(turn)])
-    start = -0.07 * down + (R - sphere_mass(RHO, R) * g * math.cos(turn) / K) * normal  # at rest on it
-    model = one_grain("mesh", start, friction=friction, gravity=(0.0, 0.0, -g), tilt=tilt, per_side=10, half=0.1)
-    sim = Simulation(model, dt=2e-5)
-    m = sphere_mass(RHO, R)
-    times, along, normal_force, keys = [], [], [], set()
-    for _ in range(240):
-        sim.step(50)
-        times.append(sim.time)
-        along.append(float((sim.state.position.numpy()[0] - start) @ down))
-        normal_force.append(float(sim.forces.force.numpy()[0] @ normal))
-        keys.update(sim.contacts(0).keys())
-    times, along = np.array(times), np.array(along)
-    acceleration = 2.0 * np.polyfit(times, along, 2)[0]
-    expected = 5.0 / 7.0 * g * math.sin(turn) if rolls else g * (math.sin(turn) - friction * math.cos(turn))
-    assert acceleration == pytest.approx(expected, rel=0.005)
-    assert along[-1] > 0.05  # (past several edges: legs of 0.02 m)
-    assert np.max(np.abs(np.array(normal_force) / (m * g * math.cos(turn)) - 1.0)) < 0.01
-    assert len(keys) == 1, keys  # one contact, one key (the patch) all the way
+    r = mv.incline(friction)
+    assert r["rolls"] == rolls
+    assert r["acceleration"] == pytest.approx(r["expected"], rel=0.005)
+    assert r["distance"] > 0.05  # (past several edges: legs of 0.02 m)
+    assert r["normal_force_deviation"] < 0.01
+    assert r["keys"] == 1  # one contact, one key (the patch) all the way
 
 
 def test_a_sharp_edge_gives_one_contact_and_a_concave_corner_two():
     # A box 2 cm wide; grains just touching: over the top face near the edge (one contact, the
     # face's normal), beyond the edge (one contact along the bisector), in the concave corner of
     # the box on a floor (two: the floor and the box's side).
-    b = SceneBuilder(gravity=(0.0, 0.0, 0.0))
-    b.add_material("glass", density=RHO, normal_stiffness=K, restitution=0.5, friction=0.3)
-    depth = 1e-5
-    s = math.sqrt(0.5)
-    grains = [(0.0095, -0.007, 0.01 + R - depth),  # over the top face, 0.5 mm from the edge at x = 0.01
-              (0.01 + s * (R - depth), 0.007, 0.01 + s * (R - depth)),  # beyond the edge, at 45 degrees
-              (-0.01 - R + depth, 0.0, R - depth)]  # on the floor against the box's side
-    for p in grains:
-        b.add_particle("glass", radius=R, position=p)
-    vertices, triangles = box((-0.01, -0.01, 0.0), (0.01, 0.01, 0.01))
-    b.add_mesh(vertices, triangles, "glass")
-    floor, floor_triangles = square(4, 0.05)
-    b.add_mesh(floor, floor_triangles, "glass")
-    sim = Simulation(b.finalize("cpu", max_initial_overlap=0.01), dt=1e-6)
-    sim.step(1)
-    counts = sim.contact_counts()
-    assert counts.tolist() == [1, 1, 2]
-    force = sim.forces.force.numpy().astype(np.float64)
-    unit = force / np.linalg.norm(force, axis=1, keepdims=True)
-    assert np.allclose(unit[0], [0, 0, 1], atol=1e-3)  # the face alone (the edge behind it dropped)
-    assert np.allclose(unit[1], [s, 0, s], atol=1e-3)  # the edge once, not once per face
-    assert np.allclose(unit[2], np.array([-1, 0, 1]) / math.sqrt(2), atol=1e-3)  # floor + side, equal overlaps
+    f = mv.features()
+    assert f["contacts"] == [1, 1, 2]
+    for direction, expected in zip(f["directions"], f["expected_directions"]):
+        # the face alone (the edge behind it dropped); the edge once, not once per face; floor + side
+        assert np.allclose(direction, np.array(expected) / np.linalg.norm(expected), atol=1e-3)
 
 
 def test_spring_follows_a_grain_over_a_sharp_edge_and_a_moving_mesh_drags_it():
-    # A grain sliding over a box's edge from the top face onto the beyond-the-edge feature: the
-    # new contact takes the spring of the one that vanished (same mesh), so the key changes and
-    # the spring is not zeroed. Then a floor of 200 triangles moving at 0.2 m/s under a grain at
+    # A grain whose top-face contact gives way to the box's edge: the new contact takes the
+    # spring of the one that vanished on the same mesh (seeded on the face, read on the edge). Then a floor of 200 triangles moving at 0.2 m/s under a grain at
     # rest: friction accelerates it to the rolling speed 2/7 of the floor's (closed form) and the
     # mesh run equals the moving analytic plane's.
-    b = SceneBuilder(gravity=(0.0, 0.0, -9.81))
-    b.add_material("glass", density=RHO, normal_stiffness=K, restitution=0.5, friction=0.5)
-    b.add_particle("glass", radius=R, position=(0.0085, 0.0, 0.01 + R - 2e-6), velocity=(0.2, 0.0, 0.0))
-    vertices, triangles = box((-0.01, -0.01, 0.0), (0.01, 0.01, 0.01))
-    b.add_mesh(vertices, triangles, "glass")
-    sim = Simulation(b.finalize("cpu"), dt=2e-6)
-    keys, springs = [], []
-    for _ in range(60):
-        sim.step(100)
-        found = sim.contacts(0)
-        if found:
-            (key, xi), = found.items()
-            keys.append(key)
-            springs.append(np.linalg.norm(xi))
-    changes = [k for k in range(1, len(keys)) if keys[k] != keys[k - 1]]
-    assert changes, "the grain never reached the edge"
-    k = changes[0]
-    assert springs[k] > 0.3 * springs[k - 1] > 0.0  # carried over, not restarted from zero
-    runs = {}
-    for floor in ("plane", "mesh"):
-        model = one_grain(floor, (0.003, 0.001, R - sphere_mass(RHO, R) * 9.81 / K), friction=0.5,
-                          gravity=(0.0, 0.0, -9.81), wall_velocity=(0.2, 0.0, 0.0), per_side=10, half=0.5)
-        sim = Simulation(model, dt=2e-5)
-        sim.step(2000)
-        runs[floor] = sim.state.velocity.numpy()[0].astype(np.float64)
-    assert runs["mesh"][0] == pytest.approx(2.0 / 7.0 * 0.2, rel=0.005)
-    assert np.allclose(runs["mesh"], runs["plane"], rtol=0, atol=1e-9)
+    e = mv.spring_over_edge()
+    assert e["key"] != e["start_key"]  # the edge's own contact now
+    assert e["spring"][1] == pytest.approx(1e-7, rel=1e-3)  # taken over (from zero it would be ~0)
+    m = mv.moving()
+    assert m["mesh"][0] == pytest.approx(m["expected"], rel=0.005)
+    assert np.allclose(m["mesh"], m["plane"], rtol=0, atol=1e-9)
 
 
 def test_mesh_topology_finds_patches_and_refuses_bad_meshes():
-    vertices, triangles = square(10)
+    vertices, triangles = square_floor(10, 0.05)
     t = mesh_topology(vertices, triangles)
     assert t.patch_count == 1 and not t.edge_sharp.any() and not t.vertex_sharp.any()
-    vertices, triangles = box((0, 0, 0), (1, 1, 1))
+    vertices, triangles = box_mesh((0, 0, 0), (1, 1, 1))
     t = mesh_topology(vertices, triangles)
     assert t.patch_count == 6 and t.edge_sharp.sum() == 12 and t.vertex_sharp.sum() == 8
     angles = np.linspace(0, 2 * np.pi, 201)[:-1]  # a 200-facet tube: one patch at the default 20 degrees
@@ -255,7 +146,7 @@ def _write_obj(path, vertices, triangles):
 def test_mesh_files_run_from_a_scene_and_bad_ones_give_one_line(tmp_path, capsys):
     import trimesh
 
-    vertices, triangles = square(3)
+    vertices, triangles = square_floor(3, 0.05)
     _write_obj(tmp_path / "floor.obj", vertices, triangles)
     scene = tmp_path / "mesh.toml"
     scene.write_text(MESH_SCENE)
@@ -288,3 +179,15 @@ def test_mesh_files_run_from_a_scene_and_bad_ones_give_one_line(tmp_path, capsys
     assert main(["run", str(scene), "--out", str(tmp_path / "bad"), "--quiet"]) == 2
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert "overlaps" in line and "mesh high.obj" in line, line
+
+
+def test_a_turning_mesh_drum_carries_a_grain_as_the_turning_cylinder():
+    # The wall velocity at a mesh contact comes from the mesh's rotation about its centre: a grain
+    # at the bottom of a 400-facet tube turning at 2 rad/s is carried ~4 degrees up the wall while
+    # it rolls (spin ~36 rad/s), as in the analytic cylinder turning alike. Measured: angle within
+    # 0.3 %, spin within 0.1 % over 0.15 s; bound 1 % for both (the facets, 0.9 degrees apart and
+    # 3 um inside the circle at their middle, are the only difference). A contact-point velocity
+    # without the mesh's rotation would leave the grain at the bottom, unspun.
+    t = mv.turning()
+    assert t["cylinder"]["angles"][-1] > 2.0 and t["cylinder"]["spins"][-1] > 20.0  # (it climbs and spins)
+    assert t["angle_error"] < 0.01 and t["spin_error"] < 0.01

@@ -15,6 +15,9 @@ grains, triangles, list builds per step and mesh contacts per grain of each drum
 What the ratio holds: the mesh's own work (the near marks at each list build, the contact kernel
 for the grains near a lifter) and the different flow a flighted drum has (showering grains move
 faster: more list builds; fewer placement cells: a few grains fewer). Both drums are physical runs.
+The mesh's own work is also timed alone (``mesh_kernels``: each kernel launched by itself on the
+flighted drum's state after the rounds, the marks over the steps between list builds) and given as
+a share of the flighted drum's step: what the mesh costs at the same flow.
 """
 
 from __future__ import annotations
@@ -54,6 +57,38 @@ def prepared(scene, device, settle: int, warm: int):
         sim.set_wall_motion(wall, angular_velocity=scene.drum.spec.axis * scene.drum.spec.angular_speed)
     sim.step(warm)
     return sim
+
+
+def kernel_ms(launch, device, count: int = 50) -> float:
+    """ms per call of ``launch``, ``count`` calls captured in a graph and replayed (the way the
+    steps run: no Python launch overhead), after one untimed replay."""
+    launch()
+    with wp.ScopedCapture(device=device) as capture:
+        for _ in range(count):
+            launch()
+    wp.capture_launch(capture.graph)
+    wp.synchronize_device(device)
+    start = time.perf_counter()
+    wp.capture_launch(capture.graph)
+    wp.synchronize_device(device)
+    return 1e3 * (time.perf_counter() - start) / count
+
+
+def mesh_kernels(sim, drum: dict) -> dict:
+    """The mesh's own kernels on the flighted drum's current state, each launched alone: the
+    contact kernel (history left alone: ``store_history`` 0) and the near marks of a list build
+    (over the steps between builds), and their share of the flighted drum's step."""
+    forces, lists, evaluation, state = sim.forces, sim.neighbors, sim.evaluation, sim.state
+    flags = [sim.dt, -1.0, 0, 0]
+    contact = kernel_ms(lambda: forces.mesh_wall_contacts(evaluation, state, sim.status, flags, forces._no_totals),
+                        sim.device)
+    gate = wp.ones(1, dtype=wp.int32, device=sim.device)
+    marks = kernel_ms(lambda: lists.mark_near_meshes(gate, evaluation.position, forces.wall_center,
+                                                     forces.wall_rotation, sim.status), sim.device)
+    per_step = contact + marks / drum["steps_per_list_build"]
+    near = int((lists.mesh_near.numpy() != 0).sum())
+    return dict(contact_ms=contact, marks_ms_per_build=marks, per_step_ms=per_step,
+                share_of_step=per_step / drum["ms_per_step"], near_grains=near)
 
 
 def builds(sim) -> int:
@@ -104,10 +139,11 @@ def main(argv=None) -> int:
                            steps_per_list_build=steps / max(1, builds(sim) - counted[name]),
                            mesh_contacts_per_grain=mesh_contacts / sim.particle_count,
                            triangles=sim.model.meshes.triangle_count)
+    mesh_own = mesh_kernels(sims["lifters"], drums["lifters"])
     per_particle = [(r["lifters"] / drums["lifters"]["grains"]) / (r["none"] / drums["none"]["grains"]) for r in rows]
     report = dict(scene=args.scene, overrides=args.overrides, device=describe_device(sims["none"].device),
                   segments=args.segments, steps_per_round=args.steps, settle=args.settle, warm=args.warm,
-                  drums=drums, median_ratio=statistics.median(r["ratio"] for r in rows),
+                  drums=drums, mesh_kernels=mesh_own, median_ratio=statistics.median(r["ratio"] for r in rows),
                   median_ratio_per_particle_step=statistics.median(per_particle), rounds=rows)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -115,6 +151,7 @@ def main(argv=None) -> int:
     print(json.dumps(dict(device=report["device"], median_ratio=report["median_ratio"],
                           per_particle_step=report["median_ratio_per_particle_step"],
                           triangles=drums["lifters"]["triangles"], grains=drums["lifters"]["grains"],
+                          mesh_share_of_step=mesh_own["share_of_step"],
                           **{f"{n}_ms": round(d["ms_per_step"], 4) for n, d in drums.items()})))
     return 0
 

@@ -100,6 +100,22 @@ class ContactForces:
                       outputs=[self.wall_center, self.wall_rotation, self.wall_point, self.wall_direction],
                       device=m.device)
 
+    def mesh_wall_contacts(self, evaluation, state, status: wp.array, flags: list, totals_out: wp.array) -> None:
+        """The mesh walls' contact kernel at the evaluation state (its forces added; ``flags``:
+        history_dt, transition weight, store_history, compute_totals as ``evaluate`` passes them;
+        the walls posed by the last ``update_walls``). Benchmarks launch it alone."""
+        m, lists = self.model, self.neighbors
+        per_thread = MESH_GRAINS_PER_CPU_THREAD if m.device.is_cpu else 1
+        wp.launch(self.mesh_wall_kernel, (self.particles.particle_count + per_thread - 1) // per_thread,
+                  inputs=[state.radius, state.material, m.pairs, m.meshes.wall_mesh, m.wall_material,
+                          m.wall_center_initial, m.meshes.walls, lists.first_mesh_row, lists.mesh_near,
+                          evaluation.position, evaluation.velocity, evaluation.angular_velocity, self.wall_center,
+                          self.wall_rotation, state.wall_velocity, state.wall_angular_velocity, status, per_thread,
+                          lists.skin, *flags],
+                  outputs=[lists.wall_displacement, lists.wall_rolling, lists.wall_touching, lists.mesh_feature,
+                           self.force, self.torque, totals_out],
+                  device=m.device)
+
     def evaluate(self, evaluation, state, time_offset: float, history_dt: float, status: wp.array,
                  transition_weight: float = -1.0, store_history: bool = True, totals: wp.array | None = None) -> None:
         """Forces at the evaluation state (``warpdem.engine.integrators.EvaluationState``: its positions,
@@ -142,12 +158,4 @@ class ContactForces:
                                totals_out],
                       device=m.device)
         if self.mesh_wall_kernel is not None:  # triangle meshes (kernels.mesh_contact)
-            per_thread = MESH_GRAINS_PER_CPU_THREAD if m.device.is_cpu else 1
-            wp.launch(self.mesh_wall_kernel, (self.particles.particle_count + per_thread - 1) // per_thread,
-                      inputs=[*particles, m.meshes.wall_mesh, m.wall_material, m.wall_center_initial, m.meshes.walls,
-                              lists.first_mesh_row, lists.mesh_near, position, velocity, angular_velocity,
-                              self.wall_center, self.wall_rotation, state.wall_velocity, state.wall_angular_velocity,
-                              status, per_thread, lists.skin, *flags],
-                      outputs=[lists.wall_displacement, lists.wall_rolling, lists.wall_touching, lists.mesh_feature,
-                               self.force, self.torque, totals_out],
-                      device=m.device)
+            self.mesh_wall_contacts(evaluation, state, status, flags, totals_out)

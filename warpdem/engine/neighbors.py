@@ -420,11 +420,7 @@ class NeighborList:
                                self.pair_touching],
                       device=m.device)
         if self._mesh_slots:
-            per_thread = MESH_GRAINS_PER_CPU_THREAD if m.device.is_cpu else 1
-            wp.launch(mark_near_meshes, (n + per_thread - 1) // per_thread,
-                      inputs=[self.particles.radius, m.meshes.wall_mesh, m.wall_center_initial, m.meshes.walls, gate,
-                              position, wall_center, wall_rotation, self.mesh_feature, status, per_thread, self.skin],
-                      outputs=[self.mesh_near], device=m.device)
+            self.mark_near_meshes(gate, position, wall_center, wall_rotation, status)
         if self._analytic_walls:
             wp.launch(mark_near_walls, n,
                       inputs=[self.particles.radius, m.wall_kind, m.wall_radius, m.wall_side, self.wall_history_row, gate,
@@ -437,6 +433,17 @@ class NeighborList:
                                self.reference_wall_direction], device=m.device)
         wp.launch(end_build, 1, outputs=[self.rebuild, self.stash_kept, self.builds, self.checks_since_build],
                   device=m.device)
+
+    def mark_near_meshes(self, gate: wp.array, position: wp.array, wall_center: wp.array, wall_rotation: wp.array,
+                         status: wp.array) -> None:
+        """Each grain's ``mesh_near`` bits (``kernels.mesh_contact.mark_near_meshes``), where ``gate``
+        (int32 (1,)) is raised; a build runs it, benchmarks alone."""
+        m, n = self.model, self.particle_count
+        per_thread = MESH_GRAINS_PER_CPU_THREAD if m.device.is_cpu else 1
+        wp.launch(mark_near_meshes, (n + per_thread - 1) // per_thread,
+                  inputs=[self.particles.radius, m.meshes.wall_mesh, m.wall_center_initial, m.meshes.walls, gate,
+                          position, wall_center, wall_rotation, self.mesh_feature, status, per_thread, self.skin],
+                  outputs=[self.mesh_near], device=m.device)
 
     # --- host views ------------------------------------------------------------------------------
     def contacts(self, particle: int) -> dict[int, np.ndarray]:

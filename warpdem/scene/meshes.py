@@ -153,6 +153,28 @@ def drum_tube(center, axis, up, side, radius: float, start: float, end: float, f
     return vertices, triangles
 
 
+def square_floor(per_side: int, half: float, z: float = 0.0):
+    """A flat square [-half, half]^2 at height z of per_side^2 x 2 triangles, normals up
+    (vertices, triangles): a mesh plane for tests and validations."""
+    xs = np.linspace(-half, half, per_side + 1)
+    gx, gy = np.meshgrid(xs, xs, indexing="ij")
+    vertices = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, float(z))])
+    i, j = (a.ravel() for a in np.meshgrid(np.arange(per_side), np.arange(per_side), indexing="ij"))
+    a, b = i * (per_side + 1) + j, (i + 1) * (per_side + 1) + j
+    triangles = np.concatenate([np.column_stack([a, b, b + 1]), np.column_stack([a, b + 1, a + 1])])
+    return vertices, triangles
+
+
+def box_mesh(lower, upper):
+    """A closed box between two corners, wound outwards (vertices, triangles)."""
+    (x0, y0, z0), (x1, y1, z1) = lower, upper
+    vertices = np.array([[x0, y0, z0], [x1, y0, z0], [x1, y1, z0], [x0, y1, z0],
+                         [x0, y0, z1], [x1, y0, z1], [x1, y1, z1], [x0, y1, z1]], dtype=np.float64)
+    triangles = np.array([(0, 2, 1), (0, 3, 2), (4, 5, 6), (4, 6, 7), (0, 1, 5), (0, 5, 4), (1, 2, 6), (1, 6, 5),
+                          (2, 3, 7), (2, 7, 6), (3, 0, 4), (3, 4, 7)])
+    return vertices, triangles
+
+
 def lifter_clearance(points: np.ndarray, center, frames, boxes) -> np.ndarray:
     """Distance (m) from each point to the nearest lifter in the cross-section (0 inside one)."""
     offset = np.asarray(points, dtype=np.float64) - center
@@ -167,5 +189,5 @@ def lifter_clearance(points: np.ndarray, center, frames, boxes) -> np.ndarray:
 
 
 __all__ = ["read_mesh", "placed_vertices", "rotation_matrix", "extruded_profile", "lifter_meshes", "lifter_clearance",
-           "drum_tube",
+           "drum_tube", "square_floor", "box_mesh",
            "LIFTER_SHAPES", "MESH_SUFFIXES"]
