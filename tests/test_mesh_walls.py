@@ -191,3 +191,44 @@ def test_a_turning_mesh_drum_carries_a_grain_as_the_turning_cylinder():
     t = mv.turning()
     assert t["cylinder"]["angles"][-1] > 2.0 and t["cylinder"]["spins"][-1] > 20.0  # (it climbs and spins)
     assert t["angle_error"] < 0.01 and t["spin_error"] < 0.01
+
+
+def test_the_lifters_turn_in_the_usd_trajectory_the_paraview_series_and_the_renders(tmp_path):
+    # The flighted drum briefly (settled to half its peak, 0.05 revolution): the lifters' mesh in
+    # the USD trajectory, posed by its time-sampled transform, lands where the ParaView series puts
+    # its triangles at the same frame (two writers of one pose: the quaternion's order and the
+    # point frame x0 - c0 both checked), and it has turned since the first frame; the ray caster
+    # shows it (pixels of MESH_HIT) in front of some grains.
+    import vtk
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    from warpdem.io.render import Trajectory, frame_camera, make_frame, render_frame
+    from warpdem.kernels.raycast import MESH_HIT
+
+    scene = Path(__file__).resolve().parents[1] / "scenes" / "flighted_drum.toml"
+    out = tmp_path / "flighted"
+    assert main(["run", str(scene), "--out", str(out), "--device", "cpu", "--quiet", "--vtk", "--set",
+                 "stages.0.relative_kinetic_energy_below=0.5", "--set", "stages.0.min_duration=0.02", "--set",
+                 "stages.1.revolutions=0.05"]) == 0
+    trajectory = Trajectory(out / "trajectory.usdc")
+    last = trajectory.frame_count - 1
+    vertices, triangles = trajectory.mesh_triangles(last)
+    first, _ = trajectory.mesh_triangles(0)
+    walls = sorted((out / "vtk").glob("walls_*.vtp"))[-1]
+    reader = vtk.vtkXMLPolyDataReader()
+    reader.SetFileName(str(walls))
+    reader.Update()
+    polydata = reader.GetOutput()
+    points = vtk_to_numpy(polydata.GetPoints().GetData()).astype(np.float64)
+    owner = vtk_to_numpy(polydata.GetCellData().GetArray("wall"))
+    mesh_wall = int(owner.max())  # (the cylinder's tube first, the lifters' triangles after it)
+    cells = vtk_to_numpy(polydata.GetPolys().GetConnectivityArray()).reshape(-1)
+    mesh_points = points[np.unique(cells[-3 * int((owner == mesh_wall).sum()):])]
+    assert len(triangles) == int((owner == mesh_wall).sum())
+    assert np.abs(np.sort(mesh_points, axis=0) - np.sort(vertices, axis=0)).max() < 1e-6  # float32 in the USD
+    assert np.abs(vertices - first).max() > 1e-3  # (it turned)
+    frame, _ = make_frame(trajectory, last, "species")
+    extent = 0.06
+    camera = frame_camera("axis", np.zeros(3), extent, trajectory.axis, trajectory.up, 160, 120)
+    _, index = render_frame(frame, camera, 160, 120)
+    assert (index == MESH_HIT).sum() > 100 and (index >= 0).sum() > 100
