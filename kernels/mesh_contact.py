@@ -175,11 +175,14 @@ def mark_near_meshes(
     skin: float,
     # outputs
     mesh_near_out: wp.array[wp.uint8],
+    near_count_out: wp.array[wp.int32],
+    near_list_out: wp.array[wp.int32],
 ):
     """Bit m of ``mesh_near_out[i]``: grain i's surface is within ``skin`` of mesh m (< 8) at the
     build, or it holds a mesh contact (all bits: its switch-off must be corrected). The contact
-    stage queries only those meshes; most grains of a drum are far from its lifters. A thread
-    takes ``grains_per_thread`` grains in a row (``mesh_wall_kernel`` says why)."""
+    stage queries only those meshes, for the grains listed near one: each appends its index to
+    ``near_list_out`` (``near_count_out[0]`` zeroed by ``begin_mesh_marks``; on CUDA in any order).
+    A thread takes ``grains_per_thread`` grains in a row (``mesh_wall_kernel`` says why)."""
     if rebuild_in[0] == 0:
         return
     first = nonnegative(wp.tid()) * grains_per_thread
@@ -206,6 +209,20 @@ def mark_near_meshes(
             if wp.mesh_query_point_no_sign(meshes.mesh_id[m], q, reach * 1.0001 + 1.0e-7, face, u, v):
                 near = near | (1 << m)
         mesh_near_out[i] = wp.uint8(near)
+        if near != 0:
+            near_list_out[wp.atomic_add(near_count_out, 0, 1)] = i
+
+
+@wp.kernel
+def begin_mesh_marks(
+    # inputs
+    rebuild_in: wp.array[wp.int32],
+    # outputs
+    near_count_out: wp.array[wp.int32],
+):
+    """An empty list of grains near a mesh, before a build's ``mark_near_meshes``."""
+    if rebuild_in[0] != 0:
+        near_count_out[0] = 0
 
 
 @wp.kernel
@@ -493,6 +510,8 @@ def mesh_wall_kernel(models: ContactModels) -> wp.Kernel:
         first_slot_row: int,
         # inputs
         mesh_near_in: wp.array[wp.uint8],
+        near_count_in: wp.array[wp.int32],
+        near_list_in: wp.array[wp.int32],
         position_in: wp.array[wp.vec3d],
         velocity_in: wp.array[wp.vec3],
         angular_velocity_in: wp.array[wp.vec3],
@@ -521,21 +540,24 @@ def mesh_wall_kernel(models: ContactModels) -> wp.Kernel:
         ``force_out`` and ``torque_out`` (after the pairs' and the analytic walls'); the module
         docstring says which contacts a grain feels. ``margin`` (m, the lists' skin): features up
         to this far beyond touching are found too, so that a contact that breaks gets its
-        switch-off corrected and its slot freed. A thread takes ``grains_per_thread`` grains in a
-        row: 1 on CUDA; on the CPU many, since every thread of a kernel that queries a BVH pays a
-        prologue (Warp reserves a 256 KB traversal stack in its frame) whether it queries or not:
-        28 us a step for the 563 grains of scenes/flighted_drum.toml, one per thread, of which
-        its 34 grains near the lifters took 9 us."""
+        switch-off corrected and its slot freed. Thread t takes the grains listed near a mesh at
+        the build (``mark_near_meshes``), ``grains_per_thread`` of them from t times that: 1 on
+        CUDA, where a warp of grains taken in their order of memory held one or two near a lifter
+        and ran its slow path for all (an H200, 990,000 grains of which 37,954 near 150,144
+        triangles: 0.38 ms a step); on the CPU many, since every thread of a kernel that queries
+        a BVH pays a prologue (Warp reserves a 256 KB traversal stack in its frame) whether it
+        queries or not (28 us a step for the 563 grains of scenes/flighted_drum.toml, one a
+        thread, of which the 34 near its lifters took 9 us)."""
         first = nonnegative(wp.tid()) * grains_per_thread
+        listed = near_count_in[0]
+        if run_halted(status_in):
+            return
         for j in range(grains_per_thread):
-            i = first + j
-            if beyond_count(i, status_in):
+            k = first + j
+            if k >= listed:
                 return
-            if run_halted(status_in):
-                return
+            i = nonnegative(near_list_in[k])
             near = int(mesh_near_in[i])
-            if near == 0:
-                continue
             force, torque, energy, wall_contacts = grain_mesh_contacts(
                 i, near, particle_radius, particle_material, pairs, wall_mesh, wall_material, wall_center_initial,
                 meshes, first_slot_row, position_in, velocity_in, angular_velocity_in, wall_center_in,

@@ -109,7 +109,7 @@ class ContactForces:
         wp.launch(self.mesh_wall_kernel, (self.particles.particle_count + per_thread - 1) // per_thread,
                   inputs=[state.radius, state.material, m.pairs, m.meshes.wall_mesh, m.wall_material,
                           m.wall_center_initial, m.meshes.walls, lists.first_mesh_row, lists.mesh_near,
-                          evaluation.position, evaluation.velocity, evaluation.angular_velocity, self.wall_center,
+                          lists.mesh_near_count, lists.mesh_near_list, evaluation.position, evaluation.velocity, evaluation.angular_velocity, self.wall_center,
                           self.wall_rotation, state.wall_velocity, state.wall_angular_velocity, status, per_thread,
                           lists.skin, *flags],
                   outputs=[lists.wall_displacement, lists.wall_rolling, lists.wall_touching, lists.mesh_feature,

@@ -19,7 +19,8 @@ from warpdem.errors import SimulationError
 from warpdem.kernels.cells import CellGrid, bin_particles, reset_cells, sort_particles_serial
 from warpdem.kernels.history_stash import stash_contacts
 from warpdem.kernels.list_check import analytic_walls_moved, neighbors_moved, wall_spheres_moved
-from warpdem.kernels.mesh_contact import MESH_GRAINS_PER_CPU_THREAD, MESH_SLOTS, mark_near_meshes, mesh_walls_moved
+from warpdem.kernels.mesh_contact import (MESH_GRAINS_PER_CPU_THREAD, MESH_SLOTS, begin_mesh_marks, mark_near_meshes,
+                                          mesh_walls_moved)
 from warpdem.kernels.pair_list import (begin_build, build_neighbors_serial, count_neighbors, end_build, fill_neighbors,
                                        mark_near_walls, store_wall_reference)
 from warpdem.engine.model import INDEX_LIMIT, Model, hash_grid_shape
@@ -123,6 +124,11 @@ class NeighborList:
     mesh_near: wp.array
     """Bit m set: the particle was within the skin of mesh m (m < 8) at the last build, or holds a
     mesh contact, uint8 (N,), or (0,) without mesh walls (``kernels.mesh_contact.mark_near_meshes``)."""
+    mesh_near_list: wp.array
+    """The particles with ``mesh_near`` bits, ``mesh_near_count[0]`` of them (their order: the
+    build's threads'), int32 (N,); (0,) without mesh walls."""
+    mesh_near_count: wp.array
+    """Particles in ``mesh_near_list``, int32 (1,)."""
     stash_count: wp.array
     """Stashed touching entries of each row during a rebuild, int32 (N,)."""
     stash_first: wp.array
@@ -229,6 +235,7 @@ class NeighborList:
             self.rebuild = wp.ones(1, dtype=wp.int32)
             self.builds = wp.zeros(1, dtype=wp.int32)
             self.checks_since_build = wp.zeros(1, dtype=wp.int32)
+            self.mesh_near_count = wp.zeros(1, dtype=wp.int32)
             self.reference_wall_center = wp.zeros(model.wall_count, dtype=wp.vec3d)
             self.reference_wall_rotation = wp.zeros(model.wall_count, dtype=wp.quatd)
             self.reference_wall_point = wp.zeros(model.wall_count, dtype=wp.vec3d)
@@ -254,7 +261,8 @@ class NeighborList:
                                  wall_touching=wp.zeros((a + h, capacity), dtype=wp.uint8),
                                  wall_near=wp.zeros(capacity if a else 0, dtype=wp.uint8),
                                  mesh_feature=wp.full((h, capacity), -1, dtype=wp.int32),
-                                 mesh_near=wp.zeros(capacity if h else 0, dtype=wp.uint8))
+                                 mesh_near=wp.zeros(capacity if h else 0, dtype=wp.uint8),
+                                 mesh_near_list=wp.zeros(capacity if h else 0, dtype=wp.int32))
 
     def _own_scratch(self) -> None:
         c = self.particle_capacity
@@ -440,10 +448,11 @@ class NeighborList:
         (int32 (1,)) is raised; a build runs it, benchmarks alone."""
         m, n = self.model, self.particle_count
         per_thread = MESH_GRAINS_PER_CPU_THREAD if m.device.is_cpu else 1
+        wp.launch(begin_mesh_marks, 1, inputs=[gate], outputs=[self.mesh_near_count], device=m.device)
         wp.launch(mark_near_meshes, (n + per_thread - 1) // per_thread,
                   inputs=[self.particles.radius, m.meshes.wall_mesh, m.wall_center_initial, m.meshes.walls, gate,
                           position, wall_center, wall_rotation, self.mesh_feature, status, per_thread, self.skin],
-                  outputs=[self.mesh_near], device=m.device)
+                  outputs=[self.mesh_near, self.mesh_near_count, self.mesh_near_list], device=m.device)
 
     # --- host views ------------------------------------------------------------------------------
     def contacts(self, particle: int) -> dict[int, np.ndarray]:
@@ -593,7 +602,7 @@ class NeighborList:
     def nbytes(self) -> int:
         arrays = (self.pair_key, self.pair_displacement, self.pair_rolling, self.pair_touching, self.wall_history_row,
                   self.stash_key, self.stash_displacement, self.stash_rolling, self.stash_kept, self.cursor,
-                  self.rebuild, self.builds, self.checks_since_build, self.reference_wall_center,
+                  self.rebuild, self.builds, self.checks_since_build, self.mesh_near_count, self.reference_wall_center,
                   self.reference_wall_rotation, self.reference_wall_point, self.reference_wall_direction,
                   self.wall_reach, *self._storage.values())
         if not self.cells_borrowed:

@@ -29,7 +29,7 @@ mkdir -p $OUT/mesh_drum && cp /tmp/mesh_drum/mesh_drum.json /tmp/mesh_drum/mesh_
 else
 timeout ${COST_LIMIT:-500} python3 tools/mesh_cost.py --device cuda:0 --segments 1042 --set drum.radius=0.2 \
   --set drum.length=2.2 --set drum.lifters.count=12 --set drum.lifters.height=0.03 \
-  --set drum.lifters.thickness=0.006 --settle 20000 --warm 4000 --steps 2000 --rounds 3 --out $OUT/cost \
+  --set drum.lifters.thickness=0.006 --settle ${SETTLE:-20000} --warm 4000 --steps 2000 --rounds ${ROUNDS:-3} --out $OUT/cost \
   > $OUT/cost.log 2>&1
 log "mesh cost rc=$? $(date -u +%T)"; tail -5 $OUT/cost.log | tee -a $OUT/run.log
 fi
