@@ -54,7 +54,7 @@ def test_normal_and_oblique_impacts_on_a_mesh_floor_are_the_analytic_planes(floo
 @pytest.mark.parametrize("friction, rolls", [(0.5, True), (0.1, False)], ids=["rolls", "slips"])
 def test_incline_of_200_triangles_rolls_and_slips_as_the_closed_form(friction, rolls):
     # 20 degrees; rolling (mu = 0.5 > 2/7 tan) at 5/7 g sin, slipping (mu = 0.1) at g (sin - mu cos).
-    # The grain crosses 5-10 triangle edges (legs of 0.02 m, diagonals included) in 0.24 s; its
+    # The grain crosses 6 triangle edges (3 of the grid, legs of 0.02 m, and 3 diagonals) in 0.24 s; its
     # tangential spring carries the static friction of rolling, so a spring reset at an edge or a
     # second contact there would change the acceleration and make the normal force jump: the
     # normal force stays within 1 % of m g cos at every step (the bound).
@@ -232,3 +232,34 @@ def test_the_lifters_turn_in_the_usd_trajectory_the_paraview_series_and_the_rend
     camera = frame_camera("axis", np.zeros(3), extent, trajectory.axis, trajectory.up, 160, 120)
     _, index = render_frame(frame, camera, 160, 120)
     assert (index == MESH_HIT).sum() > 100 and (index >= 0).sum() > 100
+
+
+@pytest.mark.parametrize("override, key, message", [
+    ("drum.lifters={ count = 0, height = 0.012, thickness = 0.003 }", "drum.lifters.count", "integer >= 1"),
+    ("drum.lifters={ count = 6, height = 0.03, thickness = 0.003 }", "drum.lifters.height", "half the drum"),
+    ('drum.lifters={ count = 6, height = 0.012, thickness = 0.003, shape = "T" }', "drum.lifters.shape", "L"),
+    ("drum.lifters={ count = 60, height = 0.012, thickness = 0.006 }", "drum.lifters.count", "do not fit"),
+    ("drum.lifters={ count = 6, height = 0.012 }", "drum.lifters.thickness", "missing"),
+    ('drum.wall_file="tube.stl"', "drum.wall_file", 'wall = "mesh"'),
+    ('drum.wall="mesh"', None, None),
+])
+def test_bad_lifters_and_drum_meshes_give_one_line(override, key, message, tmp_path, capsys):
+    scene = Path(__file__).resolve().parents[1] / "scenes" / "flighted_drum.toml"
+    code = main(["run", str(scene), "--out", str(tmp_path / "out"), "--quiet", "--set", override, "--set",
+                 "stages.0.max_duration=0.001", "--set", "stages.0.min_duration=0.0005", "--set",
+                 "stages.1.revolutions=0.0001"])
+    if key is None:  # (a generated 200-facet tube as the drum's wall: runs)
+        assert code in (0, 1)  # (the settle's max_duration may end the run: 1, with its message)
+        return
+    assert code == 2
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert f": {key}: " in line and message in line and "Traceback" not in line, line
+
+
+def test_a_mesh_that_follows_no_drum_is_refused(tmp_path, capsys):
+    _write_obj(tmp_path / "floor.obj", *square_floor(3, 0.05))
+    scene = tmp_path / "mesh.toml"
+    scene.write_text(MESH_SCENE + "follows_drum = true\n")
+    assert main(["run", str(scene), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert ": walls[0].follows_drum: " in line and "needs a [drum]" in line, line

@@ -12,8 +12,8 @@ error). The checks, each a grain of radius 5 mm (glass, k_n = 1e5 N/m) against a
   rebound (mu = 0.1, sliding throughout) against the plane's run;
 * ``incline``: a 20 degree floor of 200 triangles (legs of 2 cm): rolling (mu = 0.5) at 5/7 g sin
   and slipping (mu = 0.1) at g (sin - mu cos), the acceleration fitted over 0.24 s while the grain
-  crosses the triangles' edges, the normal force at every 50th step against m g cos, the number
-  of contact keys seen (one: the patch);
+  crosses the triangles' edges, the normal force at every step against m g cos, the number of
+  contact keys seen (one: the patch);
 * ``features``: a box's top face near its edge (one contact), beyond the edge (one, along the
   bisector), the concave corner of the box on a floor (two); a spring on the top face handed over
   to the edge's contact;
@@ -91,17 +91,20 @@ def incline(friction: float, tilt: float = 20.0, device="cpu") -> dict:
     normal = np.array([math.sin(turn), 0.0, math.cos(turn)])
     down = np.array([math.cos(turn), 0.0, -math.sin(turn)])
     m = grain_mass()
-    start = -0.07 * down + (R - m * G * math.cos(turn) / K) * normal  # at rest on it
+    # At rest on it, off the lines of the grid (y = 3.7 mm): it crosses a grid edge and a diagonal
+    # in each 2 cm square it rolls through.
+    start = -0.07 * down + np.array([0.0, 0.0037, 0.0]) + (R - m * G * math.cos(turn) / K) * normal
     model = one_grain("mesh", start, friction=friction, gravity=(0.0, 0.0, -G), tilt=tilt, per_side=10, half=0.1,
                       device=device)
     sim = Simulation(model, dt=2e-5)
     times, along, normal_force, keys = [], [], [], set()
-    for _ in range(240):
-        sim.step(50)
-        times.append(sim.time)
-        along.append(float((sim.state.position.numpy()[0] - start) @ down))
-        normal_force.append(float(sim.forces.force.numpy()[0] @ normal))
-        keys.update(sim.contacts(0).keys())
+    for step in range(12000):  # (the normal force at every step: no edge crossing between samples)
+        sim.step(1)
+        normal_force.append(sim.forces.force.numpy()[0].astype(np.float64) @ normal)
+        if step % 50 == 49:
+            times.append(sim.time)
+            along.append(float((sim.state.position.numpy()[0] - start) @ down))
+            keys.update(sim.contacts(0).keys())
     acceleration = 2.0 * np.polyfit(np.array(times), np.array(along), 2)[0]
     rolls = friction > 2.0 / 7.0 * math.tan(turn)
     expected = 5.0 / 7.0 * G * math.sin(turn) if rolls else G * (math.sin(turn) - friction * math.cos(turn))
@@ -225,7 +228,7 @@ def main(argv=None) -> int:
                      f"{100 * r['distance']:.1f} cm", law,
                      f"{r['acceleration']:.4f} vs {r['expected']:.4f} m/s^2 "
                      f"({100 * (r['acceleration'] / r['expected'] - 1):+.3f} %); normal force within "
-                     f"{100 * r['normal_force_deviation']:.3f} % of m g cos at every sample; {r['keys']} key"))
+                     f"{100 * r['normal_force_deviation']:.3f} % of m g cos at every step; {r['keys']} key"))
     f = features(d)
     results["features"] = f
     angles = [math.degrees(math.acos(min(1.0, float(np.dot(a, b))))) for a, b in
