@@ -425,3 +425,27 @@ def test_liggghts_extrapolation_recovers_the_limit_of_first_order_runs(tmp_path,
     uneven = [folders[0], folders[1], run(16000.0)]
     assert compare_liggghts.main(["--extrapolate", *uneven]) == 2
     assert "a constant factor apart, got [2000.0, 8000.0, 16000.0]" in capsys.readouterr().err
+
+
+def test_mesh_tools_run_in_quick_mode(tmp_path):
+    # tools/mesh_cost.py, tools/flighted_drum.py and tools/mesh_drum_study.py on the CPU, cut short
+    # (their measurements are in docs/performance.md and docs/validation.md): their files only.
+    import flighted_drum
+    import mesh_cost
+    import mesh_drum_study
+
+    assert mesh_cost.main(["--settle", "100", "--warm", "50", "--steps", "50", "--rounds", "1",
+                           "--out", str(tmp_path / "cost")]) == 0
+    cost = json.loads((tmp_path / "cost" / "mesh_cost.json").read_text())
+    assert cost["drums"]["lifters"]["triangles"] > 0 and cost["drums"]["none"]["triangles"] == 0
+    assert cost["mesh_kernels"]["contact_ms"] > 0
+    assert flighted_drum.main(["--rpm", "30", "--spin-up", "0.02", "--window", "0.02", "--samples", "2",
+                               "--out", str(tmp_path / "flights")]) == 0
+    rows = json.loads((tmp_path / "flights" / "flighted_drum.json").read_text())
+    assert rows[0]["rpm"] == 30 and 0.0 <= rows[0]["held"] <= 1.0
+    assert (tmp_path / "flights" / "flighted_drum.png").stat().st_size > 0
+    assert mesh_drum_study.main(["--device", "cpu", "--processes", "2", "--seeds", "3", "--settle", "0.03",
+                                 "--spin-up", "0.001", "--window", "0.001", "--samples", "2",
+                                 "--out", str(tmp_path / "drum")]) == 0
+    report = json.loads((tmp_path / "drum" / "mesh_drum.json").read_text())
+    assert set(report["walls"]) == {"cylinder", "stl"} and report["stl_minus_cylinder"] is not None

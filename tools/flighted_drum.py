@@ -5,7 +5,7 @@ the air, and the shape of the curtain the lifters shower.
         [--spin-up 0.5] [--window 0.5] [--samples 12] [--device cpu] [--out runs/flighted_drum]
     python tools/flighted_drum.py --report --out runs/flighted_drum
 
-For each speed the scene's drum settles (its first stage), turns ``--spin-up`` revolutions, then
+For each speed the scene's drum settles at rest (its first stage's min_duration), turns ``--spin-up`` revolutions, then
 ``--samples`` snapshots over ``--window`` revolutions give, per snapshot:
 
 * **held in the flights**: grains in a lifter's pocket: within the lifter's height (plus a grain

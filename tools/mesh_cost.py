@@ -33,20 +33,14 @@ from pathlib import Path
 import warp as wp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from timing import timed_steps  # noqa: E402  (tools/timing.py)
 from warpdem.engine.device import describe_device  # noqa: E402
 from warpdem.run.scene_runs import _simulation  # noqa: E402
 from warpdem.scene.file import load_scene, scene_from_table  # noqa: E402
 
 DEFAULT_SCENE = Path(__file__).resolve().parents[1] / "scenes" / "flighted_drum.toml"
-
-
-def timed(sim, steps: int) -> float:
-    wp.synchronize_device(sim.device)
-    start = time.perf_counter()
-    sim.step(steps)
-    wp.synchronize_device(sim.device)
-    return time.perf_counter() - start
 
 
 def prepared(scene, device, settle: int, warm: int):
@@ -123,7 +117,7 @@ def main(argv=None) -> int:
     rows = []
     counted = {name: builds(sim) for name, sim in sims.items()}
     for k in range(args.rounds):
-        row = {name: timed(sim, args.steps) for name, sim in sims.items()}
+        row = {name: timed_steps(sim, 0, args.steps) for name, sim in sims.items()}
         row["ratio"] = row["lifters"] / row["none"]
         rows.append(row)
         print(f"round {k + 1}: {1e3 * row['lifters'] / args.steps:.4g} ms/step with lifters, "
