@@ -85,6 +85,26 @@ def grain_on_wall_spheres_across_the_cut():
     return b
 
 
+def grain_on_a_mesh_crossing_the_cut():
+    """Two floors of 200 triangles (mesh walls) between end planes, gravity tilted 20 degrees
+    towards +x: a grain rolls down it across x = 0 (migrating with its mesh contact, whose spring
+    holds the static friction of rolling: a spring lost on the way would change the run's bits);
+    another starts at rest astride the cut."""
+    from warpdem.scene.meshes import square_floor
+
+    slope = np.radians(20.0)
+    b = SceneBuilder(gravity=(9.81 * np.sin(slope), 0.0, -9.81 * np.cos(slope)))
+    material(b)
+    for side in (-1.0, 1.0):  # two floors (y < 0 and y > 0): the grains' contacts have different keys
+        b.add_mesh(*square_floor(10, 0.05), "m", scale=(1.0, 0.5, 1.0), translate=(0.0, 0.025 * side, 0.0))
+    b.add_plane((-0.05, 0, 0), (1, 0, 0), "m")
+    b.add_plane((0.05, 0, 0), (-1, 0, 0), "m")
+    sag = 2500.0 * 4.0 / 3.0 * np.pi * R**3 * 9.81 * np.cos(slope) / 1e5  # (at rest on it: m g cos / k_n)
+    b.add_particle("m", R, (-0.0003, -0.01, R - sag), velocity=(0.5, 0.0, 0.0), angular_velocity=(0.0, 0.5 / R, 0.0))
+    b.add_particle("m", R, (1e-4, 0.01, R - sag))
+    return b
+
+
 def box():
     """A floor and four side walls around 42.4 x 21.2 mm, gravity down z: the beds' box."""
     b = SceneBuilder(gravity=(0.0, 0.0, -9.81))
@@ -185,6 +205,8 @@ SCENES = [("pair across the cut", pair_across_the_cut, True, {}),
           ("pair crossing the cut (migrates with its spring)", pair_crossing_the_cut, True, THIN_HALO),
           ("pair across the periodic wrap", pair_across_the_wrap, True, {}),
           ("grain on wall spheres across the cut", grain_on_wall_spheres_across_the_cut, True, {}),
+          ("grain on a mesh floor crossing the cut (migrates with its mesh spring)", grain_on_a_mesh_crossing_the_cut,
+           True, dict(THIN_HALO, cuts="uniform", balance_threshold=None)),
           ("bed of 150 grains", bed, False, {}),
           ("bed of 150 grains at 0.5 m/s (migrations)", migrating_bed, False, THIN_HALO),
           ("bed piled on one side, uniform cuts (the load balancer moves them)", piled_bed, False,

@@ -292,7 +292,7 @@ def test_two_ranks_step_the_grains_as_one_rank_does(tmp_path):
     report = (tmp_path / "distributed.txt").read_text() if (tmp_path / "distributed.txt").exists() else ""
     assert result.returncode == 0, report + result.stdout[-3000:] + result.stderr[-3000:]
     lines = report.splitlines()
-    assert len(lines) == 16 and all(line.startswith("ok") for line in lines), report
+    assert len(lines) == 17 and all(line.startswith("ok") for line in lines), report
 
 
 def test_four_ranks_on_2_x_2_boxes_step_the_grains_as_one_process(tmp_path):

@@ -263,3 +263,29 @@ def test_a_mesh_that_follows_no_drum_is_refused(tmp_path, capsys):
     assert main(["run", str(scene), "--out", str(tmp_path / "out"), "--quiet"]) == 2
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert ": walls[0].follows_drum: " in line and "needs a [drum]" in line, line
+
+
+def test_a_reorder_and_a_checkpoint_keep_the_mesh_contacts():
+    # The flighted drum turning (its grains in the lifters' pockets hold mesh contacts with
+    # springs): a reorder by cell is an exact relabelling of the mesh slots too (keys and springs
+    # by stable id, bitwise: test_reorder.assert_same), and the checkpoint's arrays put them back.
+    from test_reorder import assert_same, snapshot
+    from warpdem.run.runner import turn_drum
+    from warpdem.run.scene_runs import model_for, simulation_for
+    from warpdem.scene.file import load_scene
+
+    scene = load_scene(Path(__file__).resolve().parents[1] / "scenes" / "flighted_drum.toml")
+    sim = simulation_for(scene, model_for(scene, "cpu"))
+    sim.sort_interval = 0
+    sim.step(3000)
+    turn_drum(sim, scene.drum, True)
+    sim.step(6000)
+    before = snapshot(sim)
+    mesh_keys = -(1 + sim.model.wall_count + sim.model.wall_sphere_count)
+    mesh_contacts = [xi for found in before["contacts"].values() for key, xi in found.items() if key <= mesh_keys]
+    assert len(mesh_contacts) > 20 and np.mean([np.linalg.norm(xi) > 0 for xi in mesh_contacts]) > 0.5
+    saved = {name: array.numpy().copy() for name, array in sim.neighbors.arrays().items()}
+    sim.reorder()
+    assert not np.array_equal(sim.state.particle_order, np.sort(sim.state.particle_order))
+    assert_same(before, snapshot(sim))
+    assert "mesh_feature" in saved and (saved["mesh_feature"] >= 0).sum() == len(mesh_contacts)
