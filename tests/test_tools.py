@@ -67,9 +67,9 @@ def test_memory_report_adds_up():
 
     sim = Simulation(free_cloud())
     report = sim.memory_report()
-    parts = ("model", "state", "forces", "evaluation_state", "neighbor_lists", "wall_sphere_cells")
+    parts = ("model", "state", "forces", "evaluation_state", "neighbor_lists", "wall_sphere_cells", "mesh_walls")
     assert report["total"] == sum(report[p] for p in parts)
-    assert report["wall_sphere_cells"] <= 16  # no sphere wall: placeholders
+    assert report["wall_sphere_cells"] <= 16 and report["mesh_walls"] <= 16  # no sphere wall, no mesh: placeholders
     # E entries (int32 key, vec3 spring, uint8 flag), S stash entries (int32 key, vec3 spring),
     # per particle a row count and start; plus a few words. The build's scratch (cell list, the
     # stash's row index) lives in the force and torque arrays; the evaluation state holds the

@@ -587,7 +587,8 @@ class Simulation:
 
         ``neighbor_lists`` holds the lists with the contacts' history, the stash and the cell list
         (``NeighborList.nbytes``); ``wall_sphere_cells`` the sphere walls' cell tables
-        (``model.wall_sphere_cells``); the other parts are the arrays' own sizes.
+        (``model.wall_sphere_cells``); ``mesh_walls`` the meshes' arrays and BVHs
+        (``DeviceMeshes.nbytes``, the BVHs estimated); the other parts are the arrays' own sizes.
         """
         def size(objects) -> int:
             return int(sum(getattr(o, "capacity", 0) for o in objects if isinstance(o, wp.array)))
@@ -598,7 +599,8 @@ class Simulation:
         forces = self.forces.nbytes()
         evaluation = self.evaluation.nbytes()
         parts = dict(model=model, state=state, forces=forces, evaluation_state=evaluation,
-                     neighbor_lists=self.neighbors.nbytes(), wall_sphere_cells=m.wall_sphere_cell_bytes)
+                     neighbor_lists=self.neighbors.nbytes(), wall_sphere_cells=m.wall_sphere_cell_bytes,
+                     mesh_walls=m.meshes.nbytes())
         total = sum(parts.values())
         return dict(parts, total=total, bytes_per_particle=total / max(n, 1),
                     neighbor_entries=self.neighbors.capacity, stash_entries=self.neighbors.stash_capacity)
