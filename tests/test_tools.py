@@ -427,6 +427,7 @@ def test_liggghts_extrapolation_recovers_the_limit_of_first_order_runs(tmp_path,
     assert "a constant factor apart, got [2000.0, 8000.0, 16000.0]" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # (20 s: the suite stays under its 20 minutes on the 2-core CI machine; pytest -m slow runs it)
 def test_mesh_tools_run_in_quick_mode(tmp_path):
     # tools/mesh_cost.py, tools/flighted_drum.py and tools/mesh_drum_study.py on the CPU, cut short
     # (their measurements are in docs/performance.md and docs/validation.md): their files only.
