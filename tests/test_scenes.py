@@ -45,8 +45,8 @@ NO_USD = {"rotary_kiln", "rotary_kiln_gpu"}
 SLOW_SCENES = {"rotary_kiln_gpu", "flighted_drum"}
 """Marked slow (62 s on the 2-core CI machine, the suite near its 20 minutes): the GPU kiln's
 code path is the CPU kiln's, which runs in the suite; the flighted drum runs from the CLI in
-tests/test_mesh_walls.py (with --vtk, its mesh checked in every output) and resumes bitwise in
-its reorder test's checkpoint; `pytest -m slow` runs both here."""
+tests/test_mesh_walls.py (with --vtk, its mesh checked in every output), and its resume from a
+checkpoint, bitwise, is what this test adds for it; `pytest -m slow` runs both here."""
 
 
 @pytest.mark.parametrize("scene", [pytest.param(s, marks=pytest.mark.slow) if s.stem in SLOW_SCENES else s
