@@ -408,7 +408,6 @@ def mesh_wall_kernel(models: ContactModels) -> wp.Kernel:
         # 3. History slots: the same key, else the spring of a vanished contact of the same mesh.
         used = _slots(0)
         slot = _ints(-1)
-        inherits = _ints(0)
         for k in range(found):
             if keep[k] != 0:
                 for s in range(MESH_SLOTS):
@@ -422,7 +421,6 @@ def mesh_wall_kernel(models: ContactModels) -> wp.Kernel:
                     if slot[k] < 0 and used[s] == 0 and previous[s] >= 0 and mesh_of_key(meshes, previous[s]) == m:
                         slot[k] = s
                         used[s] = 1
-                        inherits[k] = 1
         for k in range(found):
             if keep[k] != 0 and slot[k] < 0 and distance_squared[k] < wp.float64(radius_i) * wp.float64(radius_i):
                 for s in range(MESH_SLOTS):

@@ -453,15 +453,12 @@ class Model:
                         _float32_grid_radius(sphere_reach, wall.sphere_positions), 0)
                     found.add(np.arange(n), partner, overlap, count, radius, wall.sphere_radii, label,
                               lambda j, wall=wall: f"{wall.label}, sphere {j}")
-                elif wall.kind == "mesh":
-                    depth = mesh_depths(wall.mesh, position, radius)
-                    touching = depth > 1e-5 * radius  # (float32 distances: a touching placement is not counted)
-                    found.add(np.arange(n), np.where(touching, 0, -1), np.where(touching, depth, 0.0),
-                              touching.astype(np.int32), radius, np.full(1, np.inf), label,
-                              lambda j, wall=wall: wall.label)
                 else:
-                    depth = _analytic_wall_overlap(wall, position, radius)
-                    touching = depth > INITIAL_OVERLAP_ROUNDING * radius
+                    if wall.kind == "mesh":  # (float32 distances: a touching placement within 1e-5 R)
+                        depth, rounding = mesh_depths(wall.mesh, position, radius), 1e-5
+                    else:
+                        depth, rounding = _analytic_wall_overlap(wall, position, radius), INITIAL_OVERLAP_ROUNDING
+                    touching = depth > rounding * radius
                     found.add(np.arange(n), np.where(touching, 0, -1), np.where(touching, depth, 0.0),
                               touching.astype(np.int32), radius, np.full(1, np.inf), label,
                               lambda j, wall=wall: wall.label)
