@@ -17,7 +17,7 @@ import pytest
 from warpdem.cli import main
 from warpdem.engine.mesh_walls import mesh_topology
 from warpdem.errors import SceneError
-from warpdem.scene.meshes import box_mesh, square_floor
+from warpdem.scene.meshes import box_mesh, drum_tube, square_floor
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
 import mesh_validation as mv  # noqa: E402  (the measurements of docs/validation.md's mesh table)
@@ -191,6 +191,26 @@ def test_a_turning_mesh_drum_carries_a_grain_as_the_turning_cylinder():
     t = mv.turning()
     assert t["cylinder"]["angles"][-1] > 2.0 and t["cylinder"]["spins"][-1] > 20.0  # (it climbs and spins)
     assert t["angle_error"] < 0.01 and t["spin_error"] < 0.01
+
+
+def test_a_tube_in_rings_is_one_smooth_patch_open_only_at_its_ends_and_faces_the_axis():
+    # drum.wall_segments: the generated tube in rings along the axis (for a mesh of many
+    # triangles). Exact checks: 2 F S triangles; welded rings, so that the only border edges are
+    # the 2 F at its ends (a ring not joined to the next would add 2 F more and split the patch
+    # the contact takes); every normal points at the axis (a flipped ring would push grains out).
+    facets, rings = 40, 5
+    axis, up, side = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
+    vertices, faces = drum_tube(np.zeros(3), axis, up, side, 0.1, -0.2, 0.3, facets, rings)
+    assert faces.shape == (2 * facets * rings, 3) and vertices.shape == (facets * (rings + 1), 3)
+    topology = mesh_topology(vertices, faces)
+    assert topology.patch_count == 1
+    assert int((topology.edge_patches[:, 1] < 0).sum()) == 2 * facets
+    a, b, c = (vertices[faces[:, j]] for j in range(3))
+    normal = np.cross(b - a, c - a)
+    middle = (a + b + c) / 3.0
+    to_axis = -(middle - np.outer(middle @ axis, axis))
+    assert np.all(np.einsum("ij,ij->i", normal, to_axis) > 0.0)
+    assert np.allclose(np.unique(np.round(vertices @ axis, 12)), np.linspace(-0.2, 0.3, rings + 1))
 
 
 def test_the_lifters_turn_in_the_usd_trajectory_the_paraview_series_and_the_renders(tmp_path):

@@ -2,7 +2,8 @@
 alternating rounds of one invocation.
 
     python tools/mesh_cost.py [scenes/flighted_drum.toml] [--set KEY=VALUE ...] [--device cuda]
-        [--segments 1] [--settle 3000] [--warm 2000] [--steps 2000] [--rounds 5] [--out DIR]
+        [--compare lifters|wall] [--segments 1] [--facets 200] [--settle 3000] [--warm 2000]
+        [--steps 2000] [--rounds 5] [--out DIR]
 
 Both drums come from one scene file: as given (``[drum] lifters``, with ``--segments`` triangles
 along the axis per lifter face, for a mesh of many triangles), and with the lifters removed.
@@ -18,6 +19,11 @@ faster: more list builds; fewer placement cells: a few grains fewer). Both drums
 The mesh's own work is also timed alone (``mesh_kernels``: each kernel launched by itself on the
 flighted drum's state after the rounds, the marks over the steps between list builds) and given as
 a share of the flighted drum's step: what the mesh costs at the same flow.
+
+``--compare wall`` measures the mesh at the same flow instead: both drums without lifters, one
+with its wall a turning mesh (``drum.wall = "mesh"``: a tube of ``--facets`` facets in
+``--segments`` rings along the axis), the other the analytic cylinder. Every grain touching the
+wall is then near the mesh (many more than near lifters), and the flows differ only by the facets.
 """
 
 from __future__ import annotations
@@ -94,22 +100,37 @@ def main(argv=None) -> int:
     parser.add_argument("scene", nargs="?", default=str(DEFAULT_SCENE))
     parser.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE")
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--segments", type=int, default=1, help="triangles along the axis per lifter face")
+    parser.add_argument("--compare", choices=("lifters", "wall"), default="lifters",
+                        help="lifters: with and without the lifter mesh; wall: a mesh tube against the cylinder")
+    parser.add_argument("--segments", type=int, default=1,
+                        help="triangles along the axis per lifter face (--compare wall: rings of the tube)")
+    parser.add_argument("--facets", type=int, default=200, help="--compare wall: facets of the tube")
     parser.add_argument("--settle", type=int, default=3000)
     parser.add_argument("--warm", type=int, default=2000)
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--out", default="mesh_cost")
     args = parser.parse_args(argv)
-    flighted = load_scene(args.scene, overrides=[f"drum.lifters.segments={args.segments}", *args.overrides])
-    if flighted.drum is None or flighted.drum.spec.lifters is None:
-        print(f"{args.scene}: the scene needs a [drum] with lifters", file=sys.stderr)
+    scene = load_scene(args.scene, overrides=list(args.overrides))
+    if scene.drum is None or (args.compare == "lifters" and scene.drum.spec.lifters is None):
+        print(f"{args.scene}: the scene needs a [drum]{' with lifters' if args.compare == 'lifters' else ''}",
+              file=sys.stderr)
         return 2
-    table = copy.deepcopy(flighted.table)
-    del table["drum"]["lifters"]
-    plain = scene_from_table(table, base_dir=Path(args.scene).resolve().parent, path=Path(args.scene))
+    base_dir, path = Path(args.scene).resolve().parent, Path(args.scene)
+    plain_table = copy.deepcopy(scene.table)
+    plain_table["drum"].pop("lifters", None)
+    if args.compare == "lifters":
+        meshed_table = copy.deepcopy(scene.table)
+        meshed_table["drum"]["lifters"] = dict(meshed_table["drum"]["lifters"], segments=args.segments)
+    else:
+        plain_table["drum"]["wall"] = "cylinder"
+        meshed_table = copy.deepcopy(plain_table)
+        meshed_table["drum"].update(wall="mesh", wall_facets=args.facets, wall_segments=args.segments)
+    flighted = scene_from_table(meshed_table, base_dir=base_dir, path=path)
+    plain = scene_from_table(plain_table, base_dir=base_dir, path=path)
+    meshed, unmeshed = ("lifters", "none") if args.compare == "lifters" else ("mesh_wall", "cylinder")
     sims = {}
-    for name, scene in (("lifters", flighted), ("none", plain)):
+    for name, scene in ((meshed, flighted), (unmeshed, plain)):
         started = time.perf_counter()
         sims[name] = prepared(scene, args.device, args.settle, args.warm)
         print(f"{name}: {sims[name].particle_count} grains ready in {time.perf_counter() - started:.1f} s",
@@ -118,10 +139,10 @@ def main(argv=None) -> int:
     counted = {name: builds(sim) for name, sim in sims.items()}
     for k in range(args.rounds):
         row = {name: timed_steps(sim, 0, args.steps) for name, sim in sims.items()}
-        row["ratio"] = row["lifters"] / row["none"]
+        row["ratio"] = row[meshed] / row[unmeshed]
         rows.append(row)
-        print(f"round {k + 1}: {1e3 * row['lifters'] / args.steps:.4g} ms/step with lifters, "
-              f"{1e3 * row['none'] / args.steps:.4g} without, ratio {row['ratio']:.4f}", file=sys.stderr, flush=True)
+        print(f"round {k + 1}: {1e3 * row[meshed] / args.steps:.4g} ms/step {meshed}, "
+              f"{1e3 * row[unmeshed] / args.steps:.4g} {unmeshed}, ratio {row['ratio']:.4f}", file=sys.stderr, flush=True)
     steps = args.steps * args.rounds
     drums = {}
     for name, sim in sims.items():
@@ -133,10 +154,10 @@ def main(argv=None) -> int:
                            steps_per_list_build=steps / max(1, builds(sim) - counted[name]),
                            mesh_contacts_per_grain=mesh_contacts / sim.particle_count,
                            triangles=sim.model.meshes.triangle_count)
-    mesh_own = mesh_kernels(sims["lifters"], drums["lifters"])
-    per_particle = [(r["lifters"] / drums["lifters"]["grains"]) / (r["none"] / drums["none"]["grains"]) for r in rows]
-    report = dict(scene=args.scene, overrides=args.overrides, device=describe_device(sims["none"].device),
-                  segments=args.segments, steps_per_round=args.steps, settle=args.settle, warm=args.warm,
+    mesh_own = mesh_kernels(sims[meshed], drums[meshed])
+    per_particle = [(r[meshed] / drums[meshed]["grains"]) / (r[unmeshed] / drums[unmeshed]["grains"]) for r in rows]
+    report = dict(scene=args.scene, overrides=args.overrides, device=describe_device(sims[unmeshed].device),
+                  compare=args.compare, segments=args.segments, facets=args.facets if args.compare == "wall" else None, steps_per_round=args.steps, settle=args.settle, warm=args.warm,
                   drums=drums, mesh_kernels=mesh_own, median_ratio=statistics.median(r["ratio"] for r in rows),
                   median_ratio_per_particle_step=statistics.median(per_particle), rounds=rows)
     out = Path(args.out)
@@ -144,7 +165,7 @@ def main(argv=None) -> int:
     (out / "mesh_cost.json").write_text(json.dumps(report, indent=2) + "\n")
     print(json.dumps(dict(device=report["device"], median_ratio=report["median_ratio"],
                           per_particle_step=report["median_ratio_per_particle_step"],
-                          triangles=drums["lifters"]["triangles"], grains=drums["lifters"]["grains"],
+                          triangles=drums[meshed]["triangles"], grains=drums[meshed]["grains"],
                           mesh_share_of_step=mesh_own["share_of_step"],
                           **{f"{n}_ms": round(d["ms_per_step"], 4) for n, d in drums.items()})))
     return 0

@@ -129,6 +129,8 @@ class DrumSpec:
     """With ``wall = "mesh"``: the drum's mesh file (STL/OBJ), in the scene's coordinates."""
     wall_facets: int = 200
     """With ``wall = "mesh"`` and no ``wall_file``: facets of the generated polygonal tube."""
+    wall_segments: int = 1
+    """With ``wall = "mesh"`` and no ``wall_file``: rings of triangles along the tube's axis."""
     wall_sphere_radius: float | None = None
     """r_w, m (default: the smallest grain radius)."""
     ends: str = "periodic"
@@ -182,6 +184,7 @@ class DrumSpec:
             if self.wall != "mesh":
                 raise SceneError('a wall file needs wall = "mesh"', key="wall_file")
         self.wall_facets = schema.integer(self.wall_facets, "wall_facets", low=3, allowed="an integer >= 3")
+        self.wall_segments = schema.integer(self.wall_segments, "wall_segments", low=1, allowed="an integer >= 1")
         if self.wall_sphere_radius is not None:
             self.wall_sphere_radius = schema.positive(self.wall_sphere_radius, "wall_sphere_radius", "m")
         self.ends = schema.string(self.ends, "ends", END_KINDS)
@@ -560,8 +563,8 @@ def _add_mesh_wall(builder, spec: DrumSpec, axis, up, side, r_max: float) -> int
     else:
         overhang = 4.0 * r_max if spec.ends == "periodic" else 0.0
         vertices, triangles = drum_tube(spec.center, axis, up, side, spec.radius, -0.5 * spec.length - overhang,
-                                        0.5 * spec.length + overhang, spec.wall_facets)
-        label = f"drum wall (mesh, {spec.wall_facets} facets)"
+                                        0.5 * spec.length + overhang, spec.wall_facets, spec.wall_segments)
+        label = f"drum wall (mesh, {spec.wall_facets} facets x {spec.wall_segments} rings)"
     return builder.add_mesh(vertices, triangles, spec.material, rotation_center=spec.center, label=label)
 
 

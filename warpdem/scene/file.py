@@ -53,7 +53,8 @@ TOP_LEVEL_KEYS = ("simulation", "materials", "material_pairs", "particles", "lat
 SIMULATION_KEYS = tuple(BY_NAME)
 DRUM_KEYS = ("radius", "length", "center", "axis", "rpm", "froude", "material", "wall", "wall_sphere_radius", "ends",
              "end_caps_rotate", "fill_fraction", "packing_fraction", "fraction_basis", "initial_speed", "species",
-             "inclination", "dam_height", "feed_opening", "lifters", "wall_file", "wall_facets")
+             "inclination", "dam_height", "feed_opening", "lifters", "wall_file", "wall_facets",
+             "wall_segments")
 SPECIES_KEYS = ("name", "diameter", "fraction", "material", "color")
 PARTICLE_KEYS = ("material", "radius", "position", "velocity", "angular_velocity", "label", "file")
 PARTICLE_FILE_KEYS = ("file", "material", "velocity", "angular_velocity", "label")

@@ -135,17 +135,21 @@ def lifter_meshes(center, axis, up, side, radius: float, start: float, end: floa
     return vertices, triangles, frames, boxes
 
 
-def drum_tube(center, axis, up, side, radius: float, start: float, end: float, facets: int):
+def drum_tube(center, axis, up, side, radius: float, start: float, end: float, facets: int, segments: int = 1):
     """An open polygonal tube (a drum's wall): ``facets`` flat facets with their edges on
-    ``radius``, along the axis from ``start`` to ``end`` (m from the centre), one triangle pair a
-    facet, wound with the normals pointing in (at the grains). Returns (vertices, triangles)."""
+    ``radius``, along the axis from ``start`` to ``end`` (m from the centre) in ``segments``
+    rings, one triangle pair a facet and ring, wound with the normals pointing in (at the grains).
+    Returns (vertices, triangles)."""
     angles = 2.0 * math.pi * np.arange(facets) / facets
     ring = np.outer(np.cos(angles), up) + np.outer(np.sin(angles), side)
-    vertices = np.concatenate([center + radius * ring + start * axis, center + radius * ring + end * axis])
+    levels = np.linspace(start, end, segments + 1)
+    vertices = np.concatenate([center + radius * ring + level * axis for level in levels])
     k = np.arange(facets)
     following = (k + 1) % facets
-    triangles = np.concatenate([np.column_stack([k, facets + following, following]),
-                                np.column_stack([k, facets + k, facets + following])])
+    triangles = np.concatenate([
+        np.concatenate([np.column_stack([low + k, high + following, low + following]),
+                        np.column_stack([low + k, high + k, high + following])])
+        for low, high in ((s * facets, (s + 1) * facets) for s in range(segments))])
     a, b, c = (vertices[triangles[:, j]] for j in range(3))
     inward = np.einsum("ij,ij->i", np.cross(b - a, c - a), center - a + ((a - center) @ axis)[:, None] * axis)
     if inward[0] < 0:

@@ -7,7 +7,10 @@
 #   2. tools/mesh_drum_study.py: the STL drum against the analytic cylinder, 3 seeds each, six
 #      processes sharing the GPU;
 #   3. tools/mesh_cost.py at ~1M grains with a lifter mesh of ~1e5 triangles (with / without).
-# PART=study runs 1 and 2; PART=cost runs 3 (no carry needed on the same warm machine).
+#   4. (PART=near) 3 again, with the contact kernel over the list of grains near a mesh (01542a8),
+#      then tools/mesh_cost.py --compare wall: the same drum without lifters, its wall a turning
+#      tube of 628 facets x 80 rings (100,480 triangles) against the analytic cylinder.
+# PART=study runs 1 and 2; PART=cost runs 3; PART=near 4 (no carry needed on the same warm machine).
 set -u
 [ -d .devwarp2 ] && { source .devwarp2/install.sh || exit 3; }
 [ -d .devwheel/new ] && { python3 -m pip install -q --no-deps --no-index --target /tmp/site_new --upgrade \
@@ -26,6 +29,15 @@ timeout ${STUDY_LIMIT:-420} python3 tools/mesh_drum_study.py --device cuda:0 --p
   > $OUT/mesh_drum.log 2>&1
 log "mesh drum rc=$? $(date -u +%T)"; cat /tmp/mesh_drum/mesh_drum.md | tee -a $OUT/run.log
 mkdir -p $OUT/mesh_drum && cp /tmp/mesh_drum/mesh_drum.json /tmp/mesh_drum/mesh_drum.png $OUT/mesh_drum/ 2>/dev/null
+elif [ "${PART}" = near ]; then
+DRUM="--set drum.radius=0.2 --set drum.length=2.2"
+timeout 270 python3 tools/mesh_cost.py --device cuda:0 --segments 1042 $DRUM --set drum.lifters.count=12 \
+  --set drum.lifters.height=0.03 --set drum.lifters.thickness=0.006 --settle 20000 --warm 4000 --steps 2000 \
+  --rounds 3 --out $OUT/cost_lifters > $OUT/cost_lifters.log 2>&1
+log "lifters rc=$? $(date -u +%T)"; tail -5 $OUT/cost_lifters.log | tee -a $OUT/run.log
+timeout 270 python3 tools/mesh_cost.py --device cuda:0 --compare wall --facets 628 --segments 80 $DRUM \
+  --settle 20000 --warm 4000 --steps 2000 --rounds 3 --out $OUT/cost_wall > $OUT/cost_wall.log 2>&1
+log "wall rc=$? $(date -u +%T)"; tail -5 $OUT/cost_wall.log | tee -a $OUT/run.log
 else
 timeout ${COST_LIMIT:-500} python3 tools/mesh_cost.py --device cuda:0 --segments 1042 --set drum.radius=0.2 \
   --set drum.length=2.2 --set drum.lifters.count=12 --set drum.lifters.height=0.03 \
