@@ -67,6 +67,8 @@ MESH_CANDIDATES = 8
 MESH_GRAINS_PER_CPU_THREAD = 64
 """Grains one CPU thread of the mesh kernels takes in a row (``mesh_wall_kernel``: a thread's
 prologue there costs as much as a few grains near a mesh); on CUDA one a thread."""
+BOUND_AXES = wp.constant(4)
+"""Axes per mesh whose cylinders bound its vertices (``MeshWalls.bound_axis``)."""
 MESHES_MARKED = wp.constant(8)
 """Meshes (by index) whose nearness each grain records at a list build; later ones are tried always."""
 
@@ -108,6 +110,13 @@ class MeshWalls:
     """Patch keys of the triangles around each vertex (each once)."""
     reach: wp.array[wp.float64]
     """Farthest vertex of each mesh from its wall's rotation centre, m, (M,)."""
+    bound_axis: wp.array[wp.vec3d]
+    """``BOUND_AXES`` unit axes a mesh (through its rotation centre, t = 0 frame) per mesh, (M * BOUND_AXES,):
+    its principal axes and the one it is set to turn about (``mesh_walls_moved``)."""
+    bound_axial: wp.array[wp.float64]
+    """Largest |r . a| of the mesh's vertices r along each bound axis a, m, (M * BOUND_AXES,)."""
+    bound_radial: wp.array[wp.float64]
+    """Largest |r x a|: the vertices' farthest distance from each bound axis, m, (M * BOUND_AXES,)."""
 
 
 @wp.func
@@ -241,15 +250,28 @@ def mesh_walls_moved(
     rebuild_out: wp.array[wp.int32],
 ):
     """Raise ``rebuild_out[0]`` if a point of mesh wall w may have moved more than skin / 2 since
-    the build: its centre's shift plus the chord 2 D sin(theta / 2) of the rotation since then at
-    the mesh's farthest vertex D (|vector part| of q q_ref^-1 is sin(theta / 2))."""
+    the build: its centre's shift plus the chord of the rotation since then. A point r (from the
+    centre, at the build) turned by theta about n moves 2 sin(theta / 2) |r x n|, and the vector
+    part v of q q_ref^-1 is sin(theta / 2) n. |r x n| is bounded by the mesh's farthest vertex D and
+    by each bound cylinder (axis a, vertices within rho of it and S along it: S |a x n| + rho), of
+    which the smallest is taken: a drum's tube or lifters turning about their own axis move by
+    their radius, not by their length (a bound by D alone rebuilt a 2.2 m kiln's lists 4x as often
+    as its grains needed, docs/performance.md)."""
     w = wp.tid()
     m = wall_mesh[w]
     if m < 0:
         return
-    relative = wall_rotation_in[w] * wp.quat_inverse(reference_wall_rotation_in[w])
-    half_angle_sine = wp.sqrt(relative[0] * relative[0] + relative[1] * relative[1] + relative[2] * relative[2])
-    bound = wp.length(wall_center_in[w] - reference_wall_center_in[w]) + wp.float64(2.0) * meshes.reach[m] * half_angle_sine
+    reference = reference_wall_rotation_in[w]
+    relative = wall_rotation_in[w] * wp.quat_inverse(reference)
+    # the rotation's vector part in the mesh's t = 0 frame, where its vertices and bound axes are
+    v = wp.quat_rotate_inv(reference, wp.vec3d(relative[0], relative[1], relative[2]))
+    sine = wp.length(v)
+    arm = meshes.reach[m] * sine
+    for k in range(BOUND_AXES):
+        a = meshes.bound_axis[m * BOUND_AXES + k]
+        arm = wp.min(arm, meshes.bound_axial[m * BOUND_AXES + k] * wp.length(wp.cross(a, v))
+                     + meshes.bound_radial[m * BOUND_AXES + k] * sine)
+    bound = wp.length(wall_center_in[w] - reference_wall_center_in[w]) + wp.float64(2.0) * arm
     if bound > wp.float64(0.5 * skin):
         rebuild_out[0] = 1
 

@@ -18,8 +18,11 @@ from warpdem import SceneBuilder, Simulation
 
 G = 9.81
 DISTANCES = (10.0, 100.0, 1000.0, 10000.0)
-OFFSETS = [np.eye(3)[axis] * d for axis in range(3) for d in DISTANCES]
-OFFSET_IDS = [f"{'xyz'[axis]}{d:g}" for axis in range(3) for d in DISTANCES]
+# (the suite runs the farthest offset along each axis and the nearest along gravity; the others,
+# which round off less, under -m slow: CI time)
+OFFSETS = [pytest.param(np.eye(3)[axis] * d, id=f"{'xyz'[axis]}{d:g}",
+                        marks=() if d == DISTANCES[-1] or (axis == 2 and d == DISTANCES[0]) else pytest.mark.slow)
+           for axis in range(3) for d in DISTANCES]
 
 
 def stack_overlaps(offset):
@@ -93,7 +96,7 @@ def test_the_references_at_the_origin_are_the_physics(at_origin):
     assert v == pytest.approx(5.0 / 7.0, rel=0.01) and w * 0.005 == pytest.approx(v, rel=0.01)
 
 
-@pytest.mark.parametrize("offset", OFFSETS, ids=OFFSET_IDS)
+@pytest.mark.parametrize("offset", OFFSETS)
 def test_a_scene_far_from_the_origin_measures_what_it_measures_at_the_origin(offset, at_origin):
     # 0.1 % of each quantity (the bound); the round-off of float64 centres at 1e4 m is
     # 1.8e-12 m, 2e-6 of the smallest overlap here.

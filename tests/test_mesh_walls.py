@@ -213,6 +213,76 @@ def test_a_tube_in_rings_is_one_smooth_patch_open_only_at_its_ends_and_faces_the
     assert np.allclose(np.unique(np.round(vertices @ axis, 12)), np.linspace(-0.2, 0.3, rings + 1))
 
 
+def _moved(device_meshes, rotation, reference, shift, skin):
+    """kernels.mesh_contact.mesh_walls_moved for one mesh wall: whether it asks for a list build."""
+    import warp as wp
+    from warpdem.kernels.mesh_contact import mesh_walls_moved
+
+    rebuild = wp.zeros(1, dtype=wp.int32, device="cpu")
+    quat = lambda q: wp.array([wp.quatd(*q)], dtype=wp.quatd, device="cpu")  # noqa: E731
+    vec = lambda v: wp.array([wp.vec3d(*v)], dtype=wp.vec3d, device="cpu")  # noqa: E731
+    wp.launch(mesh_walls_moved, 1, inputs=[device_meshes.wall_mesh, device_meshes.walls, vec(shift), quat(rotation),
+                                           vec((0.0, 0.0, 0.0)), quat(reference), float(skin)],
+              outputs=[rebuild], device="cpu")
+    return bool(rebuild.numpy()[0])
+
+
+def _quaternion(axis, angle):
+    axis = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    return np.concatenate([np.sin(0.5 * angle) * axis, [np.cos(0.5 * angle)]])  # (x, y, z, w), Warp's order
+
+
+def _rotated(q, points):
+    v, w = q[:3], q[3]
+    t = 2.0 * np.cross(v, points)
+    return points + w * t + np.cross(v, t)
+
+
+def test_a_long_tube_turning_about_its_axis_rebuilds_by_its_radius_and_no_mesh_moves_unseen():
+    # mesh_walls_moved bounds how far a turning mesh moved since the build. A tube 1 m long of
+    # radius 0.05 turning about its own axis moves its points by the chord at 0.05 m, not at its
+    # farthest vertex (0.5 m away): a build is asked for between 0.99 and 1.01 of that angle
+    # (a bound by the farthest vertex alone asked at a tenth of it, rebuilding a long kiln's
+    # lists 4x as often as its grains needed). And for any motion (random axes, angles, shifts,
+    # from a turned reference pose) it never stays silent while some vertex moved more than
+    # skin / 2 (brute force over the vertices, float64), for the tube and for L lifters.
+    from warpdem import SceneBuilder
+    from warpdem.engine.mesh_walls import DeviceMeshes
+    from warpdem.scene.meshes import lifter_meshes
+
+    axis, up, side = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
+    tube = drum_tube(np.zeros(3), axis, up, side, 0.05, -0.5, 0.5, 64, 8)
+    lifters = lifter_meshes(np.zeros(3), axis, up, side, 0.05, -0.5, 0.5, 6, 0.015, 0.003, "L", 1.0, 2)[:2]
+    skin = 4.0e-4
+    rng = np.random.default_rng(5)
+    for vertices, triangles in (tube, lifters):
+        builder = SceneBuilder(gravity=(0.0, 0.0, 0.0))
+        builder.add_material("steel", density=7800.0, normal_stiffness=1.0e3, restitution=0.5, friction=0.5)
+        builder.add_mesh(vertices, triangles, "steel", rotation_center=(0.0, 0.0, 0.0), turning_axis=axis)
+        meshes = DeviceMeshes(builder.walls, "cpu")
+        arm = float(np.linalg.norm(np.cross(vertices, axis), axis=1).max())
+        threshold = 2.0 * np.arcsin(0.25 * skin / arm)  # 2 sin(theta / 2) arm = skin / 2
+        reference = _quaternion(rng.normal(size=3), 1.0)
+        for factor, expected in ((0.99, False), (1.01, True)):
+            turned = _quaternion(axis @ np.eye(3), factor * threshold)
+            # (the turn about the axis in the mesh's own frame, after the reference pose)
+            q = np.array(wp_multiply(reference, turned))
+            assert _moved(meshes, q, reference, (0.0, 0.0, 0.0), skin) == expected, (factor, arm)
+        for _ in range(300):
+            angle = rng.uniform(0.0, 4.0 * skin / arm)
+            q = np.array(wp_multiply(_quaternion(rng.normal(size=3), angle), reference))
+            shift = rng.normal(size=3) * rng.uniform(0.0, 0.3 * skin)
+            moved = np.linalg.norm(_rotated(q, vertices) + shift - _rotated(reference, vertices), axis=1).max()
+            if moved > 0.5 * skin:
+                assert _moved(meshes, q, reference, shift, skin), moved
+
+
+def wp_multiply(a, b):
+    """Hamilton product of (x, y, z, w) quaternions: the rotation b, then a."""
+    va, wa, vb, wb = np.asarray(a[:3]), a[3], np.asarray(b[:3]), b[3]
+    return np.concatenate([wa * vb + wb * va + np.cross(va, vb), [wa * wb - va @ vb]])
+
+
 def test_the_lifters_turn_in_the_usd_trajectory_the_paraview_series_and_the_renders(tmp_path):
     # The flighted drum briefly (settled to half its peak, 0.05 revolution): the lifters' mesh in
     # the USD trajectory, posed by its time-sampled transform, lands where the ParaView series puts

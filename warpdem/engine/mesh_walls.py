@@ -164,6 +164,24 @@ def mesh_depths(topology: MeshTopology, points: np.ndarray, radii: np.ndarray) -
         return depth.numpy().astype(np.float64)
 
 
+def bounding_cylinders(local: np.ndarray, turning_axis=None):
+    """``BOUND_AXES`` cylinders about axes through the rotation centre holding every vertex
+    (``local``: (V, 3) m from the centre): the vertices' three principal axes (of their second
+    moment about the centre) and ``turning_axis`` (the one the wall is set to turn about; else the
+    first principal axis again). Returns (axes (4, 3), largest |r . a| (4,), largest |r x a| (4,)),
+    rounded up by 1e-12 relative, for ``kernels.mesh_contact.mesh_walls_moved``'s bound."""
+    local = np.asarray(local, dtype=np.float64)
+    _, vectors = np.linalg.eigh(local.T @ local)
+    axes = [vectors[:, k] for k in (2, 1, 0)]
+    turning = None if turning_axis is None else np.asarray(turning_axis, dtype=np.float64)
+    axes.append(turning / np.linalg.norm(turning) if turning is not None and np.linalg.norm(turning) > 0 else axes[0])
+    axes = np.array(axes)
+    along = local @ axes.T
+    across = np.stack([np.linalg.norm(np.cross(local, a), axis=1) for a in axes], axis=1)
+    up = 1.0 + 1.0e-12
+    return axes, np.abs(along).max(axis=0) * up, across.max(axis=0) * up
+
+
 class DeviceMeshes:
     """Every mesh wall of a model on its device: ``walls`` (the ``MeshWalls`` struct), ``wall_mesh``
     (int32 (W,), each wall's mesh, -1: not a mesh), ``key_count`` (contact keys of all meshes)."""
@@ -176,13 +194,18 @@ class DeviceMeshes:
         self.topologies = [walls[w].mesh for w in mesh_walls]
         key_first, triangle_first, vertex_first, edge_first = [0], [0], [0], [0]
         parts = dict(vertex=[], triangle=[], triangle_key=[], triangle_edge=[], edge_key=[], edge_patch=[],
-                     vertex_key=[], vertex_patch=[], vertex_patch_first=[], reach=[])
+                     vertex_key=[], vertex_patch=[], vertex_patch_first=[], reach=[], bound_axis=[],
+                     bound_axial=[], bound_radial=[])
         for w, topology in zip(mesh_walls, self.topologies):
             k0, v0, e0 = key_first[-1], vertex_first[-1], edge_first[-1]
             p, e_count, v_count = topology.patch_count, len(topology.edge_patches), len(topology.vertices)
             local = topology.vertices - walls[w].rotation_center
             parts["vertex"].append(local)
             parts["reach"].append(float(np.linalg.norm(local, axis=1).max()))
+            axes, axial, radial = bounding_cylinders(local, walls[w].direction)
+            parts["bound_axis"].append(axes)
+            parts["bound_axial"].append(axial)
+            parts["bound_radial"].append(radial)
             parts["triangle"].append(topology.faces + v0)
             parts["triangle_key"].append(topology.face_patch + k0)
             parts["triangle_edge"].append(topology.face_edges + e0)
@@ -225,13 +248,17 @@ class DeviceMeshes:
             s.vertex_patch_first = wp.array(patch_first, dtype=wp.int32)
             s.vertex_patch = wp.array(cat("vertex_patch", (0,), np.int32), dtype=wp.int32)
             s.reach = wp.array(np.array(parts["reach"], dtype=np.float64), dtype=wp.float64)
+            s.bound_axis = wp.array(cat("bound_axis", (0, 3), np.float64), dtype=wp.vec3d)
+            s.bound_axial = wp.array(cat("bound_axial", (0,), np.float64), dtype=wp.float64)
+            s.bound_radial = wp.array(cat("bound_radial", (0,), np.float64), dtype=wp.float64)
         self.walls = s
         self.triangle_count = int(triangle_first[-1])
 
     def nbytes(self) -> int:
         s = self.walls
         arrays = [s.mesh_id, s.key_first, s.triangle_first, s.vertex, s.triangle, s.triangle_key, s.triangle_edge,
-                  s.edge_key, s.edge_patch, s.vertex_key, s.vertex_patch_first, s.vertex_patch, s.reach]
+                  s.edge_key, s.edge_patch, s.vertex_key, s.vertex_patch_first, s.vertex_patch, s.reach,
+                  s.bound_axis, s.bound_axial, s.bound_radial]
         # (each wp.Mesh's BVH: about 64 bytes a triangle, and its float32 points)
         return sum(a.capacity for a in arrays) + 76 * self.triangle_count
 

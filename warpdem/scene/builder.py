@@ -63,7 +63,8 @@ class WallSpec:
     point: np.ndarray
     """Plane: a point on it; cylinder: a point on the axis; spheres: their centroid (m)."""
     direction: np.ndarray
-    """Plane: unit normal towards the particles; cylinder: unit axis; spheres: unused."""
+    """Plane: unit normal towards the particles; cylinder: unit axis; mesh: the axis it is set to
+    turn about (``add_mesh``'s turning_axis); spheres: unused."""
     motion: RigidMotion
     radius: float = 0.0
     """Cylinder radius, m."""
@@ -313,7 +314,8 @@ class SceneBuilder:
 
     def add_mesh(self, vertices, triangles, material: str, scale=1.0, rotate=(0.0, 0.0, 0.0),
                  translate=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0), angular_velocity=(0.0, 0.0, 0.0),
-                 rotation_center=None, feature_angle: float | None = None, label: str | None = None) -> int:
+                 rotation_center=None, feature_angle: float | None = None, label: str | None = None,
+                 turning_axis=None) -> int:
         """A rigid triangle mesh wall (``kernels.mesh_contact``): ``vertices`` (V, 3) in m before
         the placement, ``triangles`` (T, 3) vertex indices wound alike. Placed as x = translate +
         R (scale * v), R rotating about x, then y, then z by ``rotate`` (degrees); ``scale`` one
@@ -328,8 +330,13 @@ class SceneBuilder:
         angle = DEFAULT_FEATURE_ANGLE if feature_angle is None else schema.number(
             feature_angle, "feature_angle", low=0.0, high=180.0, allowed="degrees in [0, 180]")
         topology = mesh_topology(points, np.asarray(triangles), angle, where="triangles", name=where)
-        wall = WallSpec("mesh", self._check_material(material), points.mean(axis=0), np.array([0.0, 0.0, 1.0]),
-                        self._motion(velocity, angular_velocity, rotation_center), mesh=topology, label=where)
+        motion = self._motion(velocity, angular_velocity, rotation_center)
+        turning = np.asarray(motion.angular_velocity if turning_axis is None else turning_axis, dtype=np.float64)
+        length = float(np.linalg.norm(turning))
+        if not (length > 0.0 and np.isfinite(length)):
+            turning, length = np.array([0.0, 0.0, 1.0]), 1.0
+        wall = WallSpec("mesh", self._check_material(material), points.mean(axis=0), turning / length, motion,
+                        mesh=topology, label=where)
         self.walls.append(wall)
         return len(self.walls) - 1
 

@@ -565,7 +565,8 @@ def _add_mesh_wall(builder, spec: DrumSpec, axis, up, side, r_max: float) -> int
         vertices, triangles = drum_tube(spec.center, axis, up, side, spec.radius, -0.5 * spec.length - overhang,
                                         0.5 * spec.length + overhang, spec.wall_facets, spec.wall_segments)
         label = f"drum wall (mesh, {spec.wall_facets} facets x {spec.wall_segments} rings)"
-    return builder.add_mesh(vertices, triangles, spec.material, rotation_center=spec.center, label=label)
+    return builder.add_mesh(vertices, triangles, spec.material, rotation_center=spec.center, label=label,
+                            turning_axis=axis)
 
 
 def _add_lifters(builder, spec: DrumSpec, axis, up, side, r_max: float) -> int:
@@ -582,7 +583,7 @@ def _add_lifters(builder, spec: DrumSpec, axis, up, side, r_max: float) -> int:
                                               0.5 * spec.length + overhang, lifters["count"], lifters["height"],
                                               lifters["thickness"], lifters["shape"], lead, lifters["segments"])
     return builder.add_mesh(vertices, triangles, lifters["material"], rotation_center=spec.center,
-                            label="drum lifters (mesh)")
+                            label="drum lifters (mesh)", turning_axis=axis)
 
 
 def _clear_of_meshes(builder, cells: np.ndarray, r_max: float) -> np.ndarray:

@@ -206,6 +206,8 @@ def scene_from_table(table: dict, base_dir: Path | None = None, path: Path | Non
         wall = builder.walls[w]
         if wall.motion.rotation_center is None:
             wall.motion.rotation_center = np.array(drum.spec.center, dtype=np.float64)
+        axis = np.asarray(drum.spec.axis, dtype=np.float64)
+        wall.direction = axis / np.linalg.norm(axis)  # (the axis it turns about: mesh_walls_moved's bound)
         drum.rotating_walls.append(w)
     _add_flows(builder, table, settings)
     flows = (builder.inflows, builder.outflows)
