@@ -10,7 +10,12 @@
 #   4. (PART=near) 3 again, with the contact kernel over the list of grains near a mesh (01542a8),
 #      then tools/mesh_cost.py --compare wall: the same drum without lifters, its wall a turning
 #      tube of 628 facets x 80 rings (100,480 triangles) against the analytic cylinder.
-# PART=study runs 1 and 2; PART=cost runs 3; PART=near 4 (no carry needed on the same warm machine).
+#   5. (PART=probe) mesh_kernel_probe.py: the contact kernel of 3 launched alone in thread layouts
+#      (near list sorted / shuffled, one thread per near grain, blocks of 64/128), the triangles per
+#      grain's query box, and one launch under ncu (Nsight Compute) where the machine lets it read
+#      the counters.
+# PART=study runs 1 and 2; PART=cost runs 3; PART=near 4; PART=probe 5 (no carry needed on the same
+# warm machine).
 set -u
 [ -d .devwarp2 ] && { source .devwarp2/install.sh || exit 3; }
 [ -d .devwheel/new ] && { python3 -m pip install -q --no-deps --no-index --target /tmp/site_new --upgrade \
@@ -38,6 +43,18 @@ log "lifters rc=$? $(date -u +%T)"; tail -5 $OUT/cost_lifters.log | tee -a $OUT/
 timeout 270 python3 tools/mesh_cost.py --device cuda:0 --compare wall --facets 628 --segments 80 $DRUM \
   --settle 20000 --warm 4000 --steps 2000 --rounds 3 --out $OUT/cost_wall > $OUT/cost_wall.log 2>&1
 log "wall rc=$? $(date -u +%T)"; tail -5 $OUT/cost_wall.log | tee -a $OUT/run.log
+elif [ "${PART}" = probe ]; then
+log "kernel $(uname -r); ncu: $(command -v ncu)"
+PROBE=docs/measurements/2026-12-25-mesh/mesh_kernel_probe.py
+timeout 330 ncu --clock-control none --profile-from-start off -k regex:mesh_wall_contact_forces --launch-count 1 \
+  --section LaunchStats --section Occupancy --section SpeedOfLight --section WarpStateStats \
+  --section SchedulerStats --section MemoryWorkloadAnalysis --section SourceCounters -o $OUT/mesh_contact \
+  python3 $PROBE $OUT/probe --profile > $OUT/probe.log 2>&1
+log "probe under ncu rc=$? $(date -u +%T)"; tail -3 $OUT/probe.log | tee -a $OUT/run.log
+[ -f $OUT/probe/probe.json ] || { timeout 200 python3 $PROBE $OUT/probe >> $OUT/probe.log 2>&1;
+  log "probe alone rc=$? $(date -u +%T)"; }
+[ -f $OUT/mesh_contact.ncu-rep ] && ncu --import $OUT/mesh_contact.ncu-rep --page details > $OUT/ncu_details.txt 2>&1
+[ -f $OUT/ncu_details.txt ] && grep -E "Registers|Occupancy|Duration|Stall|Warp Cycles|Block Limit|Shared Memory|L1/TEX Hit|L2 Hit|Issued" $OUT/ncu_details.txt | head -40 | tee -a $OUT/run.log
 else
 timeout ${COST_LIMIT:-500} python3 tools/mesh_cost.py --device cuda:0 --segments 1042 --set drum.radius=0.2 \
   --set drum.length=2.2 --set drum.lifters.count=12 --set drum.lifters.height=0.03 \
