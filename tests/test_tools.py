@@ -307,6 +307,11 @@ def test_kiln_study_and_flow_cost_quick_modes_write_their_reports(tmp_path, quic
     # 40 rpm in a 6 cm drum: omega^2 R / g = 0.107, past the rolling regime Saeman's model takes
     assert abs(result["bed_motion"]["froude"] - (40 * np.pi / 30) ** 2 * 0.06 / 9.81) < 1e-9
     assert len(result["bed_motion"]["speed_over_drum_by_layer"]) == 4
+    # Saeman's model at the bed's measured turning rate: a bed carried round more slowly than the
+    # drum moves less axially a turn, so the model stands deeper and holds more (the diagnostic)
+    turning, bed = result["bed_motion"]["turning_with_drum"], result["saeman_bed_turning"]
+    assert bed["turns_per_second"] == pytest.approx(40 / 60 * turning, rel=1e-12)
+    assert 0 < turning < 1 and bed["holdup_kg"] > result["saeman_holdup_kg"]
     assert (quick_kiln_study / "profiles.png").stat().st_size > 0 and (quick_kiln_study / "kiln_study.md").is_file()
     assert flow_cost.main(["--warm", "200", "--steps", "200", "--rounds", "1", "--parts", "--out",
                            str(tmp_path / "cost")]) == 0

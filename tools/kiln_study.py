@@ -134,12 +134,17 @@ def run_point(scene_path: Path, point: dict, duration: float, entered: float, ev
     holdup_spread = float(np.std([s["inside_kg"] for s in samples]))
     # Saeman from the outlet: h(0) extrapolated from the first bin (the bin's centre is dz/2 in)
     h0 = float(h[0])
-    zm, hm = saeman_profile(q, n, spec.radius, theta, beta, h0, spec.length)
-    model_h = np.interp(z, zm, hm)
     cut = 3 * max(s.diameter for s in spec.species)
     inner = (z > cut) & (z < spec.length - cut)
-    deviation = (h[inner] - model_h[inner]) / model_h[inner]
-    model_holdup = rho * SOLID_FRACTION * float(np.trapezoid(segment_area(hm, spec.radius), zm))
+
+    def saeman(turns_per_second):
+        """Saeman's h(z) at the bins, hold-up (kg), depth deviations of the inner bins."""
+        zm, hm = saeman_profile(q, turns_per_second, spec.radius, theta, beta, h0, spec.length)
+        at_bins = np.interp(z, zm, hm)
+        holdup = rho * SOLID_FRACTION * float(np.trapezoid(segment_area(hm, spec.radius), zm))
+        return at_bins, holdup, (h[inner] - at_bins[inner]) / at_bins[inner]
+
+    model_h, model_holdup, deviation = saeman(n)
     # Little's law: the grains that entered early in the steady span, followed to its end; those
     # still inside then counted (censored, the tail past the last age all were watched to taken
     # as exponential: warpdem.analysis.kiln.cohort_residence), not dropped
@@ -154,6 +159,14 @@ def run_point(scene_path: Path, point: dict, duration: float, entered: float, ev
     tau_rtd = cohort["mean"]
     lingering = _lingering(sim, spec, ids[~left], flows)
     bed_motion = _bed_motion(sim, spec)
+    # A diagnostic, not a fit: Saeman's transport term takes the bed's lower part turning with the
+    # drum at n; with n the bed's measured turning rate instead (bed_motion's turning_with_drum
+    # at the end of the run), how much of the gap that rate explains.
+    n_bed = n * bed_motion["turning_with_drum"]
+    bed_h, bed_holdup, bed_deviation = saeman(n_bed) if n_bed > 0 else (model_h, math.nan, deviation)
+    saeman_bed_turning = dict(turns_per_second=n_bed, holdup_kg=bed_holdup, h=bed_h.tolist(),
+                              max_depth_deviation=float(np.max(np.abs(bed_deviation))) if bed_deviation.size else math.nan,
+                              mean_depth_deviation=float(np.mean(bed_deviation)) if bed_deviation.size else math.nan)
     tau_little = holdup_kg / fed_rate
     tau_sullivan = 60.0 * sullivan_minutes(spec.length, 2 * spec.radius, theta_deg, math.degrees(beta),
                                            abs(spec.angular_speed) * 60 / (2 * math.pi))
@@ -168,6 +181,7 @@ def run_point(scene_path: Path, point: dict, duration: float, entered: float, ev
                 z=z.tolist(), h=h.tolist(), saeman_h=model_h.tolist(), inner=inner.tolist(),
                 max_depth_deviation=float(np.max(np.abs(deviation))) if deviation.size else math.nan,
                 mean_depth_deviation=float(np.mean(deviation)) if deviation.size else math.nan,
+                saeman_bed_turning=saeman_bed_turning,
                 tau_rtd=tau_rtd, tau_rtd_exits_only=cohort["mean_of_exits"], tau_rtd_lower_bound=cohort["lower_bound"],
                 rtd_cohort=cohort, lingering=lingering, tau_little=tau_little, tau_sullivan=tau_sullivan,
                 mass_rate=mass_rate, fed_rate=fed_rate, bed_motion=bed_motion,
@@ -264,12 +278,14 @@ def main(argv=None) -> int:
     device = describe_device(args.device)
     write_json(out / "kiln_study.json", dict(scene=args.scene, device=device, duration=args.duration,
                                              entered=args.entered, results=results))
-    rows = ["| point | theta (deg) | hold-up kg (Saeman) | h(z) max dev. | tau RTD s (exits only; still inside / "
-            "cohort; tail share) | Little s | ratio | Sullivan s | ratio |", "|---|---|---|---|---|---|---|---|---|"]
+    rows = ["| point | theta (deg) | hold-up kg (Saeman) | h(z) max dev. | Saeman at the bed's turning: "
+            "hold-up kg, h(z) max dev. | tau RTD s (exits only; still inside / "
+            "cohort; tail share) | Little s | ratio | Sullivan s | ratio |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         c = r["rtd_cohort"]
         rows.append(f"| {r['point']} | {r['theta_deg']:.1f} | {r['holdup_kg']:.4g} ({r['saeman_holdup_kg']:.4g}) | "
-                    f"{100 * r['max_depth_deviation']:.0f} % | {r['tau_rtd']:.4g} ({c['mean_of_exits']:.4g}; "
+                    f"{100 * r['max_depth_deviation']:.0f} % | {r['saeman_bed_turning']['holdup_kg']:.4g}, "
+                    f"{100 * r['saeman_bed_turning']['max_depth_deviation']:.0f} % | {r['tau_rtd']:.4g} ({c['mean_of_exits']:.4g}; "
                     f"{c['censored']} / {c['grains']}; {100 * c.get('tail_share', 0.0):.1f} %) | {r['tau_little']:.4g} | "
                     f"{r['little_ratio']:.3f} | {r['tau_sullivan']:.3g} | {r['sullivan_ratio']:.2f} |")
     write_atomic(out / "kiln_study.md", ("\n".join([f"Kiln study on {device}: {args.scene}, {args.duration} s at "
