@@ -455,3 +455,60 @@ def test_mesh_tools_run_in_quick_mode(tmp_path):
                                  "--out", str(tmp_path / "drum")]) == 0
     report = json.loads((tmp_path / "drum" / "mesh_drum.json").read_text())
     assert set(report["walls"]) == {"cylinder", "stl"} and report["stl_minus_cylinder"] is not None
+
+
+def test_deme_comparison_lays_the_slice_out_whole_and_measures_both_codes_alike():
+    # tools/peers/compare_deme.py: the bed both codes start from, and the physics taken from
+    # either code's arrays by one function (DEME itself needs a GPU: docs/performance.md)
+    sys.path.insert(0, str(ROOT / "tools" / "peers"))
+    import compare_deme
+
+    rng = np.random.default_rng(3)
+    n = 50
+    tile = dict(position=np.column_stack([rng.uniform(-0.05, 0.05, n), rng.uniform(-0.01, 0.01, n),
+                                          rng.uniform(-0.09, -0.02, n)]),
+                velocity=rng.normal(size=(n, 3)), angular_velocity=rng.normal(size=(n, 3)),
+                radius=np.full(n, 0.002), length=np.float64(0.02), dt=np.float64(1e-6))
+    bed = compare_deme.laid_out(tile, 5 * n + 20)
+    assert bed["copies"] == 5 and bed["position"].shape == (5 * n, 3)
+    # copy k is the slice shifted by a whole period along y, centred on the drum's middle
+    shifts = bed["position"].reshape(5, n, 3) - tile["position"][None]
+    assert np.allclose(shifts[..., [0, 2]], 0.0) and np.allclose(shifts[..., 1], (np.arange(5) - 2)[:, None] * 0.02)
+    assert bed["length"] == pytest.approx(5 * 0.02 + 2 * compare_deme.DIAMETER)
+    assert np.array_equal(bed["velocity"][3 * n:4 * n], tile["velocity"])
+    # kinetic energy against the sum written out (solid spheres: I = 2/5 m r^2)
+    m = compare_deme.DENSITY * 4 / 3 * np.pi * 0.002**3
+    expected = sum(0.5 * m * v @ v + 0.5 * 0.4 * m * 0.002**2 * w @ w
+                   for v, w in zip(tile["velocity"], tile["angular_velocity"]))
+    flow = compare_deme.physics(tile["position"], tile["velocity"], tile["angular_velocity"], tile["radius"])
+    assert flow["kinetic_energy_J"] == pytest.approx(expected, rel=1e-12)
+    # a bed whose surface is a plane tilted 30 degrees about the axis reads 30 degrees (within the
+    # grains' packing: the fit's sample of surface grains, 1 degree)
+    x, y = np.meshgrid(np.linspace(-0.06, 0.06, 61), np.linspace(-0.01, 0.01, 6))
+    layers = [np.column_stack([x.ravel(), y.ravel(), np.tan(np.radians(30)) * x.ravel() - 0.02 - 0.004 * k])
+              for k in range(5)]
+    bed_points = np.concatenate(layers)
+    angle = compare_deme.physics(bed_points, np.zeros_like(bed_points), np.zeros_like(bed_points),
+                                 np.full(len(bed_points), 0.002))["angle_of_repose_deg"]
+    assert angle == pytest.approx(30.0, abs=1.0)
+    with pytest.raises(SystemExit) as stop:
+        compare_deme.main(["--grains", "1e5", "--codes", "warpdem,liggghts"])
+    assert stop.value.code == 2
+
+
+@pytest.mark.slow  # (25 s on the 2-core CI machine)
+def test_deme_comparison_runs_warpdem_and_reports_a_peer_that_cannot_run(tmp_path):
+    # Without a GPU the deme wheel does not load: its row says it failed, the tool exits 1, and
+    # warpdem's row is complete.
+    sys.path.insert(0, str(ROOT / "tools" / "peers"))
+    import compare_deme
+
+    code = compare_deme.main(["--grains", "4000", "--device", "cpu", "--codes", "warpdem,deme", "--rest", "0.002",
+                              "--warm", "0.002", "--steps", "50", "--slice", "0.01", "--settle-max", "0.01",
+                              "--out", str(tmp_path)])
+    report = json.loads((tmp_path / "compare_deme.json").read_text())
+    ours, peer = report["rows"]
+    assert ours["particles"] == report["grains"] and ours["particle_steps_per_second"] > 0
+    assert ours["bytes_per_grain"] > 0 and np.isfinite(ours["kinetic_energy_J"])
+    if peer.get("failed"):
+        assert code == 1 and "failed" in (tmp_path / "compare_deme.md").read_text()
