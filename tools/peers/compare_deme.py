@@ -1,7 +1,8 @@
 """warpdem against Chrono DEM-Engine (DEME, the `deme` wheel) on the same drum, the same GPU, one invocation.
 
     python tools/peers/compare_deme.py --grains 1e6 [--device cuda:0] [--codes warpdem,deme]
-        [--rpm 20] [--rest 0.02] [--warm 0.3] [--steps 2000] [--slice 0.02] [--settle-max 1] [--out DIR]
+        [--rpm 20] [--rest 0.02] [--warm 0.3] [--steps 2000] [--slice 0.02] [--settle-max 1]
+        [--synthetic DT] [--out DIR]
 
 The scene, from one description (``reference_table``): the reference drum of the peers' twin
 studies, radius 0.1 m, 4 mm grains filling 35 % of it, both codes' Hertz-Mindlin with the same
@@ -116,6 +117,23 @@ def laid_out(tile: dict, grains: float) -> dict:
                 copies=copies)
 
 
+def synthetic_bed(grains: float, dt: float) -> dict:
+    """A smoke test's bed without warpdem: grains at rest on a cubic lattice 1.05 diameters apart
+    in the drum's lower part, the drum as long as they need (a check that a code runs, not a flow)."""
+    pitch = 1.05 * DIAMETER
+    u = np.arange(-RADIUS + DIAMETER, RADIUS - DIAMETER, pitch)
+    x, z = np.meshgrid(u, u, indexing="ij")
+    inside = (x**2 + z**2 < (RADIUS - DIAMETER) ** 2) & (z < -0.2 * RADIUS)
+    section = np.column_stack([x[inside], z[inside]])
+    layers = max(1, int(math.ceil(grains / len(section))))
+    y = (np.arange(layers) - 0.5 * (layers - 1)) * pitch
+    position = np.column_stack([np.tile(section[:, 0], layers), np.repeat(y, len(section)),
+                                np.tile(section[:, 1], layers)])
+    n = len(position)
+    return dict(position=position, velocity=np.zeros((n, 3)), angular_velocity=np.zeros((n, 3)),
+                radius=np.full(n, 0.5 * DIAMETER), length=layers * pitch + 2.0 * DIAMETER, dt=dt, copies=layers)
+
+
 def physics(position, velocity, angular_velocity, radius) -> dict:
     """The flow at the end of a run, by the same functions for both codes: the dynamic angle of
     repose, kinetic energy (J), grains' speed."""
@@ -164,6 +182,10 @@ def run_warpdem(bed: dict, rpm: float, rest: float, warm: float, steps: int, dev
                 pool_high_bytes_per_grain=pool_high / n if pool_high else None,
                 contacts_per_grain=(totals.particle_contacts * 2 + totals.wall_contacts) / n,
                 **physics(state["position"], state["velocity"], state["angular_velocity"], state["radius"]))
+
+
+def _say(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
 
 
 def _deme_arrays(tracker, n: int, names: tuple[str, ...]) -> list[np.ndarray]:
@@ -216,9 +238,11 @@ def run_deme(bed: dict, rpm: float, rest: float, warm: float, steps: int) -> dic
     # DEME demos of turning drums set
     solver.SetExpandSafetyAdder(omega * RADIUS)
     solver.SetMaxVelocity(5.0)
+    _say(f"deme {deme.__version__}: {n:,} grains loaded; Initialize (JIT compilation)")
     started = time.perf_counter()
     solver.Initialize()
     built = time.perf_counter() - started
+    _say(f"initialized in {built:.1f} s; {rest:g} s at rest, {warm:g} s turning, then {steps} steps timed")
     if rest > 0:
         solver.DoDynamicsThenSync(rest)
     solver.ChangeFamily(DRUM_AT_REST, DRUM_FAMILY)
@@ -226,6 +250,7 @@ def run_deme(bed: dict, rpm: float, rest: float, warm: float, steps: int) -> dic
     started = time.perf_counter()
     solver.DoDynamicsThenSync(steps * bed["dt"])
     seconds = time.perf_counter() - started
+    _say(f"timed: {seconds:.3f} s for {steps} steps")
     position, velocity, angular_velocity = _deme_arrays(tracker, n, ("Positions", "Velocities",
                                                                      "AngularVelocitiesGlobal"))
     device_bytes = solver.GetDeviceMemUsageDynamic() + solver.GetDeviceMemUsageKinematic()
@@ -259,6 +284,8 @@ def main(argv=None) -> int:
     parser.add_argument("--warm", type=float, default=0.3, help="s of rotation before the clock")
     parser.add_argument("--steps", type=int, default=2000, help="steps timed")
     parser.add_argument("--slice", type=float, default=0.02, help="m: the settled periodic slice copied along the axis")
+    parser.add_argument("--synthetic", type=float, default=0.0, metavar="DT",
+                        help="a smoke test: a lattice of grains at rest (no warpdem settling), this step (s)")
     parser.add_argument("--settle-max", type=float, default=1.0, help="s: the slice's settling at most")
     parser.add_argument("--out", default="runs/compare_deme")
     parser.add_argument("--child", choices=("warpdem", "deme"), help=argparse.SUPPRESS)
@@ -271,17 +298,22 @@ def main(argv=None) -> int:
     if unknown or not codes:
         parser.error(f"--codes {args.codes!r}: allowed are warpdem and deme, comma-separated")
     if not (args.grains >= 1 and args.steps >= 1 and args.warm >= 0 and args.rest >= 0 and args.slice > 2 * DIAMETER
-            and args.settle_max > 0 and args.rpm > 0):
+            and args.settle_max > 0 and args.rpm > 0 and args.synthetic >= 0):
         parser.error("allowed: --grains >= 1, --steps >= 1, --warm >= 0, --rest >= 0, --rpm > 0, --settle-max > 0 "
                      "and --slice > two grain diameters (0.008 m)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    tile = settled_slice(args.slice, args.rpm, args.device, args.settle_max)
-    bed = laid_out(tile, args.grains)
-    print(f"slice of {tile['position'].shape[0]} grains settled in {time.perf_counter() - started:.0f} s "
-          f"(dt = {bed['dt']:.4g} s); {bed['copies']} copies: {bed['position'].shape[0]:,} grains in a drum "
-          f"{bed['length']:.3f} m long", file=sys.stderr, flush=True)
+    if args.synthetic:
+        bed = synthetic_bed(args.grains, args.synthetic)
+        print(f"synthetic bed (a smoke test): {bed['position'].shape[0]:,} grains, dt = {bed['dt']:.4g} s",
+              file=sys.stderr, flush=True)
+    else:
+        tile = settled_slice(args.slice, args.rpm, args.device, args.settle_max)
+        bed = laid_out(tile, args.grains)
+        print(f"slice of {tile['position'].shape[0]} grains settled in {time.perf_counter() - started:.0f} s "
+              f"(dt = {bed['dt']:.4g} s); {bed['copies']} copies: {bed['position'].shape[0]:,} grains in a drum "
+              f"{bed['length']:.3f} m long", file=sys.stderr, flush=True)
     rows = []
     with tempfile.TemporaryDirectory() as work:
         bed_file = Path(work) / "bed.npz"
@@ -290,12 +322,14 @@ def main(argv=None) -> int:
             command = [sys.executable, str(Path(__file__).resolve()), "--grains", str(args.grains), "--child", code,
                        "--child-bed", str(bed_file), "--device", args.device, "--rpm", str(args.rpm), "--rest",
                        str(args.rest), "--warm", str(args.warm), "--steps", str(args.steps)]
-            run = subprocess.run(command, capture_output=True, text=True)
-            (out / f"{code}.log").write_text(run.stdout + run.stderr)
-            results = [line[len("RESULT "):] for line in run.stdout.splitlines() if line.startswith("RESULT ")]
+            log = out / f"{code}.log"
+            with open(log, "w") as stream:  # (streamed: a run cut short leaves what it got to)
+                run = subprocess.run(command, stdout=stream, stderr=subprocess.STDOUT, text=True)
+            text = log.read_text(errors="replace")
+            results = [line[len("RESULT "):] for line in text.splitlines() if line.startswith("RESULT ")]
             if run.returncode != 0 or not results:
-                print(f"compare_deme: {code} failed (exit {run.returncode}); its log: {out / (code + '.log')}\n"
-                      f"{run.stderr[-1500:]}", file=sys.stderr)
+                print(f"compare_deme: {code} failed (exit {run.returncode}); its log: {log}\n{text[-1500:]}",
+                      file=sys.stderr)
                 rows.append(dict(code=code, failed=True, exit=run.returncode))
                 continue
             rows.append(json.loads(results[-1]))
