@@ -163,7 +163,9 @@ def run_point(scene_path: Path, point: dict, duration: float, entered: float, ev
     # drum at n; with n the bed's measured turning rate instead (bed_motion's turning_with_drum
     # at the end of the run), how much of the gap that rate explains.
     n_bed = n * bed_motion["turning_with_drum"]
-    bed_h, bed_holdup, bed_deviation = saeman(n_bed) if n_bed > 0 else (model_h, math.nan, deviation)
+    # (no grain moving with the drum: no rate, nothing to report)
+    bed_h, bed_holdup, bed_deviation = saeman(n_bed) if n_bed > 0 else (np.full_like(z, math.nan), math.nan,
+                                                                         np.empty(0))
     saeman_bed_turning = dict(turns_per_second=n_bed, holdup_kg=bed_holdup, h=bed_h.tolist(),
                               max_depth_deviation=float(np.max(np.abs(bed_deviation))) if bed_deviation.size else math.nan,
                               mean_depth_deviation=float(np.mean(bed_deviation)) if bed_deviation.size else math.nan)

@@ -60,8 +60,8 @@ DENSITY = 2500.0  # kg/m^3
 DIAMETER = 0.004  # m
 RADIUS = 0.1  # m, the drum's inner radius
 MATERIAL = dict(youngs_modulus=1.0e8, poisson_ratio=0.3, restitution=0.5, friction=0.5)
-"""Grains and walls alike. E = 1e8 Pa (a calibration modulus: glass's 63 GPa would take a step of
-~4e-7 s) keeps the step near 1e-5 s; the peers' twin drum has e = 0.5, mu = 0.5."""
+"""Grains and walls alike. E = 1e8 Pa, a calibration modulus (glass's 63 GPa would take a step ~20
+times shorter); the peers' twin drum has e = 0.5, mu = 0.5."""
 FILL = 0.35
 DRUM_AT_REST = 10
 DRUM_FAMILY = 11
@@ -100,8 +100,7 @@ def settled_slice(length: float, rpm: float, device: str, settle_max: float = 1.
     settle(scene, sim)
     state = sim.particle_state()
     return dict(position=state["position"], velocity=state["velocity"], angular_velocity=state["angular_velocity"],
-                radius=state["radius"], length=np.float64(length), dt=np.float64(sim.dt),
-                settled_time=np.float64(sim.time))
+                radius=state["radius"], length=np.float64(length), dt=np.float64(sim.dt))
 
 
 def laid_out(tile: dict, grains: float) -> dict:
@@ -143,8 +142,8 @@ def physics(position, velocity, angular_velocity, radius) -> dict:
     kinetic = 0.5 * float(np.sum(mass * np.sum(velocity**2, axis=1)) + np.sum(inertia * np.sum(angular_velocity**2, axis=1)))
     try:
         angle = surface_angle(position, radius, (0.0, 1.0, 0.0), (0.0, 0.0, -9.81))["angle"]
-    except ValueError as error:  # a bed with no surface to fit (e.g. a run too short to lift it)
-        angle, _ = math.nan, error
+    except ValueError:  # a bed with no surface to fit (e.g. a run too short to lift it)
+        angle = math.nan
     return dict(angle_of_repose_deg=abs(angle), kinetic_energy_J=kinetic,
                 mean_speed=float(np.mean(np.linalg.norm(velocity, axis=1))))
 
