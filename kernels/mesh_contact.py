@@ -67,6 +67,11 @@ MESH_CANDIDATES = 8
 MESH_GRAINS_PER_CPU_THREAD = 64
 """Grains one CPU thread of the mesh kernels takes in a row (``mesh_wall_kernel``: a thread's
 prologue there costs as much as a few grains near a mesh); on CUDA one a thread."""
+MESH_THREADS_PER_SM = 512
+"""CUDA threads of the mesh contact kernel per multiprocessor: about as many as are resident at
+once (its 128 registers a thread leave room for 512 of an SM's 65,536), so the launch is one wave
+whatever the bed's size."""
+
 BOUND_AXES = wp.constant(4)
 """Axes per mesh whose cylinders bound its vertices (``MeshWalls.bound_axis``)."""
 MESHES_MARKED = wp.constant(8)
@@ -542,6 +547,7 @@ def mesh_wall_kernel(models: ContactModels) -> wp.Kernel:
         status_in: wp.array[wp.int32],
         # scalars
         grains_per_thread: int,
+        threads: int,
         margin: float,
         history_dt: float,
         transition_weight: float,
@@ -560,20 +566,22 @@ def mesh_wall_kernel(models: ContactModels) -> wp.Kernel:
         ``force_out`` and ``torque_out`` (after the pairs' and the analytic walls'); the module
         docstring says which contacts a grain feels. ``margin`` (m, the lists' skin): features up
         to this far beyond touching are found too, so that a contact that breaks gets its
-        switch-off corrected and its slot freed. Thread t takes the grains listed near a mesh at
-        the build (``mark_near_meshes``), ``grains_per_thread`` of them from t times that: 1 on
-        CUDA, where a warp of grains taken in their order of memory held one or two near a lifter
-        and ran its slow path for all (an H200, 990,000 grains of which 37,954 near 150,144
-        triangles: 0.38 ms a step); on the CPU many, since every thread of a kernel that queries
-        a BVH pays a prologue (Warp reserves a 256 KB traversal stack in its frame) whether it
-        queries or not (28 us a step for the 563 grains of scenes/flighted_drum.toml, one a
-        thread, of which the 34 near its lifters took 9 us)."""
+        switch-off corrected and its slot freed. The kernel runs ``threads`` threads over the grains
+        listed near a mesh at the build (``mark_near_meshes``): thread t takes ``grains_per_thread``
+        of them from t times that, then the same again one round (``threads`` times as many) on,
+        until the list ends. On CUDA one grain a thread, and as many threads as the GPU holds at
+        once (``warpdem.engine.forces.mesh_contact_threads``): a warp of grains taken in their order of memory held one or
+        two near a lifter and ran its slow path for all, and a thread for every grain of the bed
+        left most blocks to start only to find nothing to do (docs/performance.md has both). On the
+        CPU many grains a thread, since every thread of a kernel that queries a BVH pays a
+        prologue (Warp reserves a 256 KB traversal stack in its frame) whether it queries or not."""
         first = nonnegative(wp.tid()) * grains_per_thread
         listed = near_count_in[0]
         if run_halted(status_in):
             return
-        for j in range(grains_per_thread):
-            k = first + j
+        span = threads * grains_per_thread  # list entries all threads take in one round
+        for n in range(((listed + span - 1) // span) * grains_per_thread):
+            k = (n // grains_per_thread) * span + first + n % grains_per_thread
             if k >= listed:
                 return
             i = nonnegative(near_list_in[k])

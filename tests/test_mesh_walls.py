@@ -379,3 +379,35 @@ def test_a_reorder_and_a_checkpoint_keep_the_mesh_contacts():
     assert not np.array_equal(sim.state.particle_order, np.sort(sim.state.particle_order))
     assert_same(before, snapshot(sim))
     assert "mesh_feature" in saved and (saved["mesh_feature"] >= 0).sum() == len(mesh_contacts)
+
+
+def test_the_mesh_contact_kernel_gives_the_same_forces_in_any_number_of_threads(monkeypatch):
+    # On CUDA the kernel runs about as many threads as the GPU holds and each takes list entries a
+    # round apart (warpdem.engine.forces.mesh_contact_threads); on the CPU one round covers the
+    # list. Here 3 threads of 2 grains each take ~10 rounds of the flighted drum's near list: a
+    # round that skipped or repeated an entry would change or double a grain's mesh force.
+    import warpdem.engine.forces as forces_module
+    from warpdem.run.runner import turn_drum
+    from warpdem.run.scene_runs import model_for, simulation_for
+    from warpdem.scene.file import load_scene
+
+    scene = load_scene(Path(__file__).resolve().parents[1] / "scenes" / "flighted_drum.toml")
+    sim = simulation_for(scene, model_for(scene, "cpu"))
+    sim.step(3000)
+    turn_drum(sim, scene.drum, True)
+    sim.step(1000)
+    forces, flags = sim.forces, [sim.dt, -1.0, 0, 0]
+
+    def mesh_forces():
+        forces.force.zero_()
+        forces.torque.zero_()
+        forces.mesh_wall_contacts(sim.evaluation, sim.state, sim.status, flags, forces._no_totals)
+        return forces.force.numpy().copy(), forces.torque.numpy().copy()
+
+    listed = int(sim.neighbors.mesh_near_count.numpy()[0])
+    force, torque = mesh_forces()
+    assert listed > 40 and np.count_nonzero(np.linalg.norm(force, axis=1)) > 10
+    monkeypatch.setattr(forces_module, "mesh_contact_threads", lambda device, grains: (2, 3))
+    strided_force, strided_torque = mesh_forces()
+    np.testing.assert_array_equal(strided_force, force)
+    np.testing.assert_array_equal(strided_torque, torque)

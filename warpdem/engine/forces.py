@@ -11,10 +11,19 @@ import warp as wp
 
 from warpdem.kernels.contact_forces import analytic_wall_kernel, clear_forces, particle_contact_kernel
 from warpdem.kernels.contact_law import ContactModels
-from warpdem.kernels.mesh_contact import MESH_GRAINS_PER_CPU_THREAD, mesh_wall_kernel
+from warpdem.kernels.mesh_contact import MESH_GRAINS_PER_CPU_THREAD, MESH_THREADS_PER_SM, mesh_wall_kernel
 from warpdem.kernels.wall_motion import update_wall_poses
 from warpdem.engine.model import Model
 from warpdem.engine.neighbors import NeighborList
+
+
+def mesh_contact_threads(device, grains: int) -> tuple[int, int]:
+    """(grains a thread, threads) of the mesh contact kernel on ``device`` for a bed of ``grains``
+    (``kernels.mesh_contact.mesh_wall_kernel`` says why: on the CPU 64 grains a thread, on CUDA one
+    and about as many threads as are resident at once)."""
+    if device.is_cpu:
+        return MESH_GRAINS_PER_CPU_THREAD, max(1, -(-grains // MESH_GRAINS_PER_CPU_THREAD))
+    return 1, max(1, min(grains, MESH_THREADS_PER_SM * device.sm_count))
 
 
 class ContactForces:
@@ -105,13 +114,13 @@ class ContactForces:
         history_dt, transition weight, store_history, compute_totals as ``evaluate`` passes them;
         the walls posed by the last ``update_walls``). Benchmarks launch it alone."""
         m, lists = self.model, self.neighbors
-        per_thread = MESH_GRAINS_PER_CPU_THREAD if m.device.is_cpu else 1
-        wp.launch(self.mesh_wall_kernel, (self.particles.particle_count + per_thread - 1) // per_thread,
+        per_thread, threads = mesh_contact_threads(m.device, self.particles.particle_count)
+        wp.launch(self.mesh_wall_kernel, threads,
                   inputs=[state.radius, state.material, m.pairs, m.meshes.wall_mesh, m.wall_material,
                           m.wall_center_initial, m.meshes.walls, lists.first_mesh_row, lists.mesh_near,
                           lists.mesh_near_count, lists.mesh_near_list, evaluation.position, evaluation.velocity, evaluation.angular_velocity, self.wall_center,
                           self.wall_rotation, state.wall_velocity, state.wall_angular_velocity, status, per_thread,
-                          lists.skin, *flags],
+                          threads, lists.skin, *flags],
                   outputs=[lists.wall_displacement, lists.wall_rolling, lists.wall_touching, lists.mesh_feature,
                            self.force, self.torque, totals_out],
                   device=m.device)

@@ -24,6 +24,10 @@ DEFAULT_FEATURE_ANGLE = 20.0
 """Degrees: triangles meeting at a smaller dihedral angle belong to one smooth patch. A 200-facet
 drum (1.8 deg between facets) or a 24-facet one (15 deg) is one patch; a lifter's faces (90 deg)
 are patches of their own."""
+MESH_BVH = ("sah", 4)
+"""Constructor and leaf size of each mesh's BVH (``wp.Mesh``). A mesh is built once, in its wall's
+t = 0 frame, so a slower build that gives a better tree pays at every step; Warp's own default on
+CUDA is "lbvh", a Morton-code build (docs/performance.md, issue 24, compares them)."""
 
 
 @dataclass
@@ -233,7 +237,8 @@ class DeviceMeshes:
             self._meshes = []
             for m, topology in enumerate(self.topologies):
                 points = wp.array(vertex_array[vertex_first[m]:vertex_first[m + 1]].astype(np.float32), dtype=wp.vec3)
-                self._meshes.append(wp.Mesh(points=points, indices=wp.array(topology.faces.reshape(-1), dtype=wp.int32)))
+                self._meshes.append(wp.Mesh(points=points, indices=wp.array(topology.faces.reshape(-1), dtype=wp.int32),
+                                            bvh_constructor=MESH_BVH[0], bvh_leaf_size=MESH_BVH[1]))
             s = MeshWalls()
             s.mesh_id = wp.array(np.array([mesh.id for mesh in self._meshes], dtype=np.uint64), dtype=wp.uint64)
             s.key_first = wp.array(self.key_first.astype(np.int32), dtype=wp.int32)

@@ -8,7 +8,10 @@ sets a one-wave kernel's time).
 
 Variants: the near list as built (atomic appends), sorted by grain index (grains are in cell
 order: neighbours in a warp), shuffled (no coherence); one thread per listed grain (dim = the
-count) instead of one per grain; blocks of 64 and 128 threads. ``--profile`` then brackets one
+count) instead of one per grain; blocks of 64 and 128 threads. Then the launch's size (a thread for every grain of the bed, as before 2026-12-25's evening, or
+256-2048 resident threads per multiprocessor) and the BVH's constructor and leaf size (Warp's CUDA
+default "lbvh", leaves of 4, against "sah" and "median" with leaves of 1-8; lbvh is CUDA's only).
+``--profile`` then brackets one
 more launch by cuProfilerStart/Stop for ``ncu --profile-from-start off``."""
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ sys.path.insert(0, str(root / "tools"))
 sys.path.insert(0, str(root))
 
 import mesh_cost  # noqa: E402
+import warpdem.engine.mesh_walls as mesh_walls_module  # noqa: E402
 from warpdem.kernels.geometry import world_to_wall  # noqa: E402
 from warpdem.scene.file import load_scene, scene_from_table  # noqa: E402
 
@@ -98,6 +102,33 @@ def main() -> int:
         finally:
             wp.launch = real_launch
     del order
+    # launch sizes: the old one (a thread for every grain of the bed) and resident threads per SM
+    import warpdem.engine.forces as forces_module
+    chosen = forces_module.mesh_contact_threads
+    sm_count = wp.get_device(device).sm_count
+    for name, threads in [("threads_every_grain", sim.particle_count)] + [
+            (f"threads_{per_sm}_per_sm", per_sm * sm_count) for per_sm in (256, 512, 1024, 2048)]:
+        forces_module.mesh_contact_threads = lambda dev, grains, t=threads: (1, min(grains, t)) if not dev.is_cpu \
+            else chosen(dev, grains)
+        try:
+            report[f"{name}_ms"] = mesh_cost.kernel_ms(launch, device)
+        finally:
+            forces_module.mesh_contact_threads = chosen
+    # BVH constructors and leaf sizes (the engine builds warpdem.engine.mesh_walls.MESH_BVH)
+    device_meshes = sim.model.meshes
+    kept_ids = device_meshes.walls.mesh_id.numpy().copy()
+    report["bvh_as_built"] = list(mesh_walls_module.MESH_BVH)
+    for constructor, leaf in (("lbvh", 4), ("lbvh", 1), ("sah", 1), ("sah", 2), ("sah", 4), ("sah", 8), ("median", 4)):
+        if device == "cpu" and constructor == "lbvh":
+            continue
+        rebuilt = [wp.Mesh(points=mesh.points, indices=mesh.indices, bvh_constructor=constructor, bvh_leaf_size=leaf)
+                   for mesh in device_meshes._meshes]
+        device_meshes.walls.mesh_id.assign(np.array([mesh.id for mesh in rebuilt], dtype=np.uint64))
+        try:
+            report[f"bvh_{constructor}_{leaf}_ms"] = mesh_cost.kernel_ms(launch, device)
+        finally:
+            device_meshes.walls.mesh_id.assign(kept_ids)
+        del rebuilt
     # triangles in each near grain's query box (the first mesh wall; the lifters are one mesh)
     meshes = sim.model.meshes
     wall = int(np.flatnonzero(meshes.wall_mesh.numpy() >= 0)[0])
