@@ -330,6 +330,8 @@ def test_the_lifters_turn_in_the_usd_trajectory_the_paraview_series_and_the_rend
     ('drum.lifters={ count = 6, height = 0.012, thickness = 0.003, shape = "T" }', "drum.lifters.shape", "L"),
     ("drum.lifters={ count = 60, height = 0.012, thickness = 0.006 }", "drum.lifters.count", "do not fit"),
     ("drum.lifters={ count = 6, height = 0.012 }", "drum.lifters.thickness", "missing"),
+    ('drum.lifters={ count = 6, height = 0.012, thickness = 0.003, made_of = "bricks" }', "drum.lifters.made_of",
+     "spheres"),
     ('drum.wall_file="tube.stl"', "drum.wall_file", 'wall = "mesh"'),
     ('drum.wall="mesh"', None, None),
 ])
@@ -411,3 +413,43 @@ def test_the_mesh_contact_kernel_gives_the_same_forces_in_any_number_of_threads(
     strided_force, strided_torque = mesh_forces()
     np.testing.assert_array_equal(strided_force, force)
     np.testing.assert_array_equal(strided_torque, torque)
+
+
+def test_lifters_of_wall_spheres_fill_the_mesh_lifters_shape_and_the_bed_starts_clear_of_them():
+    # The wall-sphere build of the flighted drum's lifters (the cross-check of docs/validation.md):
+    # every sphere inside the lifter's profile (clearance 0 at its centre, its surface reaching the
+    # profile's faces: the tip at R - h), no point of a face farther than a radius from a sphere's
+    # centre (a face with holes would let grains into the lifter), a periodic slice's rows evenly
+    # over the period, and no grain placed overlapping a sphere.
+    from warpdem.run.scene_runs import model_for, simulation_for
+    from warpdem.scene.file import load_scene
+    from warpdem.scene.meshes import lifter_clearance, lifter_spheres
+
+    axis, up = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    side = np.cross(axis, up)
+    for shape in ("straight", "L"):
+        centres, r_w, frames, boxes = lifter_spheres(np.zeros(3), axis, up, side, 0.05, -0.01, 0.01, 6, 0.015, 0.003,
+                                                     shape, 1.0, True)
+        assert r_w == 0.0015
+        assert np.all(lifter_clearance(centres, np.zeros(3), frames, boxes) == 0.0)
+        rho = np.linalg.norm(centres[:, [0, 2]], axis=1)
+        assert abs(rho.min() - r_w - 0.035) < 1e-12
+        rows = np.unique(np.round(centres[:, 1], 12))
+        assert np.allclose(np.diff(rows), 0.02 / len(rows)) and abs(rows[0] + 0.01 - 0.01 / len(rows)) < 1e-12
+        # points on the flat of the web's trailing face (tangential -t/2, from a radius in from the
+        # tip to the wall): centres on the web's midplane no more than r_w apart both ways leave
+        # every such point within sqrt(r_w^2 + (r_w / sqrt 2)^2) of one (a hole of at most 0.29 r_w)
+        radial, tangential = frames[0]
+        face = [rad * radial - 0.0015 * tangential + y * axis for rad in np.linspace(0.035 + r_w, 0.05, 31)
+                for y in np.linspace(-0.01, 0.01, 41)]
+        nearest = np.min(np.linalg.norm(np.asarray(face)[:, None, :] - centres[None, :, :], axis=2), axis=1)
+        assert nearest.max() <= r_w * np.sqrt(1.5) * (1.0 + 1e-9)
+    scene = load_scene(Path(__file__).resolve().parents[1] / "scenes" / "flighted_drum.toml",
+                       overrides=['drum.lifters.made_of="spheres"'])
+    sim = simulation_for(scene, model_for(scene, "cpu"))
+    spheres, sphere_radius = sim.model.wall_sphere_position.numpy(), sim.model.wall_sphere_radius.numpy()
+    lifter = sphere_radius < 0.0019  # (the lining's spheres are the grains' 2 mm)
+    assert lifter.sum() == 6 * 14 * 15  # 6 lifters, 14 rows along the 2 cm period, 12 web + 3 flange spheres
+    x, r = sim.state.position.numpy(), sim.state.radius.numpy()
+    gap = np.linalg.norm(x[:, None, :] - spheres[lifter][None, :, :], axis=2) - r[:, None] - sphere_radius[lifter]
+    assert gap.min() > 0.0

@@ -153,7 +153,9 @@ class DrumSpec:
     """Lifters (flights) along the wall, turning with it, as one mesh wall: ``count``, ``height``
     (m, from the wall inwards), ``thickness`` (m), ``shape`` = "straight" | "L" (an L's flange,
     half the height long, points the way the drum turns), ``segments`` (triangles along the
-    axis per face: a finer mesh, the same shape), ``material`` (default the drum's). None: no lifters."""
+    axis per face: a finer mesh, the same shape), ``material`` (default the drum's),
+    ``made_of`` = "mesh" (default) | "spheres" (the same lifters as wall spheres of radius
+    thickness / 2: ``warpdem.scene.meshes.lifter_spheres``). None: no lifters."""
 
     def __post_init__(self):
         self.radius = schema.positive(self.radius, "radius", "m")
@@ -211,11 +213,11 @@ class DrumSpec:
                              "along its axis", key="inclination")
 
 
-LIFTER_KEYS = ("count", "height", "thickness", "shape", "segments", "material")
+LIFTER_KEYS = ("count", "height", "thickness", "shape", "segments", "material", "made_of")
 
 
 def _checked_lifters(table, radius: float, material: str) -> dict:
-    from warpdem.scene.meshes import LIFTER_SHAPES
+    from warpdem.scene.meshes import LIFTER_BUILDS, LIFTER_SHAPES
 
     if not isinstance(table, dict):
         raise SceneError("must be a table: lifters = { count = 6, height = 0.02, thickness = 0.004 }", key="lifters")
@@ -226,7 +228,8 @@ def _checked_lifters(table, radius: float, material: str) -> dict:
                shape=schema.string(table.get("shape", "straight"), "lifters.shape", LIFTER_SHAPES),
                segments=schema.integer(table.get("segments", 1), "lifters.segments", low=1,
                                        allowed="an integer >= 1"),
-               material=schema.string(table.get("material", material), "lifters.material"))
+               material=schema.string(table.get("material", material), "lifters.material"),
+               made_of=schema.string(table.get("made_of", "mesh"), "lifters.made_of", LIFTER_BUILDS))
     if out["height"] >= 0.5 * radius:
         raise SceneError(f"{out['height']:g} m reaches past half the drum's radius {radius:g} m", key="lifters.height")
     reach = out["thickness"] + (0.5 * out["height"] if out["shape"] == "L" else 0.0)
@@ -527,7 +530,7 @@ def build_drum(builder, spec: DrumSpec, bed=None) -> DrumLayout:
         builder.particle_count + grid // 8, key="drum",
         asked=f"the drum's placement grid (radius {spec.radius:g} m, length {spec.length:g} m, pitch "
               f"{max(s.diameter for s in spec.species):g} m) is {grid:,} cells (8 cells count as a grain here):")
-    cells = _clear_of_meshes(builder, grid_cells(spec, gravity), r_max)
+    cells = _clear_of_lifter_spheres(spec, _clear_of_meshes(builder, grid_cells(spec, gravity), r_max), r_max, up, side)
     if total > cells.shape[0]:
         raise SceneError(
             f"{total} grains do not fit the placement grid ({cells.shape[0]} cells of pitch "
@@ -570,20 +573,40 @@ def _add_mesh_wall(builder, spec: DrumSpec, axis, up, side, r_max: float) -> int
 
 
 def _add_lifters(builder, spec: DrumSpec, axis, up, side, r_max: float) -> int:
-    """The lifters as one mesh wall turning with the drum (``warpdem.scene.meshes.lifter_meshes``).
-    Along a periodic slice they run 2 grain diameters past both ends, so that no grain meets their
-    end faces (a mesh has no periodic images); between end walls they end at the walls."""
-    from warpdem.scene.meshes import lifter_meshes
+    """The lifters as one wall turning with the drum: a mesh (``warpdem.scene.meshes.lifter_meshes``)
+    or wall spheres (``lifter_spheres``). Along a periodic slice the mesh runs 2 grain diameters
+    past both ends, so that no grain meets its end faces (a mesh has no periodic images; wall
+    spheres have theirs and fill the period); between end walls they end at the walls."""
+    from warpdem.scene.meshes import lifter_meshes, lifter_spheres
 
     lifters = spec.lifters
     builder._check_material(lifters["material"], key="drum.lifters.material")
-    overhang = 4.0 * r_max if spec.ends == "periodic" else 0.0
     lead = 1.0 if (spec.angular_speed or 0.0) >= 0.0 else -1.0
-    vertices, triangles, _, _ = lifter_meshes(spec.center, axis, up, side, spec.radius, -0.5 * spec.length - overhang,
-                                              0.5 * spec.length + overhang, lifters["count"], lifters["height"],
-                                              lifters["thickness"], lifters["shape"], lead, lifters["segments"])
+    shape = (spec.radius, None, None, lifters["count"], lifters["height"], lifters["thickness"], lifters["shape"], lead)
+    if lifters["made_of"] == "spheres":
+        centres, r_w, _, _ = lifter_spheres(spec.center, axis, up, side, shape[0], -0.5 * spec.length,
+                                            0.5 * spec.length, *shape[3:], periodic=spec.ends == "periodic")
+        return builder.add_wall_spheres(centres, r_w, lifters["material"], rotation_center=spec.center,
+                                        label=f"drum lifters ({len(centres):,} wall spheres)")
+    overhang = 4.0 * r_max if spec.ends == "periodic" else 0.0
+    vertices, triangles, _, _ = lifter_meshes(spec.center, axis, up, side, shape[0], -0.5 * spec.length - overhang,
+                                              0.5 * spec.length + overhang, *shape[3:], lifters["segments"])
     return builder.add_mesh(vertices, triangles, lifters["material"], rotation_center=spec.center,
                             label="drum lifters (mesh)", turning_axis=axis)
+
+
+def _clear_of_lifter_spheres(spec: DrumSpec, cells: np.ndarray, r_max: float, up, side) -> np.ndarray:
+    """The placement cells whose grain (of the largest radius, 1 % margin) is clear of lifters
+    built of wall spheres (the profile's rectangles, which hold the spheres)."""
+    from warpdem.scene.meshes import lifter_clearance, lifter_spheres
+
+    lifters = spec.lifters
+    if lifters is None or lifters["made_of"] != "spheres":
+        return cells
+    lead = 1.0 if (spec.angular_speed or 0.0) >= 0.0 else -1.0
+    _, _, frames, boxes = lifter_spheres(spec.center, spec.axis, up, side, spec.radius, 0.0, 0.0, lifters["count"],
+                                         lifters["height"], lifters["thickness"], lifters["shape"], lead, False)
+    return cells[lifter_clearance(cells, spec.center, frames, boxes) > 1.01 * r_max]
 
 
 def _clear_of_meshes(builder, cells: np.ndarray, r_max: float) -> np.ndarray:

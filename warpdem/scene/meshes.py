@@ -20,6 +20,7 @@ from warpdem.scene import validate as schema
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb")
 LIFTER_SHAPES = ("straight", "L")
+LIFTER_BUILDS = ("mesh", "spheres")
 
 
 def read_mesh(path, key: str = "file") -> tuple[np.ndarray, np.ndarray]:
@@ -135,6 +136,43 @@ def lifter_meshes(center, axis, up, side, radius: float, start: float, end: floa
     return vertices, triangles, frames, boxes
 
 
+def lifter_spheres(center, axis, up, side, radius: float, start: float, end: float, count: int, height: float,
+                   thickness: float, shape: str, lead: float, periodic: bool):
+    """The same lifters as ``lifter_meshes`` built of wall spheres instead (a cross-check of the
+    mesh contact, and the way a code without meshes builds them): spheres of radius thickness / 2
+    with centres filling each of the profile's rectangles shrunk by that radius, no more than a
+    radius apart across and along the axis (a flat face then has dimples at most 0.29 of the
+    radius deep, 0.13 between two neighbours),
+    along the axis from ``start`` to ``end`` (a periodic slice: evenly over its period, so its
+    images join up). Returns (centres (S, 3), the spheres' radius, frames, boxes as lifter_meshes)."""
+    profile, caps, boxes, flipped = lifter_profile(radius, height, thickness, shape, lead)
+    r_w = 0.5 * thickness
+
+    def row(low: float, high: float) -> np.ndarray:
+        span = max(high - low - 2.0 * r_w, 0.0)
+        steps = int(math.ceil(span / r_w - 1e-9))
+        return low + r_w + span * (np.arange(steps + 1) / max(steps, 1))
+
+    if periodic:
+        steps = max(1, int(math.ceil((end - start) / r_w - 1e-9)))
+        along = start + (end - start) * (np.arange(steps) + 0.5) / steps
+    else:
+        along = row(start, end)
+    cross = np.unique(np.round(np.concatenate([
+        np.stack(np.meshgrid(row(r0, r1), row(t0, t1), indexing="ij"), axis=-1).reshape(-1, 2)
+        for r0, r1, t0, t1 in boxes]), 12), axis=0)  # (the L's corner once)
+    centres, frames = [], []
+    for k in range(count):
+        angle = 2.0 * math.pi * k / count
+        radial = math.cos(angle) * up + math.sin(angle) * side
+        tangential = np.cross(axis, radial)
+        points = (center + cross[:, 0, None, None] * radial + cross[:, 1, None, None] * tangential
+                  + along[None, :, None] * axis)
+        centres.append(points.reshape(-1, 3))
+        frames.append((radial, tangential))
+    return np.concatenate(centres), r_w, frames, boxes
+
+
 def drum_tube(center, axis, up, side, radius: float, start: float, end: float, facets: int, segments: int = 1):
     """An open polygonal tube (a drum's wall): ``facets`` flat facets with their edges on
     ``radius``, along the axis from ``start`` to ``end`` (m from the centre) in ``segments``
@@ -192,6 +230,7 @@ def lifter_clearance(points: np.ndarray, center, frames, boxes) -> np.ndarray:
     return nearest
 
 
-__all__ = ["read_mesh", "placed_vertices", "rotation_matrix", "extruded_profile", "lifter_meshes", "lifter_clearance",
+__all__ = ["read_mesh", "placed_vertices", "rotation_matrix", "extruded_profile", "lifter_meshes", "lifter_spheres",
+           "lifter_clearance",
            "drum_tube", "square_floor", "box_mesh",
-           "LIFTER_SHAPES", "MESH_SUFFIXES"]
+           "LIFTER_SHAPES", "LIFTER_BUILDS", "MESH_SUFFIXES"]
