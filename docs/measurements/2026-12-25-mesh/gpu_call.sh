@@ -37,8 +37,8 @@ mkdir -p $OUT/mesh_drum && cp /tmp/mesh_drum/mesh_drum.json /tmp/mesh_drum/mesh_
 elif [ "${PART}" = near ]; then
 DRUM="--set drum.radius=0.2 --set drum.length=2.2"
 timeout ${LIFTERS_LIMIT:-270} python3 tools/mesh_cost.py --device cuda:0 --segments 1042 $DRUM --set drum.lifters.count=12 \
-  --set drum.lifters.height=0.03 --set drum.lifters.thickness=0.006 --settle 20000 --warm 4000 --steps 2000 \
-  --rounds 3 --out $OUT/cost_lifters > $OUT/cost_lifters.log 2>&1
+  --set drum.lifters.height=0.03 --set drum.lifters.thickness=0.006 --settle ${SETTLE:-20000} --warm 4000 --steps 2000 \
+  --rounds ${ROUNDS:-3} --out $OUT/cost_lifters > $OUT/cost_lifters.log 2>&1
 log "lifters rc=$? $(date -u +%T)"; tail -5 $OUT/cost_lifters.log | tee -a $OUT/run.log
 [ "${WALL:-1}" = 1 ] && timeout ${WALL_LIMIT:-270} python3 tools/mesh_cost.py --device cuda:0 --compare wall --facets 628 --segments 80 $DRUM \
   --settle 20000 --warm 4000 --steps 2000 --rounds 3 --out $OUT/cost_wall > $OUT/cost_wall.log 2>&1
