@@ -453,3 +453,21 @@ def test_lifters_of_wall_spheres_fill_the_mesh_lifters_shape_and_the_bed_starts_
     x, r = sim.state.position.numpy(), sim.state.radius.numpy()
     gap = np.linalg.norm(x[:, None, :] - spheres[lifter][None, :, :], axis=2) - r[:, None] - sphere_radius[lifter]
     assert gap.min() > 0.0
+
+
+def test_the_snapshot_draws_mesh_and_sphere_lifters_where_the_drum_has_turned_them(tmp_path):
+    # snapshot.png poses each mesh as the USD trajectory does (centre + R(q) (v - c0), q as x, y, z,
+    # w): a quarter turn about z takes x to y (a sign slip would mirror the lifters); the plot takes
+    # meshes and one radius per wall sphere.
+    from warpdem.io.plots import bed_snapshot
+    from warpdem.run.writers import _rotated
+
+    quarter = (0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4))
+    np.testing.assert_allclose(_rotated(quarter, [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), [[0, 1, 0], [-1, 0, 0]],
+                               atol=1e-15)
+    axis, up = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    triangle = np.array([[[0.0, 0.0, -0.04], [0.01, 0.0, -0.04], [0.0, 0.0, -0.03]]])
+    bed_snapshot(tmp_path / "snapshot.png", np.zeros((1, 3)), [0.002], [0], ["orange"], ["glass"], np.zeros(3), axis,
+                 up, 0.05, wall_spheres=np.array([[0.0, 0.0, 0.04], [0.0, 0.01, 0.04]]),
+                 wall_sphere_radius=np.array([0.0015, 0.002]), mesh_triangles=[triangle])
+    assert (tmp_path / "snapshot.png").stat().st_size > 1000

@@ -57,9 +57,12 @@ def energy_plot(path, rows: list[dict], title: str = "") -> None:
 
 
 def bed_snapshot(path, positions, radii, species_index, colors, names, center, axis, up, drum_radius,
-                 wall_spheres=None, wall_sphere_radius: float = 0.0, title: str = "") -> None:
-    """The bed seen along the drum axis: every grain a disc of its radius, coloured by species."""
-    from matplotlib.collections import EllipseCollection
+                 wall_spheres=None, wall_sphere_radius=0.0, title: str = "", mesh_triangles=()) -> None:
+    """The bed seen along the drum axis: every grain a disc of its radius, coloured by species;
+    wall spheres (one radius or one each: those within their radius of the drum's middle
+    cross-section, the lining's ring and a sphere lifter's rows) and mesh walls (``mesh_triangles``:
+    world corners (T, 3, 3) per mesh, projected down the axis: a lifter's profile) in grey."""
+    from matplotlib.collections import EllipseCollection, PolyCollection
     from matplotlib.patches import Circle, Patch
 
     plt = pyplot()
@@ -68,13 +71,19 @@ def bed_snapshot(path, positions, radii, species_index, colors, names, center, a
     x, y = offset @ side, offset @ up
     figure, axes = plt.subplots(figsize=(6, 6))
     axes.add_patch(Circle((0.0, 0.0), drum_radius, fill=False, color="0.3", linewidth=1.0))
+    for corners in mesh_triangles:
+        c = np.asarray(corners, np.float64) - center
+        axes.add_collection(PolyCollection(np.stack([c @ side, c @ up], axis=-1), facecolors="0.7",
+                                           edgecolors="0.7", linewidths=0.2))
     if wall_spheres is not None and len(wall_spheres):
         w = np.asarray(wall_spheres, np.float64) - center
-        near = np.abs(w @ axis - np.median(w @ axis)) <= wall_sphere_radius  # one ring
-        diameters = np.full(int(near.sum()), 2.0 * wall_sphere_radius)
+        r_w = np.broadcast_to(np.asarray(wall_sphere_radius, np.float64), (len(w),))
+        near = np.abs(w @ axis - np.median(w @ axis)) <= r_w  # one ring of the lining, a lifter's rows
+        diameters = 2.0 * r_w[near]
         axes.add_collection(EllipseCollection(diameters, diameters, 0.0, units="xy", offsets=np.c_[w[near] @ side,
                                               w[near] @ up], offset_transform=axes.transData, facecolors="0.75",
                                               edgecolors="0.5", linewidths=0.3))
+    wall_sphere_radius = float(np.max(wall_sphere_radius, initial=0.0))
     order = np.argsort(offset @ axis)  # far grains first, near ones on top
     diameters = 2.0 * np.asarray(radii)[order]
     face = np.asarray(colors)[np.asarray(species_index)[order]]
