@@ -572,6 +572,11 @@ def _add_mesh_wall(builder, spec: DrumSpec, axis, up, side, r_max: float) -> int
                             turning_axis=axis)
 
 
+def _lifter_lead(spec: DrumSpec) -> float:
+    """+1 or -1: the sense the drum turns, which an L lifter's flange points to."""
+    return 1.0 if (spec.angular_speed or 0.0) >= 0.0 else -1.0
+
+
 def _add_lifters(builder, spec: DrumSpec, axis, up, side, r_max: float) -> int:
     """The lifters as one wall turning with the drum: a mesh (``warpdem.scene.meshes.lifter_meshes``)
     or wall spheres (``lifter_spheres``). Along a periodic slice the mesh runs 2 grain diameters
@@ -581,16 +586,15 @@ def _add_lifters(builder, spec: DrumSpec, axis, up, side, r_max: float) -> int:
 
     lifters = spec.lifters
     builder._check_material(lifters["material"], key="drum.lifters.material")
-    lead = 1.0 if (spec.angular_speed or 0.0) >= 0.0 else -1.0
-    shape = (spec.radius, None, None, lifters["count"], lifters["height"], lifters["thickness"], lifters["shape"], lead)
+    profile = (lifters["count"], lifters["height"], lifters["thickness"], lifters["shape"], _lifter_lead(spec))
     if lifters["made_of"] == "spheres":
-        centres, r_w, _, _ = lifter_spheres(spec.center, axis, up, side, shape[0], -0.5 * spec.length,
-                                            0.5 * spec.length, *shape[3:], periodic=spec.ends == "periodic")
+        centres, r_w, _, _ = lifter_spheres(spec.center, axis, up, side, spec.radius, -0.5 * spec.length,
+                                            0.5 * spec.length, *profile, periodic=spec.ends == "periodic")
         return builder.add_wall_spheres(centres, r_w, lifters["material"], rotation_center=spec.center,
                                         label=f"drum lifters ({len(centres):,} wall spheres)")
     overhang = 4.0 * r_max if spec.ends == "periodic" else 0.0
-    vertices, triangles, _, _ = lifter_meshes(spec.center, axis, up, side, shape[0], -0.5 * spec.length - overhang,
-                                              0.5 * spec.length + overhang, *shape[3:], lifters["segments"])
+    vertices, triangles, _, _ = lifter_meshes(spec.center, axis, up, side, spec.radius, -0.5 * spec.length - overhang,
+                                              0.5 * spec.length + overhang, *profile, lifters["segments"])
     return builder.add_mesh(vertices, triangles, lifters["material"], rotation_center=spec.center,
                             label="drum lifters (mesh)", turning_axis=axis)
 
@@ -598,14 +602,14 @@ def _add_lifters(builder, spec: DrumSpec, axis, up, side, r_max: float) -> int:
 def _clear_of_lifter_spheres(spec: DrumSpec, cells: np.ndarray, r_max: float, up, side) -> np.ndarray:
     """The placement cells whose grain (of the largest radius, 1 % margin) is clear of lifters
     built of wall spheres (the profile's rectangles, which hold the spheres)."""
-    from warpdem.scene.meshes import lifter_clearance, lifter_spheres
+    from warpdem.scene.meshes import lifter_clearance, lifter_frames, lifter_profile
 
     lifters = spec.lifters
     if lifters is None or lifters["made_of"] != "spheres":
         return cells
-    lead = 1.0 if (spec.angular_speed or 0.0) >= 0.0 else -1.0
-    _, _, frames, boxes = lifter_spheres(spec.center, spec.axis, up, side, spec.radius, 0.0, 0.0, lifters["count"],
-                                         lifters["height"], lifters["thickness"], lifters["shape"], lead, False)
+    _, _, boxes, _ = lifter_profile(spec.radius, lifters["height"], lifters["thickness"], lifters["shape"],
+                                    _lifter_lead(spec))
+    frames = lifter_frames(spec.axis, up, side, lifters["count"])
     return cells[lifter_clearance(cells, spec.center, frames, boxes) > 1.01 * r_max]
 
 

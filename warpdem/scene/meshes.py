@@ -110,24 +110,32 @@ def lifter_profile(radius: float, height: float, thickness: float, shape: str, l
     return profile, caps, boxes, area < 0
 
 
+def lifter_frames(axis, up, side, count: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(radial, tangential) unit vectors of each lifter's cross-section: lifter k at the angle
+    2 pi k / count from ``up``, tangential = axis x radial."""
+    frames = []
+    for k in range(count):
+        angle = 2.0 * math.pi * k / count
+        radial = math.cos(angle) * up + math.sin(angle) * side
+        frames.append((radial, np.cross(axis, radial)))
+    return frames
+
+
 def lifter_meshes(center, axis, up, side, radius: float, start: float, end: float, count: int, height: float,
                   thickness: float, shape: str, lead: float, segments: int = 1):
     """All lifters of a drum as one mesh (vertices (V, 3), triangles (T, 3)) and each lifter's
     rectangles for the bed's placement (``lifter_clearance``): lifter k at the angle 2 pi k / count
     from ``up``, radial webs along the axis from ``start`` to ``end`` (m, from the centre)."""
     profile, caps, boxes, flipped = lifter_profile(radius, height, thickness, shape, lead)
-    vertices, triangles, frames = [], [], []
-    for k in range(count):
-        angle = 2.0 * math.pi * k / count
-        radial = math.cos(angle) * up + math.sin(angle) * side
-        tangential = np.cross(axis, radial)
+    vertices, triangles = [], []
+    frames = lifter_frames(axis, up, side, count)
+    for radial, tangential in frames:
         local, local_triangles = extruded_profile(profile, caps, start, end, segments)
         if flipped:
             local_triangles = local_triangles[:, [0, 2, 1]]
         points = center + np.outer(local[:, 0], radial) + np.outer(local[:, 1], tangential) + np.outer(local[:, 2], axis)
         triangles.append(local_triangles + sum(len(v) for v in vertices))
         vertices.append(points)
-        frames.append((radial, tangential))
     vertices, triangles = np.concatenate(vertices), np.concatenate(triangles)
     # Wound outwards: a closed mesh's signed volume is positive.
     a, b, c = (vertices[triangles[:, j]] - center for j in range(3))
@@ -142,8 +150,7 @@ def lifter_spheres(center, axis, up, side, radius: float, start: float, end: flo
     mesh contact, and the way a code without meshes builds them): spheres of radius thickness / 2
     with centres filling each of the profile's rectangles shrunk by that radius, no more than a
     radius apart across and along the axis (a flat face then has dimples at most 0.29 of the
-    radius deep, 0.13 between two neighbours),
-    along the axis from ``start`` to ``end`` (a periodic slice: evenly over its period, so its
+    radius deep, 0.13 between two neighbours), along the axis from ``start`` to ``end`` (a periodic slice: evenly over its period, so its
     images join up). Returns (centres (S, 3), the spheres' radius, frames, boxes as lifter_meshes)."""
     profile, caps, boxes, flipped = lifter_profile(radius, height, thickness, shape, lead)
     r_w = 0.5 * thickness
@@ -161,15 +168,9 @@ def lifter_spheres(center, axis, up, side, radius: float, start: float, end: flo
     cross = np.unique(np.round(np.concatenate([
         np.stack(np.meshgrid(row(r0, r1), row(t0, t1), indexing="ij"), axis=-1).reshape(-1, 2)
         for r0, r1, t0, t1 in boxes]), 12), axis=0)  # (the L's corner once)
-    centres, frames = [], []
-    for k in range(count):
-        angle = 2.0 * math.pi * k / count
-        radial = math.cos(angle) * up + math.sin(angle) * side
-        tangential = np.cross(axis, radial)
-        points = (center + cross[:, 0, None, None] * radial + cross[:, 1, None, None] * tangential
-                  + along[None, :, None] * axis)
-        centres.append(points.reshape(-1, 3))
-        frames.append((radial, tangential))
+    frames = lifter_frames(axis, up, side, count)
+    centres = [(center + cross[:, 0, None, None] * radial + cross[:, 1, None, None] * tangential
+                + along[None, :, None] * axis).reshape(-1, 3) for radial, tangential in frames]
     return np.concatenate(centres), r_w, frames, boxes
 
 
@@ -230,7 +231,7 @@ def lifter_clearance(points: np.ndarray, center, frames, boxes) -> np.ndarray:
     return nearest
 
 
-__all__ = ["read_mesh", "placed_vertices", "rotation_matrix", "extruded_profile", "lifter_meshes", "lifter_spheres",
+__all__ = ["read_mesh", "placed_vertices", "rotation_matrix", "extruded_profile", "lifter_frames", "lifter_meshes", "lifter_spheres",
            "lifter_clearance",
            "drum_tube", "square_floor", "box_mesh",
            "LIFTER_SHAPES", "LIFTER_BUILDS", "MESH_SUFFIXES"]
