@@ -456,15 +456,15 @@ def test_lifters_of_wall_spheres_fill_the_mesh_lifters_shape_and_the_bed_starts_
 
 
 def test_the_snapshot_draws_mesh_and_sphere_lifters_where_the_drum_has_turned_them(tmp_path):
-    # snapshot.png poses each mesh as the USD trajectory does (centre + R(q) (v - c0), q as x, y, z,
-    # w): a quarter turn about z takes x to y (a sign slip would mirror the lifters); the plot takes
-    # meshes and one radius per wall sphere.
+    # snapshot.png and the ParaView series pose each mesh as the USD trajectory does (centre +
+    # R(q) (v - c0), q as x, y, z, w: WallSpec.posed_vertices): a quarter turn about z takes x to y
+    # (a sign slip would mirror the lifters); the plot takes meshes and one radius per wall sphere.
     from warpdem.io.plots import bed_snapshot
-    from warpdem.run.writers import _rotated
+    from warpdem.scene.meshes import quaternion_rotate
 
     quarter = (0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4))
-    np.testing.assert_allclose(_rotated(quarter, [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), [[0, 1, 0], [-1, 0, 0]],
-                               atol=1e-15)
+    np.testing.assert_allclose(quaternion_rotate(quarter, [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]),
+                               [[0, 1, 0], [-1, 0, 0]], atol=1e-15)
     axis, up = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
     triangle = np.array([[[0.0, 0.0, -0.04], [0.01, 0.0, -0.04], [0.0, 0.0, -0.03]]])
     bed_snapshot(tmp_path / "snapshot.png", np.zeros((1, 3)), [0.002], [0], ["orange"], ["glass"], np.zeros(3), axis,

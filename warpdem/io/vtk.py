@@ -27,6 +27,7 @@ import numpy as np
 
 from warpdem.errors import SceneError
 from warpdem.io.files import replace_atomically, write_atomic
+from warpdem.scene.meshes import quaternion_rotate
 
 PLANE_HALF_SIZE_FACTOR = 0.6
 """A plane is drawn as a square of half-size this times the scene's extent (it is infinite)."""
@@ -42,13 +43,6 @@ def _vtk():
         raise SceneError("writing ParaView files needs the vtk package: pip install 'warpdem[vtk]' (or pip install "
                          "vtk)", key="simulation.vtk") from None
     return vtk, numpy_support
-
-
-def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vectors v (..., 3) by the unit quaternion q = (x, y, z, w)."""
-    u, w = np.asarray(q[:3], np.float64), float(q[3])
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
 
 
 class VtkSeriesFile:
@@ -159,13 +153,13 @@ class VtkSeriesFile:
             q, c = rotations[w], centers[w]
             if wall.kind == "mesh":  # its triangles at its pose
                 first = sum(len(p) for p in points)
-                local = np.asarray(wall.mesh.vertices, np.float64) - np.asarray(wall.rotation_center, np.float64)
-                points.append(c + _rotate(q, local))
+                points.append(wall.posed_vertices(c, q))
                 polygons.extend((wall.mesh.faces + first).tolist())
                 owner.extend([w] * len(wall.mesh.faces))
                 continue
-            point = c + _rotate(q, np.asarray(wall.point, np.float64) - np.asarray(wall.rotation_center, np.float64))
-            direction = _rotate(q, np.asarray(wall.direction, np.float64))
+            point = c + quaternion_rotate(q, np.asarray(wall.point, np.float64)
+                                          - np.asarray(wall.rotation_center, np.float64))
+            direction = quaternion_rotate(q, np.asarray(wall.direction, np.float64))
             a = np.cross(direction, [1.0, 0.0, 0.0] if abs(direction[0]) < 0.9 else [0.0, 1.0, 0.0])
             a /= np.linalg.norm(a)
             b = np.cross(direction, a)

@@ -205,22 +205,12 @@ class Plots(Writer):
             centers, rotations = run.wall_poses()
             for w, wall in enumerate(sim.model.walls):
                 if wall.kind == "mesh":
-                    local = (wall.mesh.vertices - wall.rotation_center)[wall.mesh.faces]
-                    meshes.append(centers[w] + _rotated(rotations[w], local))
+                    meshes.append(wall.posed_vertices(centers[w], rotations[w])[wall.mesh.faces])
         bed_snapshot(run.out_dir / "snapshot.png", state["position"], state["radius"], species,
                      drum.species_colors(n), drum.species_names(n), spec.center, spec.axis, up, spec.radius,
                      sim.wall_sphere_positions() if sim.model.wall_sphere_count else None,
                      sim.model.wall_sphere_radius.numpy() if sim.model.wall_sphere_count else 0.0,
                      title=f"{run.title} at t = {sim.time:.3g} s", mesh_triangles=meshes)
-
-
-def _rotated(rotation, points) -> np.ndarray:
-    """Points (..., 3) turned by a unit quaternion (x, y, z, w)."""
-    x, y, z, w = (float(c) for c in rotation)
-    matrix = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                       [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                       [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-    return np.asarray(points, np.float64) @ matrix.T
 
 
 class UsdTrajectory(Writer):

@@ -82,6 +82,14 @@ class WallSpec:
         c = self.motion.rotation_center
         return self.point if c is None else c
 
+    def posed_vertices(self, center, rotation) -> np.ndarray:
+        """A mesh wall's vertices (m, (V, 3)) with its rotation centre at ``center`` and turned by
+        ``rotation`` (a unit quaternion x, y, z, w) from its t = 0 place: a wall pose of
+        ``Simulation.wall_poses``."""
+        from warpdem.scene.meshes import quaternion_rotate
+
+        return np.asarray(center, np.float64) + quaternion_rotate(rotation, self.mesh.vertices - self.rotation_center)
+
 
 @dataclass
 class PeriodicSpec:

@@ -56,6 +56,14 @@ def rotation_matrix(degrees) -> np.ndarray:
     return rz @ ry @ rx
 
 
+def quaternion_rotate(q, v) -> np.ndarray:
+    """Vectors v (..., 3) turned by the unit quaternion q = (x, y, z, w), Warp's order."""
+    u, w = np.asarray(q[:3], np.float64), float(q[3])
+    v = np.asarray(v, np.float64)
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
 def placed_vertices(vertices, scale=1.0, rotate=(0.0, 0.0, 0.0), translate=(0.0, 0.0, 0.0)) -> np.ndarray:
     """translate + R (scale * v) (m); a negative scale (a mirror) is refused: it turns the winding."""
     points = np.asarray(vertices, dtype=np.float64)
@@ -231,7 +239,7 @@ def lifter_clearance(points: np.ndarray, center, frames, boxes) -> np.ndarray:
     return nearest
 
 
-__all__ = ["read_mesh", "placed_vertices", "rotation_matrix", "extruded_profile", "lifter_frames", "lifter_meshes", "lifter_spheres",
+__all__ = ["read_mesh", "placed_vertices", "rotation_matrix", "quaternion_rotate", "extruded_profile", "lifter_frames", "lifter_meshes", "lifter_spheres",
            "lifter_clearance",
            "drum_tube", "square_floor", "box_mesh",
            "LIFTER_SHAPES", "LIFTER_BUILDS", "MESH_SUFFIXES"]
